@@ -1,0 +1,28 @@
+"""lmcontrol: optimal stabilization of stochastic systems with Lyapunov measures.
+
+The data flow is ``system -> partition -> transfer model -> LP (primal | dual) -> solver ->
+solution + certificate -> policy -> closed-loop simulation -> plots / reports``.
+"""
+
+from . import errors, systems
+from .certificate import Certificate, certify
+from .partition import BoxGrid
+from .solution import Solution
+from .solvers import available_solvers, solve
+from .transfer import TransferModel, discretize
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BoxGrid",
+    "Certificate",
+    "Solution",
+    "TransferModel",
+    "__version__",
+    "available_solvers",
+    "certify",
+    "discretize",
+    "errors",
+    "solve",
+    "systems",
+]

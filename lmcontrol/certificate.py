@@ -1,0 +1,299 @@
+"""Certificates of optimality computed by lmcontrol itself from (V, theta).
+
+A certificate never takes a solver's word: it recomputes, on the non-target boxes (the paper's
+restricted P^1_a), every condition that makes theta optimal for the primal (Lyapunov measure)
+LP and V optimal for the dual (value function) LP:
+
+* primal feasibility: ``theta >= 0`` and ``sum_a (theta^a - gamma P^1_a' theta^a) = m``;
+* dual feasibility: ``V <= gamma P^1_a V + G^a`` for every a;
+* equal objectives ``sum_a G^a' theta^a = m' V`` (zero duality gap) and complementary slackness
+  ``theta^a_j (G^a + gamma P^1_a V - V)_j = 0``;
+* the extracted policy ``a(j) = min{a : theta^a_j > tol}`` (the paper's Theorem, part 2): its
+  closed-loop Lyapunov measure mu solving ``gamma (P^1_u)' mu - mu = -m`` is nonnegative, the
+  spectral radius of ``gamma P^1_u`` is below one, and its cost ``m' V_u`` equals the optimum.
+
+Residuals are relative: a residual of ``r`` against data of size ``b`` is ``r / (1 + |b|)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import InputError
+
+__all__ = ["Certificate", "Tolerances", "certify", "extract_policy", "closed_loop"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Thresholds of :attr:`Certificate.ok` (all relative, see module docstring)."""
+
+    feasibility: float = 1e-6
+    gap: float = 1e-6
+    complementarity: float = 1e-6
+    #: theta^a_j counts as positive when above ``support * sum_a theta^a_j``
+    support: float = 1e-6
+
+
+STRICT = Tolerances()
+#: Looser thresholds: an answer passing these but not STRICT is ``optimal_inaccurate``.
+LOOSE = Tolerances(feasibility=1e-3, gap=1e-3, complementarity=1e-3, support=1e-6)
+
+
+@dataclass
+class Certificate:
+    """What lmcontrol verified about a primal-dual pair (V, theta) at a given gamma.
+
+    Attributes
+    ----------
+    primal_residual
+        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (1 + max m)``.
+    primal_negativity
+        ``max(0, -min theta) / (1 + max theta)``.
+    dual_infeasibility
+        ``max_{a,j} (V - gamma P^1_a V - G^a)_j^+ / (1 + max |V|)``.
+    primal_objective, dual_objective
+        ``sum_a G^a' theta^a`` and ``m' V`` recomputed here.
+    duality_gap
+        ``|p - d| / max(1, |p|, |d|)``.
+    complementarity
+        ``sum_{a,j} |theta^a_j s^a_j| / (1 + |p| + |d|)`` with reduced costs
+        ``s^a = G^a + gamma P^1_a V - V``.
+    multi_control_boxes
+        Number of boxes where more than one control carries mass (above ``tol.support``).
+    max_split
+        Largest share of a box's mass not on its extracted control (0 at a vertex).
+    mu_min
+        Smallest entry of the closed-loop Lyapunov measure mu of the extracted policy
+        (relative to ``max mu``); negative or NaN means no Lyapunov measure exists.
+    spectral_radius_bound
+        Collatz-Wielandt bound ``max_j (gamma P_u' mu)_j / mu_j`` on the spectral radius of
+        ``gamma P^1_u`` (valid where mu > 0); below one proves the closed loop transient.
+    spectral_radius
+        An Arnoldi estimate of the same spectral radius (NaN where it did not converge).
+    policy_objective
+        ``m' V_u`` for the extracted policy u, with ``V_u = (I - gamma P^1_u)^{-1} G_u``.
+    policy_gap
+        ``|policy_objective - d| / max(1, |d|)``: the policy achieves the LP optimum.
+    ok
+        Every check passed at the tolerances in ``tolerances``.
+    failures
+        Names of the failed checks.
+    """
+
+    gamma: float
+    primal_residual: float
+    primal_negativity: float
+    dual_infeasibility: float
+    primal_objective: float
+    dual_objective: float
+    duality_gap: float
+    complementarity: float
+    multi_control_boxes: int
+    max_split: float
+    mu_min: float
+    mu_nonnegative: bool
+    spectral_radius_bound: float
+    spectral_radius: float
+    policy_objective: float
+    policy_gap: float
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    ok: bool = False
+    failures: tuple[str, ...] = ()
+
+    def passes(self, tol: Tolerances) -> tuple[bool, tuple[str, ...]]:
+        """Whether the certificate passes at other tolerances, and what fails."""
+        checks = {
+            "primal_residual": self.primal_residual <= tol.feasibility,
+            "primal_negativity": self.primal_negativity <= tol.feasibility,
+            "dual_infeasibility": self.dual_infeasibility <= tol.feasibility,
+            "duality_gap": self.duality_gap <= tol.gap,
+            "complementarity": self.complementarity <= tol.complementarity,
+            "lyapunov_measure": bool(self.mu_nonnegative),
+            "spectral_radius": bool(self.spectral_radius_bound < 1.0),
+            "policy_gap": self.policy_gap <= tol.gap,
+        }
+        failed = tuple(k for k, v in checks.items() if not v)
+        return (not failed), failed
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["tolerances"] = asdict(self.tolerances)
+        d["failures"] = list(self.failures)
+        return d
+
+    def summary(self) -> str:
+        """A readable account of every check."""
+        mark = "OK" if self.ok else "FAILED (" + ", ".join(self.failures) + ")"
+        t = self.tolerances
+        lines = [
+            f"certificate at gamma={self.gamma:g}: {mark}",
+            f"  primal residual      {self.primal_residual:.2e}  (tol {t.feasibility:.0e}),"
+            f" negativity {self.primal_negativity:.2e}",
+            f"  dual infeasibility   {self.dual_infeasibility:.2e}  (tol {t.feasibility:.0e})",
+            f"  objectives           primal {self.primal_objective:.10g}, dual "
+            f"{self.dual_objective:.10g}, gap {self.duality_gap:.2e} (tol {t.gap:.0e})",
+            f"  complementarity      {self.complementarity:.2e}  (tol {t.complementarity:.0e})",
+            f"  one control per box  {self.multi_control_boxes} boxes split, max split "
+            f"{self.max_split:.2e}",
+            f"  Lyapunov measure     min mu/max mu {self.mu_min:.2e} "
+            f"({'nonnegative' if self.mu_nonnegative else 'NOT nonnegative'})",
+            f"  closed loop          rho(gamma P_u) <= {self.spectral_radius_bound:.6f}"
+            f" (Arnoldi {self.spectral_radius:.6f})",
+            f"  policy cost          {self.policy_objective:.10g}, gap {self.policy_gap:.2e}",
+        ]
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+
+def extract_policy(theta: np.ndarray, support: float = STRICT.support) -> np.ndarray:
+    """The paper's ``a(j) = min{a : theta^a_j > 0}``, with "> 0" read as above a threshold.
+
+    Parameters
+    ----------
+    theta
+        ``(M, n)`` with ``theta[a, j]`` = theta^a_j.
+    support
+        theta^a_j counts as positive when ``theta[a, j] > support * sum_a theta[:, j]``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n,)`` control indices; -1 where a box carries no positive mass at all.
+    """
+    theta = np.asarray(theta, dtype=float)
+    total = np.clip(theta, 0, None).sum(axis=0)
+    positive = theta > support * total
+    positive &= total > 0
+    pol = np.argmax(positive, axis=0)
+    pol[~positive.any(axis=0)] = -1
+    return pol.astype(np.int64)
+
+
+def closed_loop(P1: list[sp.csr_matrix], policy: np.ndarray) -> sp.csr_matrix:
+    """``P^1_u``: row j of ``P1[policy[j]]`` for every restricted box j (row-stochastic rows)."""
+    policy = np.asarray(policy)
+    n = P1[0].shape[0]
+    if policy.shape != (n,) or policy.min() < 0 or policy.max() >= len(P1):
+        raise InputError("policy", policy, f"Give {n} control indices in 0..{len(P1) - 1}.")
+    out = sp.csr_matrix((n, n))
+    for a in np.unique(policy):
+        D = sp.diags((policy == a).astype(float))
+        out = out + D @ P1[a]
+    return out.tocsr()
+
+
+def _spectral_radius(B: sp.csr_matrix) -> float:
+    if B.shape[0] <= 2:
+        return float(np.max(np.abs(np.linalg.eigvals(B.toarray()))))
+    try:
+        vals = spla.eigs(B, k=1, which="LM", return_eigenvectors=False, tol=1e-10,
+                         maxiter=5000)
+        return float(np.abs(vals[0]))
+    except (spla.ArpackNoConvergence, spla.ArpackError, ValueError):
+        return float("nan")
+
+
+def certify(
+    P1: list[sp.csr_matrix],
+    G1: np.ndarray,
+    m1: np.ndarray,
+    gamma: float,
+    V: np.ndarray,
+    theta: np.ndarray,
+    tolerances: Tolerances = STRICT,
+    policy: np.ndarray | None = None,
+    spectral: bool = True,
+) -> tuple[Certificate, np.ndarray, np.ndarray]:
+    """Check a primal-dual pair on the restricted data.
+
+    Parameters
+    ----------
+    P1, G1, m1
+        Restricted data (see :meth:`lmcontrol.TransferModel.restricted`): P^1_a, G^a, m.
+    gamma
+        The paper's gamma.
+    V
+        ``(n,)`` value function on the non-target boxes.
+    theta
+        ``(M, n)`` measures, ``theta[a, j]`` = theta^a_j.
+    tolerances
+        Thresholds of ``ok``.
+    policy
+        The policy to check; default the one extracted from theta.
+    spectral
+        Also compute an Arnoldi estimate of the spectral radius.
+
+    Returns
+    -------
+    (Certificate, policy, mu)
+        The certificate, the (restricted) policy checked and its closed-loop Lyapunov measure.
+    """
+    M, n = len(P1), P1[0].shape[0]
+    V = np.asarray(V, dtype=float).reshape(n)
+    theta = np.asarray(theta, dtype=float).reshape(M, n)
+    gamma = float(gamma)
+    PV = np.stack([Pa @ V for Pa in P1])  # (M, n)
+    slack = G1 + gamma * PV - V  # reduced costs s^a >= 0 at dual feasibility
+    flow = theta.sum(axis=0) - gamma * sum(P1[a].T @ theta[a] for a in range(M))
+    primal_residual = float(np.max(np.abs(flow - m1)) / (1 + np.max(np.abs(m1))))
+    tmax = float(np.max(np.abs(theta))) if theta.size else 0.0
+    primal_negativity = float(max(0.0, -theta.min()) / (1 + tmax))
+    dual_inf = float(max(0.0, -slack.min()) / (1 + np.max(np.abs(V))))
+    p = float(np.sum(G1 * theta))
+    d = float(m1 @ V)
+    gap = abs(p - d) / max(1.0, abs(p), abs(d))
+    compl = float(np.sum(np.abs(np.clip(theta, 0, None) * slack)) / (1 + abs(p) + abs(d)))
+
+    pos = np.clip(theta, 0, None)
+    total = pos.sum(axis=0)
+    positive = pos > tolerances.support * np.maximum(total, 1e-300)
+    multi = int(np.sum(positive.sum(axis=0) > 1))
+    if policy is None:
+        policy = extract_policy(theta, tolerances.support)
+    policy = np.asarray(policy, dtype=np.int64)
+    if np.any(policy < 0):
+        # a box without mass cannot be given a control from theta; fall back to the control
+        # attaining the Bellman minimum so the closed loop is still defined and checked
+        fill = np.argmin(slack, axis=0)
+        policy = np.where(policy < 0, fill, policy)
+    share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
+    max_split = float(np.max(1.0 - share)) if n else 0.0
+
+    Pu = closed_loop(P1, policy)
+    I = sp.identity(n, format="csc")
+    with np.errstate(all="ignore"):
+        try:
+            mu = spla.spsolve((I - gamma * Pu.T).tocsc(), m1)
+            Vu = spla.spsolve((I - gamma * Pu).tocsc(), G1[policy, np.arange(n)])
+        except RuntimeError:  # singular: gamma P_u has eigenvalue one
+            mu = np.full(n, np.nan)
+            Vu = np.full(n, np.nan)
+    mu = np.atleast_1d(np.asarray(mu, dtype=float))
+    Vu = np.atleast_1d(np.asarray(Vu, dtype=float))
+    finite = bool(np.all(np.isfinite(mu)))
+    mu_scale = float(np.max(np.abs(mu))) if finite and n else 1.0
+    mu_min = float(mu.min() / mu_scale) if finite and mu_scale > 0 else float("nan")
+    mu_nonneg = finite and mu_min >= -tolerances.feasibility
+    if finite and mu.min() > 0:
+        rho_bound = float(np.max(gamma * (Pu.T @ mu) / mu))
+    else:
+        rho_bound = float("inf")
+    rho = _spectral_radius(gamma * Pu) if spectral else float("nan")
+    pol_obj = float(m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
+    pol_gap = abs(pol_obj - d) / max(1.0, abs(d)) if np.isfinite(pol_obj) else float("inf")
+    cert = Certificate(
+        gamma=gamma, primal_residual=primal_residual, primal_negativity=primal_negativity,
+        dual_infeasibility=dual_inf, primal_objective=p, dual_objective=d, duality_gap=gap,
+        complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
+        mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
+        policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
+    )
+    cert.ok, cert.failures = cert.passes(tolerances)
+    return cert, policy, mu

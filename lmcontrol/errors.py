@@ -1,0 +1,87 @@
+"""The exception hierarchy of lmcontrol.
+
+Every error lmcontrol raises derives from :class:`LmcontrolError`, so ``except
+lmc.errors.LmcontrolError`` catches all of them. Bad input raises :class:`InputError`, which is
+also a :class:`ValueError`; its message names the argument, the value seen and the fix.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "LmcontrolError",
+    "InputError",
+    "ModelFileError",
+    "SolverError",
+    "SolverNotAvailableError",
+    "MissingExtraError",
+]
+
+
+class LmcontrolError(Exception):
+    """Base class of every exception raised by lmcontrol."""
+
+
+class InputError(LmcontrolError, ValueError):
+    """An argument has the wrong shape, type or value.
+
+    Parameters
+    ----------
+    argument
+        Name of the offending argument (as the user wrote it).
+    value
+        What was seen (shortened in the message).
+    fix
+        What the user should do instead.
+    """
+
+    def __init__(self, argument: str, value: Any, fix: str, problem: str | None = None):
+        self.argument = argument
+        self.value = value
+        self.fix = fix
+        shown = _short(value)
+        head = f"invalid `{argument}`"
+        if problem:
+            head += f": {problem}"
+        super().__init__(f"{head} (got {shown}). {fix}")
+
+
+class ModelFileError(LmcontrolError, OSError):
+    """A saved model file is missing, truncated, corrupted or of an unknown format."""
+
+
+class SolverError(LmcontrolError, RuntimeError):
+    """A solver backend failed in a way that is not a statement about the problem.
+
+    The original exception, when there is one, is attached as ``__cause__``.
+    """
+
+
+class SolverNotAvailableError(SolverError):
+    """The requested solver is unknown or its package is not installed."""
+
+
+class MissingExtraError(LmcontrolError, ImportError):
+    """An optional dependency is missing; the message gives the exact ``pip install``."""
+
+    def __init__(self, package: str, extra: str):
+        self.package = package
+        self.extra = extra
+        super().__init__(
+            f"this feature needs the optional package `{package}`; "
+            f"install it with: pip install 'lmcontrol[{extra}]'"
+        )
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    try:
+        import numpy as np
+
+        if isinstance(value, np.ndarray):
+            text = f"array of shape {value.shape}, dtype {value.dtype}"
+            return text
+    except Exception:  # pragma: no cover - numpy is a hard dependency
+        pass
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
