@@ -22,7 +22,7 @@ __all__ = ["BoxGrid", "EXIT_RULES"]
 EXIT_RULES = ("saturate", "exit")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BoxGrid:
     """A regular grid of boxes over ``[lower, upper]`` with ``shape[k]`` boxes along dimension k.
 
@@ -82,6 +82,17 @@ class BoxGrid:
         object.__setattr__(self, "periodic", periodic)
         for arr in (lower, upper, periodic):
             arr.setflags(write=False)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, BoxGrid):
+            return NotImplemented
+        return (self.shape == other.shape and np.array_equal(self.lower, other.lower)
+                and np.array_equal(self.upper, other.upper)
+                and np.array_equal(self.periodic, other.periodic))
+
+    def __hash__(self) -> int:
+        return hash((self.shape, self.lower.tobytes(), self.upper.tobytes(),
+                     self.periodic.tobytes()))
 
     # ------------------------------------------------------------------ geometry
     @property

@@ -10,7 +10,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import time
 import zipfile
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ._io import atomic_open
 from .errors import InputError, ModelFileError
 from .partition import EXIT_RULES, BoxGrid
 from .systems.base import ControlledSystem
@@ -235,19 +235,8 @@ class TransferModel:
         path = Path(path)
         arrays = self._to_arrays()
         arrays["checksum"] = np.frombuffer(_digest(arrays).encode(), dtype=np.uint8)
-        folder = path.parent if str(path.parent) else Path(".")
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_open(path, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod
@@ -421,7 +410,9 @@ def discretize(
     XL = np.tile(X, (L, 1))  # (L*N*S, q): noise value l is block l
     XiL = np.repeat(noise.values, N * S, axis=0)
     rows = np.tile(np.repeat(np.arange(N), S), L)
-    weights = np.repeat(noise.probs / S, N * S)
+    # sum the noise probabilities of the points first and divide by S once, so that counts
+    # stay exact (ten points of weight 1/10 would not sum to exactly one)
+    weights = np.repeat(noise.probs, N * S)
 
     if target is None:
         target_idx = grid.target_boxes(system.equilibrium, target_radius)
@@ -453,10 +444,11 @@ def discretize(
             _check_finite(Y, "image", a, rows, noise.values, grid)
             cost = np.asarray(system.cost(XL, u, XiL), dtype=float).reshape(-1)
             _check_finite(cost, "cost", a, rows, noise.values, grid)
-            G[a] = np.bincount(rows, weights=weights * cost, minlength=N)
+            G[a] = np.bincount(rows, weights=weights * cost, minlength=N) / S
             cols = grid.index(Y, exit=exit)
             keep = cols >= 0
             Pa = sp.coo_matrix((weights[keep], (rows[keep], cols[keep])), shape=(N, N)).tocsr()
+            Pa.data /= S
             P.append(Pa)
             if P_noise is not None:
                 block = N * S
@@ -464,9 +456,11 @@ def discretize(
                 for l in range(L):
                     sl = slice(l * block, (l + 1) * block)
                     k = keep[sl]
-                    row_l.append(sp.coo_matrix(
-                        (np.full(k.sum(), 1.0 / S), (rows[sl][k], cols[sl][k])), shape=(N, N)
-                    ).tocsr())
+                    Pal = sp.coo_matrix(
+                        (np.ones(k.sum()), (rows[sl][k], cols[sl][k])), shape=(N, N)
+                    ).tocsr()
+                    Pal.data /= S
+                    row_l.append(Pal)
                 P_noise.append(row_l)
             bar.update(1)
     finally:

@@ -1,0 +1,119 @@
+"""Run several backends on the same data and tabulate how their certified answers agree."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .solution import OPTIMAL, Solution
+from .solvers import available_solvers, get_backend, solve
+from .transfer import TransferModel
+
+__all__ = ["compare", "COLUMNS"]
+
+COLUMNS = [
+    "solver", "form", "status", "objective", "rel_objective_error", "duality_gap",
+    "primal_residual", "dual_infeasibility", "complementarity", "multi_control_boxes",
+    "max_split", "certificate_ok", "V_agreement", "policy_agreement", "iterations",
+    "compile_s", "solve_s", "total_s", "version", "message",
+]
+
+
+def compare(
+    model: TransferModel,
+    gamma: float = 1.1,
+    solvers: Sequence[str] | None = None,
+    forms: Sequence[str] = ("primal", "dual"),
+    *,
+    time_limit: float | None = 60.0,
+    options: dict[str, dict[str, Any]] | None = None,
+    return_solutions: bool = False,
+) -> Any:
+    """Solve with every backend and form and compare the answers side by side.
+
+    Parameters
+    ----------
+    model
+        The :class:`~lmcontrol.TransferModel`.
+    gamma
+        The paper's gamma.
+    solvers
+        Backend names; default every installed one (:func:`lmcontrol.available_solvers`).
+    forms
+        LP forms to run, from ``("primal", "dual")``; a backend that solves only some forms
+        runs those.
+    time_limit
+        Seconds each run may take (``None``: no limit).
+    options
+        Per-backend options, e.g. ``{"highs": {"presolve": "off"}}``.
+    return_solutions
+        Also return the list of :class:`~lmcontrol.Solution` objects.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (solver, form) with the columns :data:`COLUMNS`. ``rel_objective_error``,
+        ``V_agreement`` (``max |V - V_ref| / (1 + max |V_ref|)``) and ``policy_agreement``
+        (fraction of non-target boxes with the reference's control) are measured against the
+        reference: the ``"optimal"`` answer with the smallest duality gap plus residuals.
+    """
+    import pandas as pd
+
+    names = list(available_solvers() if solvers is None else solvers)
+    if not names:
+        raise InputError("solvers", solvers, "Give at least one solver name.")
+    options = options or {}
+    sols: list[Solution] = []
+    for name in names:
+        backend = get_backend(name)
+        for form in forms:
+            if form not in backend.forms:
+                continue
+            sols.append(solve(model, gamma, name, form, time_limit=time_limit,
+                              **options.get(name, {})))
+    ref = _reference(sols)
+    keep = model.nontarget
+    rows = []
+    for s in sols:
+        c = s.certificate
+        row: dict[str, Any] = {
+            "solver": s.solver, "form": s.form, "status": s.status, "objective": s.objective,
+            "rel_objective_error": np.nan, "duality_gap": np.nan, "primal_residual": np.nan,
+            "dual_infeasibility": np.nan, "complementarity": np.nan,
+            "multi_control_boxes": np.nan, "max_split": np.nan,
+            "certificate_ok": bool(c.ok) if c is not None else False,
+            "V_agreement": np.nan, "policy_agreement": np.nan, "iterations": s.iterations,
+            "compile_s": s.times.get("compile", np.nan), "solve_s": s.times.get("solve", np.nan),
+            "total_s": s.times.get("total", np.nan), "version": s.version, "message": s.message,
+        }
+        if c is not None:
+            row.update(duality_gap=c.duality_gap, primal_residual=c.primal_residual,
+                       dual_infeasibility=c.dual_infeasibility, complementarity=c.complementarity,
+                       multi_control_boxes=c.multi_control_boxes, max_split=c.max_split)
+        if ref is not None and s.V is not None:
+            row["rel_objective_error"] = abs(s.objective - ref.objective) / max(
+                1.0, abs(ref.objective))
+            row["V_agreement"] = float(np.max(np.abs(s.V[keep] - ref.V[keep]))
+                                       / (1 + np.max(np.abs(ref.V[keep]))))
+            row["policy_agreement"] = float(np.mean(s.policy[keep] == ref.policy[keep]))
+        rows.append(row)
+    table = pd.DataFrame(rows, columns=COLUMNS)
+    table.attrs["gamma"] = float(gamma)
+    table.attrs["reference"] = None if ref is None else f"{ref.solver} ({ref.form})"
+    return (table, sols) if return_solutions else table
+
+
+def _reference(sols: list[Solution]) -> Solution | None:
+    good = [s for s in sols if s.status == OPTIMAL and s.certificate is not None]
+    if not good:
+        return None
+
+    def badness(s: Solution) -> float:
+        c = s.certificate
+        assert c is not None
+        return c.duality_gap + c.primal_residual + c.dual_infeasibility
+
+    return min(good, key=badness)
