@@ -7,6 +7,7 @@ solution + certificate -> policy -> closed-loop simulation -> plots / reports``.
 from . import errors, systems
 from .certificate import Certificate, certify
 from .partition import BoxGrid
+from .simulate import SimulationResult, lqr_gain, simulate, trajectory
 from .solution import Solution
 from .solvers import available_solvers, solve
 from .transfer import TransferModel, discretize
@@ -16,6 +17,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BoxGrid",
     "Certificate",
+    "SimulationResult",
     "Solution",
     "TransferModel",
     "__version__",
@@ -23,6 +25,17 @@ __all__ = [
     "certify",
     "discretize",
     "errors",
+    "lqr_gain",
+    "simulate",
     "solve",
     "systems",
+    "trajectory",
 ]
+
+
+def __getattr__(name: str):  # lazy: matplotlib is an optional extra
+    if name == "plotting":
+        import importlib
+
+        return importlib.import_module(".plotting", __name__)
+    raise AttributeError(f"module 'lmcontrol' has no attribute {name!r}")

@@ -194,11 +194,12 @@ class ControlledSystem:
         The point x = 0 of the paper: the equilibrium to stabilize, shape ``(q,)``.
     name
         Short description.
-    linearization
-        Optional ``(A, B)`` of the closed map at (equilibrium, u=0, nominal noise); when absent,
-        :func:`lmcontrol.simulate` differentiates ``step`` numerically.
     nominal_noise
         The noise value of the nominal model (used for linearization); default: the mean.
+    params
+        Parameters the system was built from (shown in reports).
+    linearization
+        Optional ``(A, B)`` of the map at (equilibrium, u = 0, nominal noise).
     """
 
     step: StepFn
@@ -210,6 +211,7 @@ class ControlledSystem:
     name: str = "system"
     nominal_noise: np.ndarray | None = None
     params: dict = field(default_factory=dict)
+    linearization: tuple[np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         if not callable(self.step):

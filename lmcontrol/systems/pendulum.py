@@ -44,17 +44,20 @@ PENDULUM_CONSTANTS = {"g": 9.8, "l": 0.5, "m": 2.0, "M": 8.0, "den": 1.33}
 DEFAULT_SUBSTEPS = 10
 
 
-def _vector_field(x: np.ndarray, u: np.ndarray, zeta: np.ndarray, gain: np.ndarray) -> np.ndarray:
+def _vector_field(x: np.ndarray, u: np.ndarray, zeta: np.ndarray | float,
+                  gain: np.ndarray | float) -> np.ndarray:
     c = PENDULUM_CONSTANTS
     m_r = c["m"] / (c["m"] + c["M"])
     a = c["g"] / c["l"]
     b = m_r / (c["m"] * c["l"])
     th, om = x[:, 0], x[:, 1]
     s, co = np.sin(th), np.cos(th)
-    acc = (a * s - 0.5 * m_r * om**2 * np.sin(2.0 * th) - gain * b * co * u) / (
-        c["den"] - m_r * co**2
-    ) - 2.0 * zeta * np.sqrt(a) * om
-    return np.stack([om, acc], axis=1)
+    # sin(2x) = 2 sin(x) cos(x): one transcendental less per evaluation
+    num = a * s - m_r * om * om * s * co - (gain * b) * co * u
+    out = np.empty_like(x)
+    out[:, 0] = om
+    out[:, 1] = num / (c["den"] - m_r * co * co) - (2.0 * np.sqrt(a)) * zeta * om
+    return out
 
 
 def cart_pendulum(
