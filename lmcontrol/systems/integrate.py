@@ -9,7 +9,9 @@ import numpy as np
 __all__ = ["rk4"]
 
 
-def rk4(f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, dt: float, substeps: int) -> np.ndarray:
+def rk4(
+    f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, dt: float, substeps: int
+) -> np.ndarray:
     """Integrate ``xdot = f(x)`` from ``x`` over ``dt`` with ``substeps`` classical RK4 steps.
 
     ``f`` acts on arrays of points ``(n, q)``; every point takes the same steps, so the call is
