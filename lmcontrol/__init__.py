@@ -4,9 +4,12 @@ The data flow is ``system -> partition -> transfer model -> LP (primal | dual) -
 solution + certificate -> policy -> closed-loop simulation -> plots / reports``.
 """
 
-from . import errors, systems
+from . import errors, lp, systems
 from .certificate import Certificate, certify
+from .compare import compare
+from .gamma import GammaMax, gamma_max
 from .partition import BoxGrid
+from .policy import certify_policy
 from .simulate import SimulationResult, lqr_gain, simulate, trajectory
 from .solution import Solution
 from .solvers import available_solvers, solve
@@ -17,14 +20,19 @@ __version__ = "0.1.0"
 __all__ = [
     "BoxGrid",
     "Certificate",
+    "GammaMax",
     "SimulationResult",
     "Solution",
     "TransferModel",
     "__version__",
     "available_solvers",
     "certify",
+    "certify_policy",
+    "compare",
     "discretize",
     "errors",
+    "gamma_max",
+    "lp",
     "lqr_gain",
     "simulate",
     "solve",

@@ -1,0 +1,303 @@
+"""The shared runner of every backend that goes through cvxpy.
+
+A backend subclasses :class:`CvxpyBackend`, names the cvxpy solver, its defaults and how a time
+limit is written for it, and registers an instance. :func:`run_cvxpy` then
+
+1. builds the LP of the requested form with :mod:`lmcontrol.lp` (or re-uses the one built for
+   the same model, form and scaling: only ``gamma.value`` changes, so cvxpy's DPP cache makes
+   the re-compile cheap);
+2. optionally scales the data (``scale=True``, the default for the first-order solvers OSQP,
+   SCS and PDLP, and for GLOP, whose tolerances are absolute): m is divided by ``max m`` and G by ``max G``; since the optimal theta is
+   linear in m and the optimal V linear in G, V and theta are multiplied back exactly;
+3. solves with ``warm_start=False`` (cvxpy would otherwise warm-start HiGHS and OSQP from the
+   previous answer, which falsifies timings and hides failures), the backend's defaults merged
+   under the user's options, and the time limit mapped to the solver's own option;
+4. maps cvxpy's status into the shared set and reads V and theta from variables and constraint
+   duals (sign conventions in :mod:`lmcontrol.lp`) *only* when a solution is present (cvxpy fills
+   ``.value`` even for inaccurate or time-limited runs; the registry certifies every answer).
+
+Structural facts used in the status mapping: ``V = 0`` is feasible for the dual LP (G >= 0), and
+the primal objective is bounded below by 0 (G >= 0, theta >= 0). So a solver's "infeasible or
+unbounded" means "primal infeasible" in the primal form and "dual unbounded" in the dual form,
+while a claimed "unbounded" primal or "infeasible" dual cannot be true and is reported ``error``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import importlib.util
+import time
+import weakref
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SolverError
+from ..lp import DEFAULT_CANON_BACKEND, MeasureLP, ValueLP, measure_lp, value_lp
+from ..solution import (
+    ERROR,
+    INFEASIBLE,
+    OPTIMAL,
+    OPTIMAL_INACCURATE,
+    TIME_LIMIT,
+    UNBOUNDED,
+)
+from ..transfer import TransferModel
+from ._registry import Backend, RawResult
+
+__all__ = ["CvxpyBackend", "run_cvxpy", "build_lp", "clear_lp_cache", "map_status",
+           "scaling_for"]
+
+#: How many built LPs the runner keeps for re-use (keyed by model, form and scaling).
+LP_CACHE_SIZE = 4
+_LP_CACHE: OrderedDict[tuple, tuple[weakref.ref, MeasureLP | ValueLP]] = OrderedDict()
+
+#: Options the runner consumes itself; everything else goes to the cvxpy solver.
+RUNNER_OPTIONS = ("scale", "canon_backend", "verbose", "reuse")
+
+
+def clear_lp_cache() -> None:
+    """Forget every LP the runner has built (frees their memory)."""
+    _LP_CACHE.clear()
+
+
+def scaling_for(model: TransferModel, scale: Any) -> tuple[float, float]:
+    """``(scale_m, scale_G)`` for ``scale``: False -> (1, 1); True -> (max m1, max G1).
+
+    A pair of positive numbers is used as given.
+    """
+    if scale is None or scale is False:
+        return 1.0, 1.0
+    if scale is True:
+        _, G1, m1 = model.restricted()
+        sm = float(np.max(m1)) if m1.size else 1.0
+        sg = float(np.max(G1)) if G1.size else 1.0
+        return (sm if sm > 0 else 1.0), (sg if sg > 0 else 1.0)
+    try:
+        sm, sg = (float(v) for v in scale)
+    except (TypeError, ValueError):
+        raise InputError("scale", scale, "Use scale=True (divide m by max m and G by max G), "
+                         "scale=False, or a pair (scale_m, scale_G) of positive numbers.") from None
+    if not (np.isfinite(sm) and np.isfinite(sg) and sm > 0 and sg > 0):
+        raise InputError("scale", scale, "Both scale factors must be positive and finite.")
+    return sm, sg
+
+
+def build_lp(model: TransferModel, gamma: float, form: str, scale: tuple[float, float] = (1, 1),
+             reuse: bool = True) -> tuple[MeasureLP | ValueLP, float, bool]:
+    """The LP of ``form`` at ``gamma``: ``(lp, build_seconds, reused)``.
+
+    With ``reuse`` an LP built earlier for the same model object, form and scaling is taken
+    from a small cache and only its gamma parameter is set.
+    """
+    if form not in ("primal", "dual"):
+        raise InputError("form", form, "Use form='primal' or form='dual'.")
+    sm, sg = float(scale[0]), float(scale[1])
+    key = (id(model), form, sm, sg)
+    t0 = time.perf_counter()
+    if reuse and key in _LP_CACHE:
+        ref, lp = _LP_CACHE[key]
+        if ref() is model:
+            _LP_CACHE.move_to_end(key)
+            lp.gamma.value = float(gamma)
+            return lp, time.perf_counter() - t0, True
+        del _LP_CACHE[key]
+    builder = measure_lp if form == "primal" else value_lp
+    lp = builder(model, gamma, scale_m=sm, scale_G=sg)
+    if reuse:
+        _LP_CACHE[key] = (weakref.ref(model), lp)
+        while len(_LP_CACHE) > LP_CACHE_SIZE:
+            _LP_CACHE.popitem(last=False)
+    return lp, time.perf_counter() - t0, False
+
+
+def map_status(cvxpy_status: str | None, form: str,
+               infeasible_or_unbounded: bool = False) -> tuple[str, str]:
+    """cvxpy's status -> ``(shared status, message)`` for the LP ``form`` that was solved.
+
+    ``infeasible_or_unbounded``: the solver words "infeasible or unbounded" as ``infeasible``
+    (GLOP does when its presolve decides). The value LP is feasible, so for the dual form such
+    an ``infeasible`` is read as ``unbounded``.
+    """
+    import cvxpy.settings as s
+
+    st = cvxpy_status
+    if infeasible_or_unbounded and form == "dual" and st in (s.INFEASIBLE,
+                                                             s.INFEASIBLE_INACCURATE):
+        return UNBOUNDED, (f"the solver reported {st}, which for it means infeasible or "
+                           "unbounded; the value LP is feasible (V = 0), so it is unbounded")
+    if st == s.OPTIMAL:
+        return OPTIMAL, ""
+    if st == s.OPTIMAL_INACCURATE:
+        return OPTIMAL_INACCURATE, "the solver reported optimal_inaccurate"
+    if st in (s.INFEASIBLE, s.INFEASIBLE_INACCURATE):
+        inacc = st == s.INFEASIBLE_INACCURATE
+        if form == "primal":
+            return INFEASIBLE, ("the solver reported infeasible_inaccurate (infeasibility "
+                                "detected at a loose tolerance)" if inacc else "")
+        return ERROR, (f"the solver reported the value LP {st}, which cannot be: V = 0 is "
+                       "feasible since G >= 0; a numerical failure")
+    if st in (s.UNBOUNDED, s.UNBOUNDED_INACCURATE):
+        inacc = st == s.UNBOUNDED_INACCURATE
+        if form == "dual":
+            return UNBOUNDED, ("the solver reported unbounded_inaccurate (unboundedness "
+                               "detected at a loose tolerance)" if inacc else "")
+        return ERROR, (f"the solver reported the measure LP {st}, which cannot be: its "
+                       "objective is >= 0 since G >= 0 and theta >= 0; a numerical failure")
+    if st == getattr(s, "INFEASIBLE_OR_UNBOUNDED", "infeasible_or_unbounded"):
+        if form == "primal":
+            return INFEASIBLE, ("the solver reported infeasible_or_unbounded; the measure LP "
+                                "is bounded below, so it is infeasible")
+        return UNBOUNDED, ("the solver reported infeasible_or_unbounded; the value LP is "
+                           "feasible (V = 0), so it is unbounded")
+    if st == s.USER_LIMIT:
+        return TIME_LIMIT, "the solver stopped at a user limit (time or iteration limit)"
+    return ERROR, f"the solver returned status {st!r}"
+
+
+def _solution_present(status: str) -> bool:
+    return status in (OPTIMAL, OPTIMAL_INACCURATE, TIME_LIMIT)
+
+
+def run_cvxpy(
+    backend: CvxpyBackend,
+    model: TransferModel,
+    gamma: float,
+    form: str,
+    options: dict[str, Any],
+    time_limit: float | None,
+) -> RawResult:
+    """Solve ``form`` at ``gamma`` with ``backend``'s cvxpy solver; see the module docstring.
+
+    Runner options (popped from ``options``): ``scale`` (bool or pair, default
+    ``backend.default_scale``), ``canon_backend`` (default
+    :data:`lmcontrol.lp.DEFAULT_CANON_BACKEND`), ``verbose`` (False) and ``reuse`` (True:
+    re-use a built LP). Every other option goes to the solver, over ``backend.defaults``.
+    """
+    import cvxpy as cp
+
+    opts = dict(options)
+    scale = opts.pop("scale", backend.default_scale)
+    canon_backend = opts.pop("canon_backend", DEFAULT_CANON_BACKEND)
+    verbose = bool(opts.pop("verbose", False))
+    reuse = bool(opts.pop("reuse", True))
+    solver_opts = backend.solver_options(opts, time_limit)
+    sm, sg = scaling_for(model, scale)
+    used = {**solver_opts, "scale": scale, "scale_m": sm, "scale_G": sg,
+            "canon_backend": canon_backend}
+
+    try:
+        lp, build_time, reused = build_lp(model, gamma, form, (sm, sg), reuse=reuse)
+    except InputError:
+        raise
+    except MemoryError as e:
+        raise SolverError(f"building the {form} LP for cvxpy ran out of memory") from e
+
+    t0 = time.perf_counter()
+    try:
+        lp.problem.solve(solver=backend.solver, warm_start=False, verbose=verbose,
+                         canon_backend=canon_backend, **backend.copy_options(solver_opts))
+    except cp.error.SolverError as e:
+        raise SolverError(f"cvxpy solver {backend.solver} failed on the {form} LP: {e}") from e
+    except (KeyboardInterrupt, SystemExit):
+        raise
+    except Exception as e:  # any crash inside cvxpy or the solver is a backend failure
+        raise SolverError(f"cvxpy solver {backend.solver} raised {type(e).__name__} on the "
+                          f"{form} LP: {e}") from e
+    wall = time.perf_counter() - t0
+
+    prob = lp.problem
+    compile_time = float(prob.compilation_time or 0.0) + build_time
+    stats = prob.solver_stats
+    solve_time = getattr(stats, "solve_time", None) if stats is not None else None
+    if solve_time is None or not np.isfinite(solve_time):
+        solve_time = max(wall - float(prob.compilation_time or 0.0), 0.0)
+    iters = getattr(stats, "num_iters", None) if stats is not None else None
+    native = str(prob.status)
+    status, message = map_status(prob.status, form, backend.infeasible_or_unbounded)
+
+    V = theta = None
+    objective = float("nan")
+    if _solution_present(status):
+        try:
+            V, theta = lp.values()
+        except SolverError:
+            V = theta = None
+        if V is None or theta is None:
+            if status != TIME_LIMIT:
+                status = ERROR
+                message = ("the solver reported " + native
+                           + " but cvxpy returned no primal or dual values")
+        objective = lp.objective()
+    info = {"build_time": build_time, "reused_lp": reused, "cvxpy_compile_time":
+            float(prob.compilation_time or 0.0), "wall_time": wall,
+            "cvxpy_solver": backend.solver}
+    return RawResult(status=status, native_status=native, V=V, theta=theta,
+                     objective=float(objective), iterations=None if iters is None else int(iters),
+                     compile_time=compile_time, solve_time=float(solve_time), message=message,
+                     options=used, info=info)
+
+
+class CvxpyBackend(Backend):
+    """A backend that hands the LP to cvxpy's solver :attr:`solver`.
+
+    Subclasses set ``name``, ``solver`` (the cvxpy name), ``package`` (the Python package the
+    solver needs), ``defaults`` (solver options merged under the user's) and
+    ``time_limit_option`` (the solver's own name for a limit in seconds), or override
+    :meth:`solver_options` where a limit is written differently.
+    """
+
+    #: cvxpy's name of the solver, e.g. ``"HIGHS"``
+    solver: str = ""
+    #: the distribution whose version :meth:`version` reports (default: ``package``)
+    distribution: str = ""
+    #: solver options merged under the user's
+    defaults: dict[str, Any] = {}
+    #: the solver's option for a time limit in seconds ("" when there is none)
+    time_limit_option: str = ""
+    #: scale m and G to size one before solving (first-order solvers)
+    default_scale: bool = False
+    #: the solver's "infeasible" may mean "infeasible or unbounded" (see :func:`map_status`)
+    infeasible_or_unbounded: bool = False
+
+    def available(self) -> bool:
+        """The package imports and cvxpy lists :attr:`solver` among its installed solvers."""
+        if not self.package or importlib.util.find_spec(self.package) is None:
+            return False
+        if importlib.util.find_spec("cvxpy") is None:
+            return False
+        import cvxpy as cp
+
+        return self.solver in cp.installed_solvers()
+
+    def version(self) -> str:
+        """The solver package's version (``__version__`` or its distribution metadata)."""
+        try:
+            mod = importlib.import_module(self.package)
+            v = getattr(mod, "__version__", None)
+            if v:
+                return str(v)
+        except Exception:  # pragma: no cover - reported as unknown below
+            pass
+        try:
+            return importlib.metadata.version(self.distribution or self.package)
+        except importlib.metadata.PackageNotFoundError:
+            return "unknown"
+
+    def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
+        """The solver options: defaults, then the user's, then the time limit."""
+        out = {**self.copy_options(self.defaults), **options}
+        if time_limit is not None and self.time_limit_option:
+            out[self.time_limit_option] = float(time_limit)
+        return out
+
+    @staticmethod
+    def copy_options(options: dict[str, Any]) -> dict[str, Any]:
+        """A copy deep enough that cvxpy, which edits option dicts in place, leaves ours."""
+        return {k: (dict(v) if isinstance(v, dict) else v) for k, v in options.items()}
+
+    def run(self, model: TransferModel, gamma: float, form: str, options: dict[str, Any],
+            time_limit: float | None) -> RawResult:
+        return run_cvxpy(self, model, gamma, form, options, time_limit)

@@ -1,0 +1,286 @@
+"""Policy iteration ("pi"), value iteration ("vi") and certify_policy on small MDPs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+import lmcontrol as lmc
+from lmcontrol.errors import InputError
+from lmcontrol.gamma import gamma_max
+from lmcontrol.policy import certify_policy, evaluate_policy
+from lmcontrol.solvers import _dp
+
+SETTINGS = settings(max_examples=25, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+# ------------------------------------------------------------------------------- helpers
+def random_model(seed: int, N: int, M: int, n_target: int = 1) -> lmc.TransferModel:
+    """Random row-stochastic MDP: each row spreads over 1-3 random boxes, box 0.. target."""
+    rng = np.random.default_rng(seed)
+    P = []
+    for _ in range(M):
+        A = np.zeros((N, N))
+        for i in range(N):
+            k = int(rng.integers(1, 4))
+            cols = rng.choice(N, size=min(k, N), replace=False)
+            A[i, cols] = rng.random(cols.size) + 0.05
+            A[i] /= A[i].sum()
+        P.append(A)
+    G = rng.uniform(0.1, 10.0, size=(M, N))
+    m = rng.uniform(0.5, 2.0, size=N)
+    return lmc.TransferModel.from_matrices(P, G, np.arange(n_target), m=m)
+
+
+def pick_gamma(model: lmc.TransferModel) -> float:
+    """A gamma at which the LP is feasible and not too ill-conditioned."""
+    gm = gamma_max(model, tol=1e-6)
+    if gm.method == "reachability":
+        return 0.9
+    if not np.isfinite(gm.lower):
+        return 1.5
+    if gm.lower <= 1.0:
+        return 0.7 * gm.lower
+    return 1.0 + 0.7 * (gm.lower - 1.0)
+
+
+def dense_dual(model: lmc.TransferModel, gamma: float) -> tuple[np.ndarray, float]:
+    """Independent answer: the dual LP max m'V s.t. (I - gamma P_a) V <= G_a, written densely."""
+    P1, G1, m1 = model.restricted()
+    n = m1.size
+    A = np.vstack([np.eye(n) - gamma * Pa.toarray() for Pa in P1])
+    res = linprog(-m1, A_ub=A, b_ub=G1.ravel(), bounds=[(None, None)] * n, method="highs")
+    assert res.status == 0, res.message
+    return res.x, float(m1 @ res.x)
+
+
+def q_gap(model: lmc.TransferModel, V: np.ndarray, gamma: float) -> np.ndarray:
+    """Per box: second-best minus best Bellman value (inf with one control)."""
+    P1, G1, _ = model.restricted()
+    Q = G1 + gamma * np.stack([Pa @ V for Pa in P1])
+    if Q.shape[0] == 1:
+        return np.full(Q.shape[1], np.inf)
+    s = np.sort(Q, axis=0)
+    return s[1] - s[0]
+
+
+def unreachable_model() -> lmc.TransferModel:
+    """Box 2 keeps itself forever under both controls: the target cannot be reached."""
+    P0 = np.array([[1, 0, 0], [0.5, 0.5, 0], [0, 0, 1.0]])
+    P1 = np.array([[1, 0, 0], [0.2, 0.8, 0], [0, 0, 1.0]])
+    return lmc.TransferModel.from_matrices([P0, P1], np.ones((2, 3)), [0])
+
+
+# ----------------------------------------------------------------------------- agreement
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), N=st.integers(2, 10), M=st.integers(1, 3))
+def test_pi_vi_agree_with_independent_lp(seed: int, N: int, M: int) -> None:
+    model = random_model(seed, N, M)
+    gamma = pick_gamma(model)
+    V_ref, obj_ref = dense_dual(model, gamma)
+    scale = 1.0 + np.max(np.abs(V_ref))
+    keep = model.nontarget
+    sols = {s: lmc.solve(model, gamma, s) for s in ("pi", "vi")}
+    for name, sol in sols.items():
+        assert sol.status == "optimal", (name, sol.message)
+        assert sol.certificate.ok
+        np.testing.assert_allclose(sol.V[keep], V_ref, atol=1e-6 * scale, err_msg=name)
+        assert abs(sol.objective - obj_ref) <= 1e-6 * max(1.0, abs(obj_ref))
+        assert np.all(sol.policy[model.target] == -1)
+    if np.min(q_gap(model, V_ref, gamma)) > 1e-6 * scale:  # unique optimal policy
+        np.testing.assert_array_equal(sols["pi"].policy, sols["vi"].policy)
+        P1, G1, _ = model.restricted()
+        Q = G1 + gamma * np.stack([Pa @ V_ref for Pa in P1])
+        np.testing.assert_array_equal(sols["pi"].policy[keep], np.argmin(Q, axis=0))
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), N=st.integers(3, 10), M=st.integers(2, 3))
+def test_certificate_accepts_optimum_and_rejects_perturbed_policy(seed: int, N: int,
+                                                                  M: int) -> None:
+    model = random_model(seed, N, M)
+    gamma = pick_gamma(model)
+    sol = lmc.solve(model, gamma, "pi")
+    assert sol.status == "optimal", sol.message
+    cert = certify_policy(model, sol.policy, gamma)
+    assert cert.ok, cert.summary()
+    assert cert.dual_infeasibility <= 1e-9
+    assert abs(cert.policy_objective - sol.objective) <= 1e-9 * max(1.0, abs(sol.objective))
+    # switch one box to a strictly worse control that keeps the loop transient
+    keep = model.nontarget
+    V = sol.V[keep]
+    P1, G1, _ = model.restricted()
+    Q = G1 + gamma * np.stack([Pa @ V for Pa in P1])
+    u = sol.policy[keep]
+    worse = Q - Q[u, np.arange(keep.size)]
+    for j in np.argsort(-worse.max(axis=0)):
+        a = int(np.argmax(worse[:, j]))
+        if worse[a, j] <= 1e-6 * (1 + np.abs(V).max()):
+            continue
+        pert = sol.policy.copy()
+        pert[keep[j]] = a
+        ev = evaluate_policy(model, pert, gamma)
+        if not ev.transient:
+            # not stabilizing at this gamma: the Lyapunov-measure check must fail
+            bad = certify_policy(model, pert, gamma)
+            assert not bad.ok
+            continue
+        bad = certify_policy(model, pert, gamma)
+        assert not bad.ok
+        assert bad.dual_infeasibility > 0, bad.summary()
+        assert "dual_infeasibility" in bad.failures
+        assert ev.objective > sol.objective
+        break
+
+
+def test_pi_theta_is_mu_on_the_policy() -> None:
+    model = random_model(7, 8, 3)
+    gamma = pick_gamma(model)
+    sol = lmc.solve(model, gamma, "pi", form="dual")
+    assert sol.status == "optimal"
+    assert sol.options["form"] == "dual"
+    keep = model.nontarget
+    theta = sol.theta[:, keep]
+    u = sol.policy[keep]
+    np.testing.assert_allclose(theta[u, np.arange(keep.size)], sol.mu[keep], rtol=1e-12)
+    assert np.count_nonzero(theta) == keep.size  # one control per box
+    ev = evaluate_policy(model, sol.policy, gamma)
+    np.testing.assert_allclose(ev.V, sol.V, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("start", ["auto", "vi", "reach", "spectral"])
+def test_pi_starts_agree(start: str) -> None:
+    model = random_model(11, 10, 3)
+    gamma = pick_gamma(model)
+    ref = lmc.solve(model, gamma, "pi")
+    sol = lmc.solve(model, gamma, "pi", start=start)
+    assert sol.status == "optimal", sol.message
+    assert abs(sol.objective - ref.objective) <= 1e-9 * abs(ref.objective)
+
+
+def test_pi_accepts_a_start_policy_array() -> None:
+    model = random_model(3, 9, 2)
+    gamma = pick_gamma(model)
+    ref = lmc.solve(model, gamma, "pi")
+    sol = lmc.solve(model, gamma, "pi", start=ref.policy)
+    assert sol.status == "optimal"
+    assert sol.iterations == 0
+    assert sol.info["start"] == "given"
+
+
+def test_case1_small_grid() -> None:
+    model = lmc.discretize(lmc.systems.cart_pendulum(noise="damping", sigma=0.1),
+                           boxes=(12, 12), samples_per_box=4, seed=0, quiet=True)
+    pi = lmc.solve(model, 1.1, "pi")
+    vi = lmc.solve(model, 1.1, "vi")
+    assert pi.status == vi.status == "optimal"
+    assert abs(pi.objective - vi.objective) <= 1e-9 * pi.objective
+    np.testing.assert_array_equal(pi.policy, vi.policy)
+    assert certify_policy(model, pi.policy, 1.1).ok
+
+
+# ---------------------------------------------------------------------------- infeasible
+def test_unreachable_target_is_infeasible_for_pi_and_vi() -> None:
+    model = unreachable_model()
+    for solver in ("pi", "vi"):
+        for form in ("primal", "dual"):
+            sol = lmc.solve(model, 1.1, solver, form)
+            assert sol.status == "infeasible", (solver, sol.message)
+            assert "cannot reach the target" in sol.message
+            assert sol.V is None and sol.theta is None
+            w = sol.info["farkas_vector"]
+            assert w.shape == (3,) and w[2] > 0
+    # below gamma = 1 every policy is transient: feasible
+    assert lmc.solve(model, 0.9, "pi").status == "optimal"
+    assert lmc.solve(model, 0.9, "vi").status == "optimal"
+
+
+def test_above_gamma_max_is_infeasible_with_a_farkas_certificate() -> None:
+    # one restricted box with self-loop 0.8 or 0.5: gamma_max = 2
+    P = [np.array([[1, 0], [0.2, 0.8]]), np.array([[1, 0], [0.5, 0.5]])]
+    model = lmc.TransferModel.from_matrices(P, np.array([[1.0, 1.0], [1.0, 3.0]]), [0])
+    for solver in ("pi", "vi"):
+        sol = lmc.solve(model, 2.02, solver)
+        assert sol.status == "infeasible", (solver, sol.message)
+        w = sol.info["farkas_vector"][model.nontarget]
+        P1, _, _ = model.restricted()
+        assert np.all(2.02 * np.stack([Pa @ w for Pa in P1]) >= w)
+        ok = lmc.solve(model, 1.98, solver)
+        assert ok.status == "optimal"
+        # only control 1 stabilizes (1.98 * 0.8 > 1): V = G / (1 - gamma q) = 3 / 0.01
+        assert ok.V[1] == pytest.approx(3 / (1 - 1.98 * 0.5))
+        assert ok.policy[1] == 1
+
+
+def test_pi_never_returns_garbage_near_gamma_max() -> None:
+    model = random_model(5, 10, 3)
+    gm = gamma_max(model, tol=1e-8)
+    if not np.isfinite(gm.upper) or gm.method != "spectral policy iteration":
+        pytest.skip("needs a finite gamma_max")
+    above = lmc.solve(model, gm.upper * 1.001, "pi")
+    assert above.status == "infeasible" and above.V is None
+    below = lmc.solve(model, gm.lower * 0.999, "pi")
+    assert below.status in ("optimal", "optimal_inaccurate")
+    assert below.certificate.mu_nonnegative
+
+
+# ----------------------------------------------------------------------- limits, options
+def test_vi_iteration_limit_is_time_limit() -> None:
+    model = random_model(2, 10, 3)
+    gamma = pick_gamma(model)
+    sol = lmc.solve(model, gamma, "vi", max_iter=2)
+    assert sol.status == "time_limit"
+    assert sol.V is None
+
+
+def test_bad_options_raise_input_error() -> None:
+    model = random_model(1, 5, 2)
+    with pytest.raises(InputError):
+        lmc.solve(model, 1.1, "pi", bogus=1)
+    with pytest.raises(InputError):
+        lmc.solve(model, 1.1, "pi", start="nope")
+    with pytest.raises(InputError):
+        lmc.solve(model, 1.1, "vi", tol=-1)
+    with pytest.raises(InputError):
+        lmc.solve(model, 1.1, "pi", start=np.array([0, 5, 0, 0, 0]))
+    with pytest.raises(InputError):
+        certify_policy(model, np.array([0, 1]), 1.1)
+    with pytest.raises(InputError):
+        certify_policy(model, np.zeros(5, dtype=int), -1.0)
+
+
+# --------------------------------------------------------------------------- helpers
+def test_greedy_ties_to_smallest_index_and_keeps_current() -> None:
+    Q = np.array([[1.0, 2.0, 3.0], [1.0, 1.0, 3.0]])
+    np.testing.assert_array_equal(_dp.greedy(Q), [0, 1, 0])
+    np.testing.assert_array_equal(_dp.greedy(Q, current=np.array([1, 0, 1])), [1, 1, 1])
+
+
+def test_reach_and_nilpotent_policies() -> None:
+    # 0 target; 1 -> 0 surely under control 1; 2 -> 1 surely under control 0
+    P0 = sp.csr_matrix(np.array([[1, 0, 0], [0, 1.0, 0], [0, 1.0, 0]]))
+    P1 = sp.csr_matrix(np.array([[1, 0, 0], [1.0, 0, 0], [0, 0, 1.0]]))
+    model = lmc.TransferModel.from_matrices([P0, P1], np.ones((2, 3)), [0])
+    data = _dp.DPData.from_model(model)
+    u = _dp.reach_policy(data)
+    np.testing.assert_array_equal(u, [1, 0])
+    np.testing.assert_array_equal(_dp.nilpotent_policy(data), [1, 0])
+    assert not _dp.unreachable_boxes(data).any()
+    # every gamma is feasible
+    sol = lmc.solve(model, 50.0, "pi")
+    assert sol.status == "optimal"
+    assert sol.V[2] == pytest.approx(1 + 50.0 * 1.0)
+
+
+def test_evaluate_detects_non_transient_policy() -> None:
+    model = unreachable_model()
+    data = _dp.DPData.from_model(model)
+    ev = _dp.evaluate(data, np.array([0, 0]), 1.1)
+    assert not ev.transient
+    cert = certify_policy(model, np.array([-1, 0, 0]), 1.1)
+    assert not cert.ok and not cert.mu_nonnegative

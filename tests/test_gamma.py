@@ -1,0 +1,158 @@
+"""gamma_max: the largest stabilizable gamma, with a certified bracket."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import lmcontrol as lmc
+from lmcontrol.errors import InputError
+from lmcontrol.gamma import GammaMax, gamma_max
+
+
+def random_model(seed: int, N: int, M: int) -> lmc.TransferModel:
+    rng = np.random.default_rng(seed)
+    P = []
+    for _ in range(M):
+        A = np.zeros((N, N))
+        for i in range(N):
+            cols = rng.choice(N, size=min(int(rng.integers(1, 4)), N), replace=False)
+            A[i, cols] = rng.random(cols.size) + 0.05
+            A[i] /= A[i].sum()
+        P.append(A)
+    return lmc.TransferModel.from_matrices(P, rng.uniform(0.1, 5, size=(M, N)), [0])
+
+
+def brute_force_rho(model: lmc.TransferModel) -> float:
+    """min over every policy of the spectral radius of P^1_u (dense eigenvalues)."""
+    P1, _, _ = model.restricted()
+    dense = [Pa.toarray() for Pa in P1]
+    n = dense[0].shape[0]
+    best = np.inf
+    for u in itertools.product(range(len(dense)), repeat=n):
+        Pu = np.stack([dense[a][j] for j, a in enumerate(u)])
+        best = min(best, float(np.max(np.abs(np.linalg.eigvals(Pu)))))
+    return best
+
+
+def chain(q: tuple[float, ...], G: tuple[float, ...] | None = None) -> lmc.TransferModel:
+    """Box 0 target; box 1 stays with probability q[a] under control a, else hits the target."""
+    P = [np.array([[1.0, 0.0], [1 - qa, qa]]) for qa in q]
+    G = np.ones((len(q), 2)) if G is None else np.array([[1.0, g] for g in G])
+    return lmc.TransferModel.from_matrices(P, G, [0])
+
+
+def test_single_box_chain_is_one_over_q() -> None:
+    model = chain((0.8, 0.5, 0.9))
+    gm = gamma_max(model, tol=1e-9)
+    assert isinstance(gm, GammaMax)
+    assert gm.method == "spectral policy iteration"
+    assert gm.lower <= 2.0 <= gm.upper
+    assert gm.upper - gm.lower <= 1e-9 * gm.lower
+    assert gm.value == pytest.approx(2.0, rel=1e-9)
+    assert gm.lower_verified and gm.upper_verified and gm.converged
+    assert gm.policy.tolist() == [-1, 1]
+    assert gm.rho_lower <= 0.5 <= gm.rho_upper
+    assert "gamma_max" in gm.summary()
+
+
+@pytest.mark.parametrize("solver", ["pi", "vi", "highspy", "highspy-ipm"])
+def test_solve_feasible_below_and_infeasible_above(solver: str) -> None:
+    model = chain((0.8, 0.5), G=(1.0, 3.0))
+    gm = gamma_max(model)
+    g = 0.99 * gm.lower
+    below = lmc.solve(model, g, solver, "primal")
+    assert below.status == "optimal", below.message
+    assert below.V[1] == pytest.approx(3 / (1 - g * 0.5), rel=1e-9)
+    above = lmc.solve(model, 1.01 * gm.upper, solver, "primal")
+    assert above.status == "infeasible", above.message
+    dual = lmc.solve(model, 1.01 * gm.upper, solver, "dual")
+    # the value LP is unbounded there (DP backends report the primal's infeasibility)
+    assert dual.status == ("infeasible" if solver in ("pi", "vi") else "unbounded"), dual.message
+
+
+def test_periodic_two_box_cycle() -> None:
+    # boxes 1 <-> 2 swap with probabilities p, q (rest to the target): eigenvalues +-sqrt(pq)
+    p, q = 0.9, 0.4
+    P0 = np.array([[1, 0, 0], [1 - p, 0, p], [1 - q, q, 0]])
+    P1 = np.array([[1, 0, 0], [0.05, 0.95, 0], [0.05, 0, 0.95]])  # worse: self-loops 0.95
+    model = lmc.TransferModel.from_matrices([P0, P1], np.ones((2, 3)), [0])
+    gm = gamma_max(model, tol=1e-10)
+    assert gm.value == pytest.approx(1 / np.sqrt(p * q), rel=1e-9)
+    assert gm.policy.tolist() == [-1, 0, 0]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), N=st.integers(2, 6), M=st.integers(1, 3))
+def test_matches_brute_force_over_all_policies(seed: int, N: int, M: int) -> None:
+    model = random_model(seed, N, M)
+    gm = gamma_max(model, tol=1e-7)
+    rho = brute_force_rho(model)
+    assert gm.lower_verified and gm.upper_verified
+    if gm.method == "reachability":
+        assert rho == pytest.approx(1.0, abs=1e-9)
+        assert gm.value == 1.0
+        assert lmc.solve(model, 1.0, "pi").status == "infeasible"
+        assert lmc.solve(model, 0.95, "pi").status == "optimal"
+    elif gm.method == "nilpotent policy":
+        assert rho <= 1e-6
+        assert gm.value == np.inf
+    else:
+        assert gm.converged
+        assert gm.upper - gm.lower <= 1e-7 * gm.lower
+        assert 1 / gm.upper <= rho * (1 + 1e-7) and rho <= (1 / gm.lower) * (1 + 1e-7)
+
+
+def test_unreachable_target_gives_one() -> None:
+    P = [np.array([[1, 0, 0], [0.5, 0.5, 0], [0, 0, 1.0]])]
+    model = lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0])
+    gm = gamma_max(model)
+    assert gm.method == "reachability"
+    assert gm.value == gm.lower == 1.0
+    assert gm.upper == pytest.approx(1.0)
+    assert gm.policy is None
+    assert gm.certificate.tolist() == [0.0, 0.0, 1.0]
+    assert "cannot reach the target" in gm.message
+
+
+def test_nilpotent_gives_infinity() -> None:
+    P = [np.array([[1, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])]
+    model = lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0])
+    gm = gamma_max(model)
+    assert gm.method == "nilpotent policy"
+    assert gm.value == gm.lower == gm.upper == np.inf
+    assert lmc.solve(model, 1e3, "pi").status == "optimal"
+
+
+def test_case1_small_grid_bracket() -> None:
+    model = lmc.discretize(lmc.systems.cart_pendulum(noise="damping", sigma=0.1),
+                           boxes=(12, 12), samples_per_box=4, seed=0, quiet=True)
+    gm = gamma_max(model, tol=1e-6)
+    assert gm.converged and gm.lower_verified and gm.upper_verified
+    assert gm.lower > 1.1
+    assert lmc.solve(model, 0.999 * gm.lower, "pi").status in ("optimal", "optimal_inaccurate")
+    assert lmc.solve(model, 1.001 * gm.upper, "pi").status == "infeasible"
+    assert lmc.solve(model, 1.001 * gm.upper, "highspy").status == "infeasible"
+
+
+def test_unconverged_bracket_is_still_honest() -> None:
+    model = random_model(4, 8, 3)
+    gm = gamma_max(model, max_iter=1)
+    if gm.method != "spectral policy iteration":
+        pytest.skip("trivial model")
+    assert gm.lower_verified
+    assert gm.lower <= gm.upper
+
+
+def test_bad_input() -> None:
+    model = chain((0.5,))
+    with pytest.raises(InputError):
+        gamma_max(model, tol=0)
+    with pytest.raises(InputError):
+        gamma_max(model, max_iter=0)
+    with pytest.raises(InputError):
+        gamma_max("model")  # type: ignore[arg-type]

@@ -1,0 +1,163 @@
+"""The cvxpy modeling layer: structure, DPP gamma sweeps, scaling and the sign conventions."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+import lmcontrol as lmc
+from lmcontrol import lp
+from lmcontrol.errors import InputError, SolverError
+
+
+def chain_model() -> lmc.TransferModel:
+    """The 3-box chain (box 0 is the target).
+
+    Control 0 moves box 1 -> 0 and box 2 -> 1 at cost 1; control 1 stays put at cost 2.
+    At gamma = 1.5 by hand, on the restricted boxes (1, 2) with m = (1, 1):
+
+    * dual: V1 <= 1.5*0 + 1 (control 0) and V1 <= 1.5 V1 + 2 (control 1, i.e. V1 >= -4), so
+      V1 = 1; V2 <= 1.5 V1 + 1 = 2.5 and V2 <= 1.5 V2 + 2, so V2 = 2.5; m'V = 3.5;
+    * primal with theta^1 = 0: box 2 receives nothing, theta^0_2 = m_2 = 1; box 1 receives
+      gamma theta^0_2 from box 2, theta^0_1 = m_1 + 1.5 * 1 = 2.5; cost 1*2.5 + 1*1 = 3.5;
+    * reduced costs s^a = G^a + gamma P^a V - V: s^0 = (1 + 0 - 1, 1 + 1.5 - 2.5) = (0, 0),
+      s^1 = (2 + 1.5 - 1, 2 + 3.75 - 2.5) = (2.5, 3.25); the policy is (0, 0).
+    """
+    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    P1 = np.eye(3)
+    G = np.array([[0.0, 1, 1], [0, 2, 2]])
+    return lmc.TransferModel.from_matrices([P0, P1], G, [0])
+
+
+CHAIN_GAMMA = 1.5
+CHAIN_V = np.array([1.0, 2.5])
+CHAIN_THETA = np.array([[2.5, 1.0], [0.0, 0.0]])
+CHAIN_S = np.array([[0.0, 0.0], [2.5, 3.25]])
+CHAIN_OBJ = 3.5
+
+
+def test_cvxpy_dual_sign_pitfall():
+    """cvxpy reports -1 for the equality of min x0 + 2 x1 s.t. x0 + x1 == 1, x >= 0."""
+    x = cp.Variable(2)
+    eq, nn = x[0] + x[1] == 1, x >= 0
+    cp.Problem(cp.Minimize(x[0] + 2 * x[1]), [eq, nn]).solve(solver="HIGHS")
+    assert eq.dual_value == pytest.approx(-1.0)
+    assert np.allclose(nn.dual_value, [0.0, 1.0])  # reduced costs c + A'y, nonnegative
+
+
+def test_structure_and_dpp():
+    model = chain_model()
+    m = lp.measure_lp(model, 1.2)
+    assert m.theta.shape == (4,) and m.M == 2 and m.n == 2
+    assert not m.theta.attributes["nonneg"]  # explicit theta >= 0 (PDLP refuses nonneg vars)
+    assert m.constraints == [m.balance, m.nonneg]
+    assert m.problem.is_dpp() and m.gamma.is_nonneg() and m.gamma.value == 1.2
+    d = lp.value_lp(model, 1.2)
+    assert d.V.shape == (2,) and d.constraints == [d.bellman] and d.problem.is_dpp()
+    assert d.bellman.shape == (4,)
+
+
+@pytest.mark.parametrize("solver", ["HIGHS", "CLARABEL"])
+def test_sign_conventions_primal(solver):
+    m = lp.measure_lp(chain_model(), CHAIN_GAMMA)
+    m.problem.solve(solver=solver)
+    assert m.problem.status == cp.OPTIMAL
+    V, theta = m.values()
+    # no sign flip: V is the balance constraint's dual value as cvxpy reports it
+    assert np.allclose(V, m.balance.dual_value, atol=0)
+    assert np.allclose(V, CHAIN_V, atol=1e-6)
+    assert np.allclose(theta, CHAIN_THETA, atol=1e-6)
+    assert np.allclose(m.theta_matrix(), CHAIN_THETA, atol=1e-6)
+    # theta[a, j] = flat index a * n + j
+    assert np.allclose(m.theta.value.reshape(2, 2), theta)
+    assert np.allclose(m.reduced_costs(), CHAIN_S, atol=1e-6)
+    assert m.objective() == pytest.approx(CHAIN_OBJ, rel=1e-7)
+
+
+@pytest.mark.parametrize("solver", ["HIGHS", "CLARABEL"])
+def test_sign_conventions_dual(solver):
+    d = lp.value_lp(chain_model(), CHAIN_GAMMA)
+    d.problem.solve(solver=solver)
+    assert d.problem.status == cp.OPTIMAL
+    V, theta = d.values()
+    assert np.allclose(theta.ravel(), d.bellman.dual_value, atol=0)
+    assert np.allclose(V, CHAIN_V, atol=1e-6)
+    assert np.allclose(theta, CHAIN_THETA, atol=1e-6)
+    assert d.objective() == pytest.approx(CHAIN_OBJ, rel=1e-7)
+
+
+def test_values_satisfy_both_lps():
+    """Whatever the form, (V, theta) is primal and dual feasible with zero gap."""
+    model = chain_model()
+    P1, G1, m1 = model.restricted()
+    for builder in (lp.measure_lp, lp.value_lp):
+        obj = builder(model, CHAIN_GAMMA)
+        obj.problem.solve(solver="HIGHS")
+        V, theta = obj.values()
+        flow = theta.sum(0) - CHAIN_GAMMA * sum(P1[a].T @ theta[a] for a in range(2))
+        assert np.allclose(flow, m1)
+        slack = G1 + CHAIN_GAMMA * np.stack([Pa @ V for Pa in P1]) - V
+        assert slack.min() > -1e-9
+        assert np.sum(G1 * theta) == pytest.approx(m1 @ V)
+
+
+def test_gamma_sweep_without_rebuilding():
+    model = chain_model()
+    P0 = np.array([[1.0, 0, 0], [0.5, 0.5, 0], [0, 1, 0]])
+    model = lmc.TransferModel.from_matrices([P0, np.eye(3)], model.G, [0])
+    m = lp.measure_lp(model, 1.2)
+    first = []
+    for g in (1.2, 1.5, 1.8):
+        m.gamma.value = g
+        m.problem.solve(solver="HIGHS", warm_start=False)
+        fresh = lp.measure_lp(model, g)
+        fresh.problem.solve(solver="HIGHS")
+        assert m.objective() == pytest.approx(fresh.objective(), rel=1e-9)
+        first.append(m.objective())
+    assert first[0] < first[1] < first[2]  # cost grows with gamma
+
+
+@pytest.mark.parametrize("builder", [lp.measure_lp, lp.value_lp])
+def test_scaling_is_undone_exactly(builder):
+    model = chain_model()
+    base = builder(model, CHAIN_GAMMA)
+    base.problem.solve(solver="HIGHS")
+    scaled = builder(model, CHAIN_GAMMA, scale_m=4.0, scale_G=0.25)
+    scaled.problem.solve(solver="HIGHS")
+    for a, b in zip(base.values(), scaled.values(), strict=True):
+        assert np.allclose(a, b, atol=1e-9)
+    assert scaled.objective() == pytest.approx(base.objective(), rel=1e-12)
+    assert scaled.problem.value == pytest.approx(base.objective() / (4.0 * 0.25))
+
+
+def test_values_before_solve_raise():
+    with pytest.raises(SolverError, match="solve it first"):
+        lp.measure_lp(chain_model()).values()
+    with pytest.raises(SolverError, match="solve it first"):
+        lp.value_lp(chain_model()).values()
+
+
+@pytest.mark.parametrize("gamma", [0, -1.0, float("nan"), "x"])
+def test_bad_gamma(gamma):
+    with pytest.raises(InputError, match="gamma"):
+        lp.measure_lp(chain_model(), gamma)
+
+
+def test_bad_inputs():
+    with pytest.raises(InputError, match="model"):
+        lp.value_lp(np.eye(3))
+    with pytest.raises(InputError, match="scale_m"):
+        lp.measure_lp(chain_model(), scale_m=0)
+    with pytest.raises(InputError, match="scale_G"):
+        lp.value_lp(chain_model(), scale_G=float("inf"))
+
+
+def test_pdlp_accepts_the_primal():
+    """The explicit theta >= 0 keeps cvxpy's PDLP interface working on the primal."""
+    if "PDLP" not in cp.installed_solvers():
+        pytest.skip("PDLP not installed")
+    m = lp.measure_lp(chain_model(), CHAIN_GAMMA)
+    m.problem.solve(solver="PDLP")
+    assert m.problem.status == cp.OPTIMAL
+    assert np.allclose(m.values()[1], CHAIN_THETA, atol=1e-5)

@@ -1,0 +1,317 @@
+"""Every cvxpy backend on reference problems with hand-computed optima, infeasible models,
+status mapping, and property tests on random small Markov decision problems."""
+
+from __future__ import annotations
+
+import warnings
+
+import cvxpy.settings as cs
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import lmcontrol as lmc
+from lmcontrol.certificate import extract_policy
+from lmcontrol.errors import SolverError
+from lmcontrol.solvers import _cvxpy, get_backend
+
+CVXPY_BACKENDS = ("highs", "clarabel", "osqp", "scs", "glop", "pdlp", "scipy")
+FIRST_ORDER = ("osqp", "scs", "pdlp")
+VERTEX = ("highs", "glop", "scipy")  # simplex by default: basic (vertex) solutions
+INSTALLED = [s for s in CVXPY_BACKENDS if s in lmc.available_solvers()]
+FORMS = ("primal", "dual")
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+def tol(solver: str) -> float:
+    return 1e-4 if solver in FIRST_ORDER else 1e-6
+
+
+# ----------------------------------------------------------------------------- reference models
+def chain_model(p_exit: float = 1.0) -> lmc.TransferModel:
+    """3-box chain, target box 0 (see tests/test_lp.py for the hand computation).
+
+    Control 0: box 1 -> target (w.p. ``p_exit``, else stays), box 2 -> box 1, cost 1;
+    control 1: stay, cost 2. With p_exit = 1 and gamma = 1.5: V = (1, 2.5),
+    theta^0 = (2.5, 1), theta^1 = 0, objective 3.5, policy (0, 0).
+    With p_exit = 0.5 the largest stabilizable gamma is 1 / 0.5 = 2.
+    """
+    P0 = np.array([[1.0, 0, 0], [p_exit, 1 - p_exit, 0], [0, 1, 0]])
+    G = np.array([[0.0, 1, 1], [0, 2, 2]])
+    return lmc.TransferModel.from_matrices([P0, np.eye(3)], G, [0])
+
+
+def tie_model() -> lmc.TransferModel:
+    """Two controls tie on box 1.
+
+    Box 0 is the target. Control 0: box 1 -> target at cost 1, box 2 -> box 1 at cost 1.
+    Control 1: box 1 -> target at cost 1 (the tie), box 2 stays at cost 2.
+    At gamma = 1.5 with m = (1, 1): V1 = 1 (either control), V2 = 1 + 1.5 * V1 = 2.5,
+    objective 3.5. theta^0_2 = 1 and box 1 carries m_1 + 1.5 * theta^0_2 = 2.5 in total, split
+    between the two controls in any proportion (a face of optimal solutions).
+    """
+    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    P1 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 0, 1]])
+    G = np.array([[0.0, 1, 1], [0, 1, 2]])
+    return lmc.TransferModel.from_matrices([P0, P1], G, [0])
+
+
+def trap_model() -> lmc.TransferModel:
+    """Box 2 can never leave itself under any control: infeasible for every gamma >= 1."""
+    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 0, 1]])
+    G = np.array([[0.0, 1, 1], [0, 2, 2]])
+    return lmc.TransferModel.from_matrices([P0, np.eye(3)], G, [0])
+
+
+def _solve(*args, **kwargs) -> lmc.Solution:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return lmc.solve(*args, **kwargs)
+
+
+# ----------------------------------------------------------------------------- availability
+def test_backends_registered_and_available():
+    assert set(CVXPY_BACKENDS) <= set(lmc.solvers.registered_solvers())
+    for name in ("highs", "clarabel", "osqp", "scs", "scipy"):  # hard dependencies
+        assert name in lmc.available_solvers()
+    for name in INSTALLED:
+        b = get_backend(name)
+        assert b.available() and b.version() not in ("", "unknown")
+        assert b.description and b.package
+
+
+def test_unavailable_when_cvxpy_lacks_solver(monkeypatch):
+    b = get_backend("highs")
+    monkeypatch.setattr(b, "solver", "NOT_A_SOLVER")
+    assert not b.available()
+
+
+# ----------------------------------------------------------------------------- reference problems
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("solver", INSTALLED)
+def test_chain(solver, form):
+    sol = _solve(chain_model(), 1.5, solver, form)
+    assert sol.status == "optimal", sol.summary()
+    t = tol(solver)
+    assert sol.objective == pytest.approx(3.5, rel=t)
+    assert np.allclose(sol.V, [0.0, 1.0, 2.5], atol=10 * t)
+    assert np.allclose(sol.theta, [[0, 2.5, 1.0], [0, 0, 0]], atol=10 * t)
+    assert sol.policy.tolist() == [-1, 0, 0]
+    assert sol.certificate.ok and sol.certificate.multi_control_boxes == 0
+    assert sol.times["compile"] >= 0 and sol.times["solve"] >= 0
+    assert sol.times["total"] >= sol.times["solve"]
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("solver", INSTALLED)
+def test_tie(solver, form):
+    sol = _solve(tie_model(), 1.5, solver, form)
+    assert sol.status in ("optimal", "optimal_inaccurate"), sol.summary()
+    if solver not in FIRST_ORDER:
+        assert sol.status == "optimal", sol.summary()
+    t = tol(solver)
+    assert sol.objective == pytest.approx(3.5, rel=t)
+    assert np.allclose(sol.V, [0, 1.0, 2.5], atol=10 * t)
+    th = sol.theta
+    assert th[0, 2] == pytest.approx(1.0, abs=10 * t) and abs(th[1, 2]) < 10 * t
+    assert th[0, 1] + th[1, 1] == pytest.approx(2.5, abs=10 * t)  # any split of box 1
+    assert sol.policy[0] == -1 and sol.policy[1] in (0, 1) and sol.policy[2] == 0
+    # the certificate counts split boxes honestly: recount from theta
+    cert = sol.certificate
+    pos = np.clip(th[:, 1:], 0, None)
+    split = int(np.sum((pos > cert.tolerances.support * pos.sum(0)).sum(0) > 1))
+    assert cert.multi_control_boxes == split
+    share = pos[sol.policy[1:], [0, 1]] / pos.sum(0)
+    assert cert.max_split == pytest.approx(float(np.max(1 - share)), abs=1e-12)
+    if solver in VERTEX:
+        assert split == 0  # a vertex puts box 1 on one control
+
+
+@pytest.mark.parametrize("solver", INSTALLED)
+@pytest.mark.parametrize(
+    ("model", "gamma"),
+    [(chain_model(0.5), 2.5), (trap_model(), 1.0), (trap_model(), 1.2)],
+    ids=["gamma_too_large", "trap_gamma_1", "trap_gamma_1.2"],
+)
+def test_infeasible_reported_not_optimal(solver, model, gamma):
+    primal = _solve(model, gamma, solver, "primal")
+    assert primal.status == "infeasible", primal.summary()
+    dual = _solve(model, gamma, solver, "dual")
+    assert dual.status == "unbounded", dual.summary()
+    for sol in (primal, dual):
+        assert not sol.ok and np.isnan(sol.objective) and sol.V is None
+        assert "gamma" in sol.message  # says what it means
+
+
+@pytest.mark.parametrize("solver", INSTALLED)
+def test_just_below_gamma_max_is_feasible(solver):
+    sol = _solve(chain_model(0.5), 1.5, solver, "dual")
+    assert sol.status == "optimal", sol.summary()
+    # V1 = 1 / (1 - 1.5 * 0.5) = 4, V2 = 1 + 1.5 * 4 = 7
+    assert np.allclose(sol.V[1:], [4.0, 7.0], rtol=tol(solver))
+
+
+# ----------------------------------------------------------------------------- status mapping
+@pytest.mark.parametrize(
+    ("native", "form", "expected"),
+    [
+        (cs.OPTIMAL, "primal", "optimal"),
+        (cs.OPTIMAL_INACCURATE, "dual", "optimal_inaccurate"),
+        (cs.INFEASIBLE, "primal", "infeasible"),
+        (cs.INFEASIBLE_INACCURATE, "primal", "infeasible"),
+        (cs.INFEASIBLE, "dual", "error"),  # V = 0 is always feasible
+        (cs.UNBOUNDED, "dual", "unbounded"),
+        (cs.UNBOUNDED_INACCURATE, "dual", "unbounded"),
+        (cs.UNBOUNDED, "primal", "error"),  # the primal objective is >= 0
+        (cs.INFEASIBLE_OR_UNBOUNDED, "primal", "infeasible"),
+        (cs.INFEASIBLE_OR_UNBOUNDED, "dual", "unbounded"),
+        (cs.USER_LIMIT, "primal", "time_limit"),
+        (cs.SOLVER_ERROR, "dual", "error"),
+        (None, "dual", "error"),
+    ],
+)
+def test_map_status(native, form, expected):
+    status, message = _cvxpy.map_status(native, form)
+    assert status == expected
+    if native in (cs.INFEASIBLE_INACCURATE, cs.UNBOUNDED_INACCURATE):
+        assert "inaccurate" in message
+
+
+def test_map_status_infeasible_or_unbounded_wording():
+    assert _cvxpy.map_status(cs.INFEASIBLE, "dual", True)[0] == "unbounded"
+    assert _cvxpy.map_status(cs.INFEASIBLE, "primal", True)[0] == "infeasible"
+
+
+# ----------------------------------------------------------------------------- options, limits
+@pytest.mark.parametrize(
+    ("solver", "key"),
+    [("highs", "time_limit"), ("clarabel", "time_limit"), ("osqp", "time_limit"),
+     ("scs", "time_limit_secs"), ("glop", "time_limit_sec"), ("pdlp", "time_limit_sec")],
+)
+def test_time_limit_maps_to_solver_option(solver, key):
+    if solver not in INSTALLED:
+        pytest.skip(f"{solver} not installed")
+    opts = get_backend(solver).solver_options({}, 7.0)
+    assert opts[key] == 7.0
+
+
+def test_scipy_options_nested():
+    opts = get_backend("scipy").solver_options({"presolve": False}, 3.0)
+    assert opts == {"scipy_options": {"method": "highs", "presolve": False, "time_limit": 3.0}}
+
+
+def test_highs_solver_option_renamed():
+    opts = get_backend("highs").solver_options({"highs_solver": "ipm"}, None)
+    assert opts == {"highs_options": {"solver": "ipm"}}
+    sol = _solve(chain_model(), 1.5, "highs", "primal", highs_solver="ipm")
+    assert sol.status == "optimal"
+
+
+def test_options_pass_through_and_are_recorded():
+    sol = _solve(chain_model(), 1.5, "osqp", "dual", max_iter=1234, scale=False)
+    assert sol.options["max_iter"] == 1234 and sol.options["scale"] is False
+    assert sol.options["scale_m"] == 1.0 and sol.options["eps_abs"] == 1e-7
+
+
+def test_iteration_limit_is_honest():
+    sol = _solve(chain_model(0.5), 1.9, "osqp", "primal", max_iter=5, polishing=False)
+    assert sol.status == "time_limit", sol.summary()
+    assert sol.iterations is not None and sol.iterations <= 5
+
+
+def test_solver_crash_becomes_error():
+    sol = _solve(chain_model(), 1.5, "highs", "primal", no_such_highs_option=1)
+    assert sol.status == "error" and "HIGHS" in sol.message
+    with pytest.raises(SolverError) as info:
+        _solve(chain_model(), 1.5, "highs", "primal", raise_on_error=True,
+               no_such_highs_option=1)
+    assert info.value.__cause__ is not None
+
+
+@pytest.mark.parametrize("solver", [s for s in (*FIRST_ORDER, "glop") if s in INSTALLED])
+def test_scaling_default_for_first_order(solver):
+    model = chain_model()
+    model.G = model.G * 1000.0
+    sol = _solve(model, 1.5, solver, "dual")
+    assert sol.options["scale_G"] == 2000.0 and sol.options["scale_m"] == 1.0
+    assert sol.status == "optimal"
+    assert sol.objective == pytest.approx(3500.0, rel=1e-4)
+    assert _solve(model, 1.5, "highs", "dual").options["scale_G"] == 1.0  # exact: unscaled
+
+
+def test_lp_reuse_across_gamma():
+    model = chain_model(0.5)
+    _cvxpy.clear_lp_cache()
+    a = _solve(model, 1.2, "highs", "dual")
+    b = _solve(model, 1.6, "highs", "dual")
+    c = _solve(model, 1.2, "highs", "dual", reuse=False)
+    assert not a.info["reused_lp"] and b.info["reused_lp"] and not c.info["reused_lp"]
+    assert a.objective == pytest.approx(c.objective, rel=1e-12)
+    assert b.objective > a.objective
+    _cvxpy.clear_lp_cache()
+
+
+# ----------------------------------------------------------------------------- property tests
+@st.composite
+def mdps(draw):
+    """Random small MDPs: N <= 8 boxes (box 0 the target), M <= 3, sparse substochastic rows.
+
+    Control 0 always moves box i to box i - 1 with probability >= 0.3, so the target is
+    reachable and rho(P1_0) < 1; gamma is drawn between 1 and a feasible bound.
+    """
+    N = draw(st.integers(3, 8))
+    M = draw(st.integers(1, 3))
+    seed = draw(st.integers(0, 2**31 - 1))
+    rng = np.random.default_rng(seed)
+    P = []
+    for a in range(M):
+        A = np.where(rng.random((N, N)) < 0.35, rng.random((N, N)), 0.0)
+        A[0] = 0
+        A[0, 0] = 1
+        if a == 0:
+            for i in range(1, N):
+                A[i, i - 1] = max(A[i, i - 1], 0.3 * A[i].sum() + 0.3)
+        rows = A.sum(1, keepdims=True)
+        leak = rng.uniform(0.9, 1.0, (N, 1))  # up to 10 % of the mass leaves the domain
+        A = np.where(rows > 0, A / np.where(rows > 0, rows, 1) * leak, 0)
+        A[0] = 0
+        A[0, 0] = 1
+        P.append(A)
+    G = rng.uniform(0, 5, (M, N)).round(2)
+    m = rng.uniform(0.5, 1.5, N)
+    model = lmc.TransferModel.from_matrices(P, G, [0], m=m)
+    P1 = model.restricted()[0][0].toarray()
+    rho = float(np.max(np.abs(np.linalg.eigvals(P1))))
+    g_hi = 1.0 / rho if rho > 0 else 2.0
+    frac = draw(st.floats(0.05, 0.6))
+    gamma = 1.0 + frac * (min(g_hi, 2.0) - 1.0)
+    return model, gamma
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mdps())
+def test_random_mdps_primal_dual_agree(case):
+    model, gamma = case
+    hp = _solve(model, gamma, "highs", "primal")
+    hd = _solve(model, gamma, "highs", "dual")
+    cd = _solve(model, gamma, "clarabel", "dual")
+    cp_ = _solve(model, gamma, "clarabel", "primal")
+    for sol in (hp, hd, cd, cp_):
+        assert sol.status in ("optimal", "optimal_inaccurate"), sol.summary()
+        assert sol.certificate.complementarity < 1e-6
+        assert sol.certificate.duality_gap < 1e-6
+    ref = hp.objective
+    for sol in (hd, cd, cp_):
+        assert sol.objective == pytest.approx(ref, rel=1e-6, abs=1e-8)
+        assert np.allclose(sol.V, hp.V, rtol=1e-5, atol=1e-6)
+    # a vertex (HiGHS simplex) has exactly one positive control per non-target box
+    keep = model.nontarget
+    th = hp.theta[:, keep]
+    positive = th > 1e-9 * th.sum(0)
+    assert np.all(positive.sum(0) == 1)
+    assert hp.certificate.multi_control_boxes == 0
+    assert np.array_equal(hp.policy[keep], extract_policy(th))
+    # the policy achieves the optimum: its value function equals V
+    assert hp.certificate.policy_gap < 1e-6
