@@ -37,7 +37,7 @@ RESULTS = Path(__file__).resolve().parent / "results"
 CVXPY_BACKENDS = ("highs", "clarabel", "osqp", "scs", "glop", "pdlp", "scipy")
 FIELDS = ("part", "boxes", "form", "solver", "canon_backend", "build_s", "compile_s",
           "recompile_s", "solve_s", "total_s", "status", "native_status", "objective",
-          "rel_error", "iterations", "message")
+          "rel_error", "iterations", "multi_control_boxes", "cert_failures", "message")
 
 
 def canon_rows(model: lmc.TransferModel, boxes: int, gamma: float, forms: list[str],
@@ -86,14 +86,22 @@ def solve_rows(model: lmc.TransferModel, boxes: int, gamma: float, forms: list[s
                          "solve_s": sol.times.get("solve", math.nan), "total_s": total,
                          "status": sol.status, "native_status": sol.native_status,
                          "objective": sol.objective, "iterations": sol.iterations,
+                         "multi_control_boxes": (sol.certificate.multi_control_boxes
+                                                 if sol.certificate else ""),
+                         "cert_failures": (" ".join(sol.certificate.failures)
+                                           if sol.certificate else ""),
                          "message": sol.message[:200]})
             print(f"solve  {solver:9s} {form:6s} {sol.status:18s} compile "
                   f"{rows[-1]['compile_s']:7.3f}s  solve {rows[-1]['solve_s']:8.2f}s  total "
-                  f"{total:8.2f}s  objective {sol.objective:.10g}", flush=True)
+                  f"{total:8.2f}s  objective {sol.objective:.10g}  [{sol.native_status}]",
+                  flush=True)
     best = [r["objective"] for r in rows if r["status"] == "optimal"]
     ref = min(best, key=lambda v: abs(v - sorted(best)[len(best) // 2])) if best else math.nan
     for r in rows:
         r["rel_error"] = abs(r["objective"] - ref) / abs(ref) if ref == ref else math.nan
+    print(f"objective errors against the median certified optimum {ref:.12g}:")
+    for r in rows:
+        print(f"  {r['solver']:9s} {r['form']:6s} {r['status']:18s} {r['rel_error']:.1e}")
     return rows
 
 

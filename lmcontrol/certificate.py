@@ -152,8 +152,17 @@ class Certificate:
         return self.summary()
 
 
-def extract_policy(theta: np.ndarray, support: float = STRICT.support) -> np.ndarray:
+def extract_policy(theta: np.ndarray, support: float = STRICT.support,
+                   reduced_costs: np.ndarray | None = None, V: np.ndarray | None = None,
+                   tie: float = 1e-7) -> np.ndarray:
     """The paper's ``a(j) = min{a : theta^a_j > 0}``, with "> 0" read as above a threshold.
+
+    At a vertex solution exactly one control per box carries mass and this is the paper's rule.
+    An interior-point answer may leave a sliver of mass above the threshold on a control that is
+    not optimal on that box; given the reduced costs ``s^a = G^a + gamma P^1_a V - V`` the rule
+    keeps, among the positive controls, only those whose reduced cost is within
+    ``tie * (1 + |V_j|)`` of the smallest one (on exact ties: all of them, so the paper's
+    smallest index is still chosen).
 
     Parameters
     ----------
@@ -161,6 +170,12 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support) -> np.nda
         ``(M, n)`` with ``theta[a, j]`` = theta^a_j.
     support
         theta^a_j counts as positive when ``theta[a, j] > support * sum_a theta[:, j]``.
+    reduced_costs
+        Optional ``(M, n)`` reduced costs s^a (see above).
+    V
+        ``(n,)`` values scaling the tie tolerance (with ``reduced_costs``).
+    tie
+        Relative tolerance of a tie between reduced costs.
 
     Returns
     -------
@@ -171,6 +186,10 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support) -> np.nda
     total = np.clip(theta, 0, None).sum(axis=0)
     positive = theta > support * total
     positive &= total > 0
+    if reduced_costs is not None:
+        s = np.where(positive, reduced_costs, np.inf)
+        scale = 1.0 + (np.abs(V) if V is not None else 0.0)
+        positive &= s <= s.min(axis=0) + tie * scale
     pol = np.argmax(positive, axis=0)
     pol[~positive.any(axis=0)] = -1
     return pol.astype(np.int64)
@@ -256,7 +275,7 @@ def certify(
     positive = pos > tolerances.support * np.maximum(total, 1e-300)
     multi = int(np.sum(positive.sum(axis=0) > 1))
     if policy is None:
-        policy = extract_policy(theta, tolerances.support)
+        policy = extract_policy(theta, tolerances.support, slack, V)
     policy = np.asarray(policy, dtype=np.int64)
     if np.any(policy < 0):
         # a box without mass cannot be given a control from theta; fall back to the control

@@ -127,6 +127,8 @@ def test_tie(solver, form):
     assert cert.max_split == pytest.approx(float(np.max(1 - share)), abs=1e-12)
     if solver in VERTEX:
         assert split == 0  # a vertex puts box 1 on one control
+    if solver == "clarabel":  # interior point: the centre of the optimal face, split evenly
+        assert split == 1 and cert.max_split == pytest.approx(0.5, abs=1e-3)
 
 
 @pytest.mark.parametrize("solver", INSTALLED)
@@ -143,6 +145,24 @@ def test_infeasible_reported_not_optimal(solver, model, gamma):
     for sol in (primal, dual):
         assert not sol.ok and np.isnan(sol.objective) and sol.V is None
         assert "gamma" in sol.message  # says what it means
+
+
+@pytest.mark.parametrize("solver", [s for s in ("highs", "clarabel", "osqp", "scs")
+                                    if s in INSTALLED])
+def test_infeasibility_ray_verified(solver):
+    sol = _solve(chain_model(0.5), 2.5, solver, "primal")
+    assert sol.status == "infeasible"
+    assert sol.info["farkas_ray_verified"], sol.message
+    assert "verified by lmcontrol" in sol.message
+
+
+def test_farkas_violation():
+    model = chain_model(0.5)
+    # d = (4, 10): d1 - 2.5 * 0.5 * d1 = -1, d2 - 2.5 * d1 = 0, and staying only lowers it
+    assert _cvxpy.farkas_violation(model, 2.5, np.array([4.0, 10.0])) == 0.0
+    assert _cvxpy.farkas_violation(model, 1.5, np.array([4.0, 10.0])) > 0.1  # feasible gamma
+    assert _cvxpy.farkas_violation(model, 2.5, np.array([-4.0, -10.0])) == float("inf")
+    assert _cvxpy.farkas_violation(model, 2.5, np.zeros(2)) == float("inf")
 
 
 @pytest.mark.parametrize("solver", INSTALLED)
@@ -197,6 +217,31 @@ def test_time_limit_maps_to_solver_option(solver, key):
     assert opts[key] == 7.0
 
 
+def test_pdlp_parameters():
+    if "pdlp" not in INSTALLED:
+        pytest.skip("pdlp not installed")
+    from ortools.pdlp import solvers_pb2
+
+    user = solvers_pb2.PrimalDualHybridGradientParams()
+    user.termination_criteria.iteration_limit = 99
+    opts = get_backend("pdlp").solver_options(
+        {"eps_optimal_relative": 1e-5, "parameters_proto": user}, 4.0)
+    p = opts["parameters_proto"]
+    crit = p.termination_criteria.simple_optimality_criteria
+    assert crit.eps_optimal_relative == 1e-5 and crit.eps_optimal_absolute == 1e-7
+    assert p.termination_criteria.iteration_limit == 99 and opts["time_limit_sec"] == 4.0
+
+
+def test_scale_option_checked():
+    model = chain_model()
+    assert _cvxpy.scaling_for(model, False) == (1.0, 1.0)
+    assert _cvxpy.scaling_for(model, True) == (1.0, 2.0)
+    assert _cvxpy.scaling_for(model, (3, 4)) == (3.0, 4.0)
+    for bad in ("yes", (0, 1), (1, float("nan"))):
+        with pytest.raises(lmc.errors.InputError, match="scale"):
+            _cvxpy.scaling_for(model, bad)
+
+
 def test_scipy_options_nested():
     opts = get_backend("scipy").solver_options({"presolve": False}, 3.0)
     assert opts == {"scipy_options": {"method": "highs", "presolve": False, "time_limit": 3.0}}
@@ -219,6 +264,31 @@ def test_iteration_limit_is_honest():
     sol = _solve(chain_model(0.5), 1.9, "osqp", "primal", max_iter=5, polishing=False)
     assert sol.status == "time_limit", sol.summary()
     assert sol.iterations is not None and sol.iterations <= 5
+
+
+def test_scs_limit_worded_optimal_inaccurate_is_a_limit():
+    sol = _solve(chain_model(0.5), 1.9, "scs", "dual", max_iters=5, eps_abs=1e-12,
+                 eps_rel=1e-12)
+    assert sol.status == "time_limit", sol.summary()
+    assert "max_iters" in sol.native_status
+
+
+def test_failure_at_time_limit_is_time_limit(monkeypatch):
+    import time
+
+    import cvxpy as cp
+
+    def slow_failure(self, *args, **kwargs):
+        time.sleep(0.06)
+        raise cp.error.SolverError("no solution")
+
+    monkeypatch.setattr(cp.Problem, "solve", slow_failure)
+    _cvxpy.clear_lp_cache()
+    sol = _solve(chain_model(), 1.5, "scipy", "primal", time_limit=0.05)
+    assert sol.status == "time_limit" and "time limit" in sol.message
+    sol = _solve(chain_model(), 1.5, "scipy", "primal", time_limit=100)
+    assert sol.status == "error" and "no solution" in sol.message
+    _cvxpy.clear_lp_cache()
 
 
 def test_solver_crash_becomes_error():
@@ -298,10 +368,18 @@ def test_random_mdps_primal_dual_agree(case):
     hd = _solve(model, gamma, "highs", "dual")
     cd = _solve(model, gamma, "clarabel", "dual")
     cp_ = _solve(model, gamma, "clarabel", "primal")
+    for sol in (hp, hd):
+        assert sol.status == "optimal", sol.summary()
     for sol in (hp, hd, cd, cp_):
-        assert sol.status in ("optimal", "optimal_inaccurate"), sol.summary()
-        assert sol.certificate.complementarity < 1e-6
-        assert sol.certificate.duality_gap < 1e-6
+        # the LP itself is solved: feasibility, zero gap and complementary slackness. (For
+        # Clarabel the registry may still refuse "optimal": an interior point can leave a
+        # sliver of mass above the support threshold on a worse control, which
+        # min{a : theta^a_j > tol} then picks -- the certificate's policy_gap reports it.)
+        c = sol.certificate
+        assert c is not None and sol.status != "time_limit", sol.summary()
+        assert max(c.primal_residual, c.primal_negativity, c.dual_infeasibility) < 1e-6
+        assert c.complementarity < 1e-6
+        assert c.duality_gap < 1e-6
     ref = hp.objective
     for sol in (hd, cd, cp_):
         assert sol.objective == pytest.approx(ref, rel=1e-6, abs=1e-8)

@@ -7,14 +7,43 @@ limit is written for it, and registers an instance. :func:`run_cvxpy` then
    the same model, form and scaling: only ``gamma.value`` changes, so cvxpy's DPP cache makes
    the re-compile cheap);
 2. optionally scales the data (``scale=True``, the default for the first-order solvers OSQP,
-   SCS and PDLP, and for GLOP, whose tolerances are absolute): m is divided by ``max m`` and G by ``max G``; since the optimal theta is
-   linear in m and the optimal V linear in G, V and theta are multiplied back exactly;
+   SCS and PDLP, and for GLOP, whose tolerances are absolute): m is divided by ``max m`` and
+   G by ``max G``; since the optimal theta is linear in m and the optimal V linear in G, V and
+   theta are multiplied back exactly (HiGHS gains nothing from it and Clarabel loses accuracy,
+   measured at 40 x 40, so they run unscaled);
 3. solves with ``warm_start=False`` (cvxpy would otherwise warm-start HiGHS and OSQP from the
    previous answer, which falsifies timings and hides failures), the backend's defaults merged
    under the user's options, and the time limit mapped to the solver's own option;
 4. maps cvxpy's status into the shared set and reads V and theta from variables and constraint
    duals (sign conventions in :mod:`lmcontrol.lp`) *only* when a solution is present (cvxpy fills
-   ``.value`` even for inaccurate or time-limited runs; the registry certifies every answer).
+   ``.value`` even for inaccurate or time-limited runs; the registry certifies every answer);
+5. reads a stop at a limit as ``"time_limit"`` whatever cvxpy calls it: SCS words its
+   iteration or time limit as ``optimal_inaccurate`` and even ``unbounded_inaccurate`` (on a
+   feasible LP), SciPy as ``optimal_inaccurate``, and SciPy and GLOP return no solution at a
+   time limit, which cvxpy raises as a failure;
+6. on a primal ``"infeasible"``, checks the solver's Farkas ray (the balance constraint's dual
+   value, where cvxpy gives one) with :func:`farkas_violation` and says in the message whether
+   lmcontrol verified it (``info["farkas_ray_verified"]``).
+
+Measured (cart_pendulum 40 x 40, n = 1596, M = 17, gamma = 1.1, time limit 120 s, 2-core
+machine, ``benchmarks/bench_lp_compile.py --boxes 40``; seconds compile / solve, objective error
+against the median certified optimum 4572420.888):
+
+=========  ===========================================  ===========================================
+backend    primal                                       dual
+=========  ===========================================  ===========================================
+highs      optimal  0.06 / 7.8, 0                       optimal  0.06 / 8.8, 1e-12
+clarabel   optimal_inaccurate 0.08 / 7.7, 2e-9 [1]      optimal  0.06 / 7.0, 1e-9
+osqp       time_limit 0.05 / 120, 1e-4                  time_limit 0.06 / 108 (1e5 iter.), 2.5e-2
+scs        optimal  0.09 / 1.3, 1e-8                    time_limit 0.12 / 120, 3e-8 [2]
+glop       optimal  0.38 / 2.2, 1e-13                   optimal  0.23 / 1.9, 9e-13
+pdlp       optimal  0.09 / 21.3, 1e-9                   optimal  0.06 / 14.8, 3e-9
+scipy      optimal  0.06 / 8.8, 0                       optimal  0.07 / 10.2, 1e-12
+=========  ===========================================  ===========================================
+
+[1] the certificate's policy gap passes only at the loose tolerance: the interior-point answer
+splits 236 boxes over several controls. [2] SCS reports "solved (inaccurate - reached
+time_limit_secs)"; its last iterate passes the certificate only at loose tolerances.
 
 Structural facts used in the status mapping: ``V = 0`` is feasible for the dual LP (G >= 0), and
 the primal objective is bounded below by 0 (G >= 0, theta >= 0). So a solver's "infeasible or
@@ -48,7 +77,7 @@ from ..transfer import TransferModel
 from ._registry import Backend, RawResult
 
 __all__ = ["CvxpyBackend", "run_cvxpy", "build_lp", "clear_lp_cache", "map_status",
-           "scaling_for"]
+           "scaling_for", "farkas_violation", "native_detail"]
 
 #: How many built LPs the runner keeps for re-use (keyed by model, form and scaling).
 LP_CACHE_SIZE = 4
@@ -157,6 +186,92 @@ def map_status(cvxpy_status: str | None, form: str,
     return ERROR, f"the solver returned status {st!r}"
 
 
+def native_detail(problem: Any) -> str:
+    """The solver's own status words where cvxpy keeps them (SCS, OSQP, Clarabel), else ""."""
+    stats = getattr(problem, "solver_stats", None)
+    extra = getattr(stats, "extra_stats", None) if stats is not None else None
+    if extra is None:
+        return ""
+    try:
+        if isinstance(extra, dict):
+            info = extra.get("info")
+            if isinstance(info, dict) and isinstance(info.get("status"), str):
+                return info["status"]  # SCS
+            return ""
+        info = getattr(extra, "info", None)
+        if info is not None and isinstance(getattr(info, "status", None), str):
+            return info.status  # OSQP
+        st = getattr(extra, "status", None)  # Clarabel
+        return str(st) if st is not None and not isinstance(st, int | float) else ""
+    except Exception:  # pragma: no cover - best effort only
+        return ""
+
+
+def _limit_words(detail: str) -> bool:
+    d = detail.lower()
+    return any(w in d for w in ("reached max_iters", "reached time_limit", "maximum iterations",
+                                "time limit reached", "maxiterations", "maxtime"))
+
+
+def _at_time_limit(wall: float, time_limit: float | None) -> bool:
+    return time_limit is not None and wall >= 0.9 * float(time_limit)
+
+
+#: a Farkas ray counts as verified when its violation is below this (relative)
+RAY_TOL = 1e-6
+
+
+def farkas_violation(model: TransferModel, gamma: float, d: np.ndarray) -> float:
+    """How far ``d`` is from proving the measure LP infeasible (<= 0: a proof).
+
+    ``d`` proves infeasibility when ``m' d > 0`` and ``d <= gamma P1[a] d`` for every a
+    (then ``m' d = sum_a theta_a' (I - gamma P1[a]) d <= 0`` for every feasible theta, a
+    contradiction); the same d is a direction along which the value LP is unbounded.
+    Returns ``max_{a,j} (d - gamma P1[a] d)_j^+ / (m' d)`` with d scaled to ``max |d| = 1``,
+    or ``inf`` when ``m' d <= 0``.
+    """
+    P1, _, m1 = model.restricted()
+    d = np.asarray(d, dtype=float).ravel()
+    scale = float(np.max(np.abs(d))) if d.size else 0.0
+    if not np.all(np.isfinite(d)) or scale == 0:
+        return float("inf")
+    d = d / scale
+    md = float(m1 @ d) / float(np.sum(m1))
+    if md <= 0:
+        return float("inf")
+    viol = max(float(np.max(d - gamma * (Pa @ d))) for Pa in P1)
+    return max(viol, 0.0) / md
+
+
+def _check_ray(model: TransferModel, gamma: float, lp: MeasureLP | ValueLP) -> str:
+    ray = getattr(getattr(lp, "balance", None), "dual_value", None)
+    if ray is None:
+        return "the solver returned no infeasibility certificate (not verified by lmcontrol)"
+    # cvxpy's sign for the balance multiplier: V = +dual_value (see lmcontrol.lp)
+    v = farkas_violation(model, gamma, np.asarray(ray))
+    if v <= RAY_TOL:
+        return ("the solver's Farkas ray d (m'd > 0, d <= gamma P^1_a d for all a) proves it "
+                "(verified by lmcontrol)")
+    return (f"the solver's infeasibility certificate does not verify (violation {v:.1e}; "
+            "not verified by lmcontrol)")
+
+
+def _recordable(value: Any) -> Any:
+    """Protobuf parameters (GLOP, PDLP) as one line of text, for ``Solution.options``."""
+    if hasattr(value, "SerializeToString") and hasattr(value, "ListFields"):
+        try:
+            from google.protobuf import text_format
+
+            return f"{type(value).__name__}({text_format.MessageToString(value, as_one_line=True)})"
+        except Exception:  # pragma: no cover - fall back to repr
+            return repr(value)
+    return value
+
+
+def _join(a: str, b: str) -> str:
+    return b if not a else f"{a}; {b}"
+
+
 def _solution_present(status: str) -> bool:
     return status in (OPTIMAL, OPTIMAL_INACCURATE, TIME_LIMIT)
 
@@ -185,8 +300,8 @@ def run_cvxpy(
     reuse = bool(opts.pop("reuse", True))
     solver_opts = backend.solver_options(opts, time_limit)
     sm, sg = scaling_for(model, scale)
-    used = {**solver_opts, "scale": scale, "scale_m": sm, "scale_G": sg,
-            "canon_backend": canon_backend}
+    used = {**{k: _recordable(v) for k, v in solver_opts.items()}, "scale": scale,
+            "scale_m": sm, "scale_G": sg, "canon_backend": canon_backend}
 
     try:
         lp, build_time, reused = build_lp(model, gamma, form, (sm, sg), reuse=reuse)
@@ -200,6 +315,15 @@ def run_cvxpy(
         lp.problem.solve(solver=backend.solver, warm_start=False, verbose=verbose,
                          canon_backend=canon_backend, **backend.copy_options(solver_opts))
     except cp.error.SolverError as e:
+        wall = time.perf_counter() - t0
+        if _at_time_limit(wall, time_limit):
+            # SciPy and GLOP return no solution at their time limit and cvxpy raises
+            return RawResult(status=TIME_LIMIT, native_status="SolverError",
+                             compile_time=build_time, solve_time=wall,
+                             message=f"the solver stopped at the time limit ({time_limit:g} s) "
+                             f"without a solution (cvxpy: {e})", options=used,
+                             info={"build_time": build_time, "reused_lp": reused,
+                                   "wall_time": wall, "cvxpy_solver": backend.solver})
         raise SolverError(f"cvxpy solver {backend.solver} failed on the {form} LP: {e}") from e
     except (KeyboardInterrupt, SystemExit):
         raise
@@ -217,6 +341,20 @@ def run_cvxpy(
     iters = getattr(stats, "num_iters", None) if stats is not None else None
     native = str(prob.status)
     status, message = map_status(prob.status, form, backend.infeasible_or_unbounded)
+    detail = native_detail(prob)
+    if detail:
+        native = f"{native} ({detail})"
+    if _limit_words(detail) or (status == OPTIMAL_INACCURATE
+                                and _at_time_limit(solve_time, time_limit)):
+        # SCS words "stopped at a limit" as optimal_inaccurate or even unbounded_inaccurate
+        # (measured on a feasible LP at max_iters = 5), SciPy as optimal_inaccurate: a limit
+        status = TIME_LIMIT
+        message = (f"the solver stopped at its iteration or time limit ({native}); the "
+                   "registry checks its last iterate but does not call it optimal")
+    info: dict[str, Any] = {}
+    if status == INFEASIBLE and form == "primal":
+        message = _join(message, _check_ray(model, gamma, lp))
+        info["farkas_ray_verified"] = message.endswith("(verified by lmcontrol)")
 
     V = theta = None
     objective = float("nan")
@@ -231,9 +369,9 @@ def run_cvxpy(
                 message = ("the solver reported " + native
                            + " but cvxpy returned no primal or dual values")
         objective = lp.objective()
-    info = {"build_time": build_time, "reused_lp": reused, "cvxpy_compile_time":
-            float(prob.compilation_time or 0.0), "wall_time": wall,
-            "cvxpy_solver": backend.solver}
+    info.update({"build_time": build_time, "reused_lp": reused, "cvxpy_compile_time":
+                 float(prob.compilation_time or 0.0), "wall_time": wall,
+                 "cvxpy_solver": backend.solver})
     return RawResult(status=status, native_status=native, V=V, theta=theta,
                      objective=float(objective), iterations=None if iters is None else int(iters),
                      compile_time=compile_time, solve_time=float(solve_time), message=message,
