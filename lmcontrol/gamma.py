@@ -110,15 +110,6 @@ class GammaMax:
             "lower_verified", "upper_verified", "converged", "iterations", "time", "message")}
 
 
-def _full(model: TransferModel, values: np.ndarray | None, fill: float,
-          dtype: Any = float) -> np.ndarray | None:
-    if values is None:
-        return None
-    out = np.full(model.n_boxes, fill, dtype=dtype)
-    out[model.nontarget] = values
-    return out
-
-
 def _farkas_holds(data: _dp.DPData, w: np.ndarray, gamma: float) -> bool:
     """``gamma P^1_a w >= w`` for every a, ``w >= 0``, ``w != 0``, in floating point."""
     if w is None or not np.all(w >= 0) or not w.max() > 0:
@@ -183,7 +174,7 @@ def gamma_max(
             value=1.0, lower=1.0, upper=max(1.0, upper), accuracy=max(0.0, upper - 1.0), tol=tol,
             method="reachability", policy=None, rho_lower=min(1.0, lam), rho_upper=1.0,
             lower_verified=True, upper_verified=_farkas_holds(data, w, max(1.0, upper)),
-            converged=True, certificate=_full(model, w, 0.0), iterations=0,
+            converged=True, certificate=model.expand(w), iterations=0,
             time=time.perf_counter() - t0,
             message=_dp.unreachable_message(unreach, model.nontarget)
             + "; the LP is feasible exactly for gamma < 1 (gamma_max = 1 is not attained)")
@@ -192,7 +183,8 @@ def gamma_max(
     if nil is not None:
         return GammaMax(
             value=float("inf"), lower=float("inf"), upper=float("inf"), accuracy=0.0, tol=tol,
-            method="nilpotent policy", policy=_full(model, nil, -1, np.int64), rho_lower=0.0,
+            method="nilpotent policy", rho_lower=0.0,
+            policy=model.expand(np.asarray(nil, dtype=np.int64), fill=-1),
             rho_upper=0.0, lower_verified=True, upper_verified=True, converged=True,
             iterations=0, time=time.perf_counter() - t0,
             message="a policy reaches the target surely within a bounded number of steps "
@@ -232,7 +224,8 @@ def gamma_max(
     return GammaMax(
         value=0.5 * (lower + upper) if np.isfinite(upper) else float("nan"), lower=lower,
         upper=upper, accuracy=accuracy, tol=tol, method="spectral policy iteration",
-        policy=_full(model, sr.policy, -1, np.int64), rho_lower=rho_lo, rho_upper=rho_hi,
+        policy=model.expand(np.asarray(sr.policy, dtype=np.int64), fill=-1),
+        rho_lower=rho_lo, rho_upper=rho_hi,
         lower_verified=lower_ok, upper_verified=upper_ok, converged=converged,
-        certificate=_full(model, sr.w, 0.0), iterations=sr.iterations,
+        certificate=model.expand(sr.w), iterations=sr.iterations,
         time=time.perf_counter() - t0, message=msg)

@@ -47,23 +47,37 @@ size one. The LP's optimal theta is linear in m and its optimal V linear in G, s
 
 Compile against solve time (measured)
 -------------------------------------
-cart_pendulum at 40 x 40 boxes (n = 1596, M = 17, nnz(P1) = 153925), gamma = 1.1, HiGHS,
-cvxpy 1.9.3 on the 2-core development machine; ``problem.compilation_time`` and
-``solver_stats.solve_time`` in seconds (build = constructing the cvxpy expressions):
+cvxpy 1.9.3, 2-core development machine, gamma = 1.1; compile = ``problem.get_problem_data``
+for HiGHS from scratch, re-compile = the same after setting ``gamma.value`` (DPP cache), build =
+constructing the expressions here. ``benchmarks/bench_lp_compile.py`` reproduces the first block.
 
-===================  =====  ================  ================  =============
-form, canon backend  build  compile (first)   compile (re-use)  HiGHS solve
-===================  =====  ================  ================  =============
-primal, CPP          0.01   0.30              0.11              0.40
-primal, SCIPY        0.01   0.12              0.10              0.40
-primal, COO          0.01   0.12              0.11              0.40
-dual, CPP            0.01   0.48              0.10              0.76
-dual, SCIPY          0.01   0.13              0.10              0.76
-dual, COO            0.01   0.13              0.10              0.76
-===================  =====  ================  ================  =============
+cart_pendulum 40 x 40 (n = 1596, M = 17, nnz(P1) = 153925); HiGHS solves in 7.8 s (primal)
+and 8.8 s (dual), so modeling is under 1 % of the run:
 
-"SCIPY" canonicalizes fastest here and is :data:`DEFAULT_CANON_BACKEND`; pass
-``canon_backend=`` to ``problem.solve`` to override (see ``benchmarks/bench_lp_compile.py``).
+==============  ================  ==================  ================  ================
+canon backend   primal compile    primal re-compile   dual compile      dual re-compile
+==============  ================  ==================  ================  ================
+CPP (default)   0.056             0.006               0.047             0.002
+SCIPY           0.059             0.004               0.047             0.002
+COO             0.059             0.004               0.053             0.003
+==============  ================  ==================  ================  ================
+
+(building the expressions takes under 0.01 s in either form.)
+
+Synthetic sparse model, n = 10000, M = 17, nnz(P) = 3.4e6 (fresh process per backend):
+
+==============  ================  ==================  ================  ================
+canon backend   primal compile    primal re-compile   dual compile      dual re-compile
+==============  ================  ==================  ================  ================
+CPP (default)   4.61              0.10                2.88              0.05
+SCIPY           2.62              0.06                2.40              0.05
+COO             2.57              0.06                2.94              0.07
+==============  ================  ==================  ================  ================
+
+The backends tie at 40 x 40; on the large model "SCIPY" is as fast as the fastest in both
+forms (cvxpy's default "CPP" is 1.8x slower on the primal), so lmcontrol's runner uses
+:data:`DEFAULT_CANON_BACKEND` = "SCIPY"; pass ``canon_backend=`` to override (to
+``lmc.solve`` for the runner, to ``problem.solve`` for an LP you solve yourself).
 """
 
 from __future__ import annotations
@@ -75,6 +89,7 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from ._checks import check_gamma
 from .errors import InputError, SolverError
 from .transfer import TransferModel
 
@@ -83,17 +98,6 @@ __all__ = ["MeasureLP", "ValueLP", "measure_lp", "value_lp", "DEFAULT_CANON_BACK
 
 #: cvxpy canonicalization backend used by lmcontrol's runner (fastest measured, see above).
 DEFAULT_CANON_BACKEND = "SCIPY"
-
-
-def _check_gamma(gamma: float) -> float:
-    try:
-        g = float(gamma)
-    except (TypeError, ValueError):
-        raise InputError("gamma", gamma, "Give gamma as a positive number, e.g. 1.1.") from None
-    if not np.isfinite(g) or g <= 0:
-        raise InputError("gamma", gamma, "gamma must be a finite positive number (the paper "
-                         "allows gamma > 1), e.g. 1.1.")
-    return g
 
 
 def _check_scale(name: str, value: float) -> float:
@@ -225,7 +229,7 @@ class ValueLP(_LPBase):
 
 
 def _gamma_param(gamma: float) -> cp.Parameter:
-    return cp.Parameter(nonneg=True, value=_check_gamma(gamma), name="gamma")
+    return cp.Parameter(nonneg=True, value=check_gamma(gamma), name="gamma")
 
 
 def measure_lp(model: TransferModel, gamma: float = 1.1, *, scale_m: float = 1.0,

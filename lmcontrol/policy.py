@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import check_gamma
 from .certificate import STRICT, Certificate, Tolerances, certify
 from .errors import InputError
 from .solvers import _dp
@@ -63,16 +64,6 @@ class PolicyEvaluation:
     message: str = ""
 
 
-def _gamma(gamma: float) -> float:
-    try:
-        g = float(gamma)
-    except (TypeError, ValueError):
-        raise InputError("gamma", gamma, "Give gamma as a positive number, e.g. 1.1.") from None
-    if not np.isfinite(g) or g <= 0:
-        raise InputError("gamma", gamma, "gamma must be a finite positive number, e.g. 1.1.")
-    return g
-
-
 def evaluate_policy(model: TransferModel, policy: np.ndarray, gamma: float) -> PolicyEvaluation:
     """Evaluate ``policy`` exactly at ``gamma`` (one sparse LU).
 
@@ -88,7 +79,7 @@ def evaluate_policy(model: TransferModel, policy: np.ndarray, gamma: float) -> P
     """
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    gamma = _gamma(gamma)
+    gamma = check_gamma(gamma)
     u = _dp.restricted_policy(model, policy)
     data = _dp.DPData.from_model(model)
     ev = _dp.evaluate(data, u, gamma)

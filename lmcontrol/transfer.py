@@ -207,6 +207,18 @@ class TransferModel:
         mask[self.target] = False
         return np.nonzero(mask)[0]
 
+    def expand(self, values: np.ndarray | None, fill: float = 0.0) -> np.ndarray | None:
+        """Values on the non-target boxes (last axis, order of :attr:`nontarget`) on all N boxes.
+
+        Target boxes get ``fill``; None stays None. Works for ``(n,)`` and ``(M, n)`` arrays.
+        """
+        if values is None:
+            return None
+        values = np.asarray(values)
+        out = np.full((*values.shape[:-1], self.n_boxes), fill, dtype=values.dtype)
+        out[..., self.nontarget] = values
+        return out
+
     def restricted(self) -> tuple[list[sp.csr_matrix], np.ndarray, np.ndarray]:
         """``(P1, G1, m1)`` on the non-target boxes: the paper's restricted P^1_a.
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import check_gamma
 from ..certificate import LOOSE, STRICT, Tolerances, certify
 from ..errors import InputError, SolverError, SolverNotAvailableError
 from ..solution import (
@@ -130,31 +131,6 @@ def get_backend(name: str) -> Backend:
     return b
 
 
-def _check_gamma(gamma: float) -> float:
-    try:
-        g = float(gamma)
-    except (TypeError, ValueError):
-        raise InputError("gamma", gamma, "Give gamma as a positive number, e.g. 1.1.") from None
-    if not np.isfinite(g) or g <= 0:
-        raise InputError("gamma", gamma, "gamma must be a finite positive number (the paper "
-                         "allows gamma > 1), e.g. 1.1.")
-    return g
-
-
-def _full(model: TransferModel, values: np.ndarray | None, fill: float, dtype: Any = float,
-          axis_m: bool = False) -> np.ndarray | None:
-    if values is None:
-        return None
-    keep = model.nontarget
-    if axis_m:
-        out = np.full((model.n_controls, model.n_boxes), fill, dtype=dtype)
-        out[:, keep] = values
-    else:
-        out = np.full(model.n_boxes, fill, dtype=dtype)
-        out[keep] = values
-    return out
-
-
 def solve(
     model: TransferModel,
     gamma: float = 1.1,
@@ -194,7 +170,7 @@ def solve(
     """
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    gamma = _check_gamma(gamma)
+    gamma = check_gamma(gamma)
     if form not in FORMS:
         raise InputError("form", form, "Use form='primal' (measure LP) or form='dual' (value LP).")
     backend = get_backend(solver)
@@ -265,9 +241,9 @@ def _finish(model: TransferModel, gamma: float, backend: Backend, form: str, raw
     return Solution(
         status=status,
         objective=objective,
-        V=_full(model, V, 0.0),
-        theta=_full(model, theta, 0.0, axis_m=True),
-        policy=_full(model, policy, -1, dtype=np.int64),
+        V=model.expand(V),
+        theta=model.expand(theta),
+        policy=model.expand(policy, fill=-1),
         gamma=gamma,
         solver=backend.name,
         form=form,
@@ -278,7 +254,7 @@ def _finish(model: TransferModel, gamma: float, backend: Backend, form: str, raw
         certificate=cert,
         message=message,
         native_status=raw.native_status,
-        mu=_full(model, mu, 0.0),
+        mu=model.expand(mu),
         info=raw.info,
     )
 

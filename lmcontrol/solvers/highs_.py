@@ -2,7 +2,8 @@
 
 Defaults: cvxpy's and HiGHS's own (HiGHS ``solver="choose"``, which runs the dual simplex on
 these LPs, presolve on), so the answer is a vertex and the extracted policy has one control per
-box. A time limit is HiGHS's ``time_limit`` option (seconds). HiGHS options pass through by
+box. Measured at 40 x 40, gamma 1.1: both forms optimal to 1e-12 in 7.8 s (primal) and 8.8 s
+(dual). A time limit is HiGHS's ``time_limit`` option (seconds). HiGHS options pass through by
 their HiGHS names, e.g. ``lmc.solve(model, solver="highs", presolve="off")``; HiGHS's own
 ``solver`` option clashes with lmcontrol's argument, so write it ``highs_solver="ipm"`` (or pass
 ``highs_options={"solver": "ipm"}``, which cvxpy merges in).

@@ -8,6 +8,12 @@ tolerances, a much larger iteration limit, and solution polishing (an active-set
 that returns a vertex-accurate answer when it succeeds). Whatever it reaches is certified by the
 registry; an iteration or time limit comes back as ``"time_limit"``. A time limit is OSQP's
 ``time_limit`` (seconds). Other OSQP settings pass through by name.
+
+Measured at 40 x 40, gamma 1.1, 120 s limit: OSQP still does not converge on these LPs; it
+stops at its limits 1.3e-4 (primal, 120 s, about 8e4 iterations) and 2.5e-2 (dual, 1e5
+iterations) off the optimum, reported ``"time_limit"``. Also tried without success (20 x 20,
+1e5 iterations): ``eps_abs = eps_rel = 1e-5``, ``alpha = 1`` with ``adaptive_rho_interval =
+25``, ``adaptive_rho = False`` with ``rho = 0.01``, ``scaling = 50``, and unscaled data.
 """
 
 from __future__ import annotations
