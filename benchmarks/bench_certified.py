@@ -157,6 +157,14 @@ def main() -> None:
         print(f"fastest cold HiGHS run: {fastest['solver']} {fastest['form']} presolve "
               f"{fastest['presolve']} {fastest['total_s']:.2f} s = {fastest['ratio_to_pi']:.1f}"
               f" x slower than certified pi (target >= 50 x: {verdict})")
+        by_solve = fastest["total_s"] / rows[0]["solve_s"]
+        print(f"  (against pi's solve time alone, {rows[0]['solve_s']:.3f} s without the "
+              f"registry's certificate: {by_solve:.1f} x)")
+        simplex = [r for r in cold if r["solver"] == "highspy"]
+        if simplex:
+            best = min(simplex, key=lambda r: r["total_s"])
+            print(f"fastest cold simplex: {best['form']} presolve {best['presolve']} "
+                  f"{best['total_s']:.2f} s = {best['ratio_to_pi']:.1f} x certified pi")
         if solved:
             worst = max(r["rel_error"] for r in solved)
             print(f"largest relative objective difference among solved cold runs: {worst:.1e}")

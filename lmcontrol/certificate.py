@@ -51,7 +51,8 @@ class Certificate:
     Attributes
     ----------
     primal_residual
-        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (1 + max m)``.
+        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (1 + max m + max_j sum_a
+        |theta^a_j|)``.
     primal_negativity
         ``max(0, -min theta) / (1 + max theta)``.
     dual_infeasibility
@@ -201,11 +202,8 @@ def closed_loop(P1: list[sp.csr_matrix], policy: np.ndarray) -> sp.csr_matrix:
     n = P1[0].shape[0]
     if policy.shape != (n,) or policy.min() < 0 or policy.max() >= len(P1):
         raise InputError("policy", policy, f"Give {n} control indices in 0..{len(P1) - 1}.")
-    out = sp.csr_matrix((n, n))
-    for a in np.unique(policy):
-        D = sp.diags((policy == a).astype(float))
-        out = out + D @ P1[a]
-    return out.tocsr()
+    stacked = sp.vstack(P1, format="csr")  # row a * n + j is row j of P1[a]
+    return stacked[policy * n + np.arange(n)]
 
 
 def _spectral_radius(B: sp.csr_matrix) -> float:
@@ -261,7 +259,10 @@ def certify(
     PV = np.stack([Pa @ V for Pa in P1])  # (M, n)
     slack = G1 + gamma * PV - V  # reduced costs s^a >= 0 at dual feasibility
     flow = theta.sum(axis=0) - gamma * sum(P1[a].T @ theta[a] for a in range(M))
-    primal_residual = float(np.max(np.abs(flow - m1)) / (1 + np.max(np.abs(m1))))
+    # relative to the terms summed: rounding alone leaves ~eps * sum_a theta_j, and theta (the
+    # Lyapunov measure) grows without bound as gamma approaches gamma_max
+    size = 1 + np.max(np.abs(m1)) + float(np.max(np.abs(theta).sum(axis=0), initial=0.0))
+    primal_residual = float(np.max(np.abs(flow - m1)) / size)
     tmax = float(np.max(np.abs(theta))) if theta.size else 0.0
     primal_negativity = float(max(0.0, -theta.min()) / (1 + tmax))
     dual_inf = float(max(0.0, -slack.min()) / (1 + np.max(np.abs(V))))
@@ -288,9 +289,10 @@ def certify(
     Pu = closed_loop(P1, policy)
     I = sp.identity(n, format="csc")
     with np.errstate(all="ignore"):
-        try:
-            mu = spla.spsolve((I - gamma * Pu.T).tocsc(), m1)
-            Vu = spla.spsolve((I - gamma * Pu).tocsc(), G1[policy, np.arange(n)])
+        try:  # one LU of (I - gamma P_u) serves both the value and the measure equation
+            lu = spla.splu((I - gamma * Pu).tocsc())
+            Vu = lu.solve(G1[policy, np.arange(n)])
+            mu = lu.solve(m1, trans="T")
         except RuntimeError:  # singular: gamma P_u has eigenvalue one
             mu = np.full(n, np.nan)
             Vu = np.full(n, np.nan)
