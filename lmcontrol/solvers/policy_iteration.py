@@ -145,22 +145,17 @@ def policy_iteration(
                      solve_time=time.perf_counter() - t0, message=message, info=info, policy=u)
 
 
-def _full_farkas(model: TransferModel, raw: RawResult) -> None:
-    """Put an infeasibility certificate on all N boxes (0 on target boxes)."""
-    w = raw.info.get("farkas_vector")
-    if w is not None:
-        full = np.zeros(model.n_boxes)
-        full[model.nontarget] = w
-        raw.info["farkas_vector"] = full
+def _expand_info(model: TransferModel, raw: RawResult, keys: tuple[str, ...]) -> None:
+    """Put restricted vectors of ``raw.info`` (e.g. the infeasibility proof) on all N boxes."""
+    for key in keys:
+        if raw.info.get(key) is not None:
+            raw.info[key] = model.expand(raw.info[key])
 
 
-class PolicyIteration(Backend):
-    """Howard's policy iteration with a transient start; certified by the registry."""
+class DPBackend(Backend):
+    """Shared by the dynamic-programming backends: always installed (scipy), both forms."""
 
-    name = "pi"
     forms = FORMS
-    description = ("Howard's policy iteration (sparse LU; transient start from value iteration "
-                   "or spectral policy iteration), certified optimal without an LP solver")
     extra = ""
     package = "scipy"
 
@@ -169,6 +164,14 @@ class PolicyIteration(Backend):
 
     def version(self) -> str:
         return _version()
+
+
+class PolicyIteration(DPBackend):
+    """Howard's policy iteration with a transient start; certified by the registry."""
+
+    name = "pi"
+    description = ("Howard's policy iteration (sparse LU; transient start from value iteration "
+                   "or spectral policy iteration), certified optimal without an LP solver")
 
     def run(self, model: TransferModel, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> RawResult:
@@ -190,7 +193,7 @@ class PolicyIteration(Backend):
                                max_iter=int(opts["max_iter"]), start=start,
                                vi_iters=int(opts["vi_iters"]), time_limit=time_limit)
         raw.compile_time = compile_time
-        _full_farkas(model, raw)
+        _expand_info(model, raw, ("farkas_vector",))
         shown = dict(opts)
         if not isinstance(opts["start"], str):
             shown["start"] = "policy array"

@@ -27,8 +27,8 @@ import numpy as np
 from ..solution import ERROR, INFEASIBLE, OPTIMAL, TIME_LIMIT
 from ..transfer import TransferModel
 from . import _dp
-from ._registry import FORMS, Backend, RawResult, register
-from .policy_iteration import _check_options, _full_farkas, _positive, _version
+from ._registry import RawResult, register
+from .policy_iteration import DPBackend, _check_options, _expand_info, _positive
 
 __all__ = ["ValueIteration", "value_iteration"]
 
@@ -152,21 +152,12 @@ def _stop(status: str, message: str, V: np.ndarray, sweeps: int, t0: float,
                      info=info, solve_time=time.perf_counter() - t0)
 
 
-class ValueIteration(Backend):
+class ValueIteration(DPBackend):
     """Value iteration from V = 0 with divergence detection; exact policy evaluation at the end."""
 
     name = "vi"
-    forms = FORMS
     description = ("value iteration from V = 0 (divergence detected and certified), exact "
                    "evaluation of the greedy policy")
-    extra = ""
-    package = "scipy"
-
-    def available(self) -> bool:
-        return True
-
-    def version(self) -> str:
-        return _version()
 
     def run(self, model: TransferModel, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> RawResult:
@@ -182,11 +173,7 @@ class ValueIteration(Backend):
                               max_iter=int(opts["max_iter"]), time_limit=time_limit,
                               check_every=int(opts["check_every"]))
         raw.compile_time = compile_time
-        _full_farkas(model, raw)
-        if "V_last" in raw.info:
-            full = np.zeros(model.n_boxes)
-            full[model.nontarget] = raw.info["V_last"]
-            raw.info["V_last"] = full
+        _expand_info(model, raw, ("farkas_vector", "V_last"))
         raw.options = {**opts, "form": form}
         raw.info["form"] = form
         return raw
