@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from _mdp import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
@@ -20,21 +21,6 @@ SETTINGS = settings(max_examples=25, deadline=None,
 
 
 # ------------------------------------------------------------------------------- helpers
-def random_model(seed: int, N: int, M: int, n_target: int = 1) -> lmc.TransferModel:
-    """Random row-stochastic MDP: each row spreads over 1-3 random boxes, box 0.. target."""
-    rng = np.random.default_rng(seed)
-    P = []
-    for _ in range(M):
-        A = np.zeros((N, N))
-        for i in range(N):
-            k = int(rng.integers(1, 4))
-            cols = rng.choice(N, size=min(k, N), replace=False)
-            A[i, cols] = rng.random(cols.size) + 0.05
-            A[i] /= A[i].sum()
-        P.append(A)
-    G = rng.uniform(0.1, 10.0, size=(M, N))
-    m = rng.uniform(0.5, 2.0, size=N)
-    return lmc.TransferModel.from_matrices(P, G, np.arange(n_target), m=m)
 
 
 def pick_gamma(model: lmc.TransferModel) -> float:

@@ -6,6 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
+from _mdp import random_model as _random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -15,16 +16,7 @@ from lmcontrol.gamma import GammaMax, gamma_max
 
 
 def random_model(seed: int, N: int, M: int) -> lmc.TransferModel:
-    rng = np.random.default_rng(seed)
-    P = []
-    for _ in range(M):
-        A = np.zeros((N, N))
-        for i in range(N):
-            cols = rng.choice(N, size=min(int(rng.integers(1, 4)), N), replace=False)
-            A[i, cols] = rng.random(cols.size) + 0.05
-            A[i] /= A[i].sum()
-        P.append(A)
-    return lmc.TransferModel.from_matrices(P, rng.uniform(0.1, 5, size=(M, N)), [0])
+    return _random_model(seed, N, M, g_high=5.0, random_m=False)
 
 
 def brute_force_rho(model: lmc.TransferModel) -> float:

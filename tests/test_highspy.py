@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _mdp import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
@@ -17,20 +18,6 @@ highspy = pytest.importorskip("highspy")
 
 BACKENDS = ("highspy", "highspy-ipm")
 FORMS = ("primal", "dual")
-
-
-def random_model(seed: int, N: int, M: int) -> lmc.TransferModel:
-    rng = np.random.default_rng(seed)
-    P = []
-    for _ in range(M):
-        A = np.zeros((N, N))
-        for i in range(N):
-            cols = rng.choice(N, size=min(int(rng.integers(1, 4)), N), replace=False)
-            A[i, cols] = rng.random(cols.size) + 0.05
-            A[i] /= A[i].sum()
-        P.append(A)
-    G = rng.uniform(0.1, 10.0, size=(M, N))
-    return lmc.TransferModel.from_matrices(P, G, [0], m=rng.uniform(0.5, 2, size=N))
 
 
 def feasible_gamma(model: lmc.TransferModel) -> float:
