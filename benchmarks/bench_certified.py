@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 import lmcontrol as lmc
-from lmcontrol.policy import certify_policy
+from lmcontrol.mdp import certify_policy
 
 RESULTS = Path(__file__).resolve().parent / "results"
 FIELDS = ("run", "solver", "form", "presolve", "status", "native_status", "objective",

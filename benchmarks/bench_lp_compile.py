@@ -31,7 +31,7 @@ import cvxpy as cp
 
 import lmcontrol as lmc
 from lmcontrol import lp
-from lmcontrol.solvers._cvxpy import CvxpyBackend
+from lmcontrol.solvers.cvxpy.runner import CvxpyBackend
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CVXPY_BACKENDS = ("highs", "clarabel", "osqp", "scs", "glop", "pdlp", "scipy")

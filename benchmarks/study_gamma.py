@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import lmcontrol as lmc
-from lmcontrol.paper import PAPER_CASES
+from lmcontrol.apps.paper import PAPER_CASES
 
 
 def main(argv: list[str] | None = None) -> int:

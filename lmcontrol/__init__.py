@@ -1,49 +1,71 @@
 """lmcontrol: optimal stabilization of stochastic systems with Lyapunov measures.
 
-The data flow is ``system -> partition -> transfer model -> LP (primal | dual) -> solver ->
-solution + certificate -> policy -> closed-loop simulation -> plots / reports``.
+The data flow is the package layout::
+
+    model   (systems, box grid, Ulam build, TransferModel, file format)
+      -> mdp      (the solver-free kernel: restricted data, policy evaluation, certificate,
+                   Farkas proofs, gamma_max, policy and value iteration)
+      -> lp, solvers   (the two LPs in cvxpy; a registry of backends; solve)
+      -> control, simulate, plotting, compare
+      -> apps     (the command line and the paper runner)
+
+``import lmcontrol`` needs only numpy, scipy and tqdm: cvxpy is imported by :mod:`lmcontrol.lp`
+and the LP backends when used, matplotlib by :mod:`lmcontrol.plotting`, pandas by
+:func:`compare`.
 """
 
-from . import errors, lp, systems
-from .certificate import Certificate, certify
+from importlib import import_module
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+from . import errors, mdp
 from .compare import compare
-from .gamma import GammaMax, gamma_max
-from .partition import BoxGrid
-from .policy import certify_policy
-from .simulate import SimulationResult, lqr_gain, simulate, trajectory
+from .control import controller, lqr_gain
+from .mdp import Certificate, GammaMax, certify, certify_policy, gamma_max
+from .model import BoxGrid, Domain, TransferModel, discretize, systems
+from .simulate import SimulationResult, simulate, trajectory
 from .solution import Solution
 from .solvers import available_solvers, solve
-from .transfer import TransferModel, discretize
+from .status import Status
 
-__version__ = "0.1.0"
+try:
+    __version__ = version("lmcontrol")
+except PackageNotFoundError:  # pragma: no cover - running from a source tree
+    __version__ = "0+unknown"
 
 __all__ = [
     "BoxGrid",
     "Certificate",
+    "Domain",
     "GammaMax",
     "SimulationResult",
     "Solution",
+    "Status",
     "TransferModel",
     "__version__",
     "available_solvers",
     "certify",
     "certify_policy",
     "compare",
+    "controller",
     "discretize",
     "errors",
     "gamma_max",
     "lp",
     "lqr_gain",
+    "mdp",
+    "plotting",
     "simulate",
     "solve",
     "systems",
     "trajectory",
 ]
 
+_LAZY = {"lp": ".lp", "plotting": ".plotting", "apps": ".apps"}
 
-def __getattr__(name: str):  # lazy: matplotlib is an optional extra
-    if name == "plotting":
-        import importlib
 
-        return importlib.import_module(".plotting", __name__)
+def __getattr__(name: str) -> Any:
+    """Import :mod:`lmcontrol.lp` (cvxpy) and :mod:`lmcontrol.plotting` (matplotlib) on use."""
+    if name in _LAZY:
+        return import_module(_LAZY[name], __name__)
     raise AttributeError(f"module 'lmcontrol' has no attribute {name!r}")

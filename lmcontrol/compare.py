@@ -8,9 +8,12 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .solution import OPTIMAL, Solution
-from .solvers import available_solvers, get_backend, solve
-from .transfer import TransferModel
+from .model.transfer import TransferModel
+from .solution import Solution
+from .solvers import FORMS, available_solvers, get_backend, solve
+from .solvers.solve import DEFAULT_GAMMA
+from .status import Status
+from .validation import check_choice, check_time_limit
 
 __all__ = ["compare", "COLUMNS"]
 
@@ -24,7 +27,7 @@ COLUMNS = [
 
 def compare(
     model: TransferModel,
-    gamma: float = 1.1,
+    gamma: float = DEFAULT_GAMMA,
     solvers: Sequence[str] | None = None,
     forms: Sequence[str] = ("primal", "dual"),
     *,
@@ -60,12 +63,30 @@ def compare(
         (fraction of non-target boxes with the reference's control) are measured against the
         reference: the ``"optimal"`` answer with the smallest duality gap plus residuals.
     """
-    import pandas as pd
+    try:
+        import pandas as pd
+    except ImportError as e:
+        from .errors import MissingExtraError
 
+        raise MissingExtraError("pandas") from e
+
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
+    if isinstance(solvers, str):
+        raise InputError("solvers", solvers, "Give a list of solver names, e.g. ['pi', 'highs'].")
     names = list(available_solvers() if solvers is None else solvers)
     if not names:
         raise InputError("solvers", solvers, "Give at least one solver name.")
+    if isinstance(forms, str):
+        raise InputError("forms", forms, "Give a sequence of forms, e.g. ('primal', 'dual').")
+    forms = tuple(check_choice("forms", f, FORMS) for f in forms)
+    if not forms:
+        raise InputError("forms", forms, "Give at least one of 'primal', 'dual'.")
+    time_limit = check_time_limit(time_limit)
     options = options or {}
+    if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
+        raise InputError("options", options, "Give per-solver options as a dict of dicts, e.g. "
+                         "{'highs': {'presolve': 'off'}}.")
     sols: list[Solution] = []
     for name in names:
         backend = get_backend(name)
@@ -80,7 +101,8 @@ def compare(
     for s in sols:
         c = s.certificate
         row: dict[str, Any] = {
-            "solver": s.solver, "form": s.form, "status": s.status, "objective": s.objective,
+            "solver": s.solver, "form": s.form, "status": str(s.status),
+            "objective": s.objective,
             "rel_objective_error": np.nan, "duality_gap": np.nan, "primal_residual": np.nan,
             "dual_infeasibility": np.nan, "complementarity": np.nan,
             "multi_control_boxes": np.nan, "max_split": np.nan,
@@ -107,7 +129,7 @@ def compare(
 
 
 def _reference(sols: list[Solution]) -> Solution | None:
-    good = [s for s in sols if s.status == OPTIMAL and s.certificate is not None]
+    good = [s for s in sols if s.status is Status.OPTIMAL and s.certificate is not None]
     if not good:
         return None
 

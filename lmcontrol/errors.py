@@ -63,15 +63,22 @@ class SolverNotAvailableError(SolverError):
 
 
 class MissingExtraError(LmcontrolError, ImportError):
-    """An optional dependency is missing; the message gives the exact ``pip install``."""
+    """A dependency is missing; the message gives the exact ``pip install``.
 
-    def __init__(self, package: str, extra: str):
+    ``extra`` names the lmcontrol extra that installs it; None for a core dependency that is
+    absent (a broken install).
+    """
+
+    def __init__(self, package: str, extra: str | None = None):
         self.package = package
         self.extra = extra
-        super().__init__(
-            f"this feature needs the optional package `{package}`; "
-            f"install it with: pip install 'lmcontrol[{extra}]'"
-        )
+        if extra:
+            hint = f"pip install 'lmcontrol[{extra}]'"
+            what = "the optional package"
+        else:
+            hint = f"pip install {package} (a core dependency of lmcontrol)"
+            what = "the package"
+        super().__init__(f"this feature needs {what} `{package}`; install it with: {hint}")
 
 
 def _short(value: Any, limit: int = 80) -> str:

@@ -17,15 +17,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import InputError, MissingExtraError
-from .partition import BoxGrid
+from .model.grid import BoxGrid
+from .model.policy import full_policy
+from .model.systems.base import ControlledSystem
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
+    from .model.transfer import TransferModel
     from .simulate import SimulationResult
-    from .systems.base import ControlledSystem
-    from .transfer import TransferModel
 
 __all__ = [
     "plot_attraction_curve",
@@ -38,8 +39,6 @@ __all__ = [
     "plot_value_function",
 ]
 
-XLABEL = "x [rad]"
-YLABEL = "xdot [rad/s]"
 
 
 def _pyplot() -> Any:
@@ -70,8 +69,8 @@ def plot_box_field(
     *,
     vmin: float | None = None,
     vmax: float | None = None,
-    xlabel: str = XLABEL,
-    ylabel: str = YLABEL,
+    xlabel: str | None = None,
+    ylabel: str | None = None,
 ) -> tuple[Figure, Axes]:
     """Draw one value per box of a 2-d :class:`~lmcontrol.BoxGrid`.
 
@@ -94,7 +93,7 @@ def plot_box_field(
     vmin, vmax
         Colour limits (default: the finite data range).
     xlabel, ylabel
-        Axis labels (default: the pendulum's ``x [rad]`` and ``xdot [rad/s]``).
+        Axis labels (default: the grid's coordinate names and units, ``"name [unit]"``).
     """
     if not isinstance(grid, BoxGrid):
         raise InputError("grid", type(grid).__name__, "Pass an lmcontrol BoxGrid.")
@@ -122,8 +121,8 @@ def plot_box_field(
     cbar = fig.colorbar(mesh, ax=ax)
     if label:
         cbar.set_label(label)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
+    ax.set_xlabel(grid.domain.label(0) if xlabel is None else xlabel)
+    ax.set_ylabel(grid.domain.label(1) if ylabel is None else ylabel)
     ax.set_xlim(grid.lower[0], grid.upper[0])
     ax.set_ylim(grid.lower[1], grid.upper[1])
     if title:
@@ -168,20 +167,18 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
 def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None = None,
                      title: str = "Optimal control") -> tuple[Figure, Axes]:
     """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank."""
-    pol = np.asarray(getattr(policy, "policy", policy))
-    if pol.shape != (model.n_boxes,):
-        raise InputError("policy", pol, f"Give one control index per box: ({model.n_boxes},).")
-    if np.issubdtype(pol.dtype, np.floating) and not np.all(np.isfinite(pol)):
-        raise InputError("policy", pol, "Give integer control indices (-1 on target boxes).")
-    pol = pol.astype(np.int64)
-    if np.any((pol < -1) | (pol >= model.n_controls)):
-        raise InputError("policy", pol,
-                         f"Control indices must lie in 0..{model.n_controls - 1}, or -1.")
+    pol = full_policy(model, policy, allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
     grid, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
-    return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label="control u",
+    return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label=_control_label(model),
                           vmin=-span, vmax=span)
+
+
+def _control_label(model: TransferModel) -> str:
+    names = model.params.get("control_names") or ["u"]
+    units = model.params.get("control_units") or [""]
+    return f"{names[0]} [{units[0]}]" if units and units[0] else str(names[0])
 
 
 def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = None,
@@ -234,6 +231,7 @@ def plot_trajectories(
     component: int = 0,
     ax: Axes | None = None,
     period: float | None = None,
+    ylabel: str | None = None,
 ) -> tuple[Figure, Axes]:
     """Sample trajectories, open versus closed loop, of one state component.
 
@@ -253,6 +251,8 @@ def plot_trajectories(
         Period of a wrapped component (``2 * pi`` for the angle): the line is broken where the
         component jumps by more than half a period, instead of drawing the wrap as a vertical
         stroke. Default: no breaks.
+    ylabel
+        Label of the vertical axis (default ``x{component}``; pass ``system.domain.label(k)``).
     """
     trajs = {"open loop": open_loop, "closed loop": closed_loop}
     trajs = {k: np.asarray(v, dtype=float) for k, v in trajs.items() if v is not None}
@@ -277,7 +277,7 @@ def plot_trajectories(
             time, y = np.insert(time, jumps, np.nan), np.insert(y, jumps, np.nan)
         ax.plot(time, y, lw=1.8, label=name, **styles[name])
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(XLABEL if component == 0 else YLABEL if component == 1 else f"x{component}")
+    ax.set_ylabel(f"x{component}" if ylabel is None else ylabel)
     ax.grid(True, alpha=0.3)
     ax.legend()
     return fig, ax
@@ -299,8 +299,6 @@ def plot_phase_portrait(
     it also overlays ``n_trajectories`` open-loop orbits of ``steps`` steps from seeded random
     initial states. The equilibrium is marked.
     """
-    from .systems.base import ControlledSystem
-
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
     if system.state_dim != 2:
@@ -308,7 +306,7 @@ def plot_phase_portrait(
     if int(grid_density) != grid_density or grid_density < 2:
         raise InputError("grid_density", grid_density, "Give an integer >= 2.")
     dom = system.domain
-    dt = float(system.params.get("dt", 1.0)) if isinstance(system.params, dict) else 1.0
+    dt = float(system.dt) if system.dt is not None else 1.0
     gx = np.linspace(dom.lower[0], dom.upper[0], int(grid_density))
     gy = np.linspace(dom.lower[1], dom.upper[1], int(grid_density))
     XX, YY = np.meshgrid(gx, gy)  # (ny, nx)
@@ -343,7 +341,7 @@ def plot_phase_portrait(
     ax.plot([eq[0]], [eq[1]], "r*", ms=10, label="equilibrium")
     ax.set_xlim(dom.lower[0], dom.upper[0])
     ax.set_ylim(dom.lower[1], dom.upper[1])
-    ax.set_xlabel(XLABEL)
-    ax.set_ylabel(YLABEL)
+    ax.set_xlabel(dom.label(0))
+    ax.set_ylabel(dom.label(1))
     ax.set_title(f"Phase portrait, u = 0 ({system.name})")
     return fig, ax

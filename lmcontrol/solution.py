@@ -1,4 +1,4 @@
-"""The solution object every backend returns, with its certificate."""
+"""The answer every backend returns: a :class:`Solution` that carries its own certificate."""
 
 from __future__ import annotations
 
@@ -7,42 +7,45 @@ from typing import Any
 
 import numpy as np
 
-from .certificate import Certificate
+from .mdp.certificate import Certificate
+from .mdp.farkas import FarkasCertificate
+from .model.grid import BoxGrid
+from .status import Status
 
-__all__ = ["Solution", "STATUSES", "OPTIMAL", "OPTIMAL_INACCURATE", "INFEASIBLE", "UNBOUNDED",
-           "TIME_LIMIT", "ERROR", "STATUS_MEANING"]
+__all__ = ["Solution", "INFO_KEYS"]
 
-OPTIMAL = "optimal"
-OPTIMAL_INACCURATE = "optimal_inaccurate"
-INFEASIBLE = "infeasible"
-UNBOUNDED = "unbounded"
-TIME_LIMIT = "time_limit"
-ERROR = "error"
-#: The shared set of statuses every backend maps its native status into.
-STATUSES = (OPTIMAL, OPTIMAL_INACCURATE, INFEASIBLE, UNBOUNDED, TIME_LIMIT, ERROR)
-
-STATUS_MEANING = {
-    OPTIMAL: "certified optimal: lmcontrol's own certificate passed at strict tolerances",
-    OPTIMAL_INACCURATE: "approximately optimal: the certificate passed only at loose tolerances",
-    INFEASIBLE: "the Lyapunov-measure (primal) LP is infeasible at this gamma: no policy on "
-                "this partition makes gamma P^1_u transient, so the target cannot be reached "
-                "with geometric decay faster than 1/gamma; lower gamma (see lmc.gamma_max)",
-    UNBOUNDED: "the value-function (dual) LP is unbounded at this gamma, which means the primal "
-               "is infeasible: no stabilizing policy at this gamma; lower gamma "
-               "(see lmc.gamma_max)",
-    TIME_LIMIT: "the solver stopped at its time or iteration limit before reaching optimality",
-    ERROR: "the solver failed, or its answer failed lmcontrol's certificate",
+#: The documented keys of :attr:`Solution.info` (each backend fills those that apply).
+INFO_KEYS: dict[str, str] = {
+    "build_time": "seconds spent building the LP (cvxpy, highspy)",
+    "reused_lp": "the cvxpy LP was reused from an earlier solve of the same model (cvxpy)",
+    "cvxpy_compile_time": "cvxpy's own compilation time (cvxpy)",
+    "cvxpy_solver": "cvxpy's name of the solver (cvxpy)",
+    "wall_time": "wall time of the backend call (cvxpy)",
+    "simplex_iterations": "HiGHS simplex iterations (highspy)",
+    "ipm_iterations": "HiGHS interior-point iterations (highspy)",
+    "crossover_iterations": "HiGHS crossover iterations (highspy)",
+    "pdlp_iterations": "HiGHS PDLP iterations (highspy)",
+    "highs_run_time": "HiGHS's own run time (highspy)",
+    "start": "how the transient starting policy was found (pi)",
+    "policy_changes": "boxes switched in each policy improvement (pi)",
+    "vi_iterations": "value-iteration sweeps spent finding a transient start (pi)",
+    "spectral_iterations": "spectral policy-iteration steps spent deciding feasibility (pi, vi)",
+    "rho_bracket": "bracket on min_u rho(P^1_u) when the spectral method ran (pi, vi)",
+    "bellman_residual": "relative Bellman residual of the final policy's value (vi)",
+    "claim_check": "how lmcontrol checked an infeasible/unbounded claim (every backend)",
 }
 
 
-@dataclass
+@dataclass(frozen=True)
 class Solution:
-    """An answer to the paper's LPs, with where it came from and its certificate.
+    """An answer to the paper's LPs, with where it came from and what lmcontrol verified.
 
     Attributes
     ----------
     status
-        One of :data:`STATUSES`; ``"optimal"`` only when :attr:`certificate` passed.
+        A :class:`~lmcontrol.status.Status` (a ``str`` enum): ``"optimal"`` only when
+        :attr:`certificate` passed, ``"infeasible"``/``"unbounded"`` only with a verified
+        :attr:`farkas` certificate (see :mod:`lmcontrol.status`).
     objective
         ``m' V`` (equal to ``sum_a G^a' theta^a`` at the optimum); NaN when not solved.
     V
@@ -51,25 +54,41 @@ class Solution:
         ``(M, N)`` measures, ``theta[a, j]`` = theta^a_j, 0 on target boxes.
     policy
         ``(N,)`` control indices a(j), -1 on target boxes.
-    mu
-        ``(N,)`` Lyapunov measure of the extracted policy, 0 on target boxes.
     gamma, solver, form
         What was solved and by which backend (form ``"primal"`` or ``"dual"``).
     times
-        Seconds: ``compile`` (modeling), ``solve`` (backend), ``total`` (incl. certificate).
+        Seconds: ``compile`` (modeling), ``solve`` (backend), ``certify`` (lmcontrol's checks),
+        ``total``.
     iterations
         Backend iterations (None when unknown).
     version, options
         Backend version and the options it ran with.
     certificate
-        The :class:`~lmcontrol.certificate.Certificate` (None when there was nothing to check).
+        The :class:`~lmcontrol.mdp.certificate.Certificate` (None when there was nothing to
+        check).
     message
         A sentence on what the status means for this run.
     native_status
-        The backend's own status string.
+        The backend's own status words.
+    mu
+        ``(N,)`` Lyapunov measure of the extracted policy, 0 on target boxes.
+    info
+        Backend extras, with the keys documented in :data:`INFO_KEYS`.
+    farkas
+        The Farkas certificate behind an infeasible or unbounded status (restricted vector),
+        or the candidate that failed to verify.
+    claimed_status
+        What the backend itself claimed, mapped into :class:`Status` before lmcontrol's checks.
+    log
+        The solver's own output, captured (shown on the terminal only with ``verbose=True``).
+    target, controls, grid
+        The model's target boxes, control values and grid (None for user data), so that a
+        saved solution can be used without its model.
+    model_digest
+        :attr:`lmcontrol.TransferModel.digest` of the model it solves.
     """
 
-    status: str
+    status: Status
     objective: float
     V: np.ndarray | None
     theta: np.ndarray | None
@@ -86,40 +105,80 @@ class Solution:
     native_status: str = ""
     mu: np.ndarray | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    farkas: FarkasCertificate | None = None
+    claimed_status: Status | None = None
+    log: str = ""
+    target: np.ndarray | None = None
+    controls: np.ndarray | None = None
+    grid: BoxGrid | None = None
+    model_digest: str = ""
 
     @property
     def ok(self) -> bool:
         """True when the status is ``"optimal"`` (certified)."""
-        return self.status == OPTIMAL
+        return self.status is Status.OPTIMAL
+
+    @property
+    def farkas_vector(self) -> np.ndarray | None:
+        """The Farkas vector on all N boxes (0 on the target), or None."""
+        if self.farkas is None or self.target is None:
+            return None
+        n_boxes = self.n_boxes
+        if n_boxes is None:
+            return None
+        keep = np.setdiff1d(np.arange(n_boxes), self.target)
+        out = np.zeros(n_boxes)
+        out[keep] = self.farkas.w
+        return out
+
+    @property
+    def n_boxes(self) -> int | None:
+        """N, when known."""
+        for arr in (self.V, self.policy, self.mu):
+            if arr is not None:
+                return int(np.asarray(arr).shape[-1])
+        if self.grid is not None:
+            return self.grid.n_boxes
+        if self.farkas is not None and self.target is not None:
+            return int(self.farkas.w.size + self.target.size)
+        return None
 
     def summary(self) -> str:
-        lines = [
-            f"{self.solver} ({self.form}) at gamma={self.gamma:g}: {self.status}"
-            + (f" [{self.native_status}]" if self.native_status else ""),
-            f"  objective {self.objective:.10g}; times: "
-            + ", ".join(f"{k} {v:.3g}s" for k, v in self.times.items())
-            + (f"; iterations {self.iterations}" if self.iterations is not None else ""),
-        ]
+        """A readable account: status, objective, times and every check."""
+        head = f"{self.solver} ({self.form}) at gamma={self.gamma:g}: {self.status}"
+        if self.native_status and self.native_status != str(self.status):
+            head += f" (backend: {self.native_status})"
+        lines = [head, f"  objective {self.objective:.10g}; times: "
+                 + ", ".join(f"{k} {v:.3g}s" for k, v in self.times.items())
+                 + (f"; iterations {self.iterations}" if self.iterations is not None else "")]
         if self.message:
             lines.append(f"  {self.message}")
         if self.certificate is not None:
             lines.append("  " + self.certificate.summary().replace("\n", "\n  "))
+        if self.farkas is not None:
+            lines.append(f"  Farkas certificate ({self.farkas.source or 'candidate'}): "
+                         f"{'verified' if self.farkas.verified else 'NOT verified'}; "
+                         f"{self.farkas.message}")
         return "\n".join(lines)
 
     def __repr__(self) -> str:
-        return (f"Solution(solver={self.solver!r}, form={self.form!r}, status={self.status!r}, "
-                f"objective={self.objective:.10g}, gamma={self.gamma:g})")
+        return (f"Solution(solver={self.solver!r}, form={self.form!r}, "
+                f"status={str(self.status)!r}, objective={self.objective:.10g}, "
+                f"gamma={self.gamma:g})")
 
     def to_dict(self, arrays: bool = False) -> dict[str, Any]:
-        """A JSON-ready dict (arrays included when ``arrays=True``)."""
+        """A JSON-ready dict of the scalars (and the arrays with ``arrays=True``)."""
         out: dict[str, Any] = {
-            "status": self.status, "objective": self.objective, "gamma": self.gamma,
+            "status": str(self.status), "objective": self.objective, "gamma": self.gamma,
             "solver": self.solver, "form": self.form, "times": dict(self.times),
             "iterations": self.iterations, "version": self.version,
             "options": {k: (v if isinstance(v, bool | int | float | str) or v is None
                             else repr(v)) for k, v in self.options.items()},
             "message": self.message, "native_status": self.native_status,
+            "claimed_status": None if self.claimed_status is None else str(self.claimed_status),
             "certificate": None if self.certificate is None else self.certificate.to_dict(),
+            "farkas_verified": None if self.farkas is None else bool(self.farkas.verified),
+            "model_digest": self.model_digest,
         }
         if arrays:
             for k in ("V", "theta", "policy", "mu"):

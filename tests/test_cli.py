@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from lmcontrol.cli import main
-from lmcontrol.paper import PAPER_CASES
+from lmcontrol.apps.cli import main
+from lmcontrol.apps.paper import PAPER_CASES
 
 
 def test_paper_quick_writes_all_files(tmp_path, capsys):

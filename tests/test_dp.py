@@ -5,49 +5,32 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from _mdp import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
+from problems import dense_dual, pick_gamma, random_model, restricted_dense
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
-from lmcontrol.gamma import gamma_max
-from lmcontrol.policy import certify_policy, evaluate_policy
-from lmcontrol.solvers import _dp
+from lmcontrol.mdp import (
+    certify_policy,
+    evaluate,
+    evaluate_policy,
+    gamma_max,
+    greedy,
+    nilpotent_policy,
+    reach_policy,
+    restrict,
+    unreachable_boxes,
+)
 
 SETTINGS = settings(max_examples=25, deadline=None,
                     suppress_health_check=[HealthCheck.too_slow])
 
 
 # ------------------------------------------------------------------------------- helpers
-
-
-def pick_gamma(model: lmc.TransferModel) -> float:
-    """A gamma at which the LP is feasible and not too ill-conditioned."""
-    gm = gamma_max(model, tol=1e-6)
-    if gm.method == "reachability":
-        return 0.9
-    if not np.isfinite(gm.lower):
-        return 1.5
-    if gm.lower <= 1.0:
-        return 0.7 * gm.lower
-    return 1.0 + 0.7 * (gm.lower - 1.0)
-
-
-def dense_dual(model: lmc.TransferModel, gamma: float) -> tuple[np.ndarray, float]:
-    """Independent answer: the dual LP max m'V s.t. (I - gamma P_a) V <= G_a, written densely."""
-    P1, G1, m1 = model.restricted()
-    n = m1.size
-    A = np.vstack([np.eye(n) - gamma * Pa.toarray() for Pa in P1])
-    res = linprog(-m1, A_ub=A, b_ub=G1.ravel(), bounds=[(None, None)] * n, method="highs")
-    assert res.status == 0, res.message
-    return res.x, float(m1 @ res.x)
-
-
 def q_gap(model: lmc.TransferModel, V: np.ndarray, gamma: float) -> np.ndarray:
     """Per box: second-best minus best Bellman value (inf with one control)."""
-    P1, G1, _ = model.restricted()
+    P1, G1, _ = restricted_dense(model)
     Q = G1 + gamma * np.stack([Pa @ V for Pa in P1])
     if Q.shape[0] == 1:
         return np.full(Q.shape[1], np.inf)
@@ -80,7 +63,7 @@ def test_pi_vi_agree_with_independent_lp(seed: int, N: int, M: int) -> None:
         assert np.all(sol.policy[model.target] == -1)
     if np.min(q_gap(model, V_ref, gamma)) > 1e-6 * scale:  # unique optimal policy
         np.testing.assert_array_equal(sols["pi"].policy, sols["vi"].policy)
-        P1, G1, _ = model.restricted()
+        P1, G1, _ = restricted_dense(model)
         Q = G1 + gamma * np.stack([Pa @ V_ref for Pa in P1])
         np.testing.assert_array_equal(sols["pi"].policy[keep], np.argmin(Q, axis=0))
 
@@ -100,7 +83,7 @@ def test_certificate_accepts_optimum_and_rejects_perturbed_policy(seed: int, N: 
     # switch one box to a strictly worse control that keeps the loop transient
     keep = model.nontarget
     V = sol.V[keep]
-    P1, G1, _ = model.restricted()
+    P1, G1, _ = restricted_dense(model)
     Q = G1 + gamma * np.stack([Pa @ V for Pa in P1])
     u = sol.policy[keep]
     worse = Q - Q[u, np.arange(keep.size)]
@@ -176,10 +159,12 @@ def test_unreachable_target_is_infeasible_for_pi_and_vi() -> None:
     for solver in ("pi", "vi"):
         for form in ("primal", "dual"):
             sol = lmc.solve(model, 1.1, solver, form)
-            assert sol.status == "infeasible", (solver, sol.message)
+            expected = "infeasible" if form == "primal" else "unbounded"
+            assert sol.status == expected, (solver, sol.message)
             assert "cannot reach the target" in sol.message
             assert sol.V is None and sol.theta is None
-            w = sol.info["farkas_vector"]
+            assert sol.farkas.verified
+            w = sol.farkas_vector
             assert w.shape == (3,) and w[2] > 0
     # below gamma = 1 every policy is transient: feasible
     assert lmc.solve(model, 0.9, "pi").status == "optimal"
@@ -193,8 +178,9 @@ def test_above_gamma_max_is_infeasible_with_a_farkas_certificate() -> None:
     for solver in ("pi", "vi"):
         sol = lmc.solve(model, 2.02, solver)
         assert sol.status == "infeasible", (solver, sol.message)
-        w = sol.info["farkas_vector"][model.nontarget]
-        P1, _, _ = model.restricted()
+        assert sol.farkas.verified
+        w = sol.farkas_vector[model.nontarget]
+        P1, _, _ = restricted_dense(model)
         assert np.all(2.02 * np.stack([Pa @ w for Pa in P1]) >= w)
         ok = lmc.solve(model, 1.98, solver)
         assert ok.status == "optimal"
@@ -243,8 +229,8 @@ def test_bad_options_raise_input_error() -> None:
 # --------------------------------------------------------------------------- helpers
 def test_greedy_ties_to_smallest_index_and_keeps_current() -> None:
     Q = np.array([[1.0, 2.0, 3.0], [1.0, 1.0, 3.0]])
-    np.testing.assert_array_equal(_dp.greedy(Q), [0, 1, 0])
-    np.testing.assert_array_equal(_dp.greedy(Q, current=np.array([1, 0, 1])), [1, 1, 1])
+    np.testing.assert_array_equal(greedy(Q), [0, 1, 0])
+    np.testing.assert_array_equal(greedy(Q, current=np.array([1, 0, 1])), [1, 1, 1])
 
 
 def test_reach_and_nilpotent_policies() -> None:
@@ -252,11 +238,11 @@ def test_reach_and_nilpotent_policies() -> None:
     P0 = sp.csr_matrix(np.array([[1, 0, 0], [0, 1.0, 0], [0, 1.0, 0]]))
     P1 = sp.csr_matrix(np.array([[1, 0, 0], [1.0, 0, 0], [0, 0, 1.0]]))
     model = lmc.TransferModel.from_matrices([P0, P1], np.ones((2, 3)), [0])
-    data = _dp.DPData.from_model(model)
-    u = _dp.reach_policy(data)
+    mdp = restrict(model)
+    u = reach_policy(mdp)
     np.testing.assert_array_equal(u, [1, 0])
-    np.testing.assert_array_equal(_dp.nilpotent_policy(data), [1, 0])
-    assert not _dp.unreachable_boxes(data).any()
+    np.testing.assert_array_equal(nilpotent_policy(mdp), [1, 0])
+    assert not unreachable_boxes(mdp).any()
     # every gamma is feasible
     sol = lmc.solve(model, 50.0, "pi")
     assert sol.status == "optimal"
@@ -265,8 +251,7 @@ def test_reach_and_nilpotent_policies() -> None:
 
 def test_evaluate_detects_non_transient_policy() -> None:
     model = unreachable_model()
-    data = _dp.DPData.from_model(model)
-    ev = _dp.evaluate(data, np.array([0, 0]), 1.1)
+    ev = evaluate(restrict(model), np.array([0, 0]), 1.1)
     assert not ev.transient
     cert = certify_policy(model, np.array([-1, 0, 0]), 1.1)
     assert not cert.ok and not cert.mu_nonnegative

@@ -2,40 +2,21 @@
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import pytest
-from _mdp import random_model as _random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from problems import brute_force_rho
+from problems import leak_chain as chain
+from problems import random_model as _random_model
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
-from lmcontrol.gamma import GammaMax, gamma_max
+from lmcontrol.mdp import GammaMax, gamma_max
 
 
 def random_model(seed: int, N: int, M: int) -> lmc.TransferModel:
     return _random_model(seed, N, M, g_high=5.0, random_m=False)
-
-
-def brute_force_rho(model: lmc.TransferModel) -> float:
-    """min over every policy of the spectral radius of P^1_u (dense eigenvalues)."""
-    P1, _, _ = model.restricted()
-    dense = [Pa.toarray() for Pa in P1]
-    n = dense[0].shape[0]
-    best = np.inf
-    for u in itertools.product(range(len(dense)), repeat=n):
-        Pu = np.stack([dense[a][j] for j, a in enumerate(u)])
-        best = min(best, float(np.max(np.abs(np.linalg.eigvals(Pu)))))
-    return best
-
-
-def chain(q: tuple[float, ...], G: tuple[float, ...] | None = None) -> lmc.TransferModel:
-    """Box 0 target; box 1 stays with probability q[a] under control a, else hits the target."""
-    P = [np.array([[1.0, 0.0], [1 - qa, qa]]) for qa in q]
-    G = np.ones((len(q), 2)) if G is None else np.array([[1.0, g] for g in G])
-    return lmc.TransferModel.from_matrices(P, G, [0])
 
 
 def test_single_box_chain_is_one_over_q() -> None:
@@ -63,8 +44,9 @@ def test_solve_feasible_below_and_infeasible_above(solver: str) -> None:
     above = lmc.solve(model, 1.01 * gm.upper, solver, "primal")
     assert above.status == "infeasible", above.message
     dual = lmc.solve(model, 1.01 * gm.upper, solver, "dual")
-    # the value LP is unbounded there (DP backends report the primal's infeasibility)
-    assert dual.status == ("infeasible" if solver in ("pi", "vi") else "unbounded"), dual.message
+    # the value LP is unbounded there: the same proof, in the words of the form solved
+    assert dual.status == "unbounded", dual.message
+    assert above.farkas.verified and dual.farkas.verified
 
 
 def test_periodic_two_box_cycle() -> None:
@@ -88,7 +70,9 @@ def test_matches_brute_force_over_all_policies(seed: int, N: int, M: int) -> Non
     if gm.method == "reachability":
         assert rho == pytest.approx(1.0, abs=1e-9)
         assert gm.value == 1.0
-        assert lmc.solve(model, 1.0, "pi").status == "infeasible"
+        # at gamma = 1 exactly the proof depends on the last bit of the row sums
+        assert lmc.solve(model, 1.0, "pi").status in ("infeasible", "infeasible_inaccurate")
+        assert lmc.solve(model, 1.0 + 1e-9, "pi").status == "infeasible"
         assert lmc.solve(model, 0.95, "pi").status == "optimal"
     elif gm.method == "nilpotent policy":
         assert rho <= 1e-6

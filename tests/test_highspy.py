@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _mdp import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from scipy.optimize import linprog
+from problems import dense_dual, pick_gamma, random_model
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, SolverError
-from lmcontrol.gamma import gamma_max
-from lmcontrol.solvers import highspy_
+from lmcontrol.mdp import restrict
+from lmcontrol.solvers import highspy as highspy_backends
 
 highspy = pytest.importorskip("highspy")
 
@@ -20,22 +19,7 @@ BACKENDS = ("highspy", "highspy-ipm")
 FORMS = ("primal", "dual")
 
 
-def feasible_gamma(model: lmc.TransferModel) -> float:
-    gm = gamma_max(model)
-    if gm.method == "reachability":
-        return 0.9
-    if not np.isfinite(gm.lower):
-        return 1.5
-    return 0.7 * gm.lower if gm.lower <= 1 else 1.0 + 0.7 * (gm.lower - 1.0)
-
-
-def dense_dual(model: lmc.TransferModel, gamma: float) -> tuple[np.ndarray, float]:
-    P1, G1, m1 = model.restricted()
-    n = m1.size
-    A = np.vstack([np.eye(n) - gamma * Pa.toarray() for Pa in P1])
-    res = linprog(-m1, A_ub=A, b_ub=G1.ravel(), bounds=[(None, None)] * n, method="highs")
-    assert res.status == 0
-    return res.x, float(m1 @ res.x)
+feasible_gamma = pick_gamma
 
 
 # --------------------------------------------------------------------------- agreement
@@ -115,6 +99,7 @@ def test_unreachable_target_is_infeasible(presolve: str) -> None:
     for solver in BACKENDS:
         primal = lmc.solve(model, 1.1, solver, "primal", presolve=presolve)
         assert primal.status == "infeasible", (solver, primal.native_status, primal.message)
+        assert primal.farkas is not None and primal.farkas.verified
         assert primal.V is None or primal.certificate is None or not primal.certificate.ok
         dual = lmc.solve(model, 1.1, solver, "dual", presolve=presolve)
         assert dual.status == "unbounded", (solver, dual.native_status, dual.message)
@@ -122,7 +107,7 @@ def test_unreachable_target_is_infeasible(presolve: str) -> None:
 
 
 def test_map_status() -> None:
-    m = highspy_.map_status
+    m = highspy_backends.map_status
     assert m("kOptimal", "primal")[0] == "optimal"
     assert m("kInfeasible", "primal")[0] == "infeasible"
     assert m("kInfeasible", "dual")[0] == "error"
@@ -199,7 +184,7 @@ def test_options_recorded_and_validated() -> None:
     from lmcontrol.solvers import get_backend
 
     with pytest.raises(InputError):
-        get_backend("highspy").run(model, gamma, "primal", {"solver": "ipm"}, None)
+        get_backend("highspy").run(restrict(model), gamma, "primal", {"solver": "ipm"}, None)
 
 
 def test_highspy_exceptions_become_solver_errors(monkeypatch: pytest.MonkeyPatch) -> None:

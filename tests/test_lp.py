@@ -5,36 +5,19 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
+from problems import (
+    CHAIN_GAMMA,
+    CHAIN_OBJ,
+    CHAIN_S,
+    CHAIN_THETA,
+    CHAIN_V,
+    chain_model,
+    restricted_dense,
+)
 
 import lmcontrol as lmc
 from lmcontrol import lp
 from lmcontrol.errors import InputError, SolverError
-
-
-def chain_model() -> lmc.TransferModel:
-    """The 3-box chain (box 0 is the target).
-
-    Control 0 moves box 1 -> 0 and box 2 -> 1 at cost 1; control 1 stays put at cost 2.
-    At gamma = 1.5 by hand, on the restricted boxes (1, 2) with m = (1, 1):
-
-    * dual: V1 <= 1.5*0 + 1 (control 0) and V1 <= 1.5 V1 + 2 (control 1, i.e. V1 >= -4), so
-      V1 = 1; V2 <= 1.5 V1 + 1 = 2.5 and V2 <= 1.5 V2 + 2, so V2 = 2.5; m'V = 3.5;
-    * primal with theta^1 = 0: box 2 receives nothing, theta^0_2 = m_2 = 1; box 1 receives
-      gamma theta^0_2 from box 2, theta^0_1 = m_1 + 1.5 * 1 = 2.5; cost 1*2.5 + 1*1 = 3.5;
-    * reduced costs s^a = G^a + gamma P^a V - V: s^0 = (1 + 0 - 1, 1 + 1.5 - 2.5) = (0, 0),
-      s^1 = (2 + 1.5 - 1, 2 + 3.75 - 2.5) = (2.5, 3.25); the policy is (0, 0).
-    """
-    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
-    P1 = np.eye(3)
-    G = np.array([[0.0, 1, 1], [0, 2, 2]])
-    return lmc.TransferModel.from_matrices([P0, P1], G, [0])
-
-
-CHAIN_GAMMA = 1.5
-CHAIN_V = np.array([1.0, 2.5])
-CHAIN_THETA = np.array([[2.5, 1.0], [0.0, 0.0]])
-CHAIN_S = np.array([[0.0, 0.0], [2.5, 3.25]])
-CHAIN_OBJ = 3.5
 
 
 def test_cvxpy_dual_sign_pitfall():
@@ -90,7 +73,7 @@ def test_sign_conventions_dual(solver):
 def test_values_satisfy_both_lps():
     """Whatever the form, (V, theta) is primal and dual feasible with zero gap."""
     model = chain_model()
-    P1, G1, m1 = model.restricted()
+    P1, G1, m1 = restricted_dense(model)
     for builder in (lp.measure_lp, lp.value_lp):
         obj = builder(model, CHAIN_GAMMA)
         obj.problem.solve(solver="HIGHS")
@@ -103,9 +86,7 @@ def test_values_satisfy_both_lps():
 
 
 def test_gamma_sweep_without_rebuilding():
-    model = chain_model()
-    P0 = np.array([[1.0, 0, 0], [0.5, 0.5, 0], [0, 1, 0]])
-    model = lmc.TransferModel.from_matrices([P0, np.eye(3)], model.G, [0])
+    model = chain_model(p_exit=0.5)
     m = lp.measure_lp(model, 1.2)
     first = []
     for g in (1.2, 1.5, 1.8):
@@ -151,6 +132,15 @@ def test_bad_inputs():
         lp.measure_lp(chain_model(), scale_m=0)
     with pytest.raises(InputError, match="scale_G"):
         lp.value_lp(chain_model(), scale_G=float("inf"))
+
+
+def test_lp_takes_the_restricted_data_too():
+    model = chain_model()
+    a = lp.value_lp(model, CHAIN_GAMMA)
+    b = lp.value_lp(lmc.mdp.restrict(model), CHAIN_GAMMA)
+    for obj in (a, b):
+        obj.problem.solve(solver="HIGHS")
+    assert a.objective() == b.objective() == pytest.approx(CHAIN_OBJ)
 
 
 def test_pdlp_accepts_the_primal():

@@ -112,7 +112,8 @@ def test_plot_trajectories(pendulum, tmp_path):
         fig, ax = plotting.plot_trajectories(0.1, open_loop, closed, component,
                                              period=2 * np.pi if component == 0 else None)
         _saved(fig, ax, tmp_path / f"traj{component}.png")
-    fig, ax = plotting.plot_trajectories(np.arange(21) * 0.1, None, closed, 1)
+    fig, ax = plotting.plot_trajectories(np.arange(21) * 0.1, None, closed, 1,
+                                         ylabel=system.domain.label(1))
     _saved(fig, ax, tmp_path / "traj_t.png")
     assert ax.get_ylabel() == "xdot [rad/s]"
     with pytest.raises(InputError):

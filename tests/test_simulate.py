@@ -7,17 +7,15 @@ import pytest
 import scipy.linalg
 
 import lmcontrol as lmc
+from lmcontrol.control import LQRController, linearize, lqr_controller, lqr_gain
 from lmcontrol.errors import InputError
-from lmcontrol.simulate import (
-    LQRController,
-    SimulationResult,
-    linearize,
-    lqr_controller,
-    lqr_gain,
-    simulate,
-    trajectory,
+from lmcontrol.model.systems import (
+    ControlledSystem,
+    Domain,
+    deterministic_noise,
+    uniform_noise,
 )
-from lmcontrol.systems import ControlledSystem, Domain, deterministic_noise, uniform_noise
+from lmcontrol.simulate import SimulationResult, simulate, trajectory
 
 A_STABLE = np.array([[0.5, 0.2], [-0.1, 0.6]])
 B_COL = np.array([[0.0], [1.0]])

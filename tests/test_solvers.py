@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from problems import chain_model, tie_model, trap_model
 
 import lmcontrol as lmc
-from lmcontrol.certificate import extract_policy
 from lmcontrol.errors import SolverError
-from lmcontrol.solvers import _cvxpy, get_backend
+from lmcontrol.mdp import check_farkas, extract_policy, restrict
+from lmcontrol.solvers import get_backend
+from lmcontrol.solvers.cvxpy import runner as _cvxpy
 
 CVXPY_BACKENDS = ("highs", "clarabel", "osqp", "scs", "glop", "pdlp", "scipy")
 FIRST_ORDER = ("osqp", "scs", "pdlp")
@@ -27,42 +29,6 @@ pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 def tol(solver: str) -> float:
     return 1e-4 if solver in FIRST_ORDER else 1e-6
-
-
-# ----------------------------------------------------------------------------- reference models
-def chain_model(p_exit: float = 1.0) -> lmc.TransferModel:
-    """3-box chain, target box 0 (see tests/test_lp.py for the hand computation).
-
-    Control 0: box 1 -> target (w.p. ``p_exit``, else stays), box 2 -> box 1, cost 1;
-    control 1: stay, cost 2. With p_exit = 1 and gamma = 1.5: V = (1, 2.5),
-    theta^0 = (2.5, 1), theta^1 = 0, objective 3.5, policy (0, 0).
-    With p_exit = 0.5 the largest stabilizable gamma is 1 / 0.5 = 2.
-    """
-    P0 = np.array([[1.0, 0, 0], [p_exit, 1 - p_exit, 0], [0, 1, 0]])
-    G = np.array([[0.0, 1, 1], [0, 2, 2]])
-    return lmc.TransferModel.from_matrices([P0, np.eye(3)], G, [0])
-
-
-def tie_model() -> lmc.TransferModel:
-    """Two controls tie on box 1.
-
-    Box 0 is the target. Control 0: box 1 -> target at cost 1, box 2 -> box 1 at cost 1.
-    Control 1: box 1 -> target at cost 1 (the tie), box 2 stays at cost 2.
-    At gamma = 1.5 with m = (1, 1): V1 = 1 (either control), V2 = 1 + 1.5 * V1 = 2.5,
-    objective 3.5. theta^0_2 = 1 and box 1 carries m_1 + 1.5 * theta^0_2 = 2.5 in total, split
-    between the two controls in any proportion (a face of optimal solutions).
-    """
-    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
-    P1 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 0, 1]])
-    G = np.array([[0.0, 1, 1], [0, 1, 2]])
-    return lmc.TransferModel.from_matrices([P0, P1], G, [0])
-
-
-def trap_model() -> lmc.TransferModel:
-    """Box 2 can never leave itself under any control: infeasible for every gamma >= 1."""
-    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [0, 0, 1]])
-    G = np.array([[0.0, 1, 1], [0, 2, 2]])
-    return lmc.TransferModel.from_matrices([P0, np.eye(3)], G, [0])
 
 
 def _solve(*args, **kwargs) -> lmc.Solution:
@@ -79,7 +45,7 @@ def test_backends_registered_and_available():
     for name in INSTALLED:
         b = get_backend(name)
         assert b.available() and b.version() not in ("", "unknown")
-        assert b.description and b.package
+        assert b.description and "cvxpy" in b.requires
 
 
 def test_unavailable_when_cvxpy_lacks_solver(monkeypatch):
@@ -149,20 +115,23 @@ def test_infeasible_reported_not_optimal(solver, model, gamma):
 
 @pytest.mark.parametrize("solver", [s for s in ("highs", "clarabel", "osqp", "scs")
                                     if s in INSTALLED])
-def test_infeasibility_ray_verified(solver):
+def test_infeasibility_claim_verified(solver):
     sol = _solve(chain_model(0.5), 2.5, solver, "primal")
     assert sol.status == "infeasible"
-    assert sol.info["farkas_ray_verified"], sol.message
-    assert "verified by lmcontrol" in sol.message
+    assert sol.farkas is not None and sol.farkas.verified, sol.message
+    assert sol.claimed_status == "infeasible"
+    assert sol.info["claim_check"] in ("backend ray, verified", "lmcontrol spectral decision")
 
 
-def test_farkas_violation():
-    model = chain_model(0.5)
-    # d = (4, 10): d1 - 2.5 * 0.5 * d1 = -1, d2 - 2.5 * d1 = 0, and staying only lowers it
-    assert _cvxpy.farkas_violation(model, 2.5, np.array([4.0, 10.0])) == 0.0
-    assert _cvxpy.farkas_violation(model, 1.5, np.array([4.0, 10.0])) > 0.1  # feasible gamma
-    assert _cvxpy.farkas_violation(model, 2.5, np.array([-4.0, -10.0])) == float("inf")
-    assert _cvxpy.farkas_violation(model, 2.5, np.zeros(2)) == float("inf")
+def test_farkas_check_on_the_chain():
+    mdp = restrict(chain_model(0.5))
+    # d = (4, 10): d1 - 2.5 * 0.5 * d1 = -1, d2 - 2.5 * d1 = 0 (a tight row, decided exactly),
+    # and staying only lowers it
+    assert check_farkas(mdp, 2.5, np.array([4.0, 10.0])).verified
+    bad = check_farkas(mdp, 1.5, np.array([4.0, 10.0]))  # a feasible gamma
+    assert not bad.verified and bad.violation > 0.1
+    assert not check_farkas(mdp, 2.5, np.array([-4.0, -10.0])).verified  # m'd < 0
+    assert not check_farkas(mdp, 2.5, np.zeros(2)).verified
 
 
 @pytest.mark.parametrize("solver", INSTALLED)
@@ -194,7 +163,7 @@ def test_just_below_gamma_max_is_feasible(solver):
 )
 def test_map_status(native, form, expected):
     status, message = _cvxpy.map_status(native, form)
-    assert status == expected
+    assert status == expected and isinstance(status, lmc.Status)
     if native in (cs.INFEASIBLE_INACCURATE, cs.UNBOUNDED_INACCURATE):
         assert "inaccurate" in message
 
@@ -233,7 +202,7 @@ def test_pdlp_parameters():
 
 
 def test_scale_option_checked():
-    model = chain_model()
+    model = restrict(chain_model())
     assert _cvxpy.scaling_for(model, False) == (1.0, 1.0)
     assert _cvxpy.scaling_for(model, True) == (1.0, 2.0)
     assert _cvxpy.scaling_for(model, (3, 4)) == (3.0, 4.0)
@@ -302,8 +271,8 @@ def test_solver_crash_becomes_error():
 
 @pytest.mark.parametrize("solver", [s for s in (*FIRST_ORDER, "glop") if s in INSTALLED])
 def test_scaling_default_for_first_order(solver):
-    model = chain_model()
-    model.G = model.G * 1000.0
+    base = chain_model()
+    model = base.replace(G=base.G * 1000.0)
     sol = _solve(model, 1.5, solver, "dual")
     assert sol.options["scale_G"] == 2000.0 and sol.options["scale_m"] == 1.0
     assert sol.status == "optimal"
@@ -352,7 +321,7 @@ def mdps(draw):
     G = rng.uniform(0, 5, (M, N)).round(2)
     m = rng.uniform(0.5, 1.5, N)
     model = lmc.TransferModel.from_matrices(P, G, [0], m=m)
-    P1 = model.restricted()[0][0].toarray()
+    P1 = restrict(model).P1[0].toarray()
     rho = float(np.max(np.abs(np.linalg.eigvals(P1))))
     g_hi = 1.0 / rho if rho > 0 else 2.0
     frac = draw(st.floats(0.05, 0.6))

@@ -8,7 +8,7 @@ from scipy.integrate import solve_ivp
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
-from lmcontrol.systems.pendulum import DEFAULT_SUBSTEPS, PENDULUM_CONSTANTS, _vector_field
+from lmcontrol.model.systems.pendulum import DEFAULT_SUBSTEPS, PENDULUM_CONSTANTS, _vector_field
 
 
 def test_uniform_noise_midpoints_and_sampler():

@@ -8,7 +8,7 @@ import scipy.sparse as sp
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, ModelFileError
-from lmcontrol.systems import ControlledSystem, Domain, deterministic_noise, discrete_noise
+from lmcontrol.model.systems import ControlledSystem, Domain, deterministic_noise, discrete_noise
 
 
 def line_system(step, controls=(0.0,), noise=None, periodic=False, lower=0.0, upper=1.0,
@@ -86,7 +86,9 @@ def test_pendulum_rows_sum_to_one_and_seeds():
 def test_restricted_removes_target_rows_and_columns():
     P = [np.array([[1, 0, 0], [0.5, 0.5, 0], [0, 0.25, 0.75]])]
     model = lmc.TransferModel.from_matrices(P, np.array([[0.0, 1.0, 2.0]]), [0])
-    P1, G1, m1 = model.restricted()
+    mdp = lmc.mdp.restrict(model)
+    P1, G1, m1 = mdp.P1, mdp.G1, mdp.m1
+    assert lmc.mdp.restrict(model) is mdp  # computed once per (immutable) model
     np.testing.assert_allclose(P1[0].toarray(), [[0.5, 0], [0.25, 0.75]])
     np.testing.assert_allclose(G1, [[1.0, 2.0]])
     np.testing.assert_allclose(m1, [1.0, 1.0])
@@ -108,6 +110,9 @@ def test_restricted_removes_target_rows_and_columns():
         ([np.eye(2)], np.zeros((1, 2)), [5], None, "indices in 0..1"),
         ([np.eye(2)], np.zeros((1, 2)), [0], np.array([1.0, 0.0]), "finite and positive"),
         ([], np.zeros((0, 2)), [0], None, "empty control set"),
+        ([np.eye(2)], np.zeros((1, 2)), [0.5], None, "integer box indices"),
+        ([np.eye(2)], np.zeros((1, 2)), None, None, "target"),
+        ([np.eye(2).astype(bool)], np.zeros((1, 2)), [0], None, "real numbers"),
     ],
 )
 def test_from_matrices_validation(P, G, target, m, match):
@@ -165,3 +170,37 @@ def test_truncated_and_corrupted_files_are_refused(tmp_path):
         lmc.TransferModel.load(tmp_path / "other.npz")
     with pytest.raises(ModelFileError, match="no model file"):
         lmc.TransferModel.load(tmp_path / "missing.npz")
+
+
+def test_model_is_immutable_and_a_changed_copy_gives_the_new_answer():
+    import dataclasses
+
+    P = [np.array([[1.0, 0, 0], [0.5, 0.5, 0], [0, 1.0, 0]])]
+    model = lmc.TransferModel.from_matrices(P, np.array([[0.0, 1.0, 1.0]]), [0])
+    first = lmc.solve(model, 1.2, "pi")
+    with pytest.raises(ValueError, match="read-only"):
+        model.G *= 2  # the in-place edit that once returned the old, certified answer
+    with pytest.raises(ValueError, match="read-only"):
+        model.m[1] = 5.0
+    with pytest.raises(ValueError, match="read-only"):
+        model.P[0].data[:] = 0.0
+    with pytest.raises(InputError, match="read-only"):
+        model.P[0][1, 2] = 0.1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        model.G = model.G * 2  # type: ignore[misc]
+    doubled = model.replace(G=np.asarray(model.G) * 2)
+    again = lmc.solve(model, 1.2, "pi")
+    second = lmc.solve(doubled, 1.2, "pi")
+    assert again.objective == first.objective
+    assert second.objective == pytest.approx(2 * first.objective, rel=1e-12)
+    assert second.ok and first.ok
+
+
+def test_saves_are_byte_identical_and_carry_no_build_time(tmp_path):
+    s = lmc.systems.cart_pendulum()
+    a = lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True)
+    b = lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True)
+    assert a.build_seconds is not None and "build_seconds" not in a.params
+    pa, pb = a.save(tmp_path / "a.npz"), b.save(tmp_path / "b.npz")
+    assert pa.read_bytes() == pb.read_bytes()
+    assert a.digest == b.digest == lmc.TransferModel.load(pa).digest

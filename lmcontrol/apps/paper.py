@@ -1,0 +1,268 @@
+"""``lmcontrol paper``: the paper's section 5 (inverted pendulum on a cart), end to end.
+
+For each case the model is built at the paper's settings (70 x 70 boxes, 10 sample points per
+box, 17 controls), the LP is solved (by default with certified policy iteration, whose answer
+the certificate proves optimal for the paper's primal and dual LPs), and the closed loop is
+simulated from 8 initial conditions per box over 100 steps with the true noise. Every figure of
+the section is written as PNG, with ``report.md`` and ``report.json``.
+
+The figures we report are measured, never tuned: where they differ from the paper's, the report
+says so and gives what we measured.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..files import atomic_write_text, to_jsonable
+from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER
+
+__all__ = ["run_paper", "PAPER_CASES", "DEFAULT_GAMMA", "PaperCase"]
+
+
+@dataclass(frozen=True)
+class PaperCase:
+    """One experiment of the paper's section 5."""
+
+    case: str
+    noise: str
+    sigma: float = 0.1
+    p: float = 0.85
+    paper_attracted_fraction: float = 1.0
+    paper_statement: str = ""
+    all_figures: bool = False
+
+
+PAPER_CASES = (
+    PaperCase("case1_damping_sigma0.1", "damping", sigma=0.1, paper_attracted_fraction=1.0,
+              paper_statement="close to 100% of initial conditions attracted", all_figures=True),
+    PaperCase("case2_erasure0.15", "erasure", p=0.85, paper_attracted_fraction=0.97,
+              paper_statement="more than 97% attracted for erasure probability 0.15"),
+    PaperCase("case2_erasure0.5", "erasure", p=0.5, paper_attracted_fraction=0.66,
+              paper_statement="only 66% attracted for erasure probability 0.5"),
+)
+
+#: Initial state of the open- versus closed-loop sample trajectories.
+SAMPLE_X0 = (2.0, 0.0)
+
+
+def run_paper(
+    out: str | Path = "lmcontrol-paper",
+    quick: bool = False,
+    solver: str = DEFAULT_SOLVER,
+    gamma: float | None = None,
+    boxes: int | None = None,
+    quiet: bool = False,
+    figures: bool = True,
+) -> dict[str, Any]:
+    """Run the paper's section 5 and write figures, ``report.md`` and ``report.json``.
+
+    Parameters
+    ----------
+    out
+        Output folder (created).
+    quick
+        A coarse grid (24 x 24 boxes, 5 samples per box, 4 initial states per box) that runs in
+        well under a minute; the full run uses the paper's settings.
+    solver
+        Backend of :func:`lmcontrol.solve`.
+    gamma
+        The paper's gamma; default :data:`DEFAULT_GAMMA`. Where it is not stabilizable for a
+        case (beyond ``gamma_max``), the report says so and the case is solved at
+        ``1 + (gamma_max - 1) / 2`` instead.
+    boxes
+        Override the boxes per dimension.
+    quiet
+        Print nothing.
+    figures
+        Write the PNG figures (needs matplotlib).
+
+    Returns
+    -------
+    dict
+        The content of ``report.json``: ``{"settings": ..., "cases": [...]}``.
+    """
+    import lmcontrol as lmc
+
+    from ..mdp.gamma import gamma_max as compute_gamma_max
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = boxes or (24 if quick else 70)
+    samples = 5 if quick else 10
+    sim_samples = 4 if quick else 8
+    steps = 100
+    g_default = DEFAULT_GAMMA if gamma is None else float(gamma)
+    settings = {"boxes": [n, n], "samples_per_box": samples, "controls": 17,
+                "simulation_samples_per_box": sim_samples, "steps": steps, "solver": solver,
+                "gamma": g_default, "quick": quick, "seed": 0, "simulation_seed": 1,
+                "lmcontrol": lmc.__version__}
+    say = (lambda *a: None) if quiet else print
+    say(f"lmcontrol paper: {n} x {n} boxes, {samples} samples per box, solver {solver}, "
+        f"gamma {g_default:g}{' (quick)' if quick else ''}")
+    cases: list[dict[str, Any]] = []
+    figs: dict[str, list[str]] = {}
+    if figures:
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        figs["uncontrolled"] = _figure(out, "phase_portrait.png", lmc.plotting.plot_phase_portrait,
+                                       lmc.systems.cart_pendulum(noise="none"))
+    for case in PAPER_CASES:
+        t0 = time.perf_counter()
+        system = lmc.systems.cart_pendulum(noise=case.noise, sigma=case.sigma, p=case.p)
+        model = lmc.discretize(system, boxes=(n, n), samples_per_box=samples, seed=0,
+                               quiet=quiet)
+        t_build = time.perf_counter() - t0
+        gm = compute_gamma_max(model)
+        g = g_default
+        note = ""
+        if not g < gm.lower:
+            g = 1.0 + (gm.lower - 1.0) / 2 if gm.lower > 1 else 0.5 * gm.lower
+            note = (f"gamma {g_default:g} is not stabilizable on this partition (gamma_max = "
+                    f"{gm.value:.6g}); solved at gamma = {g:.6g} instead")
+        sol = lmc.solve(model, gamma=g, solver=solver, form="primal")
+        row: dict[str, Any] = {
+            "case": case.case, "noise": system.noise.name, "gamma": g, "gamma_max": gm.value,
+            "solver": sol.solver, "status": str(sol.status), "objective": sol.objective,
+            "certificate_ok": bool(sol.certificate is not None and sol.certificate.ok),
+            "attracted_fraction": None, "attracted_fraction_exit_rule": None,
+            "paper_attracted_fraction": case.paper_attracted_fraction,
+            "paper_statement": case.paper_statement, "note": note, "message": sol.message,
+            "seconds": {"build": t_build, "solve": sol.times.get("total", float("nan"))},
+        }
+        if sol.status.has_solution and sol.policy is not None:
+            t1 = time.perf_counter()
+            sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
+                               steps=steps, seed=1)
+            sim_exit = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
+                                    steps=steps, seed=1, exit="exit")
+            row["seconds"]["simulate"] = time.perf_counter() - t1
+            row["attracted_fraction"] = float(sim.attracted_fraction)
+            row["attracted_fraction_exit_rule"] = float(sim_exit.attracted_fraction)
+            row["comparison"] = _compare_with_paper(row["attracted_fraction"], case)
+            if figures:
+                figs[case.case] = _case_figures(out, case, system, model, sol, sim)
+        else:
+            row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
+        cases.append(row)
+        say(f"  {case.case}: gamma {g:.4g}, {sol.status}, objective {sol.objective:.6g}, "
+            f"attracted {_pct(row['attracted_fraction'])} "
+            f"(paper {_pct(case.paper_attracted_fraction)})")
+    report = {"settings": settings, "cases": cases, "figures": figs}
+    atomic_write_text(out / "report.json", json.dumps(to_jsonable(report), indent=1))
+    atomic_write_text(out / "report.md", _markdown(report))
+    say("")
+    say(_table(cases))
+    say(f"\nwrote {out / 'report.md'}, {out / 'report.json'} and "
+        f"{sum(len(v) for v in figs.values())} figures")
+    return report
+
+
+def _compare_with_paper(ours: float, case: PaperCase) -> str:
+    diff = ours - case.paper_attracted_fraction
+    if case.case.startswith("case1"):
+        agrees = ours >= 0.97
+    elif case.paper_attracted_fraction >= 0.97:
+        agrees = ours >= 0.97
+    else:
+        agrees = abs(diff) <= 0.05
+    verdict = "agrees with" if agrees else "differs from"
+    return (f"measured {_pct(ours)} attracted; this {verdict} the paper's statement "
+            f"({case.paper_statement}); difference {100 * diff:+.1f} points")
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.2f}%"
+
+
+def _figure(out: Path, name: str, fn: Any, *args: Any, **kwargs: Any) -> list[str]:
+    import matplotlib.pyplot as plt
+
+    fig, _ = fn(*args, **kwargs)
+    fig.savefig(out / name, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return [name]
+
+
+def _case_figures(out: Path, case: PaperCase, system: Any, model: Any, sol: Any,
+                  sim: Any) -> list[str]:
+    import lmcontrol as lmc
+
+    pl = lmc.plotting
+    c = case.case
+    names = []
+    names += _figure(out, f"{c}_attraction_curve.png", pl.plot_attraction_curve, sim,
+                     paper_value=case.paper_attracted_fraction)
+    names += _figure(out, f"{c}_attraction_map.png", pl.plot_attraction_map, sim, model)
+    names += _figure(out, f"{c}_control_map.png", pl.plot_control_map, model, sol.policy)
+    if case.all_figures:
+        names += _figure(out, f"{c}_lyapunov_measure.png", pl.plot_lyapunov_measure, model,
+                         sol.mu)
+        names += _figure(out, f"{c}_value_function.png", pl.plot_value_function, model, sol.V)
+        x0 = np.asarray(SAMPLE_X0)
+        dt = float(system.dt)
+        open_loop = lmc.trajectory(system, x0, steps=100, seed=1)
+        closed = lmc.trajectory(system, x0, steps=100, policy=sol.policy, model=model, seed=1)
+        for k, comp in ((0, "x"), (1, "xdot")):
+            names += _figure(out, f"{c}_trajectory_{comp}.png", pl.plot_trajectories, dt,
+                             open_loop, closed, component=k,
+                             period=2 * np.pi if k == 0 else None,
+                             ylabel=system.domain.label(k))
+    return names
+
+
+def _table(cases: list[dict[str, Any]]) -> str:
+    head = (f"{'case':<26}{'gamma':>8}{'solver':>8}{'status':>12}{'cert':>6}"
+            f"{'attracted':>11}{'paper':>9}{'exit rule':>11}")
+    lines = [head, "-" * len(head)]
+    for r in cases:
+        lines.append(
+            f"{r['case']:<26}{r['gamma']:>8.4g}{r['solver']:>8}{r['status']:>12}"
+            f"{'ok' if r['certificate_ok'] else 'FAIL':>6}{_pct(r['attracted_fraction']):>11}"
+            f"{_pct(r['paper_attracted_fraction']):>9}{_pct(r['attracted_fraction_exit_rule']):>11}"
+        )
+    return "\n".join(lines)
+
+
+def _markdown(report: dict[str, Any]) -> str:
+    s = report["settings"]
+    lines = [
+        "# lmcontrol paper: inverted pendulum on a cart (section 5)",
+        "",
+        f"Settings: {s['boxes'][0]} x {s['boxes'][1]} boxes, {s['samples_per_box']} sample "
+        f"points per box, {s['controls']} controls, solver `{s['solver']}`, default gamma "
+        f"{s['gamma']:g}; simulation: {s['simulation_samples_per_box']} initial states per box, "
+        f"{s['steps']} steps, true noise, saturated LQR inside the target. "
+        f"lmcontrol {s['lmcontrol']}{' (quick run)' if s['quick'] else ''}.",
+        "",
+        "```",
+        _table(report["cases"]),
+        "```",
+        "",
+        "`attracted` keeps states on the domain (|xdot| <= 10 saturates, as in the "
+        "discretization); `exit rule` counts a state that leaves the domain as lost.",
+        "",
+    ]
+    for r in report["cases"]:
+        lines += [f"## {r['case']}", "",
+                  f"- noise: {r['noise']}; gamma {r['gamma']:.6g} (gamma_max of this model "
+                  f"{r['gamma_max']:.6g})",
+                  f"- {r['solver']}: {r['status']}, objective {r['objective']:.10g}, "
+                  f"certificate {'ok' if r['certificate_ok'] else 'FAILED'}",
+                  f"- {r['comparison']}"]
+        if r["note"]:
+            lines.append(f"- note: {r['note']}")
+        lines.append("")
+        for name in report["figures"].get(r["case"], []):
+            lines.append(f"![{name}]({name})")
+        lines.append("")
+    if "uncontrolled" in report["figures"]:
+        lines += ["## Uncontrolled system", "", "![phase portrait](phase_portrait.png)", ""]
+    return "\n".join(lines)

@@ -1,0 +1,228 @@
+"""The discrete feedback law ``u = K(x)``: the box policy outside the target, a local law inside.
+
+This is the one place where a policy computed on the partition becomes a controller of the true
+(continuous-state) system: :func:`lmcontrol.simulate` and :func:`lmcontrol.trajectory` use it,
+and so can your own simulator (``u = ctrl(x)`` on an ``(n, q)`` array of states).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..model.grid import BoxGrid
+from ..model.policy import full_policy
+from ..model.systems.base import ControlledSystem
+from ..model.transfer import TransferModel
+from .lqr import check_system, format_vector, lqr_controller
+
+__all__ = ["FeedbackLaw", "LocalController", "controller", "local_controller", "check_radius"]
+
+#: A local controller: ``controller(x) -> u`` with ``x`` of shape ``(n, q)`` and ``u`` ``(n, d)``.
+LocalController = Callable[[np.ndarray], np.ndarray]
+
+
+def check_radius(radius: Any, q: int) -> np.ndarray | None:
+    """A target radius: None, a nonnegative scalar, or q nonnegative half-widths."""
+    if radius is None:
+        return None
+    if isinstance(radius, bool | str) or (isinstance(radius, np.ndarray)
+                                          and radius.dtype == bool):
+        raise InputError("target_radius", radius, f"Give a scalar or {q} nonnegative "
+                         "half-widths.")
+    try:
+        r = np.broadcast_to(np.asarray(radius, dtype=float), (q,)).copy()
+    except (ValueError, TypeError):
+        raise InputError("target_radius", radius,
+                         f"Give a scalar or {q} nonnegative half-widths.") from None
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise InputError("target_radius", radius, "Give finite, nonnegative half-widths.")
+    return r
+
+
+def local_controller(spec: str | LocalController | None, system: ControlledSystem | None,
+                     controls: np.ndarray, argument: str = "local"
+                     ) -> tuple[LocalController, str]:
+    """The local law named by ``spec`` (``"lqr"``, ``"zero"``/None, or a callable);
+    ``argument`` is the parameter name used in error messages."""
+    d = controls.shape[1]
+    if spec is None or (isinstance(spec, str) and spec.lower() == "zero"):
+        def zero(x: np.ndarray) -> np.ndarray:
+            return np.zeros((np.asarray(x).shape[0], d))
+
+        return zero, "zero (u = 0)"
+    if isinstance(spec, str):
+        if spec.lower() != "lqr":
+            raise InputError(argument, spec, "Use 'lqr', 'zero' or a callable "
+                             "controller(x (n, q)) -> u (n, d).")
+        if system is None:
+            raise InputError("system", None, "The LQR local law needs the system's "
+                             "linearization: pass system=... (the model was loaded from a file "
+                             "or built from matrices, so it does not know its system), or "
+                             "local='zero' or a callable.")
+        ctrl = lqr_controller(system, controls=controls)
+        return ctrl, ctrl.description
+    if not callable(spec):
+        raise InputError(argument, spec, "Use 'lqr', 'zero' or a callable "
+                         "controller(x (n, q)) -> u (n, d).")
+    text = getattr(spec, "description", None) or getattr(spec, "__name__", None) or repr(spec)
+    return spec, f"user callable {text}"
+
+
+@dataclass(frozen=True)
+class FeedbackLaw:
+    """``u = K(x)`` for states ``x`` of shape ``(n, q)``: call it.
+
+    Outside the target, the control of the state's box, ``controls[policy[box]]``; inside the
+    target set (and in boxes whose policy entry is -1), the local law.
+
+    Attributes
+    ----------
+    grid
+        The partition the policy lives on.
+    controls
+        ``(M, d)`` control values.
+    policy
+        ``(N,)`` control indices, -1 where the local law acts.
+    target
+        ``(N,)`` boolean mask of the target boxes.
+    local
+        The local law (a callable).
+    radius
+        Optional half-widths: states with ``|x - x_eq| <= radius`` (componentwise, periodic
+        coordinates with wrap-around) also count as in the target and get the local law.
+    equilibrium
+        ``(q,)`` the equilibrium (used with ``radius``).
+    description
+        The local law in words.
+    """
+
+    grid: BoxGrid
+    controls: np.ndarray
+    policy: np.ndarray
+    target: np.ndarray
+    local: LocalController
+    radius: np.ndarray | None = None
+    equilibrium: np.ndarray | None = None
+    description: str = ""
+
+    @property
+    def control_dim(self) -> int:
+        """d, the dimension of u."""
+        return int(self.controls.shape[1])
+
+    def in_target(self, x: np.ndarray) -> np.ndarray:
+        """Whether each state is in the target neighbourhood (the target boxes, or the radius)."""
+        if self.radius is not None:
+            e = self.grid.domain.difference(np.asarray(x, dtype=float), self.equilibrium)
+            return np.all(np.abs(e) <= self.radius, axis=1)
+        box = self.grid.index(x)
+        return self.target[box] & (box >= 0)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        q, d = self.grid.dim, self.control_dim
+        if x.ndim != 2 or x.shape[1] != q:
+            raise InputError("x", x, f"Give states as an (n, {q}) array.")
+        box = self.grid.index(x)
+        a = self.policy[box]
+        local = self.target[box] | (a < 0)
+        if self.radius is not None:
+            local |= self.in_target(x)
+        u = self.controls[np.where(local, 0, a)].copy()
+        if local.any():
+            k = int(local.sum())
+            ul = np.asarray(self.local(x[local]), dtype=float)
+            if ul.size != k * d:
+                raise InputError("local", ul.shape,
+                                 f"The local controller must map states (n, {q}) to controls "
+                                 f"(n, {d}); it returned shape {ul.shape} for n = {k}.")
+            u[local] = ul.reshape(k, d)
+        return u
+
+    def __repr__(self) -> str:
+        return (f"FeedbackLaw({self.grid.n_boxes} boxes, {self.controls.shape[0]} controls; "
+                f"local: {self.description})")
+
+
+def controller(
+    model: TransferModel,
+    solution: Any,
+    local: str | LocalController | None = "lqr",
+    *,
+    system: ControlledSystem | None = None,
+    target_radius: float | Sequence[float] | None = None,
+    allow_unproved: bool = False,
+    local_name: str = "local",
+) -> FeedbackLaw:
+    """The feedback law ``u = ctrl(x)`` of a solution (or a policy) on ``model``'s partition.
+
+    Parameters
+    ----------
+    model
+        The :class:`~lmcontrol.TransferModel` the policy was computed on (it needs a grid).
+    solution
+        A :class:`~lmcontrol.Solution` or an ``(N,)`` policy array (-1 on target boxes, and
+        wherever the local law should act).
+    local
+        The law inside the target: ``"lqr"`` (saturated LQR of the system's linearization),
+        ``"zero"`` or a callable ``u = f(x)`` on ``(n, q)`` arrays.
+    system
+        The system, for ``local="lqr"``; default the one the model was discretized from.
+    target_radius
+        Also treat states within these half-widths of the equilibrium as in the target.
+    allow_unproved
+        Accept a Solution whose status is not certified (``"optimal"`` or
+        ``"optimal_inaccurate"``); by default that raises, since its policy is not proved
+        to stabilize anything.
+    local_name
+        The name of the ``local`` argument in error messages (for callers that call it
+        differently, such as :func:`lmcontrol.simulate`'s ``local_controller``).
+
+    Examples
+    --------
+    >>> ctrl = lmc.controller(model, sol)                        # doctest: +SKIP
+    >>> u = ctrl(np.array([[0.3, 0.0], [-1.0, 2.0]]))           # (2, 1) controls
+    """
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass the lmcontrol.TransferModel the "
+                         "policy was computed on.")
+    if model.grid is None:
+        raise InputError("model", "model without a grid",
+                         "A feedback law needs the box grid to read the policy; build the model "
+                         "with lmcontrol.discretize (TransferModel.from_matrices has no grid).",
+                         problem="the model has no grid")
+    status = getattr(solution, "status", None)
+    if status is not None and not allow_unproved:
+        has = getattr(status, "has_solution", None)
+        if has is False or (has is None and str(status) not in ("optimal",
+                                                                 "optimal_inaccurate")):
+            raise InputError("solution", f"status {status}",
+                             "This solution has no certified policy (its status is not "
+                             "'optimal'); solve again, or pass allow_unproved=True to use its "
+                             "policy anyway.", problem="no certified policy")
+    policy = full_policy(model, solution, "policy", allow_unset=True)
+    sys_ = system if system is not None else model.system
+    if sys_ is not None:
+        check_system(sys_)
+        if sys_.state_dim != model.grid.dim or sys_.control_dim != model.controls.shape[1]:
+            raise InputError("system", sys_.name, f"The system has state dimension "
+                             f"{sys_.state_dim} and control dimension {sys_.control_dim}; the "
+                             f"model {model.grid.dim} and {model.controls.shape[1]}.")
+    law, text = local_controller(local, sys_, np.asarray(model.controls), local_name)
+    radius = check_radius(target_radius, model.grid.dim)
+    eq = None
+    if radius is not None:
+        if sys_ is None:
+            raise InputError("system", None, "target_radius needs the system's equilibrium: "
+                             "pass system=...")
+        eq = np.asarray(sys_.equilibrium)
+        text += f"; target: |x - x_eq| <= {format_vector(radius)}"
+    target = np.zeros(model.n_boxes, dtype=bool)
+    target[model.target] = True
+    return FeedbackLaw(model.grid, np.asarray(model.controls), policy, target, law, radius, eq,
+                       text)

@@ -1,0 +1,96 @@
+"""Files: atomic writes with the umask's permissions, and one JSON encoding.
+
+Every file lmcontrol writes goes through :func:`atomic_open`: it is written under a temporary
+name in the target folder, flushed and fsynced, given the mode a plain ``open()`` would give it
+(``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and renamed
+over the target, so an interrupted write never leaves a half-written file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import asdict, is_dataclass
+from enum import Enum
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode"]
+
+#: Prefix and suffix of the temporary files (a stale one left by a killed process matches
+#: ``.<name>.*.tmp`` and is safe to delete).
+TMP_SUFFIX = ".tmp"
+
+
+def umask_mode() -> int:
+    """The mode ``open()`` gives a new file: ``0o666`` less the process umask."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
+    """Open a temporary file beside ``path``; on success fsync it and rename it over ``path``.
+
+    On any exception the temporary file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=folder)
+    try:
+        os.fchmod(fd, umask_mode())
+        with os.fdopen(fd, mode) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_open(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def atomic_write_json(path: str | os.PathLike[str], obj: Any, indent: int | None = 1) -> Path:
+    """Write ``obj`` (through :func:`to_jsonable`) as JSON to ``path`` atomically."""
+    return atomic_write_text(path, json.dumps(to_jsonable(obj), indent=indent,
+                                              allow_nan=True) + "\n")
+
+
+def to_jsonable(obj: Any) -> Any:
+    """``obj`` as plain JSON types: dicts with str keys, lists, str, int, float, bool, None.
+
+    numpy scalars and arrays become Python numbers and lists, enums their value, dataclasses
+    their fields, paths strings; anything else its ``repr``. Floats stay floats (NaN and
+    infinity are written as JSON's ``NaN`` / ``Infinity`` extensions, which :mod:`json` reads).
+    """
+    if isinstance(obj, Enum):
+        return to_jsonable(obj.value)
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(asdict(obj))
+    return repr(obj)

@@ -1,0 +1,384 @@
+"""Certificates of optimality computed by lmcontrol itself from (V, theta).
+
+A certificate never takes a solver's word: it recomputes, on the non-target boxes (the paper's
+restricted P^1_a), every condition that makes theta optimal for the primal (Lyapunov measure)
+LP and V optimal for the dual (value function) LP:
+
+* primal feasibility: ``theta >= 0`` and ``sum_a (theta^a - gamma P^1_a' theta^a) = m``;
+* dual feasibility: ``V <= gamma P^1_a V + G^a`` for every a;
+* equal objectives ``sum_a G^a' theta^a = m' V`` (zero duality gap) and complementary slackness
+  ``theta^a_j (G^a + gamma P^1_a V - V)_j = 0``;
+* the extracted policy ``a(j) = min{a : theta^a_j > tol}`` (the paper's Theorem, part 2): its
+  closed-loop Lyapunov measure mu solving ``gamma (P^1_u)' mu - mu = -m`` is nonnegative, the
+  spectral radius of ``gamma P^1_u`` is below one, and its cost ``m' V_u`` equals the optimum.
+
+Residuals are relative: a residual of ``r`` against data of size ``b`` is ``r / (1 + |b|)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from ..errors import InputError
+from ..model.policy import full_policy
+from ..model.transfer import TransferModel
+from ..validation import check_gamma
+from .evaluate import Evaluation, evaluate
+from .restricted import RestrictedMDP, restrict
+
+__all__ = ["Certificate", "Tolerances", "STRICT", "LOOSE", "certify", "certify_policy",
+           "extract_policy"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Thresholds of :attr:`Certificate.ok` (all relative, see module docstring)."""
+
+    feasibility: float = 1e-6
+    gap: float = 1e-6
+    complementarity: float = 1e-6
+    #: theta^a_j counts as positive when above ``support * sum_a theta^a_j``
+    support: float = 1e-6
+
+
+STRICT = Tolerances()
+#: Looser thresholds: an answer passing these but not STRICT is ``optimal_inaccurate``.
+LOOSE = Tolerances(feasibility=1e-3, gap=1e-3, complementarity=1e-3, support=1e-6)
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What lmcontrol verified about a primal-dual pair (V, theta) at a given gamma.
+
+    Attributes
+    ----------
+    primal_residual
+        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (1 + max m + max_j sum_a
+        |theta^a_j|)``.
+    primal_negativity
+        ``max(0, -min theta) / (1 + max theta)``.
+    dual_infeasibility
+        ``max_{a,j} (V - gamma P^1_a V - G^a)_j^+ / (1 + max |V|)``.
+    primal_objective, dual_objective
+        ``sum_a G^a' theta^a`` and ``m' V`` recomputed here.
+    duality_gap
+        ``|p - d| / max(1, |p|, |d|)``.
+    complementarity
+        ``sum_{a,j} |theta^a_j s^a_j| / (1 + |p| + |d|)`` with reduced costs
+        ``s^a = G^a + gamma P^1_a V - V``.
+    multi_control_boxes
+        Number of boxes where more than one control carries mass (above ``tol.support``).
+    max_split
+        Largest share of a box's mass not on its extracted control (0 at a vertex).
+    mu_min
+        Smallest entry of the closed-loop Lyapunov measure mu of the extracted policy
+        (relative to ``max mu``); negative or NaN means no Lyapunov measure exists.
+    spectral_radius_bound
+        Collatz-Wielandt bound ``max_j (gamma P_u' mu)_j / mu_j`` on the spectral radius of
+        ``gamma P^1_u`` (valid where mu > 0); below one proves the closed loop transient.
+    spectral_radius
+        An Arnoldi estimate of the same spectral radius (NaN when not asked for, or where it did
+        not converge); informational, the bound above is the proof.
+    policy_objective
+        ``m' V_u`` for the extracted policy u, with ``V_u = (I - gamma P^1_u)^{-1} G_u``.
+    policy_gap
+        ``|policy_objective - d| / max(1, |d|)``: the policy achieves the LP optimum.
+    ok
+        Every check passed at the tolerances in ``tolerances``.
+    failures
+        Names of the failed checks.
+    policy
+        ``(n,)`` the restricted policy that was checked (not in :meth:`to_dict`).
+    mu
+        ``(n,)`` its closed-loop Lyapunov measure (not in :meth:`to_dict`).
+    """
+
+    gamma: float
+    primal_residual: float
+    primal_negativity: float
+    dual_infeasibility: float
+    primal_objective: float
+    dual_objective: float
+    duality_gap: float
+    complementarity: float
+    multi_control_boxes: int
+    max_split: float
+    mu_min: float
+    mu_nonnegative: bool
+    spectral_radius_bound: float
+    spectral_radius: float
+    policy_objective: float
+    policy_gap: float
+    tolerances: Tolerances = field(default_factory=Tolerances)
+    ok: bool = False
+    failures: tuple[str, ...] = ()
+    policy: np.ndarray | None = field(default=None, repr=False, compare=False)
+    mu: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def passes(self, tol: Tolerances) -> tuple[bool, tuple[str, ...]]:
+        """Whether the certificate passes at other tolerances, and what fails."""
+        checks = {
+            "primal_residual": self.primal_residual <= tol.feasibility,
+            "primal_negativity": self.primal_negativity <= tol.feasibility,
+            "dual_infeasibility": self.dual_infeasibility <= tol.feasibility,
+            "duality_gap": self.duality_gap <= tol.gap,
+            "complementarity": self.complementarity <= tol.complementarity,
+            "lyapunov_measure": bool(self.mu_nonnegative),
+            "spectral_radius": bool(self.spectral_radius_bound < 1.0),
+            "policy_gap": self.policy_gap <= tol.gap,
+        }
+        failed = tuple(k for k, v in checks.items() if not v)
+        return (not failed), failed
+
+    def to_dict(self) -> dict:
+        """The checks as JSON-ready scalars (the arrays ``policy`` and ``mu`` left out)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("policy", "mu")}
+        d["tolerances"] = asdict(self.tolerances)
+        d["failures"] = list(self.failures)
+        return d
+
+    def summary(self) -> str:
+        """A readable account of every check."""
+        mark = "OK" if self.ok else "FAILED (" + ", ".join(self.failures) + ")"
+        t = self.tolerances
+        lines = [
+            f"certificate at gamma={self.gamma:g}: {mark}",
+            f"  primal residual      {self.primal_residual:.2e}  (tol {t.feasibility:.0e}),"
+            f" negativity {self.primal_negativity:.2e}",
+            f"  dual infeasibility   {self.dual_infeasibility:.2e}  (tol {t.feasibility:.0e})",
+            f"  objectives           primal {self.primal_objective:.10g}, dual "
+            f"{self.dual_objective:.10g}, gap {self.duality_gap:.2e} (tol {t.gap:.0e})",
+            f"  complementarity      {self.complementarity:.2e}  (tol {t.complementarity:.0e})",
+            f"  one control per box  {self.multi_control_boxes} boxes split, max split "
+            f"{self.max_split:.2e}",
+            f"  Lyapunov measure     min mu/max mu {self.mu_min:.2e} "
+            f"({'nonnegative' if self.mu_nonnegative else 'NOT nonnegative'})",
+            f"  closed loop          rho(gamma P_u) <= {self.spectral_radius_bound:.6f}"
+            f" (Arnoldi {self.spectral_radius:.6f})",
+            f"  policy cost          {self.policy_objective:.10g}, gap {self.policy_gap:.2e}",
+        ]
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+
+def extract_policy(theta: np.ndarray, support: float = STRICT.support,
+                   reduced_costs: np.ndarray | None = None, V: np.ndarray | None = None,
+                   tie: float = 1e-7) -> np.ndarray:
+    """The paper's ``a(j) = min{a : theta^a_j > 0}``, with "> 0" read as above a threshold.
+
+    At a vertex solution exactly one control per box carries mass and this is the paper's rule.
+    An interior-point answer may leave a sliver of mass above the threshold on a control that is
+    not optimal on that box; given the reduced costs ``s^a = G^a + gamma P^1_a V - V`` the rule
+    keeps, among the positive controls, only those whose reduced cost is within
+    ``tie * (1 + |V_j|)`` of the smallest one (on exact ties: all of them, so the paper's
+    smallest index is still chosen).
+
+    Parameters
+    ----------
+    theta
+        ``(M, n)`` with ``theta[a, j]`` = theta^a_j.
+    support
+        theta^a_j counts as positive when ``theta[a, j] > support * sum_a theta[:, j]``.
+    reduced_costs
+        Optional ``(M, n)`` reduced costs s^a (see above).
+    V
+        ``(n,)`` values scaling the tie tolerance (with ``reduced_costs``).
+    tie
+        Relative tolerance of a tie between reduced costs.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n,)`` control indices; -1 where a box carries no positive mass at all.
+    """
+    theta = np.asarray(theta, dtype=float)
+    total = np.clip(theta, 0, None).sum(axis=0)
+    positive = theta > support * total
+    positive &= total > 0
+    if reduced_costs is not None:
+        s = np.where(positive, reduced_costs, np.inf)
+        scale = 1.0 + (np.abs(V) if V is not None else 0.0)
+        positive &= s <= s.min(axis=0) + tie * scale
+    pol = np.argmax(positive, axis=0)
+    pol[~positive.any(axis=0)] = -1
+    return pol.astype(np.int64)
+
+
+def _spectral_radius(B) -> float:
+    if B.shape[0] <= 2:
+        return float(np.max(np.abs(np.linalg.eigvals(B.toarray()))))
+    try:
+        vals = spla.eigs(B, k=1, which="LM", return_eigenvectors=False, tol=1e-10,
+                         maxiter=5000)
+        return float(np.abs(vals[0]))
+    except (spla.ArpackNoConvergence, spla.ArpackError, ValueError):
+        return float("nan")
+
+
+def certify(
+    mdp: RestrictedMDP,
+    gamma: float,
+    V: np.ndarray,
+    theta: np.ndarray,
+    tolerances: Tolerances = STRICT,
+    policy: np.ndarray | None = None,
+    *,
+    spectral: bool = False,
+    evaluation: Evaluation | None = None,
+) -> Certificate:
+    """Check a primal-dual pair ``(V, theta)`` of the paper's LPs on the restricted data.
+
+    Parameters
+    ----------
+    mdp
+        The restricted data (:func:`lmcontrol.mdp.restrict` of a model).
+    gamma
+        The paper's gamma.
+    V
+        ``(n,)`` value function on the non-target boxes.
+    theta
+        ``(M, n)`` measures, ``theta[a, j]`` = theta^a_j.
+    tolerances
+        Thresholds of ``ok``.
+    policy
+        The restricted policy to check; default the one extracted from theta.
+    spectral
+        Also compute an Arnoldi estimate of ``rho(gamma P^1_u)`` (informational; costly on
+        large models).
+    evaluation
+        The policy's :func:`~lmcontrol.mdp.evaluate.evaluate` result at this gamma, when the
+        caller already has it (policy iteration does): it is the same function, so passing it
+        only saves the factorization.
+
+    Returns
+    -------
+    Certificate
+        Every check, ``ok``, the failures, and the policy and measure that were checked.
+    """
+    if not isinstance(mdp, RestrictedMDP):
+        raise InputError("mdp", type(mdp).__name__, "Pass the RestrictedMDP of the model "
+                         "(lmcontrol.mdp.restrict(model)).")
+    gamma = check_gamma(gamma)
+    M, n = mdp.M, mdp.n
+    try:
+        V = np.asarray(V, dtype=float).reshape(n)
+        theta = np.asarray(theta, dtype=float).reshape(M, n)
+    except (TypeError, ValueError):
+        raise InputError("V/theta", (np.shape(V), np.shape(theta)),
+                         f"Give V of shape ({n},) and theta of shape ({M}, {n}).") from None
+    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(theta))):
+        raise InputError("V/theta", "non-finite entries", "Certify finite V and theta only.")
+    slack = mdp.reduced_costs(V, gamma)  # s^a >= 0 at dual feasibility
+    flow = mdp.flow(theta, gamma)
+    m1 = mdp.m1
+    # relative to the terms summed: rounding alone leaves ~eps * sum_a theta_j, and theta (the
+    # Lyapunov measure) grows without bound as gamma approaches gamma_max
+    size = 1 + np.max(np.abs(m1)) + float(np.max(np.abs(theta).sum(axis=0), initial=0.0))
+    primal_residual = float(np.max(np.abs(flow - m1)) / size)
+    tmax = float(np.max(np.abs(theta))) if theta.size else 0.0
+    primal_negativity = float(max(0.0, -theta.min()) / (1 + tmax))
+    dual_inf = float(max(0.0, -slack.min()) / (1 + np.max(np.abs(V))))
+    p = float(np.sum(mdp.G1 * theta))
+    d = float(m1 @ V)
+    gap = abs(p - d) / max(1.0, abs(p), abs(d))
+    compl = float(np.sum(np.abs(np.clip(theta, 0, None) * slack)) / (1 + abs(p) + abs(d)))
+
+    pos = np.clip(theta, 0, None)
+    total = pos.sum(axis=0)
+    positive = pos > tolerances.support * np.maximum(total, 1e-300)
+    multi = int(np.sum(positive.sum(axis=0) > 1))
+    if policy is None:
+        policy = extract_policy(theta, tolerances.support, slack, V)
+        if np.any(policy < 0):
+            # a box without mass cannot be given a control from theta; fall back to the
+            # control attaining the Bellman minimum so the closed loop is still defined
+            policy = np.where(policy < 0, np.argmin(slack, axis=0), policy)
+    policy = np.asarray(policy, dtype=np.int64)
+    if policy.shape != (n,) or (n and (policy.min() < 0 or policy.max() >= M)):
+        raise InputError("policy", policy, f"Give {n} control indices in 0..{M - 1}.")
+    share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
+    max_split = float(np.max(1.0 - share)) if n else 0.0
+
+    if evaluation is None or not (evaluation.gamma == gamma
+                                  and np.array_equal(evaluation.policy, policy)):
+        evaluation = evaluate(mdp, policy, gamma)
+    mu, Vu = evaluation.mu, evaluation.V
+    finite = bool(np.all(np.isfinite(mu)))
+    mu_scale = float(np.max(np.abs(mu))) if finite and n else 1.0
+    mu_min = float(mu.min() / mu_scale) if finite and n and mu_scale > 0 else float("nan")
+    mu_nonneg = finite and (not n or mu_min >= -tolerances.feasibility)
+    rho_bound = evaluation.rho_bound
+    rho = (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral and n
+           else float("nan"))
+    pol_obj = float(m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
+    pol_gap = abs(pol_obj - d) / max(1.0, abs(d)) if np.isfinite(pol_obj) else float("inf")
+    fields_ = dict(
+        gamma=gamma, primal_residual=primal_residual, primal_negativity=primal_negativity,
+        dual_infeasibility=dual_inf, primal_objective=p, dual_objective=d, duality_gap=gap,
+        complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
+        mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
+        policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
+    )
+    draft = Certificate(**fields_)  # type: ignore[arg-type]
+    ok, failures = draft.passes(tolerances)
+    return Certificate(**fields_, ok=ok, failures=failures, policy=policy,  # type: ignore[arg-type]
+                       mu=mu)
+
+
+def certify_policy(
+    model: TransferModel,
+    policy: np.ndarray,
+    gamma: float,
+    tolerances: Tolerances = STRICT,
+    spectral: bool = False,
+) -> Certificate:
+    """Certify that ``policy`` is optimal for the paper's primal and dual LPs at ``gamma``.
+
+    From the policy alone, lmcontrol evaluates it (:func:`~lmcontrol.mdp.evaluate.evaluate`:
+    ``V_u`` and the closed-loop Lyapunov measure mu), sets ``theta^{u(j)}_j = mu_j`` and zero
+    for the other controls, and runs :func:`certify`: mu > 0 with ``rho(gamma P^1_u) < 1``
+    makes theta primal feasible; ``V_u <= gamma P^1_a V_u + G^a`` for every a makes V dual
+    feasible; the objectives agree by construction. Together these prove both optimal without
+    an LP solver.
+
+    Parameters
+    ----------
+    model
+        The :class:`~lmcontrol.TransferModel`.
+    policy
+        ``(N,)`` control indices, -1 on target boxes (or ``(n,)`` on the non-target boxes).
+    gamma
+        The paper's gamma.
+    tolerances
+        Thresholds of ``certificate.ok``.
+    spectral
+        Also report an Arnoldi estimate of ``rho(gamma P^1_u)``.
+
+    Returns
+    -------
+    Certificate
+        ``ok`` is True when the policy is optimal; ``dual_infeasibility > 0`` shows a box where
+        another control is better; ``mu_nonnegative`` False shows that the policy does not
+        stabilize at this gamma.
+
+    Examples
+    --------
+    >>> sol = lmc.solve(model, gamma=1.05)                      # doctest: +SKIP
+    >>> lmc.certify_policy(model, sol.policy, 1.05).ok          # doctest: +SKIP
+    True
+    """
+    gamma = check_gamma(gamma)
+    u = full_policy(model, policy)[model.nontarget]
+    mdp = restrict(model)
+    ev = evaluate(mdp, u, gamma)
+    V = ev.V if np.all(np.isfinite(ev.V)) else np.zeros(mdp.n)
+    # a singular closed loop: certify a zero V so that every field is defined; the
+    # Lyapunov-measure check fails, as it must
+    theta = mdp.theta_from_policy(u, np.nan_to_num(ev.mu, nan=0.0, posinf=0.0, neginf=0.0))
+    return certify(mdp, gamma, V, theta, tolerances, policy=u, spectral=spectral,
+                   evaluation=ev)

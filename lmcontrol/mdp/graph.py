@@ -1,0 +1,127 @@
+"""Graph facts of the restricted chain: who can reach the target, and nilpotent policies.
+
+These need no numerics beyond the sparsity pattern of the P^1_a (plus which rows lose mass):
+
+* a box is *reachable* when some path in the union of the supports leads to a box whose row
+  (for some control) loses mass to the target or out of the domain. Unreachable boxes form a set
+  that every policy keeps forever, so ``rho(P_u) = 1`` for every u: the LP is infeasible for
+  every gamma >= 1 (:func:`unreachable_boxes`);
+* a *reach policy* moves every box one step closer to the exit with positive probability, so
+  ``rho(P_u) < 1`` (:func:`reach_policy`);
+* a *nilpotent policy* reaches the target surely within n steps: ``rho(P_u) = 0`` and every
+  gamma is stabilizable (:func:`nilpotent_policy`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order
+
+from .restricted import RestrictedMDP
+
+__all__ = ["ABSORB_TOL", "unreachable_boxes", "reach_policy", "nilpotent_policy",
+           "unreachable_message"]
+
+#: A row of P^1_a that sums below ``1 - ABSORB_TOL`` loses mass to the target (or out of the
+#: domain); such a box can leave the restricted chain in one step.
+ABSORB_TOL = 1e-9
+
+
+def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
+    S = abs(mdp.P1[0])
+    for Pa in mdp.P1[1:]:
+        S = S + abs(Pa)
+    S = S.tocsr()
+    S.eliminate_zeros()
+    S.data[:] = 1.0
+    return S
+
+
+def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """BFS from a super node (index n) standing for "left the chain", on the reversed union
+    graph. Returns ``(order, predecessors, absorbing, deficit)``."""
+    n = mdp.n
+    deficit = mdp.row_deficit
+    absorbing = (deficit > ABSORB_TOL).any(axis=0)
+    S = _union_graph(mdp)
+    src = np.nonzero(absorbing)[0]
+    R = sp.csr_matrix((np.ones(S.nnz + src.size),
+                       (np.concatenate([S.indices, np.full(src.size, n)]),
+                        np.concatenate([np.repeat(np.arange(n), np.diff(S.indptr)), src]))),
+                      shape=(n + 1, n + 1))
+    order, pred = breadth_first_order(R, n, directed=True, return_predecessors=True)
+    return order, pred, absorbing, deficit
+
+
+def unreachable_boxes(mdp: RestrictedMDP) -> np.ndarray:
+    """Boolean ``(n,)``: boxes from which no control sequence ever leaves the chain.
+
+    A box is *reachable* when some path in the union of the supports of the P^1_a leads to a
+    box whose row (for some control) loses mass to the target. The unreachable boxes form a set
+    that every policy keeps with probability one, so ``rho(P_u) = 1`` for every u: the LP is
+    infeasible for every gamma >= 1 (and feasible for every gamma < 1).
+    """
+    order, _, _, _ = _reverse_bfs(mdp)
+    mask = np.ones(mdp.n + 1, dtype=bool)
+    mask[order] = False
+    return mask[: mdp.n]
+
+
+def reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
+    """A policy under which every box reaches the target with positive probability.
+
+    Built by breadth-first search backwards from the boxes that can leave the chain: each box
+    takes a control with positive probability of moving one step closer. Its closed loop has
+    ``rho(P_u) < 1`` (transient at every gamma <= 1). None when some box cannot reach the target.
+    """
+    order, pred, absorbing, deficit = _reverse_bfs(mdp)
+    if order.size < mdp.n + 1:
+        return None
+    u = np.argmax(deficit > ABSORB_TOL, axis=0).astype(np.int64)
+    j = np.nonzero(~absorbing)[0]
+    if j.size:
+        k = pred[j]
+        vals = np.stack([np.asarray(Pa[j, k]).ravel() for Pa in mdp.P1])  # (M, |j|)
+        u[j] = np.argmax(vals > 0, axis=0)
+    return u
+
+
+def nilpotent_policy(mdp: RestrictedMDP, max_layers: int | None = None) -> np.ndarray | None:
+    """A policy whose closed loop is nilpotent (the target is reached surely in at most n
+    steps), or None when none exists.
+
+    Layer 0: boxes with a control whose whole row leaves the chain; layer k: boxes with a
+    control whose row only reaches layers < k. Every box layered means ``rho(P_u) = 0`` for the
+    layered policy, so every gamma is feasible (gamma_max is infinite). When some box is never
+    layered, every policy has a cycle among the unlayered boxes and ``min_u rho(P_u) > 0``.
+    """
+    n, M = mdp.n, mdp.M
+    pattern = mdp.stacked.copy()
+    pattern.eliminate_zeros()
+    pattern.data[:] = 1.0
+    remaining = np.diff(pattern.indptr).astype(np.int64).reshape(M, n)  # successors left
+    layered = np.zeros(n, dtype=bool)
+    u = np.zeros(n, dtype=np.int64)
+    new = (remaining == 0).any(axis=0)
+    limit = n + 1 if max_layers is None else max_layers
+    for _ in range(limit):
+        if not new.any():
+            break
+        u[new] = np.argmax(remaining[:, new] == 0, axis=0)
+        layered |= new
+        remaining -= np.rint(pattern @ new.astype(float)).astype(np.int64).reshape(M, n)
+        new = (remaining == 0).any(axis=0) & ~layered
+    return u if layered.all() else None
+
+
+
+def unreachable_message(unreach: np.ndarray, keep: np.ndarray | None = None) -> str:
+    """A sentence naming the boxes that cannot reach the target."""
+    idx = np.nonzero(unreach)[0]
+    if keep is not None:
+        idx = keep[idx]
+    shown = ", ".join(str(int(i)) for i in idx[:8]) + (", ..." if idx.size > 8 else "")
+    return (f"{idx.size} box(es) cannot reach the target under any control sequence (boxes "
+            f"{shown}): every policy keeps them forever, rho(P^1_u) = 1, so no gamma >= 1 is "
+            "stabilizable")

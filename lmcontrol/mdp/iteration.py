@@ -1,0 +1,529 @@
+"""Policy iteration and value iteration on the restricted problem, with a transient start.
+
+With gamma > 1 the Bellman operator ``T V = min_a (G^a + gamma P^1_a V)`` is *not* a
+contraction, so both methods need care:
+
+* policy iteration must start from a policy whose closed loop ``gamma P_u`` is transient;
+  :func:`find_transient_policy` finds one (value iteration stopped at the first greedy policy
+  proved transient, a graph search, a nilpotent policy, or spectral policy iteration) or proves
+  that none exists with a Farkas vector (:mod:`lmcontrol.mdp.farkas`). Howard's improvement
+  step then keeps every policy transient (the improved policy's value is below the old one's);
+* value iteration from ``V = 0`` increases monotonically to the optimum when a stabilizing
+  policy exists and diverges otherwise; its increments become a Farkas vector.
+
+Every policy is evaluated by :func:`lmcontrol.mdp.evaluate.evaluate`, and every Farkas vector
+is checked by :func:`lmcontrol.mdp.farkas.check_farkas`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from ..errors import InputError
+from ..status import Status
+from .evaluate import Evaluation, evaluate
+from .farkas import FarkasCertificate, check_farkas, repair_farkas
+from .graph import nilpotent_policy, reach_policy, unreachable_boxes, unreachable_message
+from .restricted import RestrictedMDP
+from .spectral import Decision, best_lower_bound, min_spectral_radius
+
+__all__ = [
+    "STARTS",
+    "DPResult",
+    "Feasibility",
+    "VIStop",
+    "VIResult",
+    "find_transient_policy",
+    "greedy",
+    "policy_iteration",
+    "value_iteration",
+    "value_sweeps",
+]
+
+#: Named ways of finding a transient starting policy (or pass a restricted policy array).
+STARTS = ("auto", "vi", "reach", "spectral")
+
+
+def greedy(Q: np.ndarray, current: np.ndarray | None = None, rel_eps: float = 0.0) -> np.ndarray:
+    """Greedy policy ``argmin_a Q[a, j]`` with ties to the smallest index.
+
+    Parameters
+    ----------
+    Q
+        ``(M, n)`` values.
+    current
+        If given, box j keeps ``current[j]`` unless another control is better by more than
+        ``rel_eps * (1 + |Q_min|)`` (Howard's rule; it prevents cycling on numerical ties).
+    rel_eps
+        Relative improvement threshold.
+    """
+    best = np.argmin(Q, axis=0)
+    if current is None:
+        return best.astype(np.int64)
+    n = Q.shape[1]
+    qmin = Q[best, np.arange(n)]
+    qcur = Q[current, np.arange(n)]
+    keep = qcur <= qmin + rel_eps * (1.0 + np.abs(qmin))
+    return np.where(keep, current, best).astype(np.int64)
+
+
+# ------------------------------------------------------------------- value-iteration sweeps
+class VIStop(StrEnum):
+    """Why :func:`value_sweeps` stopped."""
+
+    CONVERGED = "converged"
+    TRANSIENT = "transient"  # stop_when_transient: a greedy policy was proved transient
+    INFEASIBLE = "infeasible"  # the increments are a (verified) Farkas vector
+    DIVERGING = "diverging"  # growth seen, not (yet) proved
+    ITERATION_LIMIT = "iteration_limit"
+    TIME_LIMIT = "time_limit"
+
+
+@dataclass(frozen=True)
+class VIResult:
+    """Outcome of :func:`value_sweeps`."""
+
+    stop: VIStop
+    V: np.ndarray
+    policy: np.ndarray
+    iterations: int
+    delta: float
+    farkas: FarkasCertificate | None = None
+    message: str = ""
+
+
+def value_sweeps(
+    mdp: RestrictedMDP,
+    gamma: float,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 100_000,
+    time_limit: float | None = None,
+    check_every: int = 50,
+    stop_when_transient: bool = False,
+    V0: np.ndarray | None = None,
+) -> VIResult:
+    """``V_{k+1} = min_a (G^a + gamma P^1_a V_k)`` from ``V_0`` (default 0).
+
+    For nonnegative G the iterates from 0 increase monotonically (``V_k`` is the optimal k-step
+    cost). Convergence: ``max |V_{k+1} - V_k| <= tol (1 + max |V_k|)``. Every ``check_every``
+    sweeps, growing increments ``d_k >= 0`` are tried as a Farkas vector (thresholded copies,
+    verified by :func:`~lmcontrol.mdp.farkas.check_farkas`). Growth without such a proof ends
+    as ``DIVERGING``.
+
+    With ``stop_when_transient``, stop at the first k where the greedy policy u of ``V_k``
+    satisfies ``V_{k+1} - V_k < G_u`` with ``V_k > 0`` (then ``gamma P_u V_k < V_k``, which
+    proves ``rho(gamma P_u) < 1``).
+    """
+    t0 = time.perf_counter()
+    n = mdp.n
+    V = np.zeros(n) if V0 is None else np.asarray(V0, dtype=float).copy()
+    u = np.argmin(mdp.G1, axis=0).astype(np.int64)
+    delta = float("inf")
+    last_check = float("inf")
+    growing = 0
+    k = 0
+    cols = np.arange(n)
+    while k < max_iter:
+        Q = mdp.q_values(V, gamma)
+        u = np.argmin(Q, axis=0).astype(np.int64)
+        TV = Q[u, cols]
+        d = TV - V
+        k += 1
+        if not np.all(np.isfinite(TV)):
+            return VIResult(VIStop.DIVERGING, V, u, k, float("inf"),
+                            message="value iteration overflowed (V is not finite)")
+        delta = float(np.max(np.abs(d))) if n else 0.0
+        scale = 1.0 + float(np.max(np.abs(TV))) if n else 1.0
+        if stop_when_transient and k > 1 and np.all(d < mdp.cost(u)) and V.min() > 0:
+            return VIResult(VIStop.TRANSIENT, V, u, k, delta)
+        V = TV
+        if delta <= tol * scale:
+            return VIResult(VIStop.CONVERGED, V, u, k, delta)
+        if k % check_every == 0:
+            if delta >= last_check:
+                growing += 1
+                w_src = np.clip(d, 0.0, None)
+                if w_src.max() > 0:
+                    lower, w = best_lower_bound(mdp, w_src / w_src.max())
+                    if gamma * lower >= 1.0:
+                        cert = repair_farkas(mdp, gamma, w, "value-iteration increments")
+                        if cert.verified:
+                            return VIResult(VIStop.INFEASIBLE, V, u, k, delta, farkas=cert,
+                                            message="the value-iteration increments d satisfy "
+                                            "d <= gamma P^1_a d for every control a (a Farkas "
+                                            "certificate that no policy is stabilizing)")
+                if growing >= 3 and stop_when_transient:
+                    return VIResult(VIStop.DIVERGING, V, u, k, delta,
+                                    message="value-iteration increments keep growing")
+            else:
+                growing = 0
+            last_check = delta
+            if time_limit is not None and time.perf_counter() - t0 > time_limit:
+                return VIResult(VIStop.TIME_LIMIT, V, u, k, delta, message="time limit reached")
+            if growing >= 6:
+                return VIResult(VIStop.DIVERGING, V, u, k, delta,
+                                message="value-iteration increments keep growing")
+    return VIResult(VIStop.ITERATION_LIMIT, V, u, k, delta,
+                    message=f"no convergence within {max_iter} iterations")
+
+
+# ------------------------------------------------------------ a transient starting policy
+@dataclass(frozen=True)
+class Feasibility:
+    """Whether some policy makes ``gamma P^1_u`` transient, with the proof.
+
+    Attributes
+    ----------
+    decision
+        ``FEASIBLE`` (``evaluation`` holds a transient policy), ``INFEASIBLE`` (``farkas`` is a
+        verified certificate) or ``UNKNOWN`` (gamma too close to gamma_max to decide within
+        the limits, or a candidate certificate that did not verify).
+    method
+        What decided it: ``"any policy (gamma < 1)"``, ``"given"``, ``"reach"``, ``"vi"``,
+        ``"nilpotent"``, ``"spectral"`` or ``"reachability"``.
+    evaluation
+        The transient policy's :class:`~lmcontrol.mdp.evaluate.Evaluation` (feasible case).
+    farkas
+        The Farkas certificate (infeasible case, or the candidate that failed).
+    unreachable
+        ``(n,)`` boxes that cannot reach the target (reachability case).
+    hit_time_limit
+        The search stopped at its time limit.
+    vi_iterations, spectral_iterations
+        Work done.
+    rho_bracket
+        ``(lower, upper)`` on ``min_u rho(P^1_u)`` when the spectral method ran.
+    tried
+        The starts tried, in order.
+    message
+        A sentence for reports.
+    """
+
+    decision: Decision
+    method: str
+    evaluation: Evaluation | None = None
+    farkas: FarkasCertificate | None = None
+    unreachable: np.ndarray | None = None
+    hit_time_limit: bool = False
+    vi_iterations: int = 0
+    spectral_iterations: int = 0
+    rho_bracket: tuple[float, float] | None = None
+    tried: tuple[str, ...] = ()
+    message: str = ""
+
+
+def find_transient_policy(
+    mdp: RestrictedMDP,
+    gamma: float,
+    *,
+    start: str | np.ndarray = "auto",
+    vi_iters: int = 500,
+    time_limit: float | None = None,
+    spectral_iters: int = 500,
+) -> Feasibility:
+    """Find a policy with ``rho(gamma P^1_u) < 1`` or prove that none exists.
+
+    ``start``: ``"auto"`` (value iteration from 0, stopped at the first greedy policy proved
+    transient), ``"vi"`` (the same), ``"reach"`` (graph search,
+    :func:`~lmcontrol.mdp.graph.reach_policy`), ``"spectral"``
+    (:func:`~lmcontrol.mdp.spectral.min_spectral_radius` in decision mode) or a restricted
+    policy array. At gamma <= 1 the reach policy is tried first (it is transient there).
+    Whatever start fails falls back to a nilpotent policy (if one exists) and then to the
+    spectral decision, so the answer is proved feasible, proved infeasible, or ``UNKNOWN``.
+    """
+    t0 = time.perf_counter()
+
+    def left() -> float | None:
+        return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+
+    if isinstance(start, str) and start not in STARTS:
+        raise InputError("start", start, f"Use start in {STARTS} or a policy array.")
+    unreach = unreachable_boxes(mdp)
+    if unreach.any() and gamma >= 1.0:
+        cert = check_farkas(mdp, gamma, unreach.astype(float), "reachability")
+        msg = unreachable_message(unreach)
+        if cert.verified:
+            return Feasibility(Decision.INFEASIBLE, "reachability", farkas=cert,
+                               unreachable=unreach, message=msg)
+        return Feasibility(Decision.UNKNOWN, "reachability", farkas=cert, unreachable=unreach,
+                           message=msg + f"; at gamma = {gamma:.17g} this is within rounding "
+                           "of the row sums and not proved")
+    if gamma < 1.0:  # rho(gamma P_u) <= gamma < 1 for every policy
+        ev = evaluate(mdp, np.argmin(mdp.G1, axis=0), gamma)
+        if ev.transient:
+            return Feasibility(Decision.FEASIBLE, "any policy (gamma < 1)", ev)
+    tried: list[str] = []
+    if not isinstance(start, str):
+        ev = evaluate(mdp, np.asarray(start, dtype=np.int64), gamma)
+        tried.append("given")
+        if ev.transient:
+            return Feasibility(Decision.FEASIBLE, "given", ev, tried=tuple(tried))
+    if gamma <= 1.0 or start == "reach":
+        u = reach_policy(mdp)
+        if u is not None:
+            ev = evaluate(mdp, u, gamma)
+            tried.append("reach")
+            if ev.transient:
+                return Feasibility(Decision.FEASIBLE, "reach", ev, tried=tuple(tried))
+    vi_iterations = 0
+    if isinstance(start, str) and start in ("auto", "vi"):
+        vi = value_sweeps(mdp, gamma, max_iter=vi_iters, time_limit=left(),
+                          stop_when_transient=True)
+        vi_iterations = vi.iterations
+        tried.append("vi")
+        if vi.stop is VIStop.INFEASIBLE:
+            return Feasibility(Decision.INFEASIBLE, "vi", farkas=vi.farkas,
+                               vi_iterations=vi_iterations, tried=tuple(tried),
+                               message=vi.message)
+        if vi.stop in (VIStop.TRANSIENT, VIStop.CONVERGED):
+            ev = evaluate(mdp, vi.policy, gamma)
+            if ev.transient:
+                return Feasibility(Decision.FEASIBLE, "vi", ev, vi_iterations=vi_iterations,
+                                   tried=tuple(tried))
+    nil = nilpotent_policy(mdp)
+    if nil is not None:
+        ev = evaluate(mdp, nil, gamma)
+        tried.append("nilpotent")
+        if ev.transient:
+            return Feasibility(Decision.FEASIBLE, "nilpotent", ev, vi_iterations=vi_iterations,
+                               tried=tuple(tried))
+    sr = min_spectral_radius(mdp, decide_gamma=gamma, max_iter=spectral_iters,
+                             time_limit=left())
+    tried.append("spectral")
+    common = dict(vi_iterations=vi_iterations, spectral_iterations=sr.iterations,
+                  rho_bracket=(sr.lower, sr.upper), tried=tuple(tried))
+    if sr.decided is Decision.FEASIBLE:
+        ev = evaluate(mdp, sr.policy, gamma)
+        if ev.transient:
+            return Feasibility(Decision.FEASIBLE, "spectral", ev, **common)  # type: ignore[arg-type]
+    if sr.decided is Decision.INFEASIBLE:
+        cert = repair_farkas(mdp, gamma, sr.w, "spectral policy iteration")
+        if cert.verified:
+            return Feasibility(
+                Decision.INFEASIBLE, "spectral", farkas=cert, **common,  # type: ignore[arg-type]
+                message=f"no policy is stabilizing at gamma={gamma:g}: a vector w >= 0 with "
+                f"P^1_a w >= {sr.lower:.10g} w for every control (Farkas certificate, "
+                f"verified) proves min_u rho(P^1_u) >= {sr.lower:.10g}, i.e. gamma_max <= "
+                f"{1 / sr.lower:.10g}")
+        return Feasibility(Decision.UNKNOWN, "spectral", farkas=cert, **common,  # type: ignore[arg-type]
+                           message=f"gamma={gamma:g} is within rounding of gamma_max: the "
+                           f"spectral Farkas vector does not verify ({cert.message})")
+    return Feasibility(Decision.UNKNOWN, "spectral", hit_time_limit=sr.hit_time_limit,
+                       **common,  # type: ignore[arg-type]
+                       message=f"could not decide whether gamma={gamma:g} is stabilizable: "
+                       f"min_u rho(P^1_u) lies in [{sr.lower:.10g}, {sr.upper:.10g}] "
+                       f"({sr.message})")
+
+
+# ------------------------------------------------------------------- the two DP methods
+@dataclass(frozen=True)
+class DPResult:
+    """What policy or value iteration claims, on the restricted boxes.
+
+    Attributes
+    ----------
+    status
+        ``OPTIMAL`` (a transient, Bellman-consistent policy: still to be certified),
+        ``INFEASIBLE`` (``farkas`` verified), ``INFEASIBLE_INACCURATE`` (boxes that cannot
+        reach the target up to rounding, at a gamma too close to one to prove it),
+        ``TIME_LIMIT`` or ``ERROR``.
+    evaluation
+        The final policy's :class:`~lmcontrol.mdp.evaluate.Evaluation` (V, mu, the policy).
+    farkas
+        The Farkas certificate of an infeasible answer.
+    iterations
+        Policy improvements (pi) or sweeps (vi).
+    policy_changes
+        Boxes switched in each improvement (pi).
+    start
+        How the transient start was found (pi).
+    feasibility
+        The start search's :class:`Feasibility` (pi).
+    bellman_residual
+        ``max (V_u - min_a Q_a(V_u)) / (1 + max |V_u|)`` at the end (vi).
+    message
+        A sentence for reports.
+    seconds
+        Wall time.
+    """
+
+    status: Status
+    evaluation: Evaluation | None = None
+    farkas: FarkasCertificate | None = None
+    iterations: int = 0
+    policy_changes: tuple[int, ...] = ()
+    start: str = ""
+    feasibility: Feasibility | None = None
+    bellman_residual: float | None = None
+    message: str = ""
+    seconds: float = 0.0
+
+
+def _not_feasible(feas: Feasibility, t0: float) -> DPResult:
+    if feas.decision is Decision.INFEASIBLE:
+        return DPResult(Status.INFEASIBLE, farkas=feas.farkas, start=feas.method,
+                        feasibility=feas, message=feas.message,
+                        seconds=time.perf_counter() - t0)
+    if feas.method == "reachability":
+        # boxes that cannot reach the target up to rounding of the row sums: infeasible as
+        # far as floating point can tell, but not proved at this gamma
+        status = Status.INFEASIBLE_INACCURATE
+    else:
+        status = Status.TIME_LIMIT if feas.hit_time_limit else Status.ERROR
+    return DPResult(status, farkas=feas.farkas, start=feas.method, feasibility=feas,
+                    message=feas.message, seconds=time.perf_counter() - t0)
+
+
+def policy_iteration(
+    mdp: RestrictedMDP,
+    gamma: float,
+    *,
+    tol: float = 1e-11,
+    max_iter: int = 1000,
+    start: str | np.ndarray = "auto",
+    vi_iters: int = 500,
+    time_limit: float | None = None,
+) -> DPResult:
+    """Howard's policy iteration from a transient start (see :func:`find_transient_policy`).
+
+    Parameters
+    ----------
+    mdp
+        Restricted data.
+    gamma
+        The paper's gamma.
+    tol
+        A box switches only when another control is better by more than ``tol (1 + |Q|)``.
+    max_iter
+        Policy improvements at most.
+    start
+        ``"auto"``, ``"vi"``, ``"reach"``, ``"spectral"`` or a restricted policy array.
+    vi_iters
+        Value-iteration sweeps allowed to find a transient start.
+    time_limit
+        Seconds.
+    """
+    t0 = time.perf_counter()
+    feas = find_transient_policy(mdp, gamma, start=start, vi_iters=vi_iters,
+                                 time_limit=time_limit)
+    if feas.decision is not Decision.FEASIBLE or feas.evaluation is None:
+        return _not_feasible(feas, t0)
+    ev = feas.evaluation
+    u = ev.policy
+    changes: list[int] = []
+    status, message = Status.OPTIMAL, ""
+    for _ in range(max_iter):
+        Q = mdp.q_values(ev.V, gamma)
+        u_new = greedy(Q, current=u, rel_eps=tol)
+        k = int(np.count_nonzero(u_new != u))
+        if k == 0:
+            break
+        changes.append(k)
+        ev_new = evaluate(mdp, u_new, gamma)
+        if not ev_new.transient:  # cannot happen in exact arithmetic (see module docstring)
+            status = Status.ERROR
+            message = ("policy improvement produced a policy whose closed loop is not proved "
+                       f"transient ({ev_new.message}); this is a numerical breakdown")
+            break
+        u, ev = u_new, ev_new
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            status, message = Status.TIME_LIMIT, "time limit reached"
+            break
+    else:
+        status = Status.TIME_LIMIT
+        message = f"policy still changing after {max_iter} improvements"
+    return DPResult(status, ev, iterations=len(changes), policy_changes=tuple(changes),
+                    start=feas.method, feasibility=feas, message=message,
+                    seconds=time.perf_counter() - t0)
+
+
+def value_iteration(
+    mdp: RestrictedMDP,
+    gamma: float,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 200_000,
+    time_limit: float | None = None,
+    check_every: int = 50,
+    refinements: int = 4,
+    bellman_tol: float = 1e-9,
+) -> DPResult:
+    """Value iteration from ``V = 0`` with divergence detection and an exact final evaluation.
+
+    * infeasible at once when some box cannot reach the target (gamma >= 1), or when the
+      increments become a verified Farkas vector, or when, after sustained growth, spectral
+      policy iteration proves that no policy is stabilizing;
+    * on convergence the greedy policy (ties to the smallest index) is evaluated exactly, so the
+      certificate is sharp; if ``V_u`` is not yet Bellman-consistent (residual above
+      ``bellman_tol``) the sweeps continue with tol divided by 100, up to ``refinements`` times;
+    * ``TIME_LIMIT`` when ``max_iter`` or the time limit is reached first.
+    """
+    t0 = time.perf_counter()
+    n = mdp.n
+    unreach = unreachable_boxes(mdp)
+    if unreach.any() and gamma >= 1.0:
+        feas = find_transient_policy(mdp, gamma, start="reach")
+        return _not_feasible(feas, t0)
+    V = np.zeros(n)
+    sweeps = 0
+    spectral_done = False
+    cur_tol = tol
+    resid = None
+    for _ in range(refinements + 1):
+        while True:
+            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
+            if left is not None and left <= 0:
+                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
+                                message="time limit reached", seconds=time.perf_counter() - t0)
+            res = value_sweeps(mdp, gamma, tol=cur_tol, max_iter=max_iter - sweeps,
+                               time_limit=left, check_every=check_every, V0=V)
+            sweeps += res.iterations
+            V = res.V
+            if res.stop is VIStop.INFEASIBLE:
+                return DPResult(Status.INFEASIBLE, farkas=res.farkas, iterations=sweeps,
+                                message=f"value iteration diverges: {res.message}",
+                                seconds=time.perf_counter() - t0)
+            if res.stop is VIStop.DIVERGING and not spectral_done:
+                # growth without a certificate yet: settle feasibility once, rigorously
+                spectral_done = True
+                feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
+                if feas.decision is Decision.INFEASIBLE:
+                    return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
+                                    feasibility=feas,
+                                    message=f"value iteration diverges: {feas.message}",
+                                    seconds=time.perf_counter() - t0)
+                continue  # feasible (a slow transient) or undecided: keep iterating
+            if res.stop is VIStop.DIVERGING:
+                continue
+            if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
+                return DPResult(Status.TIME_LIMIT, iterations=sweeps, message=res.message,
+                                seconds=time.perf_counter() - t0)
+            break  # converged
+        u = greedy(mdp.q_values(V, gamma))
+        ev = evaluate(mdp, u, gamma)
+        if ev.transient:
+            Q = mdp.q_values(ev.V, gamma)
+            resid = float(np.max(ev.V - Q.min(axis=0))) / (1.0 + float(np.max(np.abs(ev.V))))
+            if resid <= bellman_tol:
+                return DPResult(Status.OPTIMAL, ev, iterations=sweeps, bellman_residual=resid,
+                                seconds=time.perf_counter() - t0)
+        elif not spectral_done:
+            spectral_done = True
+            feas = find_transient_policy(mdp, gamma, start="spectral")
+            if feas.decision is Decision.INFEASIBLE:
+                return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
+                                feasibility=feas,
+                                message=f"value iteration reached a fixed point whose greedy "
+                                f"policy is not stabilizing: {feas.message}",
+                                seconds=time.perf_counter() - t0)
+        cur_tol /= 100.0
+    return DPResult(Status.ERROR, iterations=sweeps, bellman_residual=resid,
+                    message="value iteration converged, but its greedy policy is not optimal "
+                    f"(or not transient) even at tol {cur_tol * 100:.1e}; zero-cost cycles make "
+                    "the greedy policy ambiguous: use solver='pi'",
+                    seconds=time.perf_counter() - t0)

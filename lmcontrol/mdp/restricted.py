@@ -1,0 +1,158 @@
+"""The restricted problem: the paper's P^1_a, G^a and m on the non-target boxes.
+
+Notation used throughout :mod:`lmcontrol.mdp`: ``n`` restricted (non-target) boxes, ``M``
+controls, a policy ``u`` is an ``(n,)`` array of control indices, ``P_u`` its closed loop (row
+j of ``P^1_{u[j]}``) and ``G_u`` its cost (``G^{u[j]}_j``). Matrices are row-stochastic, row i =
+from box i, as in the paper.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays
+
+__all__ = ["RestrictedMDP", "restrict"]
+
+_CACHE: weakref.WeakKeyDictionary[TransferModel, RestrictedMDP] = weakref.WeakKeyDictionary()
+
+
+def restrict(model: TransferModel) -> RestrictedMDP:
+    """The :class:`RestrictedMDP` of ``model`` (computed once per model: models are immutable)."""
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
+    mdp = _CACHE.get(model)
+    if mdp is None:
+        keep = model.nontarget
+        P1 = tuple(Pa[keep][:, keep].tocsr() for Pa in model.P)
+        mdp = RestrictedMDP._trusted(P1, np.asarray(model.G)[:, keep], np.asarray(model.m)[keep])
+        _CACHE[model] = mdp
+    return mdp
+
+
+@dataclass(frozen=True, eq=False)
+class RestrictedMDP:
+    """Restricted data ``(P1, G1, m1)`` in the layout the kernel needs (immutable).
+
+    Attributes
+    ----------
+    P1
+        Tuple of M ``(n, n)`` CSR matrices, the paper's P^1_a: rows and columns of the
+        non-target boxes; mass entering the target leaves the restricted chain.
+    G1
+        ``(M, n)`` costs G^a on the non-target boxes.
+    m1
+        ``(n,)`` positive measure m on the non-target boxes.
+    stacked
+        ``(M n, n)`` CSR: row ``a n + j`` is row j of ``P1[a]``. One product gives every
+        ``P^1_a x``, and row indexing gives any closed loop.
+    """
+
+    P1: tuple[sp.csr_matrix, ...]
+    G1: np.ndarray
+    m1: np.ndarray
+    stacked: sp.csr_matrix = field(repr=False, default=None)  # type: ignore[assignment]
+
+    @classmethod
+    def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
+                 m1: np.ndarray) -> RestrictedMDP:
+        P1 = tuple(P1)
+        stacked = sp.vstack(P1, format="csr")
+        stacked.sort_indices()
+        G1 = np.array(G1, dtype=float)
+        m1 = np.array(m1, dtype=float)
+        for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
+            arr.setflags(write=False)
+        return cls(P1, G1, m1, stacked)
+
+    @classmethod
+    def from_arrays(cls, P1: Sequence[Any], G1: Any, m1: Any) -> RestrictedMDP:
+        """From your own restricted data: M substochastic ``(n, n)`` matrices, ``(M, n)`` costs
+        and an ``(n,)`` positive measure (validated)."""
+        if isinstance(P1, str | bytes) or not isinstance(P1, Sequence) or not P1:
+            raise InputError("P1", type(P1).__name__, "Give a non-empty list of matrices.")
+        mats = []
+        for a, Pa in enumerate(P1):
+            A = sp.csr_matrix(Pa, dtype=float) if not sp.issparse(Pa) else Pa.tocsr()
+            n = A.shape[0]
+            if A.shape != (n, n) or (mats and A.shape != mats[0].shape):
+                raise InputError(f"P1[{a}]", A.shape, "Give square matrices of one shape.")
+            A = csr_from_arrays(A.data, A.indices, A.indptr, n, f"P1[{a}]")
+            if A.data.size and (not np.all(np.isfinite(A.data)) or A.data.min() < 0
+                                or np.asarray(A.sum(axis=1)).max() > 1 + ROW_SUM_TOL):
+                raise InputError(f"P1[{a}]", "entries", "Entries must be finite, nonnegative, "
+                                 "with rows summing to at most one.")
+            mats.append(A)
+        M, n = len(mats), mats[0].shape[0]
+        G1 = np.asarray(G1, dtype=float)
+        m1 = np.asarray(m1, dtype=float).ravel()
+        if G1.shape != (M, n) or not np.all(np.isfinite(G1)) or (G1.size and G1.min() < 0):
+            raise InputError("G1", G1.shape, f"Give finite nonnegative costs of shape ({M}, {n}).")
+        if m1.shape != (n,) or not np.all(np.isfinite(m1)) or (m1.size and m1.min() <= 0):
+            raise InputError("m1", m1.shape, f"Give a finite positive measure of shape ({n},).")
+        return cls._trusted(mats, G1, m1)
+
+    @property
+    def n(self) -> int:
+        """Number of restricted (non-target) boxes."""
+        return self.P1[0].shape[0]
+
+    @property
+    def M(self) -> int:
+        """Number of controls."""
+        return len(self.P1)
+
+    def rows(self, u: np.ndarray) -> np.ndarray:
+        """Row indices of :attr:`stacked` that make up the closed loop of ``u``."""
+        return np.asarray(u, dtype=np.int64) * self.n + np.arange(self.n)
+
+    def closed_loop(self, u: np.ndarray) -> sp.csr_matrix:
+        """``P_u``: row j of ``P1[u[j]]`` for every box j (the one place a closed loop is built)."""
+        return self.stacked[self.rows(u)]
+
+    def cost(self, u: np.ndarray) -> np.ndarray:
+        """``G_u``: ``G1[u[j], j]``."""
+        return self.G1[np.asarray(u, dtype=np.int64), np.arange(self.n)]
+
+    def products(self, x: np.ndarray) -> np.ndarray:
+        """``(M, n)`` array of ``P^1_a x`` for every control a."""
+        return (self.stacked @ x).reshape(self.M, self.n)
+
+    def q_values(self, V: np.ndarray, gamma: float) -> np.ndarray:
+        """``(M, n)`` Bellman values ``G^a + gamma P^1_a V``."""
+        return self.G1 + gamma * self.products(V)
+
+    def reduced_costs(self, V: np.ndarray, gamma: float) -> np.ndarray:
+        """``(M, n)`` slacks ``s^a = G^a + gamma P^1_a V - V`` (``>= 0``: V is dual feasible)."""
+        return self.q_values(V, gamma) - V[None, :]
+
+    def flow(self, theta: np.ndarray, gamma: float) -> np.ndarray:
+        """``(n,)`` ``sum_a (theta^a - gamma P^1_a' theta^a)``: equals m at primal feasibility."""
+        theta = np.asarray(theta, dtype=float).reshape(self.M, self.n)
+        return theta.sum(axis=0) - gamma * (self.stacked.T @ theta.ravel())
+
+    @cached_property
+    def row_deficit(self) -> np.ndarray:
+        """``(M, n)``: ``1 - sum_k P^1_a[j, k]``, the mass leaving the chain in one step."""
+        sums = np.asarray(self.stacked.sum(axis=1)).ravel().reshape(self.M, self.n)
+        out = 1.0 - sums
+        out.setflags(write=False)
+        return out
+
+    def theta_from_policy(self, u: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """``(M, n)`` theta with ``theta[u[j], j] = mu[j]`` and zeros elsewhere."""
+        theta = np.zeros((self.M, self.n))
+        theta[np.asarray(u, dtype=np.int64), np.arange(self.n)] = mu
+        return theta
+
+    def __repr__(self) -> str:
+        nnz = self.stacked.nnz
+        return f"RestrictedMDP(n={self.n} boxes, M={self.M} controls, nnz={nnz})"

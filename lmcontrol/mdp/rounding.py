@@ -1,0 +1,78 @@
+"""Rigorous bounds on floating-point results: what the verified checks are built on.
+
+numpy computes in IEEE double precision with round-to-nearest. Two facts make its results
+usable in proofs without exact arithmetic:
+
+* one rounded operation is within one ulp of the exact result, so ``nextafter(r, -inf) <=
+  exact <= nextafter(r, +inf)`` for ``r = fl(a op b)`` (:func:`down`, :func:`up`);
+* a sparse product ``y = A x`` with at most k terms per row, summed in any order (with or
+  without fused multiply-adds), satisfies ``|y - A x| <= gamma_k |A| |x| + k eta``
+  componentwise, with ``gamma_k = k u / (1 - k u)``, ``u = 2^-53`` and ``eta = 2^-1074`` the
+  smallest subnormal (Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed.,
+  section 3.1; the ``k eta`` term covers underflow) (:func:`matvec_enclosure`).
+
+``|A| |x|`` is itself computed in floating point; its rounding is covered by evaluating it with
+the same bound and taking an upper bound (:func:`up`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["UNIT_ROUNDOFF", "ETA", "gamma_k", "down", "up", "matvec_enclosure",
+           "dot_enclosure", "max_row_nnz"]
+
+UNIT_ROUNDOFF = 2.0**-53
+ETA = 2.0**-1074
+
+
+def gamma_k(k: int) -> float:
+    """``k u / (1 - k u)``, rounded up (a slight overestimate is still a valid bound)."""
+    ku = k * UNIT_ROUNDOFF
+    if ku >= 0.5:
+        raise ValueError(f"sums of {k} terms are too long for the a priori error bound")
+    return float(np.nextafter(ku / (1.0 - ku), np.inf)) * (1.0 + 4 * UNIT_ROUNDOFF)
+
+
+def down(x: np.ndarray | float) -> np.ndarray:
+    """The float below ``x`` (a lower bound of the exact value behind one rounded result)."""
+    return np.nextafter(x, -np.inf)
+
+
+def up(x: np.ndarray | float) -> np.ndarray:
+    """The float above ``x`` (an upper bound of the exact value behind one rounded result)."""
+    return np.nextafter(x, np.inf)
+
+
+def max_row_nnz(A: sp.csr_matrix) -> int:
+    """The largest number of stored entries in a row of a CSR matrix."""
+    return int(np.max(np.diff(A.indptr))) if A.shape[0] else 0
+
+
+def matvec_enclosure(A: sp.csr_matrix, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(y, err)`` with ``y = A @ x`` as computed and ``|y - A x| <= err`` exactly.
+
+    ``A`` is the CSR matrix as stored (its floats are the data the proof is about).
+    """
+    x = np.asarray(x, dtype=float)
+    y = A @ x
+    k = max(max_row_nnz(A), 1)
+    g = gamma_k(k + 2)  # the bound for |A||x| itself needs the same k, plus safety
+    absA = abs(A)
+    mag = absA @ np.abs(x)
+    # exact |A||x| <= mag (1 + g) + k eta; then the error of y is at most g times that
+    err = up(up(g * up(mag * (1.0 + g) + k * ETA)) + k * ETA)
+    return y, err
+
+
+def dot_enclosure(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """``(s, err)`` with ``s = a @ b`` as computed and ``|s - a'b| <= err`` exactly."""
+    a = np.asarray(a, dtype=float).ravel()
+    b = np.asarray(b, dtype=float).ravel()
+    s = float(a @ b)
+    k = max(a.size, 1)
+    g = gamma_k(k + 2)
+    mag = float(np.abs(a) @ np.abs(b))
+    err = float(up(up(g * up(mag * (1.0 + g) + k * ETA)) + k * ETA))
+    return s, err

@@ -1,0 +1,230 @@
+"""The smallest spectral radius over policies, ``rho* = min_u rho(P^1_u)``, with proofs.
+
+The measure LP is feasible at gamma exactly when some policy makes ``gamma P^1_u`` transient,
+i.e. ``gamma < 1 / rho*`` (rows are chosen independently, so one policy attains the minimum).
+:func:`min_spectral_radius` brackets ``rho*`` by Howard-type spectral policy iteration: the
+upper end is proved by a policy and a positive vector (Collatz-Wielandt), the lower end by a
+nonnegative vector w with ``P^1_a w >= lower w`` for every control (the Farkas vector of
+:mod:`lmcontrol.mdp.farkas`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import InputError
+from .farkas import farkas_lower_bound
+from .graph import reach_policy
+from .restricted import RestrictedMDP
+
+__all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound"]
+
+
+class Decision(StrEnum):
+    """Whether some policy makes ``gamma P^1_u`` transient at a given gamma."""
+
+    FEASIBLE = "feasible"  # proved by a policy (Collatz-Wielandt bound below one)
+    INFEASIBLE = "infeasible"  # proved by a Farkas vector
+    UNKNOWN = "unknown"  # not decided within the limits
+
+
+def best_lower_bound(mdp: RestrictedMDP, y: np.ndarray) -> tuple[float, np.ndarray]:
+    """Best Farkas lower bound over thresholded copies of ``y`` (drops small entries)."""
+    best, best_w = 0.0, y
+    top = float(y.max())
+    for thr in (0.0, 1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 0.3):
+        w = np.where(y > thr * top, y, 0.0)
+        lb = farkas_lower_bound(mdp, w)
+        if lb > best:
+            best, best_w = lb, w
+    return best, best_w
+
+
+@dataclass
+class SpectralResult:
+    """Bracket on ``rho* = min_u rho(P^1_u)`` from spectral policy iteration.
+
+    ``upper`` is proved by ``policy`` (a positive ``x`` with ``P_u x <= upper x``), ``lower`` by
+    the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
+    """
+
+    lower: float
+    upper: float
+    policy: np.ndarray
+    x: np.ndarray
+    w: np.ndarray
+    iterations: int
+    policy_changes: int
+    converged: bool
+    decided: Decision = Decision.UNKNOWN  # in decision mode (``decide_gamma``)
+    message: str = ""
+    hit_time_limit: bool = False
+    history: list[tuple[float, float]] = field(default_factory=list)
+
+
+def min_spectral_radius(
+    mdp: RestrictedMDP,
+    *,
+    tol: float = 1e-7,
+    max_iter: int = 2000,
+    start: np.ndarray | None = None,
+    decide_gamma: float | None = None,
+    time_limit: float | None = None,
+    shift: float = 1e-3,
+    switch_tol: float = 1e-9,
+    settle_tol: float = 1e-9,
+    inner_max: int = 40,
+    floor: float = 1e-10,
+    pure_steps: int = 12,
+) -> SpectralResult:
+    """Minimize the spectral radius of ``P^1_u`` over policies (rows chosen independently).
+
+    Howard-type spectral policy iteration. For the current policy u, shifted inverse iteration
+    ``y <- (s I - P_u)^{-1} (y + eps)`` (``s`` above ``rho(P_u)``, ``max y = 1``) keeps
+    ``y > 0`` and gives the Collatz-Wielandt upper bound ``U = max_j (P_u y)_j / y_j >=
+    rho(P_u)``. Once y has settled, every box switches to the control minimizing
+    ``(P^1_a y)_j`` where that is smaller by more than ``switch_tol U max(y_j, 1e-3)``; the new
+    policy still has ``P_u' y <= U y``, so the upper bound never increases (it is proved for the
+    policy it belongs to). For the lower bound ``pure_steps`` inverse-iteration steps without
+    the floor from y give a vector whose thresholded copies are tested with
+    :func:`farkas_lower_bound`.
+    At a fixed point, y is the Perron vector of an optimal policy and the bounds meet.
+
+    Parameters
+    ----------
+    mdp
+        Restricted data; every box must be able to reach the target (see
+        :func:`unreachable_boxes`), else the minimal spectral radius is one.
+    tol
+        Stop when ``upper <= (1 + tol) lower``.
+    max_iter
+        Inverse-iteration steps in total.
+    start
+        First policy (default: :func:`reach_policy`).
+    decide_gamma
+        Stop as soon as ``decide_gamma * upper < 1`` (feasible) or ``decide_gamma * lower >= 1``
+        (infeasible) is proved.
+    time_limit
+        Seconds.
+    shift
+        Relative gap of the shift ``s`` above the current upper bound (refined when stalling).
+    switch_tol
+        Relative gain a switch needs.
+    settle_tol
+        y has settled when ``max |y_new - y| <= settle_tol``.
+    inner_max
+        Inverse-iteration steps per policy before an improvement step regardless.
+    floor
+        ``eps`` above: keeps the ratios of boxes outside the Perron support meaningful.
+    pure_steps
+        Inverse-iteration steps without the floor before each lower bound (they wash the
+        floor's bias out of the boxes where the Perron vector is small).
+    """
+    t0 = time.perf_counter()
+    n = mdp.n
+    u = reach_policy(mdp) if start is None else np.asarray(start, dtype=np.int64).copy()
+    if u is None:
+        raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
+                         "minimal spectral radius is one (see unreachable_boxes).")
+    cols = np.arange(n)
+    s = 1.0 + shift  # rho(P_u) <= 1 for every substochastic P_u
+    y = np.ones(n)
+    best_upper, best_lower = float("inf"), 0.0
+    best_u, best_x, best_w = u.copy(), y.copy(), np.zeros(n)
+    history: list[tuple[float, float]] = []
+    changes = 0
+    it = 0
+    decided, message, converged = Decision.UNKNOWN, "", False
+    hit_limit = False
+    Pu = mdp.closed_loop(u)
+    lu = None
+    inner = 0
+    stalls = 0
+    while it < max_iter:
+        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+            message = "time limit reached"
+            hit_limit = True
+            break
+        if lu is None:
+            try:
+                lu = spla.splu((s * sp.identity(n, format="csr") - Pu).tocsc())
+            except RuntimeError:  # s hit an eigenvalue exactly
+                s = s * (1.0 + 10 * shift)
+                continue
+        with np.errstate(all="ignore"):
+            z = lu.solve(y + floor)
+        it += 1
+        inner += 1
+        if not (np.all(np.isfinite(z)) and z.min() > 0):
+            # s is not above rho(P_u) numerically: move it up, restart from a positive vector
+            s = s * (1.0 + 10 * shift) if s >= 1.0 else min(1.0 + shift, s * (1.0 + 100 * shift))
+            lu = None
+            y = np.ones(n)
+            continue
+        z = z / z.max()
+        change = float(np.max(np.abs(z - y)))
+        y = z
+        upper = float(np.max((Pu @ y) / y))
+        if upper < best_upper:
+            best_upper, best_u, best_x = upper, u.copy(), y.copy()
+        if decide_gamma is not None and decide_gamma * best_upper < 1.0:
+            decided = Decision.FEASIBLE
+            break
+        if s > upper * (1.0 + 10 * shift):  # the shift lags behind the bound: move it closer
+            s = upper * (1.0 + shift)
+            lu = None
+        if change > settle_tol and inner < inner_max:
+            continue
+        # y has settled: lower bound from a few pure inverse-iteration steps
+        if lu is None:
+            lu = spla.splu((s * sp.identity(n, format="csr") - Pu).tocsc())
+        v = y
+        with np.errstate(all="ignore"):
+            for _ in range(pure_steps):
+                # entries below rounding (~1e-16 max) may come out negative: clip them
+                v2 = np.clip(lu.solve(v), 0.0, None)
+                if not (np.all(np.isfinite(v2)) and v2.max() > 0):
+                    break
+                v = v2 / v2.max()
+        lower, w = best_lower_bound(mdp, v)
+        if lower > best_lower:
+            best_lower, best_w = lower, w
+        history.append((best_lower, best_upper))
+        if decide_gamma is not None and decide_gamma * best_lower >= 1.0:
+            decided = Decision.INFEASIBLE
+            break
+        if best_upper <= (1.0 + tol) * best_lower:
+            converged = True
+            break
+        # policy improvement on the settled vector
+        Q = mdp.products(y)
+        best = np.argmin(Q, axis=0)
+        gain = Q[u, cols] - Q[best, cols]
+        switch = gain > switch_tol * upper * np.maximum(y, 1e-3)
+        inner = 0
+        if switch.any():
+            changes += 1
+            u = np.where(switch, best, u).astype(np.int64)
+            Pu = mdp.closed_loop(u)
+            s = upper * (1.0 + shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
+            lu = None
+            continue
+        # no improvement: sharpen the eigenvector (closer shift, tighter settling)
+        stalls += 1
+        shift = max(shift / 10.0, 1e-10)
+        settle_tol = max(settle_tol / 100.0, 1e-15)
+        s = upper * (1.0 + shift)
+        lu = None
+        if stalls > 8:
+            message = "no further improvement: the bounds are limited by rounding"
+            break
+    if not converged and decided is Decision.UNKNOWN and not message:
+        message = f"iteration limit ({max_iter}) reached"
+    return SpectralResult(best_lower, best_upper, best_u, best_x, best_w, it, changes, converged,
+                          decided, message, history, hit_limit)

@@ -1,0 +1,238 @@
+"""The model file format: a zip of ``.npy`` arrays with a content checksum.
+
+A saved model is a zip archive (``.npz``) of named arrays, written by :func:`save_model`:
+
+=====================  ========================================================================
+``format``             the bytes ``lmcontrol.TransferModel``
+``version``            format version (2; version-1 files are still read)
+``N``, ``M``           numbers of boxes and controls
+``G``, ``target``,     the model's arrays (see :class:`~lmcontrol.model.transfer.TransferModel`)
+``m``, ``controls``
+``P{a}_data``,         CSR arrays of ``P[a]`` (canonical: sorted, no duplicates; int32 indices)
+``P{a}_indices``,
+``P{a}_indptr``
+``L``, ``Pn{a}_{l}_*``  optional per-noise matrices ``P_noise[a][l]``
+``grid_*``             optional grid: ``lower``, ``upper``, ``shape``, ``periodic``, and
+                       ``labels`` (JSON: names and units)
+``params``             JSON (sorted keys) of how the model was built
+``checksum``           SHA-256 (hex) over every other entry's key, dtype, shape and bytes
+=====================  ========================================================================
+
+The bytes are a pure function of the model: entries are written in sorted order with a fixed
+zip timestamp, and nothing time-dependent (the build time) is stored, so a model file can be
+content-addressed and diffed.
+
+:func:`load_model` trusts nothing: it checks each entry's declared size against the zip's
+before reading it, the checksum, the version and then every array (the full CSR structure
+included) before any of it reaches scipy, and turns every failure into
+:class:`~lmcontrol.errors.ModelFileError`. The checksum is unkeyed: it detects corruption, not
+tampering; a tampered file with a recomputed checksum is still fully validated.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ModelFileError
+from ..files import atomic_open
+from .grid import BoxGrid
+from .transfer import TransferModel, content_digest, csr_from_arrays
+
+__all__ = ["save_model", "load_model", "model_arrays", "FORMAT", "FORMAT_VERSION"]
+
+FORMAT = "lmcontrol.TransferModel"
+FORMAT_VERSION = 2
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+#: Largest single entry :func:`load_model` reads (bytes, uncompressed).
+MAX_ENTRY_BYTES = 1 << 36
+
+
+def _text(s: str) -> np.ndarray:
+    return np.frombuffer(s.encode(), dtype=np.uint8)
+
+
+def _index_dtype(n: int) -> type:
+    return np.int32 if n < 2**31 - 1 else np.int64
+
+
+def model_arrays(model: TransferModel) -> dict[str, np.ndarray]:
+    """The named arrays that represent ``model`` on disk (checksum excluded)."""
+    N, M = model.n_boxes, model.n_controls
+    idx = _index_dtype(max(N, max(Pa.nnz for Pa in model.P) + 1))
+    out: dict[str, np.ndarray] = {
+        "format": _text(FORMAT),
+        "version": np.asarray(FORMAT_VERSION, dtype=np.int64),
+        "N": np.asarray(N, dtype=np.int64),
+        "M": np.asarray(M, dtype=np.int64),
+        "G": np.asarray(model.G, dtype=float),
+        "target": np.asarray(model.target, dtype=np.int64),
+        "m": np.asarray(model.m, dtype=float),
+        "controls": np.asarray(model.controls, dtype=float),
+        "params": _text(json.dumps(dict(model.params), sort_keys=True,
+                                   separators=(",", ":"))),
+    }
+
+    def put(key: str, A: Any) -> None:
+        out[f"{key}_data"] = np.asarray(A.data, dtype=float)
+        out[f"{key}_indices"] = np.asarray(A.indices, dtype=idx)
+        out[f"{key}_indptr"] = np.asarray(A.indptr, dtype=idx)
+
+    for a, Pa in enumerate(model.P):
+        put(f"P{a}", Pa)
+    if model.P_noise is not None:
+        out["L"] = np.asarray(len(model.P_noise[0]), dtype=np.int64)
+        for a, row in enumerate(model.P_noise):
+            for l, Pal in enumerate(row):
+                put(f"Pn{a}_{l}", Pal)
+    g = model.grid
+    if g is not None:
+        out["grid_lower"] = np.asarray(g.lower, dtype=float)
+        out["grid_upper"] = np.asarray(g.upper, dtype=float)
+        out["grid_shape"] = np.asarray(g.shape, dtype=np.int64)
+        out["grid_periodic"] = np.asarray(g.periodic, dtype=bool)
+        out["grid_labels"] = _text(json.dumps({"names": list(g.names), "units": list(g.units)},
+                                              sort_keys=True, separators=(",", ":")))
+    return out
+
+
+def save_model(model: TransferModel, path: str | os.PathLike[str]) -> Path:
+    """Write ``model`` to ``path`` atomically (see the module docstring for the format)."""
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
+    path = Path(path)
+    arrays = model_arrays(model)
+    arrays["checksum"] = _text(content_digest(arrays))
+    with atomic_open(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key in sorted(arrays):
+                buf = io.BytesIO()
+                # np.require keeps 0-d arrays 0-d (np.ascontiguousarray would not)
+                np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"),
+                                          allow_pickle=False)
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+    return path
+
+
+def _read_entries(path: Path) -> dict[str, np.ndarray]:
+    """Every ``.npy`` entry of the zip, each checked against its declared size first."""
+    out: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(path) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                raise ModelFileError(f"{str(path)!r}: unexpected entry {info.filename!r}")
+            if info.file_size > MAX_ENTRY_BYTES:
+                raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} declares "
+                                     f"{info.file_size} bytes, more than lmcontrol reads")
+            with zf.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                elif version == (2, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                else:
+                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} has .npy "
+                                         f"version {version}")
+                if dtype.hasobject or fortran:
+                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} holds "
+                                         "objects or Fortran-ordered data")
+                count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+                need = count * dtype.itemsize
+                if count < 0 or need > info.file_size:
+                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} declares "
+                                         f"{need} bytes of data but holds at most "
+                                         f"{info.file_size}")
+                raw = fh.read(need)
+                if len(raw) != need:
+                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} is truncated")
+                out[info.filename[:-4]] = np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
+    return out
+
+
+def load_model(path: str | os.PathLike[str]) -> TransferModel:
+    """Read a model written by :func:`save_model`; refuse anything that is not one.
+
+    Raises
+    ------
+    ModelFileError
+        For a missing, truncated, corrupted, crafted or unknown-version file, whatever went
+        wrong inside (zip, zlib, JSON or array decoding, or a structurally invalid matrix).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFileError(f"no model file at {str(path)!r}")
+    try:
+        arrays = _read_entries(path)
+    except ModelFileError:
+        raise
+    except Exception as e:  # zipfile, zlib, numpy header parsing, ...
+        raise ModelFileError(f"{str(path)!r} is not a readable lmcontrol model (truncated or "
+                             f"corrupted?): {type(e).__name__}: {e}") from e
+    if "format" not in arrays or "checksum" not in arrays:
+        raise ModelFileError(f"{str(path)!r} is not an lmcontrol model file")
+    if bytes(arrays["format"]).decode(errors="replace") != FORMAT:
+        raise ModelFileError(f"{str(path)!r} is not an lmcontrol model file")
+    stored = bytes(arrays.pop("checksum")).decode(errors="replace")
+    if content_digest(arrays) != stored:
+        raise ModelFileError(f"{str(path)!r} is corrupted: its checksum does not match")
+    try:
+        version = int(arrays["version"])
+    except Exception as e:
+        raise ModelFileError(f"{str(path)!r} has no valid format version") from e
+    if version > FORMAT_VERSION or version < 1:
+        raise ModelFileError(f"{str(path)!r} has format version {version}; this lmcontrol "
+                             f"reads versions 1 to {FORMAT_VERSION}: upgrade lmcontrol")
+    try:
+        return _from_arrays(arrays)
+    except Exception as e:  # InputError from validation, KeyError, JSON, ...
+        raise ModelFileError(f"{str(path)!r} does not hold a valid model: "
+                             f"{type(e).__name__}: {e}") from e
+
+
+def _scalar_int(d: dict[str, np.ndarray], key: str) -> int:
+    arr = d[key]
+    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(key, arr, "expected an integer scalar")
+    return int(arr)
+
+
+def _from_arrays(d: dict[str, np.ndarray]) -> TransferModel:
+    N, M = _scalar_int(d, "N"), _scalar_int(d, "M")
+    if N < 2 or M < 1 or M > 1_000_000:
+        raise InputError("N/M", (N, M), "expected N >= 2 boxes and M >= 1 controls")
+
+    def mat(key: str) -> Any:
+        return csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N,
+                               key)
+
+    P = tuple(mat(f"P{a}") for a in range(M))
+    P_noise = None
+    if "L" in d:
+        L = _scalar_int(d, "L")
+        if L < 1:
+            raise InputError("L", L, "expected L >= 1 noise values")
+        P_noise = tuple(tuple(mat(f"Pn{a}_{l}") for l in range(L)) for a in range(M))
+    grid = None
+    if "grid_lower" in d:
+        shape = d["grid_shape"]
+        if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
+            raise InputError("grid_shape", shape, "expected integer box counts")
+        labels = json.loads(bytes(d["grid_labels"]).decode()) if "grid_labels" in d else {}
+        if d["grid_periodic"].dtype != bool:
+            raise InputError("grid_periodic", d["grid_periodic"].dtype, "expected booleans")
+        grid = BoxGrid(d["grid_lower"], d["grid_upper"], tuple(int(s) for s in shape),
+                       d["grid_periodic"], labels.get("names"), labels.get("units"))
+    params = json.loads(bytes(d["params"]).decode())
+    if not isinstance(params, dict):
+        raise InputError("params", type(params).__name__, "expected a JSON object")
+    params.pop("build_seconds", None)  # version-1 files stored the build time
+    return TransferModel(P, d["G"], d["target"], d["m"], d["controls"], grid, params, P_noise)

@@ -1,0 +1,271 @@
+"""Stochastic controlled maps ``x' = T(x, u, xi)`` and their noise models."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import InputError
+from ..grid import Domain
+
+__all__ = [
+    "NoiseModel",
+    "ControlledSystem",
+    "uniform_noise",
+    "bernoulli_noise",
+    "deterministic_noise",
+    "discrete_noise",
+]
+
+StepFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+CostFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+Sampler = Callable[[np.random.Generator, int], np.ndarray]
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """The noise xi: quantized values for the discretization, a sampler for simulation.
+
+    Parameters
+    ----------
+    values
+        ``(L, p)`` quantized values xi^l used to build the Ulam matrices.
+    probs
+        ``(L,)`` probabilities v^l, nonnegative, summing to one.
+    sampler
+        ``sampler(rng, n) -> (n, p)`` draws the *true* noise (continuous or Bernoulli) used in
+        closed-loop simulation. Defaults to drawing from the quantized distribution.
+    name
+        Short description shown in reports.
+    """
+
+    values: np.ndarray
+    probs: np.ndarray
+    sampler: Sampler | None = None
+    name: str = "discrete"
+
+    def __post_init__(self) -> None:
+        values = np.asarray(self.values, dtype=float)
+        if values.ndim == 1:
+            values = values[:, None]
+        probs = np.atleast_1d(np.asarray(self.probs, dtype=float))
+        if values.ndim != 2 or values.shape[0] == 0 or probs.shape != (values.shape[0],):
+            raise InputError(
+                "probs", probs,
+                f"Give one probability per noise value ({values.shape[0]} values).",
+            )
+        if not np.all(np.isfinite(values)):
+            raise InputError("values", values, "Noise values must be finite.")
+        if np.any(probs < 0) or not np.all(np.isfinite(probs)):
+            raise InputError("probs", probs, "Probabilities must be finite and nonnegative.",
+                             problem="negative probability")
+        if abs(probs.sum() - 1.0) > 1e-9:
+            raise InputError("probs", float(probs.sum()),
+                             "Probabilities must sum to one; normalise them.",
+                             problem="probabilities do not sum to one")
+        object.__setattr__(self, "values", values)
+        object.__setattr__(self, "probs", probs)
+
+    @property
+    def n_values(self) -> int:
+        """Number L of quantized values."""
+        return self.values.shape[0]
+
+    @property
+    def dim(self) -> int:
+        """Dimension p of the noise."""
+        return self.values.shape[1]
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """Draw ``n`` samples of the true noise, shape ``(n, p)``."""
+        if self.sampler is not None:
+            out = np.asarray(self.sampler(rng, n), dtype=float)
+            return out.reshape(n, self.dim)
+        idx = rng.choice(self.n_values, size=n, p=self.probs)
+        return self.values[idx]
+
+
+def discrete_noise(values: Sequence[float] | np.ndarray, probs: Sequence[float] | np.ndarray,
+                   name: str = "discrete") -> NoiseModel:
+    """A noise that takes finitely many values; simulation draws from the same distribution."""
+    return NoiseModel(values, probs, None, name)
+
+
+def uniform_noise(low: float, high: float, n_values: int = 10) -> NoiseModel:
+    """Uniform noise on ``[low, high]``, quantized into ``n_values`` equally spaced values.
+
+    The interval is cut into ``n_values`` cells of equal width; the quantized values are the
+    cell midpoints, each with probability ``1 / n_values`` (the midpoint rule for the uniform
+    law). The paper's "divided into 10 uniformly spaced discrete values" is ``n_values=10``.
+    Simulation draws from the continuous uniform law.
+    """
+    if not (np.isfinite(low) and np.isfinite(high)) or low > high:
+        raise InputError("low/high", (low, high), "Give finite bounds with low <= high.")
+    if int(n_values) != n_values or n_values < 1:
+        raise InputError("n_values", n_values, "Give a positive integer number of values.")
+    n = int(n_values)
+    edges = np.linspace(low, high, n + 1)
+    mids = 0.5 * (edges[:-1] + edges[1:])
+
+    def sampler(rng: np.random.Generator, k: int) -> np.ndarray:
+        return rng.uniform(low, high, size=(k, 1))
+
+    return NoiseModel(mids[:, None], np.full(n, 1.0 / n), sampler, f"uniform[{low:g}, {high:g}]")
+
+
+def bernoulli_noise(p: float) -> NoiseModel:
+    """Bernoulli noise: 1 with probability ``p``, 0 with probability ``1 - p``."""
+    if not (0.0 <= p <= 1.0):
+        raise InputError("p", p, "Give a probability in [0, 1].")
+
+    def sampler(rng: np.random.Generator, k: int) -> np.ndarray:
+        return (rng.random((k, 1)) < p).astype(float)
+
+    return NoiseModel(np.array([[1.0], [0.0]]), np.array([p, 1.0 - p]), sampler,
+                      f"bernoulli(p={p:g})")
+
+
+def deterministic_noise() -> NoiseModel:
+    """No noise: the single value 0 with probability 1."""
+    return NoiseModel(np.zeros((1, 1)), np.ones(1), None, "none")
+
+
+@dataclass(frozen=True)
+class ControlledSystem:
+    """A stochastic controlled map ``x' = T(x, u, xi)`` on a box domain.
+
+    Parameters
+    ----------
+    step
+        Vectorized map ``step(x, u, xi) -> x_next`` on arrays ``x (n, q)``, ``u (n, d)``,
+        ``xi (n, p)``. It need not wrap periodic coordinates: the partition does.
+    domain
+        The state domain X, a :class:`Domain`.
+    controls
+        The quantized control set u^1..u^M, shape ``(M, d)`` (a 1-d array means d = 1).
+    noise
+        The :class:`NoiseModel` of xi.
+    cost
+        Stage cost ``G(x, u, xi) -> (n,)``, nonnegative.
+    equilibrium
+        The point x = 0 of the paper: the equilibrium to stabilize, shape ``(q,)``.
+    name
+        Short description.
+    nominal_noise
+        The noise value of the nominal model (used for linearization); default: the mean.
+    params
+        Parameters the system was built from (shown in reports).
+    linearization
+        Optional ``(A, B)`` of the map at (equilibrium, u = 0, nominal noise).
+    control_names, control_units
+        Names and units of the control coordinates (plots and reports; default ``u``, ``""``).
+        The state's names and units are the domain's (:class:`~lmcontrol.model.grid.Domain`).
+    dt
+        Sampling period of the map in seconds, when it is a sampled continuous-time system
+        (plots then show time in seconds); None for a map without a time scale.
+    """
+
+    step: StepFn
+    domain: Domain
+    controls: np.ndarray
+    noise: NoiseModel
+    cost: CostFn
+    equilibrium: np.ndarray
+    name: str = "system"
+    nominal_noise: np.ndarray | None = None
+    params: dict = field(default_factory=dict)
+    linearization: tuple[np.ndarray, np.ndarray] | None = None
+    control_names: tuple[str, ...] | None = None
+    control_units: tuple[str, ...] | None = None
+    dt: float | None = None
+
+    def __post_init__(self) -> None:
+        if not callable(self.step):
+            raise InputError("step", self.step, "Pass a callable step(x, u, xi) -> x_next.")
+        if not callable(self.cost):
+            raise InputError("cost", self.cost, "Pass a callable cost(x, u, xi) -> (n,).")
+        if not isinstance(self.domain, Domain):
+            raise InputError("domain", self.domain, "Pass an lmcontrol.Domain.")
+        controls = np.array(self.controls, dtype=float)
+        if controls.ndim == 1:
+            controls = controls[:, None]
+        if controls.ndim != 2 or controls.shape[0] == 0:
+            raise InputError("controls", self.controls,
+                             "Give at least one control value, as an (M,) or (M, d) array.",
+                             problem="empty control set")
+        if not np.all(np.isfinite(controls)):
+            raise InputError("controls", controls, "Control values must be finite.")
+        eq = np.atleast_1d(np.array(self.equilibrium, dtype=float))
+        if eq.shape != (self.domain.dim,):
+            raise InputError("equilibrium", eq, f"Give {self.domain.dim} coordinates.")
+        nominal = (
+            self.noise.probs @ self.noise.values
+            if self.nominal_noise is None
+            else np.atleast_1d(np.array(self.nominal_noise, dtype=float))
+        )
+        d = controls.shape[1]
+        names = ("u",) if d == 1 else tuple(f"u{k}" for k in range(d))
+        cnames = names if self.control_names is None else tuple(self.control_names)
+        cunits = ("",) * d if self.control_units is None else tuple(self.control_units)
+        if len(cnames) != d or len(cunits) != d or not all(
+                isinstance(v, str) for v in (*cnames, *cunits)):
+            raise InputError("control_names/control_units", (cnames, cunits),
+                             f"Give {d} strings each, one per control coordinate.")
+        if self.dt is not None and not (isinstance(self.dt, int | float)
+                                        and not isinstance(self.dt, bool)
+                                        and np.isfinite(self.dt) and self.dt > 0):
+            raise InputError("dt", self.dt, "Give the sampling period in seconds (a positive "
+                             "number), or None for a map without a time scale.")
+        for arr in (controls, eq, nominal):
+            arr.setflags(write=False)
+        object.__setattr__(self, "controls", controls)
+        object.__setattr__(self, "equilibrium", eq)
+        object.__setattr__(self, "nominal_noise", nominal)
+        object.__setattr__(self, "control_names", cnames)
+        object.__setattr__(self, "control_units", cunits)
+
+    @property
+    def state_dim(self) -> int:
+        return self.domain.dim
+
+    @property
+    def control_dim(self) -> int:
+        return self.controls.shape[1]
+
+    @property
+    def n_controls(self) -> int:
+        return self.controls.shape[0]
+
+    def control_label(self, k: int = 0) -> str:
+        """Axis label of control coordinate k: ``"name [unit]"``."""
+        unit = self.control_units[k]  # type: ignore[index]
+        name = self.control_names[k]  # type: ignore[index]
+        return f"{name} [{unit}]" if unit else name
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Evaluate the map on broadcast-compatible arrays (see :attr:`step`)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        n = x.shape[0]
+        u = np.broadcast_to(np.asarray(u, dtype=float).reshape(-1, self.control_dim),
+                            (n, self.control_dim))
+        xi = np.broadcast_to(np.asarray(xi, dtype=float).reshape(-1, self.noise.dim),
+                             (n, self.noise.dim))
+        return np.asarray(self.step(x, u, xi), dtype=float)
+
+    def stage_cost(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Evaluate the stage cost on broadcast-compatible arrays, shape ``(n,)``."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        n = x.shape[0]
+        u = np.broadcast_to(np.asarray(u, dtype=float).reshape(-1, self.control_dim),
+                            (n, self.control_dim))
+        xi = np.broadcast_to(np.asarray(xi, dtype=float).reshape(-1, self.noise.dim),
+                             (n, self.noise.dim))
+        return np.broadcast_to(np.asarray(self.cost(x, u, xi), dtype=float), (n,))
+
+    def with_noise(self, noise: NoiseModel) -> ControlledSystem:
+        """A copy with another noise model."""
+        from dataclasses import replace
+
+        return replace(self, noise=noise, nominal_noise=None)

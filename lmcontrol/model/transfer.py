@@ -1,0 +1,497 @@
+"""The discretized controlled Perron-Frobenius data: an immutable :class:`TransferModel`.
+
+Orientation: every matrix here is **row-stochastic, row i = from box i**, as in the paper:
+``P[a][i, j]`` is the probability that a point of box D_i lands in box D_j under control u^a.
+(GAIO.jl stores the transpose.) The Perron-Frobenius operator acts on measures as ``mu' P``.
+
+A model is frozen: its arrays are read-only and its matrices refuse item assignment, so anything
+computed from it (the restricted data, a built LP) can be cached and never goes stale. A changed
+model is a new model: ``model.replace(G=2 * model.G)``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from ..files import to_jsonable
+from .grid import BoxGrid
+
+if TYPE_CHECKING:  # pragma: no cover
+    import os
+
+    from .systems.base import ControlledSystem
+
+__all__ = ["TransferModel", "FrozenCSR", "csr_from_arrays", "ROW_SUM_TOL"]
+
+#: Rows of P may sum above one by at most this much (rounding of sample fractions).
+ROW_SUM_TOL = 1e-9
+_FROZEN_ATTRS = frozenset({"data", "indices", "indptr", "_shape"})
+
+
+class FrozenCSR(sp.csr_matrix):
+    """A CSR matrix whose arrays are read-only and which refuses item assignment.
+
+    Products, slicing, transposes and conversions work as for any ``csr_matrix`` and return
+    ordinary (writable) matrices.
+    """
+
+    _frozen = False
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if self._frozen and name in _FROZEN_ATTRS:
+            raise _read_only()
+        super().__setattr__(name, value)
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        if self._frozen:
+            raise _read_only()
+        super().__setitem__(key, value)
+
+    def resize(self, *args: Any, **kwargs: Any) -> None:
+        if self._frozen:
+            raise _read_only()
+        super().resize(*args, **kwargs)
+
+    def setdiag(self, *args: Any, **kwargs: Any) -> None:
+        if self._frozen:
+            raise _read_only()
+        super().setdiag(*args, **kwargs)
+
+    def eliminate_zeros(self) -> None:
+        if self._frozen:
+            raise _read_only()
+        super().eliminate_zeros()
+
+    def prune(self) -> None:
+        if self._frozen:
+            if self.indptr[-1] == self.indices.size == self.data.size:
+                return  # nothing to prune: the arrays are exactly the entries
+            raise _read_only()  # pragma: no cover - freeze() stores exact arrays
+        super().prune()
+
+    def sum_duplicates(self) -> None:
+        if self._frozen:
+            if self.has_canonical_format:
+                return
+            raise _read_only()  # pragma: no cover - freeze() canonicalizes
+        super().sum_duplicates()
+
+    def sort_indices(self) -> None:
+        if self._frozen:
+            if self.has_sorted_indices:
+                return
+            raise _read_only()  # pragma: no cover - freeze() sorts
+        super().sort_indices()
+
+    @classmethod
+    def freeze(cls, A: sp.csr_matrix) -> FrozenCSR:
+        """A frozen copy of a canonical CSR matrix (sorted indices, no duplicates)."""
+        out = cls((A.data.copy(), A.indices.copy(), A.indptr.copy()), shape=A.shape)
+        out.has_canonical_format = True
+        for arr in (out.data, out.indices, out.indptr):
+            arr.setflags(write=False)
+        object.__setattr__(out, "_frozen", True)
+        return out
+
+    def __reduce__(self) -> tuple:
+        return (_rebuild_frozen, (np.asarray(self.data), np.asarray(self.indices),
+                                  np.asarray(self.indptr), self.shape))
+
+
+def _rebuild_frozen(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+                    shape: tuple[int, int]) -> FrozenCSR:
+    return FrozenCSR.freeze(sp.csr_matrix((data, indices, indptr), shape=shape))
+
+
+def _read_only() -> InputError:
+    return InputError("model", "an assignment into a TransferModel",
+                      "A TransferModel is immutable, so that nothing computed from it can go "
+                      "stale; build a changed copy with model.replace(P=..., G=..., ...).",
+                      problem="the model is read-only")
+
+
+def csr_from_arrays(data: Any, indices: Any, indptr: Any, n: int, name: str) -> sp.csr_matrix:
+    """An ``n x n`` CSR matrix from raw arrays, checked before scipy ever reads them.
+
+    The full structure is validated (``indptr`` of length n + 1, starting at 0, nondecreasing,
+    ending at ``len(indices) == len(data)``; every column index in ``0..n-1``; integer index
+    arrays, real finite data), so malformed arrays (from a crafted file, say) raise
+    :class:`~lmcontrol.errors.InputError` instead of reaching compiled code. The result is
+    canonical: sorted indices, duplicates summed, explicit zeros removed.
+    """
+    data = np.asarray(data)
+    indices = np.asarray(indices)
+    indptr = np.asarray(indptr)
+    if data.ndim != 1 or indices.ndim != 1 or indptr.ndim != 1:
+        raise InputError(name, (data.shape, indices.shape, indptr.shape),
+                         "CSR arrays data, indices and indptr must be 1-d.",
+                         problem="malformed CSR structure")
+    if not (np.issubdtype(indices.dtype, np.integer) and np.issubdtype(indptr.dtype, np.integer)):
+        raise InputError(name, (indices.dtype, indptr.dtype),
+                         "CSR index arrays must be integers.", problem="malformed CSR structure")
+    if data.dtype == bool or not (np.issubdtype(data.dtype, np.floating)
+                                  or np.issubdtype(data.dtype, np.integer)):
+        raise InputError(name, data.dtype, "Matrix entries must be real numbers.",
+                         problem="malformed CSR structure")
+    if indptr.size != n + 1 or indptr[0] != 0 or indptr[-1] != indices.size or (
+            indices.size != data.size) or np.any(np.diff(indptr) < 0):
+        raise InputError(name, f"indptr of length {indptr.size} ending at "
+                         f"{int(indptr[-1]) if indptr.size else None}, {indices.size} indices, "
+                         f"{data.size} values",
+                         f"A CSR matrix of {n} rows needs indptr of length {n + 1}, starting "
+                         "at 0, nondecreasing and ending at len(indices) == len(data).",
+                         problem="malformed CSR structure")
+    if indices.size and (indices.min() < 0 or indices.max() >= n):
+        k = int(np.argmax((indices < 0) | (indices >= n)))
+        raise InputError(name, int(indices[k]), f"Column indices must lie in 0..{n - 1}.",
+                         problem="column index out of range")
+    A = sp.csr_matrix((data.astype(float), indices.astype(np.int64), indptr.astype(np.int64)),
+                      shape=(n, n))
+    A.sum_duplicates()
+    A.eliminate_zeros()
+    return A
+
+
+def _as_csr(Pa: Any, name: str) -> sp.csr_matrix:
+    """Any dense or sparse square matrix as a canonical float CSR (structure validated)."""
+    if sp.issparse(Pa):
+        if Pa.ndim != 2 or Pa.shape[0] != Pa.shape[1]:
+            raise InputError(name, Pa.shape, "Each P[a] must be square (N x N).",
+                             problem="matrix is not square")
+        A = Pa.tocsr()
+        return csr_from_arrays(A.data, A.indices, A.indptr, A.shape[0], name)
+    try:
+        D = np.asarray(Pa)
+    except Exception:
+        raise InputError(name, type(Pa).__name__, "Give a dense or scipy.sparse matrix.") from None
+    if D.dtype == bool or not (np.issubdtype(D.dtype, np.floating)
+                               or np.issubdtype(D.dtype, np.integer)):
+        raise InputError(name, D.dtype, "Matrix entries must be real numbers.")
+    if D.ndim != 2 or D.shape[0] != D.shape[1]:
+        raise InputError(name, D.shape, "Each P[a] must be square (N x N).",
+                         problem="matrix is not square")
+    A = sp.csr_matrix(D.astype(float))
+    A.eliminate_zeros()
+    return A
+
+
+def _check_transition(A: sp.csr_matrix, name: str) -> None:
+    if not np.all(np.isfinite(A.data)):
+        raise InputError(name, "non-finite entries", "Entries must be finite.",
+                         problem="non-finite entry")
+    if A.data.size and A.data.min() < 0:
+        k = int(np.argmin(A.data))
+        i = int(np.searchsorted(A.indptr, k, side="right") - 1)
+        raise InputError(name, float(A.data[k]), f"Transition probabilities must be nonnegative "
+                         f"(row {i}, column {int(A.indices[k])}).", problem="negative entry")
+    rows = np.asarray(A.sum(axis=1)).ravel()
+    if rows.size and rows.max() > 1 + ROW_SUM_TOL:
+        i = int(np.argmax(rows))
+        raise InputError(name, float(rows[i]),
+                         f"Row {i} sums above one; rows are probabilities from box i "
+                         "(row-stochastic, row i = from box i). Transpose a column-stochastic "
+                         "matrix, or normalise the rows.", problem="row sum above one")
+
+
+def _real_array(value: Any, name: str) -> np.ndarray:
+    try:
+        arr = np.array(value)
+    except Exception:
+        raise InputError(name, type(value).__name__, "Give an array of numbers.") from None
+    if arr.dtype == bool or arr.dtype == object or not (
+            np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
+        raise InputError(name, arr.dtype, "Give an array of real numbers.",
+                         problem="not an array of numbers")
+    return arr.astype(float)
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    arr = np.ascontiguousarray(arr)
+    if arr.base is not None or arr.flags.writeable:
+        arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class TransferModel:
+    """The discretized controlled Perron-Frobenius data of the paper's section 4.
+
+    Attributes
+    ----------
+    P
+        Tuple of M CSR matrices of shape (N, N): ``P[a] = sum_l v^l P_{a,l}``, the paper's
+        P_{T_a}. Row-stochastic (rows may sum below one where mass exits the domain).
+    G
+        ``(M, N)`` expected stage cost: ``G[a, i]`` is the paper's G^a on box D_i.
+    target
+        Sorted box indices of the attractor set D_N (removed in the restricted problem).
+    m
+        ``(N,)`` positive box measure (the paper's m; Lebesgue by default).
+    controls
+        ``(M, d)`` control values u^a.
+    grid
+        The :class:`~lmcontrol.model.grid.BoxGrid` the model was built on, or None for user data.
+    params
+        How the model was built (system, boxes, samples, seed, ...): plain JSON data, saved
+        with the model.
+    P_noise
+        Optional ``P_noise[a][l]``, the per-noise-value matrices P_{a,l}.
+    build_seconds
+        Wall time of the build (not saved: a saved file is a pure function of the model).
+    system
+        The system the model was discretized from (not saved; None for user data or a loaded
+        model). :func:`lmcontrol.controller` uses it for the local LQR law.
+    """
+
+    P: tuple[sp.csr_matrix, ...]
+    G: np.ndarray
+    target: np.ndarray
+    m: np.ndarray
+    controls: np.ndarray
+    grid: BoxGrid | None = None
+    params: Mapping[str, Any] = field(default_factory=dict)
+    P_noise: tuple[tuple[sp.csr_matrix, ...], ...] | None = None
+    build_seconds: float | None = field(default=None, compare=False)
+    system: ControlledSystem | None = field(default=None, compare=False, repr=False)
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self) -> None:
+        P = self.P
+        if sp.issparse(P) or (isinstance(P, np.ndarray) and P.ndim == 2):
+            P = [P]
+        if isinstance(P, str | bytes) or not isinstance(P, Sequence) or len(P) == 0:
+            raise InputError("P", type(P).__name__,
+                             "Give a non-empty list of M square matrices, one per control.",
+                             problem="empty control set")
+        mats: list[sp.csr_matrix] = []
+        for a, Pa in enumerate(P):
+            A = Pa if isinstance(Pa, FrozenCSR) and Pa._frozen else _as_csr(Pa, f"P[{a}]")
+            if mats and A.shape != mats[0].shape:
+                raise InputError(f"P[{a}]", A.shape,
+                                 f"All P[a] must have the shape of P[0], {mats[0].shape}.",
+                                 problem="mismatched shapes")
+            _check_transition(A, f"P[{a}]")
+            mats.append(A if isinstance(A, FrozenCSR) and A._frozen else FrozenCSR.freeze(A))
+        M, N = len(mats), mats[0].shape[0]
+        if N < 2:
+            raise InputError("P", f"{N} x {N}", "Give at least two boxes (a target and one "
+                             "box to stabilize).", problem="too few boxes")
+        G = _real_array(self.G, "G")
+        if G.ndim == 1 and M == 1:
+            G = G[None, :]
+        if G.shape != (M, N):
+            raise InputError("G", G.shape, f"G must have shape (M, N) = ({M}, {N}).",
+                             problem="mismatched shapes")
+        if not np.all(np.isfinite(G)):
+            a, i = (int(v[0]) for v in np.nonzero(~np.isfinite(G)))
+            raise InputError("G", float(G[a, i]),
+                             f"Costs must be finite; control {a}, box {i} is not.",
+                             problem="non-finite cost")
+        if G.min() < 0:
+            a, i = np.unravel_index(int(np.argmin(G)), G.shape)
+            raise InputError("G", float(G[a, i]),
+                             f"Stage costs must be nonnegative (control {a}, box {i}); "
+                             "shift the cost by a constant.", problem="negative cost")
+        target = self._check_target(self.target, N)
+        if self.m is None:
+            m = np.ones(N)
+        else:
+            m = _real_array(self.m, "m").ravel()
+        if m.shape != (N,):
+            raise InputError("m", m.shape, f"m must have one entry per box, shape ({N},).",
+                             problem="mismatched shapes")
+        if not np.all(np.isfinite(m)) or m.min() <= 0:
+            raise InputError("m", float(np.min(m)),
+                             "The box measure m must be finite and positive.")
+        if self.controls is None:
+            controls = np.arange(M, dtype=float)[:, None]
+        else:
+            controls = _real_array(self.controls, "controls")
+            if controls.ndim == 1:
+                controls = controls[:, None]
+        if controls.ndim != 2 or controls.shape[0] != M or not np.all(np.isfinite(controls)):
+            raise InputError("controls", controls.shape,
+                             f"Give one finite control value per matrix: {M} rows.",
+                             problem="mismatched shapes")
+        if self.grid is not None:
+            if not isinstance(self.grid, BoxGrid):
+                raise InputError("grid", type(self.grid).__name__, "Pass a BoxGrid or None.")
+            if self.grid.n_boxes != N:
+                raise InputError("grid", self.grid.n_boxes, f"The grid must have N = {N} boxes.")
+        if not isinstance(self.params, Mapping):
+            raise InputError("params", type(self.params).__name__, "Give a dict or None.")
+        P_noise = None
+        if self.P_noise is not None:
+            P_noise = tuple(
+                tuple(FrozenCSR.freeze(_as_csr(Pal, f"P_noise[{a}][{l}]"))
+                      for l, Pal in enumerate(row))
+                for a, row in enumerate(self.P_noise))
+            if len(P_noise) != M or len({len(r) for r in P_noise}) != 1 or any(
+                    Pal.shape != (N, N) for r in P_noise for Pal in r):
+                raise InputError("P_noise", len(P_noise),
+                                 f"Give M = {M} rows of L matrices of shape ({N}, {N}).")
+        object.__setattr__(self, "P", tuple(mats))
+        object.__setattr__(self, "G", _frozen(G))
+        object.__setattr__(self, "target", _frozen(target))
+        object.__setattr__(self, "m", _frozen(m))
+        object.__setattr__(self, "controls", _frozen(controls))
+        object.__setattr__(self, "params", MappingProxyType(to_jsonable(dict(self.params))))
+        object.__setattr__(self, "P_noise", P_noise)
+
+    @staticmethod
+    def _check_target(value: Any, N: int) -> np.ndarray:
+        if value is None:
+            raise InputError("target", None, "Give the target (attractor) box indices, or a "
+                             f"boolean mask of length {N}.")
+        try:
+            target = np.asarray(value)
+        except Exception:
+            raise InputError("target", type(value).__name__, "Give box indices.") from None
+        if target.dtype == bool:
+            if target.shape != (N,):
+                raise InputError("target", target.shape, f"A boolean mask needs shape ({N},).")
+            target = np.nonzero(target)[0]
+        elif not np.issubdtype(target.dtype, np.integer):
+            if target.size == 0:
+                target = target.astype(np.int64)
+            else:
+                raise InputError("target", value, f"Give integer box indices in 0..{N - 1} (or "
+                                 f"a boolean mask of length {N}).", problem="not integers")
+        target = np.unique(target.astype(np.int64).ravel())
+        if target.size == 0:
+            raise InputError("target", "[]", "Give at least one target (attractor) box.",
+                             problem="empty target")
+        if target[0] < 0 or target[-1] >= N:
+            raise InputError("target", (int(target[0]), int(target[-1])),
+                             f"Target boxes must be indices in 0..{N - 1}.")
+        if target.size == N:
+            raise InputError("target", f"all {N} boxes",
+                             "The target may not cover the whole domain; nothing would be left "
+                             "to stabilize.", problem="target covers the whole domain")
+        return target
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_matrices(
+        cls,
+        P: Sequence[Any],
+        G: np.ndarray,
+        target: Sequence[int] | np.ndarray,
+        m: np.ndarray | None = None,
+        controls: np.ndarray | None = None,
+    ) -> TransferModel:
+        """Build a model from your own Markov data (row-stochastic, row i = from box i).
+
+        Parameters
+        ----------
+        P
+            M matrices (dense or sparse), each N x N, nonnegative, rows summing to at most one.
+        G
+            ``(M, N)`` nonnegative costs.
+        target
+            Target box indices (or a boolean mask of length N).
+        m
+            Box measure; default all ones.
+        controls
+            Control values; default ``0..M-1``.
+        """
+        if isinstance(P, str | bytes) or not isinstance(P, Sequence | np.ndarray):
+            if not sp.issparse(P):
+                raise InputError("P", type(P).__name__, "Give a list of M square matrices.")
+        mats = [P] if sp.issparse(P) or (isinstance(P, np.ndarray) and P.ndim == 2) else list(P)
+        return cls(tuple(mats), G, target, m, controls, params={"source": "from_matrices"})
+
+    def replace(self, **changes: Any) -> TransferModel:
+        """A new, validated model with some fields changed (the model itself never changes)."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            name = sorted(unknown)[0]
+            raise InputError(name, changes[name], "Change one of the fields P, G, target, m, "
+                             "controls, grid, params, P_noise.", problem="unknown field")
+        if "P" in changes and "P_noise" not in changes:
+            changes["P_noise"] = None  # the per-noise matrices no longer add up to P
+        return replace(self, **changes)
+
+    # ------------------------------------------------------------------ derived data
+    @property
+    def n_boxes(self) -> int:
+        """N, the number of boxes."""
+        return self.P[0].shape[0]
+
+    @property
+    def n_controls(self) -> int:
+        """M, the number of controls."""
+        return len(self.P)
+
+    @cached_property
+    def nontarget(self) -> np.ndarray:
+        """Sorted indices of the boxes outside the target (the rows of the restricted P^1)."""
+        mask = np.ones(self.n_boxes, dtype=bool)
+        mask[self.target] = False
+        return _frozen(np.nonzero(mask)[0])
+
+    def expand(self, values: np.ndarray | None, fill: float = 0.0) -> np.ndarray | None:
+        """Values on the non-target boxes (last axis, order of :attr:`nontarget`) on all N boxes.
+
+        Target boxes get ``fill``; None stays None. Works for ``(n,)`` and ``(M, n)`` arrays.
+        """
+        if values is None:
+            return None
+        values = np.asarray(values)
+        out = np.full((*values.shape[:-1], self.n_boxes), fill, dtype=values.dtype)
+        out[..., self.nontarget] = values
+        return out
+
+    @cached_property
+    def digest(self) -> str:
+        """SHA-256 of the model's content (what :meth:`save` writes), for caching and diffs."""
+        from .io import model_arrays
+
+        return content_digest(model_arrays(self))
+
+    def __repr__(self) -> str:
+        nnz = sum(Pa.nnz for Pa in self.P)
+        shape = "x".join(map(str, self.grid.shape)) if self.grid is not None else "user data"
+        return (f"TransferModel(N={self.n_boxes} boxes [{shape}], M={self.n_controls} controls, "
+                f"target={self.target.size} boxes, nnz(P)={nnz})")
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the model to ``path`` (a ``.npz`` file) atomically, with a checksum.
+
+        The bytes written are a pure function of the model (no times, fixed zip metadata), so
+        two saves of the same model are identical. See :mod:`lmcontrol.model.io`.
+        """
+        from .io import save_model
+
+        return save_model(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> TransferModel:
+        """Read a model written by :meth:`save`; refuse a truncated, corrupted or crafted file."""
+        from .io import load_model
+
+        return load_model(path)
+
+
+def content_digest(arrays: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 over the sorted keys, dtypes, shapes and bytes of ``arrays``."""
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[key])
+        h.update(key.encode())
+        h.update(str(arr.dtype).encode())
+        h.update(str(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()

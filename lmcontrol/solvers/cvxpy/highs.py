@@ -1,0 +1,37 @@
+"""HiGHS through cvxpy (``solver="highs"``).
+
+Defaults: cvxpy's and HiGHS's own (HiGHS ``solver="choose"``, which runs the dual simplex on
+these LPs, presolve on), so the answer is a vertex and the extracted policy has one control per
+box. A time limit is HiGHS's ``time_limit`` option (seconds). HiGHS options pass through by
+their HiGHS names, e.g. ``lmc.solve(model, solver="highs", presolve="off")``; HiGHS's own
+``solver`` option clashes with lmcontrol's argument, so write it ``highs_solver="ipm"`` (or pass
+``highs_options={"solver": "ipm"}``, which cvxpy merges in).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .runner import CvxpyBackend
+
+__all__ = ["HighsBackend"]
+
+
+class HighsBackend(CvxpyBackend):
+    """HiGHS (dual simplex by default; MIT licence) through cvxpy."""
+
+    name = "highs"
+    solver = "HIGHS"
+    requires = ("cvxpy", "highspy")
+    description = "HiGHS through cvxpy (dual simplex by default: vertex solutions)"
+    defaults: dict[str, Any] = {}
+    time_limit_option = "time_limit"
+
+    def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
+        opts = dict(options)
+        if "highs_solver" in opts:
+            nested = dict(opts.pop("highs_options", None) or {})
+            nested["solver"] = opts.pop("highs_solver")
+            opts["highs_options"] = nested
+        return super().solver_options(opts, time_limit)
+

@@ -1,0 +1,47 @@
+"""SCS (ADMM, splitting conic solver) through cvxpy (``solver="scs"``).
+
+lmcontrol's defaults (see :data:`SCS_DEFAULTS`): the data scaled to size one (``scale=True``:
+m / max m, G / max G, undone exactly; unscaled, SCS is many times slower on these LPs),
+``eps_abs = eps_rel = 1e-7`` and a larger iteration limit. SCS's own normalization and Anderson
+acceleration stay on. SCS words a stop at its limit "solved (inaccurate - reached
+time_limit_secs)", which the runner reads as ``"time_limit"``. Measurements:
+``benchmarks/results/solver_notes.md``.
+
+A time limit is SCS's ``time_limit_secs``; other SCS settings pass through by name, except
+SCS's own ``scale`` (its initial dual step scaling), which clashes with lmcontrol's
+data-scaling option ``scale``: write it ``scs_scale=0.1``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .runner import CvxpyBackend
+
+__all__ = ["ScsBackend", "SCS_DEFAULTS"]
+
+#: lmcontrol's SCS defaults.
+SCS_DEFAULTS: dict[str, Any] = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-7,
+    "max_iters": 200_000,
+}
+
+
+class ScsBackend(CvxpyBackend):
+    """SCS (ADMM conic solver, MIT licence) through cvxpy."""
+
+    name = "scs"
+    solver = "SCS"
+    requires = ("cvxpy", "scs")
+    description = "SCS (ADMM conic) through cvxpy; scaled data, tight tolerances"
+    defaults = SCS_DEFAULTS
+    time_limit_option = "time_limit_secs"
+    default_scale = True
+
+    def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
+        opts = dict(options)
+        if "scs_scale" in opts:
+            opts["scale"] = opts.pop("scs_scale")
+        return super().solver_options(opts, time_limit)
+

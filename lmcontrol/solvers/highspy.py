@@ -1,0 +1,354 @@
+"""HiGHS directly through highspy, without cvxpy: ``"highspy"`` (simplex), ``"highspy-ipm"``
+(interior point with crossover) and ``"highspy-pdlp"`` (HiGHS's first-order PDLP).
+
+The LP is passed as one :class:`highspy.HighsLp` built from CSC arrays (no Python loops):
+
+* ``form="primal"``: columns ``theta[a, j]`` at index ``a n + j`` (``theta >= 0``, cost
+  ``G^a_j``), one equality row per box: ``sum_a (I - gamma P^1_a') theta^a = m``;
+* ``form="dual"``: columns V (free), minimize ``-m' V``, rows ``a n + j``:
+  ``((I - gamma P^1_a) V)_j <= G^a_j``.
+
+**Sign conventions.** HiGHS reports duals with ``c - A' y = z`` (``z = col_dual``, the reduced
+costs): for the primal form the equality multipliers ``y = row_dual`` *are* the value function,
+``V = +row_dual``. (cvxpy's ``dual_value`` follows ``c + A' y - s = 0`` and is the opposite:
+``V = -dual_value`` there.) For the dual form, minimized as ``-m' V``, the multipliers of the
+``<=`` rows are ``row_dual <= 0`` and ``theta = -row_dual``.
+
+**Statuses.** ``kOptimal`` -> ``"optimal"`` (then certified by the registry); ``kInfeasible``
+-> ``"infeasible"`` (primal form); ``kUnbounded`` -> ``"unbounded"`` (dual form);
+``kUnboundedOrInfeasible`` (what presolve often says) is resolved by the structure: the primal
+cannot be unbounded (``G >= 0``, ``theta >= 0``), so it is ``"infeasible"``; the dual cannot be
+infeasible (``V = 0`` is feasible for ``G >= 0``), so it is ``"unbounded"``. ``kTimeLimit`` and
+``kIterationLimit`` (and the objective/solution limits) -> ``"time_limit"``; everything else ->
+``"error"``.
+
+**Options** (``lmc.solve(..., solver="highspy", presolve="off")``): ``presolve`` ("on" default,
+"off", "choose"; HiGHS presolve can dominate the run time on these LPs: record both),
+``simplex_strategy`` ("dual" default, "primal", "auto", or HiGHS's integer),
+``basis_from_policy`` (simplex only: a policy, full ``(N,)`` or restricted ``(n,)``, turned into
+a starting basis: the column ``theta^{u(j)}_j`` basic in every row for the primal form, the rows
+``(u(j), j)`` nonbasic at their upper bound for the dual; presolve is switched off, as HiGHS
+needs the basis of the unreduced LP), ``crossover`` (ipm only, "on" default), and any other HiGHS
+option by its HiGHS name (e.g. ``threads=1``, ``primal_feasibility_tolerance=1e-9``).
+Every highspy exception is re-raised as :class:`lmcontrol.errors.SolverError`.
+
+**Claims of infeasibility** are checked by lmcontrol (:mod:`lmcontrol.solvers.solve`): HiGHS's
+dual ray (primal form) or primal ray (dual form), when it has one, is offered as the Farkas
+candidate ``w`` with ``(I - gamma P^1_a) w <= 0`` for every a and ``m' w > 0``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError, SolverError
+from ..mdp.restricted import RestrictedMDP
+from ..status import Status
+from .base import FORMS, Backend, BackendResult
+
+__all__ = ["HighspySimplex", "HighspyIPM", "HighspyPDLP", "build_lp", "map_status",
+           "basis_from_policy"]
+
+_STRATEGIES = {"auto": 0, "choose": 0, "dual": 1, "primal": 4}
+_PRESOLVE = {"on": "on", "off": "off", "choose": "choose", True: "on", False: "off"}
+
+
+def _highspy() -> Any:
+    try:
+        import highspy
+    except ImportError as e:  # pragma: no cover - highspy is a core dependency
+        raise SolverError("highspy is not installed: pip install highspy") from e
+    return highspy
+
+
+def build_lp(mdp: RestrictedMDP, gamma: float, form: str) -> Any:
+    """The paper's LP in one form as a :class:`highspy.HighsLp` (column-wise matrix)."""
+    hs = _highspy()
+    P1, G1, m1 = mdp.P1, mdp.G1, mdp.m1
+    M, n = mdp.M, mdp.n
+    eye = sp.identity(n, format="csr")
+    inf = hs.kHighsInf
+    lp = hs.HighsLp()
+    if form == "primal":
+        A = sp.hstack([(eye - gamma * Pa).T for Pa in P1], format="csc")  # n x Mn
+        lp.num_col_, lp.num_row_ = M * n, n
+        lp.col_cost_ = np.ascontiguousarray(G1, dtype=float).ravel()
+        lp.col_lower_ = np.zeros(M * n)
+        lp.col_upper_ = np.full(M * n, inf)
+        lp.row_lower_ = np.asarray(m1, dtype=float)
+        lp.row_upper_ = np.asarray(m1, dtype=float)
+    else:
+        A = sp.vstack([eye - gamma * Pa for Pa in P1], format="csc")  # Mn x n
+        lp.num_col_, lp.num_row_ = n, M * n
+        lp.col_cost_ = -np.asarray(m1, dtype=float)
+        lp.col_lower_ = np.full(n, -inf)
+        lp.col_upper_ = np.full(n, inf)
+        lp.row_lower_ = np.full(M * n, -inf)
+        lp.row_upper_ = np.ascontiguousarray(G1, dtype=float).ravel()
+    A.sort_indices()
+    lp.a_matrix_.format_ = hs.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_ = lp.num_col_
+    lp.a_matrix_.num_row_ = lp.num_row_
+    lp.a_matrix_.start_ = A.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = A.indices.astype(np.int32)
+    lp.a_matrix_.value_ = A.data.astype(float)
+    return lp
+
+
+def basis_from_policy(u: np.ndarray, M: int, form: str) -> Any:
+    """A simplex starting basis from a restricted policy ``u`` (see the module docstring)."""
+    hs = _highspy()
+    S = hs.HighsBasisStatus
+    n = u.size
+    codes = np.array([S.kLower, S.kBasic, S.kUpper], dtype=object)
+    chosen = np.asarray(u, dtype=np.int64) * n + np.arange(n)
+    basis = hs.HighsBasis()
+    if form == "primal":
+        col = np.zeros(M * n, dtype=np.int64)  # kLower
+        col[chosen] = 1  # kBasic
+        basis.col_status = codes[col].tolist()
+        basis.row_status = codes[np.zeros(n, dtype=np.int64)].tolist()
+    else:
+        basis.col_status = codes[np.ones(n, dtype=np.int64)].tolist()
+        row = np.ones(M * n, dtype=np.int64)
+        row[chosen] = 2  # active: nonbasic at the upper bound G
+        basis.row_status = codes[row].tolist()
+    basis.valid = True
+    return basis
+
+
+def map_status(native: str, form: str) -> tuple[Status, str]:
+    """Map a HiGHS model status name (e.g. ``"kOptimal"``) to the shared set, with a reason."""
+    if native == "kOptimal":
+        return Status.OPTIMAL, ""
+    if native == "kInfeasible":
+        if form == "primal":
+            return Status.INFEASIBLE, ""
+        return Status.ERROR, ("HiGHS reported the value (dual) LP infeasible, but V = 0 is "
+                              "feasible for G >= 0")
+    if native == "kUnbounded":
+        if form == "dual":
+            return Status.UNBOUNDED, ""
+        return Status.ERROR, ("HiGHS reported the measure (primal) LP unbounded, but its objective "
+                       "is nonnegative")
+    if native == "kUnboundedOrInfeasible":
+        if form == "primal":
+            return Status.INFEASIBLE, ("HiGHS said 'unbounded or infeasible'; the measure LP "
+                                       "cannot be unbounded (G >= 0, theta >= 0), so it is "
+                                       "infeasible")
+        return Status.UNBOUNDED, ("HiGHS said 'unbounded or infeasible'; the value LP cannot be "
+                           "infeasible (V = 0 is feasible), so it is unbounded")
+    if native in ("kTimeLimit", "kIterationLimit", "kObjectiveBound", "kObjectiveTarget",
+                  "kSolutionLimit"):
+        return Status.TIME_LIMIT, f"HiGHS stopped at a limit ({native})"
+    return Status.ERROR, f"HiGHS ended with model status {native}"
+
+
+class _HighspyBackend(Backend):
+    """Shared code of the three direct HiGHS backends."""
+
+    forms = FORMS
+    requires = ("highspy",)
+    install_hint = "pip install highspy (a core dependency: pip install lmcontrol)"
+    #: HiGHS's ``solver`` option
+    highs_solver = "simplex"
+
+    def version(self) -> str:
+        hs = _highspy()
+        try:
+            from importlib.metadata import version
+
+            py = version("highspy")
+        except Exception:  # pragma: no cover
+            py = "unknown"
+        return (f"HiGHS {hs.HIGHS_VERSION_MAJOR}.{hs.HIGHS_VERSION_MINOR}."
+                f"{hs.HIGHS_VERSION_PATCH} (highspy {py})")
+
+    # ---------------------------------------------------------------------- options
+    def _options(self, mdp: RestrictedMDP, options: dict[str, Any]) -> tuple[dict, dict, Any]:
+        """Split lmcontrol's options from HiGHS's; returns (recorded, highs, policy)."""
+        opts = dict(options)
+        recorded: dict[str, Any] = {"solver": self.highs_solver}
+        highs: dict[str, Any] = {"solver": self.highs_solver}
+        pres = opts.pop("presolve", "on")
+        if pres not in _PRESOLVE:
+            raise InputError("presolve", pres, "Use presolve='on', 'off' or 'choose'.")
+        recorded["presolve"] = highs["presolve"] = _PRESOLVE[pres]
+        policy = None
+        if self.highs_solver == "simplex":
+            strat = opts.pop("simplex_strategy", "dual")
+            if isinstance(strat, str):
+                if strat not in _STRATEGIES:
+                    raise InputError("simplex_strategy", strat,
+                                     "Use 'dual', 'primal', 'auto' or a HiGHS integer.")
+                highs["simplex_strategy"] = _STRATEGIES[strat]
+            elif isinstance(strat, int | np.integer) and not isinstance(strat, bool):
+                highs["simplex_strategy"] = int(strat)
+            else:
+                raise InputError("simplex_strategy", strat,
+                                 "Use 'dual', 'primal', 'auto' or a HiGHS integer.")
+            recorded["simplex_strategy"] = strat
+            given = opts.pop("basis_from_policy", None)
+            if given is not None:
+                if not (isinstance(given, np.ndarray) and given.shape == (mdp.n,)):
+                    raise InputError("basis_from_policy", given, "Give a policy array "
+                                     "(validated against the model by lmc.solve).")
+                policy = np.asarray(given, dtype=np.int64)
+                recorded["basis_from_policy"] = True
+                recorded["presolve"] = highs["presolve"] = "off"
+        else:
+            if "simplex_strategy" in opts or "basis_from_policy" in opts:
+                key = "simplex_strategy" if "simplex_strategy" in opts else "basis_from_policy"
+                raise InputError(key, opts[key], f"{key!r} applies to the simplex backend "
+                                 "solver='highspy' only.")
+        if self.highs_solver == "ipm":
+            cross = opts.pop("crossover", "on")
+            cross = {True: "on", False: "off"}.get(cross, cross)
+            if cross not in ("on", "off", "choose"):
+                raise InputError("crossover", cross, "Use crossover='on' or 'off'.")
+            recorded["crossover"] = highs["run_crossover"] = cross
+        if "solver" in opts:
+            raise InputError("solver", opts["solver"], "Pick the HiGHS method by backend: "
+                             "'highspy' (simplex), 'highspy-ipm' or 'highspy-pdlp'.")
+        for key, value in opts.items():
+            recorded[key] = value
+            highs[key] = value
+        return recorded, highs, policy
+
+    # -------------------------------------------------------------------------- run
+    def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],
+            time_limit: float | None) -> BackendResult:
+        recorded, highs_opts, policy = self._options(mdp, options)
+        hs = _highspy()
+        M, n = mdp.M, mdp.n
+        t0 = time.perf_counter()
+        try:
+            lp = build_lp(mdp, gamma, form)
+            h = hs.Highs()
+            h.setOptionValue("output_flag", False)
+            for key, value in highs_opts.items():
+                if isinstance(value, np.generic):
+                    value = value.item()
+                st = h.setOptionValue(key, value)
+                if st == hs.HighsStatus.kError:
+                    raise InputError(key, value, "Not a valid HiGHS option or value; see "
+                                     "https://ergo-code.github.io/HiGHS/stable/options/"
+                                     "definitions/", problem="rejected by HiGHS")
+            if time_limit is not None:
+                h.setOptionValue("time_limit", float(time_limit))
+            if h.passModel(lp) == hs.HighsStatus.kError:
+                raise SolverError("HiGHS rejected the LP (passModel returned kError)")
+            if policy is not None:
+                if h.setBasis(basis_from_policy(policy, M, form)) == hs.HighsStatus.kError:
+                    raise SolverError("HiGHS rejected the starting basis built from the policy")
+            if "threads" in highs_opts:
+                # HiGHS's thread pool is global: a new thread count needs a fresh scheduler
+                hs.Highs.resetGlobalScheduler(True)
+            compile_time = time.perf_counter() - t0
+            t1 = time.perf_counter()
+            run_status = h.run()
+            solve_time = time.perf_counter() - t1
+            status_obj = h.getModelStatus()
+            native = status_obj.name if hasattr(status_obj, "name") else str(status_obj)
+            native = native.split(".")[-1]
+            info = h.getInfo()
+            sol = h.getSolution()
+            counts = {"simplex_iterations": int(info.simplex_iteration_count),
+                      "ipm_iterations": int(info.ipm_iteration_count),
+                      "crossover_iterations": int(info.crossover_iteration_count),
+                      "pdlp_iterations": int(info.pdlp_iteration_count)}
+            obj = float(info.objective_function_value)
+            value_valid, dual_valid = bool(sol.value_valid), bool(sol.dual_valid)
+            col = np.asarray(sol.col_value, dtype=float) if value_valid else None
+            row_dual = np.asarray(sol.row_dual, dtype=float) if dual_valid else None
+            run_time = float(h.getRunTime())
+            ray = None
+            if native in ("kInfeasible", "kUnbounded", "kUnboundedOrInfeasible"):
+                ray = _ray(h, form)
+        except (InputError, SolverError):
+            raise
+        except Exception as e:  # any highspy failure
+            raise SolverError(f"highspy failed: {type(e).__name__}: {e}") from e
+        status, reason = map_status(native, form)
+        if run_status == hs.HighsStatus.kError and status is Status.ERROR:
+            reason += " (Highs.run() returned kError)"
+
+        V = theta = None
+        if col is not None and row_dual is not None:
+            if form == "primal":
+                theta = col.reshape(M, n)
+                V = row_dual  # HiGHS sign: V = +row_dual (cvxpy: V = -dual_value)
+            else:
+                V = col
+                theta = -row_dual.reshape(M, n)  # <= rows of a min problem: row_dual <= 0
+        objective = obj if form == "primal" else -obj
+        if self.highs_solver == "simplex":
+            iterations = counts["simplex_iterations"]
+        elif self.highs_solver == "ipm":
+            iterations = counts["ipm_iterations"]
+        else:
+            iterations = counts["pdlp_iterations"]
+        message = reason
+        if status is Status.OPTIMAL and (V is None or theta is None):
+            status = Status.ERROR
+            message = "HiGHS reported optimal without a valid primal-dual solution"
+        return BackendResult(status, native_status=native, V=V, theta=theta, objective=objective,
+                             iterations=iterations, compile_time=compile_time,
+                             solve_time=solve_time, message=message,
+                             options={**recorded, "form": form}, farkas_candidate=ray,
+                             info={**counts, "highs_run_time": run_time},
+                             time_limit_hit=status is Status.TIME_LIMIT)
+
+
+class HighspySimplex(_HighspyBackend):
+    """HiGHS simplex through highspy (dual simplex by default; warm start from a policy)."""
+
+    name = "highspy"
+    highs_solver = "simplex"
+    policy_options = ("basis_from_policy",)
+    description = ("HiGHS simplex directly through highspy (dual by default; "
+                   "basis_from_policy= warm start)")
+
+
+class HighspyIPM(_HighspyBackend):
+    """HiGHS interior point with crossover through highspy."""
+
+    name = "highspy-ipm"
+    highs_solver = "ipm"
+    description = "HiGHS interior point with crossover directly through highspy"
+
+
+class HighspyPDLP(_HighspyBackend):
+    """HiGHS's PDLP (first-order primal-dual) through highspy."""
+
+    name = "highspy-pdlp"
+    highs_solver = "pdlp"
+    description = "HiGHS PDLP (first-order, restarted primal-dual) directly through highspy"
+
+
+
+def _ray(h: Any, form: str) -> np.ndarray | None:
+    """HiGHS's certificate direction as a candidate w (sign chosen so that m' w could be > 0).
+
+    Primal form: the dual ray y of the equality rows satisfies ``A' y <= 0`` up to sign, i.e.
+    ``(I - gamma P^1_a) y <= 0``. Dual form: the primal ray d of V satisfies ``(I - gamma
+    P^1_a) d <= 0`` with ``-m' d < 0``. lmcontrol tries both signs (the check decides).
+    """
+    try:
+        if form == "primal":
+            _, has, vec = h.getDualRay()
+        else:
+            _, has, vec = h.getPrimalRay()
+    except Exception:  # pragma: no cover - older highspy without rays
+        return None
+    if not has:
+        return None
+    w = np.asarray(vec, dtype=float).ravel()
+    if not np.all(np.isfinite(w)) or not np.any(w):
+        return None
+    # the valid sign makes the larger entries positive (w is >= 0 on the infeasible set)
+    return w if w.max() >= -w.min() else -w

@@ -1,0 +1,256 @@
+"""``lmc.solve``: run one backend, then check its claim with lmcontrol's own proofs.
+
+The backend's claim (:attr:`BackendResult.status`) is never the final word:
+
+* a claimed optimum is ``"optimal"`` only when :func:`lmcontrol.mdp.certify` passes at strict
+  tolerances, ``"optimal_inaccurate"`` when it passes at loose ones, ``"error"`` otherwise;
+* a claimed infeasibility (primal form) or unboundedness (dual form) is ``"infeasible"`` /
+  ``"unbounded"`` only with a Farkas vector that :func:`lmcontrol.mdp.check_farkas` verifies:
+  the backend's own (a ray, or the DP backends' certificate) or, failing that, one lmcontrol
+  finds itself by spectral policy iteration. When lmcontrol instead *proves the LP feasible*
+  (a policy with ``rho(gamma P^1_u) < 1``), the claim is wrong and the status is ``"error"``;
+  when it can decide neither, the status is ``"infeasible_inaccurate"`` /
+  ``"unbounded_inaccurate"``: the claim is reported, not proved.
+
+The measure LP is infeasible exactly when the value LP is unbounded, so a proof is reported in
+the words of the form that was solved.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, SolverError
+from ..mdp.certificate import LOOSE, STRICT, Certificate, Tolerances, certify
+from ..mdp.farkas import FarkasCertificate, repair_farkas
+from ..mdp.iteration import find_transient_policy
+from ..mdp.restricted import RestrictedMDP, restrict
+from ..mdp.spectral import Decision
+from ..model.policy import restricted_policy
+from ..model.transfer import TransferModel
+from ..solution import Solution
+from ..status import Status
+from ..validation import check_bool, check_choice, check_gamma, check_time_limit
+from .base import FORMS, Backend, BackendResult
+from .capture import captured
+from .registry import DEFAULT_SOLVER, get_backend
+
+__all__ = ["solve", "DEFAULT_GAMMA"]
+
+#: The default gamma everywhere (``lmc.solve``, ``lmcontrol solve``, ``lmcontrol paper``): the
+#: smallest gamma at which the paper's three models attract as many states as they ever do
+#: (``notebooks/gamma_study.ipynb``); it is below gamma_max for all three.
+DEFAULT_GAMMA = 1.05
+
+#: Seconds lmcontrol spends deciding an unproved infeasibility claim itself (at most).
+CLAIM_CHECK_SECONDS = 60.0
+
+
+def solve(
+    model: TransferModel,
+    gamma: float = DEFAULT_GAMMA,
+    solver: str = DEFAULT_SOLVER,
+    form: str = "primal",
+    *,
+    time_limit: float | None = None,
+    tolerances: Tolerances = STRICT,
+    verbose: bool = False,
+    raise_on_error: bool = False,
+    verify_claims: bool = True,
+    **options: Any,
+) -> Solution:
+    """Solve the paper's LP (primal: Lyapunov measure, dual: value function) with one backend.
+
+    Parameters
+    ----------
+    model
+        The :class:`~lmcontrol.TransferModel`.
+    gamma
+        The paper's gamma (> 1 allowed); default :data:`DEFAULT_GAMMA`.
+    solver
+        A name from :func:`lmcontrol.available_solvers`; default ``"pi"`` (certified policy
+        iteration, no LP solver needed).
+    form
+        ``"primal"`` (the measure LP in theta) or ``"dual"`` (the value LP in V).
+    time_limit
+        Seconds the backend may run; past it the status is ``"time_limit"``.
+    tolerances
+        Thresholds of the certificate for ``"optimal"``.
+    verbose
+        Let the solver print to the terminal (by default its output is captured into
+        :attr:`Solution.log`).
+    raise_on_error
+        Raise :class:`~lmcontrol.errors.SolverError` on a backend failure instead of returning
+        status ``"error"``.
+    verify_claims
+        Let lmcontrol decide an infeasibility claim it cannot verify from the backend's own
+        vector (spectral policy iteration, at most :data:`CLAIM_CHECK_SECONDS`).
+    **options
+        Passed to the backend (e.g. ``presolve="off"`` for HiGHS); see each backend's page.
+
+    Returns
+    -------
+    Solution
+        ``status == "optimal"`` only when the certificate passed; see :mod:`lmcontrol.status`.
+    """
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
+    gamma = check_gamma(gamma)
+    form = check_choice("form", form, FORMS)
+    time_limit = check_time_limit(time_limit)
+    verbose = check_bool("verbose", verbose)
+    raise_on_error = check_bool("raise_on_error", raise_on_error)
+    verify_claims = check_bool("verify_claims", verify_claims)
+    if not isinstance(tolerances, Tolerances):
+        raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
+    backend = get_backend(solver)
+    if form not in backend.forms:
+        raise InputError("form", form, f"Solver {backend.name!r} solves forms {backend.forms}.")
+    opts = dict(options)
+    for key in backend.policy_options:
+        if opts.get(key) is not None and not isinstance(opts[key], str):
+            opts[key] = restricted_policy(model, opts[key], key)
+    mdp = restrict(model)
+    t0 = time.perf_counter()
+    try:
+        with captured(not verbose) as cap:
+            raw = backend.run(mdp, gamma, form, opts, time_limit)
+    except SolverError as e:
+        if raise_on_error:
+            raise
+        return Solution(status=Status.ERROR, objective=float("nan"), V=None, theta=None,
+                        policy=None, gamma=gamma, solver=backend.name, form=form,
+                        times={"total": time.perf_counter() - t0}, version=_version(backend),
+                        options=_recordable(opts), message=f"{Status.ERROR.meaning}: {e}",
+                        native_status=type(e.__cause__ or e).__name__, log=cap.text,
+                        target=np.asarray(model.target), controls=np.asarray(model.controls),
+                        grid=model.grid)
+    if not isinstance(raw.status, Status):
+        raise SolverError(f"backend {backend.name!r} returned an untyped status {raw.status!r}")
+    raw.log = (raw.log + cap.text) if raw.log else cap.text
+    return _finish(model, mdp, gamma, backend, form, raw, tolerances, t0, verify_claims,
+                   time_limit)
+
+
+def _version(backend: Backend) -> str:
+    try:
+        return backend.version()
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def _recordable(options: dict[str, Any]) -> dict[str, Any]:
+    return {k: ("policy array" if isinstance(v, np.ndarray) else v) for k, v in options.items()}
+
+
+def _join(*parts: str) -> str:
+    return "; ".join(p for p in parts if p)
+
+
+def _certify_answer(mdp: RestrictedMDP, gamma: float, raw: BackendResult,
+                    tolerances: Tolerances) -> Certificate | None:
+    if raw.V is None or raw.theta is None:
+        return None
+    V = np.asarray(raw.V, dtype=float)
+    theta = np.asarray(raw.theta, dtype=float)
+    if V.shape != (mdp.n,) or theta.shape != (mdp.M, mdp.n):
+        raise SolverError(f"backend returned V {V.shape} and theta {theta.shape}; expected "
+                          f"({mdp.n},) and ({mdp.M}, {mdp.n})")
+    if not (np.all(np.isfinite(V)) and np.all(np.isfinite(theta))):
+        return None
+    return certify(mdp, gamma, V, theta, tolerances, policy=raw.policy,
+                   evaluation=raw.evaluation)
+
+
+def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult,
+                 verify: bool, time_limit: float | None
+                 ) -> tuple[Status, FarkasCertificate | None, str, str]:
+    """Decide an infeasible / unbounded claim: ``(status, certificate, message, how)``."""
+    proved = Status.INFEASIBLE if form == "primal" else Status.UNBOUNDED
+    unproved = (Status.INFEASIBLE_INACCURATE if form == "primal"
+                else Status.UNBOUNDED_INACCURATE)
+    what = "the measure LP infeasible" if form == "primal" else "the value LP unbounded"
+    if raw.farkas is not None and raw.farkas.verified:
+        return proved, raw.farkas, raw.farkas.message, "backend certificate, verified"
+    best = raw.farkas
+    if raw.farkas_candidate is not None:
+        cert = repair_farkas(mdp, gamma, raw.farkas_candidate, "backend ray")
+        if cert.verified:
+            return proved, cert, "the backend's ray, checked by lmcontrol: " + cert.message, \
+                "backend ray, verified"
+        best = cert
+    if not verify:
+        why = best.message if best is not None else "the backend gave no certificate"
+        return unproved, best, f"the backend reported {what}; not proved by lmcontrol ({why})", \
+            "not checked"
+    budget = CLAIM_CHECK_SECONDS if time_limit is None else min(CLAIM_CHECK_SECONDS,
+                                                                max(time_limit, 1.0))
+    feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=budget)
+    if feas.decision is Decision.INFEASIBLE and feas.farkas is not None:
+        return proved, feas.farkas, ("lmcontrol proved it itself: " + feas.message), \
+            "lmcontrol spectral decision"
+    if feas.decision is Decision.FEASIBLE and feas.evaluation is not None:
+        return Status.ERROR, best, (
+            f"the backend reported {what}, but lmcontrol PROVED the LP feasible at "
+            f"gamma={gamma:g}: a policy ({feas.method}) has rho(gamma P^1_u) <= "
+            f"{feas.evaluation.rho_bound:.6g} < 1; the backend's claim is wrong"), \
+            "lmcontrol proved feasibility"
+    why = best.message if best is not None else "the backend gave no certificate"
+    return unproved, best if best is not None else feas.farkas, (
+        f"the backend reported {what}; lmcontrol could not prove it ({why}) nor prove the LP "
+        f"feasible ({feas.message})"), "undecided"
+
+
+def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Backend, form: str,
+            raw: BackendResult, tolerances: Tolerances, t0: float, verify: bool,
+            time_limit: float | None) -> Solution:
+    t_cert = time.perf_counter()
+    claimed = raw.status
+    status, message = claimed, raw.message
+    info = dict(raw.info)
+    farkas = raw.farkas
+    cert = _certify_answer(mdp, gamma, raw, tolerances) if not claimed.is_infeasibility_claim \
+        else None
+    V = theta = policy = mu = None
+    objective = float("nan")
+    if cert is not None:
+        V, theta = np.asarray(raw.V, dtype=float), np.asarray(raw.theta, dtype=float)
+        policy, mu = cert.policy, cert.mu
+        objective = float(mdp.m1 @ V)
+        if claimed.has_solution:
+            loose_ok, _ = cert.passes(LOOSE)
+            if cert.ok:
+                status = Status.OPTIMAL
+            elif loose_ok:
+                status = Status.OPTIMAL_INACCURATE
+                message = _join(message, "certificate passed only at loose tolerances ("
+                                + ", ".join(cert.failures) + " above strict tolerance)")
+            else:
+                status = Status.ERROR
+                message = _join(message, f"the backend reported {raw.native_status or claimed}"
+                                ", but its answer failed lmcontrol's certificate ("
+                                + ", ".join(cert.failures) + ")")
+    elif claimed.has_solution:
+        status = Status.ERROR
+        message = _join(message, "the backend reported success but returned no usable (finite) "
+                        "V and theta")
+    if claimed.is_infeasibility_claim:
+        status, farkas, why, how = _check_claim(mdp, gamma, form, raw, verify, time_limit)
+        message = _join(message, why)
+        info["claim_check"] = how
+    if status is not Status.OPTIMAL and not message:
+        message = status.meaning
+    t_end = time.perf_counter()
+    times = {"compile": raw.compile_time, "solve": raw.solve_time,
+             "certify": t_end - t_cert, "total": t_end - t0}
+    return Solution(
+        status=status, objective=objective, V=model.expand(V), theta=model.expand(theta),
+        policy=model.expand(policy, fill=-1), gamma=gamma, solver=backend.name, form=form,
+        times=times, iterations=raw.iterations, version=_version(backend),
+        options=raw.options, certificate=cert, message=message,
+        native_status=raw.native_status, mu=model.expand(mu), info=info, farkas=farkas,
+        claimed_status=claimed, log=raw.log, target=np.asarray(model.target),
+        controls=np.asarray(model.controls), grid=model.grid)

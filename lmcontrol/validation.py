@@ -1,0 +1,106 @@
+"""One validator per kind of argument, shared by every public entry point.
+
+Each function returns the value in its canonical type or raises
+:class:`~lmcontrol.errors.InputError` naming the argument, the value seen and the fix. Nothing
+is coerced silently: a string is not a number, and a bool is neither an integer nor a float
+(``True`` would otherwise pass as 1).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from numbers import Integral, Real
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = [
+    "check_bool",
+    "check_choice",
+    "check_float",
+    "check_gamma",
+    "check_int",
+    "check_seed",
+    "check_time_limit",
+]
+
+
+def _is_bool(value: object) -> bool:
+    return isinstance(value, bool | np.bool_)
+
+
+def check_int(name: str, value: object, *, minimum: int | None = None,
+              maximum: int | None = None) -> int:
+    """An integer (Python or numpy, not bool, not float) within ``[minimum, maximum]``."""
+    if _is_bool(value) or not isinstance(value, Integral):
+        raise InputError(name, value, _int_fix(minimum, maximum), problem="not an integer")
+    v = int(value)
+    if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
+        raise InputError(name, value, _int_fix(minimum, maximum), problem="out of range")
+    return v
+
+
+def _int_fix(minimum: int | None, maximum: int | None) -> str:
+    if minimum is not None and maximum is not None:
+        return f"Give an integer in [{minimum}, {maximum}]."
+    if minimum is not None:
+        return f"Give an integer >= {minimum}."
+    return "Give an integer."
+
+
+def check_float(name: str, value: object, *, positive: bool = False, nonnegative: bool = False,
+                finite: bool = True, allow_none: bool = False, example: str = "") -> float | None:
+    """A real number (not bool, not str): finite unless ``finite=False``, and signed as asked."""
+    if value is None and allow_none:
+        return None
+    hint = f", e.g. {example}" if example else ""
+    kind = "a positive" if positive else "a nonnegative" if nonnegative else "a"
+    fix = f"Give {kind} {'finite ' if finite else ''}number{hint}" + (
+        " (or None)." if allow_none else ".")
+    if _is_bool(value) or not isinstance(value, Real):
+        raise InputError(name, value, fix, problem="not a number")
+    v = float(value)
+    if math.isnan(v) or (finite and not math.isfinite(v)):
+        raise InputError(name, value, fix, problem="not finite")
+    if positive and not v > 0:
+        raise InputError(name, value, fix, problem="not positive")
+    if nonnegative and not v >= 0:
+        raise InputError(name, value, fix, problem="negative")
+    return v
+
+
+def check_gamma(gamma: object, name: str = "gamma") -> float:
+    """The paper's gamma as a float: finite and positive (gamma > 1 is allowed)."""
+    v = check_float(name, gamma, positive=True, example="1.05 (the paper allows gamma > 1)")
+    assert v is not None
+    return v
+
+
+def check_time_limit(time_limit: object, name: str = "time_limit") -> float | None:
+    """Seconds (positive, finite) or None for no limit."""
+    return check_float(name, time_limit, positive=True, allow_none=True, example="60")
+
+
+def check_bool(name: str, value: object) -> bool:
+    """A bool (Python or numpy); 0/1 and strings are refused."""
+    if not _is_bool(value):
+        raise InputError(name, value, "Give True or False.", problem="not a bool")
+    return bool(value)
+
+
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """A seed for :func:`numpy.random.default_rng`: a nonnegative integer or None."""
+    if seed is None:
+        return None
+    return check_int(name, seed, minimum=0)
+
+
+def check_choice(name: str, value: object, choices: Sequence[Any]) -> Any:
+    """One of ``choices`` (compared exactly: ``"Primal"`` is not ``"primal"``)."""
+    if not isinstance(value, str | int | float | type(None)) or value not in choices:
+        shown = ", ".join(repr(c) for c in choices)
+        raise InputError(name, value, f"Use one of {shown}.", problem="unknown choice")
+    return value

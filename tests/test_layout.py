@@ -1,0 +1,181 @@
+"""The package layout keeps its promises: imports flow one way, the kernel needs no solver,
+and the public names of ``shared/API.md`` import."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lmcontrol as lmc
+
+ROOT = Path(lmc.__file__).parent
+
+#: Layers in the order imports may flow (a module may import its own layer and those before).
+LAYERS = [
+    ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.files"),
+    ("lmcontrol.model",),
+    ("lmcontrol.mdp",),
+    ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
+    ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
+    ("lmcontrol.apps",),
+]
+HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _layer(name: str) -> int | None:
+    for k, prefixes in enumerate(LAYERS):
+        if any(name == p or name.startswith(p + ".") for p in prefixes):
+            return k
+    return None
+
+
+def _imports(path: Path) -> list[tuple[str, list[str], int]]:
+    """(module imported, names imported, line) for every import in the file, resolved."""
+    mod = _module_name(path)
+    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                out.append((a.name, [], node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            out.append((target, [a.name for a in node.names], node.lineno))
+    return out
+
+
+MODULES = sorted(p for p in ROOT.rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
+def test_imports_flow_one_way(path: Path) -> None:
+    me = _module_name(path)
+    mine = _layer(me)
+    if me in ("lmcontrol", "lmcontrol.__main__"):
+        return  # the curated re-exports and the entry point sit on top of everything
+    assert mine is not None, f"{me} is in no layer of the data flow"
+    for target, names, line in _imports(path):
+        if not target.startswith("lmcontrol"):
+            if mine <= 2 and me.split(".")[1] in ("model", "mdp", "errors", "status",
+                                                    "validation", "files"):
+                assert target.split(".")[0] not in HEAVY, f"{me}:{line} imports {target}"
+            continue
+        candidates = [f"{target}.{n}" for n in names] or [target]
+        for full in candidates:
+            theirs = _layer(full)
+            if theirs is None:
+                theirs = _layer(target)
+            if full in ("lmcontrol.__version__",) or target == "lmcontrol":
+                theirs = 0  # the package's own version string
+            assert theirs is not None and theirs <= mine, (
+                f"{me}:{line} imports {full} from a later layer")
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
+def test_no_private_names_across_packages(path: Path) -> None:
+    me = _module_name(path)
+    my_pkg = me if path.name == "__init__.py" else me.rpartition(".")[0]
+    for target, names, line in _imports(path):
+        if not target.startswith("lmcontrol"):
+            continue
+        target_pkg = target if (ROOT.parent / target.replace(".", "/") / "__init__.py").exists() \
+            else target.rpartition(".")[0]
+        private = [n for n in names if n.startswith("_") and n != "__version__"]
+        private += [p for p in target.split(".") if p.startswith("_") and p != "__init__"]
+        if private and target_pkg != my_pkg:
+            pytest.fail(f"{me}:{line} reaches into {target} for {private}")
+
+
+def test_public_names_of_the_api_import() -> None:
+    import lmcontrol.mdp  # noqa: F401
+
+    for name in ("systems", "discretize", "TransferModel", "lp", "available_solvers", "solve",
+                 "compare", "gamma_max", "GammaMax", "Solution", "controller", "simulate",
+                 "SimulationResult", "trajectory", "BoxGrid", "certify", "certify_policy",
+                 "Certificate", "errors", "mdp", "Status", "plotting"):
+        assert getattr(lmc, name) is not None, name
+    assert callable(lmc.systems.cart_pendulum)
+    assert callable(lmc.lp.measure_lp) and callable(lmc.lp.value_lp)
+    assert callable(lmc.TransferModel.from_matrices) and callable(lmc.TransferModel.load)
+    assert isinstance(lmc.__version__, str) and lmc.__version__[0].isdigit()
+
+
+NO_HEAVY = textwrap.dedent("""
+    import sys
+    for name in {heavy!r}:
+        sys.modules[name] = None  # unimportable
+    import numpy as np
+    import lmcontrol as lmc
+    from lmcontrol.errors import MissingExtraError, SolverNotAvailableError
+    system = lmc.systems.cart_pendulum(substeps=2)
+    model = lmc.discretize(system, boxes=(10, 10), samples_per_box=3, quiet=True)
+    sol = lmc.solve(model, 1.05, solver="pi")
+    assert sol.status == "optimal" and sol.certificate.ok, sol.summary()
+    assert lmc.certify_policy(model, sol.policy, 1.05).ok
+    gm = lmc.gamma_max(model)
+    assert gm.lower_verified and gm.upper_verified and gm.lower > 1.05
+    names = lmc.available_solvers()
+    assert "pi" in names and "vi" in names, names
+    for name in ("highs", "clarabel", "osqp", "scs", "scipy", "highspy", "highspy-ipm"):
+        assert name not in names, name
+        try:
+            lmc.solve(model, 1.05, solver=name)
+        except SolverNotAvailableError as e:
+            assert "pip install" in str(e), str(e)
+        else:
+            raise AssertionError(name + " ran without its package")
+    try:
+        lmc.lp.measure_lp(model)
+    except MissingExtraError as e:
+        assert "pip install" in str(e)
+    else:
+        raise AssertionError("lmc.lp imported without cvxpy")
+    for name in {heavy!r}:
+        assert sys.modules[name] is None, name + " was imported"
+    print("OK")
+""")
+
+
+def test_kernel_works_without_cvxpy_highspy_pandas_matplotlib() -> None:
+    heavy = ["cvxpy", "highspy", "pandas", "matplotlib", "matplotlib.pyplot", "ortools"]
+    res = subprocess.run([sys.executable, "-c", NO_HEAVY.format(heavy=heavy)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.stdout.strip().endswith("OK")
+
+
+def test_certificate_and_policy_iteration_agree_near_gamma_max() -> None:
+    """Within 1e-6 of gamma_max, the two share one evaluation and so agree to the last bit."""
+    model = lmc.discretize(lmc.systems.cart_pendulum(substeps=2), boxes=(12, 12),
+                           samples_per_box=3, quiet=True)
+    gm = lmc.gamma_max(model, tol=1e-9)
+    assert gm.lower_verified and gm.converged
+    keep = model.nontarget
+    for rel in (1e-6, 1e-7):
+        gamma = gm.lower * (1 - rel)
+        sol = lmc.solve(model, gamma, "pi")
+        assert sol.status == "optimal", sol.summary()
+        cert = lmc.certify_policy(model, sol.policy, gamma)
+        assert cert.ok, cert.summary()
+        assert cert.policy_objective == sol.certificate.policy_objective
+        assert np.array_equal(cert.mu, sol.mu[keep])
+        assert cert.spectral_radius_bound == sol.certificate.spectral_radius_bound < 1
