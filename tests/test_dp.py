@@ -142,6 +142,19 @@ def test_pi_accepts_a_start_policy_array() -> None:
     assert sol.info["start"] == "given"
 
 
+def test_pi_falls_back_when_the_start_policy_is_not_transient() -> None:
+    # the unstabilizing "stay" policy on the chain: the given start fails, pi still finds the
+    # optimum through its other starts
+    from problems import CHAIN_GAMMA, CHAIN_OBJ, chain_model
+
+    model = chain_model()
+    stay = np.array([-1, 1, 1])
+    sol = lmc.solve(model, CHAIN_GAMMA, "pi", start=stay)
+    assert sol.status == "optimal", sol.message
+    assert sol.objective == pytest.approx(CHAIN_OBJ)
+    assert sol.info["start"] != "given"
+
+
 def test_case1_small_grid() -> None:
     model = lmc.discretize(lmc.systems.cart_pendulum(noise="damping", sigma=0.1),
                            boxes=(12, 12), samples_per_box=4, seed=0, quiet=True)

@@ -263,7 +263,7 @@ def find_transient_policy(
         tried.append("given")
         if ev.transient:
             return Feasibility(Decision.FEASIBLE, "given", ev, tried=tuple(tried))
-    if gamma <= 1.0 or start == "reach":
+    if gamma <= 1.0 or (isinstance(start, str) and start == "reach"):
         u = reach_policy(mdp)
         if u is not None:
             ev = evaluate(mdp, u, gamma)
