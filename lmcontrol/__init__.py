@@ -18,7 +18,8 @@ from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-from . import errors, mdp
+# .progress imports tqdm.auto once, without its notebook warning "IProgress not found"
+from . import errors, mdp, progress  # noqa: F401
 from .compare import compare
 from .control import controller, lqr_gain
 from .mdp import Certificate, GammaMax, certify, certify_policy, gamma_max

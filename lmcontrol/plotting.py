@@ -1,9 +1,15 @@
-"""Figures of the paper's section 5: measure, control, cost, attraction, orbits, phase portrait.
+"""Figures of the paper's section 5: measure, control, cost, attraction, orbits, u(t), phases.
 
-Every function returns ``(fig, ax)`` and draws into ``ax`` when one is given (otherwise it makes
-a new figure). Matplotlib is imported lazily, inside the functions, and no backend is forced:
-set ``MPLBACKEND=Agg`` (or call ``matplotlib.use("Agg")``) for headless use. Without matplotlib
-the functions raise :class:`~lmcontrol.errors.MissingExtraError` naming ``lmcontrol[plots]``.
+Every function follows matplotlib's convention: it draws into ``ax`` when one is given (a new
+figure otherwise) and returns that :class:`~matplotlib.axes.Axes` (``ax.figure`` is its figure).
+Axis and colour-bar labels come from the data's own names and units, never from a particular
+system: state coordinates from the grid's :class:`~lmcontrol.Domain` (``Domain.label(k)``, e.g.
+``"x [rad]"``), controls from the model's ``control_names``/``control_units`` (or the system's
+:meth:`~lmcontrol.model.systems.base.ControlledSystem.control_label`), time in seconds from the
+sampling period ``dt`` (in time steps when a map has none).
+
+Matplotlib (a core dependency) is imported inside the functions and no backend is forced: set
+``MPLBACKEND=Agg`` (or call ``matplotlib.use("Agg")``) for headless use.
 
 Box fields are drawn on 2-d grids with ``pcolormesh`` over the box edges; the first state
 dimension is the horizontal axis. Boxes shown blank are NaN (target boxes, undefined values).
@@ -17,13 +23,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import InputError, MissingExtraError
-from .model.grid import BoxGrid
+from .model.grid import BoxGrid, Domain
 from .model.policy import full_policy
 from .model.systems.base import ControlledSystem
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
-    from matplotlib.figure import Figure
 
     from .model.transfer import TransferModel
     from .simulate import SimulationResult
@@ -33,28 +38,69 @@ __all__ = [
     "plot_attraction_map",
     "plot_box_field",
     "plot_control_map",
+    "plot_controls",
     "plot_lyapunov_measure",
     "plot_phase_portrait",
     "plot_trajectories",
     "plot_value_function",
+    "control_label",
+    "measure_unit",
 ]
-
 
 
 def _pyplot() -> Any:
     try:
         import matplotlib.pyplot as plt
-    except ImportError as e:  # pragma: no cover - exercised only without matplotlib
-        raise MissingExtraError("matplotlib", "plots") from e
+    except ImportError as e:  # pragma: no cover - exercised only in a broken install
+        raise MissingExtraError("matplotlib") from e
     return plt
 
 
-def _figure_axes(ax: Axes | None) -> tuple[Figure, Axes]:
-    plt = _pyplot()
+def _axes(ax: Axes | None) -> Axes:
     if ax is None:
-        fig, ax = plt.subplots(figsize=(5.5, 4.5))
-        return fig, ax
-    return ax.figure, ax
+        _, ax = _pyplot().subplots(figsize=(5.5, 4.5))
+    return ax
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
+
+
+def measure_unit(domain: Domain) -> str:
+    """The unit of a measure (volume) on ``domain``: the product of its coordinates' units.
+
+    ``"rad·rad/s"`` for the pendulum's (rad, rad/s); ``""`` when every coordinate is
+    dimensionless.
+    """
+    return "·".join(u for u in domain.units if u)
+
+
+def control_label(model: TransferModel, k: int = 0) -> str:
+    """Label of control coordinate k, ``"name [unit]"``, from the model's build parameters.
+
+    :func:`lmcontrol.discretize` records the system's ``control_names`` and ``control_units``
+    in ``model.params``; a model without them gets ``"u"`` (``"u{k}"`` for several controls).
+    """
+    names = list(model.params.get("control_names") or [])
+    units = list(model.params.get("control_units") or [])
+    d = int(model.controls.shape[1])
+    name = names[k] if k < len(names) else ("u" if d == 1 else f"u{k}")
+    unit = units[k] if k < len(units) else ""
+    return _label(str(name), str(unit))
+
+
+def _dt(value: Any) -> float | None:
+    if value is None:
+        return None
+    try:
+        dt = float(value)
+    except (TypeError, ValueError):
+        raise InputError("dt", value, "Give the sampling period in seconds (a positive "
+                         "number) or None for time steps.") from None
+    if not (np.isfinite(dt) and dt > 0):
+        raise InputError("dt", value, "Give the sampling period in seconds (a positive "
+                         "number) or None for time steps.")
+    return dt
 
 
 # ====================================================================== box fields
@@ -71,8 +117,8 @@ def plot_box_field(
     vmax: float | None = None,
     xlabel: str | None = None,
     ylabel: str | None = None,
-) -> tuple[Figure, Axes]:
-    """Draw one value per box of a 2-d :class:`~lmcontrol.BoxGrid`.
+) -> Axes:
+    """Draw one value per box of a 2-d :class:`~lmcontrol.BoxGrid`; return the Axes.
 
     Parameters
     ----------
@@ -89,7 +135,7 @@ def plot_box_field(
     log
         Logarithmic colour scale; nonpositive values are then left blank too.
     label
-        Colour-bar label.
+        Colour-bar label (with its unit, ``"name [unit]"``).
     vmin, vmax
         Colour limits (default: the finite data range).
     xlabel, ylabel
@@ -102,10 +148,20 @@ def plot_box_field(
     vals = np.asarray(values, dtype=float).ravel()
     if vals.shape != (grid.n_boxes,):
         raise InputError("values", vals, f"Give one value per box: shape ({grid.n_boxes},).")
+    xe = np.linspace(grid.lower[0], grid.upper[0], grid.shape[0] + 1)
+    ye = np.linspace(grid.lower[1], grid.upper[1], grid.shape[1] + 1)
+    return _draw_field(grid.domain, xe, ye, vals.reshape(grid.shape), title, cmap, ax, log,
+                       label, vmin, vmax, xlabel, ylabel)
+
+
+def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, title: str,
+                cmap: str, ax: Axes | None, log: bool, label: str | None, vmin: float | None,
+                vmax: float | None, xlabel: str | None, ylabel: str | None) -> Axes:
+    """``Z[i, j]`` on the cell ``[xe[i], xe[i+1]] x [ye[j], ye[j+1]]``, with a colour bar."""
     from matplotlib.colors import LogNorm, Normalize
 
-    fig, ax = _figure_axes(ax)
-    Z = vals.reshape(grid.shape).T  # rows: second dimension, columns: first dimension
+    ax = _axes(ax)
+    Z = Z.T  # rows: second dimension, columns: first dimension
     if log:
         Z = np.where(Z > 0, Z, np.nan)
     Zm = np.ma.masked_invalid(Z)
@@ -115,19 +171,17 @@ def plot_box_field(
     if lo is not None and hi is not None and lo == hi:
         lo, hi = (lo / 2, hi * 2) if log else (lo - 0.5, hi + 0.5)
     norm = LogNorm(vmin=lo, vmax=hi) if log else Normalize(vmin=lo, vmax=hi)
-    xe = np.linspace(grid.lower[0], grid.upper[0], grid.shape[0] + 1)
-    ye = np.linspace(grid.lower[1], grid.upper[1], grid.shape[1] + 1)
     mesh = ax.pcolormesh(xe, ye, Zm, cmap=cmap, norm=norm, shading="flat")
-    cbar = fig.colorbar(mesh, ax=ax)
+    cbar = ax.figure.colorbar(mesh, ax=ax)
     if label:
         cbar.set_label(label)
-    ax.set_xlabel(grid.domain.label(0) if xlabel is None else xlabel)
-    ax.set_ylabel(grid.domain.label(1) if ylabel is None else ylabel)
-    ax.set_xlim(grid.lower[0], grid.upper[0])
-    ax.set_ylim(grid.lower[1], grid.upper[1])
+    ax.set_xlabel(domain.label(0) if xlabel is None else xlabel)
+    ax.set_ylabel(domain.label(1) if ylabel is None else ylabel)
+    ax.set_xlim(xe[0], xe[-1])
+    ax.set_ylim(ye[0], ye[-1])
     if title:
         ax.set_title(title)
-    return fig, ax
+    return ax
 
 
 def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid, np.ndarray]:
@@ -153,75 +207,169 @@ def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid,
 
 
 def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None = None,
-                          title: str = "Lyapunov measure") -> tuple[Figure, Axes]:
+                          title: str = "Lyapunov measure") -> Axes:
     """The Lyapunov measure per box, on a log colour scale (it spans decades).
 
     ``mu`` is given on all N boxes (or on the non-target boxes); target boxes and boxes with
-    zero measure are blank.
+    zero measure are blank. mu solves ``gamma P_u' mu - mu = -m`` with ``m`` the boxes'
+    volumes, so it is a measure on the state space: its unit is the product of the grid's
+    coordinate units (:func:`measure_unit`).
     """
     grid, vals = _model_field(model, mu, "mu")
+    unit = measure_unit(grid.domain)
     return plot_box_field(grid, vals, title, "viridis", ax=ax, log=True,
-                          label="Lyapunov measure (log scale)")
+                          label=_label("Lyapunov measure μ", unit) + " (log scale)")
 
 
 def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None = None,
-                     title: str = "Optimal control") -> tuple[Figure, Axes]:
-    """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank."""
+                     title: str = "Optimal control") -> Axes:
+    """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank.
+
+    The colour scale is symmetric about 0 over the whole control set, so equal colours mean
+    equal controls across figures of the same model.
+    """
     pol = full_policy(model, policy, allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
     grid, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
-    return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label=_control_label(model),
+    return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label=control_label(model),
                           vmin=-span, vmax=span)
 
 
-def _control_label(model: TransferModel) -> str:
-    names = model.params.get("control_names") or ["u"]
-    units = model.params.get("control_units") or [""]
-    return f"{names[0]} [{units[0]}]" if units and units[0] else str(names[0])
-
-
 def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = None,
-                        title: str = "Optimal cost", log: bool = False) -> tuple[Figure, Axes]:
-    """The optimal cost (value function) per box; target boxes blank."""
+                        title: str = "Optimal cost", log: bool = False) -> Axes:
+    """The optimal cost (value function) V per box; target boxes blank.
+
+    V is a sum of stage costs ``G``, so it carries the stage cost's unit: the colour bar says
+    so (the stage cost of a model is a plain number).
+    """
     grid, vals = _model_field(model, V, "V")
-    return plot_box_field(grid, vals, title, "magma", ax=ax, log=log, label="optimal cost V")
+    return plot_box_field(grid, vals, title, "magma", ax=ax, log=log,
+                          label="optimal cost V [stage-cost units]")
 
 
 def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
-                        ax: Axes | None = None,
-                        title: str = "Fraction attracted, by initial box") -> tuple[Figure, Axes]:
-    """The fraction of each box's initial states attracted at the end of a simulation."""
+                        ax: Axes | None = None, title: str = "Initial states attracted",
+                        block: int | Sequence[int] | str | None = "auto") -> Axes:
+    """Where the initial states that are *not* attracted start: percent attracted per region.
+
+    With a handful of initial states per box (8 in the paper) a single box's fraction is mostly
+    sampling noise (one state more or less is 12.5 points), which hides the structure. The map
+    therefore pools the boxes into ``block`` x ``block`` regions (``"auto"``: the smallest
+    square block holding at least 64 initial states, enlarged up to twice that side to divide
+    the grid evenly; ``None`` or 1: single boxes) and draws the
+    percentage of each region's initial states attracted, on a colour scale from the smallest
+    region's value to 100 % (a map where every state is attracted is one colour at 100 %).
+    """
     grid = getattr(model, "grid", None)
     by_box = np.asarray(sim_result.attracted_by_box, dtype=float)
     if grid is None or by_box.shape != (grid.n_boxes,):
         raise InputError("model", getattr(model, "n_boxes", None),
                          "Pass the model (with its grid) the simulation ran on.")
-    return plot_box_field(grid, by_box, title, "viridis", ax=ax, label="fraction attracted",
-                          vmin=0.0, vmax=1.0)
+    if grid.dim != 2:
+        raise InputError("model", grid.shape, "Attraction maps are drawn for 2-d grids only.")
+    S = int(sim_result.samples_per_box)
+    if isinstance(block, str):
+        if block != "auto":
+            raise InputError("block", block, "Use 'auto', None or a positive integer (boxes "
+                             "per region side), or one per dimension.")
+        b = 1
+        while b * b * S < 64 and b < min(grid.shape):
+            b += 1
+        # prefer a block size that divides both box counts (no ragged last region)
+        even = [c for c in range(b, 2 * b + 1) if all(s % c == 0 for s in grid.shape)]
+        blocks = (even[0], even[0]) if even else (b, b)
+    elif block is None:
+        blocks = (1, 1)
+    else:
+        raw = np.broadcast_to(np.asarray(block), (2,))
+        if not all(int(v) == v and v >= 1 for v in raw):
+            raise InputError("block", block, "Give a positive integer number of boxes per "
+                             "region side (or one per dimension).")
+        blocks = (int(raw[0]), int(raw[1]))
+    # pool: region (i // b0, j // b1) holds box (i, j); every box has S initial states
+    shape = grid.shape
+    nx, ny = -(-shape[0] // blocks[0]), -(-shape[1] // blocks[1])
+    mi = grid.multi_index(np.arange(grid.n_boxes))
+    region = (mi[:, 0] // blocks[0]) * ny + mi[:, 1] // blocks[1]
+    pooled = (np.bincount(region, by_box, nx * ny)
+              / np.bincount(region, minlength=nx * ny)).reshape(nx, ny)
+    w = grid.widths
+    xe = np.minimum(grid.lower[0] + np.arange(nx + 1) * blocks[0] * w[0], grid.upper[0])
+    ye = np.minimum(grid.lower[1] + np.arange(ny + 1) * blocks[1] * w[1], grid.upper[1])
+    pct = 100.0 * pooled
+    lo = float(np.floor(np.nanmin(pct) / 5.0) * 5.0)
+    if blocks != (1, 1):
+        title = (f"{title}\n(pooled over {blocks[0]} x {blocks[1]} boxes, "
+                 f"{blocks[0] * blocks[1] * S} initial states each)")
+    return _draw_field(grid.domain, xe, ye, pct, title, "viridis", ax, False,
+                       "initial states attracted [%]", min(lo, 99.0), 100.0, None, None)
 
 
 # ====================================================================== curves
 def plot_attraction_curve(sim_result: SimulationResult, ax: Axes | None = None,
-                          paper_value: float | None = None,
-                          label: str = "simulation") -> tuple[Figure, Axes]:
-    """Percentage of initial states in the target neighbourhood against the time step.
+                          reference: float | None = None, label: str = "simulation", *,
+                          dt: float | None = None, reference_label: str = "paper",
+                          title: str = "") -> Axes:
+    """Percentage of initial states in the target neighbourhood against time.
 
-    ``paper_value`` (a percentage) adds a dashed horizontal line for the paper's figure.
+    Parameters
+    ----------
+    sim_result
+        A :class:`~lmcontrol.SimulationResult`.
+    ax
+        Axes to draw into.
+    reference
+        A reference *fraction* in [0, 1] (as :attr:`SimulationResult.attracted_fraction`, e.g.
+        the paper's 0.66), drawn as a dashed line at that percentage (66 %).
+    label
+        Legend label of the simulated curve.
+    dt
+        Sampling period in seconds: the time axis is then ``dt * k`` in seconds; None gives
+        time steps.
+    reference_label
+        Legend label of the reference line.
+    title
+        Axes title.
     """
-    fig, ax = _figure_axes(ax)
+    if reference is not None:
+        try:
+            ref = float(reference)
+        except (TypeError, ValueError):
+            ref = float("nan")
+        if not 0.0 <= ref <= 1.0:
+            raise InputError("reference", reference, "Give the reference as a fraction in "
+                             "[0, 1] (0.66 for 66 %), like attracted_fraction.")
+    step = _dt(dt)
+    ax = _axes(ax)
     pct = 100.0 * np.asarray(sim_result.attracted_over_time, dtype=float)
-    ax.plot(np.arange(pct.size), pct, lw=2, label=label)
-    if paper_value is not None:
-        ax.axhline(float(paper_value), color="k", ls="--", lw=1,
-                   label=f"paper: {float(paper_value):g}%")
-    ax.set_xlabel("time step")
-    ax.set_ylabel("initial conditions attracted [%]")
+    k = np.arange(pct.size, dtype=float)
+    time = k if step is None else step * k
+    ax.plot(time, pct, lw=2, label=label)
+    if reference is not None:
+        ax.axhline(100.0 * ref, color="k", ls="--", lw=1,
+                   label=f"{reference_label}: {100.0 * ref:g} %")
+    ax.set_xlabel("time step" if step is None else "time [s]")
+    ax.set_ylabel("initial states attracted [%]")
     ax.set_ylim(0, 105)
-    ax.set_xlim(0, max(pct.size - 1, 1))
+    ax.set_xlim(0, max(float(time[-1]), step or 1.0))
     ax.grid(True, alpha=0.3)
     ax.legend(loc="lower right")
-    return fig, ax
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
+    """Times of n rows: ``dt * k`` for a scalar ``dt``, ``k`` (time steps) for None."""
+    if t is None:
+        return np.arange(n, dtype=float)
+    if np.ndim(t) == 0:
+        return float(_dt(t)) * np.arange(n)  # type: ignore[arg-type]
+    time = np.asarray(t, dtype=float)
+    if time.shape != (n,):
+        raise InputError("t", time, f"Give {n} times (one per row of {what}) or a scalar dt.")
+    return time
 
 
 def plot_trajectories(
@@ -232,27 +380,34 @@ def plot_trajectories(
     ax: Axes | None = None,
     period: float | None = None,
     ylabel: str | None = None,
-) -> tuple[Figure, Axes]:
-    """Sample trajectories, open versus closed loop, of one state component.
+    *,
+    domain: Domain | None = None,
+    title: str = "",
+) -> Axes:
+    """Sample trajectories, open versus closed loop, of one state component; time in seconds.
 
     Parameters
     ----------
     t
-        The time axis: an array of times (one per row), or a scalar sampling period ``dt``
-        (times ``dt * k``).
+        The time axis in seconds: an array of times (one per row), or a scalar sampling period
+        ``dt`` (times ``dt * k``); None for a map without a time scale (time steps).
     open_loop, closed_loop
         ``(steps + 1, q)`` trajectories (from :func:`lmcontrol.simulate.trajectory`); either
         may be None, not both.
     component
-        State index: 0 for the angle x, 1 for the velocity xdot.
+        State index k.
     ax
         Axes to draw into.
     period
-        Period of a wrapped component (``2 * pi`` for the angle): the line is broken where the
-        component jumps by more than half a period, instead of drawing the wrap as a vertical
-        stroke. Default: no breaks.
+        Period of a wrapped component: the line is broken where the component jumps by more
+        than half a period, instead of drawing the wrap as a vertical stroke. Default: the
+        domain's span when ``domain`` marks the component periodic, else no breaks.
     ylabel
-        Label of the vertical axis (default ``x{component}``; pass ``system.domain.label(k)``).
+        Label of the vertical axis (default ``domain.label(component)``, else ``x{component}``).
+    domain
+        The state :class:`~lmcontrol.Domain` (``system.domain``): names, units and periodicity.
+    title
+        Axes title.
     """
     trajs = {"open loop": open_loop, "closed loop": closed_loop}
     trajs = {k: np.asarray(v, dtype=float) for k, v in trajs.items() if v is not None}
@@ -262,25 +417,91 @@ def plot_trajectories(
         if tr.ndim != 2 or not (0 <= component < tr.shape[1]):
             raise InputError(name.replace(" ", "_"), tr,
                              f"Give a (steps + 1, q) trajectory with q > component={component}.")
-    fig, ax = _figure_axes(ax)
+    if domain is not None and not isinstance(domain, Domain):
+        raise InputError("domain", type(domain).__name__, "Pass an lmcontrol Domain "
+                         "(system.domain).")
+    if period is None and domain is not None and domain.periodic[component]:
+        period = float(domain.span[component])
+    if ylabel is None:
+        ylabel = domain.label(component) if domain is not None else f"x{component}"
+    ax = _axes(ax)
     styles = {"open loop": dict(color="tab:red", ls="--"), "closed loop": dict(color="tab:blue")}
     for name, tr in trajs.items():
-        if np.ndim(t) == 0:
-            time = float(t) * np.arange(tr.shape[0])
-        else:
-            time = np.asarray(t, dtype=float)
-            if time.shape != (tr.shape[0],):
-                raise InputError("t", time, f"Give {tr.shape[0]} times or a scalar dt.")
+        time = _time_axis(t, tr.shape[0], name)
         y = tr[:, component]
         if period is not None:
             jumps = np.nonzero(np.abs(np.diff(y)) > 0.5 * float(period))[0] + 1
             time, y = np.insert(time, jumps, np.nan), np.insert(y, jumps, np.nan)
         ax.plot(time, y, lw=1.8, label=name, **styles[name])
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"x{component}" if ylabel is None else ylabel)
+    ax.set_xlabel("time step" if t is None else "time [s]")
+    ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    return fig, ax
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_controls(
+    t: float | np.ndarray,
+    u: np.ndarray,
+    component: int = 0,
+    ax: Axes | None = None,
+    ylabel: str | None = None,
+    *,
+    limits: tuple[float, float] | None = None,
+    label: str = "closed loop",
+    title: str = "",
+) -> Axes:
+    """The control ``u(t)`` applied along a trajectory, as a zero-order hold (a staircase).
+
+    Parameters
+    ----------
+    t
+        The times in seconds at which each control starts (one per row of ``u``), or a scalar
+        sampling period ``dt`` (None: time steps); ``u[k]`` is held over ``[t_k, t_k + dt)``.
+    u
+        ``(steps, d)`` controls (``ctrl(trajectory[:-1])`` with ``ctrl = lmc.controller(...)``),
+        or ``(steps,)`` for d = 1.
+    component
+        Control index.
+    ax
+        Axes to draw into.
+    ylabel
+        Label of the vertical axis (``system.control_label(k)`` or
+        :func:`control_label`); default ``u``.
+    limits
+        The control set's bounds (``model.controls.min()``, ``.max()``), drawn dotted.
+    label
+        Legend label.
+    title
+        Axes title.
+    """
+    arr = np.asarray(u, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[0] == 0 or not (0 <= component < arr.shape[1]):
+        raise InputError("u", arr, f"Give (steps, d) controls with d > component={component}.")
+    time = _time_axis(t, arr.shape[0], "u")
+    if t is not None and np.ndim(t) == 0:
+        step = float(t)  # type: ignore[arg-type]
+    else:
+        step = float(time[-1] - time[-2]) if time.size > 1 else 1.0
+    ax = _axes(ax)
+    y = arr[:, component]
+    # a staircase: u[k] on [t_k, t_{k+1}), the last one held for one more period
+    ax.stairs(y, np.append(time, time[-1] + step), lw=1.8, color="tab:blue", label=label,
+              baseline=None)
+    if limits is not None:
+        for v in limits:
+            ax.axhline(float(v), color="0.5", ls=":", lw=1)
+    ax.set_xlabel("time step" if t is None else "time [s]")
+    ax.set_ylabel("u" if ylabel is None else ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return ax
 
 
 def plot_phase_portrait(
@@ -290,14 +511,15 @@ def plot_phase_portrait(
     steps: int = 0,
     n_trajectories: int = 8,
     seed: int = 0,
-) -> tuple[Figure, Axes]:
+    title: str | None = None,
+) -> Axes:
     """Phase portrait of the uncontrolled (u = 0) system at its nominal noise.
 
     The vector field is approximated on a ``grid_density x grid_density`` grid by
-    ``(step(x, 0, nominal) - x) / dt`` (``dt = system.params["dt"]``, else 1), with the
-    difference of periodic coordinates wrapped, and drawn with ``streamplot``. With ``steps > 0``
-    it also overlays ``n_trajectories`` open-loop orbits of ``steps`` steps from seeded random
-    initial states. The equilibrium is marked.
+    ``(step(x, 0, nominal) - x) / dt`` (``dt = system.dt``, else 1), with the difference of
+    periodic coordinates wrapped, and drawn with ``streamplot``. With ``steps > 0`` it also
+    overlays ``n_trajectories`` open-loop orbits of ``steps`` steps from seeded random initial
+    states. The equilibrium is marked.
     """
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
@@ -314,16 +536,14 @@ def plot_phase_portrait(
     n = pts.shape[0]
     u = np.zeros((n, system.control_dim))
     xi = np.repeat(np.asarray(system.nominal_noise, dtype=float).reshape(1, -1), n, axis=0)
-    diff = np.asarray(system.step(pts, u, xi), dtype=float) - pts
-    span = dom.upper - dom.lower
-    per = dom.periodic
-    diff[:, per] = np.mod(diff[:, per] + 0.5 * span[per], span[per]) - 0.5 * span[per]
+    diff = dom.difference(np.asarray(system.step(pts, u, xi), dtype=float), pts)
     vel = diff / dt
     U, W = vel[:, 0].reshape(XX.shape), vel[:, 1].reshape(XX.shape)
-    fig, ax = _figure_axes(ax)
+    ax = _axes(ax)
     speed = np.hypot(U, W)
     ax.streamplot(gx, gy, U, W, color=speed, cmap="Greys", density=1.2, linewidth=0.8,
                   arrowsize=0.8)
+    span = dom.span
     if steps and steps > 0 and n_trajectories > 0:
         from .simulate import trajectory
 
@@ -343,5 +563,5 @@ def plot_phase_portrait(
     ax.set_ylim(dom.lower[1], dom.upper[1])
     ax.set_xlabel(dom.label(0))
     ax.set_ylabel(dom.label(1))
-    ax.set_title(f"Phase portrait, u = 0 ({system.name})")
-    return fig, ax
+    ax.set_title(f"Phase portrait, u = 0 ({system.name})" if title is None else title)
+    return ax

@@ -25,7 +25,7 @@ def test_paper_quick_writes_all_files(tmp_path, capsys):
         assert c["gamma"] > 1
         assert 0.0 <= c["attracted_fraction"] <= 1.0
     names = [n for v in report["figures"].values() for n in v]
-    assert "phase_portrait.png" in names and len(names) == 14
+    assert "phase_portrait.png" in names and len(names) == 15
     for name in names:
         assert (out / name).stat().st_size > 1000
     md = (out / "report.md").read_text()

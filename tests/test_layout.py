@@ -18,7 +18,8 @@ ROOT = Path(lmc.__file__).parent
 
 #: Layers in the order imports may flow (a module may import its own layer and those before).
 LAYERS = [
-    ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.files"),
+    ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.files",
+     "lmcontrol.progress"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),

@@ -4,7 +4,8 @@ For each case the model is built at the paper's settings (70 x 70 boxes, 10 samp
 box, 17 controls), the LP is solved (by default with certified policy iteration, whose answer
 the certificate proves optimal for the paper's primal and dual LPs), and the closed loop is
 simulated from 8 initial conditions per box over 100 steps with the true noise. Every figure of
-the section is written as PNG, with ``report.md`` and ``report.json``.
+the section is written (PNG, PDF or SVG; titles name the case and gamma, every axis and colour
+bar has its unit, time is in seconds), with ``report.md`` and ``report.json``.
 
 The figures we report are measured, never tuned: where they differ from the paper's, the report
 says so and gives what we measured.
@@ -20,10 +21,17 @@ from typing import Any
 
 import numpy as np
 
-from ..files import atomic_write_text, to_jsonable
+from ..files import atomic_open, atomic_write_text, to_jsonable
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER
+from ..validation import check_choice, check_int
 
-__all__ = ["run_paper", "PAPER_CASES", "DEFAULT_GAMMA", "PaperCase"]
+__all__ = ["run_paper", "PAPER_CASES", "DEFAULT_GAMMA", "PaperCase", "FIGURE_FORMATS",
+           "DEFAULT_DPI"]
+
+#: Figure formats of ``lmcontrol paper --format``.
+FIGURE_FORMATS = ("png", "pdf", "svg")
+#: Resolution of raster figures (``--dpi``); vector formats ignore it except for images.
+DEFAULT_DPI = 150
 
 
 @dataclass(frozen=True)
@@ -32,6 +40,7 @@ class PaperCase:
 
     case: str
     noise: str
+    title: str = ""
     sigma: float = 0.1
     p: float = 0.85
     paper_attracted_fraction: float = 1.0
@@ -40,11 +49,14 @@ class PaperCase:
 
 
 PAPER_CASES = (
-    PaperCase("case1_damping_sigma0.1", "damping", sigma=0.1, paper_attracted_fraction=1.0,
+    PaperCase("case1_damping_sigma0.1", "damping", "Case 1: random damping, σ = 0.1",
+              sigma=0.1, paper_attracted_fraction=1.0,
               paper_statement="close to 100% of initial conditions attracted", all_figures=True),
-    PaperCase("case2_erasure0.15", "erasure", p=0.85, paper_attracted_fraction=0.97,
+    PaperCase("case2_erasure0.15", "erasure", "Case 2: input erasure 0.15", p=0.85,
+              paper_attracted_fraction=0.97,
               paper_statement="more than 97% attracted for erasure probability 0.15"),
-    PaperCase("case2_erasure0.5", "erasure", p=0.5, paper_attracted_fraction=0.66,
+    PaperCase("case2_erasure0.5", "erasure", "Case 2: input erasure 0.5", p=0.5,
+              paper_attracted_fraction=0.66,
               paper_statement="only 66% attracted for erasure probability 0.5"),
 )
 
@@ -60,6 +72,9 @@ def run_paper(
     boxes: int | None = None,
     quiet: bool = False,
     figures: bool = True,
+    *,
+    fmt: str = "png",
+    dpi: int = DEFAULT_DPI,
 ) -> dict[str, Any]:
     """Run the paper's section 5 and write figures, ``report.md`` and ``report.json``.
 
@@ -79,19 +94,33 @@ def run_paper(
     boxes
         Override the boxes per dimension.
     quiet
-        Print nothing.
+        Print nothing (no progress bars either).
     figures
-        Write the PNG figures (needs matplotlib).
+        Write the figures.
+    fmt
+        Figure format, one of :data:`FIGURE_FORMATS`.
+    dpi
+        Resolution of raster output (PNG, and images inside PDF/SVG).
 
     Returns
     -------
     dict
-        The content of ``report.json``: ``{"settings": ..., "cases": [...]}``.
+        The content of ``report.json``: ``{"settings": ..., "cases": [...], "figures": ...}``.
     """
     import lmcontrol as lmc
 
     from ..mdp.gamma import gamma_max as compute_gamma_max
+    from ..progress import progress
 
+    fmt = check_choice("fmt", fmt, FIGURE_FORMATS)
+    dpi = check_int("dpi", dpi, minimum=10, maximum=2400)
+    if boxes is not None:
+        boxes = check_int("boxes", boxes, minimum=2)
+    if figures:  # before anything is written: a missing matplotlib leaves no empty folder
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot  # noqa: F401
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n = boxes or (24 if quick else 70)
@@ -102,67 +131,96 @@ def run_paper(
     settings = {"boxes": [n, n], "samples_per_box": samples, "controls": 17,
                 "simulation_samples_per_box": sim_samples, "steps": steps, "solver": solver,
                 "gamma": g_default, "quick": quick, "seed": 0, "simulation_seed": 1,
-                "lmcontrol": lmc.__version__}
-    say = (lambda *a: None) if quiet else print
+                "figure_format": fmt, "dpi": dpi, "lmcontrol": lmc.__version__}
+    bar = progress(total=len(PAPER_CASES) * len(_PHASES) + bool(figures),
+                   desc="lmcontrol paper", unit="phase", disable=quiet, leave=False)
+    say = (lambda *a: None) if quiet else bar.write
     say(f"lmcontrol paper: {n} x {n} boxes, {samples} samples per box, solver {solver}, "
         f"gamma {g_default:g}{' (quick)' if quick else ''}")
     cases: list[dict[str, Any]] = []
     figs: dict[str, list[str]] = {}
-    if figures:
-        import matplotlib
+    fig = _Figures(out, fmt, dpi)
+    try:
+        if figures:
+            bar.set_postfix_str("phase portrait")
+            nominal = lmc.systems.cart_pendulum(noise="none")
+            figs["uncontrolled"] = fig.save("phase_portrait", lmc.plotting.plot_phase_portrait,
+                                            nominal, title="Phase portrait of the uncontrolled "
+                                            "pendulum (u = 0)")
+            bar.update(1)
+        for case in PAPER_CASES:
+            def phase(name: str, case: PaperCase = case) -> None:
+                bar.set_postfix_str(f"{case.case}: {name}")
 
-        matplotlib.use("Agg", force=False)
-        figs["uncontrolled"] = _figure(out, "phase_portrait.png", lmc.plotting.plot_phase_portrait,
-                                       lmc.systems.cart_pendulum(noise="none"))
-    for case in PAPER_CASES:
-        t0 = time.perf_counter()
-        system = lmc.systems.cart_pendulum(noise=case.noise, sigma=case.sigma, p=case.p)
-        model = lmc.discretize(system, boxes=(n, n), samples_per_box=samples, seed=0,
-                               quiet=quiet)
-        t_build = time.perf_counter() - t0
-        gm = compute_gamma_max(model)
-        g = g_default
-        note = ""
-        if not g < gm.lower:
-            g = 1.0 + (gm.lower - 1.0) / 2 if gm.lower > 1 else 0.5 * gm.lower
-            note = (f"gamma {g_default:g} is not stabilizable on this partition (gamma_max = "
-                    f"{gm.value:.6g}); solved at gamma = {g:.6g} instead")
-        sol = lmc.solve(model, gamma=g, solver=solver, form="primal")
-        row: dict[str, Any] = {
-            "case": case.case, "noise": system.noise.name, "gamma": g, "gamma_max": gm.value,
-            "solver": sol.solver, "status": str(sol.status), "objective": sol.objective,
-            "certificate_ok": bool(sol.certificate is not None and sol.certificate.ok),
-            "attracted_fraction": None, "attracted_fraction_exit_rule": None,
-            "paper_attracted_fraction": case.paper_attracted_fraction,
-            "paper_statement": case.paper_statement, "note": note, "message": sol.message,
-            "seconds": {"build": t_build, "solve": sol.times.get("total", float("nan"))},
-        }
-        if sol.status.has_solution and sol.policy is not None:
-            t1 = time.perf_counter()
-            sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
-                               steps=steps, seed=1)
-            sim_exit = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
-                                    steps=steps, seed=1, exit="exit")
-            row["seconds"]["simulate"] = time.perf_counter() - t1
-            row["attracted_fraction"] = float(sim.attracted_fraction)
-            row["attracted_fraction_exit_rule"] = float(sim_exit.attracted_fraction)
-            row["comparison"] = _compare_with_paper(row["attracted_fraction"], case)
-            if figures:
-                figs[case.case] = _case_figures(out, case, system, model, sol, sim)
-        else:
-            row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
-        cases.append(row)
-        say(f"  {case.case}: gamma {g:.4g}, {sol.status}, objective {sol.objective:.6g}, "
-            f"attracted {_pct(row['attracted_fraction'])} "
-            f"(paper {_pct(case.paper_attracted_fraction)})")
+            phase("build")
+            t0 = time.perf_counter()
+            system = lmc.systems.cart_pendulum(noise=case.noise, sigma=case.sigma, p=case.p)
+            model = lmc.discretize(system, boxes=(n, n), samples_per_box=samples, seed=0,
+                                   quiet=quiet)
+            t_build = time.perf_counter() - t0
+            bar.update(1)
+            phase("gamma_max")
+            gm = compute_gamma_max(model)
+            bar.update(1)
+            g = g_default
+            note = ""
+            if not g < gm.lower:
+                g = 1.0 + (gm.lower - 1.0) / 2 if gm.lower > 1 else 0.5 * gm.lower
+                note = (f"gamma {g_default:g} is not stabilizable on this partition (gamma_max "
+                        f"= {gm.value:.6g}); solved at gamma = {g:.6g} instead")
+            phase("solve")
+            sol = lmc.solve(model, gamma=g, solver=solver, form="primal")
+            bar.update(1)
+            row: dict[str, Any] = {
+                "case": case.case, "noise": system.noise.name, "gamma": g,
+                "gamma_max": gm.value, "solver": sol.solver, "status": str(sol.status),
+                "objective": sol.objective,
+                "certificate_ok": bool(sol.certificate is not None and sol.certificate.ok),
+                "attracted_fraction": None, "attracted_fraction_exit_rule": None,
+                "paper_attracted_fraction": case.paper_attracted_fraction,
+                "paper_statement": case.paper_statement, "note": note, "message": sol.message,
+                "seconds": {"build": t_build, "solve": sol.times.get("total", float("nan"))},
+            }
+            if sol.status.has_solution and sol.policy is not None:
+                phase("simulate")
+                t1 = time.perf_counter()
+                sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
+                                   steps=steps, seed=1)
+                bar.update(1)
+                phase("simulate, exit rule")
+                sim_exit = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
+                                        steps=steps, seed=1, exit="exit")
+                bar.update(1)
+                row["seconds"]["simulate"] = time.perf_counter() - t1
+                row["attracted_fraction"] = float(sim.attracted_fraction)
+                row["attracted_fraction_exit_rule"] = float(sim_exit.attracted_fraction)
+                row["comparison"] = _compare_with_paper(row["attracted_fraction"], case)
+                if figures:
+                    phase("figures")
+                    figs[case.case] = _case_figures(fig, case, system, model, sol, sim, g)
+            else:
+                bar.update(2)
+                row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
+            bar.update(1)
+            cases.append(row)
+            say(f"  {case.case}: gamma {g:.4g}, {sol.status}, objective {sol.objective:.6g}, "
+                f"attracted {_pct(row['attracted_fraction'])} "
+                f"(paper {_pct(case.paper_attracted_fraction)})")
+    finally:
+        bar.close()
+    say = (lambda *a: None) if quiet else print
     report = {"settings": settings, "cases": cases, "figures": figs}
     atomic_write_text(out / "report.json", json.dumps(to_jsonable(report), indent=1))
     atomic_write_text(out / "report.md", _markdown(report))
     say("")
     say(_table(cases))
     say(f"\nwrote {out / 'report.md'}, {out / 'report.json'} and "
-        f"{sum(len(v) for v in figs.values())} figures")
+        f"{sum(len(v) for v in figs.values())} figures ({fmt})")
     return report
+
+
+#: The phases of one case (the progress bar counts them).
+_PHASES = ("build", "gamma_max", "solve", "simulate", "simulate, exit rule", "figures")
 
 
 def _compare_with_paper(ours: float, case: PaperCase) -> str:
@@ -182,39 +240,73 @@ def _pct(v: float | None) -> str:
     return "-" if v is None else f"{100 * v:.2f}%"
 
 
-def _figure(out: Path, name: str, fn: Any, *args: Any, **kwargs: Any) -> list[str]:
-    import matplotlib.pyplot as plt
+class _Figures:
+    """Saves figures into ``out`` in one format, atomically and with reproducible bytes."""
 
-    fig, _ = fn(*args, **kwargs)
-    fig.savefig(out / name, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return [name]
+    def __init__(self, out: Path, fmt: str, dpi: int):
+        self.out, self.fmt, self.dpi = out, fmt, dpi
+
+    def save(self, stem: str, fn: Any, *args: Any, **kwargs: Any) -> list[str]:
+        """Draw ``fn(*args, **kwargs)`` (a plotting function returning its Axes) and write it
+        as ``stem.<format>``."""
+        return self.write(stem, fn(*args, **kwargs).figure)
+
+    def write(self, stem: str, figure: Any) -> list[str]:
+        """Write ``figure`` as ``stem.<format>`` and close it."""
+        import matplotlib.pyplot as plt
+
+        name = f"{stem}.{self.fmt}"
+        # no creation dates in PDF/SVG, fixed SVG ids: the same run writes the same bytes
+        metadata = {"png": {}, "pdf": {"CreationDate": None}, "svg": {"Date": None}}[self.fmt]
+        try:
+            with plt.rc_context({"svg.hashsalt": "lmcontrol"}), \
+                    atomic_open(self.out / name, "wb") as fh:
+                figure.savefig(fh, format=self.fmt, dpi=self.dpi, bbox_inches="tight",
+                               metadata=metadata)
+        finally:
+            plt.close(figure)
+        return [name]
 
 
-def _case_figures(out: Path, case: PaperCase, system: Any, model: Any, sol: Any,
-                  sim: Any) -> list[str]:
+def _case_figures(fig: _Figures, case: PaperCase, system: Any, model: Any, sol: Any,
+                  sim: Any, gamma: float) -> list[str]:
     import lmcontrol as lmc
 
     pl = lmc.plotting
     c = case.case
+    head = f"{case.title or c}, γ = {gamma:.4g}"
+    dt = float(system.dt) if system.dt is not None else None
     names = []
-    names += _figure(out, f"{c}_attraction_curve.png", pl.plot_attraction_curve, sim,
-                     paper_value=case.paper_attracted_fraction)
-    names += _figure(out, f"{c}_attraction_map.png", pl.plot_attraction_map, sim, model)
-    names += _figure(out, f"{c}_control_map.png", pl.plot_control_map, model, sol.policy)
+    names += fig.save(f"{c}_attraction_curve", pl.plot_attraction_curve, sim,
+                      reference=case.paper_attracted_fraction, dt=dt,
+                      label=f"simulation ({100 * sim.attracted_fraction:.1f} % at the end)",
+                      title=f"{head}\ninitial states attracted over time")
+    names += fig.save(f"{c}_attraction_map", pl.plot_attraction_map, sim, model,
+                      title=f"{head}\ninitial states attracted after {sim.steps} steps")
+    names += fig.save(f"{c}_control_map", pl.plot_control_map, model, sol.policy,
+                      title=f"{head}\noptimal control per box")
     if case.all_figures:
-        names += _figure(out, f"{c}_lyapunov_measure.png", pl.plot_lyapunov_measure, model,
-                         sol.mu)
-        names += _figure(out, f"{c}_value_function.png", pl.plot_value_function, model, sol.V)
+        names += fig.save(f"{c}_lyapunov_measure", pl.plot_lyapunov_measure, model, sol.mu,
+                          title=f"{head}\nLyapunov measure of the closed loop")
+        names += fig.save(f"{c}_value_function", pl.plot_value_function, model, sol.V,
+                          title=f"{head}\noptimal cost")
         x0 = np.asarray(SAMPLE_X0)
-        dt = float(system.dt)
-        open_loop = lmc.trajectory(system, x0, steps=100, seed=1)
-        closed = lmc.trajectory(system, x0, steps=100, policy=sol.policy, model=model, seed=1)
-        for k, comp in ((0, "x"), (1, "xdot")):
-            names += _figure(out, f"{c}_trajectory_{comp}.png", pl.plot_trajectories, dt,
-                             open_loop, closed, component=k,
-                             period=2 * np.pi if k == 0 else None,
-                             ylabel=system.domain.label(k))
+        steps = 100
+        open_loop = lmc.trajectory(system, x0, steps=steps, seed=1)
+        closed = lmc.trajectory(system, x0, steps=steps, policy=sol.policy, model=model, seed=1)
+        start = ", ".join(f"{system.domain.names[k]} = {x0[k]:g}" for k in range(x0.size))
+        for k, comp in enumerate(system.domain.names):
+            names += fig.save(f"{c}_trajectory_{comp}", pl.plot_trajectories, dt, open_loop,
+                              closed, component=k, domain=system.domain,
+                              title=f"{head}\nsample trajectory from {start}")
+        # the controls applied along the closed-loop trajectory: the same feedback law
+        u = lmc.controller(model, sol, system=system)(closed[:-1])
+        lo, hi = float(model.controls.min()), float(model.controls.max())
+        for k in range(u.shape[1]):
+            stem = "u" if u.shape[1] == 1 else f"u{k}"
+            names += fig.save(f"{c}_trajectory_{stem}", pl.plot_controls, dt, u, component=k,
+                              ylabel=system.control_label(k), limits=(lo, hi),
+                              title=f"{head}\ncontrol along the closed-loop trajectory")
     return names
 
 
@@ -263,6 +355,6 @@ def _markdown(report: dict[str, Any]) -> str:
         for name in report["figures"].get(r["case"], []):
             lines.append(f"![{name}]({name})")
         lines.append("")
-    if "uncontrolled" in report["figures"]:
-        lines += ["## Uncontrolled system", "", "![phase portrait](phase_portrait.png)", ""]
+    for name in report["figures"].get("uncontrolled", []):
+        lines += ["## Uncontrolled system", "", f"![phase portrait]({name})", ""]
     return "\n".join(lines)
