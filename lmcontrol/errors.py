@@ -13,6 +13,7 @@ __all__ = [
     "LmcontrolError",
     "InputError",
     "ModelFileError",
+    "SolutionFileError",
     "SolverError",
     "SolverNotAvailableError",
     "MissingExtraError",
@@ -49,6 +50,10 @@ class InputError(LmcontrolError, ValueError):
 
 class ModelFileError(LmcontrolError, OSError):
     """A saved model file is missing, truncated, corrupted or of an unknown format."""
+
+
+class SolutionFileError(LmcontrolError, OSError):
+    """A saved solution file is missing, truncated, corrupted or of an unknown format."""
 
 
 class SolverError(LmcontrolError, RuntimeError):

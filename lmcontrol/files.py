@@ -1,17 +1,24 @@
-"""Files: atomic writes with the umask's permissions, and one JSON encoding.
+"""Files: atomic writes with the umask's permissions, one JSON encoding, and ``.npy`` zips.
 
 Every file lmcontrol writes goes through :func:`atomic_open`: it is written under a temporary
 name in the target folder, flushed and fsynced, given the mode a plain ``open()`` would give it
 (``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and renamed
 over the target, so an interrupted write never leaves a half-written file.
+
+:func:`write_npz` and :func:`read_npz` are the container of lmcontrol's binary formats (a zip of
+``.npy`` arrays, as :func:`numpy.savez`): written with sorted entries and a fixed timestamp, so
+the bytes are a pure function of the arrays, and read back without trusting the file (each
+entry's declared size is checked against the zip's before it is read, no pickles, no objects).
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from dataclasses import asdict, is_dataclass
 from enum import Enum
@@ -20,7 +27,8 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode"]
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
+           "write_npz", "read_npz", "text_array", "array_text"]
 
 #: Prefix and suffix of the temporary files (a stale one left by a killed process matches
 #: ``.<name>.*.tmp`` and is safe to delete).
@@ -94,3 +102,91 @@ def to_jsonable(obj: Any) -> Any:
     if is_dataclass(obj) and not isinstance(obj, type):
         return to_jsonable(asdict(obj))
     return repr(obj)
+
+
+# ====================================================================== zips of .npy arrays
+#: The zip timestamp of every entry (the earliest zip allows): no time in the bytes.
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+#: Largest single entry :func:`read_npz` reads (bytes, uncompressed).
+MAX_ENTRY_BYTES = 1 << 36
+
+
+def text_array(s: str) -> np.ndarray:
+    """A string as a ``uint8`` array (how text is stored in a zip of arrays)."""
+    return np.frombuffer(s.encode(), dtype=np.uint8)
+
+
+def array_text(a: np.ndarray) -> str:
+    """The string stored by :func:`text_array` (invalid UTF-8 raises ``UnicodeDecodeError``)."""
+    return bytes(np.asarray(a, dtype=np.uint8)).decode()
+
+
+def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` atomically as a deflated zip of ``<key>.npy`` entries, sorted by key.
+
+    The bytes depend on the arrays alone (fixed timestamps and permissions, sorted entries).
+    """
+    path = Path(path)
+    with atomic_open(path, "wb") as fh:
+        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key in sorted(arrays):
+                buf = io.BytesIO()
+                # np.require keeps 0-d arrays 0-d (np.ascontiguousarray would not)
+                np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"),
+                                          allow_pickle=False)
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, buf.getvalue())
+    return path
+
+
+def read_npz(path: str | os.PathLike[str], error: type[Exception],
+             what: str = "lmcontrol file") -> dict[str, np.ndarray]:
+    """Every ``.npy`` entry of a zip written by :func:`write_npz`, checked before it is read.
+
+    Any problem (no such file, not a zip, a truncated or crafted entry, objects, Fortran order,
+    an unknown ``.npy`` version) raises ``error`` with a message naming the file and ``what``
+    it should have been.
+    """
+    path = Path(path)
+    name = repr(str(path))
+    if not path.is_file():
+        raise error(f"no {what} at {name}")
+    out: dict[str, np.ndarray] = {}
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                entry = repr(info.filename)
+                if not info.filename.endswith(".npy"):
+                    raise error(f"{name}: unexpected entry {entry}")
+                if info.file_size > MAX_ENTRY_BYTES:
+                    raise error(f"{name}: entry {entry} declares {info.file_size} bytes, more "
+                                "than lmcontrol reads")
+                with zf.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    if version == (1, 0):
+                        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+                    elif version == (2, 0):
+                        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+                    else:
+                        raise error(f"{name}: entry {entry} has .npy version {version}")
+                    if dtype.hasobject or fortran:
+                        raise error(f"{name}: entry {entry} holds objects or Fortran-ordered "
+                                    "data")
+                    count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+                    need = count * dtype.itemsize
+                    if count < 0 or need > info.file_size:
+                        raise error(f"{name}: entry {entry} declares {need} bytes of data but "
+                                    f"holds at most {info.file_size}")
+                    raw = fh.read(need)
+                    if len(raw) != need:
+                        raise error(f"{name}: entry {entry} is truncated")
+                    out[info.filename[:-4]] = np.frombuffer(raw, dtype=dtype).reshape(
+                        shape).copy()
+    except error:
+        raise
+    except Exception as e:  # zipfile, zlib, numpy header parsing, ...
+        raise error(f"{name} is not a readable {what} (truncated or corrupted?): "
+                    f"{type(e).__name__}: {e}") from e
+    return out

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -142,6 +144,27 @@ class Solution:
         if self.farkas is not None and self.target is not None:
             return int(self.farkas.w.size + self.target.size)
         return None
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the solution to ``path`` (e.g. ``"sol.lmc"``) atomically, with a checksum.
+
+        The file holds V, theta, the policy, mu, the certificate, status, gamma, solver, form,
+        times, message, the backend's log and info, and the model's grid (with coordinate names
+        and units), control values and target boxes, so that it can be used without the
+        model's matrices: ``lmc.controller(model, lmc.Solution.load(path))``. The bytes are a
+        pure function of the solution. See :mod:`lmcontrol.solution_io`.
+        """
+        from .solution_io import save_solution
+
+        return save_solution(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Solution:
+        """Read a solution written by :meth:`save`; refuse a truncated, corrupted or crafted
+        file with :class:`~lmcontrol.errors.SolutionFileError`."""
+        from .solution_io import load_solution
+
+        return load_solution(path)
 
     def summary(self) -> str:
         """A readable account: status, objective, times and every check."""

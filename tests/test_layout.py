@@ -22,7 +22,7 @@ LAYERS = [
      "lmcontrol.progress"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
-    ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
+    ("lmcontrol.solution", "lmcontrol.solution_io", "lmcontrol.lp", "lmcontrol.solvers"),
     ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
     ("lmcontrol.apps",),
 ]

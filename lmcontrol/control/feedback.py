@@ -149,6 +149,20 @@ class FeedbackLaw:
                 f"local: {self.description})")
 
 
+def _check_same_model(model: TransferModel, solution: Any) -> None:
+    """A Solution records its model's grid, controls and target: they must be ``model``'s."""
+    checks = (("grid", lambda g: g == model.grid),
+              ("controls", lambda c: np.array_equal(np.asarray(c), model.controls)),
+              ("target", lambda tg: np.array_equal(np.sort(np.asarray(tg)), model.target)))
+    for name, same in checks:
+        value = getattr(solution, name, None)
+        if value is not None and not isinstance(solution, np.ndarray) and not same(value):
+            raise InputError("solution", f"a solution whose {name} differs from the model's",
+                             "Pass the model the solution was computed on (rebuild it with the "
+                             "same lmcontrol.discretize settings, or TransferModel.load it).",
+                             problem="a solution of another model")
+
+
 def controller(
     model: TransferModel,
     solution: Any,
@@ -205,6 +219,7 @@ def controller(
                              "This solution has no certified policy (its status is not "
                              "'optimal'); solve again, or pass allow_unproved=True to use its "
                              "policy anyway.", problem="no certified policy")
+    _check_same_model(model, solution)
     policy = full_policy(model, solution, "policy", allow_unset=True)
     sys_ = system if system is not None else model.system
     if sys_ is not None:
