@@ -9,11 +9,12 @@ import numpy as np
 
 from .errors import InputError
 from .model.transfer import TransferModel
+from .progress import progress
 from .solution import Solution
 from .solvers import FORMS, available_solvers, get_backend, solve
 from .solvers.solve import DEFAULT_GAMMA
 from .status import Status
-from .validation import check_choice, check_time_limit
+from .validation import check_bool, check_choice, check_time_limit
 
 __all__ = ["compare", "COLUMNS"]
 
@@ -34,6 +35,8 @@ def compare(
     time_limit: float | None = 60.0,
     options: dict[str, dict[str, Any]] | None = None,
     return_solutions: bool = False,
+    quiet: bool = False,
+    verbose: bool = False,
 ) -> Any:
     """Solve with every backend and form and compare the answers side by side.
 
@@ -54,6 +57,11 @@ def compare(
         Per-backend options, e.g. ``{"highs": {"presolve": "off"}}``.
     return_solutions
         Also return the list of :class:`~lmcontrol.Solution` objects.
+    quiet
+        No progress bar (otherwise one counts the runs on a terminal, naming the one running).
+    verbose
+        Let the backends print to the terminal (their output is otherwise captured into each
+        :attr:`Solution.log <lmcontrol.Solution.log>`, warnings included).
 
     Returns
     -------
@@ -87,14 +95,20 @@ def compare(
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         raise InputError("options", options, "Give per-solver options as a dict of dicts, e.g. "
                          "{'highs': {'presolve': 'off'}}.")
+    quiet = check_bool("quiet", quiet)
+    verbose = check_bool("verbose", verbose)
+    runs = [(name, form) for name in names for form in forms
+            if form in get_backend(name).forms]
     sols: list[Solution] = []
-    for name in names:
-        backend = get_backend(name)
-        for form in forms:
-            if form not in backend.forms:
-                continue
+    bar = progress(total=len(runs), desc="compare", unit="run", disable=quiet or verbose)
+    try:
+        for name, form in runs:
+            bar.set_postfix_str(f"{name} ({form})")
             sols.append(solve(model, gamma, name, form, time_limit=time_limit,
-                              **options.get(name, {})))
+                              verbose=verbose, **options.get(name, {})))
+            bar.update(1)
+    finally:
+        bar.close()
     ref = _reference(sols)
     keep = model.nontarget
     rows = []

@@ -1,33 +1,73 @@
-"""The ``lmcontrol`` command line: ``paper``, ``solve``, ``compare``, ``solvers``, ``gamma-max``."""
+"""The ``lmcontrol`` command line: ``paper``, ``solve``, ``compare``, ``solvers``, ``gamma-max``.
+
+Every option has a help text that shows its default and its choices (``lmcontrol CMD --help``).
+Tables are aligned and fit a terminal by default; ``--wide`` shows every column. Solver banners
+and third-party warnings never reach the terminal: they are captured into each solution's log
+(``--verbose`` lets the solvers print). Long phases show tqdm progress bars on a terminal.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from .. import __version__
 from ..errors import LmcontrolError
 from ..files import atomic_write_text
-from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER
+from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER, FORMS, registered_solvers
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser", "COMPARE_COLUMNS"]
+
+#: Width that the default (not ``--wide``) tables fit.
+NARROW = 100
+#: The columns ``lmcontrol compare`` prints without ``--wide`` (display name: column).
+COMPARE_COLUMNS = {
+    "solver": "solver", "form": "form", "status": "status", "objective": "objective",
+    "rel_err": "rel_objective_error", "gap": "duality_gap", "cert": "certificate_ok",
+    "V_diff": "V_agreement", "same_policy": "policy_agreement", "iters": "iterations",
+    "seconds": "total_s",
+}
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Help that states each option's default (unless it is None or off)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("%(default)" not in text and action.option_strings and default is not None
+                and default is not False and default != argparse.SUPPRESS):
+            text += " (default: %(default)s)"
+        return text
+
+
+def _choices(names: Sequence[str]) -> str:
+    return "one of: " + ", ".join(names)
 
 
 def _model_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("model (the paper's cart pendulum unless --model is given)")
-    g.add_argument("--model", help="load a TransferModel saved with model.save(PATH)")
+    g.add_argument("--model", metavar="PATH",
+                   help="load a TransferModel saved with model.save(PATH) instead of building "
+                        "the pendulum")
     g.add_argument("--case", choices=["damping", "erasure"], default="damping",
-                   help="Case 1 (random damping, default) or Case 2 (input erasure)")
-    g.add_argument("--sigma", type=float, default=0.1, help="damping half-width (Case 1)")
+                   help="the paper's Case 1 (random damping) or Case 2 (input erasure)")
+    g.add_argument("--sigma", type=float, default=0.1,
+                   help="Case 1: half-width of the uniform damping noise")
     g.add_argument("--p", type=float, default=0.85,
-                   help="probability that the input is received (Case 2)")
-    g.add_argument("--boxes", type=int, default=30, help="boxes per dimension (default 30)")
-    g.add_argument("--samples", type=int, default=10, help="sample points per box")
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--save-model", help="also save the built model to this .npz path")
+                   help="Case 2: probability that the input is received (erasure 1 - p)")
+    g.add_argument("--boxes", type=int, default=30, metavar="N",
+                   help="boxes per dimension (N x N grid)")
+    g.add_argument("--samples", type=int, default=10, metavar="S",
+                   help="sample points per box of the Ulam discretization")
+    g.add_argument("--seed", type=int, default=0, help="seed of the sample points")
+    g.add_argument("--save-model", metavar="PATH",
+                   help="also save the built model to PATH (.npz), for --model later")
+    g.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _build_model(args: argparse.Namespace) -> Any:
@@ -37,26 +77,79 @@ def _build_model(args: argparse.Namespace) -> Any:
         return lmc.TransferModel.load(args.model)
     system = lmc.systems.cart_pendulum(noise=args.case, sigma=args.sigma, p=args.p)
     model = lmc.discretize(system, boxes=(args.boxes, args.boxes), samples_per_box=args.samples,
-                           seed=args.seed, quiet=False)
+                           seed=args.seed, quiet=args.quiet)
     if args.save_model:
         model.save(args.save_model)
     return model
 
 
+# ====================================================================== tables
+def format_table(rows: list[dict[str, Any]], formats: dict[str, Callable[[Any], str]] | None = None,
+                 left: Sequence[str] = ()) -> str:
+    """An aligned text table (pandas): text columns in ``left`` flush left, the rest right.
+
+    ``formats`` maps a column to a function from cell to text (default ``str``; missing
+    values, None and NaN, print as ``-``).
+    """
+    import pandas as pd
+
+    formats = formats or {}
+    cols = list(rows[0]) if rows else []
+
+    def cell(col: str, v: Any) -> str:
+        if v is None or (isinstance(v, float) and v != v):
+            return "-"
+        return formats.get(col, str)(v)
+
+    text = {c: [cell(c, r[c]) for r in rows] for c in cols}
+    width = {c: max([len(c), *map(len, text[c])]) for c in cols}
+    frame = pd.DataFrame({c: [s.ljust(width[c]) if c in left else s for s in text[c]]
+                          for c in cols})
+    header = [c.ljust(width[c]) if c in left else c for c in cols]
+    return "\n".join(line.rstrip() for line in frame.to_string(index=False,
+                                                                 header=header).splitlines())
+
+
+def _g(digits: int) -> Callable[[Any], str]:
+    return lambda v: f"{float(v):.{digits}g}"
+
+
+def _compare_table(table: Any, wide: bool) -> str:
+    records = table.to_dict("records")
+    if wide:
+        cols = {c: c for c in table.columns if c != "message"}
+    else:
+        cols = COMPARE_COLUMNS
+    rows = [{name: r[col] for name, col in cols.items()} for r in records]
+    fmt: dict[str, Callable[[Any], str]] = {c: _g(3) for c in cols}
+    fmt.update({"solver": str, "form": str, "status": str, "version": str,
+                "objective": _g(10 if wide else 7),
+                "cert": lambda v: "ok" if v else "FAIL",
+                "certificate_ok": lambda v: "ok" if v else "FAIL",
+                "same_policy": lambda v: f"{100 * float(v):.1f}%",
+                "iters": lambda v: str(int(v)), "iterations": lambda v: str(int(v)),
+                "multi_control_boxes": lambda v: str(int(v))})
+    return format_table(rows, fmt, left=("solver", "form", "status", "version"))
+
+
+# ====================================================================== commands
 def _cmd_solvers(args: argparse.Namespace) -> int:
     from ..solvers import backend_table
 
-    rows = backend_table()
-    print(f"lmcontrol {__version__}: registered solver backends")
-    width = {k: max(len(k), *(len(str(r[k])) for r in rows)) + 2
-             for k in ("name", "version", "forms")}
-    print(f"{'name':<{width['name']}}{'installed':<11}{'version':<{width['version']}}"
-          f"{'forms':<{width['forms']}}description")
-    for r in rows:
-        hint = f"  ({r['install']})" if r["install"] else ""
-        print(f"{r['name']:<{width['name']}}{'yes' if r['installed'] else 'no':<11}"
-              f"{r['version'] or '-':<{width['version']}}{r['forms']:<{width['forms']}}"
-              f"{r['description']}{hint}")
+    rows = [{"name": r["name"], "installed": "yes" if r["installed"] else "no",
+             "version": r["version"] or "-", "forms": r["forms"],
+             "description": r["description"] + (f" ({r['install']})" if r["install"] else "")}
+            for r in backend_table()]
+    if not args.wide:  # cut the descriptions so that a row fits NARROW characters
+        used = sum(max(len(k), *(len(r[k]) for r in rows)) + 2 for k in
+                   ("name", "installed", "version", "forms"))
+        room = max(NARROW - used, 20)
+        for r in rows:
+            if len(r["description"]) > room:
+                r["description"] = r["description"][: room - 1] + "…"
+    print(f"lmcontrol {__version__}: registered solver backends "
+          f"(default {DEFAULT_SOLVER!r}{'' if args.wide else '; --wide for full descriptions'})")
+    print(format_table(rows, left=tuple(rows[0]) if rows else ()))
     return 0
 
 
@@ -66,35 +159,34 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     model = _build_model(args)
     opts = _parse_options(args.option)
     sol = lmc.solve(model, gamma=args.gamma, solver=args.solver, form=args.form,
-                    time_limit=args.time_limit, **opts)
+                    time_limit=args.time_limit, verbose=args.verbose, **opts)
     print(sol.summary())
     if args.out:
-        atomic_write_text(args.out, json.dumps(sol.to_dict(arrays=True), indent=1))
-        print(f"wrote {args.out}")
+        sol.save(args.out)
+        print(f"wrote {args.out} (lmcontrol.Solution.load reads it)")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(sol.to_dict(arrays=True), indent=1))
+        print(f"wrote {args.json}")
     return 0 if sol.ok else 2
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    import pandas as pd
-
     from ..compare import compare
 
     model = _build_model(args)
     solvers = args.solvers.split(",") if args.solvers else None
     table = compare(model, gamma=args.gamma, solvers=solvers, forms=tuple(args.forms.split(",")),
-                    time_limit=args.time_limit)
-    shown = table.drop(columns=["message", "version"])
-    with pd.option_context("display.width", 250, "display.max_columns", 40,
-                           "display.float_format", "{:.3g}".format):
-        print(f"{model!r}, gamma = {args.gamma}; reference: {table.attrs['reference']}")
-        print(shown.to_string(index=False))
+                    time_limit=args.time_limit, quiet=args.quiet, verbose=args.verbose)
+    print(f"{model!r}\ngamma = {args.gamma:g}; agreement measured against "
+          f"{table.attrs['reference']}")
+    print(_compare_table(table, args.wide))
     for _, r in table.iterrows():
         if r["status"] != "optimal" and r["message"]:
             print(f"- {r['solver']} ({r['form']}): {r['status']}: {r['message']}")
     out = Path(args.out)
     atomic_write_text(out / "compare.csv", table.to_csv(index=False))
     atomic_write_text(out / "compare.json", table.to_json(orient="records", indent=1))
-    print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
+    print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'} (every column)")
     return 0
 
 
@@ -110,7 +202,8 @@ def _cmd_gamma_max(args: argparse.Namespace) -> int:
 def _cmd_paper(args: argparse.Namespace) -> int:
     from .paper import run_paper
 
-    report = run_paper(out=args.out, quick=args.quick, solver=args.solver, gamma=args.gamma)
+    report = run_paper(out=args.out, quick=args.quick, solver=args.solver, gamma=args.gamma,
+                       boxes=args.boxes, quiet=args.quiet, fmt=args.format, dpi=args.dpi)
     return 0 if all(c["certificate_ok"] for c in report["cases"]) else 2
 
 
@@ -128,47 +221,96 @@ def _parse_options(items: list[str] | None) -> dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(
-        prog="lmcontrol",
-        description="Optimal stabilization of stochastic systems with Lyapunov measures.")
-    ap.add_argument("--version", action="version", version=f"lmcontrol {__version__}")
-    sub = ap.add_subparsers(dest="command", required=True)
+    """The argument parser of ``lmcontrol`` (every option with help, default and choices)."""
+    from .paper import DEFAULT_DPI, FIGURE_FORMATS
 
-    p = sub.add_parser("paper", help="run the paper's section 5 and write figures and a report")
-    p.add_argument("--out", default="lmcontrol-paper", help="output folder")
-    p.add_argument("--quick", action="store_true", help="a coarse grid, well under a minute")
-    p.add_argument("--solver", default=DEFAULT_SOLVER,
-                   help="backend (default: %(default)s, certified policy iteration)")
-    p.add_argument("--gamma", type=float, default=None, help="override the default gamma")
+    solvers = registered_solvers()
+    ap = argparse.ArgumentParser(
+        prog="lmcontrol", formatter_class=_HelpFormatter,
+        description="Optimal stabilization of stochastic systems with Lyapunov measures "
+                    "(Das, Raghunathan and Vaidya, ACC 2017).")
+    ap.add_argument("--version", action="version", version=f"lmcontrol {__version__}",
+                    help="print the version and exit")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text, formatter_class=_HelpFormatter)
+
+    def solver_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--solver", default=DEFAULT_SOLVER, choices=solvers, metavar="NAME",
+                       help=f"backend, {_choices(solvers)} ('pi': certified policy iteration; "
+                            "`lmcontrol solvers` says which are installed)")
+
+    def gamma_arg(p: argparse.ArgumentParser, default: float | None) -> None:
+        p.add_argument("--gamma", type=float, default=default,
+                       help="the paper's gamma > 1" + ("" if default is not None else
+                                                       f" (default: {DEFAULT_GAMMA:g})"))
+
+    def verbose_arg(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--verbose", action="store_true",
+                       help="let the solvers print their own output (otherwise captured into "
+                            "each solution's log)")
+
+    p = command("paper", "run the paper's section 5 and write its figures and a report")
+    p.add_argument("--out", default="lmcontrol-paper", metavar="DIR",
+                   help="output folder (created)")
+    p.add_argument("--quick", action="store_true",
+                   help="a coarse grid (24 x 24 boxes) that runs in well under a minute")
+    p.add_argument("--boxes", type=int, default=None, metavar="N",
+                   help="boxes per dimension (default: 70, the paper's; 24 with --quick)")
+    solver_arg(p)
+    gamma_arg(p, None)
+    p.add_argument("--format", default="png", choices=FIGURE_FORMATS,
+                   help="figure format, " + _choices(FIGURE_FORMATS))
+    p.add_argument("--dpi", type=int, default=DEFAULT_DPI,
+                   help="resolution of raster figures (dots per inch)")
+    p.add_argument("--quiet", action="store_true", help="print nothing, no progress bars")
     p.set_defaults(func=_cmd_paper)
 
-    p = sub.add_parser("solve", help="solve one LP with one backend")
+    p = command("solve", "solve one LP with one backend and print its certificate")
     _model_args(p)
-    p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
-                   help="the paper's gamma (default %(default)s)")
-    p.add_argument("--solver", default=DEFAULT_SOLVER, help="backend (default %(default)s)")
-    p.add_argument("--form", choices=["primal", "dual"], default="primal")
-    p.add_argument("--time-limit", type=float, default=None)
-    p.add_argument("--option", action="append", help="backend option KEY=VALUE (repeatable)")
-    p.add_argument("--out", help="write the solution (JSON, with arrays) here")
+    gamma_arg(p, DEFAULT_GAMMA)
+    solver_arg(p)
+    p.add_argument("--form", choices=FORMS, default="primal",
+                   help="the primal (Lyapunov measure) or dual (value function) LP, "
+                        + _choices(FORMS))
+    p.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                   help="stop the backend after this many seconds (default: no limit)")
+    p.add_argument("--option", action="append", metavar="KEY=VALUE",
+                   help="a backend option, JSON value or text (repeatable)")
+    p.add_argument("--out", metavar="PATH",
+                   help="save the solution (V, theta, policy, certificate, grid, controls, "
+                        "target) to PATH, e.g. sol.lmc; read it with lmcontrol.Solution.load")
+    p.add_argument("--json", metavar="PATH",
+                   help="also write the solution's scalars and arrays as JSON to PATH")
+    verbose_arg(p)
     p.set_defaults(func=_cmd_solve)
 
-    p = sub.add_parser("compare", help="run every backend on the same data and compare")
+    p = command("compare", "run every backend on the same model and compare the answers")
     _model_args(p)
-    p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
-                   help="the paper's gamma (default %(default)s)")
-    p.add_argument("--solvers", help="comma-separated backend names (default: all installed)")
-    p.add_argument("--forms", default="primal,dual")
-    p.add_argument("--time-limit", type=float, default=60.0, help="seconds per run")
-    p.add_argument("--out", default="lmcontrol-compare", help="folder for compare.csv/json")
+    gamma_arg(p, DEFAULT_GAMMA)
+    p.add_argument("--solvers", metavar="A,B,...",
+                   help="comma-separated backends, from: " + ", ".join(solvers)
+                        + " (default: every installed one)")
+    p.add_argument("--forms", default="primal,dual", metavar="FORMS",
+                   help="comma-separated LP forms, from: " + ", ".join(FORMS))
+    p.add_argument("--time-limit", type=float, default=60.0, metavar="SECONDS",
+                   help="seconds each run may take")
+    p.add_argument("--out", default="lmcontrol-compare", metavar="DIR",
+                   help="folder for compare.csv and compare.json (every column)")
+    p.add_argument("--wide", action="store_true",
+                   help="print every column (default: the " + str(len(COMPARE_COLUMNS))
+                        + " that fit a terminal)")
+    verbose_arg(p)
     p.set_defaults(func=_cmd_compare)
 
-    p = sub.add_parser("solvers", help="list the solver backends and their versions")
+    p = command("solvers", "list the solver backends, their versions and what is installed")
+    p.add_argument("--wide", action="store_true", help="print the descriptions in full")
     p.set_defaults(func=_cmd_solvers)
 
-    p = sub.add_parser("gamma-max", help="the largest stabilizable gamma of a model")
+    p = command("gamma-max", "the largest stabilizable gamma of a model, with proofs")
     _model_args(p)
-    p.add_argument("--tol", type=float, default=1e-6, help="relative accuracy")
+    p.add_argument("--tol", type=float, default=1e-6, help="relative accuracy of the bracket")
     p.set_defaults(func=_cmd_gamma_max)
     return ap
 
