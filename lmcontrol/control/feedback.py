@@ -2,7 +2,42 @@
 
 This is the one place where a policy computed on the partition becomes a controller of the true
 (continuous-state) system: :func:`lmcontrol.simulate` and :func:`lmcontrol.trajectory` use it,
-and so can your own simulator (``u = ctrl(x)`` on an ``(n, q)`` array of states).
+and so can your own simulator: ``ctrl = lmc.controller(model, sol)`` is a callable, ``u =
+ctrl(x)`` maps an ``(n, q)`` array of states to the ``(n, d)`` controls (a single ``(q,)`` state
+gives ``(1, d)``). It works as well with a solution loaded from a file
+(``lmc.Solution.load("sol.lmc")``) and the model it solves.
+
+Example: python-control
+-----------------------
+The pendulum as a discrete-time ``control.nlsys`` driven by ``u = ctrl(x)`` (python-control is
+the optional extra ``lmcontrol[control]``; the full script is ``examples/python_control.py``)::
+
+    import control
+    import numpy as np
+    import lmcontrol as lmc
+
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+    model = lmc.discretize(system, boxes=(40, 40), samples_per_box=10)
+    ctrl = lmc.controller(model, lmc.solve(model))        # u = ctrl(x), x of shape (n, 2)
+
+    plant = lmc.systems.cart_pendulum(noise="none")        # the noise-free sampled map
+    def update(t, x, u, params):                           # x[k+1] = T(x[k], u[k]), wrapped
+        dom = plant.domain
+        return dom.confine(dom.wrap(plant(x, u, 0.0)))[0]
+
+    pend = control.nlsys(update, lambda t, x, u, params: x, dt=plant.dt, name="plant",
+                         inputs=["u[0]"], outputs=["y[0]", "y[1]"])
+    law = control.nlsys(None, lambda t, x, y, params: ctrl(y[None, :])[0], dt=plant.dt,
+                        name="feedback", inputs=["y[0]", "y[1]"], outputs=["u[0]"])
+    loop = control.interconnect([pend, law], inplist=[], outlist=["plant.y[0]", "plant.y[1]"],
+                                connections=[["plant.u[0]", "feedback.u[0]"],
+                                             ["feedback.y[0]", "plant.y[0]"],
+                                             ["feedback.y[1]", "plant.y[1]"]], dt=plant.dt)
+    resp = control.input_output_response(loop, np.arange(101) * plant.dt, 0, X0=[2.0, 0.0])
+
+``resp.states`` are the states :func:`lmcontrol.trajectory` computes for the same law
+(``tests/test_feedback.py`` checks it, and that :func:`lmcontrol.simulate` applies exactly
+``ctrl(x)`` along its trajectories).
 """
 
 from __future__ import annotations
