@@ -88,3 +88,21 @@ def test_python_control_example_gives_the_same_closed_loop(case):
     ours = lmc.trajectory(nominal, [2.0, 0.0], steps=60, policy=sol, model=model)
     np.testing.assert_allclose(resp.states.T, ours, rtol=0, atol=1e-12)
     assert np.max(np.abs(ours[-1])) < 0.05  # and the loop is stabilized
+
+
+def test_the_documented_python_control_example_runs():
+    pytest.importorskip("control", reason="python-control: lmcontrol[control]")
+    import lmcontrol.control.feedback as feedback
+
+    doc = feedback.__doc__
+    code = doc[doc.index("::\n") + 3: doc.index("``resp.states``")]
+    code = "\n".join(line[4:] for line in code.splitlines())
+    small = code.replace("boxes=(40, 40), samples_per_box=10", "boxes=(12, 12), samples_per_box=3")
+    assert small != code, "the documented example changed: update this test"
+    env: dict = {}
+    exec(compile(small, "feedback.__doc__", "exec"), env)
+    states = env["resp"].states.T
+    assert states.shape == (101, 2) and np.allclose(states[0], [2.0, 0.0])
+    ours = lmc.trajectory(env["plant"], [2.0, 0.0], steps=100, policy=env["ctrl"].policy,
+                          model=env["model"])
+    np.testing.assert_allclose(states, ours, rtol=0, atol=1e-12)

@@ -26,7 +26,7 @@ the optional extra ``lmcontrol[control]``; the full script is ``examples/python_
         return dom.confine(dom.wrap(plant(x, u, 0.0)))[0]
 
     pend = control.nlsys(update, lambda t, x, u, params: x, dt=plant.dt, name="plant",
-                         inputs=["u[0]"], outputs=["y[0]", "y[1]"])
+                         inputs=["u[0]"], outputs=["y[0]", "y[1]"], states=["x", "xdot"])
     law = control.nlsys(None, lambda t, x, y, params: ctrl(y[None, :])[0], dt=plant.dt,
                         name="feedback", inputs=["y[0]", "y[1]"], outputs=["u[0]"])
     loop = control.interconnect([pend, law], inplist=[], outlist=["plant.y[0]", "plant.y[1]"],
