@@ -372,6 +372,17 @@ def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
     return time
 
 
+def _finish_time_axes(ax: Axes, t: Any, ylabel: str, title: str) -> Axes:
+    """Time axis in seconds (time steps without a ``dt``), grid, legend and title."""
+    ax.set_xlabel("time step" if t is None else "time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return ax
+
+
 def plot_trajectories(
     t: float | np.ndarray,
     open_loop: np.ndarray | None,
@@ -433,13 +444,7 @@ def plot_trajectories(
             jumps = np.nonzero(np.abs(np.diff(y)) > 0.5 * float(period))[0] + 1
             time, y = np.insert(time, jumps, np.nan), np.insert(y, jumps, np.nan)
         ax.plot(time, y, lw=1.8, label=name, **styles[name])
-    ax.set_xlabel("time step" if t is None else "time [s]")
-    ax.set_ylabel(ylabel)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    if title:
-        ax.set_title(title)
-    return ax
+    return _finish_time_axes(ax, t, ylabel, title)
 
 
 def plot_controls(
@@ -495,13 +500,7 @@ def plot_controls(
     if limits is not None:
         for v in limits:
             ax.axhline(float(v), color="0.5", ls=":", lw=1)
-    ax.set_xlabel("time step" if t is None else "time [s]")
-    ax.set_ylabel("u" if ylabel is None else ylabel)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    if title:
-        ax.set_title(title)
-    return ax
+    return _finish_time_axes(ax, t, "u" if ylabel is None else ylabel, title)
 
 
 def plot_phase_portrait(
