@@ -6,7 +6,8 @@
 * :func:`leak_chain` -- one box that stays with probability q[a] (gamma_max = 1 / min q);
 * :func:`random_model` -- random sparse MDPs;
 * :func:`dense_dual` / :func:`brute_force_rho` -- independent dense references;
-* :func:`pick_gamma` -- a gamma where a model's LP is feasible and well conditioned.
+* :func:`pick_gamma` -- a gamma where a model's LP is feasible and well conditioned;
+* :func:`solved_pendulum` -- the paper's Case 1 on a small grid, with its certified solution.
 """
 
 from __future__ import annotations
@@ -140,3 +141,13 @@ def pick_gamma(model: lmc.TransferModel) -> float:
     if gm.lower <= 1.0:
         return 0.7 * gm.lower
     return 1.0 + 0.7 * (gm.lower - 1.0)
+
+
+def solved_pendulum(boxes: int, samples: int = 3) -> tuple:
+    """``(system, model, solution)``: Case 1 on ``boxes x boxes`` boxes (4 RK4 substeps),
+    solved by certified policy iteration at gamma = 1.05."""
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=4)
+    model = lmc.discretize(system, boxes=(boxes, boxes), samples_per_box=samples, quiet=True)
+    sol = lmc.solve(model, gamma=1.05, solver="pi")
+    assert sol.ok, sol.summary()
+    return system, model, sol

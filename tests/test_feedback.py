@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from problems import solved_pendulum
 
 import lmcontrol as lmc
 
@@ -17,11 +18,7 @@ EXAMPLE = Path(__file__).parent.parent / "examples" / "python_control.py"
 
 @pytest.fixture(scope="module")
 def case():
-    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=4)
-    model = lmc.discretize(system, boxes=(12, 12), samples_per_box=3, quiet=True)
-    sol = lmc.solve(model, gamma=1.05, solver="pi")
-    assert sol.ok
-    return system, model, sol
+    return solved_pendulum(12)
 
 
 def test_the_law_is_the_policy_outside_the_target(case):

@@ -10,6 +10,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from problems import solved_pendulum
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, LmcontrolError, SolutionFileError
@@ -20,11 +21,7 @@ from lmcontrol.solution_io import solution_arrays
 
 @pytest.fixture(scope="module")
 def case():
-    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=4)
-    model = lmc.discretize(system, boxes=(10, 10), samples_per_box=3, quiet=True)
-    sol = lmc.solve(model, gamma=1.05, solver="pi")
-    assert sol.ok
-    return system, model, sol
+    return solved_pendulum(10)
 
 
 def _same(a: lmc.Solution, b: lmc.Solution) -> None:
