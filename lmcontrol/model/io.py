@@ -11,7 +11,8 @@ A saved model is a zip archive (``.npz``) of named arrays, written by :func:`sav
 ``P{a}_data``,         CSR arrays of ``P[a]`` (canonical: sorted, no duplicates; int32 indices)
 ``P{a}_indices``,
 ``P{a}_indptr``
-``L``, ``Pn{a}_{l}_*``  optional per-noise matrices ``P_noise[a][l]``
+``L``,                 optional per-noise matrices ``P_noise[a][l]``
+``Pn{a}_{l}_*``
 ``grid_*``             optional grid: ``lower``, ``upper``, ``shape``, ``periodic``, and
                        ``labels`` (JSON: names and units)
 ``params``             JSON (sorted keys) of how the model was built
