@@ -55,8 +55,8 @@ extensions = [
 
 html_theme = "furo"
 html_title = f"lmcontrol {release}"
-templates_path = ["_templates"]
 exclude_patterns = ["_build", "README.md", "**.ipynb_checkpoints"]
+smartquotes_action = "qe"  # quotes and ellipses; "--" stays "--" (command-line flags)
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 
 # ---------------------------------------------------------------- the API reference
@@ -77,8 +77,7 @@ def _unalias_modules(*_) -> None:
 
 
 apigen.write(DOCS / "api")
-autosummary_generate = True
-autosummary_context = {"inherit_from_private_bases": apigen.inherit_from_private_bases()}
+autosummary_generate = False  # apigen.py writes each name's page
 autosummary_ignore_module_all = False
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"

@@ -22,7 +22,7 @@ run; all answers certified and equal to 1e-13):
    * - certified policy iteration (``"pi"``)
      - 0.37
      - 1
-     - ---
+     - —
    * - value iteration (``"vi"``)
      - 0.41
      - 166 sweeps
