@@ -48,6 +48,7 @@ extensions = [
     "sphinx.ext.doctest",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax 3 copied into the site: math renders without a CDN
     "numpydoc",
     "myst_nb",
     "sphinxarg.ext",
@@ -96,7 +97,9 @@ numpydoc_validation_checks: set[str] = set()  # style is ruff's business, not th
 # local inventories, so a missing entry there is an error, never a silent unlinked name.
 nitpicky = True
 intersphinx_mapping = inventories.write(DOCS / "_build" / "inventories")
-EXTERNAL = tuple(inventories.OBJECTS)
+#: References into these projects must resolve everywhere (the Python standard library's do
+#: where an entry exists; a signature's ``collections.abc.Mapping`` may stay unlinked).
+EXTERNAL = ("numpy", "scipy", "cvxpy")
 
 # ---------------------------------------------------------------- notebooks and Markdown
 nb_execution_mode = "off"  # rendered as committed; tests/test_notebooks.py executes them
@@ -129,20 +132,22 @@ _copy_notebooks()
 
 
 def _import(path: str) -> object:
-    """The object at a dotted path (a module, then attributes), or None."""
-    parts = path.split(".")
-    for k in range(len(parts), 0, -1):
-        try:
-            obj: object = importlib.import_module(".".join(parts[:k]))
-        except ImportError:
+    """The object a user reaches at a dotted path (attributes first, as ``lmc.mdp.evaluate``
+    is the function that shadows the submodule of that name), or None."""
+    head, *rest = path.split(".")
+    try:
+        obj: object = importlib.import_module(head)
+    except ImportError:
+        return None
+    for k, part in enumerate(rest, 2):
+        if hasattr(obj, part):
+            obj = getattr(obj, part)
             continue
         try:
-            for attr in parts[k:]:
-                obj = getattr(obj, attr)
-        except AttributeError:
+            obj = importlib.import_module(".".join(path.split(".")[:k]))
+        except ImportError:
             return None
-        return obj
-    return None
+    return obj
 
 
 _BY_IDENTITY: dict[int, dict[int, tuple[str, object]]] = {}

@@ -1,4 +1,4 @@
-"""Local intersphinx inventories for the numpy, scipy and cvxpy names the docs link to.
+"""Local intersphinx inventories for the numpy, scipy, cvxpy and Python names the docs link to.
 
 The machines that build these docs (a developer's, CI's) reach package registries only, so
 intersphinx cannot download ``objects.inv`` from numpy.org, docs.scipy.org or cvxpy.org. Instead
@@ -6,9 +6,10 @@ this script writes a small inventory per project holding exactly the objects the
 each with the page and anchor of the real documentation; ``conf.py`` points
 ``intersphinx_mapping`` at those files, so the links in the built pages go to the real sites.
 
-``-W`` keeps the table complete: the docs are built with ``nitpicky``, so a reference to a
-numpy, scipy or cvxpy object that is not in :data:`OBJECTS` fails the build (see
-``docs/conf.py``), and ``tests/test_docs.py`` checks that every entry here is used.
+``-W`` keeps the table complete: the docs are built with ``nitpicky``, so a reference to an
+object of one of these projects that is not in :data:`OBJECTS` fails the build (see
+``docs/conf.py``), and ``tests/test_docs.py`` checks that every entry here is used. (The
+Python entries are the few standard-library classes of lmcontrol's signatures.)
 
 The anchors follow each project's own Sphinx build (an object's anchor is its full name); the
 pages were checked against the projects' documentation (scipy's against the ``objects.inv`` of
@@ -16,7 +17,8 @@ its 1.10 documentation, Debian's ``python-scipy-doc``). Where the real inventori
 reached, check them all::
 
     python docs/inventories.py --verify numpy=https://numpy.org/doc/stable/objects.inv \\
-        scipy=https://docs.scipy.org/doc/scipy/objects.inv cvxpy=https://www.cvxpy.org/objects.inv
+        scipy=https://docs.scipy.org/doc/scipy/objects.inv \\
+        cvxpy=https://www.cvxpy.org/objects.inv python=https://docs.python.org/3/objects.inv
 
 ``--verify`` also takes local ``objects.inv`` files. ``python docs/inventories.py --out DIR``
 writes the inventories (``conf.py`` does this at every build, into ``docs/_build/inventories``).
@@ -44,6 +46,12 @@ OBJECTS: dict[str, tuple[str, list[tuple[str, str, str]]]] = {
         ("scipy.linalg.solve_discrete_are", "py:function",
          "reference/generated/scipy.linalg.solve_discrete_are.html#$"),
     ]),
+    "python": ("https://docs.python.org/3/", [
+        ("collections.abc.Callable", "py:class", "library/collections.abc.html#$"),
+        ("collections.abc.Sequence", "py:class", "library/collections.abc.html#$"),
+        ("os.PathLike", "py:class", "library/os.html#$"),
+        ("pathlib.Path", "py:class", "library/pathlib.html#$"),
+    ]),
     "cvxpy": ("https://www.cvxpy.org/", [
         ("cvxpy.Problem", "py:class", "api_reference/cvxpy.problems.html#$"),
         ("cvxpy.expressions.variable.Variable", "py:class",
@@ -60,6 +68,7 @@ OBJECTS: dict[str, tuple[str, list[tuple[str, str, str]]]] = {
 #: a reference to the key into one to the value, which must be in :data:`OBJECTS`.
 ALIASES: dict[str, str] = {
     "np.ndarray": "numpy.ndarray",
+    "sp.csr_matrix": "scipy.sparse.csr_matrix",
     "scipy.sparse._csr.csr_matrix": "scipy.sparse.csr_matrix",
     "numpy.random._generator.Generator": "numpy.random.Generator",
     "cvxpy.Parameter": "cvxpy.expressions.constants.parameter.Parameter",

@@ -22,7 +22,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-NEEDED = ["sphinx", "furo", "numpydoc", "myst_nb", "sphinxarg", "matplotlib"]
+NEEDED = ["sphinx", "furo", "numpydoc", "myst_nb", "sphinxarg", "sphinx-mathjax-offline",
+          "matplotlib"]
 MISSING = [m for m in NEEDED if importlib.util.find_spec(m) is None]
 
 pytestmark = pytest.mark.skipif(
