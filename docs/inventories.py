@@ -11,10 +11,12 @@ object of one of these projects that is not in :data:`OBJECTS` fails the build (
 ``docs/conf.py``), and ``tests/test_docs.py`` checks that every entry here is used. (The
 Python entries are the few standard-library classes of lmcontrol's signatures.)
 
-The anchors follow each project's own Sphinx build (an object's anchor is its full name); the
-pages were checked against the projects' documentation (scipy's against the ``objects.inv`` of
-its 1.10 documentation, Debian's ``python-scipy-doc``). Where the real inventories can be
-reached, check them all::
+The anchors follow each project's own Sphinx build (an object's anchor is its full name). The
+scipy and Python entries were checked with ``--verify`` against the real ``objects.inv`` of
+scipy 1.10 and Python 3.11 (Debian's ``python-scipy-doc`` and ``python3.11-doc``); the cvxpy
+pages against cvxpy's documentation sources (``doc/source/api_reference/*.rst``: which page
+documents which class), and the numpy pages against numpy's published pages. Where the real
+inventories can be reached, check them all::
 
     python docs/inventories.py --verify numpy=https://numpy.org/doc/stable/objects.inv \\
         scipy=https://docs.scipy.org/doc/scipy/objects.inv \\
