@@ -5,13 +5,13 @@ Build (the command of the README and CONTRIBUTING)::
     python -m pip install -e ".[docs]"
     python -m sphinx -W -b html docs docs/_build/html
 
-and run every code example of the guide::
+and run the Python examples of the guide (its console examples run in the test)::
 
     python -m sphinx -W -b doctest docs docs/_build/doctest
 
 ``tests/test_docs.py`` does both. Nothing here reaches the internet: the intersphinx
-inventories of numpy, scipy and cvxpy are written locally by ``docs/inventories.py``, the API
-pages by ``docs/apigen.py``, and the notebooks are rendered as committed, without running them.
+inventories of numpy, scipy, cvxpy and Python are written locally by ``docs/inventories.py``,
+the API pages by ``docs/apigen.py``, and the notebooks are rendered as committed, unexecuted.
 """
 
 from __future__ import annotations
@@ -62,9 +62,9 @@ source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-n
 
 # ---------------------------------------------------------------- the API reference
 #: ``lmc.systems`` is ``lmcontrol.model.systems`` re-exported; ``import lmcontrol.systems`` fails.
-#: While Sphinx generates the stubs and reads the sources, autodoc may import it under the name
-#: users write; once reading is done (``env-updated``, before any doctest runs) the alias is gone
-#: again, so the examples see lmcontrol exactly as users do.
+#: While Sphinx reads the sources, autodoc may import it under the name users write; once
+#: reading is done (``env-updated``, before any doctest runs) the alias is gone again, so the
+#: examples see lmcontrol exactly as users do.
 ALIASED_MODULES = {path: apigen.resolve(path) for path, _ in apigen.MODULES
                    if apigen.resolve(path).__name__ != path}
 for _path, _module in ALIASED_MODULES.items():
@@ -79,12 +79,11 @@ def _unalias_modules(*_) -> None:
 
 apigen.write(DOCS / "api")
 autosummary_generate = False  # apigen.py writes each name's page
-autosummary_ignore_module_all = False
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
 autodoc_preserve_defaults = True
 python_maximum_signature_line_length = 90
-numpydoc_show_class_members = False  # the class template lists the members itself
+numpydoc_show_class_members = False  # a class page lists its members (autodoc :members:)
 numpydoc_attributes_as_param_list = True
 numpydoc_xref_param_type = False  # parameter types are the signature's type hints
 numpydoc_validation_checks: set[str] = set()  # style is ruff's business, not the build's
@@ -107,11 +106,9 @@ myst_enable_extensions = ["dollarmath"]
 NOTEBOOKS = ROOT / "notebooks"
 
 # ---------------------------------------------------------------- doctest (the guide's code)
-doctest_global_setup = """
-import matplotlib
-matplotlib.use("Agg")
-"""
-doctest_test_doctest_blocks = ""  # docstring examples are not the guide's; see tests/
+# The guide's examples are testcode blocks. ">>>" blocks are not collected: the library's few
+# docstring examples need a model they do not build and are marked "+SKIP" by their authors.
+doctest_test_doctest_blocks = ""
 
 
 def _copy_notebooks() -> None:
