@@ -8,7 +8,12 @@ from scipy.integrate import solve_ivp
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
-from lmcontrol.model.systems.pendulum import DEFAULT_SUBSTEPS, PENDULUM_CONSTANTS, _vector_field
+from lmcontrol.model.systems.pendulum import (
+    DEFAULT_SUBSTEPS,
+    PENDULUM_CONSTANTS,
+    damping_field,
+    erasure_field,
+)
 
 
 def test_uniform_noise_midpoints_and_sampler():
@@ -71,8 +76,14 @@ def test_pendulum_vector_field_by_hand():
     expect = (a * np.sin(th) - 0.5 * m_r * om**2 * np.sin(2 * th) - b * np.cos(th) * u) / (
         1.33 - m_r * np.cos(th) ** 2
     ) - 2 * zeta * np.sqrt(a) * om
-    f = _vector_field(np.array([[th, om]]), np.array([u]), np.array([zeta]), 1.0)
-    np.testing.assert_allclose(f[0], [om, expect], rtol=1e-14)
+    out = np.empty((2, 1))
+    damping_field(np.array([[th], [om]]), np.array([[u]]), np.array([[zeta]]), out)
+    np.testing.assert_allclose(out[:, 0], [om, expect], rtol=1e-14)
+    # the erasure field: the input term times xi, no damping
+    expect2 = (a * np.sin(th) - 0.5 * m_r * om**2 * np.sin(2 * th) - 0.3 * b * np.cos(th) * u) / (
+        1.33 - m_r * np.cos(th) ** 2)
+    erasure_field(np.array([[th], [om]]), np.array([[u]]), np.array([[0.3]]), out)
+    np.testing.assert_allclose(out[:, 0], [om, expect2], rtol=1e-14)
 
 
 def test_origin_is_equilibrium_and_erasure_kills_the_input():
@@ -97,7 +108,9 @@ def test_default_integrator_converged_well_below_a_box_width():
     ref = np.empty_like(x)
     for i in range(n):
         def f(t, y, i=i):
-            return _vector_field(y[None, :], u[i : i + 1], zeta[i : i + 1], 1.0)[0]
+            out = np.empty((2, 1))
+            damping_field(y[:, None], u[None, i : i + 1], zeta[None, i : i + 1], out)
+            return out[:, 0]
 
         ref[i] = solve_ivp(f, (0, 0.1), x[i], method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
     s = lmc.systems.cart_pendulum()

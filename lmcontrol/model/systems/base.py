@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
 from ...errors import InputError
 from ..grid import Domain
+from .integrate import RK4Flow, VectorField
 
 __all__ = [
     "NoiseModel",
@@ -140,7 +142,9 @@ class ControlledSystem:
     ----------
     step
         Vectorized map ``step(x, u, xi) -> x_next`` on arrays ``x (n, q)``, ``u (n, d)``,
-        ``xi (n, p)``. It need not wrap periodic coordinates: the partition does.
+        ``xi (n, p)``. It need not wrap periodic coordinates: the partition does. An
+        :class:`~lmcontrol.model.systems.RK4Flow` (see :meth:`from_vector_field`) is such a
+        map that the Ulam build and the simulation also run through compiled kernels.
     domain
         The state domain X, a :class:`Domain`.
     controls
@@ -165,6 +169,11 @@ class ControlledSystem:
     dt
         Sampling period of the map in seconds, when it is a sampled continuous-time system
         (plots then show time in seconds); None for a map without a time scale.
+    control_free_noise
+        Indices l of noise values under which the map does not depend on the control (an
+        erased input: ``T(x, u, xi^l)`` is the same for every u). The Ulam build integrates
+        those images once instead of once per control; :func:`lmcontrol.discretize` checks
+        the claim on sample points and refuses a wrong one.
     """
 
     step: StepFn
@@ -180,6 +189,7 @@ class ControlledSystem:
     control_names: tuple[str, ...] | None = None
     control_units: tuple[str, ...] | None = None
     dt: float | None = None
+    control_free_noise: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if not callable(self.step):
@@ -218,6 +228,19 @@ class ControlledSystem:
                                         and np.isfinite(self.dt) and self.dt > 0):
             raise InputError("dt", self.dt, "Give the sampling period in seconds (a positive "
                              "number), or None for a map without a time scale.")
+        free = self.control_free_noise
+        try:
+            free = tuple(sorted({int(v) for v in free}))
+        except (TypeError, ValueError):
+            free = None  # type: ignore[assignment]
+        if free is None or any(v < 0 or v >= self.noise.n_values for v in free) or any(
+                isinstance(v, bool) for v in self.control_free_noise):
+            raise InputError("control_free_noise", self.control_free_noise,
+                             f"Give indices of noise values in 0..{self.noise.n_values - 1}.")
+        if isinstance(self.step, RK4Flow) and self.dt is not None and \
+                self.step.dt != float(self.dt):
+            raise InputError("dt", self.dt, f"The RK4Flow integrates over dt = {self.step.dt}; "
+                             "give the same sampling period (or dt=None).")
         for arr in (controls, eq, nominal):
             arr.setflags(write=False)
         object.__setattr__(self, "controls", controls)
@@ -225,6 +248,90 @@ class ControlledSystem:
         object.__setattr__(self, "nominal_noise", nominal)
         object.__setattr__(self, "control_names", cnames)
         object.__setattr__(self, "control_units", cunits)
+        object.__setattr__(self, "control_free_noise", free)
+
+    @classmethod
+    def from_vector_field(
+        cls,
+        vector_field: VectorField,
+        dt: float,
+        substeps: int,
+        domain: Domain,
+        controls: np.ndarray | Sequence[float],
+        noise: NoiseModel,
+        cost: CostFn,
+        equilibrium: np.ndarray | Sequence[float],
+        **kwargs: Any,
+    ) -> ControlledSystem:
+        """A sampled continuous-time system: the vector field written once, RK4 over ``dt``.
+
+        The map is :class:`~lmcontrol.model.systems.RK4Flow` ``(vector_field, dt, substeps)``:
+        ``xdot = f(x, u, xi)`` integrated over ``dt`` with u and xi held. numpy evaluates the
+        field for all points at once; with numba installed, :func:`lmcontrol.discretize` and
+        :func:`lmcontrol.simulate` compile the same function into their kernels (so write it
+        with arithmetic and numpy functions, coordinate-major, into ``out``).
+
+        Parameters
+        ----------
+        vector_field
+            ``f(x, u, xi, out)``: ``x[k]``, ``u[k]``, ``xi[k]`` are coordinate k of the state,
+            control and noise (arrays over points in numpy, blocks of points in compiled code);
+            write ``xdot[k]`` into ``out[k]``.
+        dt
+            Sampling period.
+        substeps
+            RK4 steps per period (:func:`lmcontrol.model.systems.choose_substeps` picks them
+            from a tolerance relative to the box width).
+        domain, controls, noise, cost, equilibrium, **kwargs
+            As for :class:`ControlledSystem`.
+
+        Examples
+        --------
+        A damped pendulum with torque u and a random damping xi::
+
+            import numpy as np
+            import lmcontrol as lmc
+            from lmcontrol.model.kernels import sincos
+
+            def pendulum(x, u, xi, out):
+                s, c = sincos(x[0])          # fast in compiled code, np.sin/np.cos in numpy
+                out[0] = x[1]
+                out[1] = 9.8 * s - xi[0] * x[1] + u[0]
+
+            def cost(x, u, xi):                 # rows are points, as always
+                return x[:, 0] ** 2 + x[:, 1] ** 2 + u[:, 0] ** 2
+
+            sys_ = lmc.systems.ControlledSystem.from_vector_field(
+                pendulum, dt=0.05, substeps=4,
+                domain=lmc.Domain([-np.pi, -8.0], [np.pi, 8.0], periodic=[True, False]),
+                controls=np.linspace(-20, 20, 9),
+                noise=lmc.systems.uniform_noise(0.0, 0.2, 5),
+                cost=cost, equilibrium=[0.0, 0.0])
+            model = lmc.discretize(sys_, boxes=(60, 60), samples_per_box=8)
+        """
+        flow = RK4Flow(vector_field, dt, substeps)
+        params = dict(kwargs.pop("params", {}) or {})
+        params.setdefault("dt", flow.dt)
+        params.setdefault("substeps", flow.substeps)
+        return cls(flow, domain, controls, noise, cost, equilibrium, params=params,
+                   dt=flow.dt, **kwargs)
+
+    @property
+    def flow(self) -> RK4Flow | None:
+        """The :class:`~lmcontrol.model.systems.RK4Flow` behind :attr:`step`, or None when the
+        map is a user's own function (then only the numpy path applies)."""
+        return self.step if isinstance(self.step, RK4Flow) else None
+
+    def with_substeps(self, substeps: int) -> ControlledSystem:
+        """A copy whose RK4 flow takes ``substeps`` steps per period (needs :attr:`flow`)."""
+        if self.flow is None:
+            raise InputError("system", self.name, "Only a system built from a vector field "
+                             "(an RK4Flow step) has substeps to change.",
+                             problem="no RK4 flow")
+        flow = self.flow.with_substeps(substeps)
+        params = dict(self.params)
+        params["substeps"] = flow.substeps
+        return replace(self, step=flow, params=params, nominal_noise=self.nominal_noise)
 
     @property
     def state_dim(self) -> int:
@@ -265,7 +372,6 @@ class ControlledSystem:
         return np.broadcast_to(np.asarray(self.cost(x, u, xi), dtype=float), (n,))
 
     def with_noise(self, noise: NoiseModel) -> ControlledSystem:
-        """A copy with another noise model."""
-        from dataclasses import replace
-
-        return replace(self, noise=noise, nominal_noise=None)
+        """A copy with another noise model (which noise values erase the input is forgotten:
+        declare ``control_free_noise`` again for the new values)."""
+        return replace(self, noise=noise, nominal_noise=None, control_free_noise=())

@@ -1,12 +1,27 @@
-"""Fixed-step integration of vector fields over one sampling period."""
+"""Fixed-step integration of vector fields over one sampling period.
+
+:func:`rk4` integrates any vectorized right-hand side. :class:`RK4Flow` is the map of a sampled
+continuous-time system written as a *vector field* once (coordinate-major, see
+:mod:`lmcontrol.model.kernels`): numpy evaluates it for every point at once, and the compiled
+kernels of the Ulam build and of the closed-loop simulation evaluate the same function.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
-__all__ = ["rk4"]
+from ...errors import InputError
+from ...validation import check_int
+
+__all__ = ["rk4", "RK4Flow", "VectorField", "substep_error"]
+
+#: ``field(x, u, xi, out)``: writes ``xdot[k]`` into ``out[k]`` for coordinates ``x[k]``,
+#: controls ``u[k]`` and noise ``xi[k]`` (coordinate-major; see :mod:`lmcontrol.model.kernels`).
+VectorField = Callable[[Any, Any, Any, Any], None]
 
 
 def rk4(
@@ -26,3 +41,78 @@ def rk4(
         k4 = f(x + h * k3)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
+
+
+@dataclass(frozen=True)
+class RK4Flow:
+    """The map ``T(x, u, xi)``: ``xdot = field(x, u, xi)`` integrated over ``dt`` by ``substeps``
+    classical RK4 steps, with u and xi held over the period (zero-order hold).
+
+    Use it as the ``step`` of a :class:`~lmcontrol.model.systems.ControlledSystem` (or build the
+    system with ``ControlledSystem.from_vector_field``): numpy then evaluates the field on
+    ``(q, n)`` coordinate-major views, and :func:`lmcontrol.discretize` and
+    :func:`lmcontrol.simulate` run the same field through compiled kernels when numba is
+    installed.
+
+    Parameters
+    ----------
+    vector_field
+        ``field(x, u, xi, out)``, coordinate-major (``x[k]`` is coordinate k of every point);
+        numba-compatible for the compiled path (arithmetic and numpy functions; see
+        :mod:`lmcontrol.model.kernels`).
+    dt
+        The sampling period.
+    substeps
+        RK4 steps per period.
+    """
+
+    vector_field: VectorField
+    dt: float
+    substeps: int
+
+    def __post_init__(self) -> None:
+        if not callable(self.vector_field):
+            raise InputError("vector_field", self.vector_field,
+                             "Pass a function field(x, u, xi, out) that writes xdot[k] into "
+                             "out[k].")
+        dt = self.dt
+        if isinstance(dt, bool) or not isinstance(dt, int | float | np.floating) or not (
+                np.isfinite(dt) and dt > 0):
+            raise InputError("dt", dt, "Give a positive sampling period.")
+        object.__setattr__(self, "dt", float(dt))
+        object.__setattr__(self, "substeps", check_int("substeps", self.substeps, minimum=1))
+
+    def derivative(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """``xdot`` at the points ``x (n, q)`` with ``u (n, d)`` and ``xi (n, p)`` (numpy)."""
+        out = np.empty_like(x)
+        self.vector_field(x.T, u.T, xi.T, out.T)
+        return out
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """The numpy path: the images of the points ``x (n, q)``."""
+        x = np.asarray(x, dtype=float)
+        uT, xiT = np.asarray(u, dtype=float).T, np.asarray(xi, dtype=float).T
+
+        def f(z: np.ndarray) -> np.ndarray:
+            out = np.empty_like(z)
+            self.vector_field(z.T, uT, xiT, out.T)
+            return out
+
+        return rk4(f, x, self.dt, self.substeps)
+
+    def with_substeps(self, substeps: int) -> RK4Flow:
+        """The same flow with another number of RK4 steps per period."""
+        return replace(self, substeps=substeps)
+
+    @property
+    def step_size(self) -> float:
+        """``dt / substeps``."""
+        return self.dt / self.substeps
+
+
+def substep_error(flow: RK4Flow, x: np.ndarray, u: np.ndarray, xi: np.ndarray,
+                  reference: int = 256) -> np.ndarray:
+    """``|T_k(x) - T_ref(x)|`` per point and coordinate: the integration error of ``flow``
+    against the same flow with ``reference`` substeps (numpy path), shape ``(n, q)``."""
+    ref = flow.with_substeps(reference)(x, u, xi)
+    return np.abs(flow(x, u, xi) - ref)

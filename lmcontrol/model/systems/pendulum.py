@@ -27,6 +27,7 @@ import numpy as np
 
 from ...errors import InputError
 from ..grid import Domain
+from ..kernels import sincos
 from .base import (
     ControlledSystem,
     NoiseModel,
@@ -34,30 +35,46 @@ from .base import (
     deterministic_noise,
     uniform_noise,
 )
-from .integrate import rk4
 
-__all__ = ["cart_pendulum", "PENDULUM_CONSTANTS"]
+__all__ = ["cart_pendulum", "PENDULUM_CONSTANTS", "damping_field", "erasure_field"]
 
 PENDULUM_CONSTANTS = {"g": 9.8, "l": 0.5, "m": 2.0, "M": 8.0, "den": 1.33}
 
-#: RK4 substeps per dt; tests/test_systems.py shows the error is below 1e-5 of a box width.
+#: RK4 substeps per dt (the paper's models are built with it; tests/test_systems.py shows the
+#: error is below 1e-5 of a box width, and benchmarks/study_substeps.py what fewer give).
 DEFAULT_SUBSTEPS = 10
 
+_C = PENDULUM_CONSTANTS
+_M_R = _C["m"] / (_C["m"] + _C["M"])
+_A = _C["g"] / _C["l"]
+_B = _M_R / (_C["m"] * _C["l"])
+_DEN = _C["den"]
+_DAMP = 2.0 * float(np.sqrt(_A))
 
-def _vector_field(x: np.ndarray, u: np.ndarray, zeta: np.ndarray | float,
-                  gain: np.ndarray | float) -> np.ndarray:
-    c = PENDULUM_CONSTANTS
-    m_r = c["m"] / (c["m"] + c["M"])
-    a = c["g"] / c["l"]
-    b = m_r / (c["m"] * c["l"])
-    th, om = x[:, 0], x[:, 1]
-    s, co = np.sin(th), np.cos(th)
-    # sin(2x) = 2 sin(x) cos(x): one transcendental less per evaluation
-    num = a * s - m_r * om * om * s * co - (gain * b) * co * u
-    out = np.empty_like(x)
-    out[:, 0] = om
-    out[:, 1] = num / (c["den"] - m_r * co * co) - (2.0 * np.sqrt(a)) * zeta * om
-    return out
+
+def damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+    """The pendulum's vector field with damping ``zeta = xi[0]`` (Case 1; xi = 0: no noise).
+
+    Coordinate-major (see :mod:`lmcontrol.model.kernels`): ``x[0]`` the angle, ``x[1]`` the
+    angular velocity, ``u[0]`` the control; ``sin 2x = 2 sin x cos x`` saves a transcendental.
+    """
+    th = x[0]
+    om = x[1]
+    s, co = sincos(th)
+    num = _A * s - _M_R * om * om * s * co - _B * co * u[0]
+    out[0] = om
+    out[1] = num / (_DEN - _M_R * co * co) - _DAMP * xi[0] * om
+
+
+def erasure_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+    """The pendulum's vector field with the input multiplied by ``xi[0]`` (Case 2: 1 received,
+    0 erased), no damping."""
+    th = x[0]
+    om = x[1]
+    s, co = sincos(th)
+    num = _A * s - _M_R * om * om * s * co - (xi[0] * _B) * co * u[0]
+    out[0] = om
+    out[1] = num / (_DEN - _M_R * co * co)
 
 
 def cart_pendulum(
@@ -112,27 +129,17 @@ def cart_pendulum(
         if not (sigma >= 0 and np.isfinite(sigma)):
             raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")
         nz = uniform_noise(-sigma, sigma, n_noise) if sigma > 0 else deterministic_noise()
-
-        def step(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
-            uu, zeta = u[:, 0], xi[:, 0]
-            return rk4(lambda z: _vector_field(z, uu, zeta, 1.0), x, dt, substeps)
-
+        field, free = damping_field, ()
         name = f"cart pendulum, random damping sigma={sigma:g}"
     elif kind == "erasure":
         nz = bernoulli_noise(p)
         nominal = np.array([1.0])
-
-        def step(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
-            uu, gain = u[:, 0], xi[:, 0]
-            return rk4(lambda z: _vector_field(z, uu, 0.0, gain), x, dt, substeps)
-
+        # the value 0 (index 1) erases the input: its image does not depend on the control
+        field, free = erasure_field, (1,)
         name = f"cart pendulum, input erasure 1-p={1 - p:g}"
     elif kind == "none":
         nz = deterministic_noise()
-
-        def step(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
-            return rk4(lambda z: _vector_field(z, u[:, 0], 0.0, 1.0), x, dt, substeps)
-
+        field, free = damping_field, ()
         name = "cart pendulum, deterministic"
     else:
         raise InputError("noise", noise, "Use 'damping' (Case 1), 'erasure' (Case 2) or 'none'.")
@@ -141,8 +148,8 @@ def cart_pendulum(
         return x[:, 0] ** 2 + x[:, 1] ** 2 + np.sum(u**2, axis=1)
 
     (xl, xh), (yl, yh) = domain
-    return ControlledSystem(
-        step=step,
+    return ControlledSystem.from_vector_field(
+        field, dt, substeps,
         domain=Domain([xl, yl], [xh, yh], periodic=[True, False], names=("x", "xdot"),
                       units=("rad", "rad/s")),
         controls=np.asarray(controls, dtype=float),
@@ -155,5 +162,5 @@ def cart_pendulum(
                 "n_noise": n_noise},
         control_names=("u",),
         control_units=("N",),
-        dt=float(dt),
+        control_free_noise=free,
     )

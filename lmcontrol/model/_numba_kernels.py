@@ -1,0 +1,335 @@
+"""The numba code behind :mod:`lmcontrol.model.kernels` (imported only when it is used).
+
+Two kinds of function live here:
+
+* module-level compiled helpers (``njit(cache=True)``): the polynomial ``sincos``, the box index
+  of one point, the per-box assembly of Ulam rows;
+* *templates*: plain functions that call a global ``FIELD`` (the user's vector field) or
+  ``FLOW`` (its RK4 flow). :func:`specialize` copies a template's code into a new function whose
+  globals hold the field, so numba inlines the field into the kernel and caches the result on
+  disk under a name that carries the field's digest (a kernel that takes the field as an
+  argument, or closes over it, cannot be cached: the dispatcher's pickle differs per process).
+
+Nothing here is fast-math: without ``fastmath`` LLVM neither reassociates nor contracts to FMA,
+so the compiled RK4 performs the numpy path's operations in the numpy path's order, and the only
+difference from numpy is the polynomial ``sincos`` (at most 2 ulp from the C library).
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+import numba as nb
+import numpy as np
+from numba import prange
+from numba.core import types as nbtypes
+from numba.extending import overload
+
+from .kernels import sincos
+
+__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS"]
+
+#: Options every compiled vector field gets: numpy's error model (x / 0 is inf, as in numpy,
+#: not ZeroDivisionError), which also lets LLVM vectorize loops that divide.
+FIELD_OPTIONS = {"error_model": "numpy"}
+_KERNEL = {"error_model": "numpy", "cache": True}
+
+# ---------------------------------------------------------------------------- sincos
+# Cephes' sin/cos: Cody-Waite reduction by pi/4 in three parts (exact for |x| < 2^26 * pi/4),
+# minimax polynomials on [-pi/4, pi/4]; branch-free, so LLVM vectorizes a loop over it.
+_DP1 = 7.85398125648498535156e-1
+_DP2 = 3.77489470793079817668e-8
+_DP3 = 2.69515142907905952645e-15
+_FOPI = 1.27323954473516268615  # 4 / pi
+_SC_LIMIT = 1.0e8  # beyond this the reduction loses bits: use the C library
+
+
+@nb.njit(inline="always", **FIELD_OPTIONS)
+def _sincos_poly(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    ax = abs(x)
+    j = np.int64(ax * _FOPI)
+    j = (j + 1) & ~np.int64(1)
+    y = float(j)
+    z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
+    zz = z * z
+    ps = z + z * zz * (((((1.58962301576546568060e-10 * zz - 2.50507477628578072866e-8) * zz
+                          + 2.75573136213857245213e-6) * zz - 1.98412698295895385996e-4) * zz
+                        + 8.33333333332211858878e-3) * zz - 1.66666666666666307295e-1)
+    pc = 1.0 - 0.5 * zz + zz * zz * (((((-1.13585365213876817300e-11 * zz
+                                          + 2.08757008419747316778e-9) * zz
+                                         - 2.75573141792967388112e-7) * zz
+                                        + 2.48015872888517045348e-5) * zz
+                                       - 1.38888888888730564116e-3) * zz
+                                      + 4.16666666666665929218e-2)
+    swap = (j & 2) != 0
+    sv = pc if swap else ps
+    cv = ps if swap else pc
+    j7 = j & 7
+    sneg = (j7 >= 4) != (x < 0)
+    cneg = ((j7 + 2) & 7) >= 4
+    return (-sv if sneg else sv), (-cv if cneg else cv)
+
+
+@nb.njit(inline="always", **FIELD_OPTIONS)
+def _sincos_scalar(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    if abs(x) < _SC_LIMIT:
+        return _sincos_poly(x)
+    return math.sin(x), math.cos(x)
+
+
+@overload(sincos, inline="always", jit_options=FIELD_OPTIONS)
+def _sincos_overload(x):  # pragma: no cover - typing hook
+    if isinstance(x, nbtypes.Float | nbtypes.Integer):
+        return lambda x: _sincos_scalar(float(x))
+    if isinstance(x, nbtypes.Array) and x.ndim == 1:
+        def impl(x):
+            n = x.shape[0]
+            s = np.empty(n)
+            c = np.empty(n)
+            big = False
+            for i in range(n):
+                big |= not abs(x[i]) < _SC_LIMIT
+            if big:
+                for i in range(n):
+                    s[i] = math.sin(x[i])
+                    c[i] = math.cos(x[i])
+            else:
+                for i in range(n):
+                    s[i], c[i] = _sincos_poly(x[i])
+            return s, c
+        return impl
+    return None
+
+
+@nb.njit(**_KERNEL)
+def sincos_array(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """The compiled ``sincos`` on a 1-d array (for tests of its accuracy)."""
+    return sincos(x)
+
+
+# ---------------------------------------------------------------------------- box index
+@nb.njit(inline="always", **_KERNEL)
+def _pymod(a: float, b: float) -> float:  # pragma: no cover - compiled
+    """numpy's ``np.mod`` for floats (the sign of the divisor), bit for bit."""
+    m = np.fmod(a, b)
+    if m != 0.0:
+        if (b < 0.0) != (m < 0.0):
+            m += b
+    else:
+        m = math.copysign(0.0, b)
+    return m
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _box_index(x: np.ndarray, c: int, lower: np.ndarray, widths: np.ndarray,
+               span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
+               saturate: bool) -> int:  # pragma: no cover - compiled
+    """:meth:`BoxGrid.index` of the point ``x[:, c]``, bit for bit; -2 for a non-finite point
+    (the build reports it), -1 outside under the exit rule or when the index overflows."""
+    q = x.shape[0]
+    flat = 0
+    finite = True
+    outside = False
+    for k in range(q):
+        v = x[k, c]
+        if not math.isfinite(v):
+            return -2
+        if periodic[k]:
+            v = lower[k] + _pymod(v - lower[k], span[k])
+        r = math.floor((v - lower[k]) / widths[k])
+        if not math.isfinite(r):
+            finite = False
+            r = 0.0
+        n = float(shape[k])
+        if periodic[k]:
+            r = _pymod(r, n)
+        if r < 0.0 or r >= n:
+            outside = True
+        if r < 0.0:
+            r = 0.0
+        elif r > n - 1.0:
+            r = n - 1.0
+        flat = flat * shape[k] + np.int64(r)
+    if not finite or (outside and not saturate):
+        return -1
+    return flat
+
+
+# ---------------------------------------------------------------------------- templates
+FIELD = None  # replaced by the vector field in every specialized copy
+FLOW = None  # replaced by the specialized RK4 flow
+
+
+def _rk4_template(x, u, xi, h, substeps, t, k1, k2, k3, k4):  # pragma: no cover - compiled
+    """``substeps`` classical RK4 steps of ``FIELD`` on the points ``x`` (q, B), in place.
+
+    The operations and their order are those of :func:`lmcontrol.model.systems.rk4`:
+    ``x + (0.5 h) k1``, ``x + (0.5 h) k2``, ``x + h k3``, ``x + (h / 6)(((k1 + 2 k2) + 2 k3) +
+    k4)``.
+    """
+    q, B = x.shape
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(substeps):
+        FIELD(x, u, xi, k1)
+        for j in range(q):
+            for c in range(B):
+                t[j, c] = x[j, c] + hh * k1[j, c]
+        FIELD(t, u, xi, k2)
+        for j in range(q):
+            for c in range(B):
+                t[j, c] = x[j, c] + hh * k2[j, c]
+        FIELD(t, u, xi, k3)
+        for j in range(q):
+            for c in range(B):
+                t[j, c] = x[j, c] + h * k3[j, c]
+        FIELD(t, u, xi, k4)
+        for j in range(q):
+            for c in range(B):
+                x[j, c] = x[j, c] + h6 * (k1[j, c] + 2.0 * k2[j, c] + 2.0 * k3[j, c]
+                                          + k4[j, c])
+
+
+def _image_boxes_template(points, lo, hi, u, xis, h, substeps, lower, widths, span, shape,
+                          periodic, saturate, block, out):  # pragma: no cover - compiled
+    """Box index of the image of every sample point of boxes ``lo..hi-1`` under control ``u``
+    and each noise value ``xis[l]``: ``out[i - lo, l, s]`` (-1 lost, -2 non-finite).
+
+    Parallel over blocks of ``block`` boxes; the points of a block are integrated together,
+    laid out coordinate-major ``(q, block * S)`` so that the field's loops vectorize.
+    """
+    S = points.shape[1]
+    q = points.shape[2]
+    n = hi - lo
+    nblocks = (n + block - 1) // block
+    for b in prange(nblocks):
+        i0 = lo + b * block
+        i1 = min(i0 + block, hi)
+        B = (i1 - i0) * S
+        x = np.empty((q, B))
+        t = np.empty((q, B))
+        k1 = np.empty((q, B))
+        k2 = np.empty((q, B))
+        k3 = np.empty((q, B))
+        k4 = np.empty((q, B))
+        for l in range(xis.shape[0]):
+            for i in range(i0, i1):
+                for s in range(S):
+                    c = (i - i0) * S + s
+                    for j in range(q):
+                        x[j, c] = points[i, s, j]
+            FLOW(x, u, xis[l], h, substeps, t, k1, k2, k3, k4)
+            for i in range(i0, i1):
+                for s in range(S):
+                    c = (i - i0) * S + s
+                    out[i - lo, l, s] = _box_index(x, c, lower, widths, span, shape, periodic,
+                                                   saturate)
+
+
+def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cover - compiled
+    """``out[k] = FLOW(x[k], u[k], xi[k])`` for every point (rows), parallel over blocks."""
+    n, q = x.shape
+    d = u.shape[1]
+    p = xi.shape[1]
+    nblocks = (n + block - 1) // block
+    for b in prange(nblocks):
+        k0 = b * block
+        k1_ = min(k0 + block, n)
+        B = k1_ - k0
+        xs = np.empty((q, B))
+        us = np.empty((d, B))
+        xis = np.empty((p, B))
+        t = np.empty((q, B))
+        a1 = np.empty((q, B))
+        a2 = np.empty((q, B))
+        a3 = np.empty((q, B))
+        a4 = np.empty((q, B))
+        for c in range(B):
+            for j in range(q):
+                xs[j, c] = x[k0 + c, j]
+            for j in range(d):
+                us[j, c] = u[k0 + c, j]
+            for j in range(p):
+                xis[j, c] = xi[k0 + c, j]
+        FLOW(xs, us, xis, h, substeps, t, a1, a2, a3, a4)
+        for c in range(B):
+            for j in range(q):
+                out[k0 + c, j] = xs[j, c]
+
+
+def specialize(template: types.FunctionType, suffix: str, parallel: bool, **inject: object
+               ) -> object:
+    """A compiled copy of ``template`` whose globals also hold ``inject`` (e.g. ``FIELD``).
+
+    The copy's qualified name carries ``suffix`` (the field's digest), so numba's on-disk cache
+    keeps one entry per field and never serves one field's kernel for another.
+    """
+    glb = dict(template.__globals__)
+    glb.update(inject)
+    fn = types.FunctionType(template.__code__, glb, f"{template.__name__}__{suffix}",
+                            template.__defaults__, None)
+    fn.__qualname__ = fn.__name__
+    fn.__module__ = template.__module__
+    fn.__doc__ = template.__doc__
+    return nb.njit(parallel=parallel, **_KERNEL)(fn)
+
+
+def flow_kernels(field: object, suffix: str) -> tuple[object, object, object]:
+    """``(flow, image_boxes, flow_points)`` compiled for one vector field."""
+    flow = specialize(_rk4_template, suffix, False, FIELD=field)
+    image = specialize(_image_boxes_template, suffix, True, FLOW=flow)
+    points = specialize(_flow_points_template, suffix, True, FLOW=flow)
+    return flow, image, points
+
+
+# ---------------------------------------------------------------------------- assembly
+@nb.njit(parallel=True, **_KERNEL)
+def assemble_rows(idx: np.ndarray, probs: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    """Ulam rows of a box range from the box of every image, ``idx[i, l, s]`` (< 0: dropped).
+
+    Row i gets, for every distinct column j among its images, ``(sum of probs[l] over its
+    images in box j, added in (l, s) order) / S``. Returns ``(counts, cols, vals)``: row i's
+    entries are ``cols[i, :counts[i]]`` (sorted) and ``vals[i, :counts[i]]``. Memory: the box
+    range times the ``L * S`` images of a box, never the whole grid.
+    """
+    n, L, S = idx.shape
+    cap = L * S
+    cols = np.empty((n, cap), dtype=np.int64)
+    vals = np.empty((n, cap))
+    counts = np.zeros(n, dtype=np.int64)
+    for i in prange(n):
+        k = 0
+        for l in range(L):
+            w = probs[l]
+            for s in range(S):
+                j = idx[i, l, s]
+                if j < 0:
+                    continue
+                pos = -1
+                for t in range(k):
+                    if cols[i, t] == j:
+                        pos = t
+                        break
+                if pos < 0:
+                    cols[i, k] = j
+                    vals[i, k] = w
+                    k += 1
+                else:
+                    vals[i, pos] += w
+        # insertion sort by column (k <= L * S is small)
+        for a in range(1, k):
+            cj = cols[i, a]
+            vj = vals[i, a]
+            b = a - 1
+            while b >= 0 and cols[i, b] > cj:
+                cols[i, b + 1] = cols[i, b]
+                vals[i, b + 1] = vals[i, b]
+                b -= 1
+            cols[i, b + 1] = cj
+            vals[i, b + 1] = vj
+        for a in range(k):
+            vals[i, a] = vals[i, a] / S
+        counts[i] = k
+    return counts, cols, vals

@@ -1,0 +1,228 @@
+"""Compiled kernels: the Ulam build and the closed-loop step at native speed (numba).
+
+A system whose map is the RK4 flow of a vector field (:class:`~lmcontrol.model.systems.RK4Flow`,
+e.g. ``ControlledSystem.from_vector_field``) runs through one compiled kernel: map evaluation,
+box indexing and the per-box assembly of the sparse rows in one pass, parallel over boxes
+(``numba.prange``), with memory proportional to a range of boxes plus the nonzeros. Without
+numba, or for a system with its own ``step``, everything runs through the pure-numpy path,
+which is also the reference the compiled path is tested against.
+
+The vector field is written once, in *coordinate-major* style, and serves both paths::
+
+    from lmcontrol.model.kernels import sincos
+
+    def field(x, u, xi, out):         # x[k]: coordinate k; u[k], xi[k] likewise
+        s, c = sincos(x[0])
+        out[0] = x[1]
+        out[1] = -s - 0.1 * x[1] + c * u[0] + xi[0]
+
+numpy calls it on ``(q, n)`` arrays (``x[0]`` is the vector of all first coordinates), the
+compiled kernel on ``(q, B)`` blocks of points. Use numpy functions (``np.sin``,
+``np.exp``, ...) and arithmetic only; write into ``out[k]``, never into x, u or xi.
+
+Floating point: the compiled path performs numpy's operations in numpy's order (no fast-math,
+no FMA contraction), so a field of arithmetic and numpy functions gives **bit-identical**
+images. The one exception is :func:`sincos`: numpy's ``np.sin``/``np.cos`` in numpy, a
+vectorizable polynomial in compiled code, at most 2 ulp from the C library (it is what makes
+the pendulum fast). Its images differ from numpy's by a few ulp, so a sample whose image lies
+within ~1e-14 of a box face may land in the neighbouring box: the build's tests bound the number
+of such samples (:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import pickle
+import threading
+from collections.abc import Callable
+from importlib.util import find_spec
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "NUMBA_AVAILABLE",
+    "BOX_CHANGE_BOUND",
+    "sincos",
+    "compiled_field",
+    "field_digest",
+    "image_boxes",
+    "flow_points",
+    "assemble",
+    "numba_available",
+]
+
+#: Whether numba can be imported (checked without importing it; tests monkeypatch this flag).
+NUMBA_AVAILABLE = find_spec("numba") is not None
+
+#: Stated bound on the fraction of sample points whose image lands in another box on the
+#: compiled path than on the numpy path (only fields using :func:`sincos` can differ at all).
+BOX_CHANGE_BOUND = 1e-5
+
+#: Points integrated together in one block of the compiled kernels.
+BLOCK_POINTS = 1024
+
+
+def numba_available() -> bool:
+    """Whether the compiled path can be used (:data:`NUMBA_AVAILABLE`, read at call time)."""
+    return bool(NUMBA_AVAILABLE)
+
+
+def sincos(x: Any) -> tuple[Any, Any]:
+    """``(sin x, cos x)``: numpy's in Python, a vectorizable polynomial in compiled code.
+
+    In a vector field this is the fast way to get both: numpy's ``np.sin``/``np.cos`` on the
+    numpy path (so that path reproduces a model built with them bit for bit), Cephes'
+    branch-free polynomial in compiled code (at most 2 ulp from the C library, and
+    vectorized by LLVM across the points of a block).
+    """
+    return np.sin(x), np.cos(x)
+
+
+_LOCK = threading.RLock()
+_FIELDS: dict[int, tuple[Any, Any]] = {}
+_KERNELS: dict[str, tuple[Any, Any, Any]] = {}
+
+
+def _numba() -> Any:
+    from . import _numba_kernels
+
+    return _numba_kernels
+
+
+def field_digest(field: Callable[..., Any]) -> str:
+    """A short digest of a vector field's code, constants, closure and source file stamp.
+
+    It names the field's compiled kernels in numba's on-disk cache, so an edited field gets new
+    kernels (numba's cache does not notice edits of a called function on its own).
+    """
+    py = getattr(field, "py_func", field)
+    h = hashlib.sha256()
+    h.update(f"{getattr(py, '__module__', '')}.{getattr(py, '__qualname__', repr(py))}".encode())
+
+    def code(c: Any) -> None:
+        h.update(c.co_code)
+        h.update(repr(c.co_names).encode())
+        for k in c.co_consts:
+            if hasattr(k, "co_code"):
+                code(k)
+            else:
+                h.update(repr(k).encode())
+
+    if hasattr(py, "__code__"):
+        code(py.__code__)
+        try:
+            st = os.stat(py.__code__.co_filename)
+            h.update(f"{st.st_mtime_ns}:{st.st_size}".encode())
+        except OSError:
+            pass
+    for cell in getattr(py, "__closure__", None) or ():
+        try:
+            h.update(pickle.dumps(cell.cell_contents))
+        except Exception:
+            h.update(repr(cell.cell_contents).encode())
+    return h.hexdigest()[:16]
+
+
+def compiled_field(field: Callable[..., Any]) -> Any:
+    """The numba dispatcher of a vector field (compiled with numpy's error model; an existing
+    dispatcher is used as it is). Cached per field object."""
+    with _LOCK:
+        hit = _FIELDS.get(id(field))
+        if hit is not None and hit[0] is field:
+            return hit[1]
+        nk = _numba()
+        import numba as nb
+        from numba.core.registry import CPUDispatcher
+
+        if isinstance(field, CPUDispatcher):
+            disp = field
+        else:
+            disp = nb.njit(**nk.FIELD_OPTIONS)(field)
+        _FIELDS[id(field)] = (field, disp)
+        return disp
+
+
+def _kernels(field: Callable[..., Any]) -> tuple[Any, Any, Any]:
+    key = field_digest(field)
+    with _LOCK:
+        hit = _KERNELS.get(key)
+        if hit is None:
+            hit = _numba().flow_kernels(compiled_field(field), key)
+            _KERNELS[key] = hit
+        return hit
+
+
+def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
+                u: np.ndarray, xis: np.ndarray, dt: float, substeps: int, grid: Any,
+                exit: str) -> np.ndarray:
+    """Box of the image of every sample point of boxes ``lo..hi-1`` (compiled).
+
+    Parameters
+    ----------
+    field
+        The vector field (coordinate-major, see the module docstring).
+    points
+        ``(N, S, q)`` sample points (:meth:`BoxGrid.sample_points`); only rows lo..hi-1 are read.
+    lo, hi
+        The box range.
+    u
+        ``(d,)`` the control, held over the period.
+    xis
+        ``(L', p)`` noise values, each held over the period.
+    dt, substeps
+        The RK4 flow: ``substeps`` steps of ``dt / substeps``.
+    grid
+        The :class:`~lmcontrol.model.grid.BoxGrid`.
+    exit
+        ``"saturate"`` or ``"exit"`` (see :meth:`BoxGrid.index`).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(hi - lo, L', S)`` int64 flat box indices; -1 where the image left the domain (exit
+        rule) or overflowed the index, -2 where it is not finite.
+    """
+    _, image, _ = _kernels(field)
+    S = points.shape[1]
+    out = np.empty((hi - lo, xis.shape[0], S), dtype=np.int64)
+    if hi <= lo:
+        return out
+    h = dt / substeps
+    block = max(1, BLOCK_POINTS // S)
+    image(points, int(lo), int(hi), np.ascontiguousarray(u, dtype=float),
+          np.ascontiguousarray(xis, dtype=float), float(h), int(substeps),
+          np.ascontiguousarray(grid.lower), np.ascontiguousarray(grid.widths),
+          np.ascontiguousarray(grid.upper - grid.lower), np.asarray(grid.shape, dtype=np.int64),
+          np.ascontiguousarray(grid.periodic), exit == "saturate", int(block), out)
+    return out
+
+
+def flow_points(field: Callable[..., Any], x: np.ndarray, u: np.ndarray, xi: np.ndarray,
+                dt: float, substeps: int) -> np.ndarray:
+    """The RK4 flow of every point ``x[k]`` under its own control ``u[k]`` and noise ``xi[k]``
+    (compiled; rows are points, as in :attr:`ControlledSystem.step`)."""
+    _, _, pts = _kernels(field)
+    x = np.ascontiguousarray(x, dtype=float)
+    u = np.ascontiguousarray(np.broadcast_to(u, (x.shape[0], np.shape(u)[-1])), dtype=float)
+    xi = np.ascontiguousarray(np.broadcast_to(xi, (x.shape[0], np.shape(xi)[-1])), dtype=float)
+    out = np.empty_like(x)
+    if x.shape[0]:
+        pts(x, u, xi, float(dt / substeps), int(substeps), BLOCK_POINTS, out)
+    return out
+
+
+def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR rows ``(indptr, indices, data)`` of a box range from the boxes of its images.
+
+    ``idx[i, l, s]`` is the box of sample s of row i under noise value l (negative: dropped);
+    entry ``(i, j)`` is the sum of ``probs[l]`` over the images in box j, added in ``(l, s)``
+    order, divided by S (compiled, parallel over rows).
+    """
+    counts, cols, vals = _numba().assemble_rows(np.ascontiguousarray(idx, dtype=np.int64),
+                                                np.ascontiguousarray(probs, dtype=float))
+    indptr = np.zeros(counts.size + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
+    return indptr, cols[keep], vals[keep]
