@@ -26,6 +26,12 @@ Conventions
 * Random streams: the initial states are ``model.grid.sample_points(S, "random", seed)``; the
   true noise and the choice of stored trajectories use independent streams spawned from
   ``numpy.random.SeedSequence(seed)``, so the same seed reproduces a run exactly.
+* Engines: for a system built from a vector field (an
+  :class:`~lmcontrol.model.systems.RK4Flow`) the map runs through the compiled kernel of
+  :mod:`lmcontrol.model.kernels` (``engine="auto"``, the default, when numba is installed);
+  everything else (the feedback law, the noise, wrapping and the exit rule) is the same numpy
+  code on both engines. The compiled map is bit-identical to numpy's for a field of arithmetic
+  and numpy functions and within a few ulp where it uses ``sincos``.
 """
 
 from __future__ import annotations
@@ -39,10 +45,14 @@ import numpy as np
 from .control.feedback import FeedbackLaw, LocalController, check_radius, controller
 from .control.lqr import check_system, format_vector
 from .errors import InputError
+from .model import kernels
 from .model.grid import BoxGrid, check_exit
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
-from .validation import check_int, check_seed
+from .validation import check_bool, check_choice, check_int, check_seed
+
+#: Engines of the closed-loop step (as for :func:`lmcontrol.discretize`).
+ENGINES = ("auto", "compiled", "numpy")
 
 __all__ = ["SimulationResult", "simulate", "trajectory", "LocalController"]
 
@@ -151,6 +161,9 @@ def simulate(
     target_radius: float | Sequence[float] | None = None,
     store_trajectories: int = 64,
     exit: str = "saturate",
+    *,
+    engine: str = "auto",
+    quiet: bool = False,
 ) -> SimulationResult:
     """Simulate the closed loop from ``samples_per_box`` random initial states in every box.
 
@@ -187,6 +200,11 @@ def simulate(
     exit
         ``"saturate"`` (default): clip non-periodic coordinates onto the domain after each step;
         ``"exit"``: a state leaving the domain is lost (frozen, never attracted).
+    engine
+        ``"auto"`` (compiled map where the system is an RK4 flow and numba is installed),
+        ``"compiled"`` or ``"numpy"``.
+    quiet
+        Turn the progress bar (shown on runs longer than a second) off.
 
     Returns
     -------
@@ -210,8 +228,10 @@ def simulate(
     n_keep = min(n_keep, n)
     keep = np.sort(np.random.default_rng(pick_seq).choice(n, size=n_keep, replace=False))
 
+    step = _stepper(system, engine)
     final, lost, inside_counts, traj = _rollout(system, grid, x0, T, law, rng, exit,
-                                                law.in_target, keep)
+                                                law.in_target, keep, step,
+                                                check_bool("quiet", quiet))
     attracted = law.in_target(final) & ~lost
     by_box = attracted.reshape(N, S).mean(axis=1)
     if radius is None:
@@ -249,6 +269,8 @@ def trajectory(
     local_controller: str | LocalController | None = "lqr",
     target_radius: float | Sequence[float] | None = None,
     exit: str = "saturate",
+    *,
+    engine: str = "auto",
 ) -> np.ndarray:
     """One sample trajectory of the true system from ``x0``.
 
@@ -265,7 +287,7 @@ def trajectory(
         Initial state, shape ``(q,)``.
     steps
         Number of steps.
-    policy, model, local_controller, target_radius, exit
+    policy, model, local_controller, target_radius, exit, engine
         As in :func:`simulate`.
     seed
         Seed of the noise stream.
@@ -303,8 +325,28 @@ def trajectory(
         control = _law(model, policy, system, local_controller, target_radius)
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
     *_, traj = _rollout(system, grid, x[None, :], T, control, rng, exit, None,
-                        np.zeros(1, dtype=np.int64))
+                        np.zeros(1, dtype=np.int64), _stepper(system, engine), True)
     return traj[0]
+
+
+def _stepper(system: ControlledSystem, engine: str
+             ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """The map ``(x, u, xi) -> x_next`` of the chosen engine."""
+    check_choice("engine", engine, ENGINES)
+    flow = system.flow
+    can = flow is not None and kernels.numba_available()
+    if engine == "compiled" and not can:
+        raise InputError("engine", engine, "The compiled engine needs numba and a system built "
+                         "from a vector field (ControlledSystem.from_vector_field); use "
+                         "engine='numpy' or 'auto'.", problem="compiled engine unavailable")
+    if engine == "numpy" or not can:
+        return system.step
+    assert flow is not None
+
+    def compiled(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        return kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
+
+    return compiled
 
 
 # ====================================================================== the stepping helper
@@ -318,6 +360,8 @@ def _rollout(
     exit: str,
     inside: Callable[[np.ndarray], np.ndarray] | None,
     keep: np.ndarray,
+    step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    quiet: bool,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once.
 
@@ -325,6 +369,8 @@ def _rollout(
     neighbourhood at each step (``(steps + 1,)``, zeros when ``inside`` is None) and the
     trajectories of the rows ``keep``, ``(len(keep), steps + 1, q)``.
     """
+    from tqdm.auto import tqdm
+
     n, q = x0.shape
     d = system.control_dim
     dom = grid.domain
@@ -335,13 +381,31 @@ def _rollout(
     traj[:, 0] = x[keep]
     if inside is not None:
         counts[0] = np.count_nonzero(inside(x) & ~lost)
+    bar = tqdm(total=steps, desc="closed loop", unit="step", disable=quiet, delay=1.0,
+               leave=False)
+    try:
+        _steps(system, dom, x, lost, counts, traj, steps, control, rng, exit, inside, keep, step,
+               d, q, bar)
+    finally:
+        bar.close()
+    return x, lost, counts, traj
+
+
+def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
+           counts: np.ndarray, traj: np.ndarray, steps: int,
+           control: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, exit: str,
+           inside: Callable[[np.ndarray], np.ndarray] | None, keep: np.ndarray,
+           step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], d: int, q: int,
+           bar: Any) -> None:
+    """The time loop of :func:`_rollout` (updates x, lost, counts and traj in place)."""
+    n = x.shape[0]
     for t in range(1, steps + 1):
         xi = system.noise.sample(rng, n)  # drawn for every state, so streams stay aligned
         active = np.nonzero(~lost)[0]
         if active.size:
             xa = x[active]
             u = np.asarray(control(xa), dtype=float).reshape(active.size, d)
-            y = np.asarray(system.step(xa, u, xi[active]), dtype=float)
+            y = np.asarray(step(xa, u, xi[active]), dtype=float)
             if y.shape != (active.size, q):
                 raise InputError("system.step", y.shape,
                                  f"step must return an array of shape (n, {q}).")
@@ -357,7 +421,7 @@ def _rollout(
         traj[:, t] = x[keep]
         if inside is not None:
             counts[t] = np.count_nonzero(inside(x) & ~lost)
-    return x, lost, counts, traj
+        bar.update(1)
 
 
 # ====================================================================== helpers

@@ -13,6 +13,17 @@ Policy iteration, value iteration's final step, the certificate, :func:`certify_
 :func:`~lmcontrol.mdp.gamma.gamma_max` all call :func:`evaluate`, so they cannot disagree.
 With gamma > 1 a policy is only meaningful when its closed loop is transient; an evaluation
 says whether it is, never assumes it.
+
+How the two linear systems are solved does not enter the proof: transience is decided on the
+vector mu that comes out (any positive mu with ``max_j (gamma P_u' mu)_j / mu_j < 1`` proves
+``rho(gamma P_u) < 1``), and the certificate recomputes every residual from V and mu. So the
+solver is chosen for speed: from :data:`ITERATIVE_MIN` boxes on, BiCGSTAB (a few hundred
+products with ``P_u``, memory linear in the nonzeros; warm-started from a previous evaluation,
+e.g. the last policy in policy iteration) with explicit residual checks and refinement, and a
+sparse LU when that does not reach :data:`RESIDUAL_TOL` (near gamma_max, where ``I - gamma P_u``
+is nearly singular) or for small problems. Measured on the paper's pendulum: at 200 x 200 boxes
+one LU of ``I - gamma P_u`` takes tens of seconds (the fill grows like the flow's reach in boxes)
+while BiCGSTAB converges in under a hundred iterations (``benchmarks/bench_scale.py``).
 """
 
 from __future__ import annotations
@@ -28,7 +39,19 @@ from ..model.transfer import TransferModel
 from ..validation import check_gamma
 from .restricted import RestrictedMDP, restrict
 
-__all__ = ["Evaluation", "evaluate", "PolicyEvaluation", "evaluate_policy"]
+__all__ = ["Evaluation", "evaluate", "PolicyEvaluation", "evaluate_policy", "ITERATIVE_MIN",
+           "RESIDUAL_TOL", "METHODS"]
+
+#: Restricted boxes from which :func:`evaluate` tries BiCGSTAB before a sparse LU.
+ITERATIVE_MIN = 2500
+#: An iterative solution x of ``A x = b`` is accepted when
+#: ``max |b - A x| <= RESIDUAL_TOL * (max |b| + max |x|)``.
+RESIDUAL_TOL = 1e-14
+#: BiCGSTAB iterations per solve, at most.
+KRYLOV_MAXITER = 3000
+#: Ways to solve: ``"auto"`` (BiCGSTAB from ITERATIVE_MIN boxes, LU otherwise or on failure),
+#: ``"lu"`` or ``"krylov"`` (BiCGSTAB, LU only on failure).
+METHODS = ("auto", "lu", "krylov")
 
 
 @dataclass(frozen=True)
@@ -51,6 +74,10 @@ class Evaluation:
         That bound on ``rho(gamma P_u)`` (inf when mu is not positive).
     message
         Why the closed loop is not proved transient, when it is not.
+    solver
+        How the systems were solved: ``"lu"`` or ``"krylov"``.
+    iterations
+        BiCGSTAB iterations of both solves (0 for LU).
     """
 
     policy: np.ndarray
@@ -60,14 +87,93 @@ class Evaluation:
     transient: bool
     rho_bound: float
     message: str = ""
+    solver: str = "lu"
+    iterations: int = 0
 
 
-def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1) -> Evaluation:
-    """Evaluate policy ``u`` exactly at ``gamma`` with one sparse LU of ``I - gamma P_u``.
+def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray) -> bool:
+    if not np.all(np.isfinite(x)):
+        return False
+    r = b - A @ x
+    return bool(np.max(np.abs(r), initial=0.0)
+                <= RESIDUAL_TOL * (np.max(np.abs(b), initial=0.0) + np.max(np.abs(x), initial=0.0)))
 
-    The same factorization solves the value equation and (transposed) the measure equation;
-    ``refine`` steps of iterative refinement follow, because near gamma_max ``I - gamma P_u``
-    is ill-conditioned.
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    # numpy's own pairwise sum, not BLAS: a multi-threaded BLAS dot of a few 10^4 entries
+    # spends its time waking threads (measured 7 ms per dot on a loaded 2-core machine)
+    return float(np.add.reduce(a * b))
+
+
+def _bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float,
+              maxiter: int) -> tuple[np.ndarray, int]:
+    """BiCGSTAB (van der Vorst) for ``A x = b`` until ``||b - A x||_2 <= rtol ||b||_2``;
+    restarted from the current iterate on a breakdown. Returns ``(x, iterations)``."""
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float)
+    bnorm = np.sqrt(_dot(b, b))
+    if bnorm == 0.0:
+        return np.zeros_like(b), 0
+    target = rtol * bnorm
+    r = b - A @ x
+    it = 0
+    while it < maxiter:
+        rhat = r.copy()
+        rho_old = alpha = omega = 1.0
+        v = np.zeros_like(b)
+        p = np.zeros_like(b)
+        while it < maxiter:
+            it += 1
+            rho = _dot(rhat, r)
+            if rho == 0.0 or omega == 0.0 or not np.isfinite(rho):
+                break  # breakdown: restart
+            beta = (rho / rho_old) * (alpha / omega)
+            p = r + beta * (p - omega * v)
+            v = A @ p
+            den = _dot(rhat, v)
+            if den == 0.0 or not np.isfinite(den):
+                break
+            alpha = rho / den
+            s_ = r - alpha * v
+            if np.sqrt(_dot(s_, s_)) <= target:
+                x += alpha * p
+                return x, it
+            t = A @ s_
+            tt = _dot(t, t)
+            omega = _dot(t, s_) / tt if tt > 0 else 0.0
+            x += alpha * p + omega * s_
+            r = s_ - omega * t
+            rn = np.sqrt(_dot(r, r))
+            if not np.isfinite(rn):
+                return x, it
+            if rn <= target:
+                return x, it
+            rho_old = rho
+        r = b - A @ x
+        if np.sqrt(_dot(r, r)) <= target or not np.all(np.isfinite(x)):
+            return x, it
+    return x, it
+
+
+def _krylov(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None) -> tuple[np.ndarray | None,
+                                                                             int]:
+    """BiCGSTAB for ``A x = b`` plus up to three refinement solves on the residual; None when
+    the result does not pass :func:`_accepted`."""
+    with np.errstate(all="ignore"):
+        x, count = _bicgstab(A, b, x0, 1e-13, KRYLOV_MAXITER)
+        for _ in range(3):
+            if not np.all(np.isfinite(x)):
+                return None, count
+            if _accepted(A, b, x):
+                return x, count
+            d, k = _bicgstab(A, b - A @ x, None, 1e-9, KRYLOV_MAXITER)
+            count += k
+            x = x + d
+    return (x, count) if _accepted(A, b, x) else (None, count)
+
+
+def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *,
+             guess: Evaluation | None = None, method: str = "auto") -> Evaluation:
+    """Evaluate policy ``u`` at ``gamma``: ``V_u``, ``mu`` and the proof of transience.
 
     Parameters
     ----------
@@ -78,37 +184,68 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1) -
     gamma
         The paper's gamma.
     refine
-        Iterative-refinement steps.
+        Iterative-refinement steps after an LU (near gamma_max ``I - gamma P_u`` is
+        ill-conditioned).
+    guess
+        A previous evaluation (of a nearby policy, or the same policy at a nearby gamma): its V
+        and mu start BiCGSTAB.
+    method
+        One of :data:`METHODS`. ``"auto"``: BiCGSTAB from :data:`ITERATIVE_MIN` boxes on, a
+        sparse LU (one factorization for both systems) below that and whenever BiCGSTAB's
+        answer does not pass the residual check.
     """
     n = mdp.n
     u = np.asarray(u, dtype=np.int64)
     B = gamma * mdp.closed_loop(u)
-    A = (sp.identity(n, format="csr") - B).tocsc()
+    A = (sp.identity(n, format="csr") - B).tocsr()
     nan = np.full(n, np.nan)
     g = mdp.cost(u)
-    try:
-        with np.errstate(all="ignore"):
-            lu = spla.splu(A)
-            V = lu.solve(g)
-            mu = lu.solve(mdp.m1, trans="T")
-            for _ in range(refine):
-                V = V + lu.solve(g - A @ V)
-                mu = mu + lu.solve(mdp.m1 - A.T @ mu, trans="T")
-    except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
-        return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
-                          f"I - gamma P_u is singular ({e})")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, not {method!r}")
+    V = mu = None
+    iterations = 0
+    solver = "lu"
+    if method == "krylov" or (method == "auto" and n >= ITERATIVE_MIN):
+        ok = guess is not None and guess.V.shape == (n,)
+        V, it1 = _krylov(A, g, guess.V if ok and np.all(np.isfinite(guess.V)) else None)
+        if V is not None:
+            mu, it2 = _krylov(A.T.tocsr(), mdp.m1,
+                              guess.mu if ok and np.all(np.isfinite(guess.mu)) else None)
+            iterations = it1 + it2
+        else:
+            iterations = it1
+        if V is not None and mu is not None:
+            solver = "krylov"
+        else:
+            V = mu = None
+    if V is None or mu is None:
+        try:
+            with np.errstate(all="ignore"):
+                Ac = A.tocsc()
+                lu = spla.splu(Ac)
+                V = lu.solve(g)
+                mu = lu.solve(mdp.m1, trans="T")
+                for _ in range(refine):
+                    V = V + lu.solve(g - Ac @ V)
+                    mu = mu + lu.solve(mdp.m1 - Ac.T @ mu, trans="T")
+        except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
+            return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
+                              f"I - gamma P_u is singular ({e})", "lu", iterations)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
         return Evaluation(u, gamma, V, mu, False, float("inf"),
-                          "the closed-loop solve is not finite (gamma P_u is not transient)")
+                          "the closed-loop solve is not finite (gamma P_u is not transient)",
+                          solver, iterations)
     if n and mu.min() <= 0:
         return Evaluation(u, gamma, V, mu, False, float("inf"),
                           f"the closed-loop Lyapunov measure has a nonpositive entry "
-                          f"(min mu = {mu.min():.3g}): gamma P_u is not transient")
+                          f"(min mu = {mu.min():.3g}): gamma P_u is not transient", solver,
+                          iterations)
     with np.errstate(all="ignore"):
         bound = float(np.max((B.T @ mu) / mu)) if n else 0.0
     ok = bound < 1.0
     return Evaluation(u, gamma, V, mu, ok, bound,
-                      "" if ok else f"Collatz-Wielandt bound {bound:.6g} >= 1")
+                      "" if ok else f"Collatz-Wielandt bound {bound:.6g} >= 1", solver,
+                      iterations)
 
 
 @dataclass(frozen=True)

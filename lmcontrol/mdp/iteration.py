@@ -127,11 +127,8 @@ def value_sweeps(
     last_check = float("inf")
     growing = 0
     k = 0
-    cols = np.arange(n)
     while k < max_iter:
-        Q = mdp.q_values(V, gamma)
-        u = np.argmin(Q, axis=0).astype(np.int64)
-        TV = Q[u, cols]
+        u, TV = mdp.bellman(V, gamma)
         d = TV - V
         k += 1
         if not np.all(np.isfinite(TV)):
@@ -424,7 +421,7 @@ def policy_iteration(
         if k == 0:
             break
         changes.append(k)
-        ev_new = evaluate(mdp, u_new, gamma)
+        ev_new = evaluate(mdp, u_new, gamma, guess=ev)
         if not ev_new.transient:  # cannot happen in exact arithmetic (see module docstring)
             status = Status.ERROR
             message = ("policy improvement produced a policy whose closed loop is not proved "

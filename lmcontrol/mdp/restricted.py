@@ -130,6 +130,21 @@ class RestrictedMDP:
         """``(M, n)`` Bellman values ``G^a + gamma P^1_a V``."""
         return self.G1 + gamma * self.products(V)
 
+    def bellman(self, V: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, TV)``: the greedy policy (ties to the smallest index) and ``TV = min_a (G^a +
+        gamma P^1_a V)``, one value-iteration sweep. Compiled and parallel over boxes when numba
+        is installed (the same floats as :meth:`q_values`, without the ``(M, n)`` array)."""
+        from ..model import kernels
+
+        fast = (kernels.bellman_sweep(self.box_major, self.G1, V, gamma)
+                if kernels.numba_available() else None)
+        if fast is not None:
+            TV, u = fast
+            return u, TV
+        Q = self.q_values(V, gamma)
+        u = np.argmin(Q, axis=0).astype(np.int64)
+        return u, Q[u, np.arange(self.n)]
+
     def reduced_costs(self, V: np.ndarray, gamma: float) -> np.ndarray:
         """``(M, n)`` slacks ``s^a = G^a + gamma P^1_a V - V`` (``>= 0``: V is dual feasible)."""
         return self.q_values(V, gamma) - V[None, :]
@@ -138,6 +153,20 @@ class RestrictedMDP:
         """``(n,)`` ``sum_a (theta^a - gamma P^1_a' theta^a)``: equals m at primal feasibility."""
         theta = np.asarray(theta, dtype=float).reshape(self.M, self.n)
         return theta.sum(axis=0) - gamma * (self.stacked.T @ theta.ravel())
+
+    @cached_property
+    def box_major(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """CSR arrays ``(indptr, indices, data)`` of the ``(n M, n)`` matrix whose row ``j M +
+        a`` is row j of ``P1[a]`` (a box's M rows adjacent in memory), with unsigned indices:
+        the layout of the compiled Bellman sweep (built on first use)."""
+        perm = (np.arange(self.M)[None, :] * self.n + np.arange(self.n)[:, None]).ravel()
+        out = self.stacked[perm]
+        arrays = (out.indptr.astype(np.uint64), out.indices.astype(np.uint32 if self.n < 2**32
+                                                                     else np.uint64),
+                  out.data)
+        for arr in arrays:
+            arr.setflags(write=False)
+        return arrays
 
     @cached_property
     def row_deficit(self) -> np.ndarray:

@@ -19,9 +19,47 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InputError
+from .evaluate import _bicgstab
 from .farkas import farkas_lower_bound
 from .graph import reach_policy
 from .restricted import RestrictedMDP
+
+#: Relative shift ``s / upper - 1`` from which the inverse iteration's solves use BiCGSTAB (at
+#: smaller shifts ``s I - P_u`` is too ill-conditioned and one LU serves many solves).
+KRYLOV_SHIFT = 1e-5
+#: Restricted boxes from which the inverse iteration solves with BiCGSTAB. Below, one LU serves
+#: the several solves at a shift and is cheaper (measured at 70 x 70 boxes: 34 LUs and 280
+#: solves 2.8 s, BiCGSTAB 3.5 s); above, the LU's fill grows faster than the problem (one LU
+#: of the 200 x 200 pendulum takes ~20 s, BiCGSTAB's solves grow linearly).
+KRYLOV_MIN = 20_000
+
+
+class _Shifted:
+    """Solves ``(s I - P_u) z = b``: BiCGSTAB on large problems while the shift is not tiny
+    (memory linear in the nonzeros, no fill), a sparse LU otherwise or when BiCGSTAB does not
+    return a positive, converged z (z > 0 holds exactly for b > 0 and s > rho(P_u))."""
+
+    def __init__(self, Pu: sp.csr_matrix, s: float, rel_shift: float) -> None:
+        n = Pu.shape[0]
+        self.A = (s * sp.identity(n, format="csr") - Pu).tocsr()
+        self.krylov = n >= KRYLOV_MIN and rel_shift >= KRYLOV_SHIFT
+        self.lu: spla.SuperLU | None = None
+        self.last: np.ndarray | None = None
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.krylov:
+            with np.errstate(all="ignore"):
+                x0 = None if self.last is None else self.last * (b.max() / self.last.max())
+                z, _ = _bicgstab(self.A, b, x0, 1e-12, 400)
+                r = b - self.A @ z
+            if (np.all(np.isfinite(z)) and z.min() > 0
+                    and np.max(np.abs(r)) <= 1e-10 * np.max(np.abs(b))):
+                self.last = z
+                return z
+            self.krylov = False
+        if self.lu is None:
+            self.lu = spla.splu(self.A.tocsc())
+        return self.lu.solve(b)
 
 __all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound"]
 
@@ -79,6 +117,7 @@ def min_spectral_radius(
     shift: float = 1e-3,
     switch_tol: float = 1e-9,
     settle_tol: float = 1e-9,
+    search_tol: float = 1e-5,
     inner_max: int = 40,
     floor: float = 1e-10,
     pure_steps: int = 12,
@@ -118,6 +157,11 @@ def min_spectral_radius(
         Relative gain a switch needs.
     settle_tol
         y has settled when ``max |y_new - y| <= settle_tol``.
+    search_tol
+        The same while the policy still changes: a rough Perron vector is enough to improve
+        the policy, so the solves of a full settling (and of the lower bound) are spent only
+        once it is stable (at 70 x 70 boxes of the paper's pendulum this cut the LU
+        factorizations of gamma_max from 35 to the ones listed in benchmarks/README.md).
     inner_max
         Inverse-iteration steps per policy before an improvement step regardless.
     floor
@@ -146,6 +190,7 @@ def min_spectral_radius(
     lu = None
     inner = 0
     stalls = 0
+    searched = False  # policy search (loose settling) done
     while it < max_iter:
         if time_limit is not None and time.perf_counter() - t0 > time_limit:
             message = "time limit reached"
@@ -153,7 +198,9 @@ def min_spectral_radius(
             break
         if lu is None:
             try:
-                lu = spla.splu((s * sp.identity(n, format="csr") - Pu).tocsc())
+                lu = _Shifted(Pu, s, s / min(best_upper, 1.0) - 1.0)
+                if not lu.krylov:
+                    lu.solve(y + floor)  # factorize now, so a singular shift is caught here
             except RuntimeError:  # s hit an eigenvalue exactly
                 s = s * (1.0 + 10 * shift)
                 continue
@@ -179,11 +226,28 @@ def min_spectral_radius(
         if s > upper * (1.0 + 10 * shift):  # the shift lags behind the bound: move it closer
             s = upper * (1.0 + shift)
             lu = None
-        if change > settle_tol and inner < inner_max:
+        if change > (settle_tol if searched else search_tol) and inner < inner_max:
             continue
-        # y has settled: lower bound from a few pure inverse-iteration steps
+        # y has settled: policy improvement on it first (a rough Perron vector is enough to
+        # improve the policy; the lower bound is only worth its solves at a stable policy)
+        Q = mdp.products(y)
+        best = np.argmin(Q, axis=0)
+        gain = Q[u, cols] - Q[best, cols]
+        switch = gain > switch_tol * upper * np.maximum(y, 1e-3)
+        inner = 0
+        if switch.any():
+            changes += 1
+            u = np.where(switch, best, u).astype(np.int64)
+            Pu = mdp.closed_loop(u)
+            s = upper * (1.0 + shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
+            lu = None
+            continue
+        if not searched:  # the policy is stable at the search tolerance: settle y fully
+            searched = True
+            continue
+        # lower bound from a few pure inverse-iteration steps
         if lu is None:
-            lu = spla.splu((s * sp.identity(n, format="csr") - Pu).tocsc())
+            lu = _Shifted(Pu, s, s / upper - 1.0)
         v = y
         with np.errstate(all="ignore"):
             for _ in range(pure_steps):
@@ -202,19 +266,6 @@ def min_spectral_radius(
         if best_upper <= (1.0 + tol) * best_lower:
             converged = True
             break
-        # policy improvement on the settled vector
-        Q = mdp.products(y)
-        best = np.argmin(Q, axis=0)
-        gain = Q[u, cols] - Q[best, cols]
-        switch = gain > switch_tol * upper * np.maximum(y, 1e-3)
-        inner = 0
-        if switch.any():
-            changes += 1
-            u = np.where(switch, best, u).astype(np.int64)
-            Pu = mdp.closed_loop(u)
-            s = upper * (1.0 + shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
-            lu = None
-            continue
         # no improvement: sharpen the eigenvector (closer shift, tighter settling)
         stalls += 1
         shift = max(shift / 10.0, 1e-10)

@@ -18,15 +18,22 @@ difference from numpy is the polynomial ``sincos`` (at most 2 ulp from the C lib
 from __future__ import annotations
 
 import math
+import os
 import types
 
-import numba as nb
-import numpy as np
-from numba import prange
-from numba.core import types as nbtypes
-from numba.extending import overload
+# Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
+# other work, spinning OpenMP threads steal the cores the kernels need (measured: a 39,200-point
+# box index took 11 ms instead of 4). Read by libgomp when numba first starts its threads; a
+# value the user set is kept.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from .kernels import sincos
+import numba as nb  # noqa: E402
+import numpy as np  # noqa: E402
+from numba import prange  # noqa: E402
+from numba.core import types as nbtypes  # noqa: E402
+from numba.extending import overload  # noqa: E402
+
+from .kernels import sincos  # noqa: E402
 
 __all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS"]
 
@@ -48,8 +55,8 @@ _SC_LIMIT = 1.0e8  # beyond this the reduction loses bits: use the C library
 @nb.njit(inline="always", **FIELD_OPTIONS)
 def _sincos_poly(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     ax = abs(x)
-    j = np.int64(ax * _FOPI)
-    j = (j + 1) & ~np.int64(1)
+    j = np.int32(ax * _FOPI)  # |x| < _SC_LIMIT: fits, and converts 4 lanes at once
+    j = (j + 1) & ~np.int32(1)
     y = float(j)
     z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
     zz = z * z
@@ -89,14 +96,12 @@ def _sincos_overload(x):  # pragma: no cover - typing hook
             c = np.empty(n)
             big = False
             for i in range(n):
+                s[i], c[i] = _sincos_poly(x[i])
                 big |= not abs(x[i]) < _SC_LIMIT
-            if big:
+            if big:  # a point beyond the reduction's range: the C library for all
                 for i in range(n):
                     s[i] = math.sin(x[i])
                     c[i] = math.cos(x[i])
-            else:
-                for i in range(n):
-                    s[i], c[i] = _sincos_poly(x[i])
             return s, c
         return impl
     return None
@@ -154,6 +159,25 @@ def _box_index(x: np.ndarray, c: int, lower: np.ndarray, widths: np.ndarray,
     if not finite or (outside and not saturate):
         return -1
     return flat
+
+
+@nb.njit(parallel=True, **_KERNEL)
+def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
+                     span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
+                     saturate: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (-1 for a
+    non-finite point, as there)."""
+    n, q = points.shape
+    B = 1024
+    for b in prange((n + B - 1) // B):
+        k0 = b * B
+        k1 = min(k0 + B, n)
+        col = np.empty((q, 1))
+        for k in range(k0, k1):
+            for j in range(q):
+                col[j, 0] = points[k, j]
+            r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
+            out[k] = -1 if r == -2 else r
 
 
 # ---------------------------------------------------------------------------- templates
@@ -333,3 +357,29 @@ def assemble_rows(idx: np.ndarray, probs: np.ndarray
             vals[i, a] = vals[i, a] / S
         counts[i] = k
     return counts, cols, vals
+
+
+# ---------------------------------------------------------------------------- Bellman sweep
+@nb.njit(parallel=True, **_KERNEL)
+def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,
+                  V: np.ndarray, gamma: float, TV: np.ndarray,
+                  u: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``TV[j] = min_a G1[a, j] + gamma (P_a V)_j`` and ``u[j]`` its first argmin, for the
+    box-major CSR (row ``j M + a`` is row j of ``P_a``: a box's rows are adjacent in memory),
+    parallel over boxes; each product is summed in the row's stored order from 0, as scipy's
+    CSR product does."""
+    M, n = G1.shape
+    for j in prange(n):
+        best = np.inf
+        arg = 0
+        for a in range(M):
+            r = j * M + a
+            acc = 0.0
+            for k in range(indptr[r], indptr[r + 1]):
+                acc += data[k] * V[indices[k]]
+            q = G1[a, j] + gamma * acc
+            if q < best:
+                best = q
+                arg = a
+        TV[j] = best
+        u[j] = arg

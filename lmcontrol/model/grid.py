@@ -285,6 +285,11 @@ class BoxGrid:
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != self.dim:
             raise InputError("points", pts, f"Pass an array of shape (n, {self.dim}).")
+        from . import kernels
+
+        fast = kernels.box_index(pts, self, exit)  # the same arithmetic, compiled
+        if fast is not None:
+            return fast
         pts = self.wrap(pts)
         shape = np.asarray(self.shape)
         raw = np.floor((pts - self.lower) / self.widths)

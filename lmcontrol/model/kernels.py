@@ -32,7 +32,6 @@ of such samples (:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import threading
 from collections.abc import Callable
@@ -50,7 +49,10 @@ __all__ = [
     "image_boxes",
     "flow_points",
     "assemble",
+    "box_index",
+    "bellman_sweep",
     "numba_available",
+    "COMPILED_INDEX_MIN",
 ]
 
 #: Whether numba can be imported (checked without importing it; tests monkeypatch this flag).
@@ -62,6 +64,10 @@ BOX_CHANGE_BOUND = 1e-5
 
 #: Points integrated together in one block of the compiled kernels.
 BLOCK_POINTS = 1024
+
+#: :meth:`BoxGrid.index` uses the compiled kernel from this many points on (and only once
+#: numba has been imported for another kernel: a small query never pays numba's import).
+COMPILED_INDEX_MIN = 4096
 
 
 def numba_available() -> bool:
@@ -92,37 +98,55 @@ def _numba() -> Any:
 
 
 def field_digest(field: Callable[..., Any]) -> str:
-    """A short digest of a vector field's code, constants, closure and source file stamp.
+    """A short digest of a vector field: its code, and the globals and closure it reads.
 
-    It names the field's compiled kernels in numba's on-disk cache, so an edited field gets new
-    kernels (numba's cache does not notice edits of a called function on its own).
+    It names the field's compiled kernels in numba's on-disk cache, so an edited field (or an
+    edited constant or helper function it uses) gets new kernels: numba's cache does not notice
+    edits of a called function on its own.
     """
-    py = getattr(field, "py_func", field)
     h = hashlib.sha256()
-    h.update(f"{getattr(py, '__module__', '')}.{getattr(py, '__qualname__', repr(py))}".encode())
+    _digest_into(h, field, set())
+    return h.hexdigest()[:16]
 
-    def code(c: Any) -> None:
+
+def _digest_into(h: Any, obj: Any, seen: set[int]) -> None:
+    py = getattr(obj, "py_func", obj)
+    if id(py) in seen:
+        return
+    seen.add(id(py))
+    h.update(f"{getattr(py, '__module__', '')}.{getattr(py, '__qualname__', '')}".encode())
+    code = getattr(py, "__code__", None)
+    if code is None:
+        h.update(repr(py).encode())
+        return
+    glb = getattr(py, "__globals__", {})
+
+    def walk(c: Any) -> None:
         h.update(c.co_code)
         h.update(repr(c.co_names).encode())
         for k in c.co_consts:
             if hasattr(k, "co_code"):
-                code(k)
+                walk(k)
             else:
                 h.update(repr(k).encode())
+        for name in c.co_names:
+            if name not in glb:
+                continue
+            v = glb[name]
+            if isinstance(v, bool | int | float | complex | str | bytes | tuple):
+                h.update(f"{name}={v!r}".encode())
+            elif isinstance(v, np.ndarray):
+                h.update(name.encode())
+                h.update(v.tobytes())
+            elif callable(v) and hasattr(getattr(v, "py_func", v), "__code__"):
+                _digest_into(h, v, seen)
 
-    if hasattr(py, "__code__"):
-        code(py.__code__)
-        try:
-            st = os.stat(py.__code__.co_filename)
-            h.update(f"{st.st_mtime_ns}:{st.st_size}".encode())
-        except OSError:
-            pass
+    walk(code)
     for cell in getattr(py, "__closure__", None) or ():
         try:
             h.update(pickle.dumps(cell.cell_contents))
         except Exception:
             h.update(repr(cell.cell_contents).encode())
-    return h.hexdigest()[:16]
 
 
 def compiled_field(field: Callable[..., Any]) -> Any:
@@ -226,3 +250,40 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     np.cumsum(counts, out=indptr[1:])
     keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
     return indptr, cols[keep], vals[keep]
+
+
+def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
+    """:meth:`BoxGrid.index` of ``(n, q)`` finite-or-not points, compiled and bit for bit; None
+    when the compiled path is not worth it or not available (the caller uses numpy)."""
+    import sys
+
+    if (not numba_available() or points.shape[0] < COMPILED_INDEX_MIN
+            or "numba" not in sys.modules):
+        return None
+    out = np.empty(points.shape[0], dtype=np.int64)
+    _numba().box_index_points(np.ascontiguousarray(points, dtype=float),
+                              np.ascontiguousarray(grid.lower),
+                              np.ascontiguousarray(grid.widths),
+                              np.ascontiguousarray(grid.upper - grid.lower),
+                              np.asarray(grid.shape, dtype=np.int64),
+                              np.ascontiguousarray(grid.periodic), exit == "saturate", out)
+    return out
+
+
+def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.ndarray,
+                  V: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(min_a Q_a, argmin)`` of ``Q_a = G1[a] + gamma P_a V`` over the box-major CSR arrays
+    ``(indptr, indices, data)`` (row ``j M + a`` = row j of P_a; unsigned indices, so the
+    compiled loop needs no negative-index test), compiled and parallel over boxes, the same
+    floats as
+    ``G1 + gamma * (stacked @ V).reshape(M, n)`` with ties to the smallest index; None without
+    numba (the caller uses numpy)."""
+    if not numba_available():
+        return None
+    M, n = G1.shape
+    TV = np.empty(n)
+    u = np.empty(n, dtype=np.int64)
+    _numba().bellman_sweep(*box_major,
+                           np.ascontiguousarray(G1, dtype=float),
+                           np.ascontiguousarray(V, dtype=float), float(gamma), TV, u)
+    return TV, u

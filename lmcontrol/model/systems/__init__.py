@@ -9,13 +9,15 @@ from .base import (
     discrete_noise,
     uniform_noise,
 )
-from .integrate import rk4
+from .integrate import RK4Flow, VectorField, rk4
 from .pendulum import cart_pendulum
 
 __all__ = [
     "ControlledSystem",
     "Domain",
     "NoiseModel",
+    "RK4Flow",
+    "VectorField",
     "bernoulli_noise",
     "cart_pendulum",
     "deterministic_noise",

@@ -1,0 +1,306 @@
+"""The compiled kernels against the pure-numpy reference: build, simulation, sincos, substeps.
+
+The compiled path must give the numpy path's model: bit for bit for a field of arithmetic
+(a user system in 3-d with 2 controls and 2 noise coordinates, periodic and saturated
+dimensions, both exit rules, unequal noise probabilities), and within the stated bound on
+samples that change box for the pendulum, whose field uses the polynomial ``sincos``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import lmcontrol as lmc
+from lmcontrol.errors import InputError
+from lmcontrol.model import kernels
+from lmcontrol.model.grid import BoxGrid, Domain
+from lmcontrol.model.substeps import REFERENCE_SUBSTEPS, choose_substeps
+from lmcontrol.model.systems import ControlledSystem, RK4Flow, discrete_noise
+from lmcontrol.model.ulam import ulam_block
+
+needs_numba = pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba is not installed")
+
+
+def twist_field(x, u, xi, out):
+    """A 3-d field of arithmetic only (so both engines must agree bit for bit); the input is
+    multiplied by xi[0], so the noise value with xi[0] = 0 erases it."""
+    out[0] = 1.0 + 0.3 * x[1] + 0.1 * xi[0] * u[0]
+    out[1] = -0.5 * x[1] + 0.2 * x[2] * x[0] + xi[0] * u[1]
+    out[2] = 0.4 * x[1] - 0.3 * x[2] * (1.0 + xi[1]) + 0.05 * x[0] * x[0]
+
+
+def twist_cost(x, u, xi):
+    return x[:, 0] ** 2 + x[:, 1] ** 2 + np.sum(u**2, axis=1) + xi[:, 1]
+
+
+def twist_system(free: tuple[int, ...] = (2,), substeps: int = 3) -> ControlledSystem:
+    controls = np.array([[-1.0, 0.5], [0.0, 0.0], [1.0, -0.5], [0.5, 1.5]])
+    noise = discrete_noise([[1.0, 0.0], [1.0, 0.5], [0.0, 1.0]], [0.5, 0.3, 0.2])
+    return ControlledSystem.from_vector_field(
+        twist_field, 0.3, substeps,
+        domain=Domain([0.0, -2.0, -2.0], [2 * np.pi, 2.0, 2.0], periodic=[True, False, False]),
+        controls=controls, noise=noise, cost=twist_cost, equilibrium=[np.pi, 0.0, 0.0],
+        name="twist", control_free_noise=free)
+
+
+def assert_same_model(a: lmc.TransferModel, b: lmc.TransferModel) -> None:
+    for Pa, Pb in zip(a.P, b.P, strict=True):
+        assert np.array_equal(Pa.indptr, Pb.indptr)
+        assert np.array_equal(Pa.indices, Pb.indices)
+        assert np.array_equal(Pa.data, Pb.data)
+    assert np.array_equal(a.G, b.G)
+    assert np.array_equal(a.target, b.target)
+
+
+# ----------------------------------------------------------------------------- sincos
+@needs_numba
+def test_sincos_is_within_two_ulp_of_the_c_library():
+    from lmcontrol.model import _numba_kernels as nk
+
+    rng = np.random.default_rng(0)
+    for lo, hi in [(-4.0, 4.0), (-1e4, 1e4), (-5e7, 5e7)]:
+        x = rng.uniform(lo, hi, 50_000)
+        s, c = nk.sincos_array(x)
+        for got, want in ((s, np.sin(x)), (c, np.cos(x))):
+            ulp = np.abs(got - want) / np.spacing(np.abs(want))
+            assert ulp.max() <= 2.0
+    big = np.array([1e9, -3e12, 2.5e15])  # beyond the reduction's range: the C library
+    s, c = nk.sincos_array(big)
+    assert np.array_equal(s, np.sin(big)) and np.array_equal(c, np.cos(big))
+    # numpy's sincos is numpy's sin and cos exactly
+    ns, nc = kernels.sincos(big)
+    assert np.array_equal(ns, np.sin(big)) and np.array_equal(nc, np.cos(big))
+
+
+# ----------------------------------------------------------------------------- the build
+@needs_numba
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_user_system_compiled_build_is_bit_identical(exit):
+    sys_ = twist_system()
+    kw = dict(boxes=(7, 6, 5), samples_per_box=4, seed=3, exit=exit, quiet=True,
+              keep_noise_matrices=True)
+    fast = lmc.discretize(sys_, engine="compiled", **kw)
+    ref = lmc.discretize(sys_, engine="numpy", **kw)
+    assert fast.params["engine"] == "compiled" and ref.params["engine"] == "numpy"
+    assert_same_model(fast, ref)
+    for ra, rb in zip(fast.P_noise, ref.P_noise, strict=True):
+        for A, B in zip(ra, rb, strict=True):
+            assert (A != B).nnz == 0
+    rows = np.asarray(fast.P[0].sum(axis=1)).ravel()
+    if exit == "exit":  # some mass leaves through the saturated faces
+        assert rows.min() < 1 - 1e-12
+    else:
+        np.testing.assert_allclose(rows, 1.0, atol=1e-12)
+
+
+def test_erased_input_is_integrated_once_without_changing_the_model():
+    shared = twist_system(free=(2,))
+    plain = twist_system(free=())
+    kw = dict(boxes=(6, 5, 5), samples_per_box=3, seed=1, quiet=True, engine="numpy")
+    a = lmc.discretize(shared, **kw)
+    b = lmc.discretize(plain, **kw)
+    assert_same_model(a, b)
+    M, L, N, S = 4, 3, 150, 3
+    assert a.params["integrations"] == (M * (L - 1) + 1) * N * S
+    assert b.params["integrations"] == M * L * N * S
+    # a wrong claim (the first value does not erase the input) is refused
+    with pytest.raises(InputError, match="control matters"):
+        lmc.discretize(twist_system(free=(0,)), **kw)
+
+
+def test_blocks_of_any_size_give_the_same_model():
+    sys_ = twist_system()
+    kw = dict(boxes=(5, 4, 4), samples_per_box=3, seed=2, quiet=True)
+    one = lmc.discretize(sys_, chunk_samples=10**9, **kw)
+    many = lmc.discretize(sys_, chunk_samples=7, **kw)  # 1 box per block
+    assert_same_model(one, many)
+    # a block of some controls holds the same rows as the whole model
+    grid = one.grid
+    pts = grid.sample_points(3, "random", 2)
+    blk = ulam_block(sys_, grid, pts, 10, 30, controls=[3, 1])
+    for k, a in enumerate((3, 1)):
+        indptr, indices, data = blk.rows[k]
+        sub = one.P[a][10:30]
+        assert np.array_equal(indptr, sub.indptr) and np.array_equal(indices, sub.indices)
+        assert np.array_equal(data, sub.data)
+        assert np.array_equal(blk.G[k], one.G[a, 10:30])
+
+
+@needs_numba
+@pytest.mark.parametrize("noise", ["damping", "erasure"])
+def test_pendulum_compiled_build_within_the_stated_bound(noise):
+    """The pendulum's images differ from numpy's by a few ulp (sincos): count the samples whose
+    image lands in another box (bound: BOX_CHANGE_BOUND of them), and check the models."""
+    sys_ = lmc.systems.cart_pendulum(noise=noise, substeps=4)
+    grid = BoxGrid.from_domain(sys_.domain, (16, 16))
+    pts = grid.sample_points(4, "random", 0)
+    flow = sys_.flow
+    changed = total = 0
+    X = pts.reshape(-1, 2)
+    for a in range(sys_.n_controls):
+        idx = kernels.image_boxes(flow.vector_field, pts, 0, grid.n_boxes, sys_.controls[a],
+                                  sys_.noise.values, flow.dt, flow.substeps, grid, "saturate")
+        for l in range(sys_.noise.n_values):
+            u = np.broadcast_to(sys_.controls[a], (X.shape[0], 1))
+            xi = np.broadcast_to(sys_.noise.values[l], (X.shape[0], 1))
+            ref = grid.index(flow(X, u, xi)).reshape(grid.n_boxes, 4)
+            changed += int(np.count_nonzero(idx[:, l, :] != ref))
+            total += ref.size
+    assert changed <= kernels.BOX_CHANGE_BOUND * total
+    kw = dict(boxes=(16, 16), samples_per_box=4, seed=0, quiet=True)
+    fast = lmc.discretize(sys_, engine="compiled", **kw)
+    ref = lmc.discretize(sys_, engine="numpy", **kw)
+    if changed == 0:
+        assert_same_model(fast, ref)
+    else:  # pragma: no cover - each changed sample moves at most 2 entries per control
+        moved = sum((A != B).nnz for A, B in zip(fast.P, ref.P, strict=True))
+        assert moved <= 2 * changed
+
+
+@needs_numba
+def test_compiled_build_reports_a_non_finite_image():
+    def blowup(x, u, xi, out):
+        out[0] = np.sqrt(x[0] - 0.5)  # NaN left of 0.5
+        out[1] = x[1]
+
+    sys_ = ControlledSystem.from_vector_field(
+        blowup, 1.0, 1, domain=Domain([0.0, 0.0], [1.0, 1.0]), controls=[0.0, 1.0],
+        noise=lmc.systems.deterministic_noise(), cost=lambda x, u, xi: np.ones(x.shape[0]),
+        equilibrium=[0.1, 0.1])
+    for engine in ("compiled", "numpy"):
+        with np.errstate(invalid="ignore"), pytest.raises(InputError,
+                                                           match="image is not finite"):
+            lmc.discretize(sys_, boxes=(2, 2), samples_per_box=1, sampling="grid",
+                           engine=engine, quiet=True, target=[0])
+
+
+def test_without_numba_everything_runs_on_numpy(monkeypatch):
+    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", False)
+    sys_ = twist_system()
+    model = lmc.discretize(sys_, boxes=(4, 4, 3), samples_per_box=2, quiet=True)
+    assert model.params["engine"] == "numpy"
+    with pytest.raises(InputError, match="compiled engine unavailable"):
+        lmc.discretize(sys_, boxes=(4, 4, 3), samples_per_box=2, engine="compiled", quiet=True)
+    pol = np.zeros(model.n_boxes, dtype=np.int64)
+    sim = lmc.simulate(sys_, model, pol, samples_per_box=1, steps=3, local_controller="zero",
+                       quiet=True)
+    assert sim.final_states.shape == (model.n_boxes, 3)
+    with pytest.raises(InputError, match="compiled engine unavailable"):
+        lmc.simulate(sys_, model, pol, samples_per_box=1, steps=1, engine="compiled")
+
+
+def test_a_system_with_its_own_step_uses_numpy():
+    base = lmc.systems.cart_pendulum(noise="none", substeps=2)
+
+    def own(x, u, xi):
+        return base.step(x, u, xi)
+
+    mine = ControlledSystem(own, base.domain, base.controls[::4], base.noise, base.cost,
+                            base.equilibrium)
+    assert mine.flow is None
+    m = lmc.discretize(mine, boxes=(6, 6), samples_per_box=2, quiet=True)
+    assert m.params["engine"] == "numpy"
+    with pytest.raises(InputError, match="compiled engine unavailable"):
+        lmc.discretize(mine, boxes=(6, 6), samples_per_box=2, engine="compiled")
+
+
+# ----------------------------------------------------------------------------- simulation
+@needs_numba
+def test_compiled_simulation_is_the_numpy_rollout_for_an_arithmetic_field():
+    sys_ = twist_system()
+    model = lmc.discretize(sys_, boxes=(5, 4, 4), samples_per_box=2, quiet=True)
+    pol = np.random.default_rng(0).integers(0, sys_.n_controls, model.n_boxes)
+    runs = [lmc.simulate(sys_, model, pol, samples_per_box=3, steps=25, seed=4,
+                         local_controller="zero", exit=ex, engine=eng, quiet=True)
+            for ex in ("saturate", "exit") for eng in ("compiled", "numpy")]
+    for fast, ref in (runs[:2], runs[2:]):
+        assert np.array_equal(fast.final_states, ref.final_states)
+        assert np.array_equal(fast.trajectories, ref.trajectories)
+        assert np.array_equal(fast.lost, ref.lost)
+        assert np.array_equal(fast.attracted_over_time, ref.attracted_over_time)
+    assert runs[2].lost.any()  # the exit rule loses states: the comparison covers it
+    x0 = [1.0, 0.5, -0.5]
+    a = lmc.trajectory(sys_, x0, steps=30, policy=pol, model=model, local_controller="zero",
+                       engine="compiled")
+    b = lmc.trajectory(sys_, x0, steps=30, policy=pol, model=model, local_controller="zero",
+                       engine="numpy")
+    assert np.array_equal(a, b)
+
+
+@needs_numba
+def test_compiled_pendulum_simulation_agrees_with_numpy():
+    sys_ = lmc.systems.cart_pendulum(substeps=4)
+    model = lmc.discretize(sys_, boxes=(16, 16), samples_per_box=4, quiet=True)
+    sol = lmc.solve(model, gamma=1.05, solver="pi")
+    fast = lmc.simulate(sys_, model, sol.policy, samples_per_box=2, steps=30, seed=2,
+                        engine="compiled", quiet=True)
+    ref = lmc.simulate(sys_, model, sol.policy, samples_per_box=2, steps=30, seed=2,
+                       engine="numpy", quiet=True)
+    # a few ulp per step (sincos); a state near a switching face may take the other box's
+    # control once and then follow another trajectory, so compare state by state
+    close = np.all(np.abs(fast.final_states - ref.final_states) <= 1e-9, axis=1)
+    assert close.mean() >= 0.98
+    assert abs(fast.attracted_fraction - ref.attracted_fraction) <= 0.02
+
+
+def test_rk4flow_numpy_path_is_rk4_of_the_field():
+    flow = RK4Flow(twist_field, 0.3, 5)
+    rng = np.random.default_rng(0)
+    x = rng.uniform(-1, 1, (6, 3))
+    u = rng.uniform(-1, 1, (6, 2))
+    xi = rng.uniform(0, 1, (6, 2))
+
+    def f(z):
+        return flow.derivative(z, u, xi)
+
+    np.testing.assert_array_equal(flow(x, u, xi), lmc.systems.rk4(f, x, 0.3, 5))
+    with pytest.raises(InputError, match="substeps"):
+        RK4Flow(twist_field, 0.3, 0)
+    with pytest.raises(InputError, match="dt"):
+        RK4Flow(twist_field, -1.0, 2)
+
+
+# ----------------------------------------------------------------------------- substeps
+def test_substeps_chosen_from_the_tolerance_and_checked_against_dop853():
+    sys_ = lmc.systems.cart_pendulum()
+    grid = BoxGrid.from_domain(sys_.domain, (70, 70))
+    choice = choose_substeps(sys_, grid, tol=1e-3, probes=16, engine="numpy")
+    k = choice.substeps
+    assert choice.met and choice.errors[k] <= 1e-3
+    smaller = [j for j in choice.errors if j < k]
+    assert smaller and all(choice.errors[j] > 1e-3 for j in smaller)
+    errs = [choice.errors[j] for j in sorted(choice.errors)]
+    assert all(e1 > e2 for e1, e2 in zip(errs, errs[1:], strict=False))  # RK4 converges
+    # independently: RK4 with k substeps against DOP853 at tight tolerance, on fresh points
+    rng = np.random.default_rng(5)
+    x = np.column_stack([rng.uniform(-np.pi, np.pi, 12), rng.uniform(-10, 10, 12)])
+    u = rng.choice(sys_.controls[:, 0], 12)
+    zeta = rng.choice(sys_.noise.values[:, 0], 12)
+    flow = sys_.flow.with_substeps(k)
+    got = flow(x, u[:, None], zeta[:, None])
+    for i in range(12):
+        def rhs(t, y, i=i):
+            return flow.derivative(y[None, :], u[None, i:i + 1].T, zeta[None, i:i + 1].T)[0]
+
+        ref = solve_ivp(rhs, (0, flow.dt), x[i], method="DOP853", rtol=1e-12, atol=1e-12).y[:, -1]
+        assert np.all(np.abs(got[i] - ref) / grid.widths <= 1e-3)
+    # a tighter tolerance needs more substeps; discretize records its choice
+    assert choose_substeps(sys_, grid, tol=1e-6, probes=16, engine="numpy").substeps > k
+    small = lmc.systems.cart_pendulum(noise="erasure")
+    m = lmc.discretize(small, boxes=(6, 6), samples_per_box=2, quiet=True, substeps="auto",
+                       substep_tol=1e-2)
+    assert m.params["substeps"] == m.params["system_params"]["substeps"]
+    assert m.params["substep_choice"]["met"]
+    assert REFERENCE_SUBSTEPS >= 64
+    with pytest.raises(InputError, match="substeps"):
+        lmc.discretize(small, boxes=(6, 6), substeps="fast")
+
+
+def test_default_substeps_reproduce_the_system():
+    sys_ = lmc.systems.cart_pendulum(noise="erasure", substeps=2)
+    kw = dict(boxes=(6, 6), samples_per_box=2, quiet=True, engine="numpy")
+    assert_same_model(lmc.discretize(sys_, **kw),
+                      lmc.discretize(lmc.systems.cart_pendulum(noise="erasure", substeps=7),
+                                     substeps=2, **kw))
