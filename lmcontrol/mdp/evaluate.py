@@ -172,7 +172,8 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None) -> tuple[np.
 
 
 def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *,
-             guess: Evaluation | None = None, method: str = "auto") -> Evaluation:
+             guess: Evaluation | None = None, method: str = "auto",
+             V0: np.ndarray | None = None) -> Evaluation:
     """Evaluate policy ``u`` at ``gamma``: ``V_u``, ``mu`` and the proof of transience.
 
     Parameters
@@ -189,6 +190,8 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     guess
         A previous evaluation (of a nearby policy, or the same policy at a nearby gamma): its V
         and mu start BiCGSTAB.
+    V0
+        A start for V when there is no ``guess`` (e.g. value iteration's last iterate).
     method
         One of :data:`METHODS`. ``"auto"``: BiCGSTAB from :data:`ITERATIVE_MIN` boxes on, a
         sparse LU (one factorization for both systems) below that and whenever BiCGSTAB's
@@ -207,7 +210,8 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     solver = "lu"
     if method == "krylov" or (method == "auto" and n >= ITERATIVE_MIN):
         ok = guess is not None and guess.V.shape == (n,)
-        V, it1 = _krylov(A, g, guess.V if ok and np.all(np.isfinite(guess.V)) else None)
+        x0 = guess.V if ok and np.all(np.isfinite(guess.V)) else V0
+        V, it1 = _krylov(A, g, x0 if x0 is not None and np.all(np.isfinite(x0)) else None)
         if V is not None:
             mu, it2 = _krylov(A.T.tocsr(), mdp.m1,
                               guess.mu if ok and np.all(np.isfinite(guess.mu)) else None)

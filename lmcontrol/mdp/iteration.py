@@ -278,7 +278,7 @@ def find_transient_policy(
                                vi_iterations=vi_iterations, tried=tuple(tried),
                                message=vi.message)
         if vi.stop in (VIStop.TRANSIENT, VIStop.CONVERGED):
-            ev = evaluate(mdp, vi.policy, gamma)
+            ev = evaluate(mdp, vi.policy, gamma, V0=vi.V)
             if ev.transient:
                 return Feasibility(Decision.FEASIBLE, "vi", ev, vi_iterations=vi_iterations,
                                    tried=tuple(tried))

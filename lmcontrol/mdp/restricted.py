@@ -67,8 +67,8 @@ class RestrictedMDP:
         P1 = tuple(P1)
         stacked = sp.vstack(P1, format="csr")
         stacked.sort_indices()
-        G1 = np.array(G1, dtype=float)
-        m1 = np.array(m1, dtype=float)
+        G1 = np.array(G1, dtype=float, order="C")
+        m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
             arr.setflags(write=False)
         return cls(P1, G1, m1, stacked)
