@@ -21,9 +21,7 @@ Results go to ``<out>/bench_build_<case>_<boxes>.csv`` (default ``benchmarks/res
 from __future__ import annotations
 
 import argparse
-import csv
 import os
-import platform
 import resource
 import sys
 import time
@@ -31,10 +29,9 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
-
-RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def build(system: lmc.systems.ControlledSystem, boxes: int, samples: int, engine: str,
@@ -81,8 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     kwargs = {"noise": "damping", "sigma": 0.1} if args.case == "damping" else {
         "noise": "erasure", "p": 0.85}
     system = lmc.systems.cart_pendulum(**kwargs)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}; lmcontrol {lmc.__version__}, numba "
+    print(f"{machine()}; lmcontrol {lmc.__version__}, numba "
           f"{'yes' if lmc.model.kernels.numba_available() else 'NO'}")
     t0 = time.perf_counter()
     lmc.discretize(system, boxes=(4, 4), samples_per_box=2, quiet=True, engine="compiled")
@@ -114,13 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         f"(largest difference {worst:.1e})")
     print(f"\ncompiled build {t_fast:.2f} s, numpy build {t_ref:.2f} s: {ratio:.1f} x faster; "
           f"matrices {same}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"bench_build_{args.case}_{boxes}.csv"
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(row))
-        w.writeheader()
-        w.writerow(row)
+    path = write_csv([row], Path(args.out) / f"bench_build_{args.case}_{boxes}.csv")
     print(f"saved {path}")
     return 0
 

@@ -28,17 +28,14 @@ Results go to ``benchmarks/results/bench_certified_<boxes>.csv`` (and are printe
 from __future__ import annotations
 
 import argparse
-import csv
 import math
-import os
-import platform
 import time
-from pathlib import Path
+
+from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
 from lmcontrol.mdp import certify_policy
 
-RESULTS = Path(__file__).resolve().parent / "results"
 FIELDS = ("run", "solver", "form", "presolve", "status", "native_status", "objective",
           "rel_error", "iterations", "compile_s", "solve_s", "total_s", "wall_s", "ratio_to_pi",
           "message")
@@ -100,8 +97,7 @@ def main() -> None:
         if c not in COLD:
             ap.error(f"unknown cold method {c!r}; use {', '.join(COLD)}")
 
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}; lmcontrol {lmc.__version__}")
+    print(f"{machine()}; lmcontrol {lmc.__version__}")
     t0 = time.perf_counter()
     if args.model:
         model = lmc.TransferModel.load(args.model)
@@ -110,6 +106,12 @@ def main() -> None:
                                boxes=(boxes, boxes), samples_per_box=args.samples,
                                seed=args.seed, quiet=True)
     print(f"{model}  (built in {time.perf_counter() - t0:.1f} s), gamma = {args.gamma}")
+    # load every backend and compiled kernel once (numba's on-disk cache, highspy's import) on
+    # a small model, so that no timed run below pays a one-off start-up
+    tiny = lmc.discretize(lmc.systems.cart_pendulum(noise="damping", sigma=0.1), boxes=(8, 8),
+                          samples_per_box=2, quiet=True)
+    for name in ("pi", "vi", *(COLD[c] for c in cold_methods)):
+        lmc.solve(tiny, args.gamma, name)
     print(f"{'run':14s} {'solver':12s} {'form':6s} {'pre':4s} {'status':18s} "
           f"{'objective':>18s} {'rel err':>9s} {'iters':>8s} {'solve s':>9s} {'wall s':>9s} "
           f"{'cold / pi':>11s}")
@@ -147,12 +149,7 @@ def main() -> None:
                 rows.append(r)
                 show(r)
 
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    out = RESULTS / f"bench_certified_{boxes}.csv"
-    with out.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+    out = write_csv(rows, RESULTS / f"bench_certified_{boxes}.csv", FIELDS)
 
     pi_total = rows[0]["wall_s"]
     cold = [r for r in rows if r["run"].startswith("cold")]

@@ -31,17 +31,16 @@ Results: ``<out>/bench_scale.csv`` and ``<out>/bench_scale.png`` (default
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results"
+from common import RESULTS, machine, write_csv
+
 STAGES = ("build", "solve", "certificate", "simulation")
 FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "detail")
 
@@ -180,8 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [20, 30, 40] if args.quick else [int(s) for s in args.sizes.split(",") if s]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"load average {os.getloadavg()[0]:.2f}; case {args.case}, {args.samples} samples "
+    print(f"{machine()}; case {args.case}, {args.samples} samples "
           f"per box, substeps {args.substeps or 'default'}, gamma {args.gamma}", flush=True)
     rows: list[dict] = []
     for n in sizes:
@@ -210,10 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     print("log-log slopes (d log t / d log N): "
           + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()))
     name = "bench_scale_quick" if args.quick else "bench_scale"
-    with (out / f"{name}.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(rows, out / f"{name}.csv", FIELDS)
     try:
         plot(rows, slopes, out / f"{name}.png")
         print(f"saved {out / (name + '.csv')} and {out / (name + '.png')}")

@@ -64,14 +64,28 @@ class RestrictedMDP:
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
                  m1: np.ndarray) -> RestrictedMDP:
-        P1 = tuple(P1)
-        stacked = sp.vstack(P1, format="csr")
+        M = len(P1)
+        n = P1[0].shape[0]
+        stacked = sp.vstack(tuple(P1), format="csr")
         stacked.sort_indices()
         G1 = np.array(G1, dtype=float, order="C")
         m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
             arr.setflags(write=False)
-        return cls(P1, G1, m1, stacked)
+        # P1[a] are views of the stacked arrays: one copy of the nonzeros, not two (at 500 x 500
+        # boxes of the pendulum that is 1.2 GB). The arrays are set after construction because
+        # scipy's constructor copies a view of a much larger array (sparse ``prune``).
+        views = []
+        for a in range(M):
+            lo, hi = int(stacked.indptr[a * n]), int(stacked.indptr[(a + 1) * n])
+            indptr = stacked.indptr[a * n:(a + 1) * n + 1] - lo
+            indptr.setflags(write=False)
+            view = sp.csr_matrix((n, n), dtype=float)
+            view.indptr, view.indices, view.data = (indptr, stacked.indices[lo:hi],
+                                                    stacked.data[lo:hi])
+            view.has_sorted_indices = True
+            views.append(view)
+        return cls(tuple(views), G1, m1, stacked)
 
     @classmethod
     def from_arrays(cls, P1: Sequence[Any], G1: Any, m1: Any) -> RestrictedMDP:

@@ -185,6 +185,15 @@ FIELD = None  # replaced by the vector field in every specialized copy
 FLOW = None  # replaced by the specialized RK4 flow
 
 
+@nb.njit(inline="always", **_KERNEL)
+def _stage(t: np.ndarray, x: np.ndarray, c: float, k: np.ndarray) -> None:  # pragma: no cover
+    """``t = x + c k`` (an RK4 stage point), elementwise."""
+    q, B = x.shape
+    for j in range(q):
+        for i in range(B):
+            t[j, i] = x[j, i] + c * k[j, i]
+
+
 def _rk4_template(x, u, xi, h, substeps, t, k1, k2, k3, k4):  # pragma: no cover - compiled
     """``substeps`` classical RK4 steps of ``FIELD`` on the points ``x`` (q, B), in place.
 
@@ -197,17 +206,11 @@ def _rk4_template(x, u, xi, h, substeps, t, k1, k2, k3, k4):  # pragma: no cover
     h6 = h / 6.0
     for _ in range(substeps):
         FIELD(x, u, xi, k1)
-        for j in range(q):
-            for c in range(B):
-                t[j, c] = x[j, c] + hh * k1[j, c]
+        _stage(t, x, hh, k1)
         FIELD(t, u, xi, k2)
-        for j in range(q):
-            for c in range(B):
-                t[j, c] = x[j, c] + hh * k2[j, c]
+        _stage(t, x, hh, k2)
         FIELD(t, u, xi, k3)
-        for j in range(q):
-            for c in range(B):
-                t[j, c] = x[j, c] + h * k3[j, c]
+        _stage(t, x, h, k3)
         FIELD(t, u, xi, k4)
         for j in range(q):
             for c in range(B):
