@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..errors import InputError
 from ..model.policy import full_policy
 from ..model.transfer import TransferModel
 from ..validation import check_gamma
@@ -204,7 +205,7 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     nan = np.full(n, np.nan)
     g = mdp.cost(u)
     if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, not {method!r}")
+        raise InputError("method", method, f"Use one of {METHODS}.")
     V = mu = None
     iterations = 0
     solver = "lu"

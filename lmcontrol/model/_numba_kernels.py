@@ -194,7 +194,7 @@ def _stage(t: np.ndarray, x: np.ndarray, c: float, k: np.ndarray) -> None:  # pr
             t[j, i] = x[j, i] + c * k[j, i]
 
 
-def _rk4_template(x, u, xi, h, substeps, t, k1, k2, k3, k4):  # pragma: no cover - compiled
+def _rk4_template(x, u, xi, h, substeps):  # pragma: no cover - compiled
     """``substeps`` classical RK4 steps of ``FIELD`` on the points ``x`` (q, B), in place.
 
     The operations and their order are those of :func:`lmcontrol.model.systems.rk4`:
@@ -202,6 +202,11 @@ def _rk4_template(x, u, xi, h, substeps, t, k1, k2, k3, k4):  # pragma: no cover
     k4)``.
     """
     q, B = x.shape
+    t = np.empty((q, B))
+    k1 = np.empty((q, B))
+    k2 = np.empty((q, B))
+    k3 = np.empty((q, B))
+    k4 = np.empty((q, B))
     hh = 0.5 * h
     h6 = h / 6.0
     for _ in range(substeps):
@@ -235,18 +240,13 @@ def _image_boxes_template(points, lo, hi, u, xis, h, substeps, lower, widths, sp
         i1 = min(i0 + block, hi)
         B = (i1 - i0) * S
         x = np.empty((q, B))
-        t = np.empty((q, B))
-        k1 = np.empty((q, B))
-        k2 = np.empty((q, B))
-        k3 = np.empty((q, B))
-        k4 = np.empty((q, B))
         for l in range(xis.shape[0]):
             for i in range(i0, i1):
                 for s in range(S):
                     c = (i - i0) * S + s
                     for j in range(q):
                         x[j, c] = points[i, s, j]
-            FLOW(x, u, xis[l], h, substeps, t, k1, k2, k3, k4)
+            FLOW(x, u, xis[l], h, substeps)
             for i in range(i0, i1):
                 for s in range(S):
                     c = (i - i0) * S + s
@@ -267,11 +267,6 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
         xs = np.empty((q, B))
         us = np.empty((d, B))
         xis = np.empty((p, B))
-        t = np.empty((q, B))
-        a1 = np.empty((q, B))
-        a2 = np.empty((q, B))
-        a3 = np.empty((q, B))
-        a4 = np.empty((q, B))
         for c in range(B):
             for j in range(q):
                 xs[j, c] = x[k0 + c, j]
@@ -279,7 +274,7 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
                 us[j, c] = u[k0 + c, j]
             for j in range(p):
                 xis[j, c] = xi[k0 + c, j]
-        FLOW(xs, us, xis, h, substeps, t, a1, a2, a3, a4)
+        FLOW(xs, us, xis, h, substeps)
         for c in range(B):
             for j in range(q):
                 out[k0 + c, j] = xs[j, c]

@@ -27,6 +27,13 @@ vectorizable polynomial in compiled code, at most 2 ulp from the C library (it i
 the pendulum fast). Its images differ from numpy's by a few ulp, so a sample whose image lies
 within ~1e-14 of a box face may land in the neighbouring box: the build's tests bound the number
 of such samples (:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
+
+Threads: the kernels run on numba's threads (``NUMBA_NUM_THREADS``, default all cores). Unless
+``OMP_WAIT_POLICY`` is set, lmcontrol sets it to ``PASSIVE`` before numba starts them: waiting
+threads then sleep instead of spinning, which on a machine shared with other work made short
+kernels three times faster. Kernels are compiled on first use and cached on disk by numba
+(next to this module, or under ``NUMBA_CACHE_DIR``), under names that carry a digest of the
+vector field (:func:`field_digest`).
 """
 
 from __future__ import annotations
