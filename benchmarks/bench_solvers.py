@@ -6,8 +6,9 @@ Usage::
     python benchmarks/bench_solvers.py                  # the full run (tens of minutes)
     python benchmarks/bench_solvers.py --grids 20,30 --gammas 1.05 --cases case1
 
-For each case (the paper's Case 1 and Case 2 at erasure 0.15 and 0.5), grid size and gamma
-(``near`` = 0.999 gamma_max.lower), every available backend runs both LP forms (the DP
+For each case (the paper's Case 1 and Case 2 at erasure 0.15 and 0.5) and grid size, at the
+default gamma 1.05, and on Case 1 also at gamma 1.0, 1.1 and ``near`` = 0.999 gamma_max.lower
+(the LP backends up to 50 x 50 there), every available backend runs both LP forms (the DP
 backends once: they answer both) with a time limit, and the row records: lmcontrol's status
 (certified), the objective error against the certified optimum of ``"pi"``, the certificate's
 duality gap, residuals and one-control-per-box violations, compile and solve time, and the
@@ -230,15 +231,21 @@ def sweep(args: argparse.Namespace) -> list[dict[str, Any]]:
             model = lmc.discretize(system, boxes=(nb, nb), samples_per_box=args.samples,
                                    seed=0, quiet=True)
             gm = lmc.gamma_max(model)
-            for glabel in args.gammas:
+            sweep_here = case.case.split("_")[0] in args.sweep_cases or any(
+                case.case.endswith(c) for c in args.sweep_cases)
+            labels = list(args.gammas) + [g for g in args.gamma_sweep if g not in args.gammas
+                                          and sweep_here]
+            for glabel in labels:
+                in_sweep = glabel not in args.gammas
                 g = 0.999 * gm.lower if glabel == "near" else float(glabel)
                 keys = {"case": case.case, "boxes": f"{nb}x{nb}", "n_boxes": nb * nb,
                         "gamma": g, "gamma_label": glabel}
                 ref_sol = lmc.solve(model, g, "pi")
                 ref = ref_sol.objective if ref_sol.ok else None
                 for s in solvers:
-                    if s not in DP and nb not in args.grids:
-                        continue  # the LP backends stop at the LP grids
+                    if s not in DP and (nb not in args.grids
+                                        or (in_sweep and nb > args.sweep_max_grid)):
+                        continue  # the LP backends stop at the LP grids (and sweep grids)
                     forms = ("primal",) if s in DP else ("primal", "dual")
                     for form in forms:
                         with warnings.catch_warnings(), PeakRSS() as mem:
@@ -252,7 +259,8 @@ def sweep(args: argparse.Namespace) -> list[dict[str, Any]]:
                         print(f"{case.case:24s} {nb:4d}^2 gamma {g:<8.5g} {s:13s} "
                               f"{r['form']:6s} {r['status']:22s} solve {r['solve_s']:8.3f}s "
                               f"err {r['rel_objective_error']:.1e}", flush=True)
-                if args.peers and nb in args.grids:
+                if args.peers and nb in args.grids and not (in_sweep
+                                                             and nb > args.sweep_max_grid):
                     r = linprog_peer(model, g, args.time_limit, ref, **keys)
                     rows.append(r)
                     print(f"{case.case:24s} {nb:4d}^2 gamma {g:<8.5g} scipy-linprog dual   "
@@ -356,14 +364,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", default="case1,erasure0.15,erasure0.5",
                     help="comma-separated: case1, erasure0.15, erasure0.5")
     ap.add_argument("--grids", default="20,30,40,50,70", help="boxes per side, LP backends")
-    ap.add_argument("--dp-grids", default="100,150,200",
+    ap.add_argument("--dp-grids", default="100,150,200,300",
                     help="extra boxes per side for the DP backends only")
-    ap.add_argument("--gammas", default="1.0,1.05,1.1,near",
-                    help="comma-separated gammas; 'near' is 0.999 * gamma_max.lower")
+    ap.add_argument("--gammas", default="1.05",
+                    help="comma-separated gammas run on every case and grid; 'near' is "
+                         "0.999 * gamma_max.lower")
+    ap.add_argument("--gamma-sweep", default="1.0,1.1,near",
+                    help="further gammas, run on the --sweep-cases only")
+    ap.add_argument("--sweep-cases", default="case1",
+                    help="cases that get the --gamma-sweep (comma-separated)")
+    ap.add_argument("--sweep-max-grid", type=int, default=50,
+                    help="largest LP grid of the gamma sweep (the DP backends run on all)")
     ap.add_argument("--discounts", default="0.99,0.999", help="gammas for the mdpsolver study")
     ap.add_argument("--mdpsolver-grids", default="70", help="boxes per side for mdpsolver")
     ap.add_argument("--samples", type=int, default=10, help="sample points per box")
-    ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per run")
+    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per run")
     ap.add_argument("--solvers", default=None, help="comma-separated backends (default all)")
     ap.add_argument("--no-peers", dest="peers", action="store_false",
                     help="skip scipy-linprog and mdpsolver")
@@ -371,13 +386,16 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.quick:
         args.cases, args.grids, args.dp_grids = "case1", "10,14", "20"
-        args.gammas, args.discounts, args.mdpsolver_grids = "1.05,near", "0.99", "10"
+        args.gammas, args.discounts, args.mdpsolver_grids = "1.05", "0.99", "10"
+        args.gamma_sweep, args.sweep_max_grid = "near", 14
         args.samples, args.time_limit = 3, 20.0
         args.solvers = args.solvers or "pi,vi,highs,highspy,highspy-ipm,clarabel,scipy"
     args.cases = args.cases.split(",")
     args.grids = [int(v) for v in args.grids.split(",") if v]
     args.dp_grids = [int(v) for v in args.dp_grids.split(",") if v]
     args.gammas = args.gammas.split(",")
+    args.gamma_sweep = [g for g in args.gamma_sweep.split(",") if g]
+    args.sweep_cases = [c for c in args.sweep_cases.split(",") if c]
     args.discounts = [float(v) for v in args.discounts.split(",") if v]
     args.mdpsolver_grids = [int(v) for v in args.mdpsolver_grids.split(",") if v]
     args.solvers = args.solvers.split(",") if args.solvers else None
