@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from problems import chain_model, tie_model, trap_model
 
 import lmcontrol as lmc
-from lmcontrol.errors import SolverError
+from lmcontrol.errors import InputError, SolverError
 from lmcontrol.mdp import check_farkas, extract_policy, restrict
 from lmcontrol.solvers import get_backend
 from lmcontrol.solvers.cvxpy import runner as _cvxpy
@@ -260,13 +260,55 @@ def test_failure_at_time_limit_is_time_limit(monkeypatch):
     _cvxpy.clear_lp_cache()
 
 
-def test_solver_crash_becomes_error():
-    sol = _solve(chain_model(), 1.5, "highs", "primal", no_such_highs_option=1)
-    assert sol.status == "error" and "HIGHS" in sol.message
+def test_solver_crash_becomes_error(monkeypatch):
+    import cvxpy as cp
+
+    def crash(self, *args, **kwargs):
+        raise ValueError("the solver crashed")
+
+    monkeypatch.setattr(cp.Problem, "solve", crash)
+    sol = _solve(chain_model(), 1.5, "highs", "primal")
+    assert sol.status == "error" and "HIGHS" in sol.message and "crashed" in sol.message
     with pytest.raises(SolverError) as info:
-        _solve(chain_model(), 1.5, "highs", "primal", raise_on_error=True,
-               no_such_highs_option=1)
-    assert info.value.__cause__ is not None
+        _solve(chain_model(), 1.5, "highs", "primal", raise_on_error=True)
+    assert isinstance(info.value.__cause__, ValueError)
+
+
+@pytest.mark.parametrize("solver", lmc.available_solvers())
+def test_unknown_option_is_refused_before_solving_on_every_backend(solver, monkeypatch):
+    """Issue 9: an unknown option raised on some backends, returned status "error" on others
+    (cvxpy's HiGHS, Clarabel, OSQP, SCS) and was silently ignored by GLOP, PDLP and SciPy."""
+    import cvxpy as cp
+    import highspy
+
+    from lmcontrol.solvers import dp
+
+    def no_solve(*args, **kwargs):
+        raise AssertionError("the solver ran despite an unknown option")
+
+    monkeypatch.setattr(cp.Problem, "solve", no_solve)
+    monkeypatch.setattr(highspy.Highs, "run", no_solve)
+    monkeypatch.setattr(dp, "policy_iteration", no_solve)
+    monkeypatch.setattr(dp, "value_iteration", no_solve)
+    with pytest.raises(InputError) as info:
+        lmc.solve(chain_model(), 1.5, solver, no_such_option_xyz=1)
+    assert info.value.argument == "no_such_option_xyz"
+    assert "no_such_option_xyz" in str(info.value)
+
+
+BAD_VALUES = {"highs": {"time_limit": "x"}, "highspy": {"threads": "x"},
+              "clarabel": {"max_iter": "x"}, "osqp": {"max_iter": "x"},
+              "scs": {"max_iters": -3}, "scipy": {"dual_feasibility_tolerance": "x"},
+              "pdlp": {"iteration_limit": -1}, "glop": {"parameters_proto": 5},
+              "pi": {"tol": "x"}, "vi": {"max_iter": 0}}
+
+
+@pytest.mark.parametrize("solver", [s for s in BAD_VALUES if s in lmc.available_solvers()])
+def test_ill_typed_option_is_an_input_error(solver):
+    (key, value), = BAD_VALUES[solver].items()
+    with pytest.raises(InputError) as info:
+        lmc.solve(chain_model(), 1.5, solver, **{key: value})
+    assert info.value.argument == key
 
 
 @pytest.mark.parametrize("solver", [s for s in (*FIRST_ORDER, "glop") if s in INSTALLED])

@@ -51,7 +51,7 @@ from ..status import Status
 from .base import FORMS, Backend, BackendResult
 
 __all__ = ["HighspySimplex", "HighspyIPM", "HighspyPDLP", "build_lp", "map_status",
-           "basis_from_policy"]
+           "basis_from_policy", "check_highs_options"]
 
 _STRATEGIES = {"auto": 0, "choose": 0, "dual": 1, "primal": 4}
 _PRESOLVE = {"on": "on", "off": "off", "choose": "choose", True: "on", False: "off"}
@@ -63,6 +63,29 @@ def _highspy() -> Any:
     except ImportError as e:  # pragma: no cover - highspy is a core dependency
         raise SolverError("highspy is not installed: pip install highspy") from e
     return highspy
+
+
+def check_highs_options(options: dict[str, Any], solver: str) -> None:
+    """Raise :class:`~lmcontrol.errors.InputError` for an option HiGHS itself refuses.
+
+    Each option is set on a fresh ``highspy.Highs``: an unknown name or a value of the wrong
+    type or range is refused by HiGHS's own ``setOptionValue``. Used by the highspy backends
+    and by cvxpy's HiGHS (``solver="highs"``), so both refuse the same options.
+    """
+    hs = _highspy()
+    h = hs.Highs()
+    h.setOptionValue("output_flag", False)
+    for key, value in options.items():
+        if isinstance(value, np.generic):
+            value = value.item()
+        try:
+            st = h.setOptionValue(key, value)
+        except Exception:  # a value of a type the binding cannot pass at all
+            st = hs.HighsStatus.kError
+        if st == hs.HighsStatus.kError:
+            raise InputError(key, value, f"Not a valid HiGHS option or value for solver "
+                             f"{solver!r}; see https://ergo-code.github.io/HiGHS/stable/"
+                             "options/definitions/", problem="rejected by HiGHS")
 
 
 def build_lp(mdp: RestrictedMDP, gamma: float, form: str) -> Any:
@@ -175,7 +198,7 @@ class _HighspyBackend(Backend):
         recorded: dict[str, Any] = {"solver": self.highs_solver}
         highs: dict[str, Any] = {"solver": self.highs_solver}
         pres = opts.pop("presolve", "on")
-        if pres not in _PRESOLVE:
+        if not isinstance(pres, str | bool) or pres not in _PRESOLVE:
             raise InputError("presolve", pres, "Use presolve='on', 'off' or 'choose'.")
         recorded["presolve"] = highs["presolve"] = _PRESOLVE[pres]
         policy = None
@@ -207,8 +230,9 @@ class _HighspyBackend(Backend):
                                  "solver='highspy' only.")
         if self.highs_solver == "ipm":
             cross = opts.pop("crossover", "on")
-            cross = {True: "on", False: "off"}.get(cross, cross)
-            if cross not in ("on", "off", "choose"):
+            if isinstance(cross, bool):
+                cross = "on" if cross else "off"
+            if not isinstance(cross, str) or cross not in ("on", "off", "choose"):
                 raise InputError("crossover", cross, "Use crossover='on' or 'off'.")
             recorded["crossover"] = highs["run_crossover"] = cross
         if "solver" in opts:
@@ -217,6 +241,7 @@ class _HighspyBackend(Backend):
         for key, value in opts.items():
             recorded[key] = value
             highs[key] = value
+        check_highs_options(opts, self.name)  # before any work, as every backend does
         return recorded, highs, policy
 
     # -------------------------------------------------------------------------- run

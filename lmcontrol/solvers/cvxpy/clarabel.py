@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from .runner import CvxpyBackend, option_error
 
 __all__ = ["ClarabelBackend"]
 
@@ -26,4 +26,20 @@ class ClarabelBackend(CvxpyBackend):
     description = "Clarabel interior point through cvxpy (not a vertex: may split ties)"
     defaults: dict[str, Any] = {}
     time_limit_option = "time_limit"
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """Each option is set on a ``clarabel.DefaultSettings()``: Clarabel's own check."""
+        import clarabel
+
+        settings = clarabel.DefaultSettings()
+        known = [k for k in dir(settings)
+                 if not k.startswith("_") and not callable(getattr(settings, k))]
+        for key, value in options.items():
+            if key not in known:
+                raise option_error(self.name, key, value, known)
+            try:
+                setattr(settings, key, value)
+            except Exception as e:  # TypeError, ValueError from the Rust binding
+                raise option_error(self.name, key, value,
+                                   detail=f"Clarabel refuses the value ({e})") from None
 

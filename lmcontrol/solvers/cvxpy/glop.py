@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from .runner import CvxpyBackend, check_proto_options
 
 __all__ = ["GlopBackend"]
 
@@ -36,4 +36,11 @@ class GlopBackend(CvxpyBackend):
     # (measured: the unbounded value LP came back "infeasible" with presolve, "unbounded"
     # with use_preprocessing=False)
     infeasible_or_unbounded = True
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """cvxpy's GLOP interface reads ``parameters_proto`` and ``time_limit_sec`` only (and
+        ignores anything else), so any other name is refused."""
+        from ortools.glop import parameters_pb2
+
+        check_proto_options(self.name, options, parameters_pb2.GlopParameters)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..highspy import check_highs_options
 from .runner import CvxpyBackend
 
 __all__ = ["HighsBackend"]
@@ -34,4 +35,16 @@ class HighsBackend(CvxpyBackend):
             nested["solver"] = opts.pop("highs_solver")
             opts["highs_options"] = nested
         return super().solver_options(opts, time_limit)
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """HiGHS's own check (:func:`lmcontrol.solvers.highspy.check_highs_options`) on every
+        option, the nested ``highs_options`` included."""
+        from ...errors import InputError
+
+        flat = {k: v for k, v in options.items() if k not in ("highs_options",
+                                                               "write_model_file")}
+        nested = options.get("highs_options") or {}
+        if not isinstance(nested, dict):
+            raise InputError("highs_options", nested, "Give a dict of HiGHS options.")
+        check_highs_options({**flat, **nested}, self.name)
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from .runner import CvxpyBackend, option_error
 
 __all__ = ["OsqpBackend", "OSQP_DEFAULTS"]
 
@@ -51,4 +51,37 @@ class OsqpBackend(CvxpyBackend):
         except Exception:  # pragma: no cover - version unknown: keep the 1.x name
             pass
         return out
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """Each option is set on OSQP's own settings object (OSQP >= 1.0), or checked against
+        the OSQP 0.6 names."""
+        import osqp
+
+        try:
+            settings = osqp.OSQP().ext.OSQPSettings()
+        except Exception:  # pragma: no cover - OSQP 0.6 has no settings object
+            settings = None
+        if settings is None:  # pragma: no cover
+            known = list(_OSQP06_SETTINGS)
+        else:
+            known = [k for k in dir(settings) if not k.startswith("_")]
+        for key, value in options.items():
+            if key not in known:
+                raise option_error(self.name, key, value, known)
+            if settings is None:  # pragma: no cover
+                continue
+            try:
+                setattr(settings, key, value)
+            except Exception as e:  # TypeError from the pybind11 binding
+                raise option_error(self.name, key, value,
+                                   detail=f"OSQP refuses the value ({str(e).splitlines()[0]})"
+                                   ) from None
+
+
+#: OSQP 0.6's setting names (used only with OSQP < 1.0, which has no settings object).
+_OSQP06_SETTINGS = ("rho", "sigma", "max_iter", "eps_abs", "eps_rel", "eps_prim_inf",
+                    "eps_dual_inf", "alpha", "linsys_solver", "delta", "polish",
+                    "polish_refine_iter", "verbose", "scaled_termination", "check_termination",
+                    "warm_start", "scaling", "adaptive_rho", "adaptive_rho_interval",
+                    "adaptive_rho_tolerance", "adaptive_rho_fraction", "time_limit")
 

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from ..base import positive_option
+from .runner import CvxpyBackend, check_proto_options, option_error
 
 __all__ = ["PdlpBackend", "default_parameters"]
 
@@ -47,19 +48,39 @@ class PdlpBackend(CvxpyBackend):
     default_scale = True
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
+        from ortools.pdlp import solvers_pb2
+
         opts = dict(options)
         params = default_parameters()
         user = opts.pop("parameters_proto", None)
         if user is not None:
+            if not isinstance(user, solvers_pb2.PrimalDualHybridGradientParams):
+                raise option_error(self.name, "parameters_proto", user, detail="give an "
+                                   "ortools.pdlp.solvers_pb2.PrimalDualHybridGradientParams")
             params.MergeFrom(user)
         crit = params.termination_criteria.simple_optimality_criteria
         for key in _SHORTCUTS:
             if key in opts:
                 value = opts.pop(key)
+                positive_option(key, value, integer=key == "iteration_limit")
                 if key == "iteration_limit":
                     params.termination_criteria.iteration_limit = int(value)
                 else:
                     setattr(crit, key, float(value))
         opts["parameters_proto"] = params
         return super().solver_options(opts, time_limit)
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """cvxpy's PDLP interface reads ``parameters_proto`` and ``time_limit_sec`` only (the
+        shortcuts are folded into the proto by :meth:`solver_options`); any other name is
+        refused."""
+        from ortools.pdlp import solvers_pb2
+
+        try:
+            check_proto_options(self.name, options, solvers_pb2.PrimalDualHybridGradientParams)
+        except Exception as e:
+            if getattr(e, "argument", None) not in (None, "parameters_proto", "time_limit_sec"):
+                raise option_error(self.name, e.argument, options[e.argument],  # type: ignore[attr-defined]
+                                   (*_SHORTCUTS, "parameters_proto")) from None
+            raise
 

@@ -12,17 +12,23 @@ Nothing here imports cvxpy at module import time. :func:`run_cvxpy` then
    G by ``max G``; since the optimal theta is linear in m and the optimal V linear in G, V and
    theta are multiplied back exactly (HiGHS gains nothing from it and Clarabel loses accuracy,
    measured at 40 x 40, so they run unscaled);
-3. solves with ``warm_start=False`` (cvxpy would otherwise warm-start HiGHS and OSQP from the
+3. checks every solver option with the solver itself before solving
+   (:meth:`CvxpyBackend.check_solver_options`: Clarabel's and OSQP's settings objects, SCS and
+   SciPy on a one-variable probe problem, HiGHS's ``setOptionValue``, the two names cvxpy's
+   OR-Tools interfaces read), so an unknown or ill-typed option raises
+   :class:`~lmcontrol.errors.InputError` on every backend, as it does for ``"pi"``, ``"vi"``
+   and the highspy backends;
+4. solves with ``warm_start=False`` (cvxpy would otherwise warm-start HiGHS and OSQP from the
    previous answer, which falsifies timings and hides failures), the backend's defaults merged
    under the user's options, and the time limit mapped to the solver's own option;
-4. maps cvxpy's status into the shared set and reads V and theta from variables and constraint
+5. maps cvxpy's status into the shared set and reads V and theta from variables and constraint
    duals (sign conventions in :mod:`lmcontrol.lp`) *only* when a solution is present (cvxpy fills
    ``.value`` even for inaccurate or time-limited runs; the registry certifies every answer);
-5. reads a stop at a limit as ``"time_limit"`` whatever cvxpy calls it: SCS words its
+6. reads a stop at a limit as ``"time_limit"`` whatever cvxpy calls it: SCS words its
    iteration or time limit as ``optimal_inaccurate`` and even ``unbounded_inaccurate`` (on a
    feasible LP), SciPy as ``optimal_inaccurate``, and SciPy and GLOP return no solution at a
    time limit, which cvxpy raises as a failure;
-6. on a primal ``"infeasible"``, hands the solver's Farkas ray (the balance constraint's dual
+7. on a primal ``"infeasible"``, hands the solver's Farkas ray (the balance constraint's dual
    value, where cvxpy gives one) to :func:`lmcontrol.solve`, which verifies it (or finds its own
    proof) before reporting ``"infeasible"``.
 
@@ -47,13 +53,13 @@ import numpy as np
 from ...errors import InputError, SolverError
 from ...mdp.restricted import RestrictedMDP
 from ...status import Status
-from ..base import Backend, BackendResult
+from ..base import Backend, BackendResult, positive_option
 
 if TYPE_CHECKING:  # pragma: no cover
     from ...lp.problems import MeasureLP, ValueLP
 
 __all__ = ["CvxpyBackend", "run_cvxpy", "build_lp", "clear_lp_cache", "map_status",
-           "scaling_for", "native_detail"]
+           "scaling_for", "native_detail", "option_error", "check_proto_options"]
 
 #: Built LPs, per restricted model (immutable, so an LP can never go stale), form and scaling.
 _LP_CACHE: weakref.WeakKeyDictionary[RestrictedMDP, dict[tuple, Any]] = \
@@ -245,6 +251,7 @@ def run_cvxpy(
         raise InputError("verbose", opts["verbose"], "Pass verbose= to lmc.solve itself (it "
                          "shows the solver's output instead of capturing it).")
     solver_opts = backend.solver_options(opts, time_limit)
+    backend.check_solver_options(solver_opts)  # unknown or ill-typed: InputError, before solving
     sm, sg = scaling_for(mdp, scale)
     used = {**{k: _recordable(v) for k, v in solver_opts.items()}, "scale": scale,
             "scale_m": sm, "scale_G": sg, "canon_backend": canon_backend}
@@ -383,6 +390,16 @@ class CvxpyBackend(Backend):
             out[self.time_limit_option] = float(time_limit)
         return out
 
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """Raise :class:`~lmcontrol.errors.InputError` for an option the solver would not take.
+
+        Every backend asks the solver itself (its settings object, or a one-variable probe
+        problem), so that an unknown name or an ill-typed value is refused *before* the solve on
+        every backend alike, instead of failing inside cvxpy (status ``"error"``) on some and
+        being silently ignored on others.
+        """
+        raise NotImplementedError(f"backend {self.name!r} does not check its options")
+
     @staticmethod
     def copy_options(options: dict[str, Any]) -> dict[str, Any]:
         """A copy deep enough that cvxpy, which edits option dicts in place, leaves ours."""
@@ -391,6 +408,37 @@ class CvxpyBackend(Backend):
     def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> BackendResult:
         return run_cvxpy(self, mdp, gamma, form, options, time_limit)
+
+
+def check_proto_options(solver: str, options: dict[str, Any], proto: type) -> None:
+    """The options of cvxpy's OR-Tools interfaces (GLOP, PDLP): ``parameters_proto`` (an
+    instance of ``proto``) and ``time_limit_sec`` (seconds); cvxpy ignores any other name."""
+    known = ("parameters_proto", "time_limit_sec")
+    for key, value in options.items():
+        if key not in known:
+            raise option_error(solver, key, value, known)
+    given = options.get("parameters_proto")
+    if given is not None and not isinstance(given, proto):
+        raise option_error(solver, "parameters_proto", given,
+                           detail=f"give an {proto.__module__}.{proto.__name__}")
+    if "time_limit_sec" in options:
+        positive_option("time_limit_sec", options["time_limit_sec"])
+
+
+def option_error(solver: str, key: str, value: Any, known: Any = None,
+                 detail: str = "") -> InputError:
+    """The InputError for option ``key`` that ``solver`` refuses (unknown name or bad value)."""
+    if known is not None:
+        names = ", ".join(sorted(known))
+        fix = (f"Solver {solver!r} takes the options {names} (and lmcontrol's "
+               f"{', '.join(RUNNER_OPTIONS)}).")
+        problem = "unknown option"
+    else:
+        fix = f"Check the name and type against solver {solver!r}'s documentation."
+        problem = "rejected by the solver"
+    if detail:
+        fix = f"{detail}. {fix}"
+    return InputError(key, value, fix, problem=problem)
 
 
 _CVXPY_SOLVERS: list[str] | None = None

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from .runner import CvxpyBackend, option_error
 
 __all__ = ["ScipyBackend"]
 
@@ -31,4 +31,38 @@ class ScipyBackend(CvxpyBackend):
         if time_limit is not None:
             nested["time_limit"] = float(time_limit)
         return {"scipy_options": nested}
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """Each ``linprog`` option is tried on a one-variable LP: an option ``linprog`` does
+        not know (its "Unrecognized options" warning, other than HiGHS options it passes on) or
+        a value it refuses raises. ``bounds`` and ``integrality`` would change the LP: refused.
+        """
+        import warnings
+
+        from scipy.optimize import linprog
+
+        nested = dict(options.get("scipy_options") or {})
+        method = nested.pop("method", "highs")
+        if method not in _METHODS:
+            raise option_error(self.name, "method", method,
+                               detail=f"use one of {', '.join(_METHODS)}")
+        for key, value in nested.items():
+            if key in ("bounds", "integrality"):
+                raise option_error(self.name, key, value,
+                                   detail="it would change the paper's LP")
+            with warnings.catch_warnings(record=True) as seen:
+                warnings.simplefilter("always")
+                try:
+                    linprog([1.0], bounds=[(0, 1)], method=method, options={key: value})
+                except Exception as e:
+                    raise option_error(self.name, key, value, detail=f"linprog refuses the "
+                                       f"value ({str(e).splitlines()[0]})") from None
+            if any("Unrecognized options" in str(w.message)
+                   and "verbatim" not in str(w.message) for w in seen):
+                raise option_error(self.name, key, value,
+                                   detail="neither linprog nor HiGHS knows this option")
+
+
+#: The linprog methods cvxpy can use here.
+_METHODS = ("highs", "highs-ds", "highs-ipm")
 

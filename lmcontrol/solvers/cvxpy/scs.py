@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .runner import CvxpyBackend
+from .runner import CvxpyBackend, option_error
 
 __all__ = ["ScsBackend", "SCS_DEFAULTS"]
 
@@ -44,4 +44,34 @@ class ScsBackend(CvxpyBackend):
         if "scs_scale" in opts:
             opts["scale"] = opts.pop("scs_scale")
         return super().solver_options(opts, time_limit)
+
+    def check_solver_options(self, options: dict[str, Any]) -> None:
+        """Each option is handed to SCS with a one-variable problem: SCS's own check.
+
+        cvxpy's own SCS keys (``eps``, ``use_indirect``, ``use_quad_obj``) are accepted as
+        cvxpy documents them.
+        """
+        import numpy as np
+        import scipy.sparse as sp
+        import scs
+
+        data = {"A": sp.csc_matrix(np.ones((1, 1))), "b": np.ones(1), "c": np.ones(1)}
+        for key, value in options.items():
+            if key in _CVXPY_SCS_KEYS:
+                continue
+            try:
+                scs.SCS(data, {"l": 1}, verbose=False, **{key: value})
+            except TypeError as e:
+                if "keyword argument" in str(e):
+                    raise option_error(self.name, key, value,
+                                       detail="SCS has no such setting") from None
+                raise option_error(self.name, key, value,
+                                   detail=f"SCS refuses the value ({e})") from None
+            except Exception as e:  # ValueError: out of range
+                raise option_error(self.name, key, value,
+                                   detail=f"SCS refuses the value ({e})") from None
+
+
+#: Keys cvxpy's SCS interface consumes itself.
+_CVXPY_SCS_KEYS = ("eps", "use_indirect", "use_quad_obj")
 
