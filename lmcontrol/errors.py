@@ -12,6 +12,7 @@ from typing import Any
 __all__ = [
     "LmcontrolError",
     "InputError",
+    "MemoryBudgetError",
     "ModelFileError",
     "SolverError",
     "SolverNotAvailableError",
@@ -45,6 +46,11 @@ class InputError(LmcontrolError, ValueError):
         if problem:
             head += f": {problem}"
         super().__init__(f"{head} (got {shown}). {fix}")
+
+
+class MemoryBudgetError(InputError, MemoryError):
+    """A computation would need more memory than lmcontrol allows itself (checked before it
+    allocates); the message gives the estimate, the limit and the remedy."""
 
 
 class ModelFileError(LmcontrolError, OSError):

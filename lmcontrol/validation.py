@@ -23,6 +23,7 @@ __all__ = [
     "check_float",
     "check_gamma",
     "check_int",
+    "check_radius",
     "check_seed",
     "check_time_limit",
 ]
@@ -104,3 +105,24 @@ def check_choice(name: str, value: object, choices: Sequence[Any]) -> Any:
         shown = ", ".join(repr(c) for c in choices)
         raise InputError(name, value, f"Use one of {shown}.", problem="unknown choice")
     return value
+
+
+def check_radius(radius: object, dim: int, name: str = "target_radius") -> np.ndarray | None:
+    """None, or half-widths: a nonnegative finite scalar or ``dim`` of them, as a ``(dim,)``
+    array (bools and strings refused)."""
+    if radius is None:
+        return None
+    fix = f"Give a nonnegative number or {dim} nonnegative half-widths (or None)."
+    try:
+        arr = np.asarray(radius)
+    except Exception:
+        raise InputError(name, radius, fix, problem="not numbers") from None
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                 or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(name, radius, fix, problem="not numbers")
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.size not in (1, dim)):
+        raise InputError(name, radius, fix, problem="wrong length")
+    r = np.broadcast_to(arr.astype(float), (dim,)).copy()
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise InputError(name, radius, fix, problem="negative or not finite")
+    return r

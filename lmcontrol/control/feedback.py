@@ -18,30 +18,13 @@ from ..model.grid import BoxGrid
 from ..model.policy import full_policy
 from ..model.systems.base import ControlledSystem
 from ..model.transfer import TransferModel
+from ..validation import check_radius
 from .lqr import check_system, format_vector, lqr_controller
 
 __all__ = ["FeedbackLaw", "LocalController", "controller", "local_controller", "check_radius"]
 
 #: A local controller: ``controller(x) -> u`` with ``x`` of shape ``(n, q)`` and ``u`` ``(n, d)``.
 LocalController = Callable[[np.ndarray], np.ndarray]
-
-
-def check_radius(radius: Any, q: int) -> np.ndarray | None:
-    """A target radius: None, a nonnegative scalar, or q nonnegative half-widths."""
-    if radius is None:
-        return None
-    if isinstance(radius, bool | str) or (isinstance(radius, np.ndarray)
-                                          and radius.dtype == bool):
-        raise InputError("target_radius", radius, f"Give a scalar or {q} nonnegative "
-                         "half-widths.")
-    try:
-        r = np.broadcast_to(np.asarray(radius, dtype=float), (q,)).copy()
-    except (ValueError, TypeError):
-        raise InputError("target_radius", radius,
-                         f"Give a scalar or {q} nonnegative half-widths.") from None
-    if not np.all(np.isfinite(r)) or np.any(r < 0):
-        raise InputError("target_radius", radius, "Give finite, nonnegative half-widths.")
-    return r
 
 
 def local_controller(spec: str | LocalController | None, system: ControlledSystem | None,

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..validation import check_int, check_seed
+from ..validation import check_int, check_radius, check_seed
 
 __all__ = ["Domain", "BoxGrid", "EXIT_RULES", "check_exit"]
 
@@ -356,11 +356,9 @@ class BoxGrid:
         x0 = np.atleast_1d(np.asarray(equilibrium, dtype=float))
         if x0.shape != (self.dim,):
             raise InputError("equilibrium", x0, f"Give {self.dim} coordinates.")
-        r = np.zeros(self.dim) if radius is None else np.broadcast_to(
-            np.asarray(radius, dtype=float), (self.dim,)
-        )
-        if np.any(r < 0) or not np.all(np.isfinite(r)):
-            raise InputError("target_radius", radius, "Give a finite, nonnegative radius.")
+        r = check_radius(radius, self.dim)
+        if r is None:
+            r = np.zeros(self.dim)
         return self.boxes_meeting(x0 - r, x0 + r)
 
     # ------------------------------------------------------------------ sample points

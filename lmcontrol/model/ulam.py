@@ -14,7 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..validation import check_bool, check_choice, check_seed
+from ..validation import check_bool, check_choice, check_radius, check_seed
+from .budget import check_build, estimate_build, samples_count
 from .grid import BoxGrid, check_exit
 from .systems.base import ControlledSystem
 from .transfer import TransferModel
@@ -86,7 +87,11 @@ def discretize(
     else:
         raise InputError("boxes", boxes, f"Give a positive integer or {dom.dim} positive "
                          "integers, one box count per dimension.", problem="not integers")
+    check_radius(target_radius, dom.dim)
     grid = BoxGrid.from_domain(dom, shape)
+    check_build(estimate_build(grid.n_boxes, samples_count(samples_per_box, sampling), dom.dim,
+                               system.n_controls, system.noise.n_values, system.noise.dim,
+                               keep_noise_matrices))  # refuse before allocating
     N = grid.n_boxes
     pts = grid.sample_points(samples_per_box, sampling, seed)  # (N, S, q)
     S = pts.shape[1]

@@ -1,0 +1,171 @@
+"""How much memory an Ulam build needs, estimated before :func:`~lmcontrol.discretize` allocates.
+
+A build maps ``K = L N S`` sample points per control (N boxes, S samples per box, L noise
+values) in one vectorized call. The estimate counts, in bytes:
+
+* the arrays held through the whole build: the sample points ``(N, S, q)``, their copies per
+  noise value ``(K, q)``, the noise values ``(K, p)``, the row indices and weights ``(K,)``;
+* the temporaries of one control: the images ``(K, q)`` and the integrator's stages
+  (:data:`STEP_TEMPORARIES` arrays of that size: RK4's four stages and the vector field's
+  intermediates), the costs, column indices and mask ``(K,)``, and the COO -> CSR conversion
+  (three entries of 8 bytes per point, twice);
+* the model: M matrices of at most ``min(L S, N)`` entries per row (12 bytes an entry, plus
+  ``indptr``), G ``(M, N)``, the optional per-noise matrices, and, while the
+  :class:`~lmcontrol.TransferModel` validates and freezes them, a second copy of the matrices.
+
+``tests/test_budget.py`` checks the estimate against the peak measured with :mod:`tracemalloc`
+(it must not be below it). :func:`check_build` refuses a build whose estimate exceeds
+:func:`memory_limit`: :data:`MEMORY_FRACTION` of the memory available now, or the environment
+variable ``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``, ``T``).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import MemoryBudgetError
+from ..validation import check_int
+
+__all__ = ["BuildEstimate", "estimate_build", "available_memory", "memory_limit",
+           "check_build", "samples_count", "MEMORY_FRACTION", "STEP_TEMPORARIES", "ENV_VAR"]
+
+#: A build may use at most this share of the memory available when it starts.
+MEMORY_FRACTION = 0.8
+#: Arrays of the images' size alive while one control's points are mapped (RK4 stages etc.).
+STEP_TEMPORARIES = 8
+#: Environment variable overriding :func:`memory_limit`.
+ENV_VAR = "LMCONTROL_MAX_MEMORY"
+_SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+@dataclass(frozen=True)
+class BuildEstimate:
+    """The estimated peak memory of one Ulam build (see the module docstring).
+
+    Attributes
+    ----------
+    n_boxes, samples, noise_values, controls, dim
+        N, S, L, M and q of the build.
+    peak_bytes
+        Estimated peak of the build with the smallest model (one matrix entry per row): what
+        the build needs at least, the figure :func:`check_build` compares with the limit.
+    model_bytes
+        Size of that smallest model.
+    peak_bound, model_bound
+        The same with the largest model (every sample point in a box of its own): what the
+        build needs at most.
+    """
+
+    n_boxes: int
+    samples: int
+    noise_values: int
+    controls: int
+    dim: int
+    peak_bytes: int
+    model_bytes: int
+    peak_bound: int
+    model_bound: int
+
+    def summary(self) -> str:
+        """One line: the sizes and the estimate."""
+        return (f"{self.n_boxes} boxes x {self.samples} samples x {self.noise_values} noise "
+                f"values x {self.controls} controls: {_gib(self.peak_bytes)} to "
+                f"{_gib(self.peak_bound)} at peak")
+
+
+def samples_count(samples_per_box: int | Sequence[int], sampling: str = "random") -> int:
+    """S, the number of sample points per box, for either sampling rule (validated)."""
+    if sampling == "grid" and np.ndim(samples_per_box) == 1:
+        counts = [check_int("samples_per_box", c, minimum=1)
+                  for c in samples_per_box]  # type: ignore[union-attr]
+        return int(np.prod(counts, dtype=object))
+    return check_int("samples_per_box", samples_per_box, minimum=1)
+
+
+def estimate_build(n_boxes: int, samples: int, dim: int, controls: int, noise_values: int,
+                   noise_dim: int = 1, keep_noise_matrices: bool = False) -> BuildEstimate:
+    """The :class:`BuildEstimate` of a build of these sizes (exact integers, no allocation)."""
+    N, S, q, M, L, p = (int(v) for v in (n_boxes, samples, dim, controls, noise_values,
+                                          noise_dim))
+    K = L * N * S
+    held = 8 * (N * S * q + K * q + K * p + 2 * K)
+    one_control = 8 * K * q * (1 + STEP_TEMPORARIES) + 8 * K * 2 + K + 2 * 24 * K
+
+    def model(per_row: int, per_row_noise: int) -> int:
+        out = M * (12 * N * per_row + 8 * (N + 1)) + 8 * M * N + 8 * N
+        if keep_noise_matrices:
+            out += M * L * (12 * N * per_row_noise + 8 * (N + 1))
+        return out
+
+    low = model(1, 1)  # one entry per row: the images of a box land in one box
+    high = model(min(L * S, N), min(S, N))  # every sample point lands in a box of its own
+    return BuildEstimate(N, S, L, M, q, held + one_control + 2 * low, low,
+                         held + one_control + 2 * high, high)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now (Linux ``MemAvailable``, else free pages), or None."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        return None
+
+
+def memory_limit() -> int | None:
+    """The most a build may use: ``$LMCONTROL_MAX_MEMORY``, else :data:`MEMORY_FRACTION` of
+    :func:`available_memory` (None when neither is known: no check)."""
+    text = os.environ.get(ENV_VAR, "").strip().upper()
+    if text:
+        unit = text[-1] if text[-1] in _SUFFIX else ""
+        number = text[:-1] if unit else text
+        try:
+            value = float(number) * _SUFFIX[unit]
+        except ValueError:
+            value = float("nan")
+        if not value > 0 or not np.isfinite(value):
+            raise MemoryBudgetError(ENV_VAR, os.environ[ENV_VAR],
+                                    "Set it to a positive number of bytes, e.g. 8G or "
+                                    "8589934592, or unset it.", problem="not a memory size")
+        return int(value)
+    avail = available_memory()
+    return None if avail is None else int(MEMORY_FRACTION * avail)
+
+
+def check_build(estimate: BuildEstimate, limit: int | None = None) -> BuildEstimate:
+    """Refuse a build whose estimated peak exceeds ``limit`` (default :func:`memory_limit`).
+
+    Raises
+    ------
+    MemoryBudgetError
+        With the estimate, the limit and what to do.
+    """
+    limit = memory_limit() if limit is None else limit
+    if limit is not None and estimate.peak_bytes > limit:
+        scale = (limit / estimate.peak_bytes) ** (1.0 / max(estimate.dim, 1))
+        source = f"${ENV_VAR}" if os.environ.get(ENV_VAR) else (
+            f"{MEMORY_FRACTION:.0%} of the memory available now")
+        raise MemoryBudgetError(
+            "boxes", f"{estimate.n_boxes} boxes",
+            f"The build would need about {_gib(estimate.peak_bytes)} ({estimate.summary()}); "
+            f"the limit is {_gib(limit)} ({source}). Use fewer boxes (about {scale:.2g} times "
+            f"as many per dimension fit) or fewer samples_per_box, or raise the limit with "
+            f"{ENV_VAR}=<bytes, e.g. 64G> if the machine has the memory.",
+            problem="the build does not fit in memory")
+    return estimate
+
+
+def _gib(n: int) -> str:
+    if n >= 2**30:
+        return f"{n / 2**30:.3g} GiB"
+    return f"{n / 2**20:.3g} MiB"

@@ -1,0 +1,74 @@
+"""discretize estimates its memory before it allocates, and refuses a build that cannot fit
+(issue 9: ``boxes=(100000, 100000)`` died with a raw MemoryError)."""
+
+from __future__ import annotations
+
+import time
+import tracemalloc
+
+import pytest
+
+import lmcontrol as lmc
+from lmcontrol.errors import InputError, MemoryBudgetError
+from lmcontrol.model import budget
+
+SYSTEM = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+
+
+def test_huge_grid_is_refused_at_once_with_the_figure_and_the_remedy():
+    t0 = time.perf_counter()
+    with pytest.raises(MemoryBudgetError) as info:
+        lmc.discretize(SYSTEM, boxes=(100000, 100000), samples_per_box=10, quiet=True)
+    assert time.perf_counter() - t0 < 1.0  # nothing was allocated
+    text = str(info.value)
+    assert "GiB" in text and "fewer boxes" in text and budget.ENV_VAR in text
+    assert isinstance(info.value, MemoryError) and isinstance(info.value, InputError)
+    assert info.value.argument == "boxes"
+
+
+def test_the_limit_can_be_set_and_is_checked(monkeypatch):
+    monkeypatch.setenv(budget.ENV_VAR, "1M")
+    with pytest.raises(MemoryBudgetError, match=budget.ENV_VAR):
+        lmc.discretize(SYSTEM, boxes=(20, 20), samples_per_box=10, quiet=True)
+    monkeypatch.setenv(budget.ENV_VAR, "64G")
+    assert lmc.discretize(SYSTEM, boxes=(4, 4), samples_per_box=2, quiet=True).n_boxes == 16
+    for bad in ("lots", "-3G", "0"):
+        monkeypatch.setenv(budget.ENV_VAR, bad)
+        with pytest.raises(MemoryBudgetError, match="memory size"):
+            lmc.discretize(SYSTEM, boxes=(4, 4), samples_per_box=2, quiet=True)
+
+
+def test_estimate_is_exact_integer_arithmetic_and_monotone():
+    small = budget.estimate_build(100, 10, 2, 17, 10)
+    big = budget.estimate_build(10**10, 10, 2, 17, 10)
+    assert isinstance(big.peak_bytes, int) and big.peak_bytes > 10**12  # no int64 overflow
+    assert small.peak_bytes <= small.peak_bound
+    assert budget.estimate_build(200, 10, 2, 17, 10).peak_bytes > small.peak_bytes
+    assert budget.estimate_build(100, 10, 2, 17, 10, keep_noise_matrices=True).peak_bytes > \
+        small.peak_bytes
+    assert budget.samples_count((3, 4), "grid") == 12
+    assert budget.samples_count(9, "grid") == 9
+    with pytest.raises(InputError):
+        budget.samples_count("9")
+
+
+@pytest.mark.parametrize("noise, boxes, samples, keep", [
+    ("damping", (20, 20), 8, False), ("erasure", (30, 30), 6, False),
+    ("damping", (16, 16), 6, True)])
+def test_estimate_matches_the_measured_peak(noise, boxes, samples, keep):
+    """The estimate against tracemalloc's peak of the real build: ``peak_bound`` (every sample
+    in a box of its own) must never be below it, and ``peak_bytes`` (the figure refused on) must
+    stay close to it. A rewrite of the build kernel that changes its memory use fails here:
+    recalibrate :data:`lmcontrol.model.budget.STEP_TEMPORARIES` then."""
+    system = lmc.systems.cart_pendulum(noise=noise)
+    est = budget.estimate_build(boxes[0] * boxes[1], samples, 2, system.n_controls,
+                                system.noise.n_values, system.noise.dim, keep)
+    tracemalloc.start()
+    try:
+        lmc.discretize(system, boxes=boxes, samples_per_box=samples, quiet=True,
+                       keep_noise_matrices=keep)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak <= est.peak_bound
+    assert 0.6 <= est.peak_bytes / peak <= 1.6, (est.peak_bytes, peak)
