@@ -9,8 +9,12 @@ over the target, so an interrupted write never leaves a half-written file.
 from __future__ import annotations
 
 import contextlib
+import glob
+import hashlib
 import json
 import os
+import re
+import socket
 import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, is_dataclass
@@ -20,11 +24,13 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode"]
+__all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
+           "remove_stale_temporaries"]
 
-#: Prefix and suffix of the temporary files (a stale one left by a killed process matches
-#: ``.<name>.*.tmp`` and is safe to delete).
+#: Suffix of the temporary files, named ``.<name>.<host>-<pid>.<random>.tmp``.
 TMP_SUFFIX = ".tmp"
+#: This machine, in temporary-file names: a stale file is removed only by the host that made it.
+_HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
 
 
 def umask_mode() -> int:
@@ -38,12 +44,16 @@ def umask_mode() -> int:
 def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file beside ``path``; on success fsync it and rename it over ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left as it was.
+    On any exception the temporary file is removed and ``path`` is left as it was. A process
+    killed mid-write (``kill -9``) cannot clean up; its temporary file is removed by the next
+    write to the same path (:func:`remove_stale_temporaries`).
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=TMP_SUFFIX, dir=folder)
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{_HOST}-{os.getpid()}.", suffix=TMP_SUFFIX,
+                               dir=folder)
     try:
         os.fchmod(fd, umask_mode())
         with os.fdopen(fd, mode) as fh:
@@ -55,6 +65,42 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_stale_temporaries(path: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporary files of writes to ``path`` whose process is gone; return them.
+
+    A temporary file is stale when it was made on this host (its name says so) by a process
+    that no longer runs. Files of live processes, of other hosts (a shared folder) and files
+    named otherwise are left alone.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    pattern = re.compile(re.escape(f".{path.name}.{_HOST}-") + r"(\d+)\..*" + re.escape(TMP_SUFFIX))
+    removed = []
+    for name in glob.glob(glob.escape(f".{path.name}.{_HOST}-") + "*" + TMP_SUFFIX,
+                          root_dir=folder):
+        match = pattern.fullmatch(name)
+        if match is None or _alive(int(match.group(1))):
+            continue
+        try:
+            os.unlink(folder / name)
+            removed.append(folder / name)
+        except OSError:  # removed meanwhile, or not ours to remove
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # exists (another user's), or cannot tell: keep the file
+    return True
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
