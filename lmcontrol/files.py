@@ -25,7 +25,7 @@ from typing import IO, Any
 import numpy as np
 
 __all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
-           "remove_stale_temporaries"]
+           "remove_stale_temporaries", "check_writable"]
 
 #: Suffix of the temporary files, named ``.<name>.<host>-<pid>.<random>.tmp``.
 TMP_SUFFIX = ".tmp"
@@ -101,6 +101,46 @@ def _alive(pid: int) -> bool:
     except (PermissionError, OverflowError, OSError):
         return True  # exists (another user's), or cannot tell: keep the file
     return True
+
+
+def check_writable(path: str | os.PathLike[str], argument: str, *, folder: bool = False) -> Path:
+    """Check, before any work, that ``path`` (a file, or a folder with ``folder=True``) can be
+    written: raise :class:`~lmcontrol.errors.InputError` naming ``argument`` otherwise.
+
+    The nearest existing folder on the way to ``path`` must be a folder in which a file can be
+    created (tried: a temporary file is made and removed, so read-only file systems and
+    permissions are caught even for root); an existing ``path`` must be a file (or, with
+    ``folder=True``, a folder). Nothing is created.
+    """
+    from .errors import InputError
+
+    try:
+        target = Path(os.fspath(path))
+    except TypeError:
+        raise InputError(argument, path, "Give a path.", problem="not a path") from None
+    if not str(target):
+        raise InputError(argument, path, "Give a non-empty path.", problem="empty path")
+    if target.exists():
+        if folder and not target.is_dir():
+            raise InputError(argument, str(target), "Give a folder; this is a file.",
+                             problem="not a folder")
+        if not folder and target.is_dir():
+            raise InputError(argument, str(target), "Give a file name; this is a folder.",
+                             problem="is a folder")
+    probe_in = target if (folder and target.is_dir()) else target.parent
+    while not probe_in.exists() and probe_in != probe_in.parent:
+        probe_in = probe_in.parent
+    if not probe_in.is_dir():
+        raise InputError(argument, str(target), f"{str(probe_in)!r} is a file, not a folder; "
+                         "choose another path.", problem="cannot be created")
+    try:
+        with tempfile.TemporaryFile(dir=probe_in):
+            pass
+    except OSError as e:
+        raise InputError(argument, str(target), f"Cannot write in {str(probe_in)!r} "
+                         f"({e.strerror or e}); choose a writable location.",
+                         problem="not writable") from None
+    return target
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:

@@ -173,14 +173,53 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_args(args: argparse.Namespace) -> None:
+    """Every argument and output path, before any work (a bad one raises InputError)."""
+    from ..files import check_writable
+    from ..solvers import FORMS, get_backend
+    from ..validation import check_choice, check_gamma, check_int, check_time_limit
+
+    if getattr(args, "gamma", None) is not None:
+        check_gamma(args.gamma, "--gamma")
+    if getattr(args, "time_limit", None) is not None:
+        check_time_limit(args.time_limit, "--time-limit")
+    for flag in ("boxes", "samples"):
+        if getattr(args, flag, None) is not None:
+            check_int(f"--{flag}", getattr(args, flag), minimum=1)
+    if getattr(args, "forms", None) is not None:
+        for form in args.forms.split(","):
+            check_choice("--forms", form, FORMS)
+    for name in (args.solvers.split(",") if getattr(args, "solvers", None) else []):
+        get_backend(name)
+    if getattr(args, "solver", None) is not None:
+        get_backend(args.solver)
+    if getattr(args, "save_model", None):
+        check_writable(args.save_model, "--save-model")
+    if getattr(args, "out", None):
+        check_writable(args.out, "--out", folder=args.command in ("compare", "paper"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``lmcontrol`` console script."""
+    """Entry point of the ``lmcontrol`` console script.
+
+    Exit status 0 on success, 2 on a usage or input error (``lmcontrol: error: ...``, never a
+    traceback) and on an uncertified answer; 130 when interrupted.
+    """
     args = build_parser().parse_args(argv)
     try:
+        _check_args(args)
         return int(args.func(args))
     except LmcontrolError as e:
         print(f"lmcontrol: error: {e}", file=sys.stderr)
-        return 1
+    except OSError as e:
+        print(f"lmcontrol: error: {e}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("lmcontrol: interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # a bug: say so in one line instead of a traceback
+        print(f"lmcontrol: error: unexpected {type(e).__name__}: {e} (this is a bug in "
+              "lmcontrol; please report it)", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":
