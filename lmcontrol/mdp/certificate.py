@@ -28,6 +28,7 @@ from ..model.transfer import TransferModel
 from ..validation import check_gamma
 from .evaluate import Evaluation, evaluate
 from .restricted import RestrictedMDP, restrict
+from .verified import VerifiedBound, verify_bound
 
 __all__ = ["Certificate", "Tolerances", "STRICT", "LOOSE", "certify", "certify_policy",
            "extract_policy"]
@@ -94,6 +95,10 @@ class Certificate:
         ``(n,)`` the restricted policy that was checked (not in :meth:`to_dict`).
     mu
         ``(n,)`` its closed-loop Lyapunov measure (not in :meth:`to_dict`).
+    bound
+        With ``certify(..., bound=True)``: the :class:`~lmcontrol.mdp.verified.VerifiedBound`,
+        rigorous bounds on ``max |V - V*|`` and on the policy's optimality gap (then
+        ``verified_bound`` is one of the checks).
     """
 
     gamma: float
@@ -117,6 +122,7 @@ class Certificate:
     failures: tuple[str, ...] = ()
     policy: np.ndarray | None = field(default=None, repr=False, compare=False)
     mu: np.ndarray | None = field(default=None, repr=False, compare=False)
+    bound: VerifiedBound | None = field(default=None, repr=False, compare=False)
 
     def passes(self, tol: Tolerances) -> tuple[bool, tuple[str, ...]]:
         """Whether the certificate passes at other tolerances, and what fails."""
@@ -130,12 +136,16 @@ class Certificate:
             "spectral_radius": bool(self.spectral_radius_bound < 1.0),
             "policy_gap": self.policy_gap <= tol.gap,
         }
+        if self.bound is not None:
+            checks["verified_bound"] = bool(self.bound.verified)
         failed = tuple(k for k, v in checks.items() if not v)
         return (not failed), failed
 
     def to_dict(self) -> dict:
         """The checks as JSON-ready scalars (the arrays ``policy`` and ``mu`` left out)."""
-        d = {k: v for k, v in asdict(self).items() if k not in ("policy", "mu")}
+        d = {k: v for k, v in asdict(self).items() if k not in ("policy", "mu", "bound")}
+        if self.bound is not None:
+            d["bound"] = self.bound.to_dict()
         d["tolerances"] = asdict(self.tolerances)
         d["failures"] = list(self.failures)
         return d
@@ -160,6 +170,8 @@ class Certificate:
             f" (Arnoldi {self.spectral_radius:.6f})",
             f"  policy cost          {self.policy_objective:.10g}, gap {self.policy_gap:.2e}",
         ]
+        if self.bound is not None:
+            lines.append(f"  {self.bound.summary()}")
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -230,6 +242,7 @@ def certify(
     *,
     spectral: bool = False,
     evaluation: Evaluation | None = None,
+    bound: bool = False,
 ) -> Certificate:
     """Check a primal-dual pair ``(V, theta)`` of the paper's LPs on the restricted data.
 
@@ -254,6 +267,9 @@ def certify(
         The policy's :func:`~lmcontrol.mdp.evaluate.evaluate` result at this gamma, when the
         caller already has it (policy iteration does): it is the same function, so passing it
         only saves the factorization.
+    bound
+        Also prove rigorous bounds on ``max |V - V*|`` and the policy's optimality gap
+        (:func:`~lmcontrol.mdp.verified.verify_bound`: one more sparse LU).
 
     Returns
     -------
@@ -324,6 +340,8 @@ def certify(
         mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
         policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
     )
+    if bound:
+        fields_["bound"] = verify_bound(mdp, gamma, policy, Vu, V)
     draft = Certificate(**fields_)  # type: ignore[arg-type]
     ok, failures = draft.passes(tolerances)
     return Certificate(**fields_, ok=ok, failures=failures, policy=policy,  # type: ignore[arg-type]
@@ -336,6 +354,7 @@ def certify_policy(
     gamma: float,
     tolerances: Tolerances = STRICT,
     spectral: bool = False,
+    bound: bool = False,
 ) -> Certificate:
     """Certify that ``policy`` is optimal for the paper's primal and dual LPs at ``gamma``.
 
@@ -358,6 +377,8 @@ def certify_policy(
         Thresholds of ``certificate.ok``.
     spectral
         Also report an Arnoldi estimate of ``rho(gamma P^1_u)``.
+    bound
+        Also prove rigorous bounds on the distance to the exact optimum (see :func:`certify`).
 
     Returns
     -------
@@ -381,4 +402,4 @@ def certify_policy(
     # Lyapunov-measure check fails, as it must
     theta = mdp.theta_from_policy(u, np.nan_to_num(ev.mu, nan=0.0, posinf=0.0, neginf=0.0))
     return certify(mdp, gamma, V, theta, tolerances, policy=u, spectral=spectral,
-                   evaluation=ev)
+                   evaluation=ev, bound=bound)

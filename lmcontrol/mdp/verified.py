@@ -1,0 +1,313 @@
+"""Verified bounds: how far a float answer can be from the exact optimum, proved.
+
+The certificate (:mod:`lmcontrol.mdp.certificate`) checks residuals against tolerances in
+floating point. This module turns the same float data into *rigorous* statements about the
+exact problem stored in the model (the floats of ``P^1_a``, ``G^a``, ``m`` and gamma, taken as
+exact numbers), using only the a priori rounding-error bounds of :mod:`lmcontrol.mdp.rounding`
+(every inequality is decided on a bound computed with outward rounding, ``down``/``up``).
+
+For a policy u with closed loop ``B = gamma P^1_u`` and its float evaluation ``Vp``
+(``V_u`` as computed):
+
+1. **Transience and a bound on the inverse** (:func:`prove_transient`). ``x`` solves ``(I - B) x
+   = 1`` in floats. If ``x >= 0`` and, rigorously, ``(I - B) x >= delta > 0`` componentwise,
+   then ``x > 0`` (a zero ``x_j`` would give ``(B x)_j < 0``), ``B x < x`` so ``rho(B) < 1``
+   (Collatz-Wielandt), ``(I - B)^{-1} = sum_k B^k >= 0`` and ``(I - B)^{-1} 1 <= x / delta``.
+2. **The exact policy value.** With a rigorous bound ``|r| <= R`` on the residual ``r = G_u + B
+   Vp - Vp``, the exact ``V_u = (I - B)^{-1} G_u`` satisfies ``|V_u - Vp| = |(I - B)^{-1} r| <=
+   max R * x / delta =: e``. Also ``V_u >= 0`` (``G >= 0``).
+3. **The exact optimum.** Let ``L = max(Vp - e, 0) <= V_u``. Rigorous lower bounds of the
+   reduced costs at ``V_u``, ``s^a = G^a + gamma P^1_a V_u - V_u >= G^a + gamma P^1_a L - (Vp +
+   e)``, give ``eta^a = max(0, -s^a_low)`` (0 on the policy's own controls, where ``s = 0``
+   exactly). With ``lambda = min {G^a_j / (G^a_j + eta^a_j) : eta^a_j > 0}`` (1 if none; 0 if
+   some such G^a_j = 0), ``lambda V_u`` is dual feasible: ``lambda (V_u - gamma P^1_a V_u) =
+   lambda (G^a - s^a) <= lambda (G^a + eta^a) <= G^a`` where ``s^a < 0``, and ``<= lambda G^a
+   <= G^a`` elsewhere. The dual-feasible set is closed under componentwise maxima and bounded
+   by ``V_u`` (any feasible V has ``(I - B) V <= G_u``, so ``V <= V_u``), so the LP optimum
+   ``V*`` is its largest element and::
+
+       lambda L  <=  lambda V_u  <=  V*  <=  V_u  <=  Vp + e      (componentwise).
+
+   Hence the policy's gap ``0 <= V_u - V* <= (1 - lambda) V_u`` and, for any float V (the
+   certified one), ``|V - V*| <= max(V - lambda L, Vp + e - V)``.
+
+``tests/test_verified.py`` checks these bounds against exact rational arithmetic
+(:mod:`fractions`) on small problems and against deliberately perturbed V. The cost is one
+more sparse LU (for ``x``) and a few sparse products; ``benchmarks/bench_verified.py``
+measures it against the float certificate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import InputError
+from ..validation import check_gamma
+from .restricted import RestrictedMDP
+from .rounding import dot_enclosure, down, matvec_enclosure, up
+
+__all__ = ["TransienceProof", "VerifiedBound", "prove_transient", "verify_bound"]
+
+
+@dataclass(frozen=True)
+class TransienceProof:
+    """A rigorous proof that ``gamma P^1_u`` is transient, with a bound on its resolvent.
+
+    Attributes
+    ----------
+    verified
+        ``x >= 0`` and ``(I - gamma P^1_u) x >= delta > 0`` proved: then ``rho(gamma P^1_u) <
+        1`` and ``(I - gamma P^1_u)^{-1} 1 <= x / delta``.
+    delta
+        The proved lower bound of ``min_j ((I - gamma P^1_u) x)_j`` (<= 0: no proof).
+    x
+        ``(n,)`` the float solution of ``(I - gamma P^1_u) x = 1``.
+    message
+        What was proved, or why not.
+    """
+
+    policy: np.ndarray = field(repr=False)
+    gamma: float
+    verified: bool
+    delta: float
+    x: np.ndarray = field(repr=False)
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class VerifiedBound:
+    """Rigorous bounds on a float answer's distance from the exact optimum (module docstring).
+
+    All bounds are about the exact LP on the stored data; every one is an upper bound proved
+    with outward rounding.
+
+    Attributes
+    ----------
+    verified
+        The policy's closed loop was proved transient and every bound below is finite.
+    value_error
+        ``max_j |V_j - V*_j|`` for the certified V.
+    policy_error
+        ``max_j |V_u,j - Vp_j|``: the float policy value against the exact one (``e``).
+    policy_gap
+        ``max_j (V_u - V*)_j``: how much worse the policy is than optimal, box by box (>= 0).
+    objective_gap
+        ``m' (V_u - V*)``: the policy's cost above the optimum (>= 0).
+    relative_gap
+        ``objective_gap / (proved lower bound of m' V*)`` (inf when that bound is 0).
+    objective_bounds
+        ``(low, high)``: the exact optimum ``m' V*`` lies in between.
+    lam
+        The lambda of the module docstring (1: the float reduced costs alone prove optimality
+        up to ``e``).
+    residual
+        The proved bound ``max R`` on the policy equation's residual at Vp.
+    delta
+        :attr:`TransienceProof.delta`.
+    V_lower, V_upper
+        ``(n,)`` the proved enclosure of V* (not in :meth:`to_dict`).
+    message
+        A sentence for reports.
+    """
+
+    gamma: float
+    verified: bool
+    value_error: float
+    policy_error: float
+    policy_gap: float
+    objective_gap: float
+    relative_gap: float
+    objective_bounds: tuple[float, float]
+    lam: float
+    residual: float
+    delta: float
+    V_lower: np.ndarray | None = field(default=None, repr=False, compare=False)
+    V_upper: np.ndarray | None = field(default=None, repr=False, compare=False)
+    message: str = ""
+
+    def to_dict(self) -> dict:
+        """The scalars, JSON-ready."""
+        return {"verified": self.verified, "value_error": self.value_error,
+                "policy_error": self.policy_error, "policy_gap": self.policy_gap,
+                "objective_gap": self.objective_gap, "relative_gap": self.relative_gap,
+                "objective_bounds": list(self.objective_bounds), "lam": self.lam,
+                "residual": self.residual, "delta": self.delta, "message": self.message}
+
+    def summary(self) -> str:
+        """One line."""
+        if not self.verified:
+            return f"verified bound: NOT proved ({self.message})"
+        lo, hi = self.objective_bounds
+        gap = ("the policy is proved exactly optimal" if self.lam == 1 else
+               f"policy gap m'(V_u - V*) <= {self.objective_gap:.3e} (relative "
+               f"{self.relative_gap:.2e})")
+        return (f"verified bound: max|V - V*| <= {self.value_error:.3e}, {gap}, "
+                f"m'V* in [{lo:.12g}, {hi:.12g}]")
+
+
+def _checked_policy(mdp: RestrictedMDP, u: np.ndarray) -> np.ndarray:
+    if not isinstance(mdp, RestrictedMDP):
+        raise InputError("mdp", type(mdp).__name__, "Pass the RestrictedMDP of the model "
+                         "(lmcontrol.mdp.restrict(model)).")
+    u = np.asarray(u)
+    if (u.shape != (mdp.n,) or not np.issubdtype(u.dtype, np.integer)
+            or (mdp.n and (u.min() < 0 or u.max() >= mdp.M))):
+        raise InputError("policy", u, f"Give {mdp.n} control indices in 0..{mdp.M - 1}.")
+    return u.astype(np.int64)
+
+
+class _Resolvent:
+    """A float LU of ``I - gamma P_u`` and rigorous lower bounds of ``(I - gamma P_u) z``."""
+
+    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float):
+        self.gamma = gamma
+        self.Pu = mdp.closed_loop(u)
+        n = mdp.n
+        self.A = (sp.identity(n, format="csc") - gamma * self.Pu).tocsc()
+        with np.errstate(all="ignore"):
+            self.lu = spla.splu(self.A)  # RuntimeError when exactly singular
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``(I - gamma P_u)^{-1} b`` in floats, with one refinement step."""
+        with np.errstate(all="ignore"):
+            z = self.lu.solve(b)
+            return z + self.lu.solve(b - self.A @ z)
+
+    def lower(self, z: np.ndarray) -> np.ndarray:
+        """A proved lower bound of ``(I - gamma P_u) z`` (the stored floats taken as exact)."""
+        with np.errstate(all="ignore"):
+            y, err = matvec_enclosure(self.Pu, z)
+            return down(z - up(self.gamma * up(y + err)))
+
+
+def prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> TransienceProof:
+    """Prove ``rho(gamma P^1_u) < 1`` rigorously and bound ``(I - gamma P^1_u)^{-1} 1``.
+
+    See step 1 of the module docstring. One sparse LU of ``I - gamma P^1_u`` in floats; the
+    proof itself uses only outward-rounded products of the stored data.
+    """
+    gamma = check_gamma(gamma)
+    u = _checked_policy(mdp, u)
+    return _prove_transient(mdp, u, gamma)[0]
+
+
+def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
+                     ) -> tuple[TransienceProof, _Resolvent | None]:
+    n = mdp.n
+    if n == 0:
+        return TransienceProof(u, gamma, True, 1.0, np.zeros(0),
+                               "no boxes outside the target"), None
+    try:
+        res = _Resolvent(mdp, u, gamma)
+    except RuntimeError as e:  # exactly singular
+        return TransienceProof(u, gamma, False, -np.inf, np.full(n, np.nan),
+                               f"I - gamma P_u is singular ({e})"), None
+    x = res.solve(np.ones(n))
+    if not np.all(np.isfinite(x)) or x.min() < 0:
+        return TransienceProof(u, gamma, False, -np.inf, x,
+                               "the solution of (I - gamma P_u) x = 1 is not finite and "
+                               "nonnegative: gamma P_u is not transient (or too ill-conditioned)"
+                               ), res
+    delta = float(np.min(res.lower(x)))
+    if not delta > 0:
+        return TransienceProof(u, gamma, False, delta, x,
+                               f"(I - gamma P_u) x >= delta not proved (delta <= {delta:.3g})"
+                               ), res
+    return TransienceProof(u, gamma, True, delta, x,
+                           f"proved rho(gamma P_u) < 1 and (I - gamma P_u)^-1 1 <= x / "
+                           f"{delta:.6g} (max x = {float(np.max(x)):.6g})"), res
+
+
+def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
+                 V_policy: np.ndarray, V: np.ndarray | None = None) -> VerifiedBound:
+    """Rigorous bounds on ``|V - V*|`` and on the policy's optimality gap (module docstring).
+
+    Parameters
+    ----------
+    mdp
+        The restricted data.
+    gamma
+        The paper's gamma.
+    policy
+        ``(n,)`` the policy u whose value ``V_policy`` approximates.
+    V_policy
+        ``(n,)`` the float evaluation of u (``Vp``; e.g. :attr:`Evaluation.V`).
+    V
+        ``(n,)`` the float answer to bound (default ``V_policy``).
+    """
+    gamma = check_gamma(gamma)
+    u = _checked_policy(mdp, policy)
+    n = mdp.n
+    Vp = np.asarray(V_policy, dtype=float).reshape(-1)
+    Vc = Vp if V is None else np.asarray(V, dtype=float).reshape(-1)
+    if Vp.shape != (n,) or Vc.shape != (n,):
+        raise InputError("V", (Vp.shape, Vc.shape), f"Give values of shape ({n},).")
+    transience, res = _prove_transient(mdp, u, gamma)
+    inf = float("inf")
+
+    def failed(why: str) -> VerifiedBound:
+        return VerifiedBound(gamma, False, inf, inf, inf, inf, inf, (-inf, inf), 0.0, inf,
+                             transience.delta, None, None, why)
+
+    if not transience.verified:
+        return failed(transience.message)
+    if not (np.all(np.isfinite(Vp)) and np.all(np.isfinite(Vc))):
+        return failed("the values are not finite")
+    if n == 0 or res is None:
+        return VerifiedBound(gamma, True, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 1.0, 0.0,
+                             transience.delta, np.zeros(0), np.zeros(0), "nothing to bound")
+    with np.errstate(all="ignore"):
+        # step 2: |r| <= R for r = G_u + gamma P_u Vp - Vp, then |V_u - Vp| <= (I - B)^-1 R
+        # <= z0 + tau x =: e, with z0 a float solve of (I - B) z = R and tau >= 0 making
+        # (I - B)(z0 + tau x) >= R proved (so e <= max R x / delta, and tighter box by box)
+        Gu = mdp.cost(u)
+        y, err = matvec_enclosure(res.Pu, Vp)
+        r_up = up(up(Gu + up(gamma * up(y + err))) - Vp)
+        r_lo = down(down(Gu + down(gamma * down(y - err))) - Vp)
+        Rv = np.maximum(np.abs(r_up), np.abs(r_lo))
+        R = float(np.max(Rv))
+        z0 = res.solve(Rv)
+        short = up(Rv - res.lower(z0))  # >= R - (I - B) z0
+        tau = float(up(max(float(np.max(short)), 0.0) / transience.delta))
+        e = up(z0 + up(tau * transience.x))
+        crude = up(up(R * transience.x) / transience.delta)
+        e = np.where(np.isfinite(e), np.minimum(e, crude), crude)
+        # step 3: reduced costs at V_u bounded below, eta, lambda
+        L = np.maximum(down(Vp - e), 0.0)
+        U = up(Vp + e)
+        yL, errL = matvec_enclosure(mdp.stacked, L)
+        s_low = down(down(mdp.G1.ravel() + down(gamma * down(yL - errL)))
+                     - np.tile(U, mdp.M)).reshape(mdp.M, n)
+        eta = np.maximum(-s_low, 0.0)
+        eta[u, np.arange(n)] = 0.0  # s^{u(j)}_j(V_u) = 0 exactly
+        pos = eta > 0
+        if not pos.any():
+            lam = 1.0
+        else:
+            G = mdp.G1[pos]
+            ratio = np.where(G > 0, down(G / up(G + eta[pos])), 0.0)
+            lam = float(max(np.min(ratio), 0.0))
+        V_low = down(lam * L) if lam < 1 else L
+        # 1 - lam is exact for lam in [1/2, 1] (Sterbenz): lam = 1 gives a gap of exactly 0
+        one_minus = 1.0 - lam if lam >= 0.5 else float(up(1.0 - lam))
+        value_error = float(np.max(np.maximum(up(Vc - V_low), up(U - Vc))))
+        mU, mU_err = dot_enclosure(mdp.m1, U)
+        mL, mL_err = dot_enclosure(mdp.m1, V_low)
+        high = float(up(mU + mU_err))
+        low = float(max(down(mL - mL_err), 0.0))
+        policy_gap = float(up(one_minus * float(np.max(U)))) if one_minus else 0.0
+        objective_gap = float(up(one_minus * high)) if one_minus else 0.0
+        relative = (float(up(objective_gap / low)) if low > 0 else inf) if one_minus else 0.0
+    bounds = (value_error, float(np.max(e)), policy_gap, objective_gap)
+    if not all(np.isfinite(b) for b in bounds):
+        return failed("a bound overflowed")
+    how = ("the reduced costs at the exact V_u are proved nonnegative: the policy is exactly "
+           "optimal" if lam == 1 else f"lambda V_u is proved dual feasible for lambda = "
+           f"{lam:.17g}")
+    return VerifiedBound(gamma, True, value_error, float(np.max(e)), policy_gap, objective_gap,
+                         relative, (low, high), lam, R, transience.delta, V_low, U,
+                         f"proved with rounding-error bounds; {how}")
