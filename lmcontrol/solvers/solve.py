@@ -3,12 +3,17 @@
 The backend's claim (:attr:`BackendResult.status`) is never the final word:
 
 * a claimed optimum is ``"optimal"`` only when :func:`lmcontrol.mdp.certify` passes at strict
-  tolerances, ``"optimal_inaccurate"`` when it passes at loose ones, ``"error"`` otherwise;
+  tolerances and (with ``bound=True``, the default) the verified bound of
+  :mod:`lmcontrol.mdp.verified` is proved: then the certificate states rigorous bounds on
+  ``max |V - V*|`` and on the policy's optimality gap. ``"optimal_inaccurate"`` when it passes at
+  loose tolerances (or everything but the rigorous proof passes), ``"error"`` otherwise;
 * a claimed infeasibility (primal form) or unboundedness (dual form) is ``"infeasible"`` /
   ``"unbounded"`` only with a Farkas vector that :func:`lmcontrol.mdp.check_farkas` verifies:
   the backend's own (a ray, or the DP backends' certificate) or, failing that, one lmcontrol
   finds itself by spectral policy iteration. When lmcontrol instead *proves the LP feasible*
-  (a policy with ``rho(gamma P^1_u) < 1``), the claim is wrong and the status is ``"error"``;
+  (a policy with ``rho(gamma P^1_u) < 1``, proved with rounding-error bounds by
+  :func:`lmcontrol.mdp.verified.prove_transient`), the claim is wrong and the status is
+  ``"error"``;
   when it can decide neither, the status is ``"infeasible_inaccurate"`` /
   ``"unbounded_inaccurate"``: the claim is reported, not proved.
 
@@ -29,6 +34,7 @@ from ..mdp.farkas import FarkasCertificate, repair_farkas
 from ..mdp.iteration import find_transient_policy
 from ..mdp.restricted import RestrictedMDP, restrict
 from ..mdp.spectral import Decision
+from ..mdp.verified import prove_transient
 from ..model.policy import restricted_policy
 from ..model.transfer import TransferModel
 from ..solution import Solution
@@ -60,6 +66,7 @@ def solve(
     verbose: bool = False,
     raise_on_error: bool = False,
     verify_claims: bool = True,
+    bound: bool = True,
     **options: Any,
 ) -> Solution:
     """Solve the paper's LP (primal: Lyapunov measure, dual: value function) with one backend.
@@ -88,6 +95,10 @@ def solve(
     verify_claims
         Let lmcontrol decide an infeasibility claim it cannot verify from the backend's own
         vector (spectral policy iteration, at most :data:`CLAIM_CHECK_SECONDS`).
+    bound
+        Prove rigorous bounds on ``max |V - V*|`` and the policy's optimality gap
+        (:attr:`Certificate.bound`); ``"optimal"`` then needs the proof. About doubles the
+        certificate's time (one more sparse LU; ``benchmarks/bench_verified.py``).
     **options
         Passed to the backend (e.g. ``presolve="off"`` for HiGHS); see each backend's page.
 
@@ -104,6 +115,7 @@ def solve(
     verbose = check_bool("verbose", verbose)
     raise_on_error = check_bool("raise_on_error", raise_on_error)
     verify_claims = check_bool("verify_claims", verify_claims)
+    bound = check_bool("bound", bound)
     if not isinstance(tolerances, Tolerances):
         raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
     backend = get_backend(solver)
@@ -132,7 +144,7 @@ def solve(
         raise SolverError(f"backend {backend.name!r} returned an untyped status {raw.status!r}")
     raw.log = (raw.log + cap.text) if raw.log else cap.text
     return _finish(model, mdp, gamma, backend, form, raw, tolerances, t0, verify_claims,
-                   time_limit)
+                   time_limit, bound)
 
 
 def _version(backend: Backend) -> str:
@@ -151,7 +163,7 @@ def _join(*parts: str) -> str:
 
 
 def _certify_answer(mdp: RestrictedMDP, gamma: float, raw: BackendResult,
-                    tolerances: Tolerances) -> Certificate | None:
+                    tolerances: Tolerances, bound: bool) -> Certificate | None:
     if raw.V is None or raw.theta is None:
         return None
     V = np.asarray(raw.V, dtype=float)
@@ -162,7 +174,7 @@ def _certify_answer(mdp: RestrictedMDP, gamma: float, raw: BackendResult,
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(theta))):
         return None
     return certify(mdp, gamma, V, theta, tolerances, policy=raw.policy,
-                   evaluation=raw.evaluation)
+                   evaluation=raw.evaluation, bound=bound)
 
 
 def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult,
@@ -193,11 +205,19 @@ def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult
         return proved, feas.farkas, ("lmcontrol proved it itself: " + feas.message), \
             "lmcontrol spectral decision"
     if feas.decision is Decision.FEASIBLE and feas.evaluation is not None:
-        return Status.ERROR, best, (
-            f"the backend reported {what}, but lmcontrol PROVED the LP feasible at "
-            f"gamma={gamma:g}: a policy ({feas.method}) has rho(gamma P^1_u) <= "
-            f"{feas.evaluation.rho_bound:.6g} < 1; the backend's claim is wrong"), \
-            "lmcontrol proved feasibility"
+        proof = prove_transient(mdp, feas.evaluation.policy, gamma)
+        if proof.verified:
+            return Status.ERROR, best, (
+                f"the backend reported {what}, but lmcontrol PROVED the LP feasible at "
+                f"gamma={gamma:.17g}: a policy ({feas.method}) has rho(gamma P^1_u) < 1 "
+                f"(Collatz-Wielandt bound {feas.evaluation.rho_bound:.12g}, 1 - bound = "
+                f"{1 - feas.evaluation.rho_bound:.3g}; {proof.message}); the backend's claim "
+                "is wrong"), "lmcontrol proved feasibility"
+        return unproved, best, (
+            f"the backend reported {what}; lmcontrol could not prove it, and a policy "
+            f"({feas.method}) looks transient in floating point (rho bound "
+            f"{feas.evaluation.rho_bound:.12g}) but that is not proved ({proof.message})"), \
+            "undecided"
     why = best.message if best is not None else "the backend gave no certificate"
     return unproved, best if best is not None else feas.farkas, (
         f"the backend reported {what}; lmcontrol could not prove it ({why}) nor prove the LP "
@@ -206,14 +226,14 @@ def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult
 
 def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Backend, form: str,
             raw: BackendResult, tolerances: Tolerances, t0: float, verify: bool,
-            time_limit: float | None) -> Solution:
+            time_limit: float | None, bound: bool) -> Solution:
     t_cert = time.perf_counter()
     claimed = raw.status
     status, message = claimed, raw.message
     info = dict(raw.info)
     farkas = raw.farkas
-    cert = _certify_answer(mdp, gamma, raw, tolerances) if not claimed.is_infeasibility_claim \
-        else None
+    cert = (_certify_answer(mdp, gamma, raw, tolerances, bound)
+            if not claimed.is_infeasibility_claim else None)
     V = theta = policy = mu = None
     objective = float("nan")
     if cert is not None:
@@ -221,13 +241,19 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
         policy, mu = cert.policy, cert.mu
         objective = float(mdp.m1 @ V)
         if claimed.has_solution:
-            loose_ok, _ = cert.passes(LOOSE)
+            _, loose_failures = cert.passes(LOOSE)
+            loose_ok = not [f for f in loose_failures if f != "verified_bound"]
             if cert.ok:
                 status = Status.OPTIMAL
             elif loose_ok:
                 status = Status.OPTIMAL_INACCURATE
-                message = _join(message, "certificate passed only at loose tolerances ("
-                                + ", ".join(cert.failures) + " above strict tolerance)")
+                loose = [f for f in cert.failures if f != "verified_bound"]
+                if loose:
+                    message = _join(message, "certificate passed only at loose tolerances ("
+                                    + ", ".join(loose) + " above strict tolerance)")
+                if "verified_bound" in cert.failures and cert.bound is not None:
+                    message = _join(message, "the rigorous bound on |V - V*| could not be "
+                                    f"proved ({cert.bound.message})")
             else:
                 status = Status.ERROR
                 message = _join(message, f"the backend reported {raw.native_status or claimed}"

@@ -1,0 +1,185 @@
+"""Every "infeasible" / "unbounded" is lmcontrol's own (issue 9, item 2), and the Farkas check
+behind it is strict: the tests that catch a loosened check.
+
+Near gamma_max the backends' own verdicts are unreliable (measured: HiGHS's interior point,
+Clarabel, OSQP and SCS claim infeasibility below the certified lower end); lmcontrol must never
+pass such a claim on as proved, and must say so when it can prove the LP feasible.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from problems import chain_model
+
+import lmcontrol as lmc
+from lmcontrol.mdp import check_farkas, restrict
+from lmcontrol.mdp.verified import prove_transient
+from lmcontrol.status import Status
+
+PROVED_INFEASIBLE = (Status.INFEASIBLE, Status.UNBOUNDED)
+
+
+def _solve(*args, **kwargs) -> lmc.Solution:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return lmc.solve(*args, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def pendulum20():
+    """Issue 9's model: 20 x 20 boxes, 4 samples per box, seed 0."""
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+    model = lmc.discretize(system, boxes=(20, 20), samples_per_box=4, seed=0, quiet=True)
+    return model, lmc.gamma_max(model)
+
+
+@pytest.fixture(scope="module")
+def pendulum10():
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+    model = lmc.discretize(system, boxes=(10, 10), samples_per_box=3, seed=0, quiet=True)
+    return model, lmc.gamma_max(model)
+
+
+def _assert_honest(sol: lmc.Solution, model: lmc.TransferModel) -> None:
+    """Below gamma_max.lower: no proved infeasibility, and a refuted claim says so."""
+    assert sol.status not in PROVED_INFEASIBLE, (sol.solver, sol.form, sol.message)
+    if sol.claimed_status is not None and sol.claimed_status.is_infeasibility_claim:
+        assert sol.status in (Status.ERROR, Status.INFEASIBLE_INACCURATE,
+                              Status.UNBOUNDED_INACCURATE)
+        if sol.status is Status.ERROR:
+            assert "PROVED the LP feasible" in sol.message
+    if sol.status.has_solution:
+        assert sol.certificate is not None and sol.certificate.passes(lmc.mdp.LOOSE)
+
+
+def test_highspy_ipm_false_infeasible_at_099_gamma_max(pendulum20):
+    """Issue 9: highspy-ipm said "infeasible" here while "pi" certifies an optimum."""
+    model, gm = pendulum20
+    gamma = 0.99 * gm.lower
+    ref = _solve(model, gamma, "pi")
+    assert ref.status == "optimal"
+    sol = _solve(model, gamma, "highspy-ipm", "primal", time_limit=30)
+    _assert_honest(sol, model)
+    if sol.claimed_status is Status.INFEASIBLE:  # what HiGHS 1.16 does here
+        assert sol.status is Status.ERROR
+        u = np.asarray(ref.policy)[model.nontarget]
+        assert prove_transient(restrict(model), u, gamma).verified
+
+
+@pytest.mark.skipif("scs" not in lmc.available_solvers(), reason="SCS not installed")
+def test_scs_approximate_ray_is_not_a_proof(pendulum20):
+    """Issue 9: SCS at gamma = lower (1 - 1e-6) was reported infeasible "(verified by
+    lmcontrol)": a 1e-6 tolerance accepted an approximate ray."""
+    model, gm = pendulum20
+    gamma = gm.lower * (1 - 1e-6)
+    for form in ("primal", "dual"):
+        sol = _solve(model, gamma, "scs", form, time_limit=30)
+        _assert_honest(sol, model)
+        if sol.farkas is not None:
+            assert not sol.farkas.verified
+
+
+def test_no_backend_proves_infeasibility_a_hair_below_gamma_max(pendulum10):
+    model, gm = pendulum10
+    gamma = gm.lower * (1 - 1e-6)
+    assert gm.lower_verified
+    seen = []
+    for solver in lmc.available_solvers():
+        for form in ("primal", "dual"):
+            sol = _solve(model, gamma, solver, form, time_limit=0.5)
+            _assert_honest(sol, model)
+            seen.append((solver, form, sol.status))
+    assert ("pi", "primal", Status.OPTIMAL) in seen
+
+
+def test_no_backend_reports_an_optimum_a_hair_above_gamma_max(pendulum10):
+    model, gm = pendulum10
+    gamma = gm.upper * (1 + 1e-6)
+    assert gm.upper_verified
+    for solver in lmc.available_solvers():
+        sol = _solve(model, gamma, solver, "primal", time_limit=0.5)
+        assert not sol.status.has_solution, (solver, sol.message)
+        if sol.status is Status.INFEASIBLE:
+            assert sol.farkas is not None and sol.farkas.verified
+            w = sol.farkas.w
+            assert check_farkas(restrict(model), gamma, w).verified
+
+
+def test_unproved_claim_is_inaccurate_not_proved(monkeypatch):
+    """A backend claim lmcontrol can neither prove nor refute is infeasible_inaccurate."""
+    import importlib
+
+    from lmcontrol.solvers.base import BackendResult
+
+    solve_module = importlib.import_module("lmcontrol.solvers.solve")
+
+    model = chain_model()
+    backend = lmc.solvers.get_backend("highspy")
+    monkeypatch.setattr(type(backend), "run", lambda self, *a, **k: BackendResult(
+        Status.INFEASIBLE, native_status="kInfeasible"))
+    sol = _solve(model, 1.5, "highspy", verify_claims=False)
+    assert sol.status is Status.INFEASIBLE_INACCURATE and "not proved" in sol.message
+    sol = _solve(model, 1.5, "highspy", "dual", verify_claims=False)
+    assert sol.status is Status.UNBOUNDED_INACCURATE
+    # with the check on, lmcontrol proves the chain feasible at 1.5: the claim is wrong
+    sol = _solve(model, 1.5, "highspy")
+    assert sol.status is Status.ERROR and "PROVED the LP feasible" in sol.message
+    # and a float-transient policy whose rigorous proof fails is not called a proof
+    monkeypatch.setattr(solve_module, "prove_transient", lambda *a: type(
+        "P", (), {"verified": False, "message": "no proof"})())
+    sol = _solve(model, 1.5, "highspy")
+    assert sol.status is Status.INFEASIBLE_INACCURATE and "not proved" in sol.message
+
+
+# ----------------------------------------------------------------------------- check_farkas
+def _two_box_model():
+    """Target 0; box 1 stays under both controls; box 2 goes to the target under both."""
+    P = np.array([[1.0, 0, 0], [0, 1, 0], [1, 0, 0]])
+    return lmc.TransferModel.from_matrices([P, P], np.ones((2, 3)), [0])
+
+
+def test_farkas_must_hold_for_every_control_not_one():
+    """A vector with gamma P^1_a w >= w for the "stay" control only proves nothing (a check
+    loosened from np.all to np.any over the rows would accept it)."""
+    mdp = restrict(chain_model())  # restricted boxes (1, 2); controls go, stay
+    w = np.array([1.0, 1.0])
+    cert = check_farkas(mdp, 1.5, w)
+    assert not cert.verified and cert.violation > 0
+    # the stay control alone satisfies it: a one-control model accepts it
+    stay_only = restrict(lmc.TransferModel.from_matrices([np.eye(3)], np.ones((1, 3)), [0]))
+    assert check_farkas(stay_only, 1.5, w).verified
+    # the trapped box is a genuine certificate for both controls
+    trap = restrict(lmc.TransferModel.from_matrices(
+        [np.array([[1.0, 0, 0], [1, 0, 0], [0, 0, 1]]), np.eye(3)], np.ones((2, 3)), [0]))
+    assert check_farkas(trap, 1.5, np.array([0.0, 1.0])).verified
+
+
+def test_farkas_needs_m_w_positive_for_mixed_signs():
+    mdp = restrict(_two_box_model())
+    w = np.array([1.0, -5.0])  # rows hold for both controls, but m'w = -4 < 0
+    cert = check_farkas(mdp, 1.5, w)
+    assert not cert.nonnegative and not cert.verified
+    assert check_farkas(mdp, 1.5, np.array([1.0, -0.5])).verified  # m'w = 0.5 > 0
+    assert not check_farkas(mdp, 1.5, np.array([0.0, -1.0])).verified
+
+
+def test_farkas_tight_rows_are_decided_exactly():
+    mdp = restrict(_two_box_model())
+    w = np.array([1.0, 0.0])  # gamma = 1: (P w)_1 = w_1 exactly, a tight row
+    assert check_farkas(mdp, 1.0, w).verified
+    below = float(np.nextafter(1.0, 0.0))  # one ulp below: the tight row fails
+    assert not check_farkas(mdp, below, w).verified
+    leak = restrict(lmc.TransferModel.from_matrices(
+        [np.array([[1.0, 0], [0.5, 0.5]])], np.ones((1, 2)), [0]))
+    assert check_farkas(leak, 2.0, np.array([1.0])).verified  # 2 * 0.5 = 1 exactly
+    assert not check_farkas(leak, float(np.nextafter(2.0, 0.0)), np.array([1.0])).verified
+
+
+def test_farkas_rejects_garbage_candidates():
+    mdp = restrict(chain_model())
+    for w in (None, np.zeros(2), np.array([np.nan, 1.0]), np.array([np.inf, 1.0]),
+              np.ones(3)):
+        assert not check_farkas(mdp, 1.5, w).verified
