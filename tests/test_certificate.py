@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 from problems import CHAIN_GAMMA as GAMMA
 from problems import CHAIN_THETA, CHAIN_V, GO, chain_model
 
@@ -59,3 +62,38 @@ def test_certificate_to_dict_is_scalars_only():
     d = cert.to_dict()
     assert "policy" not in d and "mu" not in d
     assert d["ok"] is True and d["failures"] == []
+
+
+def test_a_suboptimal_policy_fails_on_policy_gap_alone():
+    """(V, theta) optimal, the policy checked transient but worse: only ``policy_gap`` can
+    catch it (dropping that check from Certificate.passes must fail this test)."""
+    both_go = np.array([[1.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    G = np.array([[0.0, 1, 1], [0, 1, 3]])  # box 2: cost 1 under control 0, 3 under 1
+    model = lmc.TransferModel.from_matrices([both_go, both_go], G, [0])
+    mdp = restrict(model)
+    V, theta = np.array([1.0, 2.5]), np.array([[2.5, 1.0], [0.0, 0.0]])
+    good = certify(mdp, GAMMA, V, theta)
+    assert good.ok and good.failures == ()
+    bad = certify(mdp, GAMMA, V, theta, policy=np.array([0, 1]))
+    assert bad.policy_objective == pytest.approx(1 + 4.5)  # V_u = (1, 3 + 1.5 * 1)
+    assert not bad.ok and bad.failures == ("policy_gap",)
+    assert bad.mu_nonnegative and bad.spectral_radius_bound < 1
+    ok, failed = replace(good, policy_gap=0.5).passes(lmc.mdp.STRICT)
+    assert not ok and failed == ("policy_gap",)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("primal_residual", 1e-3), ("primal_negativity", 1e-3), ("dual_infeasibility", 1e-3),
+    ("duality_gap", 1e-3), ("complementarity", 1e-3), ("mu_nonnegative", False),
+    ("spectral_radius_bound", 1.0), ("policy_gap", 1e-3)])
+def test_every_check_of_passes_can_fail(field, value):
+    """Each check in Certificate.passes decides ``ok`` on its own."""
+    cert = certify(restrict(chain_model()), GAMMA, CHAIN_V, CHAIN_THETA)
+    assert cert.ok
+    ok, failed = replace(cert, **{field: value}).passes(lmc.mdp.STRICT)
+    name = {"mu_nonnegative": "lyapunov_measure",
+            "spectral_radius_bound": "spectral_radius"}.get(field, field)
+    assert not ok and failed == (name,)
+    assert replace(cert, **{field: value}).passes(lmc.mdp.LOOSE)[0] == (
+        field in ("primal_residual", "primal_negativity", "dual_infeasibility", "duality_gap",
+                  "complementarity", "policy_gap"))

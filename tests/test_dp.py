@@ -18,6 +18,7 @@ from lmcontrol.mdp import (
     gamma_max,
     greedy,
     nilpotent_policy,
+    policy_iteration,
     reach_policy,
     restrict,
     unreachable_boxes,
@@ -255,3 +256,31 @@ def test_evaluate_detects_non_transient_policy() -> None:
     assert not ev.transient
     cert = certify_policy(model, np.array([-1, 0, 0]), 1.1)
     assert not cert.ok and not cert.mu_nonnegative
+
+
+def test_greedy_keeps_the_current_control_on_a_near_tie() -> None:
+    """Howard's rule: a box switches only when another control is better by more than
+    ``rel_eps (1 + |Q_min|)``; flipping the sign of that margin would switch on near ties
+    (and cycle on rounding noise)."""
+    eps = 1e-9
+    Q = np.array([[1.0, 2.0, 1.0],
+                  [1.0 + 1e-12, 1.0, 1.0 + 1e-6]])
+    current = np.array([1, 0, 1])
+    # box 0: current is worse by 1e-12 < eps (1 + 1): kept; box 1: worse by 1: switches;
+    # box 2: worse by 1e-6 > 2e-9: switches
+    np.testing.assert_array_equal(greedy(Q, current=current, rel_eps=eps), [1, 1, 0])
+    np.testing.assert_array_equal(greedy(Q, current=current), [0, 1, 0])  # no margin
+    np.testing.assert_array_equal(greedy(Q, current=np.array([0, 1, 0]), rel_eps=eps),
+                                  [0, 1, 0])
+
+
+def test_policy_iteration_keeps_a_start_that_is_optimal_within_its_tolerance() -> None:
+    # box 1: control 1 reaches the target at cost 1 + 1e-13, control 0 at cost 1
+    P = np.array([[1.0, 0], [1.0, 0]])
+    model = lmc.TransferModel.from_matrices([P, P], np.array([[0.0, 1.0], [0.0, 1 + 1e-13]]),
+                                            [0])
+    mdp = restrict(model)
+    res = policy_iteration(mdp, 1.5, start=np.array([1]), tol=1e-11)
+    assert res.evaluation.policy.tolist() == [1] and not res.policy_changes
+    res = policy_iteration(mdp, 1.5, start=np.array([1]), tol=1e-15)
+    assert res.evaluation.policy.tolist() == [0]
