@@ -155,6 +155,10 @@ def csr_from_arrays(data: Any, indices: Any, indptr: Any, n: int, name: str) -> 
         k = int(np.argmax((indices < 0) | (indices >= n)))
         raise InputError(name, int(indices[k]), f"Column indices must lie in 0..{n - 1}.",
                          problem="column index out of range")
+    if not np.all(np.isfinite(data)):
+        k = int(np.argmin(np.isfinite(data)))
+        raise InputError(name, float(data[k]), "Matrix entries must be finite.",
+                         problem="non-finite entry")
     A = sp.csr_matrix((data.astype(float), indices.astype(np.int64), indptr.astype(np.int64)),
                       shape=(n, n))
     A.sum_duplicates()
