@@ -72,13 +72,18 @@ def compare(
 
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    if isinstance(solvers, str):
-        raise InputError("solvers", solvers, "Give a list of solver names, e.g. ['pi', 'highs'].")
+    if solvers is not None and (isinstance(solvers, str) or not isinstance(solvers, Sequence)
+                                or not all(isinstance(s, str) for s in solvers)):
+        raise InputError("solvers", solvers, "Give a list of solver names, e.g. ['pi', 'highs'] "
+                         "(or None for every installed one).", problem="not a list of names")
     names = list(available_solvers() if solvers is None else solvers)
     if not names:
         raise InputError("solvers", solvers, "Give at least one solver name.")
-    if isinstance(forms, str):
-        raise InputError("forms", forms, "Give a sequence of forms, e.g. ('primal', 'dual').")
+    for name in names:
+        get_backend(name)  # an unknown or missing solver fails before any solve
+    if isinstance(forms, str) or not isinstance(forms, Sequence):
+        raise InputError("forms", forms, "Give a sequence of forms, e.g. ('primal', 'dual').",
+                         problem="not a sequence of forms")
     forms = tuple(check_choice("forms", f, FORMS) for f in forms)
     if not forms:
         raise InputError("forms", forms, "Give at least one of 'primal', 'dual'.")

@@ -39,6 +39,7 @@ import numpy as np
 from .control.feedback import FeedbackLaw, LocalController, check_radius, controller
 from .control.lqr import check_system, format_vector
 from .errors import InputError
+from .model.budget import check_memory, estimate_simulation
 from .model.grid import BoxGrid, check_exit
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
@@ -197,6 +198,9 @@ def simulate(
     S = check_int("samples_per_box", samples_per_box, minimum=1)
     T = check_int("steps", steps, minimum=0)
     n_keep = check_int("store_trajectories", store_trajectories, minimum=0)
+    check_memory(estimate_simulation(grid.n_boxes, S, T, min(n_keep, grid.n_boxes * S), grid.dim),
+                 "the simulation", "samples_per_box/steps", (S, T), f"{grid.n_boxes} boxes x "
+                 f"{S} states, {T} steps", "Use fewer samples_per_box or steps")
     check_exit(exit)
     seed = check_seed(seed)
     radius = check_radius(target_radius, grid.dim)

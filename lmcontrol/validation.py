@@ -18,6 +18,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = [
+    "as_real_vector",
     "check_bool",
     "check_choice",
     "check_float",
@@ -126,3 +127,17 @@ def check_radius(radius: object, dim: int, name: str = "target_radius") -> np.nd
     if not np.all(np.isfinite(r)) or np.any(r < 0):
         raise InputError(name, radius, fix, problem="negative or not finite")
     return r
+
+
+def as_real_vector(name: str, value: object) -> np.ndarray:
+    """``value`` as a flat float array; anything that is not real numbers (strings, bools,
+    complex, objects) raises InputError. Shape and finiteness are the caller's to check."""
+    try:
+        arr = np.asarray(value)
+    except Exception:
+        arr = np.asarray(None, dtype=object)
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                 or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(name, value, "Give an array of real numbers.",
+                         problem="not an array of numbers")
+    return arr.astype(float).ravel()

@@ -29,6 +29,8 @@ from fractions import Fraction
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import InputError
+from ..validation import as_real_vector, check_gamma
 from .restricted import RestrictedMDP
 from .rounding import ETA, dot_enclosure, down, matvec_enclosure
 
@@ -87,13 +89,22 @@ def farkas_lower_bound(mdp: RestrictedMDP, w: np.ndarray) -> float:
 
 def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
                  source: str = "") -> FarkasCertificate:
-    """Verify ``w`` as a Farkas certificate of infeasibility at ``gamma`` (see the module)."""
+    """Verify ``w`` as a Farkas certificate of infeasibility at ``gamma`` (see the module).
+
+    A candidate that is not a finite nonzero vector on the n boxes is not a certificate (the
+    result says so); one that is not numbers at all raises
+    :class:`~lmcontrol.errors.InputError`, as do a bad ``mdp`` or ``gamma``.
+    """
+    if not isinstance(mdp, RestrictedMDP):
+        raise InputError("mdp", type(mdp).__name__, "Pass the RestrictedMDP of the model "
+                         "(lmcontrol.mdp.restrict(model)).")
+    gamma = check_gamma(gamma)
     n = mdp.n
     empty = np.zeros(n)
     if w is None:
         return FarkasCertificate(empty, gamma, False, False, float("inf"), 0.0, source,
                                  "no candidate vector")
-    w = np.asarray(w, dtype=float).ravel()
+    w = as_real_vector("w", w)
     if w.shape != (n,) or not np.all(np.isfinite(w)) or not np.any(w != 0):
         return FarkasCertificate(empty if w.shape != (n,) else np.nan_to_num(w), gamma, False,
                                  False, float("inf"), 0.0, source,

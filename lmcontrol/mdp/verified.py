@@ -46,7 +46,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InputError
-from ..validation import check_gamma
+from ..validation import as_real_vector, check_gamma
 from .restricted import RestrictedMDP
 from .rounding import dot_enclosure, down, matvec_enclosure, up
 
@@ -242,8 +242,8 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
     gamma = check_gamma(gamma)
     u = _checked_policy(mdp, policy)
     n = mdp.n
-    Vp = np.asarray(V_policy, dtype=float).reshape(-1)
-    Vc = Vp if V is None else np.asarray(V, dtype=float).reshape(-1)
+    Vp = as_real_vector("V_policy", V_policy)
+    Vc = Vp if V is None else as_real_vector("V", V)
     if Vp.shape != (n,) or Vc.shape != (n,):
         raise InputError("V", (Vp.shape, Vc.shape), f"Give values of shape ({n},).")
     transience, res = _prove_transient(mdp, u, gamma)

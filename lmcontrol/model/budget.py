@@ -30,8 +30,9 @@ import numpy as np
 from ..errors import MemoryBudgetError
 from ..validation import check_int
 
-__all__ = ["BuildEstimate", "estimate_build", "available_memory", "memory_limit",
-           "check_build", "samples_count", "MEMORY_FRACTION", "STEP_TEMPORARIES", "ENV_VAR"]
+__all__ = ["BuildEstimate", "estimate_build", "estimate_simulation", "available_memory",
+           "memory_limit", "check_build", "check_memory", "samples_count", "MEMORY_FRACTION",
+           "STEP_TEMPORARIES", "ENV_VAR"]
 
 #: A build may use at most this share of the memory available when it starts.
 MEMORY_FRACTION = 0.8
@@ -153,16 +154,34 @@ def check_build(estimate: BuildEstimate, limit: int | None = None) -> BuildEstim
     limit = memory_limit() if limit is None else limit
     if limit is not None and estimate.peak_bytes > limit:
         scale = (limit / estimate.peak_bytes) ** (1.0 / max(estimate.dim, 1))
-        source = f"${ENV_VAR}" if os.environ.get(ENV_VAR) else (
-            f"{MEMORY_FRACTION:.0%} of the memory available now")
-        raise MemoryBudgetError(
-            "boxes", f"{estimate.n_boxes} boxes",
-            f"The build would need about {_gib(estimate.peak_bytes)} ({estimate.summary()}); "
-            f"the limit is {_gib(limit)} ({source}). Use fewer boxes (about {scale:.2g} times "
-            f"as many per dimension fit) or fewer samples_per_box, or raise the limit with "
-            f"{ENV_VAR}=<bytes, e.g. 64G> if the machine has the memory.",
-            problem="the build does not fit in memory")
+        check_memory(estimate.peak_bytes, "the build", "boxes", f"{estimate.n_boxes} boxes",
+                     f"{estimate.summary()}", f"Use fewer boxes (about {scale:.2g} times as "
+                     "many per dimension fit) or fewer samples_per_box", limit)
     return estimate
+
+
+def estimate_simulation(n_boxes: int, samples: int, steps: int, stored: int, dim: int) -> int:
+    """Bytes a closed-loop simulation needs at least: the ``N S`` states with the integrator's
+    temporaries, and the stored trajectories ``(stored, steps + 1, q)``."""
+    n = int(n_boxes) * int(samples)
+    return 8 * n * int(dim) * (3 + STEP_TEMPORARIES) + 8 * int(stored) * (int(steps) + 1) * int(
+        dim) + 8 * (int(steps) + 1)
+
+
+def check_memory(need: int, what: str, argument: str, value: object, detail: str,
+                 remedy: str, limit: int | None = None) -> None:
+    """Raise :class:`~lmcontrol.errors.MemoryBudgetError` when ``need`` bytes exceed ``limit``
+    (default :func:`memory_limit`), naming ``argument``, the figure and the ``remedy``."""
+    limit = memory_limit() if limit is None else limit
+    if limit is None or need <= limit:
+        return
+    source = f"${ENV_VAR}" if os.environ.get(ENV_VAR) else (
+        f"{MEMORY_FRACTION:.0%} of the memory available now")
+    raise MemoryBudgetError(
+        argument, value,
+        f"{what[0].upper() + what[1:]} would need about {_gib(need)} ({detail}); the limit is "
+        f"{_gib(limit)} ({source}). {remedy}, or raise the limit with {ENV_VAR}=<bytes, e.g. "
+        "64G> if the machine has the memory.", problem=f"{what} does not fit in memory")
 
 
 def _gib(n: int) -> str:

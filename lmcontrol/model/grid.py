@@ -9,6 +9,7 @@ non-periodic dimension are handled by an exit rule (:data:`EXIT_RULES`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -225,8 +226,8 @@ class BoxGrid:
 
     @property
     def n_boxes(self) -> int:
-        """Number of boxes N."""
-        return int(np.prod(self.shape))
+        """Number of boxes N (an exact integer: no int64 overflow for absurd shapes)."""
+        return math.prod(self.shape)
 
     @property
     def widths(self) -> np.ndarray:

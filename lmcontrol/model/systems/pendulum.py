@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import InputError
+from ...validation import check_float, check_int
 from ..grid import Domain
 from .base import (
     ControlledSystem,
@@ -98,11 +99,14 @@ def cart_pendulum(
         State ``(x, xdot)``, scalar control, scalar noise, cost ``x^2 + xdot^2 + u^2``,
         equilibrium at the origin.
     """
-    if dt <= 0 or not np.isfinite(dt):
-        raise InputError("dt", dt, "Give a positive sampling period.")
-    if int(substeps) != substeps or substeps < 1:
-        raise InputError("substeps", substeps, "Give a positive integer number of RK4 steps.")
-    substeps = int(substeps)
+    if not isinstance(noise, str):
+        raise InputError("noise", noise, "Use noise='damping', 'erasure' or 'none'.",
+                         problem="not a name")
+    sigma = check_float("sigma", sigma, nonnegative=True, example="0.1")
+    p = check_float("p", p, nonnegative=True, example="0.85")
+    n_noise = check_int("n_noise", n_noise, minimum=1)
+    dt = check_float("dt", dt, positive=True, example="0.1")
+    substeps = check_int("substeps", substeps, minimum=1)
     if controls is None:
         controls = np.arange(-80.0, 80.0 + 1e-9, 10.0)
     kind = noise.lower()
