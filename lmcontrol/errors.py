@@ -14,6 +14,7 @@ __all__ = [
     "InputError",
     "MemoryBudgetError",
     "ModelFileError",
+    "SolutionFileError",
     "SolverError",
     "SolverNotAvailableError",
     "MissingExtraError",
@@ -55,6 +56,10 @@ class MemoryBudgetError(InputError, MemoryError):
 
 class ModelFileError(LmcontrolError, OSError):
     """A saved model file is missing, truncated, corrupted or of an unknown format."""
+
+
+class SolutionFileError(LmcontrolError, OSError):
+    """A saved solution file is missing, truncated, corrupted or of an unknown format."""
 
 
 class SolverError(LmcontrolError, RuntimeError):

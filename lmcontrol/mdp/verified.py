@@ -131,11 +131,42 @@ class VerifiedBound:
 
     def to_dict(self) -> dict:
         """The scalars, JSON-ready."""
-        return {"verified": self.verified, "value_error": self.value_error,
+        return {"gamma": self.gamma, "verified": self.verified, "value_error": self.value_error,
                 "policy_error": self.policy_error, "policy_gap": self.policy_gap,
                 "objective_gap": self.objective_gap, "relative_gap": self.relative_gap,
                 "objective_bounds": list(self.objective_bounds), "lam": self.lam,
                 "residual": self.residual, "delta": self.delta, "message": self.message}
+
+    @classmethod
+    def from_dict(cls, d: dict, V_lower: np.ndarray | None = None,
+                  V_upper: np.ndarray | None = None) -> VerifiedBound:
+        """The bound written by :meth:`to_dict` (validated), with its enclosure arrays when
+        they were stored separately."""
+        keys = {"verified", "value_error", "policy_error", "policy_gap", "objective_gap",
+                "relative_gap", "objective_bounds", "lam", "residual", "delta", "message",
+                "gamma"}
+        given = dict(d) if isinstance(d, dict) else None
+        if given is None or not set(given) <= keys or not set(given) >= keys - {"gamma"}:
+            raise InputError("bound", d, f"Give a dict with the keys {sorted(keys)}.")
+
+        def num(key: str) -> float:
+            v = given[key]
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise InputError(f"bound.{key}", v, "Give a number.")
+            return float(v)
+
+        ob = given["objective_bounds"]
+        if not (isinstance(ob, list | tuple) and len(ob) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in ob)):
+            raise InputError("bound.objective_bounds", ob, "Give two numbers.")
+        if not isinstance(given["verified"], bool) or not isinstance(given["message"], str):
+            raise InputError("bound", (given["verified"], given["message"]),
+                             "Give verified as a bool and message as a string.")
+        return cls(num("gamma") if "gamma" in given else float("nan"), given["verified"],
+                   num("value_error"), num("policy_error"), num("policy_gap"),
+                   num("objective_gap"), num("relative_gap"), (float(ob[0]), float(ob[1])),
+                   num("lam"), num("residual"), num("delta"), V_lower, V_upper,
+                   given["message"])
 
     def summary(self) -> str:
         """One line."""
