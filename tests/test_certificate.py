@@ -7,7 +7,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from problems import CHAIN_GAMMA as GAMMA
-from problems import CHAIN_THETA, CHAIN_V, GO, chain_model
+from problems import (
+    CHAIN_THETA,
+    CHAIN_V,
+    GO,
+    chain_model,
+    pick_gamma,
+    random_model,
+    restricted_dense,
+)
 
 import lmcontrol as lmc
 from lmcontrol.mdp import certify, extract_policy, restrict
@@ -97,3 +105,147 @@ def test_every_check_of_passes_can_fail(field, value):
     assert replace(cert, **{field: value}).passes(lmc.mdp.LOOSE)[0] == (
         field in ("primal_residual", "primal_negativity", "dual_infeasibility", "duality_gap",
                   "complementarity", "policy_gap"))
+
+
+# ----------------------------------------------------------------------------- independent
+def _independent(model, gamma, V, theta, policy, support=1e-6):
+    """Every documented field of the certificate, computed here from dense matrices."""
+    P1, G1, m1 = restricted_dense(model)
+    M, n = G1.shape
+    flow = theta.sum(axis=0) - gamma * sum(P1[a].T @ theta[a] for a in range(M))
+    size = 1 + np.max(np.abs(m1)) + np.max(np.abs(theta).sum(axis=0))
+    s = np.stack([G1[a] + gamma * P1[a] @ V - V for a in range(M)])
+    p, d = float(np.sum(G1 * theta)), float(m1 @ V)
+    Pu = np.stack([P1[policy[j]][j] for j in range(n)])
+    Gu = G1[policy, np.arange(n)]
+    A = np.eye(n) - gamma * Pu
+    Vu, mu = np.linalg.solve(A, Gu), np.linalg.solve(A.T, m1)
+    pos = np.clip(theta, 0, None)
+    total = pos.sum(axis=0)
+    share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
+    return {
+        "primal_residual": np.max(np.abs(flow - m1)) / size,
+        "primal_negativity": max(0.0, -theta.min()) / (1 + np.max(np.abs(theta))),
+        "dual_infeasibility": max(0.0, -s.min()) / (1 + np.max(np.abs(V))),
+        "primal_objective": p, "dual_objective": d,
+        "duality_gap": abs(p - d) / max(1.0, abs(p), abs(d)),
+        "complementarity": np.sum(np.abs(pos * s)) / (1 + abs(p) + abs(d)),
+        "multi_control_boxes": int(np.sum((pos > support * total).sum(axis=0) > 1)),
+        "max_split": float(np.max(1 - share)),
+        "mu_min": mu.min() / np.max(np.abs(mu)),
+        "spectral_radius_bound": float(np.max(gamma * (Pu.T @ mu) / mu)),
+        "policy_objective": float(m1 @ Vu),
+        "policy_gap": abs(float(m1 @ Vu) - d) / max(1.0, abs(d)),
+    }
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_every_field_matches_an_independent_computation(seed):
+    model = random_model(seed, 7, 3)
+    gamma = pick_gamma(model)
+    mdp = restrict(model)
+    sol = lmc.solve(model, gamma, "pi")
+    keep = model.nontarget
+    rng = np.random.default_rng(seed)
+    V = sol.V[keep] * (1 + 1e-3 * rng.standard_normal(mdp.n))
+    theta = sol.theta[:, keep] * (1 + 1e-2 * rng.random((mdp.M, mdp.n)))
+    theta[rng.integers(mdp.M), rng.integers(mdp.n)] -= 1e-3  # a negative entry
+    theta[:, 0] += np.linspace(1e-9, 3e-4, mdp.M)  # slivers on every control of box 0
+    policy = sol.policy[keep]
+    cert = certify(mdp, gamma, V, theta, policy=policy)
+    ref = _independent(model, gamma, V, theta, policy)
+    for key, value in ref.items():
+        assert getattr(cert, key) == pytest.approx(value, rel=1e-8, abs=1e-14), key
+    assert not cert.ok  # the perturbed pair is not optimal
+    exact = certify(mdp, gamma, sol.V[keep], sol.theta[:, keep], policy=policy)
+    ref = _independent(model, gamma, sol.V[keep], sol.theta[:, keep], policy)
+    for key, value in ref.items():
+        assert getattr(exact, key) == pytest.approx(value, rel=1e-8, abs=1e-12), key
+    assert exact.ok
+
+
+def test_multi_control_boxes_is_relative_to_the_boxs_total():
+    mdp = restrict(chain_model())
+    theta = np.array([[1e-3 - 5e-9, 1.0], [5e-9, 0.0]])  # box 1: a 5e-6 share on control 1
+    cert = certify(mdp, GAMMA, CHAIN_V, theta)
+    assert cert.multi_control_boxes == 1
+    assert cert.max_split == pytest.approx(5e-6, rel=1e-6)
+    theta = np.array([[1.0, 1.0], [5e-7, 0.0]])  # a 5e-7 share: below support
+    assert certify(mdp, GAMMA, CHAIN_V, theta).multi_control_boxes == 0
+
+
+def _ref_extract(theta, support, s=None, V=None, tie=1e-7):
+    """extract_policy's documented rule, written out box by box."""
+    M, n = theta.shape
+    out = np.full(n, -1)
+    for j in range(n):
+        total = sum(max(t, 0.0) for t in theta[:, j])
+        cands = [a for a in range(M) if total > 0 and theta[a, j] > support * total]
+        if s is not None and cands:
+            best = min(s[a, j] for a in cands)
+            scale = 1.0 + (abs(V[j]) if V is not None else 0.0)
+            cands = [a for a in cands if s[a, j] <= best + tie * scale]
+        out[j] = min(cands) if cands else -1
+    return out
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_extract_policy_follows_its_documented_rule(seed):
+    rng = np.random.default_rng(seed)
+    M, n = 3, 6
+    theta = rng.random((M, n)) * (rng.random((M, n)) < 0.6)
+    theta[:, 0] = 0.0  # a box without mass
+    theta[1, 1] = 1e-6 * theta[:, 1].sum() if theta[:, 1].sum() else 0.0  # at the threshold
+    theta[2, 2] = -0.5  # a negative entry is never positive
+    s = np.round(rng.random((M, n)), 1)  # ties
+    V = rng.random(n) * 10
+    for tie in (0.0, 1e-7, 0.2):
+        np.testing.assert_array_equal(extract_policy(theta, 1e-6, s, V, tie=tie),
+                                      _ref_extract(theta, 1e-6, s, V, tie))
+    np.testing.assert_array_equal(extract_policy(theta, 1e-6), _ref_extract(theta, 1e-6))
+    np.testing.assert_array_equal(extract_policy(theta, 0.3), _ref_extract(theta, 0.3))
+
+
+def test_a_given_evaluation_is_used_only_when_it_matches():
+    model = chain_model()
+    mdp = restrict(model)
+    import json
+
+    def text(c):
+        return json.dumps(c.to_dict(), sort_keys=True)  # NaN == NaN in JSON text
+
+    plain = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA)
+    other = lmc.mdp.evaluate(mdp, np.array([0, 0]), 1.2)  # another gamma
+    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=other)) == text(plain)
+    wrong = lmc.mdp.evaluate(mdp, np.array([1, 0]), GAMMA)  # another policy
+    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=wrong)) == text(plain)
+    same = lmc.mdp.evaluate(mdp, np.array([0, 0]), GAMMA)
+    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=same)) == text(plain)
+
+
+def test_certify_refuses_non_finite_or_misshapen_input():
+    from lmcontrol.errors import InputError
+
+    mdp = restrict(chain_model())
+    for V, theta in ((np.array([np.nan, 1.0]), CHAIN_THETA),
+                     (CHAIN_V, np.array([[np.inf, 1.0], [0, 0]])),
+                     (CHAIN_V[:1], CHAIN_THETA)):
+        with pytest.raises(InputError):
+            certify(mdp, GAMMA, V, theta)
+    for bad in (np.array([0]), np.array([0, 0, 0]), np.array([[0, 0]]), np.array([0, 2]),
+                np.array([-1, 0])):
+        with pytest.raises(InputError):
+            certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, policy=bad)
+
+
+def test_tolerances_are_the_documented_ones_and_certificates_are_frozen():
+    """README's Guarantees state strict 1e-6 and loose 1e-3 (relative)."""
+    import dataclasses
+
+    assert lmc.mdp.STRICT == lmc.mdp.Tolerances(1e-6, 1e-6, 1e-6, 1e-6)
+    assert lmc.mdp.LOOSE == lmc.mdp.Tolerances(1e-3, 1e-3, 1e-3, 1e-6)
+    cert = certify(restrict(chain_model()), GAMMA, CHAIN_V, CHAIN_THETA)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cert.ok = False  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        lmc.mdp.STRICT.gap = 1.0  # type: ignore[misc]

@@ -404,3 +404,21 @@ def test_random_mdps_primal_dual_agree(case):
     assert np.array_equal(hp.policy[keep], extract_policy(th))
     # the policy achieves the optimum: its value function equals V
     assert hp.certificate.policy_gap < 1e-6
+
+
+@pytest.mark.parametrize("solver", [s for s in ("highs", "pi", "highspy") if s in
+                                    lmc.available_solvers()])
+def test_no_stale_answer_after_changing_the_model(solver):
+    """Issue 9, item 3: a changed model is a new model, so no cached LP, restricted data or
+    answer of the old one is reused (the cvxpy LP cache is keyed by the immutable model)."""
+    model = chain_model()
+    first = _solve(model, 1.5, solver)
+    doubled = model.replace(G=np.asarray(model.G) * 2)
+    second = _solve(doubled, 1.5, solver)
+    again = _solve(model, 1.5, solver)
+    assert first.status == second.status == again.status == "optimal"
+    assert second.objective == pytest.approx(2 * first.objective, rel=1e-9)
+    assert again.objective == pytest.approx(first.objective, rel=1e-12)
+    assert restrict(doubled) is not restrict(model)
+    with pytest.raises(ValueError, match="read-only"):
+        model.G[0, 1] = 5.0
