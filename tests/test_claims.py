@@ -183,3 +183,55 @@ def test_farkas_rejects_garbage_candidates():
     for w in (None, np.zeros(2), np.array([np.nan, 1.0]), np.array([np.inf, 1.0]),
               np.ones(3)):
         assert not check_farkas(mdp, 1.5, w).verified
+
+
+def _three_box_model():
+    """Target 0; box 1 stays (under both controls), boxes 2 and 3 go to the target."""
+    P = np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0]])
+    return lmc.TransferModel.from_matrices([P, P], np.ones((2, 4)), [0])
+
+
+def test_farkas_m_w_is_decided_rigorously_not_in_floating_point():
+    """m'w = 2^54 - 1 - 2^54 = -1 exactly, but 0 in floating point: not a certificate (a
+    check on the float sum, or on its upper bound, would call it >= 0 or > 0)."""
+    mdp = restrict(_three_box_model())
+    w = np.array([2.0**54, -1.0, -(2.0**54)])
+    assert float(mdp.m1 @ w) == 0.0  # the float sum hides the sign
+    assert not check_farkas(mdp, 1.5, w).verified
+    assert check_farkas(mdp, 1.5, np.array([2.0**54, -1.0, -(2.0**50)])).verified
+
+
+def test_farkas_reported_numbers_follow_their_definitions():
+    mdp = restrict(chain_model())  # boxes (1, 2); go: 1 -> target, 2 -> 1; stay: identity
+    gamma = 1.2
+    w = np.array([0.5, 0.75])  # scaled by a power of two to [1/2, 1): unchanged
+    cert = check_farkas(mdp, gamma, w)
+    Pw = np.array([[0.0, 0.5], [0.5, 0.75]])  # P_go w and P_stay w
+    viol = max(np.max(w - gamma * Pw), 0.0) / (float(np.sum(w)) / 2)  # m = 1: m'w / sum m
+    assert cert.violation == pytest.approx(viol, rel=1e-12)
+    rho = min(np.min(Pw[:, j] / w[j]) for j in range(2))
+    assert cert.rho_lower == pytest.approx(rho, rel=1e-12)
+    assert cert.nonnegative and not cert.verified
+    np.testing.assert_array_equal(cert.w, w)
+    big = check_farkas(mdp, gamma, 8 * w)  # scaled exactly back to [1/2, 1)
+    np.testing.assert_array_equal(big.w, w)
+    assert big.violation == cert.violation
+    trap = restrict(lmc.TransferModel.from_matrices(
+        [np.array([[1.0, 0, 0], [1, 0, 0], [0, 0.5, 0.5]]), np.eye(3)], np.ones((2, 3)), [0]))
+    cert = check_farkas(trap, 2.0, np.array([0.0, 1.0]))  # box 2 keeps half under control 0
+    assert cert.verified and cert.rho_lower == 0.5 and cert.violation == 0.0
+
+
+def test_repair_finds_the_certificate_under_solver_noise():
+    from lmcontrol.mdp import repair_farkas
+
+    mdp = restrict(_three_box_model())
+    clean = np.array([1.0, 0.0, 0.0])
+    assert check_farkas(mdp, 1.5, clean).verified
+    noisy = clean + np.array([0.0, 3e-9, 2e-11])  # a ray with crumbs on the other boxes
+    assert not check_farkas(mdp, 1.5, noisy).verified
+    fixed = repair_farkas(mdp, 1.5, noisy, "ray")
+    assert fixed.verified and fixed.source == "ray"
+    np.testing.assert_array_equal(fixed.w > 0, clean > 0)
+    hopeless = repair_farkas(mdp, 1.5, np.array([0.0, 1.0, 1.0]))
+    assert not hopeless.verified

@@ -132,3 +132,55 @@ def test_bad_input() -> None:
         gamma_max(model, max_iter=0)
     with pytest.raises(InputError):
         gamma_max("model")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("seed, N, M", [(0, 6, 2), (1, 8, 3), (2, 10, 3), (5, 7, 2)])
+def test_bracket_fields_and_proofs_checked_independently(seed: int, N: int, M: int) -> None:
+    """Each field of GammaMax against its definition, and both ends re-proved here: the lower
+    end by the rigorous transience proof of lmcontrol.mdp.verified (not gamma_max's own
+    check), the upper end by check_farkas on the returned certificate."""
+    from lmcontrol.mdp import check_farkas, restrict
+    from lmcontrol.mdp.verified import prove_transient
+
+    model = random_model(seed, N, M)
+    tol = 1e-7
+    gm = gamma_max(model, tol=tol)
+    if gm.method != "spectral policy iteration":
+        pytest.skip(f"{gm.method} model")
+    mdp = restrict(model)
+    rho = brute_force_rho(model)
+    assert gm.value == 0.5 * (gm.lower + gm.upper)
+    assert gm.accuracy == (gm.upper - gm.lower) / gm.lower
+    assert gm.converged == (gm.accuracy <= tol) and gm.converged and gm.tol == tol
+    assert gm.rho_lower <= rho * (1 + 1e-12) and rho <= gm.rho_upper * (1 + 1e-12)
+    assert gm.rho_upper - gm.rho_lower <= tol * gm.rho_upper
+    # the lower end is just inside 1 / rho_upper, the upper end just outside 1 / rho_lower
+    assert (1 / gm.rho_upper) / (1 + tol) <= gm.lower <= 1 / gm.rho_upper
+    assert 1 / gm.rho_lower <= gm.upper <= (1 / gm.rho_lower) * (1 + 1e-13)
+    u = gm.policy[model.nontarget]
+    assert gm.lower_verified and prove_transient(mdp, u, gm.lower).verified
+    # ... and that policy is (near) optimal in spectral radius: not transient just above
+    assert not prove_transient(mdp, u, gm.upper * (1 + 1e-9)).verified
+    w = gm.certificate[model.nontarget]
+    assert np.all(w >= 0) and np.all(gm.certificate[model.target] == 0)
+    assert gm.upper_verified and check_farkas(mdp, gm.upper, w).verified
+    assert not check_farkas(mdp, gm.lower, w).verified
+    assert gm.iterations > 0 and gm.time > 0
+    d = gm.to_dict()
+    assert d["lower"] == gm.lower and d["upper"] == gm.upper and "policy" not in d
+
+
+def test_time_limit_and_input_types() -> None:
+    model = random_model(1, 8, 3)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=True)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=1.0)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=1e-14)
+    with pytest.raises(InputError):
+        gamma_max(model, time_limit=-1.0)
+    with pytest.raises(InputError):
+        gamma_max(model, verify="yes")
+    quick = gamma_max(model, tol=1e-12, max_iter=2)
+    assert quick.lower <= quick.upper and quick.lower_verified
