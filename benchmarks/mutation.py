@@ -56,6 +56,10 @@ TARGETS: dict[str, tuple[str, tuple[str, ...]]] = {
                 "tests/test_claims.py::test_farkas_needs_m_w_positive_for_mixed_signs",
                 "tests/test_claims.py::test_farkas_tight_rows_are_decided_exactly",
                 "tests/test_claims.py::test_farkas_rejects_garbage_candidates",
+                "tests/test_claims.py::test_farkas_m_w_is_decided_rigorously_not_in_floating_point",
+                "tests/test_claims.py::test_farkas_reported_numbers_follow_their_definitions",
+                "tests/test_claims.py::test_repair_finds_the_certificate_under_solver_noise",
+                "tests/test_claims.py::test_unproved_claim_is_inaccurate_not_proved",
                 "tests/test_solvers.py::test_farkas_check_on_the_chain",
                 "tests/test_gamma.py", "tests/test_dp.py")),
     "gamma": ("lmcontrol/mdp/gamma.py", ("tests/test_gamma.py", "tests/test_dp.py")),
@@ -179,15 +183,21 @@ def mutate(source: str, m: Mutant) -> str:
     return ast.unparse(tree) + "\n"
 
 
-def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float) -> tuple[str, float]:
+def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float,
+               show: bool = False) -> tuple[str, float]:
     env = {**os.environ, "PYTHONPATH": str(copy), "MPLBACKEND": "Agg",
            "PYTHONDONTWRITEBYTECODE": "1"}
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
+    # a fixed hypothesis seed: every mutant meets the same examples
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+           "--hypothesis-seed=0", *tests]
     t0 = time.perf_counter()
     try:
-        res = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, timeout=timeout)
+        res = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, timeout=timeout,
+                             text=True)
     except subprocess.TimeoutExpired:
         return "killed (timeout)", time.perf_counter() - t0
+    if show and res.returncode:
+        print(res.stdout[-3000:], res.stderr[-2000:], sep="\n")
     return ("survived" if res.returncode == 0 else "killed"), time.perf_counter() - t0
 
 
@@ -214,7 +224,7 @@ def main() -> None:
             rel, tests = TARGETS[name]
             path = copy / rel
             original = path.read_text()
-            status, base = _run_tests(copy, tests, timeout=3600)
+            status, base = _run_tests(copy, tests, timeout=3600, show=True)
             if status != "survived":
                 raise SystemExit(f"the unmutated tests of {name} fail: fix them first")
             found = mutants(original)

@@ -139,9 +139,12 @@ def _independent(model, gamma, V, theta, policy, support=1e-6):
     }
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_every_field_matches_an_independent_computation(seed):
-    model = random_model(seed, 7, 3)
+@pytest.mark.parametrize("seed, scale", [(0, 1.0), (1, 1.0), (2, 1e-3), (3, 1e-3)])
+def test_every_field_matches_an_independent_computation(seed, scale):
+    """``scale`` shrinks the costs so that the objectives are below one (where the relative
+    measures switch from relative to absolute)."""
+    base = random_model(seed, 7, 3)
+    model = base.replace(G=np.asarray(base.G) * scale)
     gamma = pick_gamma(model)
     mdp = restrict(model)
     sol = lmc.solve(model, gamma, "pi")
@@ -249,3 +252,64 @@ def test_tolerances_are_the_documented_ones_and_certificates_are_frozen():
         cert.ok = False  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         lmc.mdp.STRICT.gap = 1.0  # type: ignore[misc]
+
+
+def test_spectral_estimate_is_the_dense_spectral_radius():
+    for model in (chain_model(), random_model(3, 9, 3)):  # n = 2 (dense path) and n = 8
+        mdp = restrict(model)
+        gamma = pick_gamma(model) if model.n_boxes > 3 else GAMMA
+        sol = lmc.solve(model, gamma, "pi")
+        u = sol.policy[model.nontarget]
+        cert = certify(mdp, gamma, sol.V[model.nontarget], sol.theta[:, model.nontarget],
+                       policy=u, spectral=True)
+        P1, _, _ = restricted_dense(model)
+        B = gamma * np.stack([P1[u[j]][j] for j in range(mdp.n)])
+        assert cert.spectral_radius == pytest.approx(np.max(np.abs(np.linalg.eigvals(B))),
+                                                     rel=1e-8)
+        assert cert.spectral_radius <= cert.spectral_radius_bound * (1 + 1e-12)
+        assert np.isnan(certify(mdp, gamma, sol.V[model.nontarget],
+                                sol.theta[:, model.nontarget], policy=u).spectral_radius)
+
+
+def test_a_box_without_mass_gets_the_bellman_minimum():
+    mdp = restrict(chain_model())
+    theta = np.array([[2.5, 0.0], [0.0, 0.0]])  # box 2 carries no mass
+    cert = certify(mdp, GAMMA, CHAIN_V, theta)
+    np.testing.assert_array_equal(cert.policy, [0, 0])  # s^go_2 = 0 < s^stay_2 = 3.25
+    assert cert.max_split == 1.0  # the empty box has all its (zero) mass elsewhere
+    swapped = restrict(chain_model(go_first=False))  # go is control 1 now
+    cert = certify(swapped, GAMMA, CHAIN_V, theta[::-1].copy())
+    np.testing.assert_array_equal(cert.policy, [1, 1])
+
+
+def test_thresholds_are_strict():
+    """theta^a_j counts as positive only *above* support * total (the paper's "> 0")."""
+    theta = np.array([[1.0], [3.0]])  # 0.25 * total = 1 = theta^0 exactly
+    assert extract_policy(theta, 0.25).tolist() == [1]
+    assert extract_policy(theta, 0.2499).tolist() == [0]
+    mdp = restrict(lmc.TransferModel.from_matrices([np.eye(2), np.eye(2)], np.ones((2, 2)),
+                                                   [0]))
+    at = certify(mdp, 0.5, np.zeros(1), theta, lmc.mdp.Tolerances(support=0.25))
+    assert at.multi_control_boxes == 0
+    below = certify(mdp, 0.5, np.zeros(1), theta, lmc.mdp.Tolerances(support=0.2499))
+    assert below.multi_control_boxes == 1
+
+
+def test_tie_scale_without_values_is_one():
+    theta = np.ones((2, 1))
+    s = np.array([[1.5e-7], [0.0]])  # control 0 is worse by 1.5e-7 > tie * 1
+    assert extract_policy(theta, 1e-6, s, tie=1e-7).tolist() == [1]
+    assert extract_policy(theta, 1e-6, s, tie=2e-7).tolist() == [0]
+    assert extract_policy(theta, 1e-6, s, V=np.array([1.0]), tie=1e-7).tolist() == [0]
+
+
+def test_a_singular_closed_loop_fails_every_policy_check():
+    model = chain_model()  # "stay" at gamma = 1: I - P_u = 0, singular
+    cert = lmc.certify_policy(model, np.array([-1, 1, 1]), 1.0)
+    assert not cert.ok and not cert.mu_nonnegative and np.isnan(cert.mu_min)
+    assert cert.policy_objective == float("inf") and cert.policy_gap == float("inf")
+    assert {"lyapunov_measure", "spectral_radius", "policy_gap"} <= set(cert.failures)
+    text = cert.summary()
+    assert text.startswith("certificate at gamma=1: FAILED (") and "policy_gap" in text
+    ok = certify(restrict(model), GAMMA, CHAIN_V, CHAIN_THETA).summary()
+    assert ok.startswith("certificate at gamma=1.5: OK")
