@@ -235,3 +235,80 @@ def test_repair_finds_the_certificate_under_solver_noise():
     np.testing.assert_array_equal(fixed.w > 0, clean > 0)
     hopeless = repair_farkas(mdp, 1.5, np.array([0.0, 1.0, 1.0]))
     assert not hopeless.verified
+
+
+def _uniform_trap(k: int = 32):
+    """Target 0; each of k boxes sends 2^-6 to every one of the k boxes (k = 32: half of its
+    mass) and the rest to the target. P w = w / 2 exactly for w = 1: gamma_max = 2 exactly."""
+    N = k + 1
+    P = np.zeros((N, N))
+    P[0, 0] = 1.0
+    P[1:, 1:] = 2.0**-6
+    P[1:, 0] = 1.0 - k * 2.0**-6
+    return lmc.TransferModel.from_matrices([P], np.ones((1, N)), [0])
+
+
+def test_a_violation_below_the_rounding_error_bound_is_found_exactly(monkeypatch):
+    """At gamma = 2 (1 - 2^-52) every row misses by 2^-52, less than the a priori error bound
+    of a 32-term product: only exact arithmetic can tell, and it must say no (a lower bound
+    loosened to y + err would accept it). At gamma = 2 every row is tight and holds."""
+    from lmcontrol.mdp import farkas
+
+    mdp = restrict(_uniform_trap())
+    w = np.ones(32)
+    below = 2.0 * (1.0 - 2.0**-52)
+    assert not check_farkas(mdp, below, w).verified
+    assert check_farkas(mdp, 2.0, w).verified
+    # the exact decision needs 32 x 32 = 1024 products: within a budget of 1024, not of 1023
+    monkeypatch.setattr(farkas, "EXACT_TERMS", 1024)
+    assert check_farkas(mdp, 2.0, w).verified
+    monkeypatch.setattr(farkas, "EXACT_TERMS", 1023)
+    assert not check_farkas(mdp, 2.0, w).verified  # undecidable within the budget: no proof
+    # a certificate with slack needs no exact arithmetic at all
+    monkeypatch.setattr(farkas, "EXACT_TERMS", 0)
+    assert check_farkas(mdp, 2.0 * (1 + 1e-12), w).verified
+    trap = restrict(lmc.TransferModel.from_matrices(
+        [np.array([[1.0, 0, 0], [1, 0, 0], [0, 0.5, 0.5]]), np.eye(3)], np.ones((2, 3)), [0]))
+    assert check_farkas(trap, 2.5, np.array([0.0, 1.0])).verified  # zero entries: no exact
+
+
+def test_farkas_certificates_are_frozen_and_garbage_is_reported_as_such():
+    import dataclasses
+
+    from lmcontrol.mdp import farkas_lower_bound
+
+    mdp = restrict(chain_model())
+    for w in (None, np.zeros(2), np.array([np.nan, 1.0]), np.array([1.0, np.inf]), np.ones(3)):
+        cert = check_farkas(mdp, 1.5, w, "test")
+        assert not cert.verified and not cert.nonnegative
+        assert cert.violation == float("inf") and cert.rho_lower == 0.0
+        assert cert.w.shape == (2,) and cert.source == "test"
+        assert "candidate" in cert.message
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cert.verified = True  # type: ignore[misc]
+    assert farkas_lower_bound(mdp, np.array([-1.0, 0.0])) == 0.0
+    mixed = check_farkas(restrict(_two_box_model()), 1.5, np.array([1.0, -0.5]))
+    assert mixed.verified and mixed.rho_lower == 0.0 and not mixed.nonnegative
+    negative = check_farkas(restrict(_two_box_model()), 1.5, np.array([1.0, -5.0]))
+    assert "m'w <= 0" in negative.message
+    assert "violates" in check_farkas(mdp, 1.5, np.ones(2)).message
+
+
+def test_scaling_keeps_the_largest_entry_in_one_half_to_one():
+    mdp = restrict(chain_model())
+    w = np.array([0.25, 0.75])
+    for k in (-3, 0, 5):
+        np.testing.assert_array_equal(check_farkas(mdp, 1.2, np.ldexp(w, k)).w, w)
+
+
+def test_repair_returns_its_best_attempt():
+    from lmcontrol.mdp import repair_farkas
+
+    mdp = restrict(chain_model())
+    w = np.array([1.0, 1.0])
+    first = check_farkas(mdp, 1.5, w)
+    best = repair_farkas(mdp, 1.5, w)
+    assert not best.verified and best.violation <= first.violation
+    assert repair_farkas(mdp, 1.5, None).message == "no candidate vector"
+    good = repair_farkas(restrict(_uniform_trap()), 2.0, np.ones(32))
+    np.testing.assert_array_equal(good.w, np.full(32, 0.5))  # the candidate itself, scaled
