@@ -184,3 +184,63 @@ def test_time_limit_and_input_types() -> None:
         gamma_max(model, verify="yes")
     quick = gamma_max(model, tol=1e-12, max_iter=2)
     assert quick.lower <= quick.upper and quick.lower_verified
+
+
+def test_special_cases_report_every_field() -> None:
+    import time
+
+    P = [np.array([[1, 0, 0], [0.5, 0.5, 0], [0, 0, 1.0]])]  # box 2 never reaches the target
+    model = lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0])
+    t0 = time.perf_counter()
+    gm = gamma_max(model)
+    wall = time.perf_counter() - t0
+    assert gm.method == "reachability" and gm.lower == 1.0 and gm.value == 1.0
+    assert gm.rho_upper == 1.0 and gm.rho_lower == pytest.approx(1.0)
+    assert gm.accuracy == max(0.0, gm.upper - 1.0) and gm.converged
+    assert gm.lower_verified and gm.upper_verified and gm.iterations == 0
+    assert 0 < gm.time <= wall
+    P = [np.array([[1, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])]  # nilpotent: 2 -> 1 -> target
+    t0 = time.perf_counter()
+    gm = gamma_max(lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0]))
+    wall = time.perf_counter() - t0
+    assert gm.rho_lower == gm.rho_upper == 0.0 and gm.accuracy == 0.0
+    assert gm.lower_verified and gm.upper_verified and gm.converged and gm.iterations == 0
+    assert gm.certificate is None and 0 < gm.time <= wall
+    model = random_model(1, 8, 3)
+    t0 = time.perf_counter()
+    gm = gamma_max(model)
+    assert 0 < gm.time <= time.perf_counter() - t0
+
+
+def test_lower_end_without_the_re_check_is_still_inside_the_bracket() -> None:
+    model = random_model(2, 10, 3)
+    tol = 1e-7
+    gm = gamma_max(model, tol=tol, verify=False)
+    assert gm.method == "spectral policy iteration" and gm.lower_verified
+    assert (1 / gm.rho_upper) / (1 + tol) <= gm.lower <= 1 / gm.rho_upper
+    assert gamma_max(model, tol=1e-13, max_iter=3).tol == 1e-13  # the smallest tol accepted
+
+
+def test_an_unproved_upper_end_is_reported_as_such(monkeypatch) -> None:
+    """When the Farkas vector cannot be verified, upper_verified is False (never assumed)."""
+    from lmcontrol.mdp import gamma as gamma_module
+    from lmcontrol.mdp.farkas import FarkasCertificate
+
+    def never(mdp, g, w, source=""):
+        return FarkasCertificate(np.asarray(w), g, False, True, 1.0, 0.0, source, "refused")
+
+    monkeypatch.setattr(gamma_module, "check_farkas", never)
+    gm = gamma_max(random_model(1, 8, 3))
+    assert gm.method == "spectral policy iteration"
+    assert not gm.upper_verified and gm.lower_verified
+    gm = gamma_max(random_model(4, 8, 3), max_iter=1)
+    assert not gm.upper_verified
+    assert not gm.converged and "not reached" in gm.message
+
+
+def test_gamma_max_results_are_frozen() -> None:
+    import dataclasses
+
+    gm = gamma_max(chain((0.5,)))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        gm.lower = 10.0  # type: ignore[misc]
