@@ -141,10 +141,10 @@ def _independent(model, gamma, V, theta, policy, support=1e-6):
 
 @pytest.mark.parametrize("seed, scale", [(0, 1.0), (1, 1.0), (2, 1e-3), (3, 1e-3)])
 def test_every_field_matches_an_independent_computation(seed, scale):
-    """``scale`` shrinks the costs so that the objectives are below one (where the relative
-    measures switch from relative to absolute)."""
+    """``scale`` shrinks the costs and the measure so that the objectives and mu are below one
+    (where the relative measures switch from relative to absolute)."""
     base = random_model(seed, 7, 3)
-    model = base.replace(G=np.asarray(base.G) * scale)
+    model = base.replace(G=np.asarray(base.G) * scale, m=np.asarray(base.m) * scale)
     gamma = pick_gamma(model)
     mdp = restrict(model)
     sol = lmc.solve(model, gamma, "pi")
@@ -160,6 +160,14 @@ def test_every_field_matches_an_independent_computation(seed, scale):
     for key, value in ref.items():
         assert getattr(cert, key) == pytest.approx(value, rel=1e-8, abs=1e-14), key
     assert not cert.ok  # the perturbed pair is not optimal
+    # the policy extracted from the perturbed pair: the documented rule, and the Bellman
+    # minimum on boxes where no control carries mass
+    slack = np.stack([G1 + gamma * P @ V - V for P, G1 in zip(
+        restricted_dense(model)[0], restricted_dense(model)[1], strict=True)])
+    theta[:, 1] = 0.0  # box 1 carries no mass
+    expect = _ref_extract(theta, 1e-6, slack, V)
+    expect = np.where(expect < 0, np.argmin(slack, axis=0), expect)
+    np.testing.assert_array_equal(certify(mdp, gamma, V, theta).policy, expect)
     exact = certify(mdp, gamma, sol.V[keep], sol.theta[:, keep], policy=policy)
     ref = _independent(model, gamma, sol.V[keep], sol.theta[:, keep], policy)
     for key, value in ref.items():
@@ -255,9 +263,11 @@ def test_tolerances_are_the_documented_ones_and_certificates_are_frozen():
 
 
 def test_spectral_estimate_is_the_dense_spectral_radius():
-    for model in (chain_model(), random_model(3, 9, 3)):  # n = 2 (dense path) and n = 8
+    two = lmc.TransferModel.from_matrices(  # n = 2 with eigenvalues 0.6 and 0.3
+        [np.array([[1.0, 0, 0], [0.4, 0.6, 0], [0.7, 0, 0.3]])], np.ones((1, 3)), [0])
+    for model in (two, random_model(3, 9, 3)):  # the dense path and ARPACK's
         mdp = restrict(model)
-        gamma = pick_gamma(model) if model.n_boxes > 3 else GAMMA
+        gamma = pick_gamma(model)
         sol = lmc.solve(model, gamma, "pi")
         u = sol.policy[model.nontarget]
         cert = certify(mdp, gamma, sol.V[model.nontarget], sol.theta[:, model.nontarget],
