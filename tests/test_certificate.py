@@ -287,6 +287,9 @@ def test_a_box_without_mass_gets_the_bellman_minimum():
     cert = certify(mdp, GAMMA, CHAIN_V, theta)
     np.testing.assert_array_equal(cert.policy, [0, 0])  # s^go_2 = 0 < s^stay_2 = 3.25
     assert cert.max_split == 1.0  # the empty box has all its (zero) mass elsewhere
+    # where mass sits, the mass decides, even if another control has a smaller reduced cost
+    V = np.array([-10.0, -10.0])  # s^go = (11, 11), s^stay = (-3, -3)
+    np.testing.assert_array_equal(certify(mdp, GAMMA, V, CHAIN_THETA).policy, [0, 0])
     swapped = restrict(chain_model(go_first=False))  # go is control 1 now
     cert = certify(swapped, GAMMA, CHAIN_V, theta[::-1].copy())
     np.testing.assert_array_equal(cert.policy, [1, 1])
