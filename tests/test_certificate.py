@@ -288,7 +288,7 @@ def test_a_box_without_mass_gets_the_bellman_minimum():
     np.testing.assert_array_equal(cert.policy, [0, 0])  # s^go_2 = 0 < s^stay_2 = 3.25
     assert cert.max_split == 1.0  # the empty box has all its (zero) mass elsewhere
     # where mass sits, the mass decides, even if another control has a smaller reduced cost
-    V = np.array([-10.0, -10.0])  # s^go = (11, 11), s^stay = (-3, -3)
+    V = np.array([-10.0, -20.0])  # s^go = (11, 6), s^stay = (-3, -8): stay is the minimum
     np.testing.assert_array_equal(certify(mdp, GAMMA, V, theta).policy, [0, 1])
     swapped = restrict(chain_model(go_first=False))  # go is control 1 now
     cert = certify(swapped, GAMMA, CHAIN_V, theta[::-1].copy())
