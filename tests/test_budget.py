@@ -52,23 +52,33 @@ def test_estimate_is_exact_integer_arithmetic_and_monotone():
         budget.samples_count("9")
 
 
-@pytest.mark.parametrize("noise, boxes, samples, keep", [
-    ("damping", (20, 20), 8, False), ("erasure", (30, 30), 6, False),
-    ("damping", (16, 16), 6, True)])
-def test_estimate_matches_the_measured_peak(noise, boxes, samples, keep):
-    """The estimate against tracemalloc's peak of the real build: ``peak_bound`` (every sample
-    in a box of its own) must never be below it, and ``peak_bytes`` (the figure refused on) must
-    stay close to it. A rewrite of the build kernel that changes its memory use fails here:
-    recalibrate :data:`lmcontrol.model.budget.STEP_TEMPORARIES` then."""
+@pytest.mark.parametrize("noise, boxes, samples, keep, chunk", [
+    ("damping", (20, 20), 8, False, None), ("erasure", (30, 30), 6, False, None),
+    ("damping", (16, 16), 6, True, None), ("damping", (40, 40), 4, False, 2**12)])
+def test_estimate_brackets_the_measured_peak(noise, boxes, samples, keep, chunk):
+    """The estimate against tracemalloc's peak of the real (numpy-engine) build: ``peak_bound``
+    must never be below it, and ``peak_bytes`` (the figure a build is refused on) must not be
+    far above it. A rewrite of the build that changes its memory use fails here: recalibrate
+    :data:`lmcontrol.model.budget.STEP_TEMPORARIES` and ``INDEX_ARRAYS`` then."""
+    from lmcontrol.model.ulam import CHUNK_SAMPLES
+
+    chunk = CHUNK_SAMPLES if chunk is None else chunk
     system = lmc.systems.cart_pendulum(noise=noise)
     est = budget.estimate_build(boxes[0] * boxes[1], samples, 2, system.n_controls,
-                                system.noise.n_values, system.noise.dim, keep)
+                                system.noise.n_values, system.noise.dim, keep, chunk)
     tracemalloc.start()
     try:
         lmc.discretize(system, boxes=boxes, samples_per_box=samples, quiet=True,
-                       keep_noise_matrices=keep)
+                       keep_noise_matrices=keep, engine="numpy", chunk_samples=chunk)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert peak <= est.peak_bound
-    assert 0.6 <= est.peak_bytes / peak <= 1.6, (est.peak_bytes, peak)
+    assert est.peak_bytes <= 1.6 * peak, (est.peak_bytes, peak)
+    assert peak <= est.peak_bound, (peak, est.peak_bound)
+
+
+def test_a_build_that_may_not_fit_is_warned_about(monkeypatch):
+    est = budget.estimate_build(400, 10, 2, 17, 10)
+    monkeypatch.setenv(budget.ENV_VAR, str((est.peak_bytes + est.peak_bound) // 2))
+    with pytest.warns(UserWarning, match="up to"):
+        budget.check_build(est)

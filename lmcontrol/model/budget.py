@@ -1,27 +1,31 @@
 """How much memory an Ulam build needs, estimated before :func:`~lmcontrol.discretize` allocates.
 
-A build maps ``K = L N S`` sample points per control (N boxes, S samples per box, L noise
-values) in one vectorized call. The estimate counts, in bytes:
+A build maps the ``L S`` images of every box (N boxes, S samples per box, L noise values) block
+by block, ``B`` images at a time (``discretize(chunk_samples=B)``). The estimate counts, in
+bytes:
 
-* the arrays held through the whole build: the sample points ``(N, S, q)``, their copies per
-  noise value ``(K, q)``, the noise values ``(K, p)``, the row indices and weights ``(K,)``;
-* the temporaries of one control: the images ``(K, q)`` and the integrator's stages
-  (:data:`STEP_TEMPORARIES` arrays of that size: RK4's four stages and the vector field's
-  intermediates), the costs, column indices and mask ``(K,)``, and the COO -> CSR conversion
-  (three entries of 8 bytes per point, twice);
+* what the whole build holds: the sample points ``(N, S, q)``, G ``(M, N)`` and m;
+* one block's working arrays: the ``(B, q)`` points and images with the integrator's stages
+  (:data:`STEP_TEMPORARIES` arrays of that size), the noise values ``(B, p)``, and
+  :data:`INDEX_ARRAYS` integer arrays of ``B`` entries (box indices, rows, weights, sort keys);
 * the model: M matrices of at most ``min(L S, N)`` entries per row (12 bytes an entry, plus
-  ``indptr``), G ``(M, N)``, the optional per-noise matrices, and, while the
-  :class:`~lmcontrol.TransferModel` validates and freezes them, a second copy of the matrices.
+  ``indptr``), the optional per-noise matrices, and a second copy while the blocks' rows are
+  concatenated and frozen.
 
-``tests/test_budget.py`` checks the estimate against the peak measured with :mod:`tracemalloc`
-(it must not be below it). :func:`check_build` refuses a build whose estimate exceeds
-:func:`memory_limit`: :data:`MEMORY_FRACTION` of the memory available now, or the environment
-variable ``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``, ``T``).
+Two figures come out: ``peak_bytes`` with the smallest model (one matrix entry per row) and
+``peak_bound`` with the largest (every image in a box of its own); the real peak lies between
+(``tests/test_budget.py`` checks both against the peak measured with :mod:`tracemalloc` on the
+numpy engine; the compiled engine's block arrays are of the same size). :func:`check_build`
+refuses a build whose ``peak_bytes`` exceeds :func:`memory_limit` and warns when only
+``peak_bound`` does. The limit is :data:`MEMORY_FRACTION` of the memory available now, or the
+environment variable ``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``,
+``T``).
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -36,8 +40,11 @@ __all__ = ["BuildEstimate", "estimate_build", "estimate_simulation", "available_
 
 #: A build may use at most this share of the memory available when it starts.
 MEMORY_FRACTION = 0.8
-#: Arrays of the images' size alive while one control's points are mapped (RK4 stages etc.).
+#: Arrays of the images' size alive while one block's points are mapped (RK4 stages etc.).
 STEP_TEMPORARIES = 8
+#: Integer arrays of one entry per image while a block is assembled (box indices, rows,
+#: weights, sort keys and order).
+INDEX_ARRAYS = 8
 #: Environment variable overriding :func:`memory_limit`.
 ENV_VAR = "LMCONTROL_MAX_MEMORY"
 _SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -88,24 +95,31 @@ def samples_count(samples_per_box: int | Sequence[int], sampling: str = "random"
 
 
 def estimate_build(n_boxes: int, samples: int, dim: int, controls: int, noise_values: int,
-                   noise_dim: int = 1, keep_noise_matrices: bool = False) -> BuildEstimate:
-    """The :class:`BuildEstimate` of a build of these sizes (exact integers, no allocation)."""
+                   noise_dim: int = 1, keep_noise_matrices: bool = False,
+                   chunk_samples: int | None = None) -> BuildEstimate:
+    """The :class:`BuildEstimate` of a build of these sizes (exact integers, no allocation).
+
+    ``chunk_samples`` is the build's block size in images (``discretize(chunk_samples=)``;
+    None: one block of all ``L N S`` images).
+    """
     N, S, q, M, L, p = (int(v) for v in (n_boxes, samples, dim, controls, noise_values,
                                           noise_dim))
     K = L * N * S
-    held = 8 * (N * S * q + K * q + K * p + 2 * K)
-    one_control = 8 * K * q * (1 + STEP_TEMPORARIES) + 8 * K * 2 + K + 2 * 24 * K
+    per_block = K if chunk_samples is None else max(1, int(chunk_samples) // max(L * S, 1))
+    B = min(N, per_block) * L * S  # images of one block
+    held = 8 * (N * S * q) + 8 * M * N + 8 * N  # sample points, G, m
+    block = 8 * B * q * (1 + STEP_TEMPORARIES) + 8 * B * p + 8 * B * INDEX_ARRAYS + B
 
     def model(per_row: int, per_row_noise: int) -> int:
-        out = M * (12 * N * per_row + 8 * (N + 1)) + 8 * M * N + 8 * N
+        out = M * (12 * N * per_row + 8 * (N + 1))
         if keep_noise_matrices:
             out += M * L * (12 * N * per_row_noise + 8 * (N + 1))
         return out
 
     low = model(1, 1)  # one entry per row: the images of a box land in one box
     high = model(min(L * S, N), min(S, N))  # every sample point lands in a box of its own
-    return BuildEstimate(N, S, L, M, q, held + one_control + 2 * low, low,
-                         held + one_control + 2 * high, high)
+    return BuildEstimate(N, S, L, M, q, held + block + 2 * low, low,
+                         held + block + 2 * high, high)
 
 
 def available_memory() -> int | None:
@@ -157,6 +171,10 @@ def check_build(estimate: BuildEstimate, limit: int | None = None) -> BuildEstim
         check_memory(estimate.peak_bytes, "the build", "boxes", f"{estimate.n_boxes} boxes",
                      f"{estimate.summary()}", f"Use fewer boxes (about {scale:.2g} times as "
                      "many per dimension fit) or fewer samples_per_box", limit)
+    elif limit is not None and estimate.peak_bound > limit:
+        warnings.warn(f"the build needs at least {_gib(estimate.peak_bytes)} and, if the images "
+                      f"of a box spread over many boxes, up to {_gib(estimate.peak_bound)}, "
+                      f"more than the limit of {_gib(limit)} ({ENV_VAR})", stacklevel=3)
     return estimate
 
 
