@@ -187,5 +187,10 @@ def test_repair_returns_its_best_attempt():
     best = repair_farkas(mdp, 1.5, w)
     assert not best.verified and best.violation <= first.violation
     assert repair_farkas(mdp, 1.5, None).message == "no candidate vector"
+    # dropping the 0.3 entry (the last threshold) makes it worse: the candidate itself is best
+    w = np.array([1.0, 0.3])
+    best = repair_farkas(mdp, 1.5, w)
+    assert best.violation == check_farkas(mdp, 1.5, w).violation
+    assert best.violation < check_farkas(mdp, 1.5, np.array([1.0, 0.0])).violation
     good = repair_farkas(restrict(_uniform_trap()), 2.0, np.ones(32))
     np.testing.assert_array_equal(good.w, np.full(32, 0.5))  # the candidate itself, scaled
