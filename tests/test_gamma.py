@@ -206,6 +206,7 @@ def test_special_cases_report_every_field() -> None:
     assert gm.rho_lower == gm.rho_upper == 0.0 and gm.accuracy == 0.0
     assert gm.lower_verified and gm.upper_verified and gm.converged and gm.iterations == 0
     assert gm.certificate is None and 0 < gm.time <= wall
+    assert gm.policy.tolist() == [-1, 0, 0]  # -1 on the target, as every policy
     model = random_model(1, 8, 3)
     t0 = time.perf_counter()
     gm = gamma_max(model)
@@ -244,3 +245,19 @@ def test_gamma_max_results_are_frozen() -> None:
     gm = gamma_max(chain((0.5,)))
     with pytest.raises(dataclasses.FrozenInstanceError):
         gm.lower = 10.0  # type: ignore[misc]
+
+
+def test_a_failed_lower_re_check_is_reported_as_such(monkeypatch) -> None:
+    """When the closed loop cannot be re-proved transient at the lower end, lower_verified is
+    False (never assumed)."""
+    from lmcontrol.mdp import gamma as gamma_module
+
+    real = gamma_module.evaluate
+
+    def never_transient(mdp, u, g, *args, **kwargs):
+        ev = real(mdp, u, g, *args, **kwargs)
+        return type(ev)(ev.policy, ev.gamma, ev.V, ev.mu, False, float("inf"), "refused")
+
+    monkeypatch.setattr(gamma_module, "evaluate", never_transient)
+    gm = gamma_max(random_model(1, 8, 3))
+    assert gm.method == "spectral policy iteration" and not gm.lower_verified
