@@ -17,7 +17,8 @@ arrays (:func:`lmcontrol.files.write_npz`) with a content checksum, like a model
 ``controls``
 ``grid_*``             the model's grid: ``lower``, ``upper``, ``shape``, ``periodic`` and
                        ``labels`` (JSON: coordinate names and units)
-``certificate_*``      the certificate's restricted ``policy`` and ``mu``, when present
+``certificate_*``      the certificate's restricted ``policy`` and ``mu``, and its verified
+                       bound's enclosure ``bound_lower``, ``bound_upper`` of V*, when present
 ``farkas_w``           the Farkas vector, when there is one
 ``checksum``           SHA-256 (hex) over every other entry's key, dtype, shape and bytes
 =====================  ========================================================================
@@ -51,6 +52,7 @@ from .errors import InputError, SolutionFileError
 from .files import array_text, read_npz, text_array, to_jsonable, write_npz
 from .mdp.certificate import Certificate, Tolerances
 from .mdp.farkas import FarkasCertificate
+from .mdp.verified import VerifiedBound
 from .model.grid import BoxGrid
 from .model.transfer import content_digest
 from .solution import Solution
@@ -123,6 +125,9 @@ def solution_arrays(solution: Solution) -> dict[str, np.ndarray]:
             out["certificate_policy"] = np.asarray(cert.policy, dtype=np.int64)
         if cert.mu is not None:
             out["certificate_mu"] = np.asarray(cert.mu, dtype=float)
+        if cert.bound is not None and cert.bound.V_lower is not None:
+            out["certificate_bound_lower"] = np.asarray(cert.bound.V_lower, dtype=float)
+            out["certificate_bound_upper"] = np.asarray(cert.bound.V_upper, dtype=float)
     if farkas is not None:
         out["farkas_w"] = np.asarray(farkas.w, dtype=float)
     return out
@@ -216,10 +221,12 @@ def _array(d: dict[str, np.ndarray], key: str, shape: tuple[int, ...], kind: str
     return a
 
 
-def _certificate(c: dict[str, Any], policy: np.ndarray | None,
-                 mu: np.ndarray | None) -> Certificate:
+def _certificate(c: dict[str, Any], policy: np.ndarray | None, mu: np.ndarray | None,
+                 enclosure: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
+                 ) -> Certificate:
     c = dict(_dict(c, "certificate"))
-    names = {f.name for f in fields(Certificate)} - {"policy", "mu"}
+    bound = c.pop("bound", None)  # the verified bound is optional (certify(bound=True))
+    names = {f.name for f in fields(Certificate)} - {"policy", "mu", "bound"}
     if set(c) != names:
         raise _bad("certificate", sorted(set(c) ^ names), f"exactly the keys {sorted(names)}")
     tol = _dict(c.pop("tolerances"), "certificate.tolerances")
@@ -240,7 +247,8 @@ def _certificate(c: dict[str, Any], policy: np.ndarray | None,
     scalars = {k: _number(v, f"certificate.{k}") for k, v in c.items()}
     return Certificate(**scalars, multi_control_boxes=split, mu_nonnegative=mu_nonneg,
                        tolerances=tolerances, ok=ok, failures=tuple(failures), policy=policy,
-                       mu=mu)
+                       mu=mu, bound=None if bound is None else VerifiedBound.from_dict(
+                           bound, *enclosure))
 
 
 def _farkas(f: dict[str, Any], w: np.ndarray) -> FarkasCertificate:
@@ -259,7 +267,7 @@ def _farkas(f: dict[str, Any], w: np.ndarray) -> FarkasCertificate:
 def _from_arrays(d: dict[str, np.ndarray]) -> Solution:
     known = {"format", "version", "meta", *_ARRAYS, "target", "controls", "grid_lower",
              "grid_upper", "grid_shape", "grid_periodic", "grid_labels", "certificate_policy",
-             "certificate_mu", "farkas_w"}
+             "certificate_mu", "certificate_bound_lower", "certificate_bound_upper", "farkas_w"}
     unknown = sorted(set(d) - known)
     if unknown:
         raise _bad("entries", unknown, "only the entries of a solution file")
@@ -342,7 +350,14 @@ def _from_arrays(d: dict[str, np.ndarray]) -> Solution:
             raise _bad("certificate_policy", cp, "an integer vector")
         if cm is not None and (cm.ndim != 1 or not np.issubdtype(cm.dtype, np.floating)):
             raise _bad("certificate_mu", cm, "a float vector")
-        certificate = _certificate(meta["certificate"], cp, cm)
+        lo, hi = d.get("certificate_bound_lower"), d.get("certificate_bound_upper")
+        for key, a in (("certificate_bound_lower", lo), ("certificate_bound_upper", hi)):
+            if a is not None and (a.ndim != 1 or not np.issubdtype(a.dtype, np.floating)
+                                  or (cp is not None and a.shape != cp.shape)):
+                raise _bad(key, a, "a float vector, one value per non-target box")
+        if (lo is None) != (hi is None):
+            raise _bad("certificate_bound_lower/upper", None, "both enclosure vectors or none")
+        certificate = _certificate(meta["certificate"], cp, cm, (lo, hi))
     farkas = None
     if meta["farkas"] is not None:
         if "farkas_w" not in d or d["farkas_w"].ndim != 1:

@@ -18,11 +18,13 @@ import numpy as np
 from .errors import InputError
 
 __all__ = [
+    "as_real_vector",
     "check_bool",
     "check_choice",
     "check_float",
     "check_gamma",
     "check_int",
+    "check_radius",
     "check_seed",
     "check_time_limit",
 ]
@@ -104,3 +106,38 @@ def check_choice(name: str, value: object, choices: Sequence[Any]) -> Any:
         shown = ", ".join(repr(c) for c in choices)
         raise InputError(name, value, f"Use one of {shown}.", problem="unknown choice")
     return value
+
+
+def check_radius(radius: object, dim: int, name: str = "target_radius") -> np.ndarray | None:
+    """None, or half-widths: a nonnegative finite scalar or ``dim`` of them, as a ``(dim,)``
+    array (bools and strings refused)."""
+    if radius is None:
+        return None
+    fix = f"Give a nonnegative number or {dim} nonnegative half-widths (or None)."
+    try:
+        arr = np.asarray(radius)
+    except Exception:
+        raise InputError(name, radius, fix, problem="not numbers") from None
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                 or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(name, radius, fix, problem="not numbers")
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.size not in (1, dim)):
+        raise InputError(name, radius, fix, problem="wrong length")
+    r = np.broadcast_to(arr.astype(float), (dim,)).copy()
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise InputError(name, radius, fix, problem="negative or not finite")
+    return r
+
+
+def as_real_vector(name: str, value: object) -> np.ndarray:
+    """``value`` as a flat float array; anything that is not real numbers (strings, bools,
+    complex, objects) raises InputError. Shape and finiteness are the caller's to check."""
+    try:
+        arr = np.asarray(value)
+    except Exception:
+        arr = np.asarray(None, dtype=object)
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                 or np.issubdtype(arr.dtype, np.floating)):
+        raise InputError(name, value, "Give an array of real numbers.",
+                         problem="not an array of numbers")
+    return arr.astype(float).ravel()

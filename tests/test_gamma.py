@@ -132,3 +132,132 @@ def test_bad_input() -> None:
         gamma_max(model, max_iter=0)
     with pytest.raises(InputError):
         gamma_max("model")  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("seed, N, M", [(0, 6, 2), (1, 8, 3), (2, 10, 3), (5, 7, 2)])
+def test_bracket_fields_and_proofs_checked_independently(seed: int, N: int, M: int) -> None:
+    """Each field of GammaMax against its definition, and both ends re-proved here: the lower
+    end by the rigorous transience proof of lmcontrol.mdp.verified (not gamma_max's own
+    check), the upper end by check_farkas on the returned certificate."""
+    from lmcontrol.mdp import check_farkas, restrict
+    from lmcontrol.mdp.verified import prove_transient
+
+    model = random_model(seed, N, M)
+    tol = 1e-7
+    gm = gamma_max(model, tol=tol)
+    if gm.method != "spectral policy iteration":
+        pytest.skip(f"{gm.method} model")
+    mdp = restrict(model)
+    rho = brute_force_rho(model)
+    assert gm.value == 0.5 * (gm.lower + gm.upper)
+    assert gm.accuracy == (gm.upper - gm.lower) / gm.lower
+    assert gm.converged == (gm.accuracy <= tol) and gm.converged and gm.tol == tol
+    assert gm.rho_lower <= rho * (1 + 1e-12) and rho <= gm.rho_upper * (1 + 1e-12)
+    assert gm.rho_upper - gm.rho_lower <= tol * gm.rho_upper
+    # the lower end is just inside 1 / rho_upper, the upper end just outside 1 / rho_lower
+    assert (1 / gm.rho_upper) / (1 + tol) <= gm.lower <= 1 / gm.rho_upper
+    assert 1 / gm.rho_lower <= gm.upper <= (1 / gm.rho_lower) * (1 + 1e-13)
+    u = gm.policy[model.nontarget]
+    assert gm.lower_verified and prove_transient(mdp, u, gm.lower).verified
+    # ... and that policy is (near) optimal in spectral radius: not transient just above
+    assert not prove_transient(mdp, u, gm.upper * (1 + 1e-9)).verified
+    w = gm.certificate[model.nontarget]
+    assert np.all(w >= 0) and np.all(gm.certificate[model.target] == 0)
+    assert gm.upper_verified and check_farkas(mdp, gm.upper, w).verified
+    assert not check_farkas(mdp, gm.lower, w).verified
+    assert gm.iterations > 0 and gm.time > 0
+    d = gm.to_dict()
+    assert d["lower"] == gm.lower and d["upper"] == gm.upper and "policy" not in d
+
+
+def test_time_limit_and_input_types() -> None:
+    model = random_model(1, 8, 3)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=True)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=1.0)
+    with pytest.raises(InputError):
+        gamma_max(model, tol=1e-14)
+    with pytest.raises(InputError):
+        gamma_max(model, time_limit=-1.0)
+    with pytest.raises(InputError):
+        gamma_max(model, verify="yes")
+    quick = gamma_max(model, tol=1e-12, max_iter=2)
+    assert quick.lower <= quick.upper and quick.lower_verified
+
+
+def test_special_cases_report_every_field() -> None:
+    import time
+
+    P = [np.array([[1, 0, 0], [0.5, 0.5, 0], [0, 0, 1.0]])]  # box 2 never reaches the target
+    model = lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0])
+    t0 = time.perf_counter()
+    gm = gamma_max(model)
+    wall = time.perf_counter() - t0
+    assert gm.method == "reachability" and gm.lower == 1.0 and gm.value == 1.0
+    assert gm.rho_upper == 1.0 and gm.rho_lower == pytest.approx(1.0)
+    assert gm.accuracy == max(0.0, gm.upper - 1.0) and gm.converged
+    assert gm.lower_verified and gm.upper_verified and gm.iterations == 0
+    assert 0 < gm.time <= wall
+    P = [np.array([[1, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])]  # nilpotent: 2 -> 1 -> target
+    t0 = time.perf_counter()
+    gm = gamma_max(lmc.TransferModel.from_matrices(P, np.ones((1, 3)), [0]))
+    wall = time.perf_counter() - t0
+    assert gm.rho_lower == gm.rho_upper == 0.0 and gm.accuracy == 0.0
+    assert gm.lower_verified and gm.upper_verified and gm.converged and gm.iterations == 0
+    assert gm.certificate is None and 0 < gm.time <= wall
+    assert gm.policy.tolist() == [-1, 0, 0]  # -1 on the target, as every policy
+    model = random_model(1, 8, 3)
+    t0 = time.perf_counter()
+    gm = gamma_max(model)
+    assert 0 < gm.time <= time.perf_counter() - t0
+
+
+def test_lower_end_without_the_re_check_is_still_inside_the_bracket() -> None:
+    model = random_model(2, 10, 3)
+    tol = 1e-7
+    gm = gamma_max(model, tol=tol, verify=False)
+    assert gm.method == "spectral policy iteration" and gm.lower_verified
+    assert (1 / gm.rho_upper) / (1 + tol) <= gm.lower <= 1 / gm.rho_upper
+    assert gamma_max(model, tol=1e-13, max_iter=3).tol == 1e-13  # the smallest tol accepted
+
+
+def test_an_unproved_upper_end_is_reported_as_such(monkeypatch) -> None:
+    """When the Farkas vector cannot be verified, upper_verified is False (never assumed)."""
+    from lmcontrol.mdp import gamma as gamma_module
+    from lmcontrol.mdp.farkas import FarkasCertificate
+
+    def never(mdp, g, w, source=""):
+        return FarkasCertificate(np.asarray(w), g, False, True, 1.0, 0.0, source, "refused")
+
+    monkeypatch.setattr(gamma_module, "check_farkas", never)
+    gm = gamma_max(random_model(1, 8, 3))
+    assert gm.method == "spectral policy iteration"
+    assert not gm.upper_verified and gm.lower_verified
+    gm = gamma_max(random_model(4, 8, 3), max_iter=1)
+    assert not gm.upper_verified
+    assert not gm.converged and "not reached" in gm.message
+
+
+def test_gamma_max_results_are_frozen() -> None:
+    import dataclasses
+
+    gm = gamma_max(chain((0.5,)))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        gm.lower = 10.0  # type: ignore[misc]
+
+
+def test_a_failed_lower_re_check_is_reported_as_such(monkeypatch) -> None:
+    """When the closed loop cannot be re-proved transient at the lower end, lower_verified is
+    False (never assumed)."""
+    from lmcontrol.mdp import gamma as gamma_module
+
+    real = gamma_module.evaluate
+
+    def never_transient(mdp, u, g, *args, **kwargs):
+        ev = real(mdp, u, g, *args, **kwargs)
+        return type(ev)(ev.policy, ev.gamma, ev.V, ev.mu, False, float("inf"), "refused")
+
+    monkeypatch.setattr(gamma_module, "evaluate", never_transient)
+    gm = gamma_max(random_model(1, 8, 3))
+    assert gm.method == "spectral policy iteration" and not gm.lower_verified

@@ -179,7 +179,13 @@ def test_corrupt_truncated_and_foreign_files_are_refused(case, tmp_path):
     path = sol.save(tmp_path / "sol.lmc")
     raw = path.read_bytes()
     flipped = bytearray(raw)
-    flipped[len(raw) // 2] ^= 0xFF
+    # a byte inside the compressed data of an entry (a flip in a zip timestamp changes nothing
+    # that is read, and where the middle of the file falls depends on the entries)
+    import zipfile
+
+    info = zipfile.ZipFile(path).getinfo("meta.npy")
+    data_start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    flipped[data_start + info.compress_size // 2] ^= 0xFF
     cases = {"flipped.lmc": bytes(flipped), "truncated.lmc": raw[: len(raw) // 2],
              "empty.lmc": b"", "text.lmc": b"not a zip at all"}
     for name, data in cases.items():

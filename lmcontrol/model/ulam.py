@@ -34,8 +34,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..validation import check_bool, check_choice, check_int, check_seed
+from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from . import kernels
+from .budget import check_build, estimate_build, samples_count
 from .grid import BoxGrid, check_exit
 from .substeps import SUBSTEP_TOL, choose_substeps
 from .systems.base import ControlledSystem
@@ -391,7 +392,11 @@ def discretize(
     else:
         raise InputError("boxes", boxes, f"Give a positive integer or {dom.dim} positive "
                          "integers, one box count per dimension.", problem="not integers")
+    check_radius(target_radius, dom.dim)
     grid = BoxGrid.from_domain(dom, shape)
+    check_build(estimate_build(grid.n_boxes, samples_count(samples_per_box, sampling), dom.dim,
+                               system.n_controls, system.noise.n_values, system.noise.dim,
+                               keep_noise_matrices, chunk_samples))  # refuse before allocating
     choice = None
     if substeps is not None:
         if isinstance(substeps, str):
