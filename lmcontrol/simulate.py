@@ -22,7 +22,11 @@ Conventions
   coordinate that leaves the domain is clipped onto its boundary (``exit="saturate"``, the
   default, the same rule as :func:`lmcontrol.discretize`), or, with ``exit="exit"``, the state is
   *lost*: it is frozen where it left and never counts as attracted. A state whose image is not
-  finite is lost under either rule.
+  finite is lost under either rule. ``exit="both"`` reads one rollout under both rules: the noise
+  is drawn for every state at every step, so the two rules' trajectories coincide until a state
+  first leaves the domain, and a state is attracted under the exit rule exactly when it is
+  attracted under saturation and never left (the result's :attr:`SimulationResult.exit_rule`
+  is what a separate ``exit="exit"`` run gives, bit for bit, at the cost of one run).
 * Random streams: the initial states are ``model.grid.sample_points(S, "random", seed)``; the
   true noise and the choice of stored trajectories use independent streams spawned from
   ``numpy.random.SeedSequence(seed)``, so the same seed reproduces a run exactly.
@@ -53,6 +57,8 @@ from .validation import check_bool, check_choice, check_int, check_seed
 
 #: Engines of the closed-loop step (as for :func:`lmcontrol.discretize`).
 ENGINES = ("auto", "compiled", "numpy")
+#: Exit rules of :func:`simulate`: the discretization's two, and both read from one rollout.
+SIMULATION_EXIT_RULES = ("saturate", "exit", "both")
 
 __all__ = ["SimulationResult", "simulate", "trajectory", "LocalController"]
 
@@ -90,6 +96,10 @@ class SimulationResult:
         Description of the target neighbourhood.
     exit
         The rule for non-periodic coordinates leaving the domain.
+    exit_rule
+        With ``exit="both"``: the same rollout read under the exit rule, a complete
+        :class:`SimulationResult` equal to that of a separate ``exit="exit"`` run (this result is
+        the saturated one); None otherwise.
     """
 
     attracted_fraction: float
@@ -108,6 +118,7 @@ class SimulationResult:
     trajectory_indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     target: str = "target boxes"
     exit: str = "saturate"
+    exit_rule: SimulationResult | None = None
 
     @property
     def n_states(self) -> int:
@@ -136,6 +147,12 @@ class SimulationResult:
             f"  target neighbourhood: {self.target}",
             f"  local controller: {self.local_controller}",
             f"  exit rule: {self.exit}; lost: {100 * self.lost_fraction:.2f}%",
+        ]
+        if self.exit_rule is not None:
+            lines.append(f"  under the exit rule (the same rollout): "
+                         f"{100 * self.exit_rule.attracted_fraction:.2f}% attracted, "
+                         f"{100 * self.exit_rule.lost_fraction:.2f}% lost")
+        lines += [
             f"  in target over time: {over}",
             f"  boxes with every state attracted: "
             f"{int(np.sum(self.attracted_by_box == 1.0))} / {n_boxes}",
@@ -199,7 +216,9 @@ def simulate(
         How many full trajectories to keep (a seeded random subset of the initial states).
     exit
         ``"saturate"`` (default): clip non-periodic coordinates onto the domain after each step;
-        ``"exit"``: a state leaving the domain is lost (frozen, never attracted).
+        ``"exit"``: a state leaving the domain is lost (frozen, never attracted); ``"both"``: the
+        saturated run, with the same rollout read under the exit rule in its
+        :attr:`~SimulationResult.exit_rule` (one rollout instead of two).
     engine
         ``"auto"`` (compiled map where the system is an RK4 flow and numba is installed),
         ``"compiled"`` or ``"numpy"``.
@@ -215,7 +234,7 @@ def simulate(
     S = check_int("samples_per_box", samples_per_box, minimum=1)
     T = check_int("steps", steps, minimum=0)
     n_keep = check_int("store_trajectories", store_trajectories, minimum=0)
-    check_exit(exit)
+    _check_simulation_exit(exit)
     seed = check_seed(seed)
     radius = check_radius(target_radius, grid.dim)
     law = _law(model, policy, system, local_controller, target_radius)
@@ -229,34 +248,52 @@ def simulate(
     keep = np.sort(np.random.default_rng(pick_seq).choice(n, size=n_keep, replace=False))
 
     step = _stepper(system, engine)
-    final, lost, inside_counts, traj = _rollout(system, grid, x0, T, law, rng, exit,
-                                                law.in_target, keep, step,
-                                                check_bool("quiet", quiet))
-    attracted = law.in_target(final) & ~lost
-    by_box = attracted.reshape(N, S).mean(axis=1)
+    run = _rollout(system, grid, x0, T, law, rng, exit, law.in_target, keep, step,
+                   check_bool("quiet", quiet))
     if radius is None:
         target_text = f"union of the {model.target.size} target boxes"
     else:
         target_text = (f"|x - x_eq| <= {format_vector(radius)} componentwise (periodic: "
                        "wrap-around)")
-    return SimulationResult(
-        attracted_fraction=float(attracted.mean()),
-        attracted_over_time=inside_counts / n,
-        attracted_by_box=by_box,
-        initial_states=x0,
-        final_states=final,
-        trajectories=traj,
-        trajectory_boxes=keep // S,
-        steps=T,
-        samples_per_box=S,
-        seed=seed,
-        local_controller=law.description,
-        attracted=attracted,
-        lost=lost,
-        trajectory_indices=keep,
-        target=target_text,
-        exit=exit,
-    )
+
+    def result(final: np.ndarray, lost: np.ndarray, counts: np.ndarray, traj: np.ndarray,
+               rule: str, exit_rule: SimulationResult | None = None) -> SimulationResult:
+        attracted = law.in_target(final) & ~lost
+        return SimulationResult(
+            attracted_fraction=float(attracted.mean()),
+            attracted_over_time=counts / n,
+            attracted_by_box=attracted.reshape(N, S).mean(axis=1),
+            initial_states=x0,
+            final_states=final,
+            trajectories=traj,
+            trajectory_boxes=keep // S,
+            steps=T,
+            samples_per_box=S,
+            seed=seed,
+            local_controller=law.description,
+            attracted=attracted,
+            lost=lost,
+            trajectory_indices=keep,
+            target=target_text,
+            exit=rule,
+            exit_rule=exit_rule,
+        )
+
+    if exit != "both":
+        return result(run.final, run.lost, run.counts, run.traj, exit)
+    assert run.exit_view is not None
+    ex = run.exit_view
+    return result(run.final, run.lost, run.counts, run.traj, "saturate",
+                  result(ex.final, ex.lost, ex.counts, ex.traj, "exit"))
+
+
+def _check_simulation_exit(exit: object) -> str:
+    """An exit rule of :func:`simulate` (:data:`SIMULATION_EXIT_RULES`)."""
+    if not isinstance(exit, str) or exit not in SIMULATION_EXIT_RULES:
+        raise InputError("exit", exit, f"Use one of {SIMULATION_EXIT_RULES}: 'saturate' keeps "
+                         "states on the domain's boundary, 'exit' loses a state that leaves, "
+                         "'both' reads one rollout under both rules.")
+    return exit
 
 
 def trajectory(
@@ -324,9 +361,9 @@ def trajectory(
         grid = _model_grid(model, system)
         control = _law(model, policy, system, local_controller, target_radius)
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
-    *_, traj = _rollout(system, grid, x[None, :], T, control, rng, exit, None,
-                        np.zeros(1, dtype=np.int64), _stepper(system, engine), True)
-    return traj[0]
+    run = _rollout(system, grid, x[None, :], T, control, rng, exit, None,
+                   np.zeros(1, dtype=np.int64), _stepper(system, engine), True)
+    return run.traj[0]
 
 
 def _stepper(system: ControlledSystem, engine: str
@@ -350,6 +387,54 @@ def _stepper(system: ControlledSystem, engine: str
 
 
 # ====================================================================== the stepping helper
+@dataclass
+class _Run:
+    """What a rollout returns: the final states, the lost mask, the number of states inside the
+    target neighbourhood at each step (``(steps + 1,)``, zeros without ``inside``), the stored
+    trajectories ``(len(keep), steps + 1, q)``, and with ``exit="both"`` the same rollout read
+    under the exit rule (``exit_view``)."""
+
+    final: np.ndarray
+    lost: np.ndarray
+    counts: np.ndarray
+    traj: np.ndarray
+    exit_view: _Run | None = None
+
+
+class _ExitView:
+    """The exit rule read off a saturated rollout (``exit="both"``).
+
+    Until a state first leaves the domain both rules move it alike (the noise is drawn for
+    every state at every step, and a state inside the domain is not changed by clipping);
+    the exit rule then freezes it where it was and never counts it again. So this keeps, per
+    state, whether it has left and where it was when it did.
+    """
+
+    def __init__(self, x: np.ndarray, keep: np.ndarray, steps: int) -> None:
+        self.left = np.zeros(x.shape[0], dtype=bool)
+        self.frozen = np.empty_like(x)
+        self.counts = np.zeros(steps + 1)
+        self.traj = np.empty((keep.size, steps + 1, x.shape[1]))
+
+    def leave(self, rows: np.ndarray, x: np.ndarray) -> None:
+        """States ``rows`` (still on the domain under the exit rule) leave now, from ``x``."""
+        rows = rows[~self.left[rows]]
+        self.frozen[rows] = x[rows]
+        self.left[rows] = True
+
+    def record(self, t: int, x: np.ndarray, lost: np.ndarray, keep: np.ndarray,
+               inside: np.ndarray | None) -> None:
+        """Step t's stored trajectories and count (``lost``: the saturated run's lost mask;
+        ``inside``: whether each state is in the target neighbourhood)."""
+        self.traj[:, t] = np.where(self.left[keep, None], self.frozen[keep], x[keep])
+        if inside is not None:
+            self.counts[t] = np.count_nonzero(inside & ~lost & ~self.left)
+
+    def states(self, x: np.ndarray) -> np.ndarray:
+        """The exit rule's states, given the saturated run's ``x``."""
+        return np.where(self.left[:, None], self.frozen, x)
+
+
 def _rollout(
     system: ControlledSystem,
     grid: BoxGrid,
@@ -362,43 +447,53 @@ def _rollout(
     keep: np.ndarray,
     step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
     quiet: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once.
-
-    Returns the final states, the lost mask, the number of states inside the target
-    neighbourhood at each step (``(steps + 1,)``, zeros when ``inside`` is None) and the
-    trajectories of the rows ``keep``, ``(len(keep), steps + 1, q)``.
-    """
+) -> _Run:
+    """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once (see
+    :class:`_Run`; ``exit="both"`` runs the saturated rule and reads the exit rule off it)."""
     from tqdm.auto import tqdm
 
     n, q = x0.shape
-    d = system.control_dim
     dom = grid.domain
     x = dom.confine(dom.wrap(x0))
     lost = np.zeros(n, dtype=bool)
     counts = np.zeros(steps + 1)
     traj = np.empty((keep.size, steps + 1, q))
-    traj[:, 0] = x[keep]
-    if inside is not None:
-        counts[0] = np.count_nonzero(inside(x) & ~lost)
+    view = _ExitView(x, keep, steps) if exit == "both" else None
+    _record(0, x, lost, counts, traj, keep, inside, view)
     bar = tqdm(total=steps, desc="closed loop", unit="step", disable=quiet, delay=1.0,
                leave=False)
     try:
         _steps(system, dom, x, lost, counts, traj, steps, control, rng, exit, inside, keep, step,
-               d, q, bar)
+               view, bar)
     finally:
         bar.close()
-    return x, lost, counts, traj
+    run = _Run(x, lost, counts, traj)
+    if view is not None:
+        run.exit_view = _Run(view.states(x), lost | view.left, view.counts, view.traj)
+    return run
+
+
+def _record(t: int, x: np.ndarray, lost: np.ndarray, counts: np.ndarray, traj: np.ndarray,
+            keep: np.ndarray, inside: Callable[[np.ndarray], np.ndarray] | None,
+            view: _ExitView | None) -> None:
+    """Store step t's trajectories and in-target counts (of both rules with a view)."""
+    traj[:, t] = x[keep]
+    mask = inside(x) if inside is not None else None
+    if mask is not None:
+        counts[t] = np.count_nonzero(mask & ~lost)
+    if view is not None:
+        view.record(t, x, lost, keep, mask)
 
 
 def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
            counts: np.ndarray, traj: np.ndarray, steps: int,
            control: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, exit: str,
            inside: Callable[[np.ndarray], np.ndarray] | None, keep: np.ndarray,
-           step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray], d: int, q: int,
-           bar: Any) -> None:
-    """The time loop of :func:`_rollout` (updates x, lost, counts and traj in place)."""
-    n = x.shape[0]
+           step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+           view: _ExitView | None, bar: Any) -> None:
+    """The time loop of :func:`_rollout` (updates x, lost, counts, traj and view in place)."""
+    n, q = x.shape
+    d = system.control_dim
     for t in range(1, steps + 1):
         xi = system.noise.sample(rng, n)  # drawn for every state, so streams stay aligned
         active = np.nonzero(~lost)[0]
@@ -414,13 +509,13 @@ def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
             if exit == "exit":
                 bad |= ~dom.contains(y)
             else:
+                if view is not None:  # finite and off the domain: lost under the exit rule
+                    view.leave(active[~bad & ~dom.contains(y)], x)
                 y = dom.confine(y)
             good = ~bad
             x[active[good]] = y[good]
             lost[active[bad]] = True
-        traj[:, t] = x[keep]
-        if inside is not None:
-            counts[t] = np.count_nonzero(inside(x) & ~lost)
+        _record(t, x, lost, counts, traj, keep, inside, view)
         bar.update(1)
 
 

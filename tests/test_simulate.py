@@ -155,6 +155,59 @@ def test_exit_rule_loses_states(unstable1d):
     assert not np.any(res.attracted & res.lost)
 
 
+def _assert_same_result(a: SimulationResult, b: SimulationResult) -> None:
+    """Every figure and array of two simulation results, bit for bit."""
+    assert a.attracted_fraction == b.attracted_fraction
+    assert a.exit == b.exit
+    for name in ("attracted_over_time", "attracted_by_box", "initial_states", "final_states",
+                 "trajectories", "trajectory_boxes", "attracted", "lost",
+                 "trajectory_indices"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def _noisy_unstable1d():
+    """x' = 1.2 x + u + 0.1 xi, xi uniform on [-1, 1]: a noisy plant some states leave."""
+    controls = np.round(np.arange(-1.0, 1.0 + 1e-9, 0.1), 10)
+    system = linear_system([[1.2]], [[1.0]], controls, [-1.0], [1.0],
+                           noise=uniform_noise(-1, 1), noise_gain=0.1)
+    return system, lmc.discretize(system, boxes=(40,), samples_per_box=4, quiet=True)
+
+
+@pytest.mark.parametrize("gain", [-0.9, -0.2, 0.5])
+def test_exit_both_is_two_runs_in_one(gain):
+    """exit="both": the saturated run and, in exit_rule, exactly a separate exit-rule run
+    (the same noise); the exit rule loses states the saturated run keeps."""
+    system, model = _noisy_unstable1d()
+    pol = _policy_from_law(model, lambda c: gain * c)
+    kw = dict(samples_per_box=6, steps=30, seed=5, store_trajectories=40)
+    sat = simulate(system, model, pol, exit="saturate", **kw)
+    ext = simulate(system, model, pol, exit="exit", **kw)
+    both = simulate(system, model, pol, exit="both", **kw)
+    _assert_same_result(both, sat)
+    assert both.exit_rule is not None and sat.exit_rule is None
+    _assert_same_result(both.exit_rule, ext)
+    assert not sat.lost.any()
+    assert ext.lost.any() == (gain > -0.5)  # 1.2 - 0.9 contracts; 1.0 and 1.7 do not
+    # attracted under the exit rule = attracted under saturation and never left the domain
+    np.testing.assert_array_equal(ext.attracted, sat.attracted & ~ext.lost)
+    assert "under the exit rule" in both.summary()
+
+
+def test_exit_both_on_the_pendulum():
+    """The same on the compiled pendulum (Case 1, a coarse grid, an unsolved policy that
+    drives states off the velocity bounds)."""
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=4)
+    model = lmc.discretize(system, boxes=(12, 12), samples_per_box=3, quiet=True)
+    pol = np.where(model.grid.centers()[:, 1] > 0, model.n_controls - 1, 0)
+    pol[model.target] = -1
+    kw = dict(samples_per_box=5, steps=25, seed=2, quiet=True)
+    both = simulate(system, model, pol, exit="both", **kw)
+    _assert_same_result(both, simulate(system, model, pol, exit="saturate", **kw))
+    ext = simulate(system, model, pol, exit="exit", **kw)
+    _assert_same_result(both.exit_rule, ext)
+    assert 0 < ext.lost_fraction < 1
+
+
 def test_all_minus_one_policy_is_local_controller_everywhere(unstable1d):
     system, model = unstable1d
     pol = np.full(model.n_boxes, -1)

@@ -184,12 +184,11 @@ def run_paper(
             if sol.status.has_solution and sol.policy is not None:
                 phase("simulate")
                 t1 = time.perf_counter()
+                # one rollout read under both rules (the noise is the same for both)
                 sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
-                                   steps=steps, seed=1)
-                bar.update(1)
-                phase("simulate, exit rule")
-                sim_exit = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
-                                        steps=steps, seed=1, exit="exit")
+                                   steps=steps, seed=1, exit="both", quiet=quiet)
+                sim_exit = sim.exit_rule
+                assert sim_exit is not None
                 bar.update(1)
                 row["seconds"]["simulate"] = time.perf_counter() - t1
                 row["attracted_fraction"] = float(sim.attracted_fraction)
@@ -199,7 +198,7 @@ def run_paper(
                     phase("figures")
                     figs[case.case] = _case_figures(fig, case, system, model, sol, sim, g)
             else:
-                bar.update(2)
+                bar.update(1)
                 row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
             bar.update(1)
             cases.append(row)
@@ -220,7 +219,7 @@ def run_paper(
 
 
 #: The phases of one case (the progress bar counts them).
-_PHASES = ("build", "gamma_max", "solve", "simulate", "simulate, exit rule", "figures")
+_PHASES = ("build", "gamma_max", "solve", "simulate", "figures")
 
 
 def _compare_with_paper(ours: float, case: PaperCase) -> str:
