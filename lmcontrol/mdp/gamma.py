@@ -34,9 +34,15 @@ from .evaluate import evaluate
 from .farkas import check_farkas, farkas_lower_bound
 from .graph import nilpotent_policy, unreachable_boxes, unreachable_message
 from .restricted import restrict
-from .spectral import min_spectral_radius
+from .spectral import KRYLOV_MIN, min_spectral_radius
 
 __all__ = ["GammaMax", "gamma_max"]
+
+#: The upper end is first tried this many ulps (relative) above ``1 / rho_lower``: the Farkas
+#: vector's tightest rows then hold in floating point with their error bounds, not only in
+#: exact rational arithmetic (which takes seconds at 70 x 70 boxes); the bracket widens by
+#: ~1e-14, far below any tolerance.
+UPPER_ULPS = 64
 
 
 @dataclass(frozen=True)
@@ -195,15 +201,18 @@ def gamma_max(
     lower_ok = True
     if verify:
         lower_ok = False
+        # at gamma_max I - lower P_u is nearly singular: one LU beats BiCGSTAB's thousands of
+        # iterations wherever spectral policy iteration itself factorizes
+        method = "lu" if mdp.n < KRYLOV_MIN else "auto"
         for _ in range(5):
-            ev = evaluate(mdp, sr.policy, lower)
+            ev = evaluate(mdp, sr.policy, lower, method=method)
             if ev.transient:
                 lower_ok = True
                 break
             lower /= 1.0 + 0.1 * tol
     # upper end: the Farkas vector, re-checked (bumped by a few ulps where rounding needs it)
     if rho_lo > 0:
-        upper, upper_ok = _verified_upper(mdp, sr.w, 1.0 / rho_lo)
+        upper, upper_ok = _verified_upper(mdp, sr.w, 1.0 / rho_lo, UPPER_ULPS)
     else:
         upper, upper_ok = float("inf"), False
     accuracy = (upper - lower) / lower if np.isfinite(upper) else float("inf")
@@ -222,10 +231,16 @@ def gamma_max(
         time=time.perf_counter() - t0, message=msg)
 
 
-def _verified_upper(mdp: Any, w: np.ndarray, upper: float) -> tuple[float, bool]:
-    """The smallest of ``upper`` bumped by a few ulps at which w verifies as a Farkas vector."""
-    for _ in range(12):
-        if check_farkas(mdp, upper, w).verified:
-            return upper, True
-        upper *= 1.0 + 8 * np.finfo(float).eps
-    return upper, False
+def _verified_upper(mdp: Any, w: np.ndarray, upper: float, ulps: int = 0
+                    ) -> tuple[float, bool]:
+    """The first of ``upper (1 + k eps)`` for k = ulps, then k = 8 ulps, 16, 32, ... (where
+    ``ulps`` is 0: 0, 8, 16, ..., as for an exact bound) at which w verifies as a Farkas vector
+    (:func:`check_farkas`); eight tries."""
+    eps = np.finfo(float).eps
+    k = ulps
+    for _ in range(8):
+        bumped = upper * (1.0 + k * eps)
+        if check_farkas(mdp, bumped, w).verified:
+            return bumped, True
+        k = max(8, 2 * k)
+    return bumped, False

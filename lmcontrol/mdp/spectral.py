@@ -6,6 +6,15 @@ i.e. ``gamma < 1 / rho*`` (rows are chosen independently, so one policy attains 
 upper end is proved by a policy and a positive vector (Collatz-Wielandt), the lower end by a
 nonnegative vector w with ``P^1_a w >= lower w`` for every control (the Farkas vector of
 :mod:`lmcontrol.mdp.farkas`).
+
+Cost: the sparse LU factorizations of ``s I - P_u`` dominate on small and medium grids, so the
+iteration is arranged to need few. The first policy comes from a cheap *policy search*, the
+nonlinear power method ``y <- min_a P^1_a (y + eps)`` (one compiled Bellman sweep each, no
+solve); policy iteration then starts from its greedy policy and vector, at a shift just above
+their Collatz-Wielandt bound. A factorization serves at least :data:`MIN_SOLVES_PER_SHIFT`
+solves before the shift is moved closer, and ``s I - P_u`` is factorized without pivoting: for
+``s > rho(P_u)`` it is a nonsingular M-matrix, whose LU exists with positive pivots in every
+symmetric ordering (and is stable), so the fill-reducing ordering is kept as it is.
 """
 
 from __future__ import annotations
@@ -34,6 +43,15 @@ KRYLOV_SHIFT = 1e-5
 KRYLOV_MIN = 20_000
 
 
+#: Sweeps of the policy search at most, and how many consecutive sweeps its greedy policy must
+#: stay unchanged before policy iteration takes it over.
+SEARCH_SWEEPS = 400
+SEARCH_STABLE = 40
+#: Solves one factorization serves before the shift may move closer to the bound (one LU costs
+#: as much as dozens of its solves: at 70 x 70 boxes ~60 ms against ~1.5 ms).
+MIN_SOLVES_PER_SHIFT = 5
+
+
 class _Shifted:
     """Solves ``(s I - P_u) z = b``: BiCGSTAB on large problems while the shift is not tiny
     (memory linear in the nonzeros, no fill), a sparse LU otherwise or when BiCGSTAB does not
@@ -45,8 +63,10 @@ class _Shifted:
         self.krylov = n >= KRYLOV_MIN and rel_shift >= KRYLOV_SHIFT
         self.lu: spla.SuperLU | None = None
         self.last: np.ndarray | None = None
+        self.uses = 0
 
     def solve(self, b: np.ndarray) -> np.ndarray:
+        self.uses += 1
         if self.krylov:
             with np.errstate(all="ignore"):
                 x0 = None if self.last is None else self.last * (b.max() / self.last.max())
@@ -58,8 +78,46 @@ class _Shifted:
                 return z
             self.krylov = False
         if self.lu is None:
-            self.lu = spla.splu(self.A.tocsc())
+            # s > rho(P_u): a nonsingular M-matrix, so no pivoting is needed (see the module)
+            self.lu = spla.splu(self.A.tocsc(), diag_pivot_thresh=0.0,
+                                options={"SymmetricMode": True})
         return self.lu.solve(b)
+
+
+def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """The policy search: ``y <- min_a P^1_a (y + floor)``, normalized to ``max y = 1``.
+
+    Returns ``(u, x, y, upper)``: the greedy policy u of the last sweep, the positive vector
+    ``x = y_prev + floor`` it is greedy for, the next iterate y, and ``upper = max_j (P_u x)_j /
+    x_j``, a Collatz-Wielandt bound ``rho(P_u) <= upper`` (since ``P_u x = min_a P^1_a x``);
+    None when the products vanish (a nilpotent start exists; the caller falls back).
+    """
+    from ..model import kernels
+
+    n = mdp.n
+    zeros = np.zeros((mdp.M, n))
+    y = np.ones(n)
+    last: np.ndarray | None = None
+    same = 0
+    for _ in range(SEARCH_SWEEPS):
+        x = y + floor
+        fast = kernels.bellman_sweep(mdp.box_major, zeros, x, 1.0)
+        if fast is None:
+            Q = mdp.products(x)
+            u = np.argmin(Q, axis=0).astype(np.int64)
+            Tx = Q[u, np.arange(n)]
+        else:
+            Tx, u = fast
+        top = float(Tx.max())
+        if not (np.isfinite(top) and top > 0):
+            return None
+        y = Tx / top
+        same = same + 1 if last is not None and np.array_equal(u, last) else 0
+        last = u
+        if same >= SEARCH_STABLE or (deadline is not None and time.perf_counter() > deadline):
+            break
+    return u, x, y, float(np.max(Tx / x))
 
 __all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound"]
 
@@ -145,7 +203,8 @@ def min_spectral_radius(
     max_iter
         Inverse-iteration steps in total.
     start
-        First policy (default: :func:`reach_policy`).
+        First policy (default: the policy search of the module docstring, its vector and its
+        Collatz-Wielandt bound; :func:`reach_policy` where the search's products vanish).
     decide_gamma
         Stop as soon as ``decide_gamma * upper < 1`` (feasible) or ``decide_gamma * lower >= 1``
         (infeasible) is proved.
@@ -172,15 +231,24 @@ def min_spectral_radius(
     """
     t0 = time.perf_counter()
     n = mdp.n
-    u = reach_policy(mdp) if start is None else np.asarray(start, dtype=np.int64).copy()
-    if u is None:
+    reach = reach_policy(mdp)
+    if reach is None:
         raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
                          "minimal spectral radius is one (see unreachable_boxes).")
-    cols = np.arange(n)
     s = 1.0 + shift  # rho(P_u) <= 1 for every substochastic P_u
     y = np.ones(n)
     best_upper, best_lower = float("inf"), 0.0
-    best_u, best_x, best_w = u.copy(), y.copy(), np.zeros(n)
+    found = None
+    if start is None:
+        found = _search(mdp, floor, None if time_limit is None else t0 + 0.5 * time_limit)
+    if found is not None:
+        u, best_x, y, best_upper = found
+        s = min(best_upper, 1.0) * (1.0 + shift)  # above rho(P_u): a Collatz-Wielandt bound
+    else:
+        u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
+        best_x = y.copy()
+    cols = np.arange(n)
+    best_u, best_w = u.copy(), np.zeros(n)
     history: list[tuple[float, float]] = []
     changes = 0
     it = 0
@@ -223,8 +291,8 @@ def min_spectral_radius(
         if decide_gamma is not None and decide_gamma * best_upper < 1.0:
             decided = Decision.FEASIBLE
             break
-        if s > upper * (1.0 + 10 * shift):  # the shift lags behind the bound: move it closer
-            s = upper * (1.0 + shift)
+        if s > upper * (1.0 + 10 * shift) and lu.uses >= MIN_SOLVES_PER_SHIFT:
+            s = upper * (1.0 + shift)  # the shift lags behind the bound: move it closer
             lu = None
         if change > (settle_tol if searched else search_tol) and inner < inner_max:
             continue
@@ -278,4 +346,4 @@ def min_spectral_radius(
     if not converged and decided is Decision.UNKNOWN and not message:
         message = f"iteration limit ({max_iter}) reached"
     return SpectralResult(best_lower, best_upper, best_u, best_x, best_w, it, changes, converged,
-                          decided, message, history, hit_limit)
+                          decided, message, hit_limit, history)
