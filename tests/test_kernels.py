@@ -54,6 +54,67 @@ def assert_same_model(a: lmc.TransferModel, b: lmc.TransferModel) -> None:
     assert np.array_equal(a.target, b.target)
 
 
+# ----------------------------------------------------------------------------- box index
+def _hard_values(b: float, rng: np.random.Generator) -> np.ndarray:
+    """Values around the edges of numpy's mod by b: 0, -0, multiples of b and their float
+    neighbours, tiny negatives, far away, non-finite."""
+    k = np.arange(-5.0, 6.0)
+    edges = np.concatenate([k * b, np.nextafter(k * b, np.inf), np.nextafter(k * b, -np.inf)])
+    return np.concatenate([edges, [0.0, -0.0, -1e-300, 1e-300, -5e-324, -1e-17, 1e3 * b,
+                                   -1e7 * b, np.inf, -np.inf, np.nan],
+                           rng.uniform(-3 * b, 3 * b, 4000), rng.uniform(-1e6, 1e6, 1000)])
+
+
+@needs_numba
+def test_compiled_mod_is_numpys_mod_bit_for_bit():
+    import numba
+
+    from lmcontrol.model import _numba_kernels as nk
+
+    @numba.njit
+    def mods(a, b):
+        out = np.empty_like(a)
+        for i in range(a.size):
+            out[i] = nk._pymod(a[i], b)
+        return out
+
+    rng = np.random.default_rng(3)
+    for b in (2 * np.pi, 1.0, 70.0, 3.0, 0.1):
+        a = _hard_values(b, rng)
+        with np.errstate(invalid="ignore"):
+            got, ref = mods(a, b), np.mod(a, b)
+        assert np.array_equal(got, ref, equal_nan=True), b
+        fin = np.isfinite(ref)
+        assert np.array_equal(np.signbit(got[fin]), np.signbit(ref[fin])), b
+
+
+@needs_numba
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_compiled_box_index_is_the_numpy_index(exit, monkeypatch):
+    """BoxGrid.index through the compiled kernel (4096 points or more) equals numpy's, point
+    for point: in and out of the domain, on faces and periodic seams, far away, non-finite."""
+    grid = BoxGrid.from_domain(Domain([-np.pi, -10.0, 0.0], [np.pi, 10.0, 1.0],
+                                      periodic=[True, False, True]), (70, 70, 7))
+    rng = np.random.default_rng(4)
+    cols = []
+    for k in range(3):
+        lo, hi = grid.lower[k], grid.upper[k]
+        faces = lo + np.arange(grid.shape[k] + 1) * grid.widths[k]
+        vals = np.concatenate([_hard_values(hi - lo, rng) + lo, faces,
+                               np.nextafter(faces, np.inf), np.nextafter(faces, -np.inf)])
+        cols.append(rng.choice(vals, 60_000))
+    pts = np.stack(cols, axis=1)
+    pts[:4096] = grid.sample_points(1, "random", 5)[:4096, 0]
+    import numba  # noqa: F401  (the compiled index waits until numba is imported)
+
+    assert pts.shape[0] >= kernels.COMPILED_INDEX_MIN
+    fast = kernels.box_index(pts, grid, exit)
+    assert fast is not None
+    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", False)
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_array_equal(fast, grid.index(pts, exit=exit))
+
+
 # ----------------------------------------------------------------------------- sincos
 @needs_numba
 def test_sincos_is_within_two_ulp_of_the_c_library():

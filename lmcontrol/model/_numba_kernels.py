@@ -116,7 +116,21 @@ def sincos_array(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no 
 # ---------------------------------------------------------------------------- box index
 @nb.njit(inline="always", **_KERNEL)
 def _pymod(a: float, b: float) -> float:  # pragma: no cover - compiled
-    """numpy's ``np.mod`` for floats (the sign of the divisor), bit for bit."""
+    """numpy's ``np.mod`` for floats (the sign of the divisor), bit for bit.
+
+    numpy computes ``m = fmod(a, b)``, adds b when m and b differ in sign, and returns +0 for
+    m = 0. For b > 0 and ``-b <= a < 2b`` (every wrap of a point a step away from the domain,
+    and every box index) that is, without the slow ``fmod`` call: a itself on ``[0, b)``;
+    ``a + b`` (rounded as numpy rounds it) on ``[-b, 0)``, where ``fmod(a, b) = a``; and the
+    exact ``a - b`` on ``[b, 2b)`` (Sterbenz); zero is +0 throughout.
+    """
+    if b > 0.0:
+        if 0.0 <= a < b:
+            return a if a != 0.0 else 0.0
+        if -b <= a < 0.0:
+            return a + b
+        if b <= a < 2.0 * b:
+            return a - b
     m = np.fmod(a, b)
     if m != 0.0:
         if (b < 0.0) != (m < 0.0):
