@@ -135,6 +135,51 @@ def test_sincos_is_within_two_ulp_of_the_c_library():
     assert np.array_equal(ns, np.sin(big)) and np.array_equal(nc, np.cos(big))
 
 
+def _cephes_sincos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cephes' sin/cos with its integer quadrant arithmetic, in numpy (the reference for the
+    kernel's floating-point quadrant): the same constants, operations and order."""
+    from lmcontrol.model import _numba_kernels as nk
+
+    ax = np.abs(x)
+    j = (ax * nk._FOPI).astype(np.int64)
+    j = (j + 1) & ~1
+    y = j.astype(float)
+    z = ((ax - y * nk._DP1) - y * nk._DP2) - y * nk._DP3
+    zz = z * z
+    ps = z + z * zz * (((((1.58962301576546568060e-10 * zz - 2.50507477628578072866e-8) * zz
+                          + 2.75573136213857245213e-6) * zz - 1.98412698295895385996e-4) * zz
+                        + 8.33333333332211858878e-3) * zz - 1.66666666666666307295e-1)
+    pc = 1.0 - 0.5 * zz + zz * zz * (((((-1.13585365213876817300e-11 * zz
+                                          + 2.08757008419747316778e-9) * zz
+                                         - 2.75573141792967388112e-7) * zz
+                                        + 2.48015872888517045348e-5) * zz
+                                       - 1.38888888888730564116e-3) * zz
+                                      + 4.16666666666665929218e-2)
+    swap = (j & 2) != 0
+    sv, cv = np.where(swap, pc, ps), np.where(swap, ps, pc)
+    sneg = ((j & 7) >= 4) != (x < 0)
+    cneg = (((j & 7) + 2) & 7) >= 4
+    return np.where(sneg, -sv, sv), np.where(cneg, -cv, cv)
+
+
+@needs_numba
+def test_sincos_quadrant_in_floating_point_is_cephes_integer_quadrant():
+    """The kernel finds the quadrant without integer conversions; bit for bit Cephes' integer
+    arithmetic, also at and next to every multiple of pi/4 and of 1/(4/pi)."""
+    from lmcontrol.model import _numba_kernels as nk
+
+    rng = np.random.default_rng(7)
+    k = np.arange(-20_000, 20_000, dtype=float)
+    edges = np.concatenate([k * (np.pi / 4), k / nk._FOPI])
+    x = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf),
+                        rng.uniform(-10, 10, 100_000), rng.uniform(-9.9e7, 9.9e7, 50_000),
+                        [0.0, -0.0, 5e-324, -5e-324, 1e-300]])
+    s, c = nk.sincos_array(x)
+    rs, rc = _cephes_sincos(x)
+    assert np.array_equal(s.view(np.int64), rs.view(np.int64))
+    assert np.array_equal(c.view(np.int64), rc.view(np.int64))
+
+
 # ----------------------------------------------------------------------------- the build
 @needs_numba
 @pytest.mark.parametrize("exit", ["saturate", "exit"])
@@ -304,6 +349,88 @@ def test_compiled_pendulum_simulation_agrees_with_numpy():
     close = np.all(np.abs(fast.final_states - ref.final_states) <= 1e-9, axis=1)
     assert close.mean() >= 0.98
     assert abs(fast.attracted_fraction - ref.attracted_fraction) <= 0.02
+
+
+def _array_flow_only(monkeypatch, field, dims) -> None:
+    """Make the kernels of ``field`` on ``dims`` run on the array flow alone."""
+    monkeypatch.setattr(kernels, "_NO_POINTS", {(kernels.field_digest(field), dims)})
+
+
+def _flow_points_pair(monkeypatch, field, x, u, xi, dt=0.1, substeps=4):
+    """``flow_points`` through the point flow, then through the array flow alone."""
+    fast = kernels.flow_points(field, x, u, xi, dt, substeps)
+    with monkeypatch.context() as m:
+        _array_flow_only(m, field, (x.shape[1], u.shape[1], xi.shape[1]))
+        ref = kernels.flow_points(field, x, u, xi, dt, substeps)
+    return fast, ref
+
+
+@needs_numba
+@pytest.mark.parametrize("which", ["damping", "erasure", "twist"])
+def test_point_flow_is_the_array_flow_bit_for_bit(which, monkeypatch):
+    """The point flow (one point at a time, vectorized across points) performs the array
+    flow's operations in its order: the same images, the same model."""
+    if which == "twist":
+        system = twist_system()
+    else:
+        system = lmc.systems.cart_pendulum(noise=which, substeps=4)
+    rng = np.random.default_rng(8)
+    n = 5000  # several blocks and a partial one
+    lo, hi = system.domain.lower, system.domain.upper
+    x = rng.uniform(lo - 0.5, hi + 0.5, (n, system.state_dim))
+    u = system.controls[rng.integers(0, system.n_controls, n)]
+    xi = system.noise.values[rng.integers(0, system.noise.n_values, n)]
+    fast, ref = _flow_points_pair(monkeypatch, system.flow.vector_field, x, u, xi,
+                                  system.flow.dt, system.flow.substeps)
+    assert np.array_equal(fast, ref)
+    model = lmc.discretize(system, boxes=(9,) * system.state_dim, samples_per_box=3,
+                           quiet=True, engine="compiled")
+    dims = (system.state_dim, system.controls.shape[1], system.noise.dim)
+    _array_flow_only(monkeypatch, system.flow.vector_field, dims)
+    assert_same_model(model, lmc.discretize(system, boxes=(9,) * system.state_dim,
+                                            samples_per_box=3, quiet=True,
+                                            engine="compiled"))
+
+
+@needs_numba
+def test_an_angle_beyond_the_polynomial_sends_its_block_to_the_array_flow(monkeypatch):
+    """sincos beyond the polynomial's range: the point flow gives NaN, the block is integrated
+    again by the array flow, which uses the C library there."""
+    field = lmc.systems.cart_pendulum().flow.vector_field
+    rng = np.random.default_rng(9)
+    x = np.column_stack([rng.uniform(-3, 3, 3000), rng.uniform(-9, 9, 3000)])
+    x[1500, 0] = 3e9
+    u, xi = np.full((3000, 1), 20.0), np.full((3000, 1), 0.05)
+    fast, ref = _flow_points_pair(monkeypatch, field, x, u, xi)
+    assert np.all(np.isfinite(fast)) and np.array_equal(fast, ref)
+
+
+def _quadratic_cost(x, u, xi):
+    return np.sum(x**2, axis=1) + np.sum(u**2, axis=1)
+
+
+def scalar_unfriendly_field(x, u, xi, out):
+    """Arithmetic, but written for arrays only (``.shape`` of a coordinate): the compiled path
+    must run it on the array flow."""
+    ones = np.ones(x[0].shape[0])
+    out[0] = x[1] * ones
+    out[1] = -0.5 * x[0] + u[0] * ones + xi[0]
+
+
+@needs_numba
+def test_a_field_written_for_arrays_runs_on_the_array_flow(monkeypatch):
+    system = ControlledSystem.from_vector_field(
+        scalar_unfriendly_field, 0.2, 3, domain=Domain([-2.0, -2.0], [2.0, 2.0]),
+        controls=np.array([[-1.0], [0.0], [1.0]]), noise=discrete_noise([[0.0], [0.1]],
+                                                                        [0.5, 0.5]),
+        cost=_quadratic_cost, equilibrium=[0.0, 0.0], name="array-only field")
+    compiled = lmc.discretize(system, boxes=(8, 8), samples_per_box=3, quiet=True,
+                              engine="compiled")
+    reference = lmc.discretize(system, boxes=(8, 8), samples_per_box=3, quiet=True,
+                               engine="numpy")
+    assert_same_model(compiled, reference)
+    key = (kernels.field_digest(scalar_unfriendly_field), (2, 1, 1))
+    assert key in kernels._NO_POINTS
 
 
 def test_rk4flow_numpy_path_is_rk4_of_the_field():

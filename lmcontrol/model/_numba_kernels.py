@@ -10,6 +10,19 @@ Two kinds of function live here:
   disk under a name that carries the field's digest (a kernel that takes the field as an
   argument, or closes over it, cannot be cached: the dispatcher's pickle differs per process).
 
+Two RK4 flows serve each field. The *array* flow calls the field on ``(q, B)`` blocks, as numpy
+does: its elementwise expressions become loops over the block, each with its own temporary.
+The *point* flow calls it on one point at a time, ``x``, ``u``, ``xi`` and ``out`` being short
+vectors on the stack (:func:`stack_vector`): with the field inlined, LLVM keeps every stage in
+registers and vectorizes the loop over the block's points (AVX2: four points per
+instruction), about 1.2x faster on the pendulum. Both perform the same operations in the same
+order, so their images are bit for bit the same. The point flow is used where the field
+compiles for scalars (arithmetic, ``np.*`` and ``math.*`` functions, :func:`sincos`); its
+``sincos`` is the polynomial without the branch to the C library (which would stop the
+vectorization): an argument beyond the polynomial's range gives NaN, and a block with a
+non-finite image is integrated again by the array flow, which handles such arguments. A field
+that does not compile for scalars runs on the array flow alone.
+
 Nothing here is fast-math: without ``fastmath`` LLVM neither reassociates nor contracts to FMA,
 so the compiled RK4 performs the numpy path's operations in the numpy path's order, and the only
 difference from numpy is the polynomial ``sincos`` (at most 2 ulp from the C library).
@@ -20,6 +33,7 @@ from __future__ import annotations
 import math
 import os
 import types
+from collections.abc import Callable
 
 # Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
 # other work, spinning OpenMP threads steal the cores the kernels need (measured: a 39,200-point
@@ -30,12 +44,14 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 from numba import prange  # noqa: E402
+from numba.core import cgutils  # noqa: E402
 from numba.core import types as nbtypes  # noqa: E402
-from numba.extending import overload  # noqa: E402
+from numba.extending import intrinsic, overload  # noqa: E402
+from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 
 from .kernels import sincos  # noqa: E402
 
-__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS"]
+__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field"]
 
 #: Options every compiled vector field gets: numpy's error model (x / 0 is inf, as in numpy,
 #: not ZeroDivisionError), which also lets LLVM vectorize loops that divide.
@@ -55,9 +71,11 @@ _SC_LIMIT = 1.0e8  # beyond this the reduction loses bits: use the C library
 @nb.njit(inline="always", **FIELD_OPTIONS)
 def _sincos_poly(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
     ax = abs(x)
-    j = np.int32(ax * _FOPI)  # |x| < _SC_LIMIT: fits, and converts 4 lanes at once
-    j = (j + 1) & ~np.int32(1)
-    y = float(j)
+    # the quadrant in floating point, exactly (|x| < _SC_LIMIT): jf = int(ax * 4 / pi), y the
+    # even one of jf, jf + 1 (Cephes' (j + 1) & ~1), j7 = y mod 8; no integer conversions, which
+    # AVX2 cannot vectorize for 64-bit integers
+    jf = np.floor(ax * _FOPI)
+    y = jf + (jf - 2.0 * np.floor(0.5 * jf))
     z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
     zz = z * z
     ps = z + z * zz * (((((1.58962301576546568060e-10 * zz - 2.50507477628578072866e-8) * zz
@@ -69,12 +87,12 @@ def _sincos_poly(x: float) -> tuple[float, float]:  # pragma: no cover - compile
                                         + 2.48015872888517045348e-5) * zz
                                        - 1.38888888888730564116e-3) * zz
                                       + 4.16666666666665929218e-2)
-    swap = (j & 2) != 0
+    j7 = y - 8.0 * np.floor(0.125 * y)  # in {0, 2, 4, 6}
+    swap = (j7 == 2.0) | (j7 == 6.0)  # j & 2
     sv = pc if swap else ps
     cv = ps if swap else pc
-    j7 = j & 7
-    sneg = (j7 >= 4) != (x < 0)
-    cneg = ((j7 + 2) & 7) >= 4
+    sneg = (j7 >= 4.0) != (x < 0)
+    cneg = (j7 == 2.0) | (j7 == 4.0)  # ((j & 7) + 2) & 7 >= 4
     return (-sv if sneg else sv), (-cv if cneg else cv)
 
 
@@ -111,6 +129,48 @@ def _sincos_overload(x):  # pragma: no cover - typing hook
 def sincos_array(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
     """The compiled ``sincos`` on a 1-d array (for tests of its accuracy)."""
     return sincos(x)
+
+
+@nb.njit(inline="always", **FIELD_OPTIONS)
+def _sincos_lane(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
+    """:func:`sincos` of one point in the point flow: the polynomial, branch-free (so the loop
+    over points vectorizes); NaN beyond its range, which sends the block to the array flow."""
+    s, c = _sincos_poly(x)
+    ok = abs(x) < _SC_LIMIT
+    return (s if ok else np.nan), (c if ok else np.nan)
+
+
+# ---------------------------------------------------------------------------- point fields
+@intrinsic
+def stack_vector(typingctx, n):  # pragma: no cover - typing hook
+    """``stack_vector(n)``: an uninitialized float64 vector of constant length n on the stack
+    (no allocation, no reference count), for the point flow's per-point vectors; LLVM keeps
+    it in registers once the field is inlined."""
+    if not isinstance(n, nbtypes.IntegerLiteral):
+        return None
+    size = n.literal_value
+    arrty = nbtypes.Array(nbtypes.float64, 1, "C")
+
+    def codegen(context, builder, signature, args):
+        ptr = cgutils.alloca_once(builder, context.get_value_type(nbtypes.float64), size=size)
+        ary = make_array(arrty)(context, builder)
+        itemsize = context.get_constant(nbtypes.intp, 8)
+        populate_array(ary, data=ptr, shape=[context.get_constant(nbtypes.intp, size)],
+                       strides=[itemsize], itemsize=itemsize, meminfo=None)
+        return ary._getvalue()
+
+    return arrty(n), codegen
+
+
+def point_field(field: Callable[..., object]) -> object:
+    """The vector field, compiled for the point flow: a copy whose globals bound to
+    :func:`sincos` are the branch-free lane version, inlined into the flow (numba IR)."""
+    py = getattr(field, "py_func", field)
+    glb = {k: (_sincos_lane if v is sincos else v) for k, v in py.__globals__.items()}
+    fn = types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+    fn.__qualname__ = py.__qualname__
+    fn.__module__ = py.__module__
+    return nb.njit(inline="always", **FIELD_OPTIONS)(fn)
 
 
 # ---------------------------------------------------------------------------- box index
@@ -197,6 +257,9 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
 # ---------------------------------------------------------------------------- templates
 FIELD = None  # replaced by the vector field in every specialized copy
 FLOW = None  # replaced by the specialized RK4 flow
+PFIELD = None  # replaced by the field compiled for the point flow (point_field)
+POINTS = None  # replaced by the specialized point flow (or _no_points)
+Q = D = P = 0  # replaced by the state, control and noise dimensions of the point flow
 
 
 @nb.njit(inline="always", **_KERNEL)
@@ -237,6 +300,62 @@ def _rk4_template(x, u, xi, h, substeps):  # pragma: no cover - compiled
                                           + k4[j, c])
 
 
+def _rk4_points_template(x, u, xi, h, substeps):  # pragma: no cover - compiled
+    """The point flow of ``_rk4_template`` on the points ``x (q, B)``, each with its control
+    ``u[:, i]`` and noise ``xi[:, i]``: the same operations in the same order, one point at a
+    time on stack vectors of the constant lengths ``Q``, ``D``, ``P``. Returns whether every
+    image is finite (if not, the caller integrates the block again with ``FLOW``)."""
+    B = x.shape[1]
+    xs = stack_vector(Q)
+    t = stack_vector(Q)
+    k1 = stack_vector(Q)
+    k2 = stack_vector(Q)
+    k3 = stack_vector(Q)
+    k4 = stack_vector(Q)
+    us = stack_vector(D)
+    xv = stack_vector(P)
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(substeps):
+        for i in range(B):
+            for j in range(D):
+                us[j] = u[j, i]
+            for j in range(P):
+                xv[j] = xi[j, i]
+            for j in range(Q):
+                xs[j] = x[j, i]
+            PFIELD(xs, us, xv, k1)
+            for j in range(Q):
+                t[j] = xs[j] + hh * k1[j]
+            PFIELD(t, us, xv, k2)
+            for j in range(Q):
+                t[j] = xs[j] + hh * k2[j]
+            PFIELD(t, us, xv, k3)
+            for j in range(Q):
+                t[j] = xs[j] + h * k3[j]
+            PFIELD(t, us, xv, k4)
+            for j in range(Q):
+                x[j, i] = xs[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    return _all_finite(x)
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _all_finite(x: np.ndarray) -> bool:  # pragma: no cover - compiled
+    ok = True
+    q, B = x.shape
+    for j in range(q):
+        for i in range(B):
+            ok &= math.isfinite(x[j, i])
+    return ok
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _no_points(x: np.ndarray, u: np.ndarray, xi: np.ndarray, h: float,
+               substeps: int) -> bool:  # pragma: no cover - compiled
+    """The point flow of a field that does not compile for scalars: none (use ``FLOW``)."""
+    return False
+
+
 def _image_boxes_template(points, lo, hi, u, xis, h, substeps, lower, widths, span, shape,
                           periodic, saturate, block, out):  # pragma: no cover - compiled
     """Box index of the image of every sample point of boxes ``lo..hi-1`` under control ``u``
@@ -254,13 +373,27 @@ def _image_boxes_template(points, lo, hi, u, xis, h, substeps, lower, widths, sp
         i1 = min(i0 + block, hi)
         B = (i1 - i0) * S
         x = np.empty((q, B))
+        ub = np.empty((u.shape[0], B))
+        xb = np.empty((xis.shape[1], B))
+        for c in range(B):
+            for j in range(u.shape[0]):
+                ub[j, c] = u[j]
         for l in range(xis.shape[0]):
             for i in range(i0, i1):
                 for s in range(S):
                     c = (i - i0) * S + s
                     for j in range(q):
                         x[j, c] = points[i, s, j]
-            FLOW(x, u, xis[l], h, substeps)
+            for c in range(B):
+                for j in range(xis.shape[1]):
+                    xb[j, c] = xis[l, j]
+            if not POINTS(x, ub, xb, h, substeps):
+                for i in range(i0, i1):
+                    for s in range(S):
+                        c = (i - i0) * S + s
+                        for j in range(q):
+                            x[j, c] = points[i, s, j]
+                FLOW(x, u, xis[l], h, substeps)
             for i in range(i0, i1):
                 for s in range(S):
                     c = (i - i0) * S + s
@@ -282,13 +415,18 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
         us = np.empty((d, B))
         xis = np.empty((p, B))
         for c in range(B):
-            for j in range(q):
-                xs[j, c] = x[k0 + c, j]
             for j in range(d):
                 us[j, c] = u[k0 + c, j]
             for j in range(p):
                 xis[j, c] = xi[k0 + c, j]
-        FLOW(xs, us, xis, h, substeps)
+        for c in range(B):
+            for j in range(q):
+                xs[j, c] = x[k0 + c, j]
+        if not POINTS(xs, us, xis, h, substeps):
+            for c in range(B):
+                for j in range(q):
+                    xs[j, c] = x[k0 + c, j]
+            FLOW(xs, us, xis, h, substeps)
         for c in range(B):
             for j in range(q):
                 out[k0 + c, j] = xs[j, c]
@@ -311,11 +449,22 @@ def specialize(template: types.FunctionType, suffix: str, parallel: bool, **inje
     return nb.njit(parallel=parallel, **_KERNEL)(fn)
 
 
-def flow_kernels(field: object, suffix: str) -> tuple[object, object, object]:
-    """``(flow, image_boxes, flow_points)`` compiled for one vector field."""
+def flow_kernels(field: object, suffix: str, dims: tuple[int, int, int] | None = None
+                 ) -> tuple[object, object, object]:
+    """``(flow, image_boxes, flow_points)`` compiled for one vector field: with the point flows
+    for a field on ``dims = (q, d, p)`` (state, control, noise dimensions), or on the array flow
+    alone (``dims=None``)."""
     flow = specialize(_rk4_template, suffix, False, FIELD=field)
-    image = specialize(_image_boxes_template, suffix, True, FLOW=flow)
-    points = specialize(_flow_points_template, suffix, True, FLOW=flow)
+    if dims is None:
+        block = _no_points
+    else:
+        q, d, p = dims
+        pfield = point_field(getattr(field, "py_func", field))
+        suffix = f"{suffix}_p{q}_{d}_{p}"
+        consts = {"PFIELD": pfield, "Q": q, "D": d, "P": p}
+        block = specialize(_rk4_points_template, suffix, False, **consts)
+    image = specialize(_image_boxes_template, suffix, True, FLOW=flow, POINTS=block)
+    points = specialize(_flow_points_template, suffix, True, FLOW=flow, POINTS=block)
     return flow, image, points
 
 

@@ -95,7 +95,8 @@ def sincos(x: Any) -> tuple[Any, Any]:
 
 _LOCK = threading.RLock()
 _FIELDS: dict[int, tuple[Any, Any]] = {}
-_KERNELS: dict[str, tuple[Any, Any, Any]] = {}
+_KERNELS: dict[tuple[str, tuple[int, int, int] | None], tuple[Any, Any, Any]] = {}
+_NO_POINTS: set[tuple[str, tuple[int, int, int]]] = set()
 
 
 def _numba() -> Any:
@@ -175,14 +176,35 @@ def compiled_field(field: Callable[..., Any]) -> Any:
         return disp
 
 
-def _kernels(field: Callable[..., Any]) -> tuple[Any, Any, Any]:
+def _kernels(field: Callable[..., Any], dims: tuple[int, int, int] | None
+             ) -> tuple[Any, Any, Any]:
+    """The compiled ``(flow, image_boxes, flow_points)`` of a field: with the point flow for
+    ``dims = (q, d, p)``, on the array flow alone for ``dims=None`` (and wherever the field
+    proved not to compile for scalars)."""
     key = field_digest(field)
     with _LOCK:
-        hit = _KERNELS.get(key)
+        if dims is not None and (key, dims) in _NO_POINTS:
+            dims = None
+        hit = _KERNELS.get((key, dims))
         if hit is None:
-            hit = _numba().flow_kernels(compiled_field(field), key)
-            _KERNELS[key] = hit
+            hit = _numba().flow_kernels(compiled_field(field), key, dims)
+            _KERNELS[(key, dims)] = hit
         return hit
+
+
+def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *args: Any) -> None:
+    """Call kernel ``which`` (1: image_boxes, 2: flow_points) of ``field``; where its point flow
+    does not compile (a field written for arrays only), the array flow's kernel instead."""
+    from numba.core.errors import NumbaError
+
+    try:
+        _kernels(field, dims)[which](*args)
+    except NumbaError:
+        with _LOCK:
+            if (field_digest(field), dims) in _NO_POINTS:
+                raise
+            _NO_POINTS.add((field_digest(field), dims))
+        _kernels(field, None)[which](*args)
 
 
 def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
@@ -215,15 +237,16 @@ def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
         ``(hi - lo, L', S)`` int64 flat box indices; -1 where the image left the domain (exit
         rule) or overflowed the index, -2 where it is not finite.
     """
-    _, image, _ = _kernels(field)
     S = points.shape[1]
     out = np.empty((hi - lo, xis.shape[0], S), dtype=np.int64)
     if hi <= lo:
         return out
     h = dt / substeps
     block = max(1, BLOCK_POINTS // S)
-    image(points, int(lo), int(hi), np.ascontiguousarray(u, dtype=float),
-          np.ascontiguousarray(xis, dtype=float), float(h), int(substeps),
+    u = np.ascontiguousarray(u, dtype=float)
+    xis = np.ascontiguousarray(xis, dtype=float)
+    dims = (int(points.shape[2]), int(u.size), int(xis.shape[1]))
+    _run(field, dims, 1, points, int(lo), int(hi), u, xis, float(h), int(substeps),
           np.ascontiguousarray(grid.lower), np.ascontiguousarray(grid.widths),
           np.ascontiguousarray(grid.upper - grid.lower), np.asarray(grid.shape, dtype=np.int64),
           np.ascontiguousarray(grid.periodic), exit == "saturate", int(block), out)
@@ -234,13 +257,13 @@ def flow_points(field: Callable[..., Any], x: np.ndarray, u: np.ndarray, xi: np.
                 dt: float, substeps: int) -> np.ndarray:
     """The RK4 flow of every point ``x[k]`` under its own control ``u[k]`` and noise ``xi[k]``
     (compiled; rows are points, as in :attr:`ControlledSystem.step`)."""
-    _, _, pts = _kernels(field)
     x = np.ascontiguousarray(x, dtype=float)
     u = np.ascontiguousarray(np.broadcast_to(u, (x.shape[0], np.shape(u)[-1])), dtype=float)
     xi = np.ascontiguousarray(np.broadcast_to(xi, (x.shape[0], np.shape(xi)[-1])), dtype=float)
     out = np.empty_like(x)
     if x.shape[0]:
-        pts(x, u, xi, float(dt / substeps), int(substeps), BLOCK_POINTS, out)
+        dims = (int(x.shape[1]), int(u.shape[1]), int(xi.shape[1]))
+        _run(field, dims, 2, x, u, xi, float(dt / substeps), int(substeps), BLOCK_POINTS, out)
     return out
 
 
