@@ -235,23 +235,22 @@ def _box_index(x: np.ndarray, c: int, lower: np.ndarray, widths: np.ndarray,
     return flat
 
 
+# parallel=True without prange: one thread, but ParallelAccelerator's passes drop the reference
+# counting (atomic increments) of the arrays handed to the inlined _box_index at every point
 @nb.njit(parallel=True, **_KERNEL)
 def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
                      span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
                      saturate: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (-1 for a
-    non-finite point, as there)."""
+    non-finite point, as there). Serial: a simulation step indexes few enough points that a
+    second thread's wake-up would cost more than it saves."""
     n, q = points.shape
-    B = 1024
-    for b in prange((n + B - 1) // B):
-        k0 = b * B
-        k1 = min(k0 + B, n)
-        col = np.empty((q, 1))
-        for k in range(k0, k1):
-            for j in range(q):
-                col[j, 0] = points[k, j]
-            r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
-            out[k] = -1 if r == -2 else r
+    col = np.empty((q, 1))
+    for k in range(n):
+        for j in range(q):
+            col[j, 0] = points[k, j]
+        r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
+        out[k] = -1 if r == -2 else r
 
 
 # ---------------------------------------------------------------------------- templates
