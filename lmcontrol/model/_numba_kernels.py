@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 import os
 import types
+import warnings
 from collections.abc import Callable
 
 # Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
@@ -50,6 +51,11 @@ from numba.extending import intrinsic, overload  # noqa: E402
 from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 
 from .kernels import sincos  # noqa: E402
+
+# box_index_points asks for parallel=True without a prange on purpose (see there): numba's note
+# that nothing was parallelized is expected, not a hint for the user
+warnings.filterwarnings("ignore", category=nb.NumbaPerformanceWarning,
+                        message=r"(?s).*The keyword argument 'parallel=True' was specified")
 
 __all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field"]
 
