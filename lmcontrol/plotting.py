@@ -13,6 +13,10 @@ Matplotlib (a core dependency) is imported inside the functions and no backend i
 
 Box fields are drawn on 2-d grids with ``pcolormesh`` over the box edges; the first state
 dimension is the horizontal axis. Boxes shown blank are NaN (target boxes, undefined values).
+A field on a grid of more dimensions is drawn as a projection onto two of them
+(:func:`project`, :func:`plot_projection`; the model's maps take ``dims=``): the values of the
+boxes that share a cell of the two dimensions are aggregated over the others (mean, sum,
+min or max, NaN boxes left out).
 """
 
 from __future__ import annotations
@@ -41,11 +45,18 @@ __all__ = [
     "plot_controls",
     "plot_lyapunov_measure",
     "plot_phase_portrait",
+    "plot_projection",
+    "plot_simulated_trajectories",
     "plot_trajectories",
     "plot_value_function",
     "control_label",
     "measure_unit",
+    "project",
+    "PROJECTIONS",
 ]
+
+#: Aggregations of :func:`project` over the dimensions not shown.
+PROJECTIONS = ("mean", "sum", "min", "max")
 
 
 def _pyplot() -> Any:
@@ -207,45 +218,172 @@ def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid,
 
 
 def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None = None,
-                          title: str = "Lyapunov measure") -> Axes:
+                          title: str = "Lyapunov measure", *,
+                          dims: Sequence[int] | None = None, how: str = "sum") -> Axes:
     """The Lyapunov measure per box, on a log colour scale (it spans decades).
 
     ``mu`` is given on all N boxes (or on the non-target boxes); target boxes and boxes with
     zero measure are blank. mu solves ``gamma P_u' mu - mu = -m`` with ``m`` the boxes'
     volumes, so it is a measure on the state space: its unit is the product of the grid's
-    coordinate units (:func:`measure_unit`).
+    coordinate units (:func:`measure_unit`). On a grid of more than two dimensions the
+    measure is projected onto ``dims`` (default the first two); ``how="sum"`` (default) gives
+    the marginal measure of each cell of those two dimensions.
     """
     grid, vals = _model_field(model, mu, "mu")
     unit = measure_unit(grid.domain)
-    return plot_box_field(grid, vals, title, "viridis", ax=ax, log=True,
-                          label=_label("Lyapunov measure μ", unit) + " (log scale)")
+    label = _label("Lyapunov measure μ", unit) + " (log scale)"
+    if grid.dim != 2 or dims is not None:
+        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="viridis",
+                               log=True, label=label)
+    return plot_box_field(grid, vals, title, "viridis", ax=ax, log=True, label=label)
 
 
 def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None = None,
-                     title: str = "Optimal control") -> Axes:
+                     title: str = "Optimal control", *, dims: Sequence[int] | None = None,
+                     how: str = "mean") -> Axes:
     """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank.
 
     The colour scale is symmetric about 0 over the whole control set, so equal colours mean
-    equal controls across figures of the same model.
+    equal controls across figures of the same model. On a grid of more than two dimensions
+    the map is projected onto ``dims`` (default the first two): ``how="mean"`` (default)
+    shows the mean control over the boxes of each cell.
     """
     pol = full_policy(model, policy, allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
     grid, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
+    if grid.dim != 2 or dims is not None:
+        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="coolwarm",
+                               label=control_label(model), vmin=-span, vmax=span)
     return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label=control_label(model),
                           vmin=-span, vmax=span)
 
 
 def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = None,
-                        title: str = "Optimal cost", log: bool = False) -> Axes:
+                        title: str = "Optimal cost", log: bool = False, *,
+                        dims: Sequence[int] | None = None, how: str = "mean") -> Axes:
     """The optimal cost (value function) V per box; target boxes blank.
 
     V is a sum of stage costs ``G``, so it carries the stage cost's unit: the colour bar says
-    so (the stage cost of a model is a plain number).
+    so (the stage cost of a model is a plain number). On a grid of more than two dimensions
+    it is projected onto ``dims`` (``how="mean"`` by default).
     """
     grid, vals = _model_field(model, V, "V")
-    return plot_box_field(grid, vals, title, "magma", ax=ax, log=log,
-                          label="optimal cost V [stage-cost units]")
+    label = "optimal cost V [stage-cost units]"
+    if grid.dim != 2 or dims is not None:
+        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="magma",
+                               log=log, label=label)
+    return plot_box_field(grid, vals, title, "magma", ax=ax, log=log, label=label)
+
+
+# ====================================================================== projections
+def _dims(grid: BoxGrid, dims: Sequence[int] | None) -> tuple[int, int]:
+    if dims is None:
+        return (0, 1)
+    try:
+        pair = tuple(int(k) for k in dims)  # type: ignore[union-attr]
+        ok = len(pair) == 2 and all(int(k) == k for k in dims)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        pair, ok = (), False
+    if not ok or pair[0] == pair[1] or not all(0 <= k < grid.dim for k in pair):
+        names = ", ".join(f"{k}: {n}" for k, n in enumerate(grid.names))
+        raise InputError("dims", dims, f"Give two different state dimensions (horizontal, "
+                         f"vertical) among {names}.")
+    return pair  # type: ignore[return-value]
+
+
+def project(grid: BoxGrid, values: np.ndarray | Sequence[float],
+            dims: Sequence[int] | None = (0, 1), how: str = "mean"
+            ) -> tuple[BoxGrid, np.ndarray]:
+    """A box field of any dimension aggregated onto two of its dimensions.
+
+    Parameters
+    ----------
+    grid
+        The :class:`~lmcontrol.BoxGrid` of the field (q >= 2 dimensions).
+    values
+        ``(N,)`` one value per box (C order of the multi-index); NaN boxes are left out.
+    dims
+        ``(i, j)``: the dimensions kept, in this order (i becomes the horizontal axis).
+    how
+        ``"mean"``, ``"sum"``, ``"min"`` or ``"max"`` over the boxes that share a cell of
+        ``(i, j)`` (:data:`PROJECTIONS`); a cell whose boxes are all NaN is NaN. ``"sum"`` of a
+        measure is its marginal.
+
+    Returns
+    -------
+    tuple
+        ``(grid2, values2)``: the 2-d :class:`~lmcontrol.BoxGrid` of dimensions i and j (their
+        bounds, box counts, periodicity, names and units) and its ``(n_i * n_j,)`` values.
+    """
+    if not isinstance(grid, BoxGrid):
+        raise InputError("grid", type(grid).__name__, "Pass an lmcontrol BoxGrid.")
+    if grid.dim < 2:
+        raise InputError("grid", grid.shape, "A projection needs at least two dimensions.")
+    if how not in PROJECTIONS:
+        raise InputError("how", how, f"Use one of {PROJECTIONS}.")
+    i, j = _dims(grid, dims)
+    vals = np.asarray(values, dtype=float).ravel()
+    if vals.shape != (grid.n_boxes,):
+        raise InputError("values", vals, f"Give one value per box: shape ({grid.n_boxes},).")
+    field = vals.reshape(grid.shape)
+    others = tuple(k for k in range(grid.dim) if k not in (i, j))
+    present = ~np.isnan(field)
+    count = present.sum(axis=others) if others else present.astype(int)
+    filled = np.where(present, field, 0.0)
+    if how in ("mean", "sum"):
+        out = filled.sum(axis=others) if others else filled
+        if how == "mean":
+            out = out / np.maximum(count, 1)
+    else:
+        big = np.inf if how == "min" else -np.inf
+        pad = np.where(present, field, big)
+        out = (pad.min(axis=others) if how == "min" else pad.max(axis=others)) if others \
+            else pad
+    out = np.where(count > 0, out, np.nan)
+    if i > j:  # the reduction keeps ascending order; put i first
+        out = out.T
+    sub = BoxGrid(grid.lower[[i, j]], grid.upper[[i, j]], (grid.shape[i], grid.shape[j]),
+                  grid.periodic[[i, j]], (grid.names[i], grid.names[j]),
+                  (grid.units[i], grid.units[j]))
+    return sub, np.ascontiguousarray(out).ravel()
+
+
+def plot_projection(
+    grid: BoxGrid,
+    values: np.ndarray | Sequence[float],
+    dims: Sequence[int] | None = (0, 1),
+    how: str = "mean",
+    *,
+    ax: Axes | None = None,
+    title: str = "",
+    cmap: str = "viridis",
+    log: bool = False,
+    label: str | None = None,
+    vmin: float | None = None,
+    vmax: float | None = None,
+) -> Axes:
+    """Draw a box field of any dimension projected onto two of its dimensions; return the Axes.
+
+    The values are aggregated by :func:`project` (``how`` over the other dimensions, NaN boxes
+    left out); the axes are labelled with the two dimensions' names and units, and the title
+    says what was aggregated (``"(mean over xdot, thetadot)"``).
+
+    Parameters
+    ----------
+    grid, values, dims, how
+        As for :func:`project`.
+    ax, title, cmap, log, label, vmin, vmax
+        As for :func:`plot_box_field`.
+    """
+    sub, vals = project(grid, values, dims, how)
+    i, j = _dims(grid, dims)
+    others = [grid.names[k] for k in range(grid.dim) if k not in (i, j)]
+    if others:
+        note = f"({how} over {', '.join(others)})"
+        title = f"{title}\n{note}" if title else note
+    return plot_box_field(sub, vals, title, cmap, ax=ax, log=log, label=label, vmin=vmin,
+                          vmax=vmax)
 
 
 def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
@@ -445,6 +583,65 @@ def plot_trajectories(
             time, y = np.insert(time, jumps, np.nan), np.insert(y, jumps, np.nan)
         ax.plot(time, y, lw=1.8, label=name, **styles[name])
     return _finish_time_axes(ax, t, ylabel, title)
+
+
+def plot_simulated_trajectories(
+    sim_result: SimulationResult,
+    component: int = 0,
+    ax: Axes | None = None,
+    *,
+    domain: Domain | None = None,
+    dt: float | None = None,
+    n: int = 10,
+    title: str = "",
+) -> Axes:
+    """Some of a closed-loop simulation's stored trajectories, one state component against
+    time (seconds with ``dt``, else time steps); wraps of a periodic component are broken.
+
+    Parameters
+    ----------
+    sim_result
+        A :class:`~lmcontrol.SimulationResult` (its ``trajectories``).
+    component
+        State index k.
+    ax
+        Axes to draw into.
+    domain
+        The state :class:`~lmcontrol.Domain` (``system.domain``): the axis label
+        (``domain.label(k)``) and the periodicity.
+    dt
+        Sampling period in seconds (``system.dt``).
+    n
+        How many of the stored trajectories to draw (the first n).
+    title
+        Axes title.
+    """
+    trajs = np.asarray(sim_result.trajectories, dtype=float)
+    if trajs.ndim != 3 or trajs.shape[0] == 0:
+        raise InputError("sim_result", trajs.shape, "The simulation stored no trajectories "
+                         "(simulate(..., store_trajectories=k) with k > 0).")
+    if not 0 <= component < trajs.shape[2]:
+        raise InputError("component", component, f"Give a state index in 0..{trajs.shape[2] - 1}.")
+    if domain is not None and not isinstance(domain, Domain):
+        raise InputError("domain", type(domain).__name__, "Pass an lmcontrol Domain "
+                         "(system.domain).")
+    n = min(int(n), trajs.shape[0])
+    step = _dt(dt)
+    time = _time_axis(step, trajs.shape[1], "the trajectories")
+    period = (float(domain.span[component])
+              if domain is not None and domain.periodic[component] else None)
+    ax = _axes(ax)
+    for k in range(n):
+        t, y = time, trajs[k, :, component]
+        if period is not None:
+            jumps = np.nonzero(np.abs(np.diff(y)) > 0.5 * period)[0] + 1
+            t, y = np.insert(t, jumps, np.nan), np.insert(y, jumps, np.nan)
+        ax.plot(t, y, lw=1.0, alpha=0.8)
+    ax.set_xlabel("time step" if step is None else "time [s]")
+    ax.set_ylabel(domain.label(component) if domain is not None else f"x{component}")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title or f"{n} closed-loop trajectories")
+    return ax
 
 
 def plot_controls(

@@ -370,7 +370,8 @@ class BoxGrid:
 
     # ------------------------------------------------------------------ sample points
     def sample_points(
-        self, samples_per_box: int | Sequence[int], method: str = "random", seed: int | None = 0
+        self, samples_per_box: int | Sequence[int], method: str = "random", seed: int | None = 0,
+        *, boxes: tuple[int, int] | None = None,
     ) -> np.ndarray:
         """Sample points in every box, shape ``(N, S, q)`` (box-major).
 
@@ -383,22 +384,54 @@ class BoxGrid:
             ``"random"``: seeded uniform points; ``"grid"``: a regular sub-grid of cell centres.
         seed
             Seed of :func:`numpy.random.default_rng` for ``"random"``.
+        boxes
+            ``(lo, hi)``: only the points of boxes ``lo..hi-1``, shape ``(hi - lo, S, q)``, equal
+            bit for bit to rows lo..hi-1 of the full array (the generator is advanced past the
+            draws of the boxes before lo instead of drawing them), so a distributed build gives
+            each worker its boxes' points without the others'.
         """
+        N = self.n_boxes
+        if boxes is None:
+            lo, hi = 0, N
+        else:
+            try:
+                lo, hi = (check_int("boxes", v, minimum=0) for v in boxes)
+            except (TypeError, ValueError):
+                lo, hi = -1, -1
+            if not 0 <= lo <= hi <= N:
+                raise InputError("boxes", boxes, f"Give a box range (lo, hi) with 0 <= lo <= "
+                                 f"hi <= {N}.")
         w = self.widths
         if method == "random":
             s = check_int("samples_per_box", samples_per_box, minimum=1)
             rng = np.random.default_rng(check_seed(seed))
-            unit = rng.random((self.n_boxes, s, self.dim))
+            _skip(rng, lo * s * self.dim)
+            unit = rng.random((hi - lo, s, self.dim))
         elif method == "grid":
             counts = _grid_counts(samples_per_box, self.dim)
             axes = [(np.arange(c) + 0.5) / c for c in counts]
             mesh = np.meshgrid(*axes, indexing="ij")
             sub = np.stack([m.ravel() for m in mesh], axis=-1)  # (S, q)
-            unit = np.broadcast_to(sub, (self.n_boxes, *sub.shape))
+            unit = np.broadcast_to(sub, (hi - lo, *sub.shape))
         else:
             raise InputError("sampling", method, "Use 'random' or 'grid'.")
-        corners = self.lower + self.multi_index(np.arange(self.n_boxes)) * w
+        corners = self.lower + self.multi_index(np.arange(lo, hi)) * w
         return corners[:, None, :] + unit * w
+
+
+def _skip(rng: np.random.Generator, n: int) -> None:
+    """Advance ``rng`` past ``n`` float64 draws of :meth:`numpy.random.Generator.random` (one
+    64-bit output each) without drawing them where the bit generator can jump."""
+    if n <= 0:
+        return
+    bitgen = rng.bit_generator
+    if hasattr(bitgen, "advance"):
+        bitgen.advance(n)
+        return
+    while n > 0:  # pragma: no cover - default_rng's PCG64 can jump
+        k = min(n, 1 << 20)
+        rng.random(k)
+        n -= k
 
 
 def _grid_counts(samples_per_box: int | Sequence[int], dim: int) -> tuple[int, ...]:

@@ -26,9 +26,12 @@ not once per control: their images are the same for every control, so the model 
 
 from __future__ import annotations
 
+import re
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -108,8 +111,10 @@ def _nonfinite(what: str, values: np.ndarray, a: int, l: int, box: int, xi: np.n
 
 
 def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
-                  hi: int, a: int, noise_idx: np.ndarray, exit: str) -> np.ndarray:
-    """The numpy engine's ``(hi - lo, L', S)`` box indices (the reference)."""
+                  hi: int, a: int, noise_idx: np.ndarray, exit: str, first: int = 0
+                  ) -> np.ndarray:
+    """The numpy engine's ``(hi - lo, L', S)`` box indices (the reference); ``points[k]`` are
+    the samples of box ``first + k``."""
     nb, S, q = hi - lo, points.shape[1], points.shape[2]
     X = points[lo:hi].reshape(nb * S, q)
     xis = system.noise.values[noise_idx]
@@ -125,25 +130,52 @@ def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, l
     if not ok.all():
         k = int(np.argmin(ok))
         l = int(noise_idx[k // (nb * S)])
-        raise _nonfinite("image", Y[k], a, l, lo + (k % (nb * S)) // S,
+        raise _nonfinite("image", Y[k], a, l, first + lo + (k % (nb * S)) // S,
                          system.noise.values[l], grid)
     cols = grid.index(Y, exit=exit)
     return cols.reshape(Lc, nb, S).transpose(1, 0, 2)
 
 
+class NotCompilable(InputError):
+    """numba cannot compile the system's vector field (the numpy engine still runs it)."""
+
+
+def _not_compilable(system: ControlledSystem, error: Exception) -> NotCompilable:
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(error))
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    skip = ("Failed in", "File ", "During:", "<source elided>", "^")
+    why = next((line for line in lines if not line.startswith(skip)), lines[0] if lines else "")
+    where = next((line for line in lines if line.startswith("File ")
+                  and "lmcontrol" not in line), "")
+    return NotCompilable(
+        "engine", "compiled",
+        f"numba cannot compile the vector field of {system.name!r}: {why[:200]}"
+        f"{' (' + where.rstrip(':') + ')' if where else ''}. Write the field with arithmetic "
+        "and numpy functions only (see lmcontrol.model.kernels), or pass engine='numpy'.",
+        problem="the vector field does not compile")
+
+
 def _compiled_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
-                     hi: int, a: int, noise_idx: np.ndarray, exit: str) -> np.ndarray:
+                     hi: int, a: int, noise_idx: np.ndarray, exit: str, first: int = 0
+                     ) -> np.ndarray:
     flow = system.flow
     assert flow is not None
     xis = system.noise.values[noise_idx]
-    idx = kernels.image_boxes(flow.vector_field, points, lo, hi, system.controls[a], xis,
-                              flow.dt, flow.substeps, grid, exit)
+    try:
+        idx = kernels.image_boxes(flow.vector_field, points, lo, hi, system.controls[a], xis,
+                                  flow.dt, flow.substeps, grid, exit)
+    except Exception as e:
+        from numba.core.errors import NumbaError
+
+        if isinstance(e, NumbaError):
+            raise _not_compilable(system, e) from e
+        raise
     bad = idx == -2
     if bad.any():
         i, l, s = (int(v[0]) for v in np.nonzero(bad))
         y = system.step(points[lo + i, s][None, :], system.controls[a][None, :],
                         xis[l][None, :])[0]
-        raise _nonfinite("image", y, a, int(noise_idx[l]), lo + i, xis[l], grid)
+        raise _nonfinite("image", y, a, int(noise_idx[l]), first + lo + i, xis[l], grid)
     return idx
 
 
@@ -181,7 +213,7 @@ def _numpy_rows(idx: np.ndarray, probs: np.ndarray, N: int
 
 
 def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int, hi: int,
-           a: int) -> np.ndarray:
+           a: int, first: int = 0) -> np.ndarray:
     """``G[a, lo:hi]``: the stage cost averaged over each box's samples and the noise
     (numpy, the one definition of the cost; sums in (l, s) order, as :func:`np.bincount`)."""
     nb, S, q = hi - lo, points.shape[1], points.shape[2]
@@ -198,7 +230,7 @@ def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
     if not ok.all():
         k = int(np.argmin(ok))
         l = k // (nb * S)
-        raise _nonfinite("cost", cost[k:k + 1], a, l, lo + (k % (nb * S)) // S,
+        raise _nonfinite("cost", cost[k:k + 1], a, l, first + lo + (k % (nb * S)) // S,
                          noise.values[l], grid)
     rows = np.tile(np.repeat(np.arange(nb), S), L)
     weights = np.repeat(noise.probs, nb * S)
@@ -216,6 +248,7 @@ def ulam_block(
     exit: str = "saturate",
     engine: str = "auto",
     keep_noise_matrices: bool = False,
+    first: int = 0,
 ) -> UlamBlock:
     """The Ulam rows and costs of boxes ``lo..hi-1`` for some controls (one unit of a build).
 
@@ -226,8 +259,10 @@ def ulam_block(
     grid
         The partition.
     points
-        ``(N, S, q)`` sample points of all boxes (:meth:`BoxGrid.sample_points`); rows lo..hi-1
-        are used.
+        Sample points (:meth:`BoxGrid.sample_points`): ``points[k]`` are the ``S`` samples of
+        box ``first + k``; the rows of boxes lo..hi-1 are used. Either all ``(N, S, q)``
+        (``first=0``) or only a range's (``sample_points(..., boxes=(first, hi))``, as a
+        worker of a distributed build holds them).
     lo, hi
         The box range.
     controls
@@ -239,6 +274,8 @@ def ulam_block(
         ``"auto"``, ``"compiled"`` or ``"numpy"``.
     keep_noise_matrices
         Also return the per-noise rows ``P_{a,l}[lo:hi]``.
+    first
+        The box of ``points[0]``.
 
     Returns
     -------
@@ -248,11 +285,15 @@ def ulam_block(
     eng = resolve_engine(engine, system)
     N = grid.n_boxes
     lo, hi = int(lo), int(hi)
+    first = int(first)
     if not 0 <= lo <= hi <= N:
         raise InputError("lo/hi", (lo, hi), f"Give a box range within 0..{N}.")
-    if points.ndim != 3 or points.shape[0] != N or points.shape[2] != grid.dim:
+    if points.ndim != 3 or points.shape[2] != grid.dim or not (
+            0 <= first <= lo and hi <= first + points.shape[0]):
         raise InputError("points", points.shape, f"Give the (N, S, q) = ({N}, S, {grid.dim}) "
-                         "sample points of grid.sample_points.")
+                         "sample points of grid.sample_points, or those of a box range "
+                         f"holding {lo}..{hi - 1} with first= its first box.")
+    lo, hi = lo - first, hi - first  # rows of points from here on
     M = system.n_controls
     ctrl = tuple(range(M)) if controls is None else tuple(int(a) for a in controls)
     if any(a < 0 or a >= M for a in ctrl):
@@ -262,11 +303,11 @@ def ulam_block(
     images = _compiled_images if eng == "compiled" else _numpy_images
     free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
     dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
-    shared = (images(system, grid, points, lo, hi, ctrl[0], free, exit)
+    shared = (images(system, grid, points, lo, hi, ctrl[0], free, exit, first)
               if free.size and ctrl else None)
     rows, noise_rows, G = [], [], np.empty((len(ctrl), hi - lo))
     for k, a in enumerate(ctrl):
-        part = images(system, grid, points, lo, hi, a, dep, exit) if dep.size else None
+        part = images(system, grid, points, lo, hi, a, dep, exit, first) if dep.size else None
         if shared is None:
             idx = part
         else:
@@ -284,8 +325,8 @@ def ulam_block(
             noise_rows.append(tuple(
                 kernels.assemble(idx[:, l:l + 1], one) if eng == "compiled"
                 else _numpy_rows(idx[:, l:l + 1], one, N) for l in range(L)))
-        G[k] = _costs(system, grid, points, lo, hi, a)
-    return UlamBlock(lo, hi, ctrl, tuple(rows), G,
+        G[k] = _costs(system, grid, points, lo, hi, a, first)
+    return UlamBlock(first + lo, first + hi, ctrl, tuple(rows), G,
                      tuple(noise_rows) if keep_noise_matrices else None)
 
 
@@ -327,6 +368,8 @@ def discretize(
     substeps: int | str | None = None,
     substep_tol: float = SUBSTEP_TOL,
     chunk_samples: int = CHUNK_SAMPLES,
+    client: Any = None,
+    chunks: Mapping[str, int] | None = None,
 ) -> TransferModel:
     """Ulam discretization of a stochastic controlled system (the paper's section 4).
 
@@ -374,6 +417,16 @@ def discretize(
         Tolerance of ``substeps="auto"``, in box widths.
     chunk_samples
         Images per block: the build's working memory beyond the model itself.
+    client
+        A ``dask.distributed.Client``: run the build on its cluster (the optional extra
+        ``pip install "lmcontrol[distributed]"``), chunked over boxes, controls and noise
+        values; the matrices are identical to the serial build's for the same seed (see
+        :mod:`lmcontrol.model.distributed`). With ``seed=None`` a seed is drawn once on the
+        client and recorded in ``model.params``. None (default): the serial build.
+    chunks
+        With a client: ``{"boxes": ..., "controls": ..., "noise": ...}``, the boxes, controls
+        and noise values per task (each optional; default: every control and noise value, and
+        the serial block's boxes, at least four tasks per worker).
     """
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
@@ -405,7 +458,15 @@ def discretize(
             system = system.with_substeps(check_int("substeps", substeps, minimum=1))
     eng = resolve_engine(engine, system)
     N = grid.n_boxes
-    pts = grid.sample_points(samples_per_box, sampling, seed)  # (N, S, q)
+    if client is None:
+        if chunks is not None:
+            raise InputError("chunks", chunks, "chunks= cuts a distributed build into tasks; "
+                             "pass client= too (or chunk_samples= for the serial blocks).")
+        pts = grid.sample_points(samples_per_box, sampling, seed)  # (N, S, q)
+    else:
+        if seed is None:  # every worker must draw the same points: fix the seed here
+            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
+        pts = grid.sample_points(samples_per_box, sampling, seed, boxes=(0, min(N, 64)))
     S = pts.shape[1]
     noise = system.noise
     L = noise.n_values
@@ -426,7 +487,7 @@ def discretize(
 
     M = system.n_controls
     per_block = max(1, chunk_samples // (L * S))
-    starts = list(range(0, N, per_block))
+    starts = list(range(0, N, per_block)) if client is None else []
     parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
     noise_parts: list[list[list[tuple]]] = [[[] for _ in range(L)] for _ in range(M)]
     G = np.empty((M, N))
@@ -434,10 +495,34 @@ def discretize(
     bar = tqdm(total=N, desc="Ulam matrices", unit="box", disable=quiet, delay=1.0,
                leave=False)
     try:
+        if client is not None:
+            from . import distributed
+
+            args = (system, grid, samples_per_box, sampling, seed, exit)
+            rest = (keep_noise_matrices, chunks, chunk_samples, S, bar)
+            try:
+                out = distributed.build(client, *args, eng, *rest)
+            except NotCompilable as e:
+                if engine != "auto":
+                    raise
+                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
+                eng = "numpy"
+                out = distributed.build(client, *args, eng, *rest)
+            parts, dist_noise, G, _ = out  # type: ignore[assignment]
+            if dist_noise is not None:
+                noise_parts = dist_noise  # type: ignore[assignment]
         for lo in starts:
             hi = min(lo + per_block, N)
-            blk = ulam_block(system, grid, pts, lo, hi, exit=exit, engine=eng,
-                             keep_noise_matrices=keep_noise_matrices)
+            try:
+                blk = ulam_block(system, grid, pts, lo, hi, exit=exit, engine=eng,
+                                 keep_noise_matrices=keep_noise_matrices)
+            except NotCompilable as e:
+                if engine != "auto" or lo != 0:
+                    raise
+                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
+                eng = "numpy"
+                blk = ulam_block(system, grid, pts, lo, hi, exit=exit, engine=eng,
+                                 keep_noise_matrices=keep_noise_matrices)
             for a in range(M):
                 parts[a].append(blk.rows[a])
                 if blk.noise_rows is not None:

@@ -4,22 +4,27 @@ from ..grid import Domain
 from .base import (
     ControlledSystem,
     NoiseModel,
+    QuadraticCost,
     bernoulli_noise,
     deterministic_noise,
     discrete_noise,
     uniform_noise,
 )
-from .integrate import RK4Flow, VectorField, rk4
+from .cartpole import cart_pole_4d
+from .integrate import RK4Flow, VectorField, check_vector_field, rk4
 from .pendulum import cart_pendulum
 
 __all__ = [
     "ControlledSystem",
     "Domain",
     "NoiseModel",
+    "QuadraticCost",
     "RK4Flow",
     "VectorField",
     "bernoulli_noise",
     "cart_pendulum",
+    "cart_pole_4d",
+    "check_vector_field",
     "deterministic_noise",
     "discrete_noise",
     "rk4",

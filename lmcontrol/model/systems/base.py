@@ -10,11 +10,12 @@ import numpy as np
 
 from ...errors import InputError
 from ..grid import Domain
-from .integrate import RK4Flow, VectorField
+from .integrate import RK4Flow, VectorField, check_vector_field
 
 __all__ = [
     "NoiseModel",
     "ControlledSystem",
+    "QuadraticCost",
     "uniform_noise",
     "bernoulli_noise",
     "deterministic_noise",
@@ -313,8 +314,119 @@ class ControlledSystem:
         params = dict(kwargs.pop("params", {}) or {})
         params.setdefault("dt", flow.dt)
         params.setdefault("substeps", flow.substeps)
-        return cls(flow, domain, controls, noise, cost, equilibrium, params=params,
-                   dt=flow.dt, **kwargs)
+        system = cls(flow, domain, controls, noise, cost, equilibrium, params=params,
+                     dt=flow.dt, **kwargs)
+        x, u, xi = system.probe_points()
+        check_vector_field(vector_field, x, u, xi)
+        system.check()
+        return system
+
+    @classmethod
+    def from_map(
+        cls,
+        step: StepFn,
+        domain: Domain,
+        controls: np.ndarray | Sequence[float],
+        noise: NoiseModel,
+        cost: CostFn,
+        equilibrium: np.ndarray | Sequence[float],
+        **kwargs: Any,
+    ) -> ControlledSystem:
+        """A discrete-time system ``x' = step(x, u, xi)``, checked on probe points.
+
+        The same as ``ControlledSystem(step, domain, ...)`` followed by :meth:`check`: the map
+        and the cost are called once on a few points (the equilibrium and seeded points of the
+        domain, with the controls and noise values in turn), so a wrong shape or an exception
+        shows here, with the convention, rather than in the middle of a build. The map runs
+        on the numpy path (vectorized over points); a sampled continuous-time system is
+        better written as a vector field (:meth:`from_vector_field`), which also runs
+        compiled.
+
+        Parameters
+        ----------
+        step
+            ``step(x, u, xi) -> x_next`` on arrays whose rows are points: ``x (n, q)``,
+            ``u (n, d)``, ``xi (n, p)``; returns ``(n, q)``.
+        domain, controls, noise, cost, equilibrium, **kwargs
+            As for :class:`ControlledSystem` (``dt=`` gives the map a time scale).
+
+        Examples
+        --------
+        A double integrator sampled every 0.1 s, the acceleration ``u + xi`` held::
+
+            def step(x, u, xi):
+                p, v, a = x[:, 0], x[:, 1], u[:, 0] + xi[:, 0]
+                return np.column_stack([p + 0.1 * v + 0.005 * a, v + 0.1 * a])
+
+            sys_ = lmc.systems.ControlledSystem.from_map(
+                step, lmc.Domain([-1, -1], [1, 1], names=("p", "v"), units=("m", "m/s")),
+                controls=np.linspace(-1, 1, 9), noise=lmc.systems.uniform_noise(-0.2, 0.2, 5),
+                cost=lmc.systems.QuadraticCost(Q=[1, 1], R=0.1), equilibrium=[0, 0], dt=0.1)
+        """
+        system = cls(step, domain, controls, noise, cost, equilibrium, **kwargs)
+        system.check()
+        return system
+
+    def probe_points(self, n: int | None = None, seed: int = 0
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x, u, xi)`` on which :meth:`check` calls the map: the equilibrium and ``n - 1``
+        seeded points of the domain (default ``n = q + 3``, never equal to q, so that a
+        transposed array shows as a shape error), each with the next control and noise value
+        in turn."""
+        q = self.state_dim
+        n = q + 3 if n is None else int(n)
+        rng = np.random.default_rng(seed)
+        x = np.empty((n, q))
+        x[0] = self.equilibrium
+        x[1:] = self.domain.lower + rng.random((n - 1, q)) * self.domain.span
+        k = np.arange(n)
+        u = np.ascontiguousarray(self.controls[k % self.n_controls])
+        xi = np.ascontiguousarray(self.noise.values[k % self.noise.n_values])
+        return x, u, xi
+
+    def check(self) -> ControlledSystem:
+        """Call the map and the cost on :meth:`probe_points`; refuse exceptions, wrong shapes
+        and a negative cost. Values are not judged otherwise: a map may be non-finite somewhere
+        on its domain (:func:`lmcontrol.discretize` says in which box). Returns the system.
+
+        Raises
+        ------
+        InputError
+            Naming ``step`` or ``cost``, what was seen and the convention.
+        """
+        x, u, xi = self.probe_points()
+        n, q = x.shape
+        rows = (f"rows are points: x ({n}, {q}), u ({n}, {self.control_dim}), xi "
+                f"({n}, {self.noise.dim})")
+        with np.errstate(all="ignore"):
+            try:
+                y = np.asarray(self.step(x.copy(), u.copy(), xi.copy()), dtype=float)
+            except Exception as e:
+                raise InputError("step", getattr(self.step, "__name__", self.step),
+                                 f"It raised {type(e).__name__}: {e} on {n} probe points. It "
+                                 f"is called on arrays whose {rows}, and returns ({n}, {q}).",
+                                 problem="the map fails on probe points") from e
+            if y.shape != (n, q):
+                raise InputError("step", y.shape, f"The map must return one row per point, "
+                                 f"shape ({n}, {q}), when called with {rows}.",
+                                 problem="wrong shape of the image")
+            try:
+                c = np.asarray(self.cost(x.copy(), u.copy(), xi.copy()), dtype=float)
+            except Exception as e:
+                raise InputError("cost", getattr(self.cost, "__name__", self.cost),
+                                 f"It raised {type(e).__name__}: {e} on {n} probe points. It "
+                                 f"is called on arrays whose {rows}, and returns ({n},).",
+                                 problem="the cost fails on probe points") from e
+        if c.shape != (n,):
+            raise InputError("cost", c.shape, f"The cost must return one value per point, "
+                             f"shape ({n},), when called with {rows} (e.g. x[:, 0] ** 2 + "
+                             "u[:, 0] ** 2).", problem="wrong shape of the cost")
+        if np.any(c < 0):
+            k = int(np.argmax(c < 0))
+            raise InputError("cost", float(c[k]), f"Stage costs must be nonnegative; at x = "
+                             f"{x[k].tolist()}, u = {u[k].tolist()} it is not (shift the cost "
+                             "by a constant).", problem="negative cost")
+        return self
 
     @property
     def flow(self) -> RK4Flow | None:
@@ -371,7 +483,82 @@ class ControlledSystem:
                              (n, self.noise.dim))
         return np.broadcast_to(np.asarray(self.cost(x, u, xi), dtype=float), (n,))
 
+    def state_label(self, k: int) -> str:
+        """Axis label of state coordinate k: ``"name [unit]"`` (see :meth:`Domain.label`)."""
+        return self.domain.label(k)
+
+    def summary(self) -> str:
+        """A few lines on the system: states with their units and bounds, controls, noise,
+        sampling period."""
+        dom = self.domain
+        states = ", ".join(
+            f"{self.state_label(k)} in [{dom.lower[k]:g}, {dom.upper[k]:g}]"
+            + (" (periodic)" if dom.periodic[k] else "") for k in range(dom.dim))
+        c = self.controls
+        ctrl = ", ".join(f"{self.control_label(k)} in [{c[:, k].min():g}, {c[:, k].max():g}]"
+                         for k in range(self.control_dim))
+        kind = ("vector field, RK4 with "
+                f"{self.flow.substeps} substeps" if self.flow is not None else "map")
+        period = f"dt = {self.dt:g} s" if self.dt is not None else "no time scale"
+        eq = ", ".join(f"{v:g}" for v in self.equilibrium)
+        return "\n".join([
+            f"{self.name}: {kind}, {period}",
+            f"  states ({dom.dim}): {states}",
+            f"  controls ({self.n_controls} values): {ctrl}",
+            f"  noise: {self.noise.name} ({self.noise.n_values} quantized values)",
+            f"  equilibrium: ({eq})",
+        ])
+
     def with_noise(self, noise: NoiseModel) -> ControlledSystem:
         """A copy with another noise model (which noise values erase the input is forgotten:
         declare ``control_free_noise`` again for the new values)."""
         return replace(self, noise=noise, nominal_noise=None, control_free_noise=())
+
+
+@dataclass(frozen=True)
+class QuadraticCost:
+    """The stage cost ``(x - x0)' Q (x - x0) + u' R u`` (picklable, so it travels to workers).
+
+    Parameters
+    ----------
+    Q
+        ``(q, q)`` state weight, ``q`` diagonal entries, or a scalar times the identity.
+    R
+        ``(d, d)`` control weight, ``d`` diagonal entries, or a scalar.
+    x0
+        The point the state cost is measured from (default the origin). Differences are plain
+        (a periodic angle in ``[-pi, pi)`` measured from 0 needs no wrapping).
+    """
+
+    Q: Any = 1.0
+    R: Any = 1.0
+    x0: Any = None
+
+    def __post_init__(self) -> None:
+        for name in ("Q", "R"):
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.ndim > 2 or not np.all(np.isfinite(arr)) or (
+                    arr.ndim == 2 and arr.shape[0] != arr.shape[1]):
+                raise InputError(name, getattr(self, name), "Give a square matrix, its "
+                                 "diagonal or a scalar, finite.")
+            if np.any(np.linalg.eigvalsh(np.atleast_2d(arr) if arr.ndim == 2 else
+                                         np.diag(np.atleast_1d(arr))) < -1e-12):
+                raise InputError(name, getattr(self, name), "The weight must be positive "
+                                 "semidefinite, so that the cost is nonnegative.",
+                                 problem="indefinite weight")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        if self.x0 is not None:
+            x0 = np.asarray(self.x0, dtype=float)
+            x0.setflags(write=False)
+            object.__setattr__(self, "x0", x0)
+
+    @staticmethod
+    def _form(W: np.ndarray, z: np.ndarray) -> np.ndarray:
+        if W.ndim == 2:
+            return np.einsum("ni,ij,nj->n", z, W, z)
+        return np.sum(W * z * z, axis=1)
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        e = x if self.x0 is None else x - self.x0
+        return self._form(self.Q, e) + self._form(self.R, u)

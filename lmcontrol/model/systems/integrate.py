@@ -17,7 +17,7 @@ import numpy as np
 from ...errors import InputError
 from ...validation import check_int
 
-__all__ = ["rk4", "RK4Flow", "VectorField", "substep_error"]
+__all__ = ["rk4", "RK4Flow", "VectorField", "substep_error", "check_vector_field"]
 
 #: ``field(x, u, xi, out)``: writes ``xdot[k]`` into ``out[k]`` for coordinates ``x[k]``,
 #: controls ``u[k]`` and noise ``xi[k]`` (coordinate-major; see :mod:`lmcontrol.model.kernels`).
@@ -116,3 +116,59 @@ def substep_error(flow: RK4Flow, x: np.ndarray, u: np.ndarray, xi: np.ndarray,
     against the same flow with ``reference`` substeps (numpy path), shape ``(n, q)``."""
     ref = flow.with_substeps(reference)(x, u, xi)
     return np.abs(flow(x, u, xi) - ref)
+
+
+_CONVENTION = (
+    "A vector field is called coordinate-major: x[k] is coordinate k of every point (an array "
+    "over points), u[k] and xi[k] likewise, and it writes xdot[k] into out[k] (e.g. "
+    "out[0] = x[1]; out[1] = -x[0] + u[0]). Row-major code such as x[:, 0] reads one point "
+    "instead of one coordinate."
+)
+
+
+def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.ndarray
+                       ) -> None:
+    """Call ``field`` on probe points and refuse the usual mistakes with a message that says
+    what to write instead.
+
+    The field is evaluated twice (numpy path) on ``x (n, q)``, ``u (n, d)``, ``xi (n, p)``
+    with ``out`` prefilled by two different sentinels: a coordinate still holding the
+    sentinel in both runs was never written. Refused: an exception (typically an index or
+    shape error of row-major code), a changed input, a coordinate never written (with a hint
+    when the field *returned* its derivative instead). Values are not judged: a field may be
+    non-finite somewhere (:func:`lmcontrol.discretize` reports where).
+
+    Raises
+    ------
+    InputError
+        Naming ``vector_field``, what went wrong and the convention.
+    """
+    n, q = x.shape
+    d, p = u.shape[1], xi.shape[1]
+    where = (f"on {n} probe points (state dimension q = {q}, {d} control and {p} noise "
+             "coordinates)")
+    written = np.zeros(q, dtype=bool)
+    returned = None
+    for fill in (np.nan, 7.25e300):
+        out = np.full((n, q), fill)
+        xs, us, xis = x.copy(), u.copy(), xi.copy()
+        try:
+            with np.errstate(all="ignore"):
+                returned = field(xs.T, us.T, xis.T, out.T)
+        except Exception as e:
+            raise InputError("vector_field", getattr(field, "__name__", field),
+                             f"It raised {type(e).__name__}: {e} {where}. {_CONVENTION}",
+                             problem="the field fails on probe points") from e
+        if not (np.array_equal(xs, x) and np.array_equal(us, u) and np.array_equal(xi, xis)):
+            raise InputError("vector_field", getattr(field, "__name__", field),
+                             f"It changed its inputs x, u or xi {where}; write only into "
+                             "out.", problem="the field writes into its inputs")
+        same = np.isnan(out) if np.isnan(fill) else out == fill
+        written |= ~np.all(same, axis=0)
+    if not written.all():
+        missing = ", ".join(f"out[{k}]" for k in np.nonzero(~written)[0])
+        hint = (" It returned a value instead: the return value is ignored, write into out."
+                if returned is not None else "")
+        raise InputError("vector_field", getattr(field, "__name__", field),
+                         f"It never wrote {missing} {where}.{hint} {_CONVENTION}",
+                         problem="the field leaves coordinates unwritten")
