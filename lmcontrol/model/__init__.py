@@ -4,6 +4,7 @@ Nothing here knows about solvers: :mod:`lmcontrol.mdp` and everything above buil
 """
 
 from . import systems
+from .chunked_io import load_chunked, save_chunked
 from .grid import EXIT_RULES, BoxGrid, Domain, check_exit
 from .io import load_model, save_model
 from .policy import full_policy, restricted_policy
@@ -18,8 +19,10 @@ __all__ = [
     "check_exit",
     "discretize",
     "full_policy",
+    "load_chunked",
     "load_model",
     "restricted_policy",
+    "save_chunked",
     "save_model",
     "systems",
 ]

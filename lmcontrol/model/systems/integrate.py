@@ -147,7 +147,7 @@ def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.
     d, p = u.shape[1], xi.shape[1]
     where = (f"on {n} probe points (state dimension q = {q}, {d} control and {p} noise "
              "coordinates)")
-    written = np.zeros(q, dtype=bool)
+    stale = np.ones((n, q), dtype=bool)
     returned = None
     for fill in (np.nan, 7.25e300):
         out = np.full((n, q), fill)
@@ -163,12 +163,16 @@ def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.
             raise InputError("vector_field", getattr(field, "__name__", field),
                              f"It changed its inputs x, u or xi {where}; write only into "
                              "out.", problem="the field writes into its inputs")
-        same = np.isnan(out) if np.isnan(fill) else out == fill
-        written |= ~np.all(same, axis=0)
-    if not written.all():
-        missing = ", ".join(f"out[{k}]" for k in np.nonzero(~written)[0])
-        hint = (" It returned a value instead: the return value is ignored, write into out."
-                if returned is not None else "")
+        stale &= np.isnan(out) if np.isnan(fill) else out == fill
+    if stale.any():
+        never = np.all(stale, axis=0)
+        if never.any():
+            missing = ", ".join(f"out[{k}]" for k in np.nonzero(never)[0])
+            hint = (" It returned a value instead: the return value is ignored, write into "
+                    "out." if returned is not None else "")
+            what = f"It never wrote {missing} {where}.{hint}"
+        else:
+            what = (f"It wrote some points only {where} (out[:, k] = ... writes one point "
+                    "of every coordinate).")
         raise InputError("vector_field", getattr(field, "__name__", field),
-                         f"It never wrote {missing} {where}.{hint} {_CONVENTION}",
-                         problem="the field leaves coordinates unwritten")
+                         f"{what} {_CONVENTION}", problem="the field leaves values unwritten")

@@ -1,0 +1,256 @@
+"""A model saved in chunks: a folder with one file per control, for models too big for one file.
+
+:func:`save_chunked` writes a folder; :func:`load_chunked` reads it back::
+
+    model.lmcd/
+      manifest.json          what the folder holds (below), written last
+      meta-<hash>.npz        everything but the matrices: N, M, G, target, m, controls, params,
+                             the grid (the entries of a one-file model, lmcontrol.model.io)
+      P0-<hash>.npz          control 0: the CSR arrays of P[0] (and of P_noise[0][l], if kept)
+      P1-<hash>.npz          ...
+
+Each ``.npz`` holds exactly the entries a one-file model (:mod:`lmcontrol.model.io`) stores
+for it, under the same names, so the two formats describe a model by the same arrays and a
+chunked model has the one-file model's :attr:`~lmcontrol.TransferModel.digest`. The guarantees
+are those of the one-file format:
+
+* **atomic**: every file is written under a temporary name and renamed into place; files are
+  named by their content (``<hash>`` is the start of their SHA-256), and the manifest, which
+  lists them, is written last, by one rename. A reader sees the old model or the new one,
+  never a mixture; files the new manifest no longer lists are removed afterwards.
+* **checksummed**: the manifest holds each file's SHA-256, the model's digest and its own
+  checksum; :func:`load_chunked` checks all three.
+* **validated on load**: each file is read through :func:`lmcontrol.files.read_npz` (sizes
+  checked before reading, no pickles), each matrix through
+  :func:`~lmcontrol.model.transfer.csr_from_arrays` and the model through
+  :class:`~lmcontrol.TransferModel`; any failure is a :class:`~lmcontrol.errors.ModelFileError`.
+* **reproducible bytes**: every file is a pure function of the model (sorted entries, fixed
+  timestamps, sorted JSON keys, no times), so saving a model twice gives identical folders.
+
+Memory: saving streams one control at a time; loading holds the model plus one control's
+arrays.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, ModelFileError
+from ..files import atomic_write_text, read_npz, write_npz
+from .grid import BoxGrid
+from .io import model_arrays
+from .transfer import FrozenCSR, TransferModel, csr_from_arrays
+
+__all__ = ["save_chunked", "load_chunked", "is_chunked", "FORMAT", "FORMAT_VERSION",
+           "MANIFEST"]
+
+FORMAT = "lmcontrol.TransferModel.chunked"
+FORMAT_VERSION = 1
+#: The manifest's file name inside the folder.
+MANIFEST = "manifest.json"
+_CHUNK = re.compile(r"^(meta|P\d+)-[0-9a-f]{16}\.npz$")
+_OWN_KEY = re.compile(r"^Pn?(\d+)_")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _manifest_checksum(manifest: dict[str, Any]) -> str:
+    body = {k: v for k, v in manifest.items() if k != "checksum"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"))
+                          .encode()).hexdigest()
+
+
+def is_chunked(path: str | os.PathLike[str]) -> bool:
+    """Whether ``path`` is a folder holding a chunked model's manifest."""
+    return (Path(path) / MANIFEST).is_file()
+
+
+def _split(arrays: dict[str, np.ndarray], M: int) -> tuple[dict, list[dict]]:
+    """The one-file model's entries, split into the meta entries and one dict per control."""
+    meta: dict[str, np.ndarray] = {}
+    per: list[dict[str, np.ndarray]] = [{} for _ in range(M)]
+    for key, arr in arrays.items():
+        hit = _OWN_KEY.match(key)
+        if hit is None:
+            meta[key] = arr
+        else:
+            per[int(hit.group(1))][key] = arr
+    return meta, per
+
+
+def _write_chunk(folder: Path, stem: str, arrays: dict[str, np.ndarray]) -> dict[str, str]:
+    staging = folder / f".{stem}.staging.npz"
+    write_npz(staging, arrays)
+    digest = _sha256(staging)
+    name = f"{stem}-{digest[:16]}.npz"
+    os.replace(staging, folder / name)
+    return {"name": name, "sha256": digest}
+
+
+def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
+    """Write ``model`` as a folder of one file per control (see the module docstring).
+
+    ``path`` is a folder: new, empty, or a chunked model written before (it is replaced
+    atomically). Returns the folder.
+    """
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise InputError("path", str(folder), "A chunked model is a folder; this is a file. "
+                         "Choose another path (or save it as one file with model.save).")
+    if folder.is_dir() and not is_chunked(folder) and any(folder.iterdir()):
+        raise InputError("path", str(folder), "The folder holds other files and no chunked "
+                         "model; choose a new or empty folder.", problem="not a model folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    arrays = model_arrays(model)
+    meta, per = _split(arrays, model.n_controls)
+    before = {f.name for f in folder.iterdir()}
+    try:
+        files = {"meta": _write_chunk(folder, "meta", meta),
+                 "controls": [_write_chunk(folder, f"P{a}", per[a]) for a in range(len(per))]}
+    except BaseException:  # leave the folder as it was: the old model, nothing new
+        for f in folder.iterdir():
+            if f.name not in before and (_CHUNK.match(f.name) or f.name.endswith(".staging.npz")):
+                f.unlink()
+        raise
+    manifest: dict[str, Any] = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "N": model.n_boxes,
+        "M": model.n_controls,
+        "noise_matrices": model.P_noise is not None,
+        "digest": model.digest,
+        "files": files,
+    }
+    manifest["checksum"] = _manifest_checksum(manifest)
+    atomic_write_text(folder / MANIFEST, json.dumps(manifest, sort_keys=True, indent=1) + "\n")
+    keep = {files["meta"]["name"], *(f["name"] for f in files["controls"])}
+    for f in folder.iterdir():  # files of an earlier model in the same folder
+        if _CHUNK.match(f.name) and f.name not in keep:
+            f.unlink()
+    return folder
+
+
+def _manifest(folder: Path) -> dict[str, Any]:
+    name = repr(str(folder))
+    if not folder.is_dir():
+        raise ModelFileError(f"no chunked model at {name} (not a folder)")
+    path = folder / MANIFEST
+    if not path.is_file():
+        raise ModelFileError(f"{name} holds no {MANIFEST}: not a chunked lmcontrol model")
+    try:
+        manifest = json.loads(path.read_text())
+    except Exception as e:
+        raise ModelFileError(f"{name}: the manifest is not readable JSON "
+                             f"({type(e).__name__}: {e})") from e
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise ModelFileError(f"{name} is not a chunked lmcontrol model")
+    if manifest.get("checksum") != _manifest_checksum(manifest):
+        raise ModelFileError(f"{name}: the manifest is corrupted (its checksum does not "
+                             "match)")
+    version = manifest.get("version")
+    if not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+        raise ModelFileError(f"{name} has format version {version!r}; this lmcontrol reads "
+                             f"versions 1 to {FORMAT_VERSION}: upgrade lmcontrol")
+    return manifest
+
+
+def _entry(folder: Path, item: Any) -> dict[str, np.ndarray]:
+    """The arrays of one listed file, after its SHA-256 matched the manifest's."""
+    if not (isinstance(item, dict) and isinstance(item.get("name"), str)
+            and _CHUNK.match(item["name"]) and isinstance(item.get("sha256"), str)):
+        raise ModelFileError(f"{str(folder)!r}: the manifest lists a malformed file entry "
+                             f"{item!r}")
+    path = folder / item["name"]
+    if not path.is_file():
+        raise ModelFileError(f"{str(folder)!r}: the file {item['name']!r} is missing")
+    if _sha256(path) != item["sha256"]:
+        raise ModelFileError(f"{str(folder)!r}: {item['name']!r} is corrupted (its SHA-256 "
+                             "does not match the manifest)")
+    return read_npz(path, ModelFileError, "chunk of an lmcontrol model")
+
+
+def _int(d: dict[str, np.ndarray], key: str) -> int:
+    arr = d[key]
+    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(key, arr, "expected an integer scalar")
+    return int(arr)
+
+
+def _csr(d: dict[str, np.ndarray], key: str, N: int) -> FrozenCSR:
+    A = csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N, key)
+    return FrozenCSR.freeze(A)
+
+
+def _grid(meta: dict[str, np.ndarray]) -> BoxGrid | None:
+    if "grid_lower" not in meta:
+        return None
+    shape = meta["grid_shape"]
+    if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
+        raise InputError("grid_shape", shape, "expected integer box counts")
+    if meta["grid_periodic"].dtype != bool:
+        raise InputError("grid_periodic", meta["grid_periodic"].dtype, "expected booleans")
+    labels = (json.loads(bytes(meta["grid_labels"]).decode()) if "grid_labels" in meta
+              else {})
+    return BoxGrid(meta["grid_lower"], meta["grid_upper"], tuple(int(s) for s in shape),
+                   meta["grid_periodic"], labels.get("names"), labels.get("units"))
+
+
+def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
+    """Read a folder written by :func:`save_chunked`; refuse anything that is not one.
+
+    Raises
+    ------
+    ModelFileError
+        For a missing folder, manifest or file, a corrupted or crafted one, an unknown
+        version, or content that is not a valid model (including files that do not belong to
+        the manifest's model: the loaded model's digest must be the manifest's).
+    """
+    folder = Path(path)
+    manifest = _manifest(folder)
+    name = repr(str(folder))
+    try:
+        files = manifest["files"]
+        meta = _entry(folder, files["meta"])
+        N, M = _int(meta, "N"), _int(meta, "M")
+        if N < 2 or M < 1 or manifest.get("N") != N or manifest.get("M") != M or not (
+                isinstance(files["controls"], list) and len(files["controls"]) == M):
+            raise InputError("N/M", (N, M), "the manifest and the meta file disagree on the "
+                             "numbers of boxes and controls")
+        keep_noise = "L" in meta
+        L = _int(meta, "L") if keep_noise else 0
+        P, P_noise = [], []
+        for a, item in enumerate(files["controls"]):
+            d = _entry(folder, item)
+            P.append(_csr(d, f"P{a}", N))
+            if keep_noise:
+                P_noise.append(tuple(_csr(d, f"Pn{a}_{l}", N) for l in range(L)))
+            del d
+        params = json.loads(bytes(meta["params"]).decode())
+        if not isinstance(params, dict):
+            raise InputError("params", type(params).__name__, "expected a JSON object")
+        model = TransferModel(tuple(P), meta["G"], meta["target"], meta["m"], meta["controls"],
+                              _grid(meta), params, tuple(P_noise) if keep_noise else None)
+    except ModelFileError:
+        raise
+    except Exception as e:  # KeyError, InputError from validation, JSON, ...
+        raise ModelFileError(f"{name} does not hold a valid model: {type(e).__name__}: "
+                             f"{e}") from e
+    if model.digest != manifest.get("digest"):
+        raise ModelFileError(f"{name}: the files do not make up the manifest's model (its "
+                             "digest does not match)")
+    return model
