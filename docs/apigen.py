@@ -47,6 +47,7 @@ MODULES: list[tuple[str, str]] = [
     ("lmcontrol.mdp", "The solver-free kernel"),
     ("lmcontrol.control", "Control laws"),
     ("lmcontrol.model", "The model layer and the file format"),
+    ("lmcontrol.model.distributed", "Builds on a Dask cluster"),
     ("lmcontrol.status", "Statuses"),
     ("lmcontrol.errors", "Exceptions"),
     ("lmcontrol.plotting", "Figures"),

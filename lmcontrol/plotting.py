@@ -593,7 +593,7 @@ def plot_simulated_trajectories(
     domain: Domain | None = None,
     dt: float | None = None,
     n: int = 10,
-    title: str = "",
+    title: str | None = None,
 ) -> Axes:
     """Some of a closed-loop simulation's stored trajectories, one state component against
     time (seconds with ``dt``, else time steps); wraps of a periodic component are broken.
@@ -614,7 +614,7 @@ def plot_simulated_trajectories(
     n
         How many of the stored trajectories to draw (the first n).
     title
-        Axes title.
+        Axes title (default ``"n closed-loop trajectories"``; ``""`` for none).
     """
     trajs = np.asarray(sim_result.trajectories, dtype=float)
     if trajs.ndim != 3 or trajs.shape[0] == 0:
@@ -640,7 +640,7 @@ def plot_simulated_trajectories(
     ax.set_xlabel("time step" if step is None else "time [s]")
     ax.set_ylabel(domain.label(component) if domain is not None else f"x{component}")
     ax.grid(True, alpha=0.3)
-    ax.set_title(title or f"{n} closed-loop trajectories")
+    ax.set_title(f"{n} closed-loop trajectories" if title is None else title)
     return ax
 
 

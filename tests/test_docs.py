@@ -57,8 +57,7 @@ API_NAMES = [
 #: API.md names that the package does not have yet (other issues add them). Each gets its page
 #: automatically once it exists (the API pages are generated from ``__all__``); until then it
 #: must be absent from the package, not merely undocumented.
-PENDING = {"lmcontrol.systems.cart_pole_4d", "lmcontrol.Solution.save",
-           "lmcontrol.Solution.load"}
+PENDING = {"lmcontrol.Solution.save", "lmcontrol.Solution.load"}
 #: Console lines of the guide that are not examples: installing and building the docs.
 NOT_RUN = ("python -m pip install", "python -m sphinx")
 
@@ -103,7 +102,7 @@ def test_every_guide_example_passes_its_doctest(built: dict) -> None:
     written = sum(p.read_text().count(".. testcode::") for p in _guide_sources())
     assert ran == written > 0, f"{ran} doctest examples ran, the guide has {written}:\n{report}"
     assert re.search(r"^\s*0 failures in tests$", report, re.M), report
-    for page in ("getting_started", "method", "solvers", "own_system", "statuses",
+    for page in ("getting_started", "method", "solvers", "own_system", "beyond", "statuses",
                  "file_format"):
         assert f"Document: {page}\n" in report, f"no doctest ran on {page}"
 

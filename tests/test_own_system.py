@@ -164,7 +164,7 @@ def test_row_major_vector_field_is_refused_with_the_convention():
 
     with pytest.raises(InputError, match="coordinate-major: x\\[k\\] is coordinate k") as e:
         _field_system(row_major)
-    assert "wrote some points only" in str(e.value)
+    assert "wrote only some points of out" in str(e.value)
 
     def row_major_vectors(x, u, xi, out):
         out[0] = x[:, 1]  # a point (2 values) into a coordinate (5 points)

@@ -3,7 +3,7 @@
 Nothing here knows about solvers: :mod:`lmcontrol.mdp` and everything above build on it.
 """
 
-from . import systems
+from . import distributed, systems
 from .chunked_io import load_chunked, save_chunked
 from .grid import EXIT_RULES, BoxGrid, Domain, check_exit
 from .io import load_model, save_model
@@ -18,6 +18,7 @@ __all__ = [
     "TransferModel",
     "check_exit",
     "discretize",
+    "distributed",
     "full_policy",
     "load_chunked",
     "load_model",

@@ -145,7 +145,7 @@ def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.
     """
     n, q = x.shape
     d, p = u.shape[1], xi.shape[1]
-    where = (f"on {n} probe points (state dimension q = {q}, {d} control and {p} noise "
+    where = (f"when called on {n} probe points ({q} state, {d} control and {p} noise "
              "coordinates)")
     stale = np.ones((n, q), dtype=bool)
     returned = None
@@ -172,7 +172,7 @@ def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.
                     "out." if returned is not None else "")
             what = f"It never wrote {missing} {where}.{hint}"
         else:
-            what = (f"It wrote some points only {where} (out[:, k] = ... writes one point "
-                    "of every coordinate).")
+            what = (f"It wrote only some points of out {where}: out[:, k] = ... writes "
+                    "one point, not one coordinate.")
         raise InputError("vector_field", getattr(field, "__name__", field),
                          f"{what} {_CONVENTION}", problem="the field leaves values unwritten")
