@@ -54,6 +54,7 @@ from .model.budget import check_memory, estimate_simulation
 from .model.grid import BoxGrid, check_exit
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
+from .progress import progress
 from .validation import check_bool, check_choice, check_int, check_seed
 
 #: Engines of the closed-loop step (as for :func:`lmcontrol.discretize`).
@@ -454,8 +455,6 @@ def _rollout(
 ) -> _Run:
     """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once (see
     :class:`_Run`; ``exit="both"`` runs the saturated rule and reads the exit rule off it)."""
-    from tqdm.auto import tqdm
-
     n, q = x0.shape
     dom = grid.domain
     x = dom.confine(dom.wrap(x0))
@@ -464,8 +463,7 @@ def _rollout(
     traj = np.empty((keep.size, steps + 1, q))
     view = _ExitView(x, keep, steps) if exit == "both" else None
     _record(0, x, lost, counts, traj, keep, inside, view)
-    bar = tqdm(total=steps, desc="closed loop", unit="step", disable=quiet, delay=1.0,
-               leave=False)
+    bar = progress(total=steps, desc="closed loop", unit="step", disable=quiet)
     try:
         _steps(system, dom, x, lost, counts, traj, steps, control, rng, exit, inside, keep, step,
                view, bar)

@@ -168,7 +168,7 @@ def test_truncated_and_corrupted_files_are_refused(tmp_path):
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(ModelFileError, match="not an lmcontrol model"):
         lmc.TransferModel.load(tmp_path / "other.npz")
-    with pytest.raises(ModelFileError, match="no model file"):
+    with pytest.raises(ModelFileError, match="no lmcontrol model at"):
         lmc.TransferModel.load(tmp_path / "missing.npz")
 
 

@@ -32,17 +32,15 @@ tampering; a tampered file with a recomputed checksum is still fully validated.
 
 from __future__ import annotations
 
-import io
 import json
 import os
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, ModelFileError
-from ..files import atomic_open
+from ..files import read_npz, text_array, write_npz
 from .grid import BoxGrid
 from .transfer import TransferModel, content_digest, csr_from_arrays
 
@@ -50,13 +48,6 @@ __all__ = ["save_model", "load_model", "model_arrays", "FORMAT", "FORMAT_VERSION
 
 FORMAT = "lmcontrol.TransferModel"
 FORMAT_VERSION = 2
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-#: Largest single entry :func:`load_model` reads (bytes, uncompressed).
-MAX_ENTRY_BYTES = 1 << 36
-
-
-def _text(s: str) -> np.ndarray:
-    return np.frombuffer(s.encode(), dtype=np.uint8)
 
 
 def _index_dtype(n: int) -> type:
@@ -68,7 +59,7 @@ def model_arrays(model: TransferModel) -> dict[str, np.ndarray]:
     N, M = model.n_boxes, model.n_controls
     idx = _index_dtype(max(N, max(Pa.nnz for Pa in model.P) + 1))
     out: dict[str, np.ndarray] = {
-        "format": _text(FORMAT),
+        "format": text_array(FORMAT),
         "version": np.asarray(FORMAT_VERSION, dtype=np.int64),
         "N": np.asarray(N, dtype=np.int64),
         "M": np.asarray(M, dtype=np.int64),
@@ -76,7 +67,7 @@ def model_arrays(model: TransferModel) -> dict[str, np.ndarray]:
         "target": np.asarray(model.target, dtype=np.int64),
         "m": np.asarray(model.m, dtype=float),
         "controls": np.asarray(model.controls, dtype=float),
-        "params": _text(json.dumps(dict(model.params), sort_keys=True,
+        "params": text_array(json.dumps(dict(model.params), sort_keys=True,
                                    separators=(",", ":"))),
     }
 
@@ -98,7 +89,7 @@ def model_arrays(model: TransferModel) -> dict[str, np.ndarray]:
         out["grid_upper"] = np.asarray(g.upper, dtype=float)
         out["grid_shape"] = np.asarray(g.shape, dtype=np.int64)
         out["grid_periodic"] = np.asarray(g.periodic, dtype=bool)
-        out["grid_labels"] = _text(json.dumps({"names": list(g.names), "units": list(g.units)},
+        out["grid_labels"] = text_array(json.dumps({"names": list(g.names), "units": list(g.units)},
                                               sort_keys=True, separators=(",", ":")))
     return out
 
@@ -107,56 +98,9 @@ def save_model(model: TransferModel, path: str | os.PathLike[str]) -> Path:
     """Write ``model`` to ``path`` atomically (see the module docstring for the format)."""
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    path = Path(path)
     arrays = model_arrays(model)
-    arrays["checksum"] = _text(content_digest(arrays))
-    with atomic_open(path, "wb") as fh:
-        with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-            for key in sorted(arrays):
-                buf = io.BytesIO()
-                # np.require keeps 0-d arrays 0-d (np.ascontiguousarray would not)
-                np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"),
-                                          allow_pickle=False)
-                info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                zf.writestr(info, buf.getvalue())
-    return path
-
-
-def _read_entries(path: Path) -> dict[str, np.ndarray]:
-    """Every ``.npy`` entry of the zip, each checked against its declared size first."""
-    out: dict[str, np.ndarray] = {}
-    with zipfile.ZipFile(path) as zf:
-        for info in zf.infolist():
-            if not info.filename.endswith(".npy"):
-                raise ModelFileError(f"{str(path)!r}: unexpected entry {info.filename!r}")
-            if info.file_size > MAX_ENTRY_BYTES:
-                raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} declares "
-                                     f"{info.file_size} bytes, more than lmcontrol reads")
-            with zf.open(info) as fh:
-                version = np.lib.format.read_magic(fh)
-                if version == (1, 0):
-                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-                elif version == (2, 0):
-                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-                else:
-                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} has .npy "
-                                         f"version {version}")
-                if dtype.hasobject or fortran:
-                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} holds "
-                                         "objects or Fortran-ordered data")
-                count = int(np.prod(shape, dtype=np.int64)) if shape else 1
-                need = count * dtype.itemsize
-                if count < 0 or need > info.file_size:
-                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} declares "
-                                         f"{need} bytes of data but holds at most "
-                                         f"{info.file_size}")
-                raw = fh.read(need)
-                if len(raw) != need:
-                    raise ModelFileError(f"{str(path)!r}: entry {info.filename!r} is truncated")
-                out[info.filename[:-4]] = np.frombuffer(raw, dtype=dtype).reshape(shape).copy()
-    return out
+    arrays["checksum"] = text_array(content_digest(arrays))
+    return write_npz(path, arrays)
 
 
 def load_model(path: str | os.PathLike[str]) -> TransferModel:
@@ -169,15 +113,7 @@ def load_model(path: str | os.PathLike[str]) -> TransferModel:
         wrong inside (zip, zlib, JSON or array decoding, or a structurally invalid matrix).
     """
     path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(f"no model file at {str(path)!r}")
-    try:
-        arrays = _read_entries(path)
-    except ModelFileError:
-        raise
-    except Exception as e:  # zipfile, zlib, numpy header parsing, ...
-        raise ModelFileError(f"{str(path)!r} is not a readable lmcontrol model (truncated or "
-                             f"corrupted?): {type(e).__name__}: {e}") from e
+    arrays = read_npz(path, ModelFileError, "lmcontrol model")
     if "format" not in arrays or "checksum" not in arrays:
         raise ModelFileError(f"{str(path)!r} is not an lmcontrol model file")
     if bytes(arrays["format"]).decode(errors="replace") != FORMAT:

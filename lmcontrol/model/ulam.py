@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
+from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from . import kernels
 from .budget import check_build, estimate_build, samples_count
@@ -488,8 +489,6 @@ def discretize(
     else:
         m = measure  # validated by TransferModel
 
-    from tqdm.auto import tqdm
-
     M = system.n_controls
     per_block = max(1, chunk_samples // (L * S))
     starts = list(range(0, N, per_block)) if client is None else []
@@ -497,8 +496,7 @@ def discretize(
     noise_parts: list[list[list[tuple]]] = [[[] for _ in range(L)] for _ in range(M)]
     G = np.empty((M, N))
     t0 = time.perf_counter()
-    bar = tqdm(total=N, desc="Ulam matrices", unit="box", disable=quiet, delay=1.0,
-               leave=False)
+    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=quiet)
     try:
         if client is not None:
             from . import distributed
