@@ -51,6 +51,7 @@ def test_round_trip_keeps_everything(case, tmp_path):
     back = lmc.Solution.load(path)
     _same(sol, back)
     assert back.status is lmc.Status.OPTIMAL and back.ok
+    assert sol.model_digest == model.digest and len(model.digest) == 64  # which model it solves
     assert back.grid.names == ("x", "xdot") and back.grid.units == ("rad", "rad/s")
     assert back.summary() == sol.summary()
     # options and info come back as JSON data

@@ -139,7 +139,7 @@ def solve(
                         options=_recordable(opts), message=f"{Status.ERROR.meaning}: {e}",
                         native_status=type(e.__cause__ or e).__name__, log=cap.text,
                         target=np.asarray(model.target), controls=np.asarray(model.controls),
-                        grid=model.grid)
+                        grid=model.grid, model_digest=model.digest)
     if not isinstance(raw.status, Status):
         raise SolverError(f"backend {backend.name!r} returned an untyped status {raw.status!r}")
     raw.log = (raw.log + cap.text) if raw.log else cap.text
@@ -279,4 +279,4 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
         options=raw.options, certificate=cert, message=message,
         native_status=raw.native_status, mu=model.expand(mu), info=info, farkas=farkas,
         claimed_status=claimed, log=raw.log, target=np.asarray(model.target),
-        controls=np.asarray(model.controls), grid=model.grid)
+        controls=np.asarray(model.controls), grid=model.grid, model_digest=model.digest)
