@@ -40,8 +40,8 @@ from ..model.transfer import TransferModel
 from ..validation import check_gamma
 from .restricted import RestrictedMDP, restrict
 
-__all__ = ["Evaluation", "evaluate", "PolicyEvaluation", "evaluate_policy", "ITERATIVE_MIN",
-           "RESIDUAL_TOL", "METHODS"]
+__all__ = ["Evaluation", "evaluate", "ClosedLoopSystem", "PolicyEvaluation", "evaluate_policy",
+           "ITERATIVE_MIN", "RESIDUAL_TOL", "METHODS"]
 
 #: Restricted boxes from which :func:`evaluate` tries BiCGSTAB before a sparse LU.
 ITERATIVE_MIN = 2500
@@ -172,6 +172,78 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None) -> tuple[np.
     return (x, count) if _accepted(A, b, x) else (None, count)
 
 
+class ClosedLoopSystem:
+    """``I - gamma P_u`` of one policy, and THE way its linear systems are solved.
+
+    :meth:`krylov` is BiCGSTAB with refinement, accepted only on the residual check
+    (:data:`RESIDUAL_TOL`); :meth:`lu` a sparse LU (factored once, kept) with ``refine``
+    refinement steps; :meth:`solve` chooses as :func:`evaluate` does (BiCGSTAB from
+    :data:`ITERATIVE_MIN` boxes on, the LU below that and whenever BiCGSTAB is not accepted).
+    :func:`evaluate` and the verified bound (:mod:`lmcontrol.mdp.verified`) both solve here.
+
+    Attributes
+    ----------
+    Pu
+        The closed loop ``P^1_u`` (CSR), as stored.
+    A
+        ``I - gamma P^1_u`` (CSR).
+    """
+
+    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float, method: str = "auto"):
+        if method not in METHODS:
+            raise InputError("method", method, f"Use one of {METHODS}.")
+        self.n = mdp.n
+        self.gamma = gamma
+        self.method = method
+        self.Pu = mdp.closed_loop(u)
+        self.B = gamma * self.Pu
+        self.A = (sp.identity(self.n, format="csr") - self.B).tocsr()
+        self._At: sp.csr_matrix | None = None
+        self._Ac: sp.csc_matrix | None = None
+        self._lu: spla.SuperLU | None = None
+        self.iterations = 0
+
+    @property
+    def iterative(self) -> bool:
+        """Whether :meth:`solve` tries BiCGSTAB first."""
+        return self.method == "krylov" or (self.method == "auto" and self.n >= ITERATIVE_MIN)
+
+    def krylov(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False
+               ) -> np.ndarray | None:
+        """BiCGSTAB for ``A x = b`` (``A' x = b`` with ``trans``) from ``x0`` (ignored unless
+        finite); None when the answer does not pass the residual check."""
+        if trans and self._At is None:
+            self._At = self.A.T.tocsr()
+        A = self._At if trans else self.A
+        start = x0 if x0 is not None and np.all(np.isfinite(x0)) else None
+        x, it = _krylov(A, b, start)
+        self.iterations += it
+        return x
+
+    def lu(self, b: np.ndarray, refine: int = 1, trans: bool = False) -> np.ndarray:
+        """``A^{-1} b`` (``A'^{-1} b`` with ``trans``) by a sparse LU plus ``refine``
+        refinement steps. Raises ``RuntimeError`` when ``A`` is exactly singular."""
+        with np.errstate(all="ignore"):
+            if self._lu is None:
+                self._Ac = self.A.tocsc()
+                self._lu = spla.splu(self._Ac)
+            Ac, t = self._Ac, ("T" if trans else "N")
+            x = self._lu.solve(b, trans=t)
+            for _ in range(refine):
+                x = x + self._lu.solve(b - (Ac.T @ x if trans else Ac @ x), trans=t)
+            return x
+
+    def solve(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False,
+              refine: int = 1) -> np.ndarray:
+        """``A^{-1} b``: BiCGSTAB where :attr:`iterative`, the LU otherwise or on failure
+        (``RuntimeError`` when exactly singular)."""
+        if self.iterative:
+            x = self.krylov(b, x0, trans)
+            if x is not None:
+                return x
+        return self.lu(b, refine, trans)
+
+
 def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *,
              guess: Evaluation | None = None, method: str = "auto",
              V0: np.ndarray | None = None) -> Evaluation:
@@ -200,39 +272,28 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     """
     n = mdp.n
     u = np.asarray(u, dtype=np.int64)
-    B = gamma * mdp.closed_loop(u)
-    A = (sp.identity(n, format="csr") - B).tocsr()
-    nan = np.full(n, np.nan)
-    g = mdp.cost(u)
     if method not in METHODS:
         raise InputError("method", method, f"Use one of {METHODS}.")
+    system = ClosedLoopSystem(mdp, u, gamma, method)
+    B = system.B
+    nan = np.full(n, np.nan)
+    g = mdp.cost(u)
     V = mu = None
-    iterations = 0
     solver = "lu"
-    if method == "krylov" or (method == "auto" and n >= ITERATIVE_MIN):
+    if system.iterative:
         ok = guess is not None and guess.V.shape == (n,)
-        x0 = guess.V if ok and np.all(np.isfinite(guess.V)) else V0
-        V, it1 = _krylov(A, g, x0 if x0 is not None and np.all(np.isfinite(x0)) else None)
+        V = system.krylov(g, guess.V if ok and np.all(np.isfinite(guess.V)) else V0)
         if V is not None:
-            mu, it2 = _krylov(A.T.tocsr(), mdp.m1,
-                              guess.mu if ok and np.all(np.isfinite(guess.mu)) else None)
-            iterations = it1 + it2
-        else:
-            iterations = it1
+            mu = system.krylov(mdp.m1, guess.mu if ok else None, trans=True)
         if V is not None and mu is not None:
             solver = "krylov"
         else:
             V = mu = None
+    iterations = system.iterations
     if V is None or mu is None:
         try:
-            with np.errstate(all="ignore"):
-                Ac = A.tocsc()
-                lu = spla.splu(Ac)
-                V = lu.solve(g)
-                mu = lu.solve(mdp.m1, trans="T")
-                for _ in range(refine):
-                    V = V + lu.solve(g - Ac @ V)
-                    mu = mu + lu.solve(mdp.m1 - Ac.T @ mu, trans="T")
+            V = system.lu(g, refine)
+            mu = system.lu(mdp.m1, refine, trans=True)
         except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
                               f"I - gamma P_u is singular ({e})", "lu", iterations)

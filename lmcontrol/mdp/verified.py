@@ -33,7 +33,8 @@ For a policy u with closed loop ``B = gamma P^1_u`` and its float evaluation ``V
 
 ``tests/test_verified.py`` checks these bounds against exact rational arithmetic
 (:mod:`fractions`) on small problems and against deliberately perturbed V. The cost is one
-more sparse LU (for ``x``) and a few sparse products; ``benchmarks/bench_verified.py``
+more float solve with ``I - gamma P_u`` (for ``x``; BiCGSTAB on large problems) and a few
+sparse products; ``benchmarks/bench_verified.py``
 measures it against the float certificate.
 """
 
@@ -42,11 +43,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from ..validation import as_real_vector, check_gamma
+from .evaluate import ClosedLoopSystem
 from .restricted import RestrictedMDP
 from .rounding import dot_enclosure, down, matvec_enclosure, up
 
@@ -192,21 +192,19 @@ def _checked_policy(mdp: RestrictedMDP, u: np.ndarray) -> np.ndarray:
 
 
 class _Resolvent:
-    """A float LU of ``I - gamma P_u`` and rigorous lower bounds of ``(I - gamma P_u) z``."""
+    """Float solves with ``I - gamma P_u`` (:class:`~lmcontrol.mdp.evaluate.ClosedLoopSystem`:
+    BiCGSTAB on large problems, a sparse LU on small ones or where BiCGSTAB fails) and
+    rigorous lower bounds of ``(I - gamma P_u) z``. The solves need not be accurate: every
+    use of their result is checked with outward rounding."""
 
     def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float):
         self.gamma = gamma
-        self.Pu = mdp.closed_loop(u)
-        n = mdp.n
-        self.A = (sp.identity(n, format="csc") - gamma * self.Pu).tocsc()
-        with np.errstate(all="ignore"):
-            self.lu = spla.splu(self.A)  # RuntimeError when exactly singular
+        self.system = ClosedLoopSystem(mdp, u, gamma)
+        self.Pu = self.system.Pu
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """``(I - gamma P_u)^{-1} b`` in floats, with one refinement step."""
-        with np.errstate(all="ignore"):
-            z = self.lu.solve(b)
-            return z + self.lu.solve(b - self.A @ z)
+        """``(I - gamma P_u)^{-1} b`` in floats (``RuntimeError`` when exactly singular)."""
+        return self.system.solve(b)
 
     def lower(self, z: np.ndarray) -> np.ndarray:
         """A proved lower bound of ``(I - gamma P_u) z`` (the stored floats taken as exact)."""
@@ -218,8 +216,9 @@ class _Resolvent:
 def prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> TransienceProof:
     """Prove ``rho(gamma P^1_u) < 1`` rigorously and bound ``(I - gamma P^1_u)^{-1} 1``.
 
-    See step 1 of the module docstring. One sparse LU of ``I - gamma P^1_u`` in floats; the
-    proof itself uses only outward-rounded products of the stored data.
+    See step 1 of the module docstring. One float solve with ``I - gamma P^1_u`` (BiCGSTAB on
+    large problems, as policy evaluation solves); the proof itself uses only outward-rounded
+    products of the stored data.
     """
     gamma = check_gamma(gamma)
     u = _checked_policy(mdp, u)
@@ -232,12 +231,12 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
     if n == 0:
         return TransienceProof(u, gamma, True, 1.0, np.zeros(0),
                                "no boxes outside the target"), None
+    res = _Resolvent(mdp, u, gamma)
     try:
-        res = _Resolvent(mdp, u, gamma)
+        x = res.solve(np.ones(n))
     except RuntimeError as e:  # exactly singular
         return TransienceProof(u, gamma, False, -np.inf, np.full(n, np.nan),
                                f"I - gamma P_u is singular ({e})"), None
-    x = res.solve(np.ones(n))
     if not np.all(np.isfinite(x)) or x.min() < 0:
         return TransienceProof(u, gamma, False, -np.inf, x,
                                "the solution of (I - gamma P_u) x = 1 is not finite and "
