@@ -33,7 +33,6 @@ fitted slope of log(solve time) against log(number of boxes). CSV files and a lo
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 import platform
@@ -46,11 +45,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from common import RESULTS as ALL_RESULTS
+from common import machine, write_csv
 
 import lmcontrol as lmc
 from lmcontrol.apps.paper import PAPER_CASES
 
-RESULTS = Path(__file__).resolve().parent / "results" / "solvers"
+RESULTS = ALL_RESULTS / "solvers"
 SHIFT = 10.0  # seconds, the shift of the shifted geometric mean
 DP = ("pi", "vi")
 FIELDS = ["case", "boxes", "n_boxes", "gamma", "gamma_label", "solver", "form", "status",
@@ -272,6 +273,7 @@ def sweep(args: argparse.Namespace) -> list[dict[str, Any]]:
                     print(f"{case.case:24s} {nb:4d}^2 gamma {r.get('gamma', '')!s:8s} "
                           f"{r['solver']:13s} {r['status']:22s} "
                           f"solve {float(r.get('solve_s', float('nan'))):8.3f}s", flush=True)
+            write_csv(rows, Path(args.out) / "runs.csv", FIELDS)  # so far: a cut run keeps it
     return rows
 
 
@@ -350,14 +352,6 @@ def plot(rows: list[dict[str, Any]], summary: list[dict[str, Any]], path: Path) 
     plt.close(fig)
 
 
-def write_csv(path: Path, rows: list[dict[str, Any]], fields: list[str]) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in fields})
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a smoke run of seconds")
@@ -401,13 +395,13 @@ def main(argv: list[str] | None = None) -> int:
     args.solvers = args.solvers.split(",") if args.solvers else None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print(f"lmcontrol {lmc.__version__}, Python {platform.python_version()}, "
-          f"{os.cpu_count()} cores, {platform.machine()}; time limit {args.time_limit:g} s")
+    print(f"lmcontrol {lmc.__version__}, Python {platform.python_version()}; {machine()}; "
+          f"time limit {args.time_limit:g} s", flush=True)
     t0 = time.perf_counter()
     rows = sweep(args)
     summary = summarize(rows, args.time_limit)
-    write_csv(out / "runs.csv", rows, FIELDS)
-    write_csv(out / "summary.csv", summary,
+    write_csv(rows, out / "runs.csv", FIELDS)
+    write_csv(summary, out / "summary.csv",
               ["solver", "form", "runs", "failures", "sgm_solve_s", "loglog_slope"])
     plot(rows, summary, out / "solve_time_vs_boxes.png")
     print(f"\n{'solver':14s}{'form':8s}{'runs':>6s}{'fail':>6s}{'sgm solve [s]':>15s}"

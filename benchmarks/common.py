@@ -12,10 +12,12 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 def write_csv(rows: list[dict], path: Path, fields: list[str] | tuple[str, ...] | None = None
               ) -> Path:
-    """Write ``rows`` (dicts with the same keys) as CSV to ``path`` (folders created)."""
+    """Write ``rows`` as CSV to ``path`` (folders created): the columns ``fields`` (default the
+    first row's keys), a key a row lacks left empty, a key not among them left out."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(fields or rows[0]))
+        w = csv.DictWriter(fh, fieldnames=list(fields or rows[0]), restval="",
+                           extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
     return path
