@@ -269,7 +269,7 @@ def certify(
         only saves the factorization.
     bound
         Also prove rigorous bounds on ``max |V - V*|`` and the policy's optimality gap
-        (:func:`~lmcontrol.mdp.verified.verify_bound`: one more sparse LU).
+        (:func:`~lmcontrol.mdp.verified.verify_bound`: two more solves with ``I - gamma P_u``).
 
     Returns
     -------

@@ -97,8 +97,9 @@ def solve(
         vector (spectral policy iteration, at most :data:`CLAIM_CHECK_SECONDS`).
     bound
         Prove rigorous bounds on ``max |V - V*|`` and the policy's optimality gap
-        (:attr:`Certificate.bound`); ``"optimal"`` then needs the proof. About doubles the
-        certificate's time (one more sparse LU; ``benchmarks/bench_verified.py``).
+        (:attr:`Certificate.bound`); ``"optimal"`` then needs the proof. Two more solves with
+        ``I - gamma P_u`` and a few sparse products (``benchmarks/bench_verified.py`` measures
+        the cost against the float certificate).
     **options
         Passed to the backend (e.g. ``presolve="off"`` for HiGHS); see each backend's page.
 
