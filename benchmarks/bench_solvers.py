@@ -3,13 +3,14 @@
 Usage::
 
     python benchmarks/bench_solvers.py --quick          # seconds: a smoke run
-    python benchmarks/bench_solvers.py                  # the full run (tens of minutes)
+    python benchmarks/bench_solvers.py                  # the full run (about an hour here)
     python benchmarks/bench_solvers.py --grids 20,30 --gammas 1.05 --cases case1
 
-For each case (the paper's Case 1 and Case 2 at erasure 0.15 and 0.5) and grid size, at the
-default gamma 1.05, and on Case 1 also at gamma 1.0, 1.1 and ``near`` = 0.999 gamma_max.lower
-(the LP backends up to 50 x 50 there), every available backend runs both LP forms (the DP
-backends once: they answer both) with a time limit, and the row records: lmcontrol's status
+For each case (the paper's Case 1 and Case 2 at erasure 0.15 and 0.5) and grid size (the LP
+backends on 20^2 to 40^2, the DP backends also on 50^2 to 200^2), at the default gamma 1.05,
+and on Case 1 also at gamma 1.0, 1.1 and ``near`` = 0.999 gamma_max.lower (the LP backends up
+to 30 x 30 there), every available backend runs both LP forms (the DP backends once: they
+answer both) with a time limit of 60 s, and the row records: lmcontrol's status
 (certified), the objective error against the certified optimum of ``"pi"``, the certificate's
 duality gap, residuals and one-control-per-box violations, compile and solve time, and the
 peak resident memory the solve added (sampled every 5 ms). A run that fails or hits its limit
@@ -357,8 +358,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="a smoke run of seconds")
     ap.add_argument("--cases", default="case1,erasure0.15,erasure0.5",
                     help="comma-separated: case1, erasure0.15, erasure0.5")
-    ap.add_argument("--grids", default="20,30,40,50,70", help="boxes per side, LP backends")
-    ap.add_argument("--dp-grids", default="100,150,200,300",
+    ap.add_argument("--grids", default="20,30,40", help="boxes per side, LP backends")
+    ap.add_argument("--dp-grids", default="50,70,100,150,200",
                     help="extra boxes per side for the DP backends only")
     ap.add_argument("--gammas", default="1.05",
                     help="comma-separated gammas run on every case and grid; 'near' is "
@@ -367,12 +368,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="further gammas, run on the --sweep-cases only")
     ap.add_argument("--sweep-cases", default="case1",
                     help="cases that get the --gamma-sweep (comma-separated)")
-    ap.add_argument("--sweep-max-grid", type=int, default=50,
+    ap.add_argument("--sweep-max-grid", type=int, default=30,
                     help="largest LP grid of the gamma sweep (the DP backends run on all)")
     ap.add_argument("--discounts", default="0.99,0.999", help="gammas for the mdpsolver study")
     ap.add_argument("--mdpsolver-grids", default="70", help="boxes per side for mdpsolver")
     ap.add_argument("--samples", type=int, default=10, help="sample points per box")
-    ap.add_argument("--time-limit", type=float, default=120.0, help="seconds per run")
+    ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per run")
     ap.add_argument("--solvers", default=None, help="comma-separated backends (default all)")
     ap.add_argument("--no-peers", dest="peers", action="store_false",
                     help="skip scipy-linprog and mdpsolver")
