@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from numbers import Integral, Real
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -53,6 +53,13 @@ def _int_fix(minimum: int | None, maximum: int | None) -> str:
     return "Give an integer."
 
 
+@overload
+def check_float(name: str, value: object, *, positive: bool = ..., nonnegative: bool = ...,
+                finite: bool = ..., allow_none: Literal[False] = ..., example: str = ...
+                ) -> float: ...
+@overload
+def check_float(name: str, value: object, *, positive: bool = ..., nonnegative: bool = ...,
+                finite: bool = ..., allow_none: bool, example: str = ...) -> float | None: ...
 def check_float(name: str, value: object, *, positive: bool = False, nonnegative: bool = False,
                 finite: bool = True, allow_none: bool = False, example: str = "") -> float | None:
     """A real number (not bool, not str): finite unless ``finite=False``, and signed as asked."""
@@ -76,9 +83,7 @@ def check_float(name: str, value: object, *, positive: bool = False, nonnegative
 
 def check_gamma(gamma: object, name: str = "gamma") -> float:
     """The paper's gamma as a float: finite and positive (gamma > 1 is allowed)."""
-    v = check_float(name, gamma, positive=True, example="1.05 (the paper allows gamma > 1)")
-    assert v is not None
-    return v
+    return check_float(name, gamma, positive=True, example="1.05 (the paper allows gamma > 1)")
 
 
 def check_time_limit(time_limit: object, name: str = "time_limit") -> float | None:

@@ -158,7 +158,7 @@ def gamma_max(
     t0 = time.perf_counter()
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    tol = check_float("tol", tol, positive=True, example="1e-6")  # type: ignore[assignment]
+    tol = check_float("tol", tol, positive=True, example="1e-6")
     if not 1e-13 <= tol < 1:
         raise InputError("tol", tol, "Give a relative tolerance in [1e-13, 1), e.g. 1e-6.")
     max_iter = check_int("max_iter", max_iter, minimum=1)

@@ -110,7 +110,7 @@ def choose_substeps(
     engine
         ``"auto"`` (compiled when available) or ``"numpy"``.
     """
-    tol = check_float("substep_tol", tol, positive=True, example="1e-3")  # type: ignore[assignment]
+    tol = check_float("substep_tol", tol, positive=True, example="1e-3")
     probes = check_int("probes", probes, minimum=1)
     seed = check_seed(seed)
     if not candidates or any(int(k) != k or k < 1 for k in candidates):
