@@ -66,7 +66,7 @@ def _labels(value: object, q: int, what: str, default: Sequence[str]) -> tuple[s
     return tuple(value)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Domain:
     """A compact box ``[lower, upper]`` of R^q; ``periodic[k]`` marks wrapping dimensions.
 
@@ -82,24 +82,29 @@ class Domain:
         Coordinate units (default ``""``: dimensionless).
     """
 
+    # the constructor takes sequences and None defaults; the fields hold the validated,
+    # read-only values (hence init=False and the explicit __init__)
     lower: np.ndarray
     upper: np.ndarray
-    periodic: np.ndarray = field(default=None)  # type: ignore[assignment]
-    names: tuple[str, ...] = field(default=None)  # type: ignore[assignment]
-    units: tuple[str, ...] = field(default=None)  # type: ignore[assignment]
+    periodic: np.ndarray
+    names: tuple[str, ...]
+    units: tuple[str, ...]
 
-    def __post_init__(self) -> None:
-        lower, upper = _bounds(self.lower, self.upper, "domain")
+    def __init__(self, lower: np.ndarray | Sequence[float], upper: np.ndarray | Sequence[float],
+                 periodic: np.ndarray | Sequence[bool] | None = None,
+                 names: Sequence[str] | None = None, units: Sequence[str] | None = None
+                 ) -> None:
+        lower, upper = _bounds(lower, upper, "domain")
         q = lower.size
-        if self.periodic is None:
+        if periodic is None:
             periodic = np.zeros(q, dtype=bool)
         else:
-            periodic = np.atleast_1d(np.asarray(self.periodic))
+            given = periodic
+            periodic = np.atleast_1d(np.asarray(given))
             if periodic.shape != (q,) or periodic.dtype != bool:
-                raise InputError("periodic", self.periodic,
-                                 f"Give {q} booleans, one per dimension.")
-        names = _labels(self.names, q, "names", [f"x{k}" for k in range(q)])
-        units = _labels(self.units, q, "units", [""] * q)
+                raise InputError("periodic", given, f"Give {q} booleans, one per dimension.")
+        names = _labels(names, q, "names", [f"x{k}" for k in range(q)])
+        units = _labels(units, q, "units", [""] * q)
         for arr in (lower, upper, periodic):
             arr.setflags(write=False)
         object.__setattr__(self, "lower", lower)
@@ -163,7 +168,7 @@ class Domain:
         return np.all(inside | self.periodic, axis=-1)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class BoxGrid:
     """A regular grid of boxes over ``[lower, upper]`` with ``shape[k]`` boxes along dimension k.
 
@@ -179,21 +184,28 @@ class BoxGrid:
         Coordinate names and units (see :class:`Domain`).
     """
 
+    # as in Domain: the constructor takes sequences and None defaults, the fields hold the
+    # validated values
     lower: np.ndarray
     upper: np.ndarray
     shape: tuple[int, ...]
-    periodic: np.ndarray = field(default=None)  # type: ignore[assignment]
-    names: tuple[str, ...] = field(default=None)  # type: ignore[assignment]
-    units: tuple[str, ...] = field(default=None)  # type: ignore[assignment]
+    periodic: np.ndarray
+    names: tuple[str, ...]
+    units: tuple[str, ...]
     domain: Domain = field(init=False, repr=False)
 
-    def __post_init__(self) -> None:
-        dom = Domain(self.lower, self.upper, self.periodic, self.names, self.units)
-        raw = self.shape
-        items = list(raw) if isinstance(raw, tuple | list | np.ndarray) else [raw]
-        if len(items) != dom.dim or not all(
-                isinstance(s, int | np.integer) and not isinstance(s, bool | np.bool_) and s >= 1
-                for s in items):
+    def __init__(self, lower: np.ndarray | Sequence[float], upper: np.ndarray | Sequence[float],
+                 shape: int | Sequence[int] | np.ndarray,
+                 periodic: np.ndarray | Sequence[bool] | None = None,
+                 names: Sequence[str] | None = None, units: Sequence[str] | None = None
+                 ) -> None:
+        dom = Domain(lower, upper, periodic, names, units)
+        raw = shape
+        items: list[object] = (list(raw) if isinstance(raw, tuple | list | np.ndarray)
+                               else [raw])
+        counts = tuple(int(s) for s in items if isinstance(s, int | np.integer)
+                       and not isinstance(s, bool | np.bool_) and s >= 1)
+        if len(items) != dom.dim or len(counts) != len(items):
             raise InputError("boxes", raw, f"Give {dom.dim} positive integers, one box count "
                              "per dimension.")
         object.__setattr__(self, "domain", dom)
@@ -202,7 +214,7 @@ class BoxGrid:
         object.__setattr__(self, "periodic", dom.periodic)
         object.__setattr__(self, "names", dom.names)
         object.__setattr__(self, "units", dom.units)
-        object.__setattr__(self, "shape", tuple(int(s) for s in items))
+        object.__setattr__(self, "shape", counts)
 
     @classmethod
     def from_domain(cls, domain: Domain, shape: Sequence[int]) -> BoxGrid:
