@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -27,7 +27,7 @@ CostFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 Sampler = Callable[[np.random.Generator, int], np.ndarray]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class NoiseModel:
     """The noise xi: quantized values for the discretization, a sampler for simulation.
 
@@ -44,16 +44,21 @@ class NoiseModel:
         Short description shown in reports.
     """
 
+    # the constructor takes sequences; the fields hold the validated (L, p) and (L,) arrays
     values: np.ndarray
     probs: np.ndarray
-    sampler: Sampler | None = None
-    name: str = "discrete"
+    sampler: Sampler | None
+    name: str
 
-    def __post_init__(self) -> None:
-        values = np.asarray(self.values, dtype=float)
+    def __init__(self, values: np.ndarray | Sequence[float] | Sequence[Sequence[float]],
+                 probs: np.ndarray | Sequence[float], sampler: Sampler | None = None,
+                 name: str = "discrete") -> None:
+        object.__setattr__(self, "sampler", sampler)
+        object.__setattr__(self, "name", name)
+        values = np.asarray(values, dtype=float)
         if values.ndim == 1:
             values = values[:, None]
-        probs = np.atleast_1d(np.asarray(self.probs, dtype=float))
+        probs = np.atleast_1d(np.asarray(probs, dtype=float))
         if values.ndim != 2 or values.shape[0] == 0 or probs.shape != (values.shape[0],):
             raise InputError(
                 "probs", probs,
@@ -88,6 +93,11 @@ class NoiseModel:
             return out.reshape(n, self.dim)
         idx = rng.choice(self.n_values, size=n, p=self.probs)
         return self.values[idx]
+
+
+def _mean_noise(noise: NoiseModel) -> np.ndarray:
+    """``sum_l v^l xi^l``, shape ``(p,)``: the default nominal noise of a system."""
+    return noise.probs @ noise.values
 
 
 def discrete_noise(values: Sequence[float] | np.ndarray, probs: Sequence[float] | np.ndarray,
@@ -135,7 +145,7 @@ def deterministic_noise() -> NoiseModel:
     return NoiseModel(np.zeros((1, 1)), np.ones(1), None, "none")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class ControlledSystem:
     """A stochastic controlled map ``x' = T(x, u, xi)`` on a box domain.
 
@@ -177,78 +187,102 @@ class ControlledSystem:
         the claim on sample points and refuses a wrong one.
     """
 
+    # the constructor takes sequences and None defaults; the fields hold the validated,
+    # read-only values (nominal_noise, control_names and control_units are never None)
     step: StepFn
     domain: Domain
     controls: np.ndarray
     noise: NoiseModel
     cost: CostFn
     equilibrium: np.ndarray
-    name: str = "system"
-    nominal_noise: np.ndarray | None = None
-    params: dict = field(default_factory=dict)
-    linearization: tuple[np.ndarray, np.ndarray] | None = None
-    control_names: tuple[str, ...] | None = None
-    control_units: tuple[str, ...] | None = None
-    dt: float | None = None
-    control_free_noise: tuple[int, ...] = ()
+    name: str
+    nominal_noise: np.ndarray
+    params: dict[str, Any]
+    linearization: tuple[np.ndarray, np.ndarray] | None
+    control_names: tuple[str, ...]
+    control_units: tuple[str, ...]
+    dt: float | None
+    control_free_noise: tuple[int, ...]
 
-    def __post_init__(self) -> None:
-        if not callable(self.step):
-            raise InputError("step", self.step, "Pass a callable step(x, u, xi) -> x_next.")
-        if not callable(self.cost):
-            raise InputError("cost", self.cost, "Pass a callable cost(x, u, xi) -> (n,).")
-        if not isinstance(self.domain, Domain):
-            raise InputError("domain", self.domain, "Pass an lmcontrol.Domain.")
-        controls = np.array(self.controls, dtype=float)
-        if controls.ndim == 1:
-            controls = controls[:, None]
-        if controls.ndim != 2 or controls.shape[0] == 0:
-            raise InputError("controls", self.controls,
+    def __init__(
+        self,
+        step: StepFn,
+        domain: Domain,
+        controls: np.ndarray | Sequence[float] | Sequence[Sequence[float]],
+        noise: NoiseModel,
+        cost: CostFn,
+        equilibrium: np.ndarray | Sequence[float],
+        name: str = "system",
+        nominal_noise: np.ndarray | Sequence[float] | None = None,
+        params: dict[str, Any] | None = None,
+        linearization: tuple[np.ndarray, np.ndarray] | None = None,
+        control_names: Sequence[str] | None = None,
+        control_units: Sequence[str] | None = None,
+        dt: float | None = None,
+        control_free_noise: Sequence[int] = (),
+    ) -> None:
+        if not callable(step):
+            raise InputError("step", step, "Pass a callable step(x, u, xi) -> x_next.")
+        if not callable(cost):
+            raise InputError("cost", cost, "Pass a callable cost(x, u, xi) -> (n,).")
+        if not isinstance(domain, Domain):
+            raise InputError("domain", domain, "Pass an lmcontrol.Domain.")
+        ctrl = np.array(controls, dtype=float)
+        if ctrl.ndim == 1:
+            ctrl = ctrl[:, None]
+        if ctrl.ndim != 2 or ctrl.shape[0] == 0:
+            raise InputError("controls", controls,
                              "Give at least one control value, as an (M,) or (M, d) array.",
                              problem="empty control set")
-        if not np.all(np.isfinite(controls)):
-            raise InputError("controls", controls, "Control values must be finite.")
-        eq = np.atleast_1d(np.array(self.equilibrium, dtype=float))
-        if eq.shape != (self.domain.dim,):
-            raise InputError("equilibrium", eq, f"Give {self.domain.dim} coordinates.")
+        if not np.all(np.isfinite(ctrl)):
+            raise InputError("controls", ctrl, "Control values must be finite.")
+        eq = np.atleast_1d(np.array(equilibrium, dtype=float))
+        if eq.shape != (domain.dim,):
+            raise InputError("equilibrium", eq, f"Give {domain.dim} coordinates.")
         nominal = (
-            self.noise.probs @ self.noise.values
-            if self.nominal_noise is None
-            else np.atleast_1d(np.array(self.nominal_noise, dtype=float))
+            _mean_noise(noise)
+            if nominal_noise is None
+            else np.atleast_1d(np.array(nominal_noise, dtype=float))
         )
-        d = controls.shape[1]
+        d = ctrl.shape[1]
         names = ("u",) if d == 1 else tuple(f"u{k}" for k in range(d))
-        cnames = names if self.control_names is None else tuple(self.control_names)
-        cunits = ("",) * d if self.control_units is None else tuple(self.control_units)
+        cnames = names if control_names is None else tuple(control_names)
+        cunits = ("",) * d if control_units is None else tuple(control_units)
         if len(cnames) != d or len(cunits) != d or not all(
                 isinstance(v, str) for v in (*cnames, *cunits)):
             raise InputError("control_names/control_units", (cnames, cunits),
                              f"Give {d} strings each, one per control coordinate.")
-        if self.dt is not None and not (isinstance(self.dt, int | float)
-                                        and not isinstance(self.dt, bool)
-                                        and np.isfinite(self.dt) and self.dt > 0):
-            raise InputError("dt", self.dt, "Give the sampling period in seconds (a positive "
+        if dt is not None and not (isinstance(dt, int | float) and not isinstance(dt, bool)
+                                   and np.isfinite(dt) and dt > 0):
+            raise InputError("dt", dt, "Give the sampling period in seconds (a positive "
                              "number), or None for a map without a time scale.")
-        free = self.control_free_noise
+        free: tuple[int, ...] | None
         try:
-            free = tuple(sorted({int(v) for v in free}))
+            free = tuple(sorted({int(v) for v in control_free_noise}))
         except (TypeError, ValueError):
-            free = None  # type: ignore[assignment]
-        if free is None or any(v < 0 or v >= self.noise.n_values for v in free) or any(
-                isinstance(v, bool) for v in self.control_free_noise):
-            raise InputError("control_free_noise", self.control_free_noise,
-                             f"Give indices of noise values in 0..{self.noise.n_values - 1}.")
-        if isinstance(self.step, RK4Flow) and self.dt is not None and \
-                self.step.dt != float(self.dt):
-            raise InputError("dt", self.dt, f"The RK4Flow integrates over dt = {self.step.dt}; "
+            free = None
+        if free is None or any(v < 0 or v >= noise.n_values for v in free) or any(
+                isinstance(v, bool) for v in control_free_noise):
+            raise InputError("control_free_noise", control_free_noise,
+                             f"Give indices of noise values in 0..{noise.n_values - 1}.")
+        if isinstance(step, RK4Flow) and dt is not None and step.dt != float(dt):
+            raise InputError("dt", dt, f"The RK4Flow integrates over dt = {step.dt}; "
                              "give the same sampling period (or dt=None).")
-        for arr in (controls, eq, nominal):
+        for arr in (ctrl, eq, nominal):
             arr.setflags(write=False)
-        object.__setattr__(self, "controls", controls)
+        object.__setattr__(self, "step", step)
+        object.__setattr__(self, "domain", domain)
+        object.__setattr__(self, "controls", ctrl)
+        object.__setattr__(self, "noise", noise)
+        object.__setattr__(self, "cost", cost)
         object.__setattr__(self, "equilibrium", eq)
+        object.__setattr__(self, "name", name)
         object.__setattr__(self, "nominal_noise", nominal)
+        object.__setattr__(self, "params", {} if params is None else params)
+        object.__setattr__(self, "linearization", linearization)
         object.__setattr__(self, "control_names", cnames)
         object.__setattr__(self, "control_units", cunits)
+        object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "control_free_noise", free)
 
     @classmethod
@@ -459,8 +493,8 @@ class ControlledSystem:
 
     def control_label(self, k: int = 0) -> str:
         """Axis label of control coordinate k: ``"name [unit]"``."""
-        unit = self.control_units[k]  # type: ignore[index]
-        name = self.control_names[k]  # type: ignore[index]
+        unit = self.control_units[k]
+        name = self.control_names[k]
         return f"{name} [{unit}]" if unit else name
 
     def __call__(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -512,7 +546,8 @@ class ControlledSystem:
     def with_noise(self, noise: NoiseModel) -> ControlledSystem:
         """A copy with another noise model (which noise values erase the input is forgotten:
         declare ``control_free_noise`` again for the new values)."""
-        return replace(self, noise=noise, nominal_noise=None, control_free_noise=())
+        return replace(self, noise=noise, nominal_noise=_mean_noise(noise),
+                       control_free_noise=())
 
 
 @dataclass(frozen=True)

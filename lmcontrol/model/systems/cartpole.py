@@ -160,6 +160,7 @@ def cart_pole_4d(
     kind = noise.lower() if isinstance(noise, str) else noise
     nominal: np.ndarray | None = None
     nz: NoiseModel
+    free: tuple[int, ...]  # the noise values whose image ignores the control
     if kind == "damping":
         if not (sigma >= 0 and np.isfinite(sigma)):
             raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")

@@ -129,6 +129,7 @@ def cart_pendulum(
     kind = noise.lower()
     nominal: np.ndarray | None = None
     nz: NoiseModel
+    free: tuple[int, ...]  # the noise values whose image ignores the control
     if kind == "damping":
         if not (sigma >= 0 and np.isfinite(sigma)):
             raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")
