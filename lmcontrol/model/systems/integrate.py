@@ -131,14 +131,14 @@ def check_vector_field(field: Callable[[Any, Any, Any, Any], object], x: np.ndar
     """Call ``field`` on probe points and refuse the usual mistakes with a message that says
     what to write instead.
 
-    ``field`` is typed as any callable on four arguments, not :data:`VectorField`: it is the
-    user's function, not yet checked, and one that returns its derivative is refused here
-    with a hint. The field is evaluated twice (numpy path) on ``x (n, q)``, ``u (n, d)``, ``xi (n, p)``
+    The field is evaluated twice (numpy path) on ``x (n, q)``, ``u (n, d)``, ``xi (n, p)``
     with ``out`` prefilled by two different sentinels: a coordinate still holding the
     sentinel in both runs was never written. Refused: an exception (typically an index or
     shape error of row-major code), a changed input, a coordinate never written (with a hint
     when the field *returned* its derivative instead). Values are not judged: a field may be
-    non-finite somewhere (:func:`lmcontrol.discretize` reports where).
+    non-finite somewhere (:func:`lmcontrol.discretize` reports where). ``field`` is typed as
+    any callable of four arguments, not :data:`VectorField`: it is the user's function, not
+    yet checked, and one that returns its derivative gets the hint.
 
     Raises
     ------
