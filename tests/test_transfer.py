@@ -204,3 +204,14 @@ def test_saves_are_byte_identical_and_carry_no_build_time(tmp_path):
     pa, pb = a.save(tmp_path / "a.npz"), b.save(tmp_path / "b.npz")
     assert pa.read_bytes() == pb.read_bytes()
     assert a.digest == b.digest == lmc.TransferModel.load(pa).digest
+
+
+def test_params_none_is_no_params_and_a_non_mapping_is_refused():
+    # the refusal's message has always said "a dict or None"; None was refused until the
+    # constructor was typed (params: Mapping | None)
+    P = [np.array([[1.0, 0.0], [0.5, 0.5]])]
+    model = lmc.TransferModel(P, np.zeros((1, 2)), [0], None, None, params=None)
+    assert dict(model.params) == {}
+    assert model.replace(params=None).params == model.params
+    with pytest.raises(InputError, match="a dict or None"):
+        lmc.TransferModel(P, np.zeros((1, 2)), [0], None, None, params=[("a", 1)])

@@ -227,7 +227,7 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class TransferModel:
     """The discretized controlled Perron-Frobenius data of the paper's section 4.
 
@@ -258,20 +258,35 @@ class TransferModel:
         model). :func:`lmcontrol.controller` uses it for the local LQR law.
     """
 
+    # the constructor takes lists, dense or sparse matrices and None defaults; the fields hold
+    # the validated, read-only values (m and controls are never None)
     P: tuple[sp.csr_matrix, ...]
     G: np.ndarray
     target: np.ndarray
     m: np.ndarray
     controls: np.ndarray
-    grid: BoxGrid | None = None
-    params: Mapping[str, Any] = field(default_factory=dict)
-    P_noise: tuple[tuple[sp.csr_matrix, ...], ...] | None = None
-    build_seconds: float | None = field(default=None, compare=False)
-    system: ControlledSystem | None = field(default=None, compare=False, repr=False)
+    grid: BoxGrid | None
+    params: Mapping[str, Any]
+    P_noise: tuple[tuple[sp.csr_matrix, ...], ...] | None
+    build_seconds: float | None = field(compare=False)
+    system: ControlledSystem | None = field(compare=False, repr=False)
 
     # ------------------------------------------------------------------ validation
-    def __post_init__(self) -> None:
-        P = self.P
+    def __init__(
+        self,
+        P: Sequence[Any] | np.ndarray | sp.spmatrix,
+        G: np.ndarray | Sequence[float] | Sequence[Sequence[float]],
+        target: np.ndarray | Sequence[int] | Sequence[bool],
+        m: np.ndarray | Sequence[float] | None,
+        controls: np.ndarray | Sequence[float] | Sequence[Sequence[float]] | None,
+        grid: BoxGrid | None = None,
+        params: Mapping[str, Any] | None = None,
+        P_noise: Sequence[Sequence[Any]] | None = None,
+        build_seconds: float | None = None,
+        system: ControlledSystem | None = None,
+    ) -> None:
+        if params is None:
+            params = {}
         if sp.issparse(P) or (isinstance(P, np.ndarray) and P.ndim == 2):
             P = [P]
         if isinstance(P, str | bytes) or not isinstance(P, Sequence) or len(P) == 0:
@@ -291,7 +306,7 @@ class TransferModel:
         if N < 2:
             raise InputError("P", f"{N} x {N}", "Give at least two boxes (a target and one "
                              "box to stabilize).", problem="too few boxes")
-        G = _real_array(self.G, "G")
+        G = _real_array(G, "G")
         if G.ndim == 1 and M == 1:
             G = G[None, :]
         if G.shape != (M, N):
@@ -303,55 +318,58 @@ class TransferModel:
                              f"Costs must be finite; control {a}, box {i} is not.",
                              problem="non-finite cost")
         if G.min() < 0:
-            a, i = np.unravel_index(int(np.argmin(G)), G.shape)
+            a, i = (int(v) for v in np.unravel_index(int(np.argmin(G)), G.shape))
             raise InputError("G", float(G[a, i]),
                              f"Stage costs must be nonnegative (control {a}, box {i}); "
                              "shift the cost by a constant.", problem="negative cost")
-        target = self._check_target(self.target, N)
-        if self.m is None:
+        target = self._check_target(target, N)
+        if m is None:
             m = np.ones(N)
         else:
-            m = _real_array(self.m, "m").ravel()
+            m = _real_array(m, "m").ravel()
         if m.shape != (N,):
             raise InputError("m", m.shape, f"m must have one entry per box, shape ({N},).",
                              problem="mismatched shapes")
         if not np.all(np.isfinite(m)) or m.min() <= 0:
             raise InputError("m", float(np.min(m)),
                              "The box measure m must be finite and positive.")
-        if self.controls is None:
+        if controls is None:
             controls = np.arange(M, dtype=float)[:, None]
         else:
-            controls = _real_array(self.controls, "controls")
+            controls = _real_array(controls, "controls")
             if controls.ndim == 1:
                 controls = controls[:, None]
         if controls.ndim != 2 or controls.shape[0] != M or not np.all(np.isfinite(controls)):
             raise InputError("controls", controls.shape,
                              f"Give one finite control value per matrix: {M} rows.",
                              problem="mismatched shapes")
-        if self.grid is not None:
-            if not isinstance(self.grid, BoxGrid):
-                raise InputError("grid", type(self.grid).__name__, "Pass a BoxGrid or None.")
-            if self.grid.n_boxes != N:
-                raise InputError("grid", self.grid.n_boxes, f"The grid must have N = {N} boxes.")
-        if not isinstance(self.params, Mapping):
-            raise InputError("params", type(self.params).__name__, "Give a dict or None.")
-        P_noise = None
-        if self.P_noise is not None:
-            P_noise = tuple(
+        if grid is not None:
+            if not isinstance(grid, BoxGrid):
+                raise InputError("grid", type(grid).__name__, "Pass a BoxGrid or None.")
+            if grid.n_boxes != N:
+                raise InputError("grid", grid.n_boxes, f"The grid must have N = {N} boxes.")
+        if not isinstance(params, Mapping):
+            raise InputError("params", type(params).__name__, "Give a dict or None.")
+        frozen_noise = None
+        if P_noise is not None:
+            frozen_noise = tuple(
                 tuple(FrozenCSR.freeze(_as_csr(Pal, f"P_noise[{a}][{l}]"))
                       for l, Pal in enumerate(row))
-                for a, row in enumerate(self.P_noise))
-            if len(P_noise) != M or len({len(r) for r in P_noise}) != 1 or any(
-                    Pal.shape != (N, N) for r in P_noise for Pal in r):
-                raise InputError("P_noise", len(P_noise),
+                for a, row in enumerate(P_noise))
+            if len(frozen_noise) != M or len({len(r) for r in frozen_noise}) != 1 or any(
+                    Pal.shape != (N, N) for r in frozen_noise for Pal in r):
+                raise InputError("P_noise", len(frozen_noise),
                                  f"Give M = {M} rows of L matrices of shape ({N}, {N}).")
         object.__setattr__(self, "P", tuple(mats))
         object.__setattr__(self, "G", _frozen(G))
         object.__setattr__(self, "target", _frozen(target))
         object.__setattr__(self, "m", _frozen(m))
         object.__setattr__(self, "controls", _frozen(controls))
-        object.__setattr__(self, "params", MappingProxyType(to_jsonable(dict(self.params))))
-        object.__setattr__(self, "P_noise", P_noise)
+        object.__setattr__(self, "grid", grid)
+        object.__setattr__(self, "params", MappingProxyType(to_jsonable(dict(params))))
+        object.__setattr__(self, "P_noise", frozen_noise)
+        object.__setattr__(self, "build_seconds", build_seconds)
+        object.__setattr__(self, "system", system)
 
     @staticmethod
     def _check_target(value: Any, N: int) -> np.ndarray:
@@ -390,10 +408,10 @@ class TransferModel:
     def from_matrices(
         cls,
         P: Sequence[Any],
-        G: np.ndarray,
+        G: np.ndarray | Sequence[float] | Sequence[Sequence[float]],
         target: Sequence[int] | np.ndarray,
-        m: np.ndarray | None = None,
-        controls: np.ndarray | None = None,
+        m: np.ndarray | Sequence[float] | None = None,
+        controls: np.ndarray | Sequence[float] | Sequence[Sequence[float]] | None = None,
     ) -> TransferModel:
         """Build a model from your own Markov data (row-stochastic, row i = from box i).
 
