@@ -120,8 +120,8 @@ def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
     meta, per = _split(arrays, model.n_controls)
     before = {f.name for f in folder.iterdir()}
     try:
-        files = {"meta": _write_chunk(folder, "meta", meta),
-                 "controls": [_write_chunk(folder, f"P{a}", per[a]) for a in range(len(per))]}
+        meta_file = _write_chunk(folder, "meta", meta)
+        control_files = [_write_chunk(folder, f"P{a}", per[a]) for a in range(len(per))]
     except BaseException:  # leave the folder as it was: the old model, nothing new
         for f in folder.iterdir():
             if f.name not in before and (_CHUNK.match(f.name) or f.name.endswith(".staging.npz")):
@@ -134,11 +134,11 @@ def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
         "M": model.n_controls,
         "noise_matrices": model.P_noise is not None,
         "digest": model.digest,
-        "files": files,
+        "files": {"meta": meta_file, "controls": control_files},
     }
     manifest["checksum"] = _manifest_checksum(manifest)
     atomic_write_text(folder / MANIFEST, json.dumps(manifest, sort_keys=True, indent=1) + "\n")
-    keep = {files["meta"]["name"], *(f["name"] for f in files["controls"])}
+    keep = {meta_file["name"], *(f["name"] for f in control_files)}
     for f in folder.iterdir():  # files of an earlier model in the same folder
         if _CHUNK.match(f.name) and f.name not in keep:
             f.unlink()
