@@ -264,7 +264,7 @@ class BoxGrid:
         multi = np.asarray(multi)
         return np.ravel_multi_index(tuple(multi.T), self.shape)
 
-    def centers(self, boxes: np.ndarray | None = None) -> np.ndarray:
+    def centers(self, boxes: np.ndarray | Sequence[int] | None = None) -> np.ndarray:
         """Centres of the boxes (all boxes by default), shape ``(n, q)``."""
         flat = np.arange(self.n_boxes) if boxes is None else np.asarray(boxes)
         return self.lower + (self.multi_index(flat) + 0.5) * self.widths
@@ -324,7 +324,8 @@ class BoxGrid:
         return self.domain.contains(points)
 
     # ------------------------------------------------------------------ boxes meeting sets
-    def boxes_meeting(self, lower: Sequence[float], upper: Sequence[float]) -> np.ndarray:
+    def boxes_meeting(self, lower: np.ndarray | Sequence[float],
+                      upper: np.ndarray | Sequence[float]) -> np.ndarray:
         """Boxes whose closure meets the closed box ``[lower, upper]`` (sorted flat indices).
 
         A point (``lower == upper``) selects the boxes whose closure contains it, e.g. the 4
@@ -365,7 +366,8 @@ class BoxGrid:
         return np.unique(self.flat_index(multi)).astype(np.int64)
 
     def target_boxes(
-        self, equilibrium: Sequence[float], radius: float | Sequence[float] | None = None
+        self, equilibrium: np.ndarray | Sequence[float],
+        radius: float | Sequence[float] | np.ndarray | None = None,
     ) -> np.ndarray:
         """The target set D_N: boxes meeting the neighbourhood ``equilibrium +- radius``.
 

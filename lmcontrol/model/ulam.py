@@ -26,6 +26,7 @@ not once per control: their images are the same for every control, so the model 
 
 from __future__ import annotations
 
+import functools
 import re
 import time
 import warnings
@@ -501,16 +502,18 @@ def discretize(
         if client is not None:
             from . import distributed
 
-            args = (system, grid, samples_per_box, sampling, seed, exit)
+            assert seed is not None  # drawn above for a distributed build
+            build = functools.partial(distributed.build, client, system, grid,
+                                      samples_per_box, sampling, seed, exit)
             rest = (keep_noise_matrices, chunks, chunk_samples, S, bar)
             try:
-                out = distributed.build(client, *args, eng, *rest)
+                out = build(eng, *rest)
             except NotCompilable as e:
                 if engine != "auto":
                     raise
                 warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
                 eng = "numpy"
-                out = distributed.build(client, *args, eng, *rest)
+                out = build(eng, *rest)
             parts, dist_noise, G, _ = out  # type: ignore[assignment]
             if dist_noise is not None:
                 noise_parts = dist_noise  # type: ignore[assignment]
