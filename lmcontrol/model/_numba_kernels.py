@@ -35,6 +35,7 @@ import os
 import types
 import warnings
 from collections.abc import Callable
+from typing import Literal, TypedDict
 
 # Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
 # other work, spinning OpenMP threads steal the cores the kernels need (measured: a 39,200-point
@@ -59,10 +60,23 @@ warnings.filterwarnings("ignore", category=nb.NumbaPerformanceWarning,
 
 __all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field"]
 
+
+
+class FieldOptions(TypedDict):
+    """The ``numba.njit`` keywords of a compiled vector field, typed (a plain dict at run
+    time) so that numba's stubs check ``njit(**FIELD_OPTIONS)``."""
+
+    error_model: Literal["python", "numpy"]
+
+
+class _KernelOptions(FieldOptions):
+    cache: bool
+
+
 #: Options every compiled vector field gets: numpy's error model (x / 0 is inf, as in numpy,
 #: not ZeroDivisionError), which also lets LLVM vectorize loops that divide.
-FIELD_OPTIONS = {"error_model": "numpy"}
-_KERNEL = {"error_model": "numpy", "cache": True}
+FIELD_OPTIONS: FieldOptions = {"error_model": "numpy"}
+_KERNEL: _KernelOptions = {"error_model": "numpy", "cache": True}
 
 # ---------------------------------------------------------------------------- sincos
 # Cephes' sin/cos: Cody-Waite reduction by pi/4 in three parts (exact for |x| < 2^26 * pi/4),
@@ -109,7 +123,9 @@ def _sincos_scalar(x: float) -> tuple[float, float]:  # pragma: no cover - compi
     return math.sin(x), math.cos(x)
 
 
-@overload(sincos, inline="always", jit_options=FIELD_OPTIONS)
+# a literal: numba types jit_options as its own (stub-only) TypedDict of every option, which
+# FieldOptions, holding one of them, is not structurally compatible with
+@overload(sincos, inline="always", jit_options={"error_model": FIELD_OPTIONS["error_model"]})
 def _sincos_overload(x):  # pragma: no cover - typing hook
     if isinstance(x, nbtypes.Float | nbtypes.Integer):
         return lambda x: _sincos_scalar(float(x))
@@ -437,13 +453,14 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
                 out[k0 + c, j] = xs[j, c]
 
 
-def specialize(template: types.FunctionType, suffix: str, parallel: bool, **inject: object
+def specialize(template: Callable[..., object], suffix: str, parallel: bool, **inject: object
                ) -> object:
     """A compiled copy of ``template`` whose globals also hold ``inject`` (e.g. ``FIELD``).
 
     The copy's qualified name carries ``suffix`` (the field's digest), so numba's on-disk cache
     keeps one entry per field and never serves one field's kernel for another.
     """
+    assert isinstance(template, types.FunctionType)  # the templates are plain functions
     glb = dict(template.__globals__)
     glb.update(inject)
     fn = types.FunctionType(template.__code__, glb, f"{template.__name__}__{suffix}",
@@ -454,12 +471,13 @@ def specialize(template: types.FunctionType, suffix: str, parallel: bool, **inje
     return nb.njit(parallel=parallel, **_KERNEL)(fn)
 
 
-def flow_kernels(field: object, suffix: str, dims: tuple[int, int, int] | None = None
-                 ) -> tuple[object, object, object]:
+def flow_kernels(field: Callable[..., object], suffix: str,
+                 dims: tuple[int, int, int] | None = None) -> tuple[object, object, object]:
     """``(flow, image_boxes, flow_points)`` compiled for one vector field: with the point flows
     for a field on ``dims = (q, d, p)`` (state, control, noise dimensions), or on the array flow
     alone (``dims=None``)."""
     flow = specialize(_rk4_template, suffix, False, FIELD=field)
+    block: object  # the point flow, compiled
     if dims is None:
         block = _no_points
     else:
