@@ -210,12 +210,13 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     iterations = 0
     solver = "lu"
     if method == "krylov" or (method == "auto" and n >= ITERATIVE_MIN):
-        ok = guess is not None and guess.V.shape == (n,)
-        x0 = guess.V if ok and np.all(np.isfinite(guess.V)) else V0
+        start = guess if guess is not None and guess.V.shape == (n,) else None
+        x0 = start.V if start is not None and np.all(np.isfinite(start.V)) else V0
         V, it1 = _krylov(A, g, x0 if x0 is not None and np.all(np.isfinite(x0)) else None)
         if V is not None:
             mu, it2 = _krylov(A.T.tocsr(), mdp.m1,
-                              guess.mu if ok and np.all(np.isfinite(guess.mu)) else None)
+                              start.mu if start is not None and np.all(np.isfinite(start.mu))
+                              else None)
             iterations = it1 + it2
         else:
             iterations = it1

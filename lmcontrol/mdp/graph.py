@@ -43,7 +43,7 @@ def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray
     graph. Returns ``(order, predecessors, absorbing, deficit)``."""
     n = mdp.n
     deficit = mdp.row_deficit
-    absorbing = (deficit > ABSORB_TOL).any(axis=0)
+    absorbing = np.any(deficit > ABSORB_TOL, axis=0)  # (n,): some control leaks mass
     S = _union_graph(mdp)
     src = np.nonzero(absorbing)[0]
     R = sp.csr_matrix((np.ones(S.nnz + src.size),

@@ -93,7 +93,7 @@ class RestrictedMDP:
         and an ``(n,)`` positive measure (validated)."""
         if isinstance(P1, str | bytes) or not isinstance(P1, Sequence) or not P1:
             raise InputError("P1", type(P1).__name__, "Give a non-empty list of matrices.")
-        mats = []
+        mats: list[sp.csr_matrix] = []
         for a, Pa in enumerate(P1):
             A = sp.csr_matrix(Pa, dtype=float) if not sp.issparse(Pa) else Pa.tocsr()
             n = A.shape[0]

@@ -17,6 +17,8 @@ the same bound and taking an upper bound (:func:`up`).
 
 from __future__ import annotations
 
+from typing import overload
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -35,13 +37,23 @@ def gamma_k(k: int) -> float:
     return float(np.nextafter(ku / (1.0 - ku), np.inf)) * (1.0 + 4 * UNIT_ROUNDOFF)
 
 
-def down(x: np.ndarray | float) -> np.ndarray:
-    """The float below ``x`` (a lower bound of the exact value behind one rounded result)."""
+@overload
+def down(x: float) -> float: ...
+@overload
+def down(x: np.ndarray) -> np.ndarray: ...
+def down(x: np.ndarray | float) -> np.ndarray | float:
+    """The float below ``x`` (a lower bound of the exact value behind one rounded result):
+    elementwise for an array, a numpy float (a ``float``) for a number."""
     return np.nextafter(x, -np.inf)
 
 
-def up(x: np.ndarray | float) -> np.ndarray:
-    """The float above ``x`` (an upper bound of the exact value behind one rounded result)."""
+@overload
+def up(x: float) -> float: ...
+@overload
+def up(x: np.ndarray) -> np.ndarray: ...
+def up(x: np.ndarray | float) -> np.ndarray | float:
+    """The float above ``x`` (an upper bound of the exact value behind one rounded result):
+    elementwise for an array, a numpy float (a ``float``) for a number."""
     return np.nextafter(x, np.inf)
 
 

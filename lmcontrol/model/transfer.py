@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 import scipy.sparse as sp
@@ -463,6 +463,10 @@ class TransferModel:
         mask[self.target] = False
         return _frozen(np.nonzero(mask)[0])
 
+    @overload
+    def expand(self, values: np.ndarray, fill: float = ...) -> np.ndarray: ...
+    @overload
+    def expand(self, values: None, fill: float = ...) -> None: ...
     def expand(self, values: np.ndarray | None, fill: float = 0.0) -> np.ndarray | None:
         """Values on the non-target boxes (last axis, order of :attr:`nontarget`) on all N boxes.
 
