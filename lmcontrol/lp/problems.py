@@ -148,9 +148,10 @@ class MeasureLP(_LPBase):
         The data scaling (see module docstring); :meth:`values` undoes it.
     """
 
-    theta: cp.Variable | None = None
-    balance: cp.Constraint | None = None
-    nonneg: cp.Constraint | None = None
+    # required, keyword-only (the base's fields have defaults): measure_lp always sets them
+    theta: cp.Variable = field(kw_only=True)
+    balance: cp.Constraint = field(kw_only=True)
+    nonneg: cp.Constraint = field(kw_only=True)
     form: str = "primal"
 
     def theta_matrix(self) -> np.ndarray:
@@ -192,8 +193,9 @@ class ValueLP(_LPBase):
         ``[bellman]``.
     """
 
-    V: cp.Variable | None = None
-    bellman: cp.Constraint | None = None
+    # required, keyword-only (the base's fields have defaults): value_lp always sets them
+    V: cp.Variable = field(kw_only=True)
+    bellman: cp.Constraint = field(kw_only=True)
     form: str = "dual"
 
     def theta_matrix(self) -> np.ndarray:
