@@ -103,3 +103,14 @@ def test_the_documented_python_control_example_runs():
     ours = lmc.trajectory(env["plant"], [2.0, 0.0], steps=100, policy=env["ctrl"].policy,
                           model=env["model"])
     np.testing.assert_allclose(states, ours, rtol=0, atol=1e-12)
+
+
+def test_a_target_radius_needs_the_equilibrium(case):
+    # with equilibrium=None the radius test compared NaNs and no state was ever in the target
+    _, model, sol = case
+    ctrl = lmc.controller(model, sol, target_radius=0.3)
+    assert ctrl.equilibrium is not None
+    near = ctrl.equilibrium + 0.1
+    assert ctrl.in_target(near[None, :])[0]
+    with pytest.raises(lmc.errors.InputError, match="radius without equilibrium"):
+        dataclasses.replace(ctrl, equilibrium=None)

@@ -128,6 +128,13 @@ class FeedbackLaw:
     equilibrium: np.ndarray | None = None
     description: str = ""
 
+    def __post_init__(self) -> None:
+        # without the equilibrium, |x - x_eq| <= radius compared NaNs: no state was in the target
+        if self.radius is not None and self.equilibrium is None:
+            raise InputError("equilibrium", None, "A target radius is measured from the "
+                             "equilibrium: pass equilibrium= (q,) with radius=.",
+                             problem="radius without equilibrium")
+
     @property
     def control_dim(self) -> int:
         """d, the dimension of u."""
@@ -136,6 +143,7 @@ class FeedbackLaw:
     def in_target(self, x: np.ndarray) -> np.ndarray:
         """Whether each state is in the target neighbourhood (the target boxes, or the radius)."""
         if self.radius is not None:
+            assert self.equilibrium is not None  # __post_init__ refuses a radius without it
             e = self.grid.domain.difference(np.asarray(x, dtype=float), self.equilibrium)
             return np.all(np.abs(e) <= self.radius, axis=1)
         box = self.grid.index(x)
