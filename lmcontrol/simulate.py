@@ -351,6 +351,7 @@ def trajectory(
     T = check_int("steps", steps, minimum=0)
     check_exit(exit)
     seed = check_seed(seed)
+    control: Callable[[np.ndarray], np.ndarray]
     if policy is None:
         if model is not None and model.grid is not None:
             grid = model.grid
@@ -358,8 +359,10 @@ def trajectory(
             grid = BoxGrid.from_domain(system.domain, (1,) * q)
         zeros = np.zeros((1, system.control_dim))
 
-        def control(z: np.ndarray) -> np.ndarray:
+        def zero_control(z: np.ndarray) -> np.ndarray:
             return np.broadcast_to(zeros, (z.shape[0], zeros.shape[1]))
+
+        control = zero_control
     else:
         if model is None:
             raise InputError("model", None, "Pass the TransferModel the policy was computed on.")

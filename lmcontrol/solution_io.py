@@ -208,8 +208,10 @@ def _dict(v: Any, key: str) -> dict[str, Any]:
     return v
 
 
-def _array(d: dict[str, np.ndarray], key: str, shape: tuple[int, ...], kind: str,
+def _array(d: dict[str, np.ndarray], key: str, shape: tuple[int | None, ...], kind: str,
            finite: bool = False) -> np.ndarray:
+    """``d[key]``, checked: of the dtype ``kind`` and of ``shape`` (None, a size no other
+    array gave, matches nothing)."""
     a = d[key]
     ok = {"f": np.issubdtype(a.dtype, np.floating), "i": np.issubdtype(a.dtype, np.integer),
           "b": a.dtype == bool}[kind]
@@ -326,8 +328,8 @@ def _from_arrays(d: dict[str, np.ndarray]) -> Solution:
         if key not in d:
             arr[key] = None
             continue
-        shape = (M, N) if key == "theta" else (N,)
-        arr[key] = _array(d, key, shape, "i" if key == "policy" else "f")  # type: ignore[arg-type]
+        want = (M, N) if key == "theta" else (N,)
+        arr[key] = _array(d, key, want, "i" if key == "policy" else "f")
     target = None
     if "target" in d:
         target = d["target"]
