@@ -22,7 +22,7 @@ min or max, NaN boxes left out).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -498,6 +498,13 @@ def plot_attraction_curve(sim_result: SimulationResult, ax: Axes | None = None,
     return ax
 
 
+class _LineStyle(TypedDict, total=False):
+    """Line2D keywords of a trajectory's line."""
+
+    color: str
+    ls: str
+
+
 def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
     """Times of n rows: ``dt * k`` for a scalar ``dt``, ``k`` (time steps) for None."""
     if t is None:
@@ -558,8 +565,8 @@ def plot_trajectories(
     title
         Axes title.
     """
-    trajs = {"open loop": open_loop, "closed loop": closed_loop}
-    trajs = {k: np.asarray(v, dtype=float) for k, v in trajs.items() if v is not None}
+    given = {"open loop": open_loop, "closed loop": closed_loop}
+    trajs = {k: np.asarray(v, dtype=float) for k, v in given.items() if v is not None}
     if not trajs:
         raise InputError("open_loop/closed_loop", None, "Give at least one trajectory.")
     for name, tr in trajs.items():
@@ -574,7 +581,8 @@ def plot_trajectories(
     if ylabel is None:
         ylabel = domain.label(component) if domain is not None else f"x{component}"
     ax = _axes(ax)
-    styles = {"open loop": dict(color="tab:red", ls="--"), "closed loop": dict(color="tab:blue")}
+    styles: dict[str, _LineStyle] = {"open loop": {"color": "tab:red", "ls": "--"},
+                                     "closed loop": {"color": "tab:blue"}}
     for name, tr in trajs.items():
         time = _time_axis(t, tr.shape[0], name)
         y = tr[:, component]
