@@ -134,7 +134,9 @@ def compare(
             row.update(duality_gap=c.duality_gap, primal_residual=c.primal_residual,
                        dual_infeasibility=c.dual_infeasibility, complementarity=c.complementarity,
                        multi_control_boxes=c.multi_control_boxes, max_split=c.max_split)
-        if ref is not None and s.V is not None:
+        # solve() gives V and the policy together (from the certificate), a reference too
+        if (ref is not None and ref.V is not None and ref.policy is not None
+                and s.V is not None and s.policy is not None):
             row["rel_objective_error"] = abs(s.objective - ref.objective) / max(
                 1.0, abs(ref.objective))
             row["V_agreement"] = float(np.max(np.abs(s.V[keep] - ref.V[keep]))
