@@ -281,15 +281,15 @@ def _dims(grid: BoxGrid, dims: Sequence[int] | None) -> tuple[int, int]:
     if dims is None:
         return (0, 1)
     try:
-        pair = tuple(int(k) for k in dims)  # type: ignore[union-attr]
-        ok = len(pair) == 2 and all(int(k) == k for k in dims)  # type: ignore[union-attr]
+        pair = tuple(int(k) for k in dims)
+        ok = len(pair) == 2 and all(int(k) == k for k in dims)
     except (TypeError, ValueError):
         pair, ok = (), False
     if not ok or pair[0] == pair[1] or not all(0 <= k < grid.dim for k in pair):
         names = ", ".join(f"{k}: {n}" for k, n in enumerate(grid.names))
         raise InputError("dims", dims, f"Give two different state dimensions (horizontal, "
                          f"vertical) among {names}.")
-    return pair  # type: ignore[return-value]
+    return pair[0], pair[1]
 
 
 def project(grid: BoxGrid, values: np.ndarray | Sequence[float],
@@ -510,7 +510,9 @@ def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
     if t is None:
         return np.arange(n, dtype=float)
     if np.ndim(t) == 0:
-        return float(_dt(t)) * np.arange(n)  # type: ignore[arg-type]
+        dt = _dt(t)
+        assert dt is not None  # t is not None here
+        return dt * np.arange(n)
     time = np.asarray(t, dtype=float)
     if time.shape != (n,):
         raise InputError("t", time, f"Give {n} times (one per row of {what}) or a scalar dt.")
@@ -694,7 +696,7 @@ def plot_controls(
         raise InputError("u", arr, f"Give (steps, d) controls with d > component={component}.")
     time = _time_axis(t, arr.shape[0], "u")
     if t is not None and np.ndim(t) == 0:
-        step = float(t)  # type: ignore[arg-type]
+        step = float(t)
     else:
         step = float(time[-1] - time[-2]) if time.size > 1 else 1.0
     ax = _axes(ax)

@@ -59,7 +59,7 @@ class RestrictedMDP:
     P1: tuple[sp.csr_matrix, ...]
     G1: np.ndarray
     m1: np.ndarray
-    stacked: sp.csr_matrix = field(repr=False, default=None)  # type: ignore[assignment]
+    stacked: sp.csr_matrix = field(repr=False)
 
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,

@@ -493,8 +493,9 @@ def discretize(
     M = system.n_controls
     per_block = max(1, chunk_samples // (L * S))
     starts = list(range(0, N, per_block)) if client is None else []
-    parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
-    noise_parts: list[list[list[tuple]]] = [[[] for _ in range(L)] for _ in range(M)]
+    Rows = tuple[np.ndarray, np.ndarray, np.ndarray]  # (indptr, indices, data) of a box range
+    parts: list[list[Rows]] = [[] for _ in range(M)]
+    noise_parts: list[list[list[Rows]]] = [[[] for _ in range(L)] for _ in range(M)]
     G = np.empty((M, N))
     t0 = time.perf_counter()
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=quiet)
@@ -514,9 +515,9 @@ def discretize(
                 warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
                 eng = "numpy"
                 out = build(eng, *rest)
-            parts, dist_noise, G, _ = out  # type: ignore[assignment]
+            parts, dist_noise, G, _ = out
             if dist_noise is not None:
-                noise_parts = dist_noise  # type: ignore[assignment]
+                noise_parts = dist_noise
         for lo in starts:
             hi = min(lo + per_block, N)
             try:

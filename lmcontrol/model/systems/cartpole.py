@@ -68,7 +68,7 @@ _ML = _MP * _L
 _TOTAL = _M + _MP
 
 
-def cart_pole_damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def cart_pole_damping_field(x, u, xi, out):
     """The cart-pole's vector field with joint damping ``zeta = xi[0]`` (coordinate-major).
 
     ``x[0]`` cart position, ``x[1]`` cart velocity, ``x[2]`` pole angle, ``x[3]`` angular
@@ -85,7 +85,7 @@ def cart_pole_damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
     out[3] = acc
 
 
-def cart_pole_erasure_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def cart_pole_erasure_field(x, u, xi, out):
     """The cart-pole's vector field with the force multiplied by ``xi[0]`` (1 received,
     0 erased), no damping."""
     th = x[2]

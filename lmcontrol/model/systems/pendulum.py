@@ -53,7 +53,7 @@ _DEN = _C["den"]
 _DAMP = 2.0 * float(np.sqrt(_A))
 
 
-def damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def damping_field(x, u, xi, out):
     """The pendulum's vector field with damping ``zeta = xi[0]`` (Case 1; xi = 0: no noise).
 
     Coordinate-major (see :mod:`lmcontrol.model.kernels`): ``x[0]`` the angle, ``x[1]`` the
@@ -67,7 +67,7 @@ def damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
     out[1] = num / (_DEN - _M_R * co * co) - _DAMP * xi[0] * om
 
 
-def erasure_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def erasure_field(x, u, xi, out):
     """The pendulum's vector field with the input multiplied by ``xi[0]`` (Case 2: 1 received,
     0 erased), no damping."""
     th = x[0]
