@@ -360,5 +360,15 @@ def build(
     info = {"workers": workers, "tasks": len(tasks), "boxes_per_task": nb,
             "controls_per_task": nc, "noise_per_task": nl,
             "seconds": time.perf_counter() - t0}
-    return parts, noise_parts, G, info  # type: ignore[return-value]
+    noise = (None if noise_parts is None
+             else [[_filled(slots) for slots in row] for row in noise_parts])
+    return [_filled(slots) for slots in parts], noise, G, info
+
+
+def _filled(slots: list[Rows | None]) -> list[Rows]:
+    """The rows of every box range, in order, once each task has filled its slot."""
+    rows = [r for r in slots if r is not None]
+    if len(rows) != len(slots):  # pragma: no cover - as_completed yields every future
+        raise RuntimeError(f"{len(slots) - len(rows)} box ranges of the build got no rows")
+    return rows
 
