@@ -17,7 +17,7 @@ Residuals are relative: a residual of ``r`` against data of size ``b`` is ``r / 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -333,19 +333,16 @@ def certify(
            else float("nan"))
     pol_obj = float(m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
     pol_gap = abs(pol_obj - d) / max(1.0, abs(d)) if np.isfinite(pol_obj) else float("inf")
-    fields_ = dict(
+    draft = Certificate(
         gamma=gamma, primal_residual=primal_residual, primal_negativity=primal_negativity,
         dual_infeasibility=dual_inf, primal_objective=p, dual_objective=d, duality_gap=gap,
         complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
         mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
         policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
+        bound=verify_bound(mdp, gamma, policy, Vu, V) if bound else None,
     )
-    if bound:
-        fields_["bound"] = verify_bound(mdp, gamma, policy, Vu, V)
-    draft = Certificate(**fields_)  # type: ignore[arg-type]
     ok, failures = draft.passes(tolerances)
-    return Certificate(**fields_, ok=ok, failures=failures, policy=policy,  # type: ignore[arg-type]
-                       mu=mu)
+    return replace(draft, ok=ok, failures=failures, policy=policy, mu=mu)
 
 
 def certify_policy(

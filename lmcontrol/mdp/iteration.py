@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import TypedDict
 
 import numpy as np
 
@@ -214,6 +215,15 @@ class Feasibility:
     message: str = ""
 
 
+class _SpectralFields(TypedDict):
+    """The :class:`Feasibility` fields every spectral decision reports."""
+
+    vi_iterations: int
+    spectral_iterations: int
+    rho_bracket: tuple[float, float]
+    tried: tuple[str, ...]
+
+
 def find_transient_policy(
     mdp: RestrictedMDP,
     gamma: float,
@@ -292,26 +302,27 @@ def find_transient_policy(
     sr = min_spectral_radius(mdp, decide_gamma=gamma, max_iter=spectral_iters,
                              time_limit=left())
     tried.append("spectral")
-    common = dict(vi_iterations=vi_iterations, spectral_iterations=sr.iterations,
-                  rho_bracket=(sr.lower, sr.upper), tried=tuple(tried))
+    common: _SpectralFields = {"vi_iterations": vi_iterations,
+                               "spectral_iterations": sr.iterations,
+                               "rho_bracket": (sr.lower, sr.upper), "tried": tuple(tried)}
     if sr.decided is Decision.FEASIBLE:
         ev = evaluate(mdp, sr.policy, gamma)
         if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "spectral", ev, **common)  # type: ignore[arg-type]
+            return Feasibility(Decision.FEASIBLE, "spectral", ev, **common)
     if sr.decided is Decision.INFEASIBLE:
         cert = repair_farkas(mdp, gamma, sr.w, "spectral policy iteration")
         if cert.verified:
             return Feasibility(
-                Decision.INFEASIBLE, "spectral", farkas=cert, **common,  # type: ignore[arg-type]
+                Decision.INFEASIBLE, "spectral", farkas=cert, **common,
                 message=f"no policy is stabilizing at gamma={gamma:g}: a vector w >= 0 with "
                 f"P^1_a w >= {sr.lower:.10g} w for every control (Farkas certificate, "
                 f"verified) proves min_u rho(P^1_u) >= {sr.lower:.10g}, i.e. gamma_max <= "
                 f"{1 / sr.lower:.10g}")
-        return Feasibility(Decision.UNKNOWN, "spectral", farkas=cert, **common,  # type: ignore[arg-type]
+        return Feasibility(Decision.UNKNOWN, "spectral", farkas=cert, **common,
                            message=f"gamma={gamma:g} is within rounding of gamma_max: the "
                            f"spectral Farkas vector does not verify ({cert.message})")
     return Feasibility(Decision.UNKNOWN, "spectral", hit_time_limit=sr.hit_time_limit,
-                       **common,  # type: ignore[arg-type]
+                       **common,
                        message=f"could not decide whether gamma={gamma:g} is stabilizable: "
                        f"min_u rho(P^1_u) lies in [{sr.lower:.10g}, {sr.upper:.10g}] "
                        f"({sr.message})")
