@@ -87,9 +87,9 @@ class BuildEstimate:
 
 def samples_count(samples_per_box: int | Sequence[int], sampling: str = "random") -> int:
     """S, the number of sample points per box, for either sampling rule (validated)."""
-    if sampling == "grid" and np.ndim(samples_per_box) == 1:
-        counts = [check_int("samples_per_box", c, minimum=1)
-                  for c in samples_per_box]  # type: ignore[union-attr]
+    if (sampling == "grid" and not isinstance(samples_per_box, int)
+            and np.ndim(samples_per_box) == 1):
+        counts = [check_int("samples_per_box", c, minimum=1) for c in samples_per_box]
         return int(np.prod(counts, dtype=object))
     return check_int("samples_per_box", samples_per_box, minimum=1)
 

@@ -448,8 +448,8 @@ def _skip(rng: np.random.Generator, n: int) -> None:
 
 
 def _grid_counts(samples_per_box: int | Sequence[int], dim: int) -> tuple[int, ...]:
-    if np.ndim(samples_per_box) == 1:
-        counts = tuple(check_int("samples_per_box", c, minimum=1) for c in samples_per_box)  # type: ignore[union-attr]
+    if not isinstance(samples_per_box, int) and np.ndim(samples_per_box) == 1:
+        counts = tuple(check_int("samples_per_box", c, minimum=1) for c in samples_per_box)
         if len(counts) != dim:
             raise InputError("samples_per_box", samples_per_box, f"Give {dim} counts.")
         return counts

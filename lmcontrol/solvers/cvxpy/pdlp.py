@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ...errors import InputError
 from ..base import positive_option
 from .runner import CvxpyBackend, check_proto_options, option_error
 
@@ -78,9 +79,9 @@ class PdlpBackend(CvxpyBackend):
 
         try:
             check_proto_options(self.name, options, solvers_pb2.PrimalDualHybridGradientParams)
-        except Exception as e:
-            if getattr(e, "argument", None) not in (None, "parameters_proto", "time_limit_sec"):
-                raise option_error(self.name, e.argument, options[e.argument],  # type: ignore[attr-defined]
+        except InputError as e:  # check_proto_options refuses only with InputError
+            if e.argument not in ("parameters_proto", "time_limit_sec"):
+                raise option_error(self.name, e.argument, options[e.argument],
                                    (*_SHORTCUTS, "parameters_proto")) from None
             raise
 
