@@ -22,7 +22,7 @@ min or max, NaN boxes left out).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -281,15 +281,15 @@ def _dims(grid: BoxGrid, dims: Sequence[int] | None) -> tuple[int, int]:
     if dims is None:
         return (0, 1)
     try:
-        pair = tuple(int(k) for k in dims)  # type: ignore[union-attr]
-        ok = len(pair) == 2 and all(int(k) == k for k in dims)  # type: ignore[union-attr]
+        pair = tuple(int(k) for k in dims)
+        ok = len(pair) == 2 and all(int(k) == k for k in dims)
     except (TypeError, ValueError):
         pair, ok = (), False
     if not ok or pair[0] == pair[1] or not all(0 <= k < grid.dim for k in pair):
         names = ", ".join(f"{k}: {n}" for k, n in enumerate(grid.names))
         raise InputError("dims", dims, f"Give two different state dimensions (horizontal, "
                          f"vertical) among {names}.")
-    return pair  # type: ignore[return-value]
+    return pair[0], pair[1]
 
 
 def project(grid: BoxGrid, values: np.ndarray | Sequence[float],
@@ -498,12 +498,21 @@ def plot_attraction_curve(sim_result: SimulationResult, ax: Axes | None = None,
     return ax
 
 
+class _LineStyle(TypedDict, total=False):
+    """Line2D keywords of a trajectory's line."""
+
+    color: str
+    ls: str
+
+
 def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
     """Times of n rows: ``dt * k`` for a scalar ``dt``, ``k`` (time steps) for None."""
     if t is None:
         return np.arange(n, dtype=float)
     if np.ndim(t) == 0:
-        return float(_dt(t)) * np.arange(n)  # type: ignore[arg-type]
+        dt = _dt(t)
+        assert dt is not None  # t is not None here
+        return dt * np.arange(n)
     time = np.asarray(t, dtype=float)
     if time.shape != (n,):
         raise InputError("t", time, f"Give {n} times (one per row of {what}) or a scalar dt.")
@@ -558,8 +567,8 @@ def plot_trajectories(
     title
         Axes title.
     """
-    trajs = {"open loop": open_loop, "closed loop": closed_loop}
-    trajs = {k: np.asarray(v, dtype=float) for k, v in trajs.items() if v is not None}
+    given = {"open loop": open_loop, "closed loop": closed_loop}
+    trajs = {k: np.asarray(v, dtype=float) for k, v in given.items() if v is not None}
     if not trajs:
         raise InputError("open_loop/closed_loop", None, "Give at least one trajectory.")
     for name, tr in trajs.items():
@@ -574,7 +583,8 @@ def plot_trajectories(
     if ylabel is None:
         ylabel = domain.label(component) if domain is not None else f"x{component}"
     ax = _axes(ax)
-    styles = {"open loop": dict(color="tab:red", ls="--"), "closed loop": dict(color="tab:blue")}
+    styles: dict[str, _LineStyle] = {"open loop": {"color": "tab:red", "ls": "--"},
+                                     "closed loop": {"color": "tab:blue"}}
     for name, tr in trajs.items():
         time = _time_axis(t, tr.shape[0], name)
         y = tr[:, component]
@@ -686,7 +696,7 @@ def plot_controls(
         raise InputError("u", arr, f"Give (steps, d) controls with d > component={component}.")
     time = _time_axis(t, arr.shape[0], "u")
     if t is not None and np.ndim(t) == 0:
-        step = float(t)  # type: ignore[arg-type]
+        step = float(t)
     else:
         step = float(time[-1] - time[-2]) if time.size > 1 else 1.0
     ax = _axes(ax)

@@ -140,7 +140,10 @@ def pick_gamma(model: lmc.TransferModel) -> float:
         return 1.5
     if gm.lower <= 1.0:
         return 0.7 * gm.lower
-    return 1.0 + 0.7 * (gm.lower - 1.0)
+    # at most 0.95 gamma_max: value iteration contracts like gamma / gamma_max, and a gamma
+    # within 1e-4 of gamma_max (1 + 0.7 (gamma_max - 1) for gamma_max = 1.0001) ran it into
+    # its iteration limit, an honest time_limit
+    return min(1.0 + 0.7 * (gm.lower - 1.0), 0.95 * gm.lower)
 
 
 def solved_pendulum(boxes: int, samples: int = 3) -> tuple:

@@ -199,8 +199,7 @@ class ClosedLoopSystem:
         self.B = gamma * self.Pu
         self.A = (sp.identity(self.n, format="csr") - self.B).tocsr()
         self._At: sp.csr_matrix | None = None
-        self._Ac: sp.csc_matrix | None = None
-        self._lu: spla.SuperLU | None = None
+        self._factor: tuple[sp.csc_matrix, spla.SuperLU] | None = None
         self.iterations = 0
 
     @property
@@ -224,13 +223,14 @@ class ClosedLoopSystem:
         """``A^{-1} b`` (``A'^{-1} b`` with ``trans``) by a sparse LU plus ``refine``
         refinement steps. Raises ``RuntimeError`` when ``A`` is exactly singular."""
         with np.errstate(all="ignore"):
-            if self._lu is None:
-                self._Ac = self.A.tocsc()
-                self._lu = spla.splu(self._Ac)
-            Ac, t = self._Ac, ("T" if trans else "N")
-            x = self._lu.solve(b, trans=t)
+            if self._factor is None:
+                Ac = self.A.tocsc()
+                self._factor = (Ac, spla.splu(Ac))
+            Ac, lu = self._factor
+            t = "T" if trans else "N"
+            x = lu.solve(b, trans=t)
             for _ in range(refine):
-                x = x + self._lu.solve(b - (Ac.T @ x if trans else Ac @ x), trans=t)
+                x = x + lu.solve(b - (Ac.T @ x if trans else Ac @ x), trans=t)
             return x
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False,
@@ -281,10 +281,11 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     V = mu = None
     solver = "lu"
     if system.iterative:
-        ok = guess is not None and guess.V.shape == (n,)
-        V = system.krylov(g, guess.V if ok and np.all(np.isfinite(guess.V)) else V0)
+        start = guess if guess is not None and guess.V.shape == (n,) else None
+        V = system.krylov(g, start.V if start is not None and np.all(np.isfinite(start.V))
+                          else V0)
         if V is not None:
-            mu = system.krylov(mdp.m1, guess.mu if ok else None, trans=True)
+            mu = system.krylov(mdp.m1, start.mu if start is not None else None, trans=True)
         if V is not None and mu is not None:
             solver = "krylov"
         else:

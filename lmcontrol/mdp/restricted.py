@@ -59,7 +59,7 @@ class RestrictedMDP:
     P1: tuple[sp.csr_matrix, ...]
     G1: np.ndarray
     m1: np.ndarray
-    stacked: sp.csr_matrix = field(repr=False, default=None)  # type: ignore[assignment]
+    stacked: sp.csr_matrix = field(repr=False)
 
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
@@ -93,7 +93,7 @@ class RestrictedMDP:
         and an ``(n,)`` positive measure (validated)."""
         if isinstance(P1, str | bytes) or not isinstance(P1, Sequence) or not P1:
             raise InputError("P1", type(P1).__name__, "Give a non-empty list of matrices.")
-        mats = []
+        mats: list[sp.csr_matrix] = []
         for a, Pa in enumerate(P1):
             A = sp.csr_matrix(Pa, dtype=float) if not sp.issparse(Pa) else Pa.tocsr()
             n = A.shape[0]

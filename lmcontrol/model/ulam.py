@@ -26,6 +26,7 @@ not once per control: their images are the same for every control, so the model 
 
 from __future__ import annotations
 
+import functools
 import re
 import time
 import warnings
@@ -492,8 +493,9 @@ def discretize(
     M = system.n_controls
     per_block = max(1, chunk_samples // (L * S))
     starts = list(range(0, N, per_block)) if client is None else []
-    parts: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(M)]
-    noise_parts: list[list[list[tuple]]] = [[[] for _ in range(L)] for _ in range(M)]
+    Rows = tuple[np.ndarray, np.ndarray, np.ndarray]  # (indptr, indices, data) of a box range
+    parts: list[list[Rows]] = [[] for _ in range(M)]
+    noise_parts: list[list[list[Rows]]] = [[[] for _ in range(L)] for _ in range(M)]
     G = np.empty((M, N))
     t0 = time.perf_counter()
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=quiet)
@@ -501,19 +503,21 @@ def discretize(
         if client is not None:
             from . import distributed
 
-            args = (system, grid, samples_per_box, sampling, seed, exit)
+            assert seed is not None  # drawn above for a distributed build
+            build = functools.partial(distributed.build, client, system, grid,
+                                      samples_per_box, sampling, seed, exit)
             rest = (keep_noise_matrices, chunks, chunk_samples, S, bar)
             try:
-                out = distributed.build(client, *args, eng, *rest)
+                out = build(eng, *rest)
             except NotCompilable as e:
                 if engine != "auto":
                     raise
                 warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
                 eng = "numpy"
-                out = distributed.build(client, *args, eng, *rest)
-            parts, dist_noise, G, _ = out  # type: ignore[assignment]
+                out = build(eng, *rest)
+            parts, dist_noise, G, _ = out
             if dist_noise is not None:
-                noise_parts = dist_noise  # type: ignore[assignment]
+                noise_parts = dist_noise
         for lo in starts:
             hi = min(lo + per_block, N)
             try:

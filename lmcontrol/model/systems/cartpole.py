@@ -68,7 +68,7 @@ _ML = _MP * _L
 _TOTAL = _M + _MP
 
 
-def cart_pole_damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def cart_pole_damping_field(x, u, xi, out):
     """The cart-pole's vector field with joint damping ``zeta = xi[0]`` (coordinate-major).
 
     ``x[0]`` cart position, ``x[1]`` cart velocity, ``x[2]`` pole angle, ``x[3]`` angular
@@ -85,7 +85,7 @@ def cart_pole_damping_field(x, u, xi, out):  # type: ignore[no-untyped-def]
     out[3] = acc
 
 
-def cart_pole_erasure_field(x, u, xi, out):  # type: ignore[no-untyped-def]
+def cart_pole_erasure_field(x, u, xi, out):
     """The cart-pole's vector field with the force multiplied by ``xi[0]`` (1 received,
     0 erased), no damping."""
     th = x[2]
@@ -160,6 +160,7 @@ def cart_pole_4d(
     kind = noise.lower() if isinstance(noise, str) else noise
     nominal: np.ndarray | None = None
     nz: NoiseModel
+    free: tuple[int, ...]  # the noise values whose image ignores the control
     if kind == "damping":
         if not (sigma >= 0 and np.isfinite(sigma)):
             raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")

@@ -126,8 +126,8 @@ _CONVENTION = (
 )
 
 
-def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.ndarray
-                       ) -> None:
+def check_vector_field(field: Callable[[Any, Any, Any, Any], object], x: np.ndarray,
+                       u: np.ndarray, xi: np.ndarray) -> None:
     """Call ``field`` on probe points and refuse the usual mistakes with a message that says
     what to write instead.
 
@@ -136,7 +136,9 @@ def check_vector_field(field: VectorField, x: np.ndarray, u: np.ndarray, xi: np.
     sentinel in both runs was never written. Refused: an exception (typically an index or
     shape error of row-major code), a changed input, a coordinate never written (with a hint
     when the field *returned* its derivative instead). Values are not judged: a field may be
-    non-finite somewhere (:func:`lmcontrol.discretize` reports where).
+    non-finite somewhere (:func:`lmcontrol.discretize` reports where). ``field`` is typed as
+    any callable of four arguments, not :data:`VectorField`: it is the user's function, not
+    yet checked, and one that returns its derivative gets the hint.
 
     Raises
     ------
