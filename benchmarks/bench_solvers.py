@@ -190,9 +190,15 @@ def mdpsolver_rows(model: lmc.TransferModel, gammas: list[float], time_limit: fl
         ref_sol = lmc.solve(model, g, "pi")
         ref = ref_sol.objective if ref_sol.ok else None
         rows.append(row_of(ref_sol, ref, 0.0, **label))
-        if g >= 1:
-            rows.append({**label, "solver": "mdpsolver", "form": "dual", "status": "refused",
-                         "message": "mdpsolver accepts a discount below one only"})
+        if g >= 1:  # asked, so that its own refusal is what the row records
+            try:
+                mdpsolver.model().mdp(discount=g, rewards=rewards, tranMatProbs=probs,
+                                      tranMatColumns=cols)
+                status, message = "accepted (not solved here)", ""
+            except (Exception, SystemExit) as e:  # it raises SystemExit on a bad discount
+                status, message = "refused", f"{type(e).__name__}: {e}"
+            rows.append({**label, "solver": "mdpsolver", "form": "dual", "status": status,
+                         "message": message})
             continue
 
         def run(g: float = g) -> Any:
@@ -370,7 +376,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="cases that get the --gamma-sweep (comma-separated)")
     ap.add_argument("--sweep-max-grid", type=int, default=30,
                     help="largest LP grid of the gamma sweep (the DP backends run on all)")
-    ap.add_argument("--discounts", default="0.99,0.999", help="gammas for the mdpsolver study")
+    ap.add_argument("--discounts", default="0.99,0.999,1.05",
+                    help="gammas for the mdpsolver study (it refuses gamma >= 1: recorded)")
     ap.add_argument("--mdpsolver-grids", default="70", help="boxes per side for mdpsolver")
     ap.add_argument("--samples", type=int, default=10, help="sample points per box")
     ap.add_argument("--time-limit", type=float, default=60.0, help="seconds per run")
