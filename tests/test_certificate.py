@@ -326,3 +326,21 @@ def test_a_singular_closed_loop_fails_every_policy_check():
     assert text.startswith("certificate at gamma=1: FAILED (") and "policy_gap" in text
     ok = certify(restrict(model), GAMMA, CHAIN_V, CHAIN_THETA).summary()
     assert ok.startswith("certificate at gamma=1.5: OK")
+
+
+@pytest.mark.parametrize("bad", [np.inf, np.nan])
+def test_a_non_finite_lyapunov_measure_fails_the_check(bad):
+    """An evaluation whose mu has one infinite (or NaN) entry is no Lyapunov measure, even
+    where every other entry and every other check is fine (the mutation run found that an
+    infinite entry slipped through when finiteness was tested with np.any)."""
+    from lmcontrol.mdp.evaluate import evaluate
+
+    mdp = restrict(chain_model())
+    good = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA)
+    ev = evaluate(mdp, good.policy, GAMMA)
+    mu = ev.mu.copy()
+    mu[0] = bad
+    cert = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, policy=good.policy,
+                   evaluation=replace(ev, mu=mu))
+    assert good.ok and good.mu_nonnegative
+    assert not cert.mu_nonnegative and not cert.ok, cert.summary()
