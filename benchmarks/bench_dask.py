@@ -34,7 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import RESULTS, machine, write_csv
+from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
 
 FIELDS = ("run", "workers", "chunks", "tasks", "seconds", "speedup_vs_1_worker",
           "cpu_seconds_per_worker", "worker_peak_rss_MiB", "identical", "load")
@@ -65,23 +65,6 @@ def serial_child(args: argparse.Namespace) -> dict:
     return {"seconds": best, "digest": model.digest}
 
 
-def _worker_peak() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
-    return float("nan")
-
-
-def _worker_reset() -> bool:
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-        return True
-    except OSError:
-        return False
-
-
 def dask_run(args: argparse.Namespace, workers: int, chunks: dict | None) -> dict:
     import distributed
 
@@ -93,7 +76,7 @@ def dask_run(args: argparse.Namespace, workers: int, chunks: dict | None) -> dic
                                   dashboard_address=":0", env=env) as cluster, \
             distributed.Client(cluster) as client:
         lmc.discretize(system, **{**_kw(args), "boxes": 3}, client=client)  # warm-up
-        client.run(_worker_reset)
+        client.run(reset_peak_rss)
         cpu0 = client.run(time.process_time)
         best = float("inf")
         for _ in range(args.repeat):
@@ -102,7 +85,7 @@ def dask_run(args: argparse.Namespace, workers: int, chunks: dict | None) -> dic
             best = min(best, time.perf_counter() - t0)
         cpu1 = client.run(time.process_time)
         cpu = sorted((cpu1[w] - cpu0[w]) / args.repeat for w in cpu1)
-        peaks = client.run(_worker_peak)
+        peaks = client.run(peak_rss_mib)
         from lmcontrol.model.distributed import chunk_sizes, plan
         from lmcontrol.model.ulam import CHUNK_SAMPLES
 

@@ -33,36 +33,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from common import RESULTS, machine, write_csv
+from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
 
 STAGES = ("build", "solve", "certificate", "simulation")
 FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "detail")
-
-
-def _reset_peak() -> bool:
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def _peak_mib() -> float:
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def child(n: int, args: argparse.Namespace) -> list[dict]:
@@ -85,11 +64,11 @@ def child(n: int, args: argparse.Namespace) -> list[dict]:
     rows = []
 
     def stage(name: str, fn, detail) -> object:  # type: ignore[no-untyped-def]
-        _reset_peak()
+        reset_peak_rss()
         t0 = time.perf_counter()
         out = fn()
         rows.append({"boxes": f"{n}x{n}", "N": n * n, "stage": name,
-                     "seconds": time.perf_counter() - t0, "peak_rss_MiB": _peak_mib(),
+                     "seconds": time.perf_counter() - t0, "peak_rss_MiB": peak_rss_mib(),
                      "detail": detail(out)})
         return out
 

@@ -42,8 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench_scale import _peak_mib, _reset_peak
-from common import RESULTS, machine, write_csv
+from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
 
 FIELDS = ("grid", "N", "noise", "substeps", "nnz", "target_boxes", "build_s", "solve_s",
           "solve_detail", "certified", "sim_s", "sim_states", "attracted_10s", "attracted_20s",
@@ -90,7 +89,7 @@ def child(shape: tuple[int, ...], args: argparse.Namespace) -> dict:
                  steps=1, quiet=True)
     row: dict = {"grid": _name(shape), "N": int(np.prod(shape)), "noise": args.noise}
     t0 = time.perf_counter()
-    _reset_peak()
+    reset_peak_rss()
     model = lmc.discretize(system, boxes=shape, samples_per_box=args.samples, seed=0,
                            quiet=True, substeps="auto", target_radius=radius)
     row.update(build_s=time.perf_counter() - t0, substeps=model.params["substeps"],
@@ -103,7 +102,7 @@ def child(shape: tuple[int, ...], args: argparse.Namespace) -> dict:
                            f"({res.iterations} improvements, {res.info.get('vi_iterations')} VI "
                            f"sweeps), certificate {res.times.get('certify', float('nan')):.1f} s")
     if res.policy is None:
-        row.update(peak_rss_MiB=_peak_mib())
+        row.update(peak_rss_MiB=peak_rss_mib())
         return row
     t0 = time.perf_counter()
     sim = lmc.simulate(system, model, res, samples_per_box=args.sim_samples, steps=args.steps,
@@ -118,7 +117,7 @@ def child(shape: tuple[int, ...], args: argparse.Namespace) -> dict:
     row["at_origin"] = float(np.all(np.abs(sim.final_states) <= ORIGIN, axis=1).mean())
     law = lmc.controller(model, res, system=system)
     row["lqr_from_target"] = lqr_from_target(system, model, law)
-    row["peak_rss_MiB"] = _peak_mib()
+    row["peak_rss_MiB"] = peak_rss_mib()
     if args.figures_for == row["grid"]:
         figures(system, model, res, sim, Path(args.figures), args)
     return row

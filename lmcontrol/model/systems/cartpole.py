@@ -36,13 +36,9 @@ from ..grid import Domain
 from ..kernels import sincos
 from .base import (
     ControlledSystem,
-    NoiseModel,
     QuadraticCost,
-    bernoulli_noise,
-    deterministic_noise,
-    uniform_noise,
 )
-from .pendulum import PENDULUM_CONSTANTS
+from .pendulum import PENDULUM_CONSTANTS, paper_noise
 
 __all__ = ["cart_pole_4d", "cart_pole_damping_field", "cart_pole_erasure_field",
            "CART_POLE_DOMAIN", "CART_POLE_NAMES", "CART_POLE_UNITS"]
@@ -157,28 +153,11 @@ def cart_pole_4d(
     if bounds.shape != (4, 2):
         raise InputError("domain", domain, "Give four (low, high) bounds, in the order (x, "
                          "xdot, theta, thetadot).")
-    kind = noise.lower() if isinstance(noise, str) else noise
-    nominal: np.ndarray | None = None
-    nz: NoiseModel
-    free: tuple[int, ...]  # the noise values whose image ignores the control
-    if kind == "damping":
-        if not (sigma >= 0 and np.isfinite(sigma)):
-            raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")
-        nz = uniform_noise(-sigma, sigma, n_noise) if sigma > 0 else deterministic_noise()
-        field, free = cart_pole_damping_field, ()
-        name = f"cart-pole 4-d, random damping sigma={sigma:g}"
-    elif kind == "erasure":
-        nz = bernoulli_noise(p)
-        nominal = np.array([1.0])
-        field, free = cart_pole_erasure_field, (1,)
-        name = f"cart-pole 4-d, input erasure 1-p={1 - p:g}"
-    elif kind == "none":
-        nz = deterministic_noise()
-        field, free = cart_pole_damping_field, ()
-        name = "cart-pole 4-d, deterministic"
-    else:
-        raise InputError("noise", noise, "Use 'damping' (Case 1), 'erasure' (Case 2) or "
-                         "'none'.")
+    kind, nz, nominal, free = paper_noise(noise, sigma, p, n_noise)
+    field = cart_pole_erasure_field if kind == "erasure" else cart_pole_damping_field
+    name = {"damping": f"cart-pole 4-d, random damping sigma={sigma:g}",
+            "erasure": f"cart-pole 4-d, input erasure 1-p={1 - p:g}",
+            "none": "cart-pole 4-d, deterministic"}[kind]
     return ControlledSystem.from_vector_field(
         field, float(dt), substeps,
         domain=Domain(bounds[:, 0], bounds[:, 1], periodic=[False, False, True, False],

@@ -78,6 +78,28 @@ def erasure_field(x, u, xi, out):
     out[1] = num / (_DEN - _M_R * co * co)
 
 
+def paper_noise(noise: object, sigma: float, p: float, n_noise: int
+                ) -> tuple[str, NoiseModel, np.ndarray | None, tuple[int, ...]]:
+    """The paper's noise (section 5), validated: ``(kind, model, nominal, free)``.
+
+    ``kind`` is ``"damping"`` (Case 1: a damping uniform on ``[-sigma, sigma]``, ``n_noise``
+    values), ``"erasure"`` (Case 2: the input received with probability ``p``) or ``"none"``;
+    ``nominal`` the noise value of the nominal system (None: the model's own); ``free`` the
+    noise values whose image does not depend on the control (Case 2's value 0, index 1).
+    """
+    kind = noise.lower() if isinstance(noise, str) else noise
+    if kind == "damping":
+        if not (sigma >= 0 and np.isfinite(sigma)):
+            raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")
+        nz = uniform_noise(-sigma, sigma, n_noise) if sigma > 0 else deterministic_noise()
+        return kind, nz, None, ()
+    if kind == "erasure":
+        return kind, bernoulli_noise(p), np.array([1.0]), (1,)
+    if kind == "none":
+        return kind, deterministic_noise(), None, ()
+    raise InputError("noise", noise, "Use 'damping' (Case 1), 'erasure' (Case 2) or 'none'.")
+
+
 def cart_pendulum(
     noise: str = "damping",
     sigma: float = 0.1,
@@ -126,28 +148,11 @@ def cart_pendulum(
     substeps = check_int("substeps", substeps, minimum=1)
     if controls is None:
         controls = np.arange(-80.0, 80.0 + 1e-9, 10.0)
-    kind = noise.lower()
-    nominal: np.ndarray | None = None
-    nz: NoiseModel
-    free: tuple[int, ...]  # the noise values whose image ignores the control
-    if kind == "damping":
-        if not (sigma >= 0 and np.isfinite(sigma)):
-            raise InputError("sigma", sigma, "Give a finite, nonnegative damping half-width.")
-        nz = uniform_noise(-sigma, sigma, n_noise) if sigma > 0 else deterministic_noise()
-        field, free = damping_field, ()
-        name = f"cart pendulum, random damping sigma={sigma:g}"
-    elif kind == "erasure":
-        nz = bernoulli_noise(p)
-        nominal = np.array([1.0])
-        # the value 0 (index 1) erases the input: its image does not depend on the control
-        field, free = erasure_field, (1,)
-        name = f"cart pendulum, input erasure 1-p={1 - p:g}"
-    elif kind == "none":
-        nz = deterministic_noise()
-        field, free = damping_field, ()
-        name = "cart pendulum, deterministic"
-    else:
-        raise InputError("noise", noise, "Use 'damping' (Case 1), 'erasure' (Case 2) or 'none'.")
+    kind, nz, nominal, free = paper_noise(noise, sigma, p, n_noise)
+    field = erasure_field if kind == "erasure" else damping_field
+    name = {"damping": f"cart pendulum, random damping sigma={sigma:g}",
+            "erasure": f"cart pendulum, input erasure 1-p={1 - p:g}",
+            "none": "cart pendulum, deterministic"}[kind]
 
     def cost(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
         return x[:, 0] ** 2 + x[:, 1] ** 2 + np.sum(u**2, axis=1)
