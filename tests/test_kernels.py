@@ -135,49 +135,76 @@ def test_sincos_is_within_two_ulp_of_the_c_library():
     assert np.array_equal(ns, np.sin(big)) and np.array_equal(nc, np.cos(big))
 
 
-def _cephes_sincos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cephes' sin/cos with its integer quadrant arithmetic, in numpy (the reference for the
-    kernel's floating-point quadrant): the same constants, operations and order."""
+@needs_numba
+def test_sincos_near_every_quadrant_edge():
+    """The quadrant, read off the bits of a rounding, is right at and next to every multiple
+    of pi/4 and at the roundings' half-way points: a wrong quadrant or sign would be an O(1)
+    error, while the kernel stays within 2^-52 of the C library everywhere (in ulp, near a zero
+    of sin or cos, the reduction's last bits show: there only the absolute error is small)."""
     from lmcontrol.model import _numba_kernels as nk
 
-    ax = np.abs(x)
-    j = (ax * nk._FOPI).astype(np.int64)
-    j = (j + 1) & ~1
-    y = j.astype(float)
-    z = ((ax - y * nk._DP1) - y * nk._DP2) - y * nk._DP3
-    zz = z * z
-    ps = z + z * zz * (((((1.58962301576546568060e-10 * zz - 2.50507477628578072866e-8) * zz
-                          + 2.75573136213857245213e-6) * zz - 1.98412698295895385996e-4) * zz
-                        + 8.33333333332211858878e-3) * zz - 1.66666666666666307295e-1)
-    pc = 1.0 - 0.5 * zz + zz * zz * (((((-1.13585365213876817300e-11 * zz
-                                          + 2.08757008419747316778e-9) * zz
-                                         - 2.75573141792967388112e-7) * zz
-                                        + 2.48015872888517045348e-5) * zz
-                                       - 1.38888888888730564116e-3) * zz
-                                      + 4.16666666666665929218e-2)
-    swap = (j & 2) != 0
-    sv, cv = np.where(swap, pc, ps), np.where(swap, ps, pc)
-    sneg = ((j & 7) >= 4) != (x < 0)
-    cneg = (((j & 7) + 2) & 7) >= 4
-    return np.where(sneg, -sv, sv), np.where(cneg, -cv, cv)
+    k = np.arange(-20_000, 20_000, dtype=float)
+    edges = np.concatenate([k * (np.pi / 4), (k + 0.5) / nk._TWO_OVER_PI])
+    x = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf),
+                        [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-10]])
+    s, c = nk.sincos_array(x)
+    assert np.abs(s - np.sin(x)).max() <= 2.0**-52
+    assert np.abs(c - np.cos(x)).max() <= 2.0**-52
+    tiny = np.abs(x) < 1e-8  # sin x = x to the last bit there
+    assert np.array_equal(s[tiny], x[tiny]) and np.all(c[tiny] == 1.0)
 
 
 @needs_numba
-def test_sincos_quadrant_in_floating_point_is_cephes_integer_quadrant():
-    """The kernel finds the quadrant without integer conversions; bit for bit Cephes' integer
-    arithmetic, also at and next to every multiple of pi/4 and of 1/(4/pi)."""
+def test_sincos_is_odd_and_even_bit_for_bit():
     from lmcontrol.model import _numba_kernels as nk
 
-    rng = np.random.default_rng(7)
-    k = np.arange(-20_000, 20_000, dtype=float)
-    edges = np.concatenate([k * (np.pi / 4), k / nk._FOPI])
-    x = np.concatenate([edges, np.nextafter(edges, np.inf), np.nextafter(edges, -np.inf),
-                        rng.uniform(-10, 10, 100_000), rng.uniform(-9.9e7, 9.9e7, 50_000),
-                        [0.0, -0.0, 5e-324, -5e-324, 1e-300]])
+    x = np.random.default_rng(3).uniform(0, 9.9e7, 200_000)
     s, c = nk.sincos_array(x)
-    rs, rc = _cephes_sincos(x)
-    assert np.array_equal(s.view(np.int64), rs.view(np.int64))
-    assert np.array_equal(c.view(np.int64), rc.view(np.int64))
+    ms, mc = nk.sincos_array(-x)
+    assert np.array_equal(ms, -s) and np.array_equal(mc, c)
+
+
+@needs_numba
+def test_kernels_are_compiled_once_with_the_interleave_and_it_is_reset():
+    """The kernel a build calls is the one compile_interleaved compiled (no second
+    compilation at the call without the option), and LLVM's global option is back at its
+    default afterwards: a function compiled next is the same code as in a process that never
+    set it (the same number of vector instructions)."""
+    import re
+
+    import numba as nb
+
+    from lmcontrol.model import _numba_kernels as nk
+
+    def field(x, u, xi, out):
+        out[0] = x[1]
+        out[1] = -0.5 * x[0] * x[0] * x[1] + u[0] + xi[0]
+
+    sys_ = ControlledSystem.from_vector_field(
+        field, 0.1, 2, domain=Domain([-1.0, -1.0], [1.0, 1.0]), controls=[-1.0, 1.0],
+        noise=discrete_noise([0.0, 0.1], [0.5, 0.5]), cost=lambda x, u, xi: x[:, 0] ** 2,
+        equilibrium=[0.0, 0.0])
+    lmc.discretize(sys_, boxes=(6, 6), samples_per_box=3, quiet=True, engine="compiled")
+    image = kernels._kernels(field, (2, 1, 1))[1]
+    assert len(image.overloads) == 1
+
+    def axpy(a, b):
+        for i in range(a.size):
+            a[i] = np.sqrt(a[i] * b[i] + 1.0) * a[i]  # too long for LLVM to interleave
+
+    def vector_ops(fn):
+        a = np.ones(64)
+        fn(a, a)
+        return len(re.findall("ymm|xmm", next(iter(fn.inspect_asm().values()))))
+
+    after = vector_ops(nb.njit(axpy))
+    with nk.global_compiler_lock:
+        nk.llvm.set_option("test", f"{nk._INTERLEAVE_OPTION}={nk.INTERLEAVE}")
+        try:
+            forced = vector_ops(nb.njit(axpy))
+        finally:
+            nk.llvm.set_option("test", f"{nk._INTERLEAVE_OPTION}=0")
+    assert forced > after  # the option does act, and was not left on
 
 
 # ----------------------------------------------------------------------------- the build

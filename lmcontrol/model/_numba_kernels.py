@@ -25,7 +25,9 @@ that does not compile for scalars runs on the array flow alone.
 
 Nothing here is fast-math: without ``fastmath`` LLVM neither reassociates nor contracts to FMA,
 so the compiled RK4 performs the numpy path's operations in the numpy path's order, and the only
-difference from numpy is the polynomial ``sincos`` (at most 2 ulp from the C library).
+difference from numpy is the polynomial ``sincos`` (which uses FMA explicitly, inside itself).
+The kernels are compiled with LLVM's loop vectorizer interleaving :data:`INTERLEAVE` vectors of
+points (:func:`compile_interleaved`), which changes the speed, never the bits.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import os
 import types
 import warnings
 from collections.abc import Callable
-from typing import Literal, TypedDict
+from typing import Any, Literal, TypedDict
 
 # Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
 # other work, spinning OpenMP threads steal the cores the kernels need (measured: a 39,200-point
@@ -43,11 +45,14 @@ from typing import Literal, TypedDict
 # value the user set is kept.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+import llvmlite.binding as llvm  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
+from llvmlite import ir as llvm_ir  # noqa: E402
 from numba import prange  # noqa: E402
 from numba.core import cgutils  # noqa: E402
 from numba.core import types as nbtypes  # noqa: E402
+from numba.core.compiler_lock import global_compiler_lock  # noqa: E402
 from numba.extending import intrinsic, overload  # noqa: E402
 from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 
@@ -58,7 +63,8 @@ from .kernels import sincos  # noqa: E402
 warnings.filterwarnings("ignore", category=nb.NumbaPerformanceWarning,
                         message=r"(?s).*The keyword argument 'parallel=True' was specified")
 
-__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field"]
+__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field",
+           "compile_interleaved", "INTERLEAVE"]
 
 
 
@@ -79,41 +85,83 @@ FIELD_OPTIONS: FieldOptions = {"error_model": "numpy"}
 _KERNEL: _KernelOptions = {"error_model": "numpy", "cache": True}
 
 # ---------------------------------------------------------------------------- sincos
-# Cephes' sin/cos: Cody-Waite reduction by pi/4 in three parts (exact for |x| < 2^26 * pi/4),
-# minimax polynomials on [-pi/4, pi/4]; branch-free, so LLVM vectorizes a loop over it.
-_DP1 = 7.85398125648498535156e-1
-_DP2 = 3.77489470793079817668e-8
-_DP3 = 2.69515142907905952645e-15
-_FOPI = 1.27323954473516268615  # 4 / pi
+@intrinsic
+def _bits(typingctx, x):  # pragma: no cover - typing hook
+    """The IEEE bits of a float64 as an int64 (a bitcast: free, and it vectorizes)."""
+    if x != nbtypes.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return nbtypes.int64(nbtypes.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, i):  # pragma: no cover - typing hook
+    """The float64 with these IEEE bits (the inverse of :func:`_bits`)."""
+    if i != nbtypes.int64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return nbtypes.float64(nbtypes.int64), codegen
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):  # pragma: no cover - typing hook
+    """``a * b + c`` rounded once (``llvm.fma``: the FMA instruction where the CPU has one)."""
+    if not a == b == c == nbtypes.float64:
+        return None
+
+    def codegen(context, builder, signature, args):
+        d = llvm_ir.DoubleType()
+        fn = builder.module.declare_intrinsic("llvm.fma", [d], llvm_ir.FunctionType(d, [d] * 3))
+        return builder.call(fn, args)
+
+    return nbtypes.float64(nbtypes.float64, nbtypes.float64, nbtypes.float64), codegen
+
+
+# sin/cos: reduction to r = x - n pi/2 with n the nearest integer to x 2/pi (Cody-Waite, pi/2 in
+# the three parts of Cephes' pi/4 doubled: n * _PIO2_1 and n * _PIO2_2 are exact for |n| < 2^29),
+# Cephes' minimax polynomials on [-pi/4, pi/4] evaluated with FMA, and the quadrant n mod 4 read
+# off the low bits of the rounding x 2/pi + 1.5 * 2^52: branch-free, no integer conversion
+# (which AVX2 lacks for 64-bit lanes), no selects on floating-point comparisons, so LLVM
+# vectorizes a loop over it. An odd n swaps sin and cos; bit 1 of n (of n + 1 for cos) flips the
+# sign bit. Symmetric: sin(-x) = -sin(x) and cos(-x) = cos(x) bit for bit.
+_PIO2_1 = 2 * 7.85398125648498535156e-1
+_PIO2_2 = 2 * 3.77489470793079817668e-8
+_PIO2_3 = 2 * 2.69515142907905952645e-15
+_TWO_OVER_PI = 0.636619772367581343076
+_ROUND = 6755399441055744.0  # 1.5 * 2^52: x + _ROUND rounds x to an integer in the low bits
 _SC_LIMIT = 1.0e8  # beyond this the reduction loses bits: use the C library
+_SIN = (1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6,
+        -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1)
+_COS = (-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
+        2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2)
 
 
+# unannotated (float -> (float, float)): mypy would read the intrinsics' typing signatures
 @nb.njit(inline="always", **FIELD_OPTIONS)
-def _sincos_poly(x: float) -> tuple[float, float]:  # pragma: no cover - compiled
-    ax = abs(x)
-    # the quadrant in floating point, exactly (|x| < _SC_LIMIT): jf = int(ax * 4 / pi), y the
-    # even one of jf, jf + 1 (Cephes' (j + 1) & ~1), j7 = y mod 8; no integer conversions, which
-    # AVX2 cannot vectorize for 64-bit integers
-    jf = np.floor(ax * _FOPI)
-    y = jf + (jf - 2.0 * np.floor(0.5 * jf))
-    z = ((ax - y * _DP1) - y * _DP2) - y * _DP3
-    zz = z * z
-    ps = z + z * zz * (((((1.58962301576546568060e-10 * zz - 2.50507477628578072866e-8) * zz
-                          + 2.75573136213857245213e-6) * zz - 1.98412698295895385996e-4) * zz
-                        + 8.33333333332211858878e-3) * zz - 1.66666666666666307295e-1)
-    pc = 1.0 - 0.5 * zz + zz * zz * (((((-1.13585365213876817300e-11 * zz
-                                          + 2.08757008419747316778e-9) * zz
-                                         - 2.75573141792967388112e-7) * zz
-                                        + 2.48015872888517045348e-5) * zz
-                                       - 1.38888888888730564116e-3) * zz
-                                      + 4.16666666666665929218e-2)
-    j7 = y - 8.0 * np.floor(0.125 * y)  # in {0, 2, 4, 6}
-    swap = (j7 == 2.0) | (j7 == 6.0)  # j & 2
-    sv = pc if swap else ps
-    cv = ps if swap else pc
-    sneg = (j7 >= 4.0) != (x < 0)
-    cneg = (j7 == 2.0) | (j7 == 4.0)  # ((j & 7) + 2) & 7 >= 4
-    return (-sv if sneg else sv), (-cv if cneg else cv)
+def _sincos_poly(x):  # pragma: no cover - compiled
+    t = _fma(x, _TWO_OVER_PI, _ROUND)
+    n = t - _ROUND
+    q = _bits(t)  # its low bits are n mod 2^52 (two's complement)
+    r = _fma(-n, _PIO2_3, _fma(-n, _PIO2_2, _fma(-n, _PIO2_1, x)))
+    zz = r * r
+    ps = _fma(_fma(_fma(_fma(_fma(_SIN[0], zz, _SIN[1]), zz, _SIN[2]), zz, _SIN[3]), zz,
+                   _SIN[4]), zz, _SIN[5])
+    ps = _fma(r * zz, ps, r)
+    pc = _fma(_fma(_fma(_fma(_fma(_COS[0], zz, _COS[1]), zz, _COS[2]), zz, _COS[3]), zz,
+                   _COS[4]), zz, _COS[5])
+    pc = _fma(zz * zz, pc, _fma(-0.5, zz, 1.0))
+    odd = -(q & 1)  # all ones for an odd quadrant
+    bs = _bits(ps)
+    bc = _bits(pc)
+    sv = (bs & ~odd) | (bc & odd)
+    cv = (bc & ~odd) | (bs & odd)
+    return _from_bits(sv ^ ((q & 2) << 62)), _from_bits(cv ^ (((q + 1) & 2) << 62))
 
 
 @nb.njit(inline="always", **FIELD_OPTIONS)
@@ -469,6 +517,31 @@ def specialize(template: Callable[..., object], suffix: str, parallel: bool, **i
     fn.__module__ = template.__module__
     fn.__doc__ = template.__doc__
     return nb.njit(parallel=parallel, **_KERNEL)(fn)
+
+
+#: Vector iterations that LLVM's loop vectorizer interleaves in the flow kernels' loops. The
+#: point flow is one long dependent chain per point (four field evaluations per substep), so
+#: with one vector of points per iteration the core waits on latencies; four independent
+#: vectors, interleaved instruction by instruction, keep its pipelines busy
+#: (benchmarks/bench_build.py measures the kernels). The points are independent, so the images
+#: are bit for bit those of one vector per iteration.
+INTERLEAVE = 4
+_INTERLEAVE_OPTION = "-force-vector-interleave"
+
+
+def compile_interleaved(kernel: Any, args: tuple[object, ...]) -> None:
+    """Compile ``kernel`` for ``args`` (or load it from numba's disk cache) with
+    :data:`INTERLEAVE`: LLVM's option is global, so it is set under numba's compiler lock for
+    this compilation alone and reset to LLVM's default (0: its own cost model) after it."""
+    sig = tuple(nb.typeof(a) for a in args)
+    if sig in kernel.overloads:
+        return
+    with global_compiler_lock:
+        llvm.set_option("lmcontrol", f"{_INTERLEAVE_OPTION}={INTERLEAVE}")
+        try:
+            kernel.compile(sig)
+        finally:
+            llvm.set_option("lmcontrol", f"{_INTERLEAVE_OPTION}=0")
 
 
 def flow_kernels(field: Callable[..., object], suffix: str,

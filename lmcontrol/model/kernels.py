@@ -23,10 +23,11 @@ compiled kernel on ``(q, B)`` blocks of points. Use numpy functions (``np.sin``,
 Floating point: the compiled path performs numpy's operations in numpy's order (no fast-math,
 no FMA contraction), so a field of arithmetic and numpy functions gives **bit-identical**
 images. The one exception is :func:`sincos`: numpy's ``np.sin``/``np.cos`` in numpy, a
-vectorizable polynomial in compiled code, at most 2 ulp from the C library (it is what makes
-the pendulum fast). Its images differ from numpy's by a few ulp, so a sample whose image lies
-within ~1e-14 of a box face may land in the neighbouring box: the build's tests bound the number
-of such samples (:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
+vectorizable polynomial in compiled code (it is what makes the pendulum fast), within 2 ulp of
+the C library away from the zeros of sin and cos and within 2^-52 of it everywhere (tests).
+Its images differ from numpy's by a few ulp, so a sample whose image lies within ~1e-14 of a
+box face may land in the neighbouring box: the build's tests bound the number of such samples
+(:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
 
 Threads: the kernels run on numba's threads (``NUMBA_NUM_THREADS``, default all cores). Unless
 ``OMP_WAIT_POLICY`` is set, lmcontrol sets it to ``PASSIVE`` before numba starts them: waiting
@@ -86,9 +87,10 @@ def sincos(x: Any) -> tuple[Any, Any]:
     """``(sin x, cos x)``: numpy's in Python, a vectorizable polynomial in compiled code.
 
     In a vector field this is the fast way to get both: numpy's ``np.sin``/``np.cos`` on the
-    numpy path (so that path reproduces a model built with them bit for bit), Cephes'
-    branch-free polynomial in compiled code (at most 2 ulp from the C library, and
-    vectorized by LLVM across the points of a block).
+    numpy path (so that path reproduces a model built with them bit for bit), a branch-free
+    reduction and Cephes' polynomials in compiled code (vectorized by LLVM across the points
+    of a block; within 2 ulp of the C library away from the zeros of sin and cos, within
+    2^-52 of it everywhere, and sin(-x) = -sin(x), cos(-x) = cos(x) bit for bit).
     """
     return np.sin(x), np.cos(x)
 
@@ -197,14 +199,18 @@ def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *arg
     does not compile (a field written for arrays only), the array flow's kernel instead."""
     from numba.core.errors import NumbaError
 
+    nk = _numba()
     try:
-        _kernels(field, dims)[which](*args)
+        kernel = _kernels(field, dims)[which]
+        nk.compile_interleaved(kernel, args)
     except NumbaError:
         with _LOCK:
             if (field_digest(field), dims) in _NO_POINTS:
                 raise
             _NO_POINTS.add((field_digest(field), dims))
-        _kernels(field, None)[which](*args)
+        kernel = _kernels(field, None)[which]
+        nk.compile_interleaved(kernel, args)
+    kernel(*args)
 
 
 def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
