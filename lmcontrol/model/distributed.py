@@ -243,13 +243,12 @@ def combine_task(spec: BuildSpec, lo: int, hi: int, controls: tuple[int, ...],
     pts = spec.points(lo, hi)
     S = pts.shape[1]
     rows, noise_rows = [], []
-    G = np.empty((len(controls), nb))
-    for k, a in enumerate(controls):
+    for k in range(len(controls)):
         mine = [(p["noise"], p["counts"][k]) for p in parts]
         main, per = _fold(mine, probs, S, nb, N, spec.keep_noise_matrices)
         rows.append(main)
         noise_rows.append(per)
-        G[k] = _costs(system, grid, pts, 0, nb, a, lo)
+    G = _costs(system, grid, pts, 0, nb, controls, lo)
     return {"lo": lo, "hi": hi, "controls": controls, "rows": tuple(rows), "G": G,
             "noise_rows": tuple(noise_rows) if spec.keep_noise_matrices else None}
 

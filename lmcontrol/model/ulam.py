@@ -216,28 +216,32 @@ def _numpy_rows(idx: np.ndarray, probs: np.ndarray, N: int
 
 
 def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int, hi: int,
-           a: int, first: int = 0) -> np.ndarray:
-    """``G[a, lo:hi]``: the stage cost averaged over each box's samples and the noise
-    (numpy, the one definition of the cost; sums in (l, s) order, as :func:`np.bincount`)."""
+           controls: Sequence[int], first: int = 0) -> np.ndarray:
+    """``G[controls, lo:hi]``: the stage cost averaged over each box's samples and the noise
+    (numpy, the one definition of the cost; sums in (l, s) order, as :func:`np.bincount`).
+    The states, noise values, rows and weights are laid out once for all the controls."""
     nb, S, q = hi - lo, points.shape[1], points.shape[2]
     noise = system.noise
     L = noise.n_values
     X = points[lo:hi].reshape(nb * S, q)
     XL = np.tile(X, (L, 1))
     XiL = np.repeat(noise.values, nb * S, axis=0)
-    u = np.broadcast_to(system.controls[a], (XL.shape[0], system.control_dim))
-    cost = np.asarray(system.cost(XL, u, XiL), dtype=float).reshape(-1)
-    if cost.shape != (XL.shape[0],):
-        raise InputError("system.cost", cost.shape, "cost must return one value per point.")
-    ok = np.isfinite(cost)
-    if not ok.all():
-        k = int(np.argmin(ok))
-        l = k // (nb * S)
-        raise _nonfinite("cost", cost[k:k + 1], a, l, first + lo + (k % (nb * S)) // S,
-                         noise.values[l], grid)
     rows = np.tile(np.repeat(np.arange(nb), S), L)
     weights = np.repeat(noise.probs, nb * S)
-    return np.bincount(rows, weights=weights * cost, minlength=nb) / S
+    G = np.empty((len(controls), nb))
+    for k, a in enumerate(controls):
+        u = np.broadcast_to(system.controls[a], (XL.shape[0], system.control_dim))
+        cost = np.asarray(system.cost(XL, u, XiL), dtype=float).reshape(-1)
+        if cost.shape != (XL.shape[0],):
+            raise InputError("system.cost", cost.shape, "cost must return one value per point.")
+        ok = np.isfinite(cost)
+        if not ok.all():
+            i = int(np.argmin(ok))
+            l = i // (nb * S)
+            raise _nonfinite("cost", cost[i:i + 1], a, l, first + lo + (i % (nb * S)) // S,
+                             noise.values[l], grid)
+        G[k] = np.bincount(rows, weights=weights * cost, minlength=nb) / S
+    return G
 
 
 def ulam_block(
@@ -308,8 +312,8 @@ def ulam_block(
     dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
     shared = (images(system, grid, points, lo, hi, ctrl[0], free, exit, first)
               if free.size and ctrl else None)
-    rows, noise_rows, G = [], [], np.empty((len(ctrl), hi - lo))
-    for k, a in enumerate(ctrl):
+    rows, noise_rows = [], []
+    for a in ctrl:
         part = images(system, grid, points, lo, hi, a, dep, exit, first) if dep.size else None
         if shared is None:
             idx = part
@@ -328,7 +332,7 @@ def ulam_block(
             noise_rows.append(tuple(
                 kernels.assemble(idx[:, l:l + 1], one) if eng == "compiled"
                 else _numpy_rows(idx[:, l:l + 1], one, N) for l in range(L)))
-        G[k] = _costs(system, grid, points, lo, hi, a, first)
+    G = _costs(system, grid, points, lo, hi, ctrl, first)
     return UlamBlock(first + lo, first + hi, ctrl, tuple(rows), G,
                      tuple(noise_rows) if keep_noise_matrices else None)
 

@@ -155,7 +155,7 @@ def cart_pendulum(
             "none": "cart pendulum, deterministic"}[kind]
 
     def cost(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        return x[:, 0] ** 2 + x[:, 1] ** 2 + np.sum(u**2, axis=1)
+        return x[:, 0] ** 2 + x[:, 1] ** 2 + u[:, 0] ** 2  # u is scalar
 
     (xl, xh), (yl, yh) = domain
     return ControlledSystem.from_vector_field(
