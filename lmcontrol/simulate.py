@@ -376,7 +376,8 @@ def trajectory(
 
 def _stepper(system: ControlledSystem, engine: str
              ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """The map ``(x, u, xi) -> x_next`` of the chosen engine."""
+    """The map ``(x, u, xi) -> x_next`` of the chosen engine; it returns a new array, which
+    the caller may change in place."""
     check_choice("engine", engine, ENGINES)
     flow = system.flow
     can = flow is not None and kernels.numba_available()
@@ -385,7 +386,11 @@ def _stepper(system: ControlledSystem, engine: str
                          "from a vector field (ControlledSystem.from_vector_field); use "
                          "engine='numpy' or 'auto'.", problem="compiled engine unavailable")
     if engine == "numpy" or not can:
-        return system.step
+        def numpy_step(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
+            # copies both ways: the user's step never holds the rollout's own arrays
+            return np.array(system.step(x.copy(), u, xi), dtype=float)
+
+        return numpy_step
     assert flow is not None
 
     def compiled(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -499,27 +504,28 @@ def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
     """The time loop of :func:`_rollout` (updates x, lost, counts, traj and view in place)."""
     n, q = x.shape
     d = system.control_dim
+    saturate = exit != "exit"
     for t in range(1, steps + 1):
         xi = system.noise.sample(rng, n)  # drawn for every state, so streams stay aligned
-        active = np.nonzero(~lost)[0]
+        everyone = not lost.any()  # then no copies of the states: all of them step
+        active = np.arange(n) if everyone else np.nonzero(~lost)[0]
         if active.size:
-            xa = x[active]
+            xa = x if everyone else x[active]
             u = np.asarray(control(xa), dtype=float).reshape(active.size, d)
-            y = np.asarray(step(xa, u, xi[active]), dtype=float)
+            y = np.asarray(step(xa, u, xi if everyone else xi[active]), dtype=float)
             if y.shape != (active.size, q):
                 raise InputError("system.step", y.shape,
                                  f"step must return an array of shape (n, {q}).")
-            y = dom.wrap(y)
-            bad = ~np.all(np.isfinite(y), axis=1)
-            if exit == "exit":
-                bad |= ~dom.contains(y)
+            code = dom.settle(y, saturate)  # in place: the stepper's array is ours
+            if view is not None:  # finite and off the domain: lost under the exit rule
+                view.leave(active[code == 1], x)
+            bad = code != 0 if not saturate else code == 2
+            if everyone and not bad.any():
+                x[...] = y
             else:
-                if view is not None:  # finite and off the domain: lost under the exit rule
-                    view.leave(active[~bad & ~dom.contains(y)], x)
-                y = dom.confine(y)
-            good = ~bad
-            x[active[good]] = y[good]
-            lost[active[bad]] = True
+                good = ~bad
+                x[active[good]] = y[good]
+                lost[active[bad]] = True
         _record(t, x, lost, counts, traj, keep, inside, view)
         bar.update(1)
 

@@ -115,6 +115,38 @@ def test_compiled_box_index_is_the_numpy_index(exit, monkeypatch):
         np.testing.assert_array_equal(fast, grid.index(pts, exit=exit))
 
 
+@needs_numba
+@pytest.mark.parametrize("saturate", [True, False])
+def test_compiled_settle_is_numpys_bit_for_bit(monkeypatch, saturate):
+    """Domain.settle (wrap, clip, codes) compiled against numpy on hard points: on and next to
+    the faces and the periodic seams, far off, signed zeros, NaN and infinities."""
+    dom = Domain([-np.pi, -10.0, 0.0], [np.pi, 10.0, 1.0], periodic=[True, False, True])
+    rng = np.random.default_rng(8)
+    cols = []
+    for k in range(3):
+        lo, hi = dom.lower[k], dom.upper[k]
+        edges = np.array([lo, hi, lo - (hi - lo), hi + (hi - lo), 0.0, -0.0])
+        vals = np.concatenate([_hard_values(hi - lo, rng) + lo, edges, np.nextafter(edges, np.inf),
+                               np.nextafter(edges, -np.inf), [np.nan, np.inf, -np.inf, 1e300]])
+        cols.append(rng.choice(vals, 50_000))
+    pts = np.stack(cols, axis=1)
+    import numba  # noqa: F401  (the compiled path waits until numba is imported)
+
+    fast_pts = pts.copy()
+    fast = kernels.settle(fast_pts, dom, saturate)
+    assert fast is not None
+    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", False)
+    ref_pts = pts.copy()
+    with np.errstate(invalid="ignore"):
+        ref = dom.settle(ref_pts, saturate)
+    np.testing.assert_array_equal(fast, ref)
+    assert set(np.unique(ref)) == {0, 1, 2}
+    ok = ref != 2  # the points of the non-finite ones are unused; the others, bit for bit
+    assert np.array_equal(fast_pts[ok].view(np.int64), ref_pts[ok].view(np.int64))
+    on = pts[:, 1] == np.clip(pts[:, 1], -10, 10)
+    assert np.all(ref[np.isfinite(pts).all(axis=1) & on] == 0)  # periodic ones always fit
+
+
 # ----------------------------------------------------------------------------- sincos
 @needs_numba
 def test_sincos_is_within_two_ulp_of_the_c_library():

@@ -323,6 +323,32 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
         out[k] = -1 if r == -2 else r
 
 
+@nb.njit(parallel=True, **_KERNEL)
+def settle_points(points: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
+                  periodic: np.ndarray, saturate: bool,
+                  code: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:meth:`Domain.settle` of the rows of ``points`` (in place) into ``code``: numpy's wrap
+    ``lower + mod(v - lower, span)`` (:func:`_pymod`), its clip, and the same tests."""
+    n, q = points.shape
+    for k in prange(n):
+        finite = True
+        inside = True
+        for j in range(q):
+            v = points[k, j]
+            if periodic[j]:
+                v = lower[j] + _pymod(v - lower[j], span[j])
+                points[k, j] = v
+            elif not (lower[j] <= v <= upper[j]):
+                inside = False
+                if saturate:  # np.clip: NaN stays NaN
+                    if v < lower[j]:
+                        points[k, j] = lower[j]
+                    elif v > upper[j]:
+                        points[k, j] = upper[j]
+            finite &= math.isfinite(v)
+        code[k] = 0 if finite and inside else (1 if finite else 2)
+
+
 # ---------------------------------------------------------------------------- templates
 FIELD = None  # replaced by the vector field in every specialized copy
 FLOW = None  # replaced by the specialized RK4 flow

@@ -153,6 +153,26 @@ class Domain:
             points[..., free] = np.clip(points[..., free], self.lower[free], self.upper[free])
         return points
 
+    def settle(self, points: np.ndarray, saturate: bool) -> np.ndarray:
+        """Put the images of a step back on the domain, in place, and say how each fared.
+
+        Wraps the periodic coordinates (:meth:`wrap`) and, with ``saturate``, clips the others
+        (:meth:`confine`). Returns a code per point: 0 on the domain, 1 finite but off the
+        domain before clipping, 2 not finite. Compiled (:func:`lmcontrol.model.kernels.settle`,
+        bit for bit the same) where that pays.
+        """
+        from . import kernels
+
+        code = kernels.settle(points, self, saturate)
+        if code is not None:
+            return code
+        points[...] = self.wrap(points)
+        finite = np.all(np.isfinite(points), axis=-1)
+        code = np.where(finite, np.where(self.contains(points), 0, 1), 2).astype(np.int8)
+        if saturate:
+            self.confine(points)
+        return code
+
     def difference(self, x: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``x - x0`` with periodic coordinates taken as the shortest signed difference."""
         e = np.asarray(x, dtype=float) - np.asarray(x0, dtype=float)

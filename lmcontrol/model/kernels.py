@@ -58,6 +58,7 @@ __all__ = [
     "flow_points",
     "assemble",
     "box_index",
+    "settle",
     "bellman_sweep",
     "numba_available",
     "COMPILED_INDEX_MIN",
@@ -286,6 +287,24 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     np.cumsum(counts, out=indptr[1:])
     keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
     return indptr, cols[keep], vals[keep]
+
+
+def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None:
+    """:meth:`Domain.settle <lmcontrol.model.grid.Domain.settle>` of ``(n, q)`` points, compiled
+    and bit for bit, in place; None when the compiled path is not worth it or not available
+    (or ``points`` is not a C-contiguous float array: the caller uses numpy)."""
+    import sys
+
+    if (not numba_available() or points.shape[0] < COMPILED_INDEX_MIN
+            or "numba" not in sys.modules or points.dtype != np.float64
+            or not points.flags.c_contiguous or points.ndim != 2):
+        return None
+    code = np.empty(points.shape[0], dtype=np.int8)
+    _numba().settle_points(points, np.ascontiguousarray(domain.lower),
+                           np.ascontiguousarray(domain.upper),
+                           np.ascontiguousarray(domain.upper - domain.lower),
+                           np.ascontiguousarray(domain.periodic), bool(saturate), code)
+    return code
 
 
 def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
