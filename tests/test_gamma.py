@@ -261,3 +261,34 @@ def test_a_failed_lower_re_check_is_reported_as_such(monkeypatch) -> None:
     monkeypatch.setattr(gamma_module, "evaluate", never_transient)
     gm = gamma_max(random_model(1, 8, 3))
     assert gm.method == "spectral policy iteration" and not gm.lower_verified
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_polishing_recovers_the_lower_bound_of_a_vector_with_garbage_in_its_small_entries(
+        seed: int) -> None:
+    """An inverse-iteration vector from Krylov solves is accurate to ~1e-12 of its largest
+    entry only: its small entries are wrong (here: by up to 80 %). Its thresholded copies then
+    bound rho* poorly; the min-power polish recovers rho* (brute force over every policy) from
+    below, and never passes it."""
+    from lmcontrol.mdp import restrict
+    from lmcontrol.mdp.spectral import best_lower_bound, polished_lower_bound
+
+    model = random_model(seed, 9, 2)
+    mdp = restrict(model)
+    rho = brute_force_rho(model)
+    sr = lmc.mdp.spectral.min_spectral_radius(mdp, tol=1e-12)
+    assert sr.upper == pytest.approx(rho, rel=1e-9)
+    Pu = mdp.closed_loop(sr.policy).toarray()
+    vals, vecs = np.linalg.eig(Pu)  # right Perron vector of the optimal closed loop
+    v = np.abs(np.real(vecs[:, np.argmax(np.abs(vals))]))
+    v /= v.max()
+    noise = np.random.default_rng(seed).uniform(0.2, 1.8, v.size)
+    spoiled = np.where(v > 0.5, v, v * noise)  # the small entries off by up to 80 %
+    plain, _ = best_lower_bound(mdp, spoiled)
+    polished, w = polished_lower_bound(mdp, spoiled)
+    assert plain < 0.999 * rho  # the failure the polish is for
+    assert polished >= plain
+    assert rho * (1 - 1e-9) <= polished <= rho * (1 + 1e-12)
+    # and w is what it claims: min_a (P^1_a w)_j >= polished w_j where w_j > 0
+    low = mdp.products(w).min(axis=0)
+    assert np.all(low[w > 0] >= polished * w[w > 0] * (1 - 1e-12))

@@ -119,7 +119,8 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
             break
     return u, x, y, float(np.max(Tx / x))
 
-__all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound"]
+__all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound",
+           "polished_lower_bound"]
 
 
 class Decision(StrEnum):
@@ -139,6 +140,47 @@ def best_lower_bound(mdp: RestrictedMDP, y: np.ndarray) -> tuple[float, np.ndarr
         lb = farkas_lower_bound(mdp, w)
         if lb > best:
             best, best_w = lb, w
+    return best, best_w
+
+
+#: Sweeps of the min-power iteration that polishes a candidate Farkas vector at most.
+POLISH_SWEEPS = 300
+
+
+def polished_lower_bound(mdp: RestrictedMDP, v: np.ndarray, goal: float = np.inf,
+                         sweeps: int = POLISH_SWEEPS) -> tuple[float, np.ndarray]:
+    """The best Farkas lower bound of ``v`` (:func:`best_lower_bound`) and, unless it reaches
+    ``goal``, along the min-power iteration ``w <- T w = min_a P^1_a w`` from v.
+
+    Every iterate's ``min_{w_j > 0} (T w)_j / w_j`` bounds ``rho(P^1_u)`` from below for every
+    policy u (``T w >= lam w``), and it does not decrease along the iteration (T is monotone and
+    homogeneous: ``T w >= lam w`` gives ``T T w >= lam T w``). T computes every entry from
+    nonnegative terms, so small entries keep small relative errors; an inverse-iteration vector
+    from Krylov solves, accurate only to ~1e-12 of its largest entry, has garbage there, and its
+    thresholded copies lose the mass of the dropped entries (the 150 x 150 pendulum: no lower
+    bound at all without the polish). Stops at ``goal``.
+    """
+    from ..model import kernels
+
+    best, best_w = best_lower_bound(mdp, v)
+    top = float(v.max()) if v.size else 0.0
+    if best >= goal or not top > 0:
+        return best, best_w
+    zeros = np.zeros((mdp.M, mdp.n))
+    w = v / top
+    for _ in range(sweeps):
+        fast = kernels.bellman_sweep(mdp.box_major, zeros, w, 1.0)
+        Tw = mdp.products(w).min(axis=0) if fast is None else fast[0]
+        pos = w > 0
+        lam = float(np.min(Tw[pos] / w[pos]))
+        if lam > best:
+            best, best_w = lam, w
+            if best >= goal:
+                break
+        top = float(Tw.max())
+        if not (np.isfinite(top) and top > 0):
+            break
+        w = Tw / top
     return best, best_w
 
 
@@ -324,7 +366,7 @@ def min_spectral_radius(
                 if not (np.all(np.isfinite(v2)) and v2.max() > 0):
                     break
                 v = v2 / v2.max()
-        lower, w = best_lower_bound(mdp, v)
+        lower, w = polished_lower_bound(mdp, v, goal=best_upper / (1.0 + tol))
         if lower > best_lower:
             best_lower, best_w = lower, w
         history.append((best_lower, best_upper))
