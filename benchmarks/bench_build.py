@@ -33,6 +33,9 @@ from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
 
+#: Issue 10's target for the paper's 70 x 70 Case 1 build: compiled against numpy, same run.
+TARGET_RATIO = 15.0
+
 
 def build(system: lmc.systems.ControlledSystem, boxes: int, samples: int, engine: str,
           substeps: int | str | None = None) -> tuple[lmc.TransferModel, float, float]:
@@ -110,6 +113,9 @@ def main(argv: list[str] | None = None) -> int:
         f"(largest difference {worst:.1e})")
     print(f"\ncompiled build {t_fast:.2f} s, numpy build {t_ref:.2f} s: {ratio:.1f} x faster; "
           f"matrices {same}")
+    if args.case == "damping" and boxes == 70 and args.samples == 10:
+        print(f"issue 10's target, {TARGET_RATIO:g}x for this build: "
+              f"{'met' if ratio >= TARGET_RATIO else 'NOT met'}")
     path = write_csv([row], Path(args.out) / f"bench_build_{args.case}_{boxes}.csv")
     print(f"saved {path}")
     return 0
