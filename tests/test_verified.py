@@ -227,3 +227,22 @@ def test_singular_or_expanding_closed_loop_is_never_proved(gamma):
     mdp = restrict(leak_chain((0.5,)))  # gamma P_u = gamma / 2: singular at gamma = 2
     assert not prove_transient(mdp, np.array([0]), gamma).verified
     assert prove_transient(mdp, np.array([0]), float(np.nextafter(2.0, 0.0)) * 0.999).verified
+
+
+def test_optimal_needs_the_proved_gap_within_the_tolerance():
+    """A hair below gamma_max the float certificate passes but the proof says little: that
+    answer is optimal_inaccurate, its message gives the proved gap; well inside, optimal."""
+    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+    model = lmc.discretize(system, boxes=(40, 40), samples_per_box=10, seed=0, quiet=True)
+    lower = lmc.gamma_max(model).lower
+    near = lmc.solve(model, gamma=0.999999 * lower, solver="pi")
+    b = near.certificate.bound
+    assert b.verified and b.relative_gap > near.certificate.tolerances.gap
+    assert near.status == "optimal_inaccurate"
+    assert near.certificate.failures == ("verified_bound",)
+    assert f"{b.relative_gap:.2e}" in near.message
+    inside = lmc.solve(model, gamma=0.99 * lower, solver="pi")
+    assert inside.status == "optimal" and inside.certificate.bound.relative_gap <= 1e-6
+    # the same answer, certified without the proof, passes every float check
+    loose = lmc.solve(model, gamma=0.999999 * lower, solver="pi", bound=False)
+    assert loose.status == "optimal"

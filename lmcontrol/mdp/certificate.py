@@ -98,7 +98,8 @@ class Certificate:
     bound
         With ``certify(..., bound=True)``: the :class:`~lmcontrol.mdp.verified.VerifiedBound`,
         rigorous bounds on ``max |V - V*|`` and on the policy's optimality gap (then
-        ``verified_bound`` is one of the checks).
+        ``verified_bound`` is one of the checks: the bound is proved and its relative gap
+        ``objective_gap / m'V*`` is within the gap tolerance).
     """
 
     gamma: float
@@ -136,8 +137,9 @@ class Certificate:
             "spectral_radius": bool(self.spectral_radius_bound < 1.0),
             "policy_gap": self.policy_gap <= tol.gap,
         }
-        if self.bound is not None:
-            checks["verified_bound"] = bool(self.bound.verified)
+        if self.bound is not None:  # proved, and proving the policy optimal to the gap tolerance
+            checks["verified_bound"] = bool(self.bound.verified
+                                            and self.bound.relative_gap <= tol.gap)
         failed = tuple(k for k, v in checks.items() if not v)
         return (not failed), failed
 

@@ -4,9 +4,10 @@ The backend's claim (:attr:`BackendResult.status`) is never the final word:
 
 * a claimed optimum is ``"optimal"`` only when :func:`lmcontrol.mdp.certify` passes at strict
   tolerances and (with ``bound=True``, the default) the verified bound of
-  :mod:`lmcontrol.mdp.verified` is proved: then the certificate states rigorous bounds on
-  ``max |V - V*|`` and on the policy's optimality gap. ``"optimal_inaccurate"`` when it passes at
-  loose tolerances (or everything but the rigorous proof passes), ``"error"`` otherwise;
+  :mod:`lmcontrol.mdp.verified` is proved, with a relative gap within the gap tolerance: then
+  the certificate states rigorous bounds on ``max |V - V*|`` and on the policy's optimality gap.
+  ``"optimal_inaccurate"`` when it passes at loose tolerances (or everything but the rigorous
+  proof passes: not proved, or too wide, as a hair below gamma_max), ``"error"`` otherwise;
 * a claimed infeasibility (primal form) or unboundedness (dual form) is ``"infeasible"`` /
   ``"unbounded"`` only with a Farkas vector that :func:`lmcontrol.mdp.check_farkas` verifies:
   the backend's own (a ray, or the DP backends' certificate) or, failing that, one lmcontrol
@@ -253,8 +254,13 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
                     message = _join(message, "certificate passed only at loose tolerances ("
                                     + ", ".join(loose) + " above strict tolerance)")
                 if "verified_bound" in cert.failures and cert.bound is not None:
-                    message = _join(message, "the rigorous bound on |V - V*| could not be "
-                                    f"proved ({cert.bound.message})")
+                    b = cert.bound
+                    message = _join(message, (
+                        "the rigorous bound on |V - V*| could not be proved "
+                        f"({b.message})") if not b.verified else (
+                        "the rigorous bound proves the policy optimal only to a relative gap "
+                        f"of {b.relative_gap:.2e} (tolerance {tolerances.gap:.0e}): the LP is "
+                        "ill-conditioned here (e.g. gamma close to gamma_max)"))
             else:
                 status = Status.ERROR
                 message = _join(message, f"the backend reported {raw.native_status or claimed}"
