@@ -341,7 +341,8 @@ def certify(
         complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
         mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
         policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
-        bound=verify_bound(mdp, gamma, policy, Vu, V) if bound else None,
+        bound=(verify_bound(mdp, gamma, policy, Vu, V, system=evaluation.system)
+               if bound else None),
     )
     ok, failures = draft.passes(tolerances)
     return replace(draft, ok=ok, failures=failures, policy=policy, mu=mu)

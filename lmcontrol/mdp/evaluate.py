@@ -28,7 +28,7 @@ while BiCGSTAB converges in under a hundred iterations (``benchmarks/bench_scale
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -79,6 +79,9 @@ class Evaluation:
         How the systems were solved: ``"lu"`` or ``"krylov"``.
     iterations
         BiCGSTAB iterations of both solves (0 for LU).
+    system
+        The :class:`ClosedLoopSystem` it solved with (its LU, where it made one, is kept): the
+        verified bound solves with the same one instead of assembling ``I - gamma P_u`` again.
     """
 
     policy: np.ndarray
@@ -90,6 +93,7 @@ class Evaluation:
     message: str = ""
     solver: str = "lu"
     iterations: int = 0
+    system: ClosedLoopSystem | None = field(default=None, repr=False, compare=False)
 
 
 def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray) -> bool:
@@ -195,6 +199,7 @@ class ClosedLoopSystem:
         self.n = mdp.n
         self.gamma = gamma
         self.method = method
+        self.u = np.asarray(u, dtype=np.int64)
         self.Pu = mdp.closed_loop(u)
         self.B = gamma * self.Pu
         self.A = (sp.identity(self.n, format="csr") - self.B).tocsr()
@@ -297,22 +302,22 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
             mu = system.lu(mdp.m1, refine, trans=True)
         except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
-                              f"I - gamma P_u is singular ({e})", "lu", iterations)
+                              f"I - gamma P_u is singular ({e})", "lu", iterations, system)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
         return Evaluation(u, gamma, V, mu, False, float("inf"),
                           "the closed-loop solve is not finite (gamma P_u is not transient)",
-                          solver, iterations)
+                          solver, iterations, system)
     if n and mu.min() <= 0:
         return Evaluation(u, gamma, V, mu, False, float("inf"),
                           f"the closed-loop Lyapunov measure has a nonpositive entry "
                           f"(min mu = {mu.min():.3g}): gamma P_u is not transient", solver,
-                          iterations)
+                          iterations, system)
     with np.errstate(all="ignore"):
         bound = float(np.max((B.T @ mu) / mu)) if n else 0.0
     ok = bound < 1.0
     return Evaluation(u, gamma, V, mu, ok, bound,
                       "" if ok else f"Collatz-Wielandt bound {bound:.6g} >= 1", solver,
-                      iterations)
+                      iterations, system)
 
 
 @dataclass(frozen=True)

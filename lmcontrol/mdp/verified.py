@@ -197,10 +197,16 @@ class _Resolvent:
     rigorous lower bounds of ``(I - gamma P_u) z``. The solves need not be accurate: every
     use of their result is checked with outward rounding."""
 
-    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float):
+    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float,
+                 system: ClosedLoopSystem | None = None):
         self.gamma = gamma
-        self.system = ClosedLoopSystem(mdp, u, gamma)
-        self.Pu = self.system.Pu
+        # the evaluation's own system where it is this policy's at this gamma (no second
+        # assembly of I - gamma P_u, and its LU reused); the proof does not depend on it
+        if not (system is not None and system.gamma == gamma and system.n == mdp.n
+                and np.array_equal(system.u, u)):
+            system = ClosedLoopSystem(mdp, u, gamma)
+        self.system: ClosedLoopSystem = system
+        self.Pu = system.Pu
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``(I - gamma P_u)^{-1} b`` in floats (``RuntimeError`` when exactly singular)."""
@@ -225,13 +231,14 @@ def prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> Transien
     return _prove_transient(mdp, u, gamma)[0]
 
 
-def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
+def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float,
+                     system: ClosedLoopSystem | None = None
                      ) -> tuple[TransienceProof, _Resolvent | None]:
     n = mdp.n
     if n == 0:
         return TransienceProof(u, gamma, True, 1.0, np.zeros(0),
                                "no boxes outside the target"), None
-    res = _Resolvent(mdp, u, gamma)
+    res = _Resolvent(mdp, u, gamma, system)
     try:
         x = res.solve(np.ones(n))
     except RuntimeError as e:  # exactly singular
@@ -253,7 +260,8 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
 
 
 def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
-                 V_policy: np.ndarray, V: np.ndarray | None = None) -> VerifiedBound:
+                 V_policy: np.ndarray, V: np.ndarray | None = None, *,
+                 system: ClosedLoopSystem | None = None) -> VerifiedBound:
     """Rigorous bounds on ``|V - V*|`` and on the policy's optimality gap (module docstring).
 
     Parameters
@@ -268,6 +276,10 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
         ``(n,)`` the float evaluation of u (``Vp``; e.g. :attr:`Evaluation.V`).
     V
         ``(n,)`` the float answer to bound (default ``V_policy``).
+    system
+        The evaluation's :class:`~lmcontrol.mdp.evaluate.ClosedLoopSystem`
+        (:attr:`Evaluation.system`), solved with where it is u's at gamma; otherwise (and by
+        default) one is assembled here.
     """
     gamma = check_gamma(gamma)
     u = _checked_policy(mdp, policy)
@@ -276,7 +288,7 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
     Vc = Vp if V is None else as_real_vector("V", V)
     if Vp.shape != (n,) or Vc.shape != (n,):
         raise InputError("V", (Vp.shape, Vc.shape), f"Give values of shape ({n},).")
-    transience, res = _prove_transient(mdp, u, gamma)
+    transience, res = _prove_transient(mdp, u, gamma, system)
     inf = float("inf")
 
     def failed(why: str) -> VerifiedBound:
