@@ -297,3 +297,33 @@ def test_policy_iteration_keeps_a_start_that_is_optimal_within_its_tolerance() -
     assert res.evaluation.policy.tolist() == [1] and not res.policy_changes
     res = policy_iteration(mdp, 1.5, start=np.array([1]), tol=1e-15)
     assert res.evaluation.policy.tolist() == [0]
+
+
+def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_lu(monkeypatch):
+    """Near gamma_max BiCGSTAB's mu can miss the Collatz-Wielandt proof of a policy that is
+    transient; the evaluation of such a policy (the spectral decision's, or an improved one)
+    is then redone with the LU, not reported as a breakdown."""
+    from dataclasses import replace
+
+    import lmcontrol.mdp.iteration as it
+    from lmcontrol.mdp import restrict
+
+    model = random_model(3, 10, 3)
+    mdp = restrict(model)
+    gamma = pick_gamma(model)
+    real = it.evaluate
+    calls = []
+
+    def rough(mdp_, u, g, *args, method="auto", **kw):
+        calls.append(method)
+        ev = real(mdp_, u, g, *args, method=method, **kw)
+        if method == "auto":  # as a too rough BiCGSTAB answer would come back
+            return replace(ev, transient=False, solver="krylov", rho_bound=1.0,
+                           message="Collatz-Wielandt bound 1 >= 1")
+        return ev
+
+    monkeypatch.setattr(it, "evaluate", rough)
+    sr = lmc.mdp.spectral.min_spectral_radius(mdp)
+    ev = it._evaluate_transient(mdp, sr.policy, gamma)
+    assert ev.transient and calls == ["auto", "lu"]
+    assert ev.solver == "lu"

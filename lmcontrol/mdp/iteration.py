@@ -305,10 +305,13 @@ def find_transient_policy(
     common: _SpectralFields = {"vi_iterations": vi_iterations,
                                "spectral_iterations": sr.iterations,
                                "rho_bracket": (sr.lower, sr.upper), "tried": tuple(tried)}
+    note = sr.message
     if sr.decided is Decision.FEASIBLE:
-        ev = evaluate(mdp, sr.policy, gamma)
+        ev = _evaluate_transient(mdp, sr.policy, gamma)
         if ev.transient:
             return Feasibility(Decision.FEASIBLE, "spectral", ev, **common)
+        note = (f"its policy has rho(P^1_u) <= {sr.upper:.10g} < 1/gamma, but its evaluation "
+                f"does not prove the closed loop transient: {ev.message}")
     if sr.decided is Decision.INFEASIBLE:
         cert = repair_farkas(mdp, gamma, sr.w, "spectral policy iteration")
         if cert.verified:
@@ -324,8 +327,20 @@ def find_transient_policy(
     return Feasibility(Decision.UNKNOWN, "spectral", hit_time_limit=sr.hit_time_limit,
                        **common,
                        message=f"could not decide whether gamma={gamma:g} is stabilizable: "
-                       f"min_u rho(P^1_u) lies in [{sr.lower:.10g}, {sr.upper:.10g}] "
-                       f"({sr.message})")
+                       f"min_u rho(P^1_u) lies in [{sr.lower:.10g}, {sr.upper:.10g}]"
+                       + (f" ({note})" if note else ""))
+
+
+def _evaluate_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float,
+                        guess: Evaluation | None = None) -> Evaluation:
+    """:func:`evaluate` of a policy that is transient in exact arithmetic (proved by spectral
+    policy iteration, or improved from a transient one). A hair below gamma_max BiCGSTAB's
+    mu can be too rough in its small entries for the Collatz-Wielandt proof; then the LU's,
+    accurate entry by entry for this M-matrix, is tried (at the LU's cost, only there)."""
+    ev = evaluate(mdp, u, gamma, guess=guess)
+    if not ev.transient and ev.solver != "lu":
+        ev = evaluate(mdp, u, gamma, method="lu")
+    return ev
 
 
 # ------------------------------------------------------------------- the two DP methods
@@ -432,7 +447,7 @@ def policy_iteration(
         if k == 0:
             break
         changes.append(k)
-        ev_new = evaluate(mdp, u_new, gamma, guess=ev)
+        ev_new = _evaluate_transient(mdp, u_new, gamma, guess=ev)
         if not ev_new.transient:  # cannot happen in exact arithmetic (see module docstring)
             status = Status.ERROR
             message = ("policy improvement produced a policy whose closed loop is not proved "
