@@ -174,7 +174,11 @@ def test_certificate_and_policy_iteration_agree_near_gamma_max() -> None:
     for rel in (1e-6, 1e-7):
         gamma = gm.lower * (1 - rel)
         sol = lmc.solve(model, gamma, "pi")
-        assert sol.status == "optimal", sol.summary()
+        # every float check passes; the rigorous bound is proved but wide this close to
+        # gamma_max, so the status may be optimal_inaccurate (its only failure)
+        assert sol.status in ("optimal", "optimal_inaccurate"), sol.summary()
+        assert set(sol.certificate.failures) <= {"verified_bound"}, sol.summary()
+        assert sol.certificate.bound.verified
         cert = lmc.certify_policy(model, sol.policy, gamma)
         assert cert.ok, cert.summary()
         assert cert.policy_objective == sol.certificate.policy_objective
