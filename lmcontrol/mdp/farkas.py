@@ -77,13 +77,16 @@ class FarkasCertificate:
     message: str = ""
 
 
-def farkas_lower_bound(mdp: RestrictedMDP, w: np.ndarray) -> float:
+def farkas_lower_bound(mdp: RestrictedMDP, w: np.ndarray, low: np.ndarray | None = None
+                       ) -> float:
     """``min_{j: w_j > 0} min_a (P^1_a w)_j / w_j`` in floating point: for ``w >= 0``,
-    ``w != 0`` a lower bound on ``rho(P_u)`` for every policy u; 0 without positive entries."""
+    ``w != 0`` a lower bound on ``rho(P_u)`` for every policy u; 0 without positive entries.
+    ``low``: ``min_a P^1_a w`` where the caller has it (:meth:`RestrictedMDP.min_products`)."""
     pos = w > 0
     if not pos.any():
         return 0.0
-    low = mdp.products(w).min(axis=0)
+    if low is None:
+        low = mdp.products(w).min(axis=0)
     return float(np.min(low[pos] / w[pos]))
 
 

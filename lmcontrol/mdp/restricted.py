@@ -148,14 +148,27 @@ class RestrictedMDP:
         """``(u, TV)``: the greedy policy (ties to the smallest index) and ``TV = min_a (G^a +
         gamma P^1_a V)``, one value-iteration sweep. Compiled and parallel over boxes when numba
         is installed (the same floats as :meth:`q_values`, without the ``(M, n)`` array)."""
+        return self._min_q(self.G1, V, gamma)
+
+    def min_products(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, Tx)``: ``Tx = min_a P^1_a x`` and its first argmin u, the min-operator of the
+        spectral iterations (:meth:`bellman` without costs, gamma 1: compiled where it is)."""
+        return self._min_q(self._no_costs, x, 1.0)
+
+    @cached_property
+    def _no_costs(self) -> np.ndarray:
+        return np.zeros((self.M, self.n))
+
+    def _min_q(self, G: np.ndarray, V: np.ndarray, gamma: float
+               ) -> tuple[np.ndarray, np.ndarray]:
         from ..model import kernels
 
-        fast = (kernels.bellman_sweep(self.box_major, self.G1, V, gamma)
+        fast = (kernels.bellman_sweep(self.box_major, G, V, gamma)
                 if kernels.numba_available() else None)
         if fast is not None:
             TV, u = fast
             return u, TV
-        Q = self.q_values(V, gamma)
+        Q = G + gamma * self.products(V)
         u = np.argmin(Q, axis=0).astype(np.int64)
         return u, Q[u, np.arange(self.n)]
 

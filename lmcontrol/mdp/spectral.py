@@ -93,22 +93,13 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
     x_j``, a Collatz-Wielandt bound ``rho(P_u) <= upper`` (since ``P_u x = min_a P^1_a x``);
     None when the products vanish (a nilpotent start exists; the caller falls back).
     """
-    from ..model import kernels
-
     n = mdp.n
-    zeros = np.zeros((mdp.M, n))
     y = np.ones(n)
     last: np.ndarray | None = None
     same = 0
     for _ in range(SEARCH_SWEEPS):
         x = y + floor
-        fast = kernels.bellman_sweep(mdp.box_major, zeros, x, 1.0)
-        if fast is None:
-            Q = mdp.products(x)
-            u = np.argmin(Q, axis=0).astype(np.int64)
-            Tx = Q[u, np.arange(n)]
-        else:
-            Tx, u = fast
+        u, Tx = mdp.min_products(x)
         top = float(Tx.max())
         if not (np.isfinite(top) and top > 0):
             return None
@@ -160,19 +151,14 @@ def polished_lower_bound(mdp: RestrictedMDP, v: np.ndarray, goal: float = np.inf
     thresholded copies lose the mass of the dropped entries (the 150 x 150 pendulum: no lower
     bound at all without the polish). Stops at ``goal``.
     """
-    from ..model import kernels
-
     best, best_w = best_lower_bound(mdp, v)
     top = float(v.max()) if v.size else 0.0
     if best >= goal or not top > 0:
         return best, best_w
-    zeros = np.zeros((mdp.M, mdp.n))
     w = v / top
     for _ in range(sweeps):
-        fast = kernels.bellman_sweep(mdp.box_major, zeros, w, 1.0)
-        Tw = mdp.products(w).min(axis=0) if fast is None else fast[0]
-        pos = w > 0
-        lam = float(np.min(Tw[pos] / w[pos]))
+        _, Tw = mdp.min_products(w)
+        lam = farkas_lower_bound(mdp, w, Tw)
         if lam > best:
             best, best_w = lam, w
             if best >= goal:

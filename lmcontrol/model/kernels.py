@@ -289,20 +289,25 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return indptr, cols[keep], vals[keep]
 
 
+def _pays(n: int) -> bool:
+    """Whether a per-point kernel (box index, settle) should run compiled on n points: numba
+    installed and already imported (a small query never pays its import), n large enough."""
+    import sys
+
+    return numba_available() and n >= COMPILED_INDEX_MIN and "numba" in sys.modules
+
+
 def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None:
     """:meth:`Domain.settle <lmcontrol.model.grid.Domain.settle>` of ``(n, q)`` points, compiled
     and bit for bit, in place; None when the compiled path is not worth it or not available
     (or ``points`` is not a C-contiguous float array: the caller uses numpy)."""
-    import sys
-
-    if (not numba_available() or points.shape[0] < COMPILED_INDEX_MIN
-            or "numba" not in sys.modules or points.dtype != np.float64
-            or not points.flags.c_contiguous or points.ndim != 2):
+    if (points.ndim != 2 or points.dtype != np.float64 or not points.flags.c_contiguous
+            or not _pays(points.shape[0])):
         return None
     code = np.empty(points.shape[0], dtype=np.int8)
     _numba().settle_points(points, np.ascontiguousarray(domain.lower),
                            np.ascontiguousarray(domain.upper),
-                           np.ascontiguousarray(domain.upper - domain.lower),
+                           np.ascontiguousarray(domain.span),
                            np.ascontiguousarray(domain.periodic), bool(saturate), code)
     return code
 
@@ -310,10 +315,7 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
 def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
     """:meth:`BoxGrid.index` of ``(n, q)`` finite-or-not points, compiled and bit for bit; None
     when the compiled path is not worth it or not available (the caller uses numpy)."""
-    import sys
-
-    if (not numba_available() or points.shape[0] < COMPILED_INDEX_MIN
-            or "numba" not in sys.modules):
+    if not _pays(points.shape[0]):
         return None
     out = np.empty(points.shape[0], dtype=np.int64)
     _numba().box_index_points(np.ascontiguousarray(points, dtype=float),
