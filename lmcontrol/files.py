@@ -5,6 +5,14 @@ name in the target folder, flushed and fsynced, given the mode a plain ``open()`
 (``0o666`` less the umask; :func:`tempfile.mkstemp` alone would leave ``0o600``) and renamed
 over the target, so an interrupted write never leaves a half-written file.
 
+What a write may replace (:func:`write_target`, checked before anything is written and again
+just before the rename): only a **regular file** or an **absent path** in an existing folder. A
+folder, a FIFO, a character or block device (``/dev/null``) or a socket at the path is refused
+with :class:`~lmcontrol.errors.InputError`, and so is a path whose folder does not exist (no
+folder is ever created for a file). A **symbolic link** is followed: the file it points to
+(through any chain of links) is written atomically under the same rules, and the link itself is
+kept; a dangling link creates its target, a loop of links is refused.
+
 :func:`write_npz` and :func:`read_npz` are the container of lmcontrol's binary formats (a zip of
 ``.npy`` arrays, as :func:`numpy.savez`): written with sorted entries and a fixed timestamp, so
 the bytes are a pure function of the arrays, and read back without trusting the file (each
@@ -21,6 +29,7 @@ import json
 import os
 import re
 import socket
+import stat
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -32,8 +41,8 @@ from typing import IO, Any
 import numpy as np
 
 __all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
-           "remove_stale_temporaries", "check_writable", "write_npz", "read_npz", "text_array",
-           "array_text"]
+           "remove_stale_temporaries", "check_writable", "write_target", "write_npz", "read_npz",
+           "text_array", "array_text"]
 
 #: Suffix of the temporary files, named ``.<name>.<host>-<pid>.<random>.tmp``.
 TMP_SUFFIX = ".tmp"
@@ -48,27 +57,129 @@ def umask_mode() -> int:
     return 0o666 & ~mask
 
 
-@contextlib.contextmanager
-def atomic_open(path: str | os.PathLike[str], mode: str = "wb") -> Iterator[IO]:
-    """Open a temporary file beside ``path``; on success fsync it and rename it over ``path``.
+def _kind(mode: int) -> str:
+    """What a non-regular file is, in words."""
+    for test, word in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return word
+    return "not a regular file"
 
-    On any exception the temporary file is removed and ``path`` is left as it was. A process
-    killed mid-write (``kill -9``) cannot clean up; its temporary file is removed by the next
-    write to the same path (:func:`remove_stale_temporaries`).
+
+def write_target(path: str | os.PathLike[str], argument: str = "path") -> Path:
+    """The file that a write to ``path`` replaces or creates, checked: ``path`` itself, or for
+    a symbolic link the file it points to.
+
+    Parameters
+    ----------
+    path
+        Where the caller wants to write.
+    argument
+        The name of the argument that gave ``path`` (in the error message).
+
+    Returns
+    -------
+    Path
+        ``path``, or the resolved target of a symbolic link: a regular file, or an absent name
+        in an existing folder.
+
+    Raises
+    ------
+    InputError
+        Naming ``argument`` when ``path`` is empty or not a path, when the file at it (or at
+        the link's target) is a folder, a FIFO, a device or a socket, when links loop, and when
+        the folder that would hold the file does not exist or is a file. Nothing is written or
+        created.
     """
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{_HOST}-{os.getpid()}.", suffix=TMP_SUFFIX,
-                               dir=folder)
+    from .errors import InputError
+
+    try:
+        raw = os.fspath(path)
+    except TypeError:
+        raise InputError(argument, path, "Give a path (a str or os.PathLike).",
+                         problem="not a path") from None
+    if not isinstance(raw, str):
+        raise InputError(argument, path, "Give the path as a str, not bytes.",
+                         problem="not a str path")
+    if not raw:
+        raise InputError(argument, raw, "Give a non-empty file path.", problem="empty path")
+    given = Path(raw)
+    target = given
+    at = ""  # where the problem is, for a symbolic link
+    if given.is_symlink():
+        target = Path(os.path.realpath(given))
+        if target.is_symlink():  # realpath stops where a chain of links loops
+            raise InputError(argument, raw, "Give the path of a regular file or a new file "
+                             "name.", problem="its symbolic links loop")
+        at = f" at the symbolic link's target {str(target)!r}"
+    try:
+        st: os.stat_result | None = os.lstat(target)
+    except (FileNotFoundError, NotADirectoryError):  # absent, or a folder on the way is a file
+        st = None
+    except OSError as e:
+        raise InputError(argument, raw, "Choose another path.",
+                         problem=f"cannot be inspected{at} ({e.strerror or e})") from None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise InputError(argument, raw, "Give a file name (e.g. one inside that folder).",
+                         problem=f"is a folder{at}")
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        raise InputError(argument, raw, "lmcontrol replaces only a regular file or writes a "
+                         "new one: give a regular file's path or a new file name (to send the "
+                         "data to a device or pipe, write a file and copy it there).",
+                         problem=f"is {_kind(st.st_mode)}{at}, not a regular file")
+    if st is None and not target.parent.is_dir():
+        folder = target.parent
+        culprit = _first_file(folder)
+        if culprit.exists() and not culprit.is_dir():
+            raise InputError(argument, raw, f"{str(culprit)!r} is a file, not a folder; "
+                             "choose another path.", problem=f"its folder is a file{at}")
+        raise InputError(argument, raw, f"Create the folder {str(folder)!r} first, or choose "
+                         "a path in an existing folder (lmcontrol does not create folders for "
+                         "the files it writes).", problem=f"no such folder{at}")
+    return target
+
+
+def _first_file(folder: Path) -> Path:
+    """The first existing non-folder on the way to ``folder`` (``folder`` if none)."""
+    for p in [*reversed(folder.parents), folder]:
+        if p.exists() and not p.is_dir():
+            return p
+    return folder
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike[str], mode: str = "wb", *,
+                argument: str = "path") -> Iterator[IO]:
+    """Open a temporary file beside the file ``path`` names; on success fsync it and rename it
+    over that file.
+
+    Only a regular file or an absent path in an existing folder is replaced; a symbolic link's
+    target is written and the link kept (:func:`write_target`, which raises
+    :class:`~lmcontrol.errors.InputError` naming ``argument`` otherwise, before anything is
+    written, and is checked again just before the rename). On any exception the temporary
+    file is removed and ``path`` is left as it was. A process killed mid-write (``kill -9``)
+    cannot clean up; its temporary file is removed by the next write to the same path
+    (:func:`remove_stale_temporaries`).
+    """
+    target = write_target(path, argument)
+    folder = target.parent
+    remove_stale_temporaries(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{_HOST}-{os.getpid()}.",
+                               suffix=TMP_SUFFIX, dir=folder)
     try:
         os.fchmod(fd, umask_mode())
         with os.fdopen(fd, mode) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if write_target(path, argument) != target:  # the link was re-pointed meanwhile
+            from .errors import InputError
+
+            raise InputError(argument, os.fspath(path), "The symbolic link changed while the "
+                             "file was written; nothing was replaced. Write again.",
+                             problem="changed during the write")
+        os.replace(tmp, target)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -115,45 +226,52 @@ def check_writable(path: str | os.PathLike[str], argument: str, *, folder: bool 
     """Check, before any work, that ``path`` (a file, or a folder with ``folder=True``) can be
     written: raise :class:`~lmcontrol.errors.InputError` naming ``argument`` otherwise.
 
-    The nearest existing folder on the way to ``path`` must be a folder in which a file can be
-    created (tried: a temporary file is made and removed, so read-only file systems and
-    permissions are caught even for root); an existing ``path`` must be a file (or, with
-    ``folder=True``, a folder). Nothing is created.
+    A file path must pass :func:`write_target` (a regular file or an absent name in an
+    existing folder; a symbolic link is checked at its target) and its folder must be one in
+    which a file can be created (tried: a temporary file is made and removed, so read-only
+    file systems and permissions are caught even for root). A folder path (``folder=True``,
+    for commands that create their output folder) must be a folder or absent, and the nearest
+    existing folder on the way to it writable. Nothing is created. Returns the path given.
     """
     from .errors import InputError
 
-    try:
-        target = Path(os.fspath(path))
-    except TypeError:
-        raise InputError(argument, path, "Give a path.", problem="not a path") from None
-    if not str(target):
-        raise InputError(argument, path, "Give a non-empty path.", problem="empty path")
-    if target.exists():
-        if folder and not target.is_dir():
-            raise InputError(argument, str(target), "Give a folder; this is a file.",
+    if not folder:
+        target = write_target(path, argument)
+        probe_in = target.parent
+        shown = os.fspath(path)
+    else:
+        try:
+            raw = os.fspath(path)
+        except TypeError:
+            raise InputError(argument, path, "Give a path.", problem="not a path") from None
+        if not isinstance(raw, str) or not raw:
+            raise InputError(argument, raw, "Give a non-empty folder path.",
+                             problem="empty path" if raw == "" else "not a str path")
+        shown, target = raw, Path(raw)
+        if target.exists() and not target.is_dir():
+            raise InputError(argument, raw, "Give a folder; this is a file.",
                              problem="not a folder")
-        if not folder and target.is_dir():
-            raise InputError(argument, str(target), "Give a file name; this is a folder.",
-                             problem="is a folder")
-    probe_in = target if (folder and target.is_dir()) else target.parent
-    while not probe_in.exists() and probe_in != probe_in.parent:
-        probe_in = probe_in.parent
-    if not probe_in.is_dir():
-        raise InputError(argument, str(target), f"{str(probe_in)!r} is a file, not a folder; "
-                         "choose another path.", problem="cannot be created")
+        probe_in = target if target.is_dir() else target.parent
+        while not probe_in.exists() and probe_in != probe_in.parent:
+            probe_in = probe_in.parent
+        if not probe_in.is_dir():
+            raise InputError(argument, raw, f"{str(probe_in)!r} is a file, not a folder; "
+                             "choose another path.", problem="cannot be created")
     try:
         with tempfile.TemporaryFile(dir=probe_in):
             pass
     except OSError as e:
-        raise InputError(argument, str(target), f"Cannot write in {str(probe_in)!r} "
+        raise InputError(argument, shown, f"Cannot write in {str(probe_in)!r} "
                          f"({e.strerror or e}); choose a writable location.",
                          problem="not writable") from None
-    return target
+    return Path(shown)
 
 
-def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
-    """Write ``text`` to ``path`` atomically."""
-    with atomic_open(path, "w") as fh:
+def atomic_write_text(path: str | os.PathLike[str], text: str, *, argument: str = "path"
+                      ) -> Path:
+    """Write ``text`` to ``path`` atomically (what may be replaced: :func:`atomic_open`;
+    ``argument`` names ``path`` in its errors)."""
+    with atomic_open(path, "w", argument=argument) as fh:
         fh.write(text)
     return Path(path)
 
@@ -211,8 +329,8 @@ def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray]) -> Pa
     """Write ``arrays`` atomically as a deflated zip of ``<key>.npy`` entries, sorted by key.
 
     The bytes depend on the arrays alone (fixed timestamps and permissions, sorted entries).
+    What may be replaced: see :func:`atomic_open`.
     """
-    path = Path(path)
     with atomic_open(path, "wb") as fh:
         with zipfile.ZipFile(fh, "w", compression=zipfile.ZIP_DEFLATED) as zf:
             for key in sorted(arrays):
@@ -224,7 +342,7 @@ def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray]) -> Pa
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, buf.getvalue())
-    return path
+    return Path(path)
 
 
 def read_npz(path: str | os.PathLike[str], error: type[Exception],
