@@ -17,13 +17,20 @@ import numpy as np
 
 from .errors import InputError
 
+#: The largest count (iterations, sweeps, ...) lmcontrol accepts: the largest int64, the type
+#: its compiled kernels and numpy count in.
+MAX_COUNT = int(np.iinfo(np.int64).max)
+
 __all__ = [
+    "MAX_COUNT",
     "as_real_vector",
     "check_bool",
     "check_choice",
+    "check_count",
     "check_float",
     "check_gamma",
     "check_int",
+    "check_max_iter",
     "check_radius",
     "check_seed",
     "check_time_limit",
@@ -71,7 +78,10 @@ def check_float(name: str, value: object, *, positive: bool = False, nonnegative
         " (or None)." if allow_none else ".")
     if _is_bool(value) or not isinstance(value, Real):
         raise InputError(name, value, fix, problem="not a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # a Python int (or Fraction) beyond the largest float, ~1.8e308
+        raise InputError(name, value, fix, problem="too large for a float") from None
     if math.isnan(v) or (finite and not math.isfinite(v)):
         raise InputError(name, value, fix, problem="not finite")
     if positive and not v > 0:
@@ -82,8 +92,40 @@ def check_float(name: str, value: object, *, positive: bool = False, nonnegative
 
 
 def check_gamma(gamma: object, name: str = "gamma") -> float:
-    """The paper's gamma as a float: finite and positive (gamma > 1 is allowed)."""
+    """The paper's gamma as a float: finite and positive (gamma > 1 is allowed).
+
+    NaN, infinities and integers too large for a float (``10**400``) raise InputError.
+    """
     return check_float(name, gamma, positive=True, example="1.05 (the paper allows gamma > 1)")
+
+
+def check_count(name: str, value: object, *, minimum: int = 1, maximum: int = MAX_COUNT) -> int:
+    """A count in ``[minimum, maximum]`` (default ``[1, MAX_COUNT]``) as an int.
+
+    An integer (Python or numpy, not bool), or a float whose value is an integer (``1e6``, as
+    JSON and scientific notation write counts; converted exactly). Other floats, NaN, infinity,
+    strings and counts beyond ``maximum`` (``10**30``) raise InputError.
+    """
+    top = "2**63 - 1, the largest int64" if maximum == MAX_COUNT else str(maximum)
+    fix = f"Give an integer from {minimum} to {top}."
+    if _is_bool(value) or not isinstance(value, Real):
+        raise InputError(name, value, fix, problem="not an integer")
+    if isinstance(value, Integral):
+        v_int = int(value)
+    else:
+        v = float(value)
+        if not (math.isfinite(v) and v.is_integer()):
+            raise InputError(name, value, fix, problem="not an integer")
+        v_int = int(v)
+    if not minimum <= v_int <= maximum:
+        raise InputError(name, value, fix, problem="out of range")
+    return v_int
+
+
+def check_max_iter(max_iter: object, name: str = "max_iter") -> int:
+    """An iteration limit: a positive count of at most :data:`MAX_COUNT` (see
+    :func:`check_count`), e.g. ``1000``."""
+    return check_count(name, max_iter, minimum=1)
 
 
 def check_time_limit(time_limit: object, name: str = "time_limit") -> float | None:

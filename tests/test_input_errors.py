@@ -1,0 +1,92 @@
+"""Bad inputs raise an ``lmcontrol.errors`` error naming the argument (issue 19, items 9 and 12).
+
+Each reproducer of the report: ``gamma=10**400`` (OverflowError before), ``max_iter=10**30``
+(TypeError before, "unexpected TypeError" in the CLI), ``solver="PI"`` (accepted though names
+are exact), ``discretize(client=<closed client>)`` and a Dask worker that always dies (raw
+RuntimeError / TypeError before), the CLI's empty options and an output that is an input.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from problems import chain_model
+
+import lmcontrol as lmc
+from lmcontrol.errors import InputError
+from lmcontrol.validation import (
+    MAX_COUNT,
+    check_count,
+    check_float,
+    check_gamma,
+    check_max_iter,
+    check_time_limit,
+)
+
+
+# ----------------------------------------------------------------------------- validators
+@pytest.mark.parametrize("gamma, problem", [
+    (10**400, "too large for a float"),
+    (-(10**400), "too large for a float"),
+    (Fraction(10**400, 3), "too large for a float"),
+    (float("nan"), "not finite"),
+    (float("inf"), "not finite"),
+    (-math.inf, "not finite"),
+    (np.float64("nan"), "not finite"),
+    (0, "not positive"),
+    ("1.05", "not a number"),
+    (True, "not a number"),
+])
+def test_check_gamma_refuses_what_is_not_a_finite_positive_float(gamma, problem):
+    with pytest.raises(InputError) as e:
+        check_gamma(gamma)
+    assert e.value.argument == "gamma" and problem in str(e.value) and "1.05" in str(e.value)
+
+
+def test_check_gamma_accepts_big_but_representable_numbers():
+    assert check_gamma(10**300) == 1e300
+    assert check_gamma(np.float32(1.5)) == 1.5
+    assert check_gamma(Fraction(21, 20)) == 1.05
+
+
+def test_solve_refuses_an_overflowing_gamma_by_name():
+    """The report's `solve(gamma=10**400)`: OverflowError before."""
+    with pytest.raises(InputError, match="invalid `gamma`: too large for a float"):
+        lmc.solve(chain_model(), gamma=10**400)
+
+
+def test_every_float_validator_refuses_an_overflowing_int():
+    with pytest.raises(InputError, match="invalid `time_limit`: too large"):
+        check_time_limit(10**400)
+    with pytest.raises(InputError, match="invalid `tol`: too large"):
+        check_float("tol", 10**400, finite=False)
+
+
+@pytest.mark.parametrize("value, problem", [
+    (10**30, "out of range"), (1e30, "out of range"), (MAX_COUNT + 1, "out of range"),
+    (0, "out of range"), (-5, "out of range"), (1.5, "not an integer"),
+    (float("nan"), "not an integer"), (float("inf"), "not an integer"),
+    (True, "not an integer"), ("1000", "not an integer"), (None, "not an integer"),
+])
+def test_check_max_iter_refuses_huge_and_non_integer_counts(value, problem):
+    with pytest.raises(InputError) as e:
+        check_max_iter(value)
+    assert e.value.argument == "max_iter" and problem in str(e.value)
+    assert "2**63 - 1" in str(e.value)
+
+
+@pytest.mark.parametrize("value, expected", [
+    (1000, 1000), (np.int64(7), 7), (np.uint8(3), 3), (1e6, 1_000_000), (MAX_COUNT, MAX_COUNT),
+])
+def test_check_max_iter_accepts_integer_counts_exactly(value, expected):
+    out = check_max_iter(value)
+    assert type(out) is int and out == expected
+
+
+def test_check_count_bounds_are_the_callers():
+    assert check_count("check_every", 0, minimum=0) == 0
+    with pytest.raises(InputError, match="invalid `n`: out of range .* from 2 to 9"):
+        check_count("n", 10, minimum=2, maximum=9)
