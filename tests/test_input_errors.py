@@ -13,10 +13,10 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from problems import chain_model
+from problems import CHAIN_GAMMA, chain_model
 
 import lmcontrol as lmc
-from lmcontrol.errors import InputError
+from lmcontrol.errors import InputError, SolverNotAvailableError
 from lmcontrol.validation import (
     MAX_COUNT,
     check_count,
@@ -90,3 +90,27 @@ def test_check_count_bounds_are_the_callers():
     assert check_count("check_every", 0, minimum=0) == 0
     with pytest.raises(InputError, match="invalid `n`: out of range .* from 2 to 9"):
         check_count("n", 10, minimum=2, maximum=9)
+
+
+# ----------------------------------------------------------------------------- solver names
+@pytest.mark.parametrize("name, right", [("PI", "pi"), ("Highs", "highs"), ("higs", "highs"),
+                                         ("highspy_ipm", "highspy-ipm"), (" pi", "pi")])
+def test_solver_names_are_exact_and_the_error_gives_the_spelling(name, right):
+    with pytest.raises(SolverNotAvailableError) as e:
+        lmc.solvers.get_backend(name)
+    assert f"unknown solver {name!r} (did you mean {right!r}?)" in str(e.value)
+    assert "names are exact" in str(e.value)
+
+
+def test_solve_with_solver_PI_is_refused_and_pi_solves():
+    """The report's `solver="PI"`, accepted before though matching is documented exact."""
+    model = chain_model()
+    with pytest.raises(SolverNotAvailableError, match="did you mean 'pi'"):
+        lmc.solve(model, CHAIN_GAMMA, solver="PI")
+    assert lmc.solve(model, CHAIN_GAMMA, solver="pi").status == "optimal"
+
+
+def test_an_unlike_name_gets_no_suggestion():
+    with pytest.raises(SolverNotAvailableError) as e:
+        lmc.solvers.get_backend("gurobi")
+    assert "did you mean" not in str(e.value) and "pi, vi, highs" in str(e.value)

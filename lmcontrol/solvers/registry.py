@@ -66,27 +66,39 @@ def available_solvers() -> list[str]:
 
 
 def get_backend(name: str, *, require_available: bool = True) -> Backend:
-    """The backend registered as ``name`` (case-insensitive).
+    """The backend registered as ``name``, matched exactly (``"pi"``, not ``"PI"``).
 
     Raises
     ------
     SolverNotAvailableError
-        For an unknown name, or (with ``require_available``) a backend whose packages are not
-        installed; the message gives the install command.
+        For an unknown name (the message suggests the registered spelling when the name
+        differs from one in case or by a typo), or (with ``require_available``) a backend
+        whose packages are not installed; the message gives the install command.
     """
     if not isinstance(name, str):
         raise SolverNotAvailableError(f"give the solver as a name, one of "
                                       f"{', '.join(REGISTRY)} (got {name!r})")
-    key = name.lower()
-    if key not in REGISTRY:
-        raise SolverNotAvailableError(
-            f"unknown solver {name!r}; registered solvers: {', '.join(REGISTRY)}")
-    b = _instance(key)
+    if name not in REGISTRY:
+        raise SolverNotAvailableError(f"unknown solver {name!r}{_suggestion(name)}; "
+                                      f"registered solvers (names are exact): "
+                                      f"{', '.join(REGISTRY)}")
+    b = _instance(name)
     if require_available and not b.available():
         raise SolverNotAvailableError(
-            f"solver {key!r} needs {', '.join(b.missing())}, which is not installed here; "
+            f"solver {name!r} needs {', '.join(b.missing())}, which is not installed here; "
             f"install it with: {b.install_hint}")
     return b
+
+
+def _suggestion(name: str) -> str:
+    """``" (did you mean 'pi'?)"`` for a registered name that ``name`` resembles, else ``""``."""
+    import difflib
+
+    folded = name.strip().lower().replace("_", "-")
+    if folded in REGISTRY:
+        return f" (did you mean {folded!r}?)"
+    close = difflib.get_close_matches(folded, list(REGISTRY), n=1, cutoff=0.75)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def backend_table() -> list[dict[str, Any]]:
