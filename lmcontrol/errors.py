@@ -18,6 +18,7 @@ __all__ = [
     "SolverError",
     "SolverNotAvailableError",
     "MissingExtraError",
+    "ClusterError",
 ]
 
 
@@ -90,6 +91,13 @@ class MissingExtraError(LmcontrolError, ImportError):
             hint = f"pip install {package} (a core dependency of lmcontrol)"
             what = "the package"
         super().__init__(f"this feature needs {what} `{package}`; install it with: {hint}")
+
+
+class ClusterError(LmcontrolError, RuntimeError):
+    """The Dask cluster of a distributed build (``discretize(..., client=...)``) failed to run
+    it: a worker died, tasks were cancelled or lost, or the client lost its scheduler. The
+    message names ``client`` and the fix; the Dask exception is attached as ``__cause__``.
+    """
 
 
 def _short(value: Any, limit: int = 80) -> str:

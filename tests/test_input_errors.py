@@ -16,7 +16,7 @@ import pytest
 from problems import CHAIN_GAMMA, chain_model
 
 import lmcontrol as lmc
-from lmcontrol.errors import InputError, SolverNotAvailableError
+from lmcontrol.errors import ClusterError, InputError, SolverNotAvailableError
 from lmcontrol.validation import (
     MAX_COUNT,
     check_count,
@@ -114,3 +114,60 @@ def test_an_unlike_name_gets_no_suggestion():
     with pytest.raises(SolverNotAvailableError) as e:
         lmc.solvers.get_backend("gurobi")
     assert "did you mean" not in str(e.value) and "pi, vi, highs" in str(e.value)
+
+
+# ----------------------------------------------------------------------------- Dask clients
+def _pendulum():
+    return lmc.systems.cart_pendulum(noise="none", substeps=2)
+
+
+def test_a_closed_client_is_refused_by_name():
+    """The report's `discretize(client=<closed client>)`: a raw RuntimeError before."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=":0") as cluster:
+        client = distributed.Client(cluster)
+        client.close()
+        with pytest.raises(InputError) as e:
+            lmc.discretize(_pendulum(), boxes=(4, 4), samples_per_box=2, quiet=True,
+                           client=client)
+    assert e.value.argument == "client"
+    assert "status='closed'" in str(e.value) and "client=None" in str(e.value)
+
+
+_MAIN_PID = None
+
+
+def _dies_on_workers(x, u, xi):
+    """The pendulum's map, except that it kills any process but the test's own."""
+    import os
+
+    if os.getpid() != _MAIN_PID:
+        os._exit(3)
+    return _pendulum().step(x, u, xi)
+
+
+@pytest.mark.parametrize("failures", [0, 3], ids=["killed-worker", "tasks-cancelled"])
+def test_a_worker_that_always_dies_is_a_cluster_error_naming_client(failures):
+    """The report's TypeError "'FutureCancelledError' object is not subscriptable": with the
+    retries (Dask's default 3) the scattered settings die with the worker and the tasks come
+    back cancelled; with none the scheduler reports KilledWorker. Both are ClusterErrors."""
+    import os
+
+    distributed = pytest.importorskip("distributed")
+    dask = pytest.importorskip("dask")
+    global _MAIN_PID
+    _MAIN_PID = os.getpid()
+    base = _pendulum()
+    system = lmc.systems.ControlledSystem.from_map(_dies_on_workers, base.domain, base.controls,
+                                                   base.noise, base.cost, base.equilibrium)
+    with dask.config.set({"distributed.scheduler.allowed-failures": failures}), \
+            distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                     dashboard_address=":0", silence_logs=50) as cluster, \
+            distributed.Client(cluster) as client:
+        with pytest.raises(ClusterError) as e:
+            lmc.discretize(system, boxes=(4, 4), samples_per_box=2, quiet=True, client=client,
+                           engine="numpy")
+    msg = str(e.value)
+    assert "the distributed build on `client` failed" in msg and "client=None" in msg
+    assert "chunks=" in msg and e.value.__cause__ is not None

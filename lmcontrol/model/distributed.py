@@ -33,6 +33,7 @@ with ``NUMBA_NUM_THREADS=1``; more Dask threads per process than that oversubscr
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import time
 import uuid
@@ -42,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, MissingExtraError
+from ..errors import ClusterError, InputError, MissingExtraError
 from ..validation import check_int
 from .grid import BoxGrid
 from .systems.base import ControlledSystem
@@ -268,7 +269,25 @@ def _check_client(client: Any) -> Any:
         raise InputError("client", type(client).__name__, "Pass a dask.distributed.Client "
                          "(e.g. Client(LocalCluster(n_workers=2)) or a client of a "
                          "dask-jobqueue / Kubernetes cluster), or None for the serial build.")
+    status = getattr(client, "status", None)
+    if status != "running":
+        raise InputError("client", f"Client(status={status!r})", "Pass a connected client: "
+                         "open a new one (distributed.Client(...)) if this one was closed, or "
+                         "pass client=None for the serial build.", problem="not running")
     return distributed
+
+
+#: What the fix of a failed distributed build is, in every :class:`ClusterError`.
+_CLUSTER_FIX = ("Check the workers' logs: a worker that dies on every try usually runs out of "
+                "memory (give the workers more memory or smaller tasks with chunks="
+                "{'boxes': ...}) or crashes in the system's code; then pass a running client "
+                "again, or client=None for the serial build.")
+
+
+def _cluster_error(what: str, error: BaseException | None = None) -> ClusterError:
+    cause = f" ({type(error).__name__}: {error})" if error is not None else ""
+    return ClusterError(f"the distributed build on `client` failed: {what}{cause}. "
+                        f"{_CLUSTER_FIX}")
 
 
 def _check_picklable(spec: BuildSpec) -> None:
@@ -305,16 +324,22 @@ def build(
     """Run the build's tasks on ``client``; return, per control, the rows of every box range in
     order (as the serial build collects them), the per-noise rows, ``G`` and a description of
     the chunking (workers, tasks and their sizes, seconds)."""
-    _check_client(client)
+    distributed = _check_client(client)
     N, M, L = grid.n_boxes, system.n_controls, system.noise.n_values
-    workers = len(client.scheduler_info().get("workers", {})) or 1
+    try:
+        workers = len(client.scheduler_info().get("workers", {})) or 1
+    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:  # no scheduler
+        raise _cluster_error("the client cannot reach its scheduler", e) from e
     nb, nc, nl = chunk_sizes(chunks, N, M, L, S, chunk_samples, workers)
     tasks = plan(N, M, L, nb, nc, nl)
     spec = BuildSpec(system, grid, samples_per_box, sampling, seed, exit, engine,
                      keep_noise_matrices)
     _check_picklable(spec)
     t0 = time.perf_counter()
-    remote = client.scatter(spec, broadcast=True, hash=False)
+    try:
+        remote = client.scatter(spec, broadcast=True, hash=False)
+    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:
+        raise _cluster_error("the build's settings could not be sent to the workers", e) from e
     token = uuid.uuid4().hex[:12]
     finals = []
     if nl >= L:
@@ -337,31 +362,49 @@ def build(
         [[[None] * len(starts) for _ in range(L)] for _ in range(M)]
         if keep_noise_matrices else None)
     G = np.empty((M, N))
-    distributed = _distributed()
+    killed = getattr(distributed, "KilledWorker", ())
     done = False
     try:
-        for fut, res in distributed.as_completed(finals, with_results=True):
-            lo, hi = res["lo"], res["hi"]
-            for k, a in enumerate(res["controls"]):
-                parts[a][slot[lo]] = res["rows"][k]
-                if noise_parts is not None:
-                    for l in range(L):
-                        noise_parts[a][l][slot[lo]] = res["noise_rows"][k][l]
-            G[list(res["controls"]), lo:hi] = res["G"]
-            if bar is not None and res["controls"][0] == 0:
-                bar.update(hi - lo)
-            fut.release()
+        try:
+            for fut, res in distributed.as_completed(finals, with_results=True):
+                if isinstance(res, BaseException) or fut.status != "finished":
+                    # cancelled or lost: e.g. the workers holding the scattered settings died
+                    error = res if isinstance(res, BaseException) else None
+                    raise _cluster_error(f"task {fut.key!r} came back {fut.status!r} (a "
+                                         "worker died, or the data it needed died with one)",
+                                         error) from error
+                _collect(res, parts, noise_parts, G, slot, L, bar)
+                fut.release()
+        except killed as e:  # a worker died on every try of a task
+            raise _cluster_error("a worker died running a task on every try", e) from e
         done = True
     finally:
         if not done:
-            client.cancel(finals)
-        remote.release()
+            with contextlib.suppress(Exception):  # the cluster may be gone: keep our error
+                client.cancel(finals)
+        with contextlib.suppress(Exception):
+            remote.release()
     info = {"workers": workers, "tasks": len(tasks), "boxes_per_task": nb,
             "controls_per_task": nc, "noise_per_task": nl,
             "seconds": time.perf_counter() - t0}
     noise = (None if noise_parts is None
              else [[_filled(slots) for slots in row] for row in noise_parts])
     return [_filled(slots) for slots in parts], noise, G, info
+
+
+def _collect(res: dict, parts: list[list[Rows | None]],
+             noise_parts: list[list[list[Rows | None]]] | None, G: np.ndarray,
+             slot: dict[int, int], L: int, bar: Any) -> None:
+    """File one finished task's rows, per-noise rows and costs into their slots."""
+    lo, hi = res["lo"], res["hi"]
+    for k, a in enumerate(res["controls"]):
+        parts[a][slot[lo]] = res["rows"][k]
+        if noise_parts is not None:
+            for l in range(L):
+                noise_parts[a][l][slot[lo]] = res["noise_rows"][k][l]
+    G[list(res["controls"]), lo:hi] = res["G"]
+    if bar is not None and res["controls"][0] == 0:
+        bar.update(hi - lo)
 
 
 def _filled(slots: list[Rows | None]) -> list[Rows]:
