@@ -9,12 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from .mdp.certificate import Certificate
-from .mdp.farkas import FarkasCertificate
+from .errors import InputError
+from .mdp import LOOSE, STRICT, Certificate, FarkasCertificate, Tolerances
 from .model.grid import BoxGrid
+from .model.transfer import TransferModel
 from .status import Status
 
-__all__ = ["Solution", "INFO_KEYS"]
+__all__ = ["Solution", "INFO_KEYS", "certificate_status", "check_same_model"]
 
 #: The documented keys of :attr:`Solution.info` (each backend fills those that apply).
 INFO_KEYS: dict[str, str] = {
@@ -87,7 +88,14 @@ class Solution:
         The model's target boxes, control values and grid (None for user data), so that a
         saved solution can be used without its model.
     model_digest
-        :attr:`lmcontrol.TransferModel.digest` of the model it solves.
+        :attr:`lmcontrol.TransferModel.digest` of the model it solves; :func:`lmcontrol.controller`,
+        :func:`lmcontrol.simulate` and the plots refuse a solution whose digest is not their
+        model's (:func:`check_same_model`).
+    load_check
+        How :meth:`load` decided the status (not stored in the file): ``""`` for a solution
+        that was not loaded, ``"stored numbers"`` when it was re-derived from the file's own
+        numbers and their consistency (not re-certified against a model), ``"model"`` when
+        the stored V, theta and policy were certified again on the model's data.
     """
 
     status: Status
@@ -114,6 +122,7 @@ class Solution:
     controls: np.ndarray | None = None
     grid: BoxGrid | None = None
     model_digest: str = ""
+    load_check: str = ""
 
     @property
     def ok(self) -> bool:
@@ -159,12 +168,37 @@ class Solution:
         return save_solution(self, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str]) -> Solution:
-        """Read a solution written by :meth:`save`; refuse a truncated, corrupted or crafted
-        file with :class:`~lmcontrol.errors.SolutionFileError`."""
+    def load(cls, path: str | os.PathLike[str], model: TransferModel | None = None, *,
+             tolerances: Tolerances = STRICT, bound: bool = True) -> Solution:
+        """Read a solution written by :meth:`save`; the status is re-derived, never read.
+
+        Parameters
+        ----------
+        path
+            The file (e.g. ``"sol.lmc"``).
+        model
+            The :class:`~lmcontrol.TransferModel` the solution was computed on. With it, a
+            solution of another model is refused and the stored V, theta and policy are
+            certified again on the model's data (:func:`lmcontrol.mdp.certify`): the status is
+            the one :func:`lmcontrol.solve` gives that certificate. Without it, the status is
+            re-derived from the stored numbers and their consistency (see
+            :func:`lmcontrol.solution_io.load_solution`).
+        tolerances
+            The tolerances the status is decided at (those of the solve, default
+            :data:`lmcontrol.mdp.STRICT`).
+        bound
+            With ``model``: prove the verified bound again (as ``lmc.solve(bound=True)``).
+
+        Raises
+        ------
+        SolutionFileError
+            A missing, truncated, corrupted, crafted or inconsistent file.
+        InputError
+            ``model`` is not the model the solution was computed on.
+        """
         from .solution_io import load_solution
 
-        return load_solution(path)
+        return load_solution(path, model, tolerances=tolerances, bound=bound)
 
     def summary(self) -> str:
         """A readable account: status, objective, times and every check."""
@@ -201,10 +235,108 @@ class Solution:
             "claimed_status": None if self.claimed_status is None else str(self.claimed_status),
             "certificate": None if self.certificate is None else self.certificate.to_dict(),
             "farkas_verified": None if self.farkas is None else bool(self.farkas.verified),
-            "model_digest": self.model_digest,
+            "model_digest": self.model_digest, "load_check": self.load_check,
         }
         if arrays:
             for k in ("V", "theta", "policy", "mu"):
                 v = getattr(self, k)
                 out[k] = None if v is None else np.asarray(v).tolist()
         return out
+
+
+def certificate_status(certificate: Certificate) -> tuple[Status, str]:
+    """The status a claimed optimum earns from its certificate, and why (one sentence or "").
+
+    ``"optimal"`` when the certificate passed at its own tolerances; ``"optimal_inaccurate"``
+    when every check but the verified bound passes at :data:`~lmcontrol.mdp.LOOSE`; ``"error"``
+    otherwise. This is the one mapping from a certificate to a status (:func:`lmcontrol.solve`
+    and :meth:`Solution.load` use it).
+    """
+    if not isinstance(certificate, Certificate):
+        raise InputError("certificate", type(certificate).__name__,
+                         "Pass an lmcontrol.mdp.Certificate.")
+    if certificate.ok:
+        return Status.OPTIMAL, ""
+    _, loose_failures = certificate.passes(LOOSE)
+    if [f for f in loose_failures if f != "verified_bound"]:
+        return Status.ERROR, ("the answer failed lmcontrol's certificate ("
+                              + ", ".join(certificate.failures) + ")")
+    parts = []
+    loose = [f for f in certificate.failures if f != "verified_bound"]
+    if loose:
+        parts.append("certificate passed only at loose tolerances (" + ", ".join(loose)
+                     + " above strict tolerance)")
+    b = certificate.bound
+    if "verified_bound" in certificate.failures and b is not None:
+        parts.append(("the rigorous bound on |V - V*| could not be proved "
+                      f"({b.message})") if not b.verified else (
+            "the rigorous bound proves the policy optimal only to a relative gap of "
+            f"{b.relative_gap:.2e} (tolerance {certificate.tolerances.gap:.0e}): the LP is "
+            "ill-conditioned here (e.g. gamma close to gamma_max)"))
+    return Status.OPTIMAL_INACCURATE, "; ".join(parts)
+
+
+def _differences(model: TransferModel, solution: Solution) -> list[str]:
+    """What of the model a solution records (grid, controls, target) differs from ``model``;
+    an entry the solution does not record counts as differing (where the model has it)."""
+    out = []
+    g = solution.grid
+    if g != model.grid:
+        shape = "none recorded" if g is None else "x".join(map(str, g.shape)) + " boxes"
+        mine = "none" if model.grid is None else "x".join(map(str, model.grid.shape))
+        out.append(f"grid ({shape} against the model's {mine})")
+    c = solution.controls
+    if c is None or not np.array_equal(np.asarray(c), model.controls):
+        had = "none recorded" if c is None else f"{np.asarray(c).shape[0]}"
+        out.append(f"controls ({had} against the model's {model.n_controls})")
+    t = solution.target
+    if t is None or not np.array_equal(np.sort(np.asarray(t)), model.target):
+        had = "none recorded" if t is None else f"{np.asarray(t).size} boxes"
+        out.append(f"target ({had} against the model's {model.target.size} boxes)")
+    return out
+
+
+def check_same_model(model: TransferModel, solution: Any, argument: str = "solution") -> None:
+    """Refuse a :class:`Solution` that was not computed on ``model``.
+
+    The test is :attr:`Solution.model_digest` against :attr:`lmcontrol.TransferModel.digest`
+    (the SHA-256 of everything the model file holds: P, G, m, target, controls, grid and
+    parameters). A solution with an empty digest (built by hand, not by :func:`lmcontrol.solve`)
+    does not say which model it solves and is refused too: pass its policy array instead if
+    you know it is this model's. Anything that is not a Solution (a policy array) is not
+    checked here.
+
+    Raises
+    ------
+    InputError
+        Naming ``argument``, saying what differs and the fix.
+    """
+    if not isinstance(solution, Solution):
+        return
+    if not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__,
+                         "Pass the lmcontrol.TransferModel the solution was computed on.")
+    if not solution.model_digest:
+        raise InputError(argument, "a Solution with an empty model_digest",
+                         "It does not record which model it solves, so lmcontrol cannot check "
+                         "that it is this model's: solve this model (lmc.solve(model)), or pass "
+                         "its policy array (solution.policy) if you know it was computed on "
+                         "this model.", problem="a solution of an unknown model")
+    what = _differences(model, solution)
+    if solution.model_digest == model.digest:
+        if not what:
+            return
+        # the digest says "this model" but the recorded grid/controls/target do not agree
+        raise InputError(argument, "a Solution whose " + ", ".join(what) + " differ",
+                         "The solution records this model's digest but not its "
+                         "grid, controls and target: it was edited or built by hand. Solve this "
+                         "model again (lmc.solve(model)).", problem="an inconsistent solution")
+    differs = ("its " + ", ".join(what) if what else
+               "the same grid, controls and target, but its transition matrices, costs, "
+               "measure m or build parameters")
+    raise InputError(argument, f"model_digest {solution.model_digest[:12]}..., the model's is "
+                     f"{model.digest[:12]}...",
+                     f"The solution was computed on another model ({differs} differ). Solve "
+                     "this model (lmc.solve(model)), or load the model the solution was "
+                     "computed on (lmc.TransferModel.load, or lmc.discretize with the same "
+                     "settings).", problem="a solution of another model")

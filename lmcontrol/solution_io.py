@@ -42,7 +42,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, fields
+from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,13 +50,20 @@ import numpy as np
 
 from .errors import InputError, SolutionFileError
 from .files import array_text, read_npz, text_array, to_jsonable, write_npz
-from .mdp.certificate import Certificate, Tolerances
-from .mdp.farkas import FarkasCertificate
-from .mdp.verified import VerifiedBound
+from .mdp import (
+    STRICT,
+    Certificate,
+    FarkasCertificate,
+    Tolerances,
+    certify,
+    check_farkas,
+    restrict,
+)
 from .model.grid import BoxGrid
-from .model.transfer import content_digest
-from .solution import Solution
+from .model.transfer import TransferModel, content_digest
+from .solution import Solution, certificate_status, check_same_model
 from .status import Status
+from .validation import check_bool
 
 __all__ = ["save_solution", "load_solution", "solution_arrays", "FORMAT", "FORMAT_VERSION",
            "SUFFIX"]
@@ -83,6 +90,12 @@ def solution_arrays(solution: Solution) -> dict[str, np.ndarray]:
     """The named arrays that represent ``solution`` on disk (checksum excluded)."""
     if not isinstance(solution, Solution):
         raise InputError("solution", type(solution).__name__, "Pass an lmcontrol.Solution.")
+    if solution.target is None or solution.controls is None:
+        raise InputError("solution", "a Solution without target or controls",
+                         "A solution file records its model's target boxes and controls, so "
+                         "that a load can check it against its model: build the Solution with "
+                         "target= and controls= (lmc.solve does).",
+                         problem="nothing to bind the file to its model")
     cert = solution.certificate
     farkas = solution.farkas
     meta = {
@@ -140,15 +153,51 @@ def save_solution(solution: Solution, path: str | os.PathLike[str]) -> Path:
     return write_npz(path, arrays)
 
 
-def load_solution(path: str | os.PathLike[str]) -> Solution:
+def load_solution(path: str | os.PathLike[str], model: TransferModel | None = None, *,
+                  tolerances: Tolerances = STRICT, bound: bool = True) -> Solution:
     """Read a solution written by :func:`save_solution`; refuse anything that is not one.
+
+    The status stored in the file is never taken as it is:
+
+    * with ``model``, a solution of another model is refused (:func:`~lmcontrol.solution.
+      check_same_model`), the stored V, theta and policy are certified again on the model's
+      data (:func:`lmcontrol.mdp.certify` at ``tolerances``, with the verified bound when
+      ``bound``) and a Farkas vector is verified again (:func:`lmcontrol.mdp.check_farkas`);
+      the status is the one :func:`lmcontrol.solve` gives that certificate
+      (:func:`~lmcontrol.solution.certificate_status`);
+    * without it, the stored numbers must be consistent (see :func:`_rederive`) and the status
+      of a claimed optimum is decided by the stored certificate's checks at ``tolerances``
+      (:meth:`~lmcontrol.mdp.Certificate.passes`), never by its stored ``ok``;
+      :attr:`~lmcontrol.Solution.load_check` says ``"stored numbers"``.
+
+    Parameters
+    ----------
+    path
+        The file.
+    model
+        The :class:`~lmcontrol.TransferModel` the solution was computed on, or None.
+    tolerances
+        The tolerances the status is decided at (default :data:`lmcontrol.mdp.STRICT`).
+    bound
+        With ``model``: prove the verified bound again (``"optimal"`` then needs it, as with
+        ``lmc.solve(bound=True)``).
 
     Raises
     ------
     SolutionFileError
-        For a missing, truncated, corrupted, crafted or unknown-version file, whatever went
-        wrong inside (zip, zlib, JSON or array decoding, or content that is not a solution).
+        For a missing, truncated, corrupted, crafted, inconsistent or unknown-version file,
+        whatever went wrong inside (zip, zlib, JSON or array decoding, or content that is not a
+        solution).
+    InputError
+        For a ``model`` the solution was not computed on, or bad ``tolerances``/``bound``.
     """
+    if model is not None and not isinstance(model, TransferModel):
+        raise InputError("model", type(model).__name__, "Pass the lmcontrol.TransferModel the "
+                         "solution was computed on, or None.")
+    if not isinstance(tolerances, Tolerances):
+        raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances "
+                         "(e.g. lmcontrol.mdp.STRICT).")
+    bound = check_bool("bound", bound)
     path = Path(path)
     name = repr(str(path))
     arrays = read_npz(path, SolutionFileError, "lmcontrol solution")
@@ -159,10 +208,10 @@ def load_solution(path: str | os.PathLike[str]) -> Solution:
     if not is_ours or "checksum" not in arrays:
         raise SolutionFileError(f"{name} is not an lmcontrol solution file")
     try:
-        stored = array_text(arrays.pop("checksum"))
+        checksum = array_text(arrays.pop("checksum"))
     except (UnicodeDecodeError, ValueError, TypeError):
-        stored = ""
-    if content_digest(arrays) != stored:
+        checksum = ""
+    if content_digest(arrays) != checksum:
         raise SolutionFileError(f"{name} is corrupted: its checksum does not match")
     version = arrays.get("version")
     if (version is None or version.shape != () or not np.issubdtype(version.dtype, np.integer)
@@ -170,10 +219,153 @@ def load_solution(path: str | os.PathLike[str]) -> Solution:
         raise SolutionFileError(f"{name} has format version {version!r}; this lmcontrol reads "
                                 f"version {FORMAT_VERSION} solutions: upgrade lmcontrol")
     try:
-        return _from_arrays(arrays)
+        stored = _from_arrays(arrays)
+        solution = _rederive(stored, tolerances)
     except Exception as e:  # InputError from validation, KeyError, JSON, ...
         raise SolutionFileError(f"{name} does not hold a valid solution: "
                                 f"{type(e).__name__}: {e}") from e
+    if model is None:
+        return solution
+    check_same_model(model, solution, "model")
+    return _recertify(stored, solution, model, tolerances, bound)
+
+
+# ====================================================================== the status
+def _message(stored: Solution, status: Status, why: str, how: str) -> str:
+    """The stored message while the status stands; otherwise why it changed."""
+    if status is stored.status:
+        return stored.message
+    text = why or status.meaning
+    return f"{text} ({how}; the file said {str(stored.status)!r})"
+
+
+def _solution_arrays(sol: Solution) -> tuple[np.ndarray, ...]:
+    """``(V, theta, policy, mu)`` of a solution with a certificate, ``()`` of one without;
+    any other combination is refused (lmc.solve stores all four exactly with a certificate)."""
+    got = (sol.V, sol.theta, sol.policy, sol.mu)
+    have = sol.certificate is not None
+    if any((a is not None) != have for a in got):
+        raise _bad("V/theta/policy/mu", [a is not None for a in got],
+                   "all four arrays with a certificate, none without one")
+    return tuple(a for a in got if a is not None)
+
+
+def _rederive(sol: Solution, tolerances: Tolerances) -> Solution:
+    """Check the stored numbers against each other and re-derive the status from them.
+
+    Refused (the numbers of a genuine file always agree): no target or controls recorded;
+    non-finite V or theta; V, theta, policy and mu not all present exactly when a certificate
+    is; a certificate policy of the wrong length or outside ``0..M-1``; a certificate mu or
+    enclosure of the wrong length; a solution policy other than the certificate's on the
+    non-target boxes or other than -1 on the target boxes; mu other than the certificate's mu;
+    V or theta nonzero on the target; a certificate of another gamma, or of another objective
+    ``m'V``; a Lyapunov measure called nonnegative that is not finite; a claimed optimum
+    without a certificate; a claimed infeasibility without a verified, finite, nonzero Farkas
+    vector on the non-target boxes.
+
+    Re-derived: the certificate's ``ok`` and ``failures`` by :meth:`Certificate.passes` at
+    ``tolerances``; a claimed optimum's status by
+    :func:`~lmcontrol.solution.certificate_status`. Other statuses (error, time limit and the
+    unproved claims) promise nothing and are kept.
+    """
+    missing = [k for k in ("target", "controls") if getattr(sol, k) is None]
+    if missing:
+        raise _bad(" and ".join(missing), None,
+                   "the model's target boxes and controls, which every solution file records "
+                   "(lmc.solve writes them); this file was edited: save the solution again from "
+                   "lmc.solve")
+    M = int(np.asarray(sol.controls).shape[0])
+    target = np.asarray(sol.target)
+    for key in ("V", "theta"):
+        a = getattr(sol, key)
+        if a is not None and not np.all(np.isfinite(a)):
+            raise _bad(key, "non-finite values", "finite values (lmc.solve stores V and theta "
+                       "only when they are finite)")
+    cert = sol.certificate
+    status = sol.status
+    arrays = _solution_arrays(sol)
+    if cert is not None:
+        V, theta, policy, mu = arrays
+        N = V.size
+        nontarget = np.setdiff1d(np.arange(N), target)
+        n = nontarget.size
+        cp, cm = cert.policy, cert.mu
+        if cp is None or cp.shape != (n,) or (n and (cp.min() < 0 or cp.max() >= M)):
+            raise _bad("certificate_policy", cp, f"{n} control indices in 0..{M - 1}, one per "
+                       "non-target box")
+        if cm is None or cm.shape != (n,):
+            raise _bad("certificate_mu", cm, f"a vector of {n} values, one per non-target box")
+        b = cert.bound
+        lo, hi = (None, None) if b is None else (b.V_lower, b.V_upper)
+        if (lo is not None and lo.shape != (n,)) or (hi is not None and hi.shape != (n,)):
+            raise _bad("certificate_bound_lower/upper", None if lo is None else lo.shape,
+                       f"({n},) enclosures, one value per non-target box")
+        if not (np.array_equal(policy[nontarget], cp) and np.all(policy[target] == -1)):
+            raise _bad("policy", policy, "the certificate's policy on the non-target boxes "
+                       "and -1 on the target boxes")
+        if not (np.array_equal(mu[nontarget], cm, equal_nan=True) and np.all(mu[target] == 0)):
+            raise _bad("mu", mu, "the certificate's Lyapunov measure on the non-target "
+                       "boxes and 0 on the target boxes")
+        if np.any(V[target] != 0) or np.any(theta[:, target] != 0):
+            raise _bad("V/theta", "nonzero values on target boxes", "0 on every target box")
+        if cert.gamma != sol.gamma:
+            raise _bad("certificate.gamma", cert.gamma, f"the solution's gamma {sol.gamma!r}")
+        d = cert.dual_objective
+        if not (sol.objective == d or (np.isfinite(d) and np.isclose(sol.objective, d,
+                                                                     rtol=1e-12, atol=0.0))):
+            raise _bad("objective", sol.objective, f"the certificate's m'V = {d!r}")
+        if cert.mu_nonnegative and not np.all(np.isfinite(cm)):
+            raise _bad("certificate.mu_nonnegative", True, "False for a Lyapunov measure that "
+                       "is not finite")
+        ok, failures = cert.passes(tolerances)  # never the stored ok
+        cert = replace(cert, tolerances=tolerances, ok=ok, failures=failures)
+    if status.has_solution:
+        if cert is None:
+            raise _bad("status", str(status), "a certificate behind a claimed optimum")
+        status, why = certificate_status(cert)
+        message = _message(sol, status, why, "re-derived from the stored numbers on load")
+    else:
+        message = sol.message
+    if status in (Status.INFEASIBLE, Status.UNBOUNDED):
+        f = sol.farkas
+        n_boxes = sol.n_boxes
+        if (f is None or not f.verified or not np.all(np.isfinite(f.w)) or not np.any(f.w != 0)
+                or (n_boxes is not None and f.w.shape != (n_boxes - target.size,))):
+            raise _bad("status", str(status), "a verified Farkas certificate: a finite nonzero "
+                       "vector on the non-target boxes")
+    return replace(sol, status=status, certificate=cert, message=message,
+                   load_check="stored numbers")
+
+
+def _recertify(stored: Solution, sol: Solution, model: TransferModel, tolerances: Tolerances,
+               bound: bool) -> Solution:
+    """``sol`` (:func:`_rederive` of the file's ``stored`` solution, already checked to be
+    ``model``'s) certified again on the model's data; ``stored.status`` is what the file
+    claims, and the new certificate decides it as :func:`lmcontrol.solve` would."""
+    mdp = restrict(model)
+    keep = model.nontarget
+    status, message = stored.status, stored.message
+    cert, mu, objective = sol.certificate, sol.mu, sol.objective
+    how = "re-certified against the model on load"
+    if cert is not None:
+        V, theta, policy, _ = _solution_arrays(sol)
+        cert = certify(mdp, sol.gamma, V[keep], theta[:, keep], tolerances,
+                       policy=policy[keep], bound=bound)
+        mu = model.expand(cert.mu)
+        objective = cert.dual_objective
+        if stored.status.has_solution:
+            status, why = certificate_status(cert)
+            message = _message(stored, status, why, how)
+    farkas = sol.farkas
+    if farkas is not None:
+        farkas = check_farkas(mdp, sol.gamma, farkas.w, farkas.source)
+        if stored.status in (Status.INFEASIBLE, Status.UNBOUNDED) and not farkas.verified:
+            status = (Status.INFEASIBLE_INACCURATE if stored.status is Status.INFEASIBLE
+                      else Status.UNBOUNDED_INACCURATE)
+            message = _message(stored, status, "the stored Farkas vector does not verify on this "
+                               f"model ({farkas.message})", how)
+    return replace(sol, status=status, certificate=cert, mu=mu, objective=objective,
+                   message=message, farkas=farkas, load_check="model")
 
 
 # ====================================================================== validation
@@ -226,31 +418,9 @@ def _array(d: dict[str, np.ndarray], key: str, shape: tuple[int | None, ...], ki
 def _certificate(c: dict[str, Any], policy: np.ndarray | None, mu: np.ndarray | None,
                  enclosure: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
                  ) -> Certificate:
-    c = dict(_dict(c, "certificate"))
-    bound = c.pop("bound", None)  # the verified bound is optional (certify(bound=True))
-    names = {f.name for f in fields(Certificate)} - {"policy", "mu", "bound"}
-    if set(c) != names:
-        raise _bad("certificate", sorted(set(c) ^ names), f"exactly the keys {sorted(names)}")
-    tol = _dict(c.pop("tolerances"), "certificate.tolerances")
-    tnames = {f.name for f in fields(Tolerances)}
-    if set(tol) != tnames:
-        raise _bad("certificate.tolerances", sorted(tol), f"the keys {sorted(tnames)}")
-    tolerances = Tolerances(**{k: _number(v, f"tolerances.{k}") for k, v in tol.items()})
-    failures = c.pop("failures")
-    if not isinstance(failures, list) or not all(isinstance(f, str) for f in failures):
-        raise _bad("certificate.failures", failures, "a list of strings")
-    ok = c.pop("ok")
-    mu_nonneg = c.pop("mu_nonnegative")
-    if not isinstance(ok, bool) or not isinstance(mu_nonneg, bool):
-        raise _bad("certificate.ok", (ok, mu_nonneg), "booleans")
-    split = c.pop("multi_control_boxes")
-    if isinstance(split, bool) or not isinstance(split, int) or split < 0:
-        raise _bad("certificate.multi_control_boxes", split, "a nonnegative integer")
-    scalars = {k: _number(v, f"certificate.{k}") for k, v in c.items()}
-    return Certificate(**scalars, multi_control_boxes=split, mu_nonnegative=mu_nonneg,
-                       tolerances=tolerances, ok=ok, failures=tuple(failures), policy=policy,
-                       mu=mu, bound=None if bound is None else VerifiedBound.from_dict(
-                           bound, *enclosure))
+    """The stored certificate, read by :meth:`Certificate.from_dict` (the one reader of
+    :meth:`Certificate.to_dict`; it decides ``ok`` again from the numbers)."""
+    return Certificate.from_dict(_dict(c, "certificate"), policy, mu, *enclosure)
 
 
 def _farkas(f: dict[str, Any], w: np.ndarray) -> FarkasCertificate:
@@ -365,12 +535,6 @@ def _from_arrays(d: dict[str, np.ndarray]) -> Solution:
         if "farkas_w" not in d or d["farkas_w"].ndim != 1:
             raise _bad("farkas_w", None, "the Farkas vector next to its certificate")
         farkas = _farkas(meta["farkas"], _array(d, "farkas_w", d["farkas_w"].shape, "f"))
-    # the statuses lmcontrol proves come with their proof
-    if status == Status.OPTIMAL and (certificate is None or not certificate.ok):
-        raise _bad("status", status, "a passing certificate behind an 'optimal' status")
-    if status in (Status.INFEASIBLE, Status.UNBOUNDED) and (farkas is None
-                                                            or not farkas.verified):
-        raise _bad("status", status, f"a verified Farkas certificate behind {status!r}")
     return Solution(
         status=Status(status), objective=_number(meta["objective"], "objective"),
         V=arr["V"], theta=arr["theta"], policy=policy, gamma=gamma,
