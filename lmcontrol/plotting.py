@@ -30,6 +30,7 @@ from .errors import InputError, MissingExtraError
 from .model.grid import BoxGrid, Domain
 from .model.policy import full_policy
 from .model.systems.base import ControlledSystem
+from .solution import Solution, check_same_model
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -195,8 +196,23 @@ def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, t
     return ax
 
 
+def _of_solution(model: TransferModel, values: Any, name: str) -> Any:
+    """``values``, or the solution's field ``name`` (``"V"``, ``"mu"``, ``"policy"``) when
+    ``values`` is a :class:`~lmcontrol.Solution` of ``model`` (one of another model is
+    refused: :func:`lmcontrol.solution.check_same_model`)."""
+    if not isinstance(values, Solution):
+        return values
+    check_same_model(model, values, name)
+    field = getattr(values, name)
+    if field is None:
+        raise InputError(name, f"a Solution with status {values.status} and no {name}",
+                         "Plot a solution that has one (status optimal or optimal_inaccurate).")
+    return field
+
+
 def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid, np.ndarray]:
     """Values on all N boxes (or on the non-target boxes), with the target set to NaN."""
+    values = _of_solution(model, values, name)
     grid = getattr(model, "grid", None)
     if grid is None:
         raise InputError("model", "model without a grid",
@@ -222,12 +238,14 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
                           dims: Sequence[int] | None = None, how: str = "sum") -> Axes:
     """The Lyapunov measure per box, on a log colour scale (it spans decades).
 
-    ``mu`` is given on all N boxes (or on the non-target boxes); target boxes and boxes with
-    zero measure are blank. mu solves ``gamma P_u' mu - mu = -m`` with ``m`` the boxes'
-    volumes, so it is a measure on the state space: its unit is the product of the grid's
-    coordinate units (:func:`measure_unit`). On a grid of more than two dimensions the
-    measure is projected onto ``dims`` (default the first two); ``how="sum"`` (default) gives
-    the marginal measure of each cell of those two dimensions.
+    ``mu`` is given on all N boxes (or on the non-target boxes), or as a
+    :class:`~lmcontrol.Solution` of ``model`` (its ``mu``; a solution of another model is
+    refused); target boxes and boxes with zero measure are blank. mu solves
+    ``gamma P_u' mu - mu = -m`` with ``m`` the boxes' volumes, so it is a measure on the state
+    space: its unit is the product of the grid's coordinate units (:func:`measure_unit`). On a
+    grid of more than two dimensions the measure is projected onto ``dims`` (default the first
+    two); ``how="sum"`` (default) gives the marginal measure of each cell of those two
+    dimensions.
     """
     grid, vals = _model_field(model, mu, "mu")
     unit = measure_unit(grid.domain)
@@ -243,12 +261,15 @@ def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None =
                      how: str = "mean") -> Axes:
     """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank.
 
+    ``policy`` is an ``(N,)`` (or ``(n,)``) policy array or a :class:`~lmcontrol.Solution` of
+    ``model`` (a solution of another model is refused).
+
     The colour scale is symmetric about 0 over the whole control set, so equal colours mean
     equal controls across figures of the same model. On a grid of more than two dimensions
     the map is projected onto ``dims`` (default the first two): ``how="mean"`` (default)
     shows the mean control over the boxes of each cell.
     """
-    pol = full_policy(model, policy, allow_unset=True)
+    pol = full_policy(model, _of_solution(model, policy, "policy"), allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
     grid, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
@@ -263,6 +284,9 @@ def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = N
                         title: str = "Optimal cost", log: bool = False, *,
                         dims: Sequence[int] | None = None, how: str = "mean") -> Axes:
     """The optimal cost (value function) V per box; target boxes blank.
+
+    ``V`` is an ``(N,)`` (or ``(n,)``) array or a :class:`~lmcontrol.Solution` of ``model``
+    (its ``V``; a solution of another model is refused).
 
     V is a sum of stage costs ``G``, so it carries the stage cost's unit: the colour bar says
     so (the stage cost of a model is a plain number). On a grid of more than two dimensions

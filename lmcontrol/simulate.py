@@ -55,6 +55,7 @@ from .model.grid import BoxGrid, check_exit
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
 from .progress import progress
+from .solution import check_same_model
 from .validation import check_bool, check_choice, check_int, check_seed
 
 #: Engines of the closed-loop step (as for :func:`lmcontrol.discretize`).
@@ -195,8 +196,10 @@ def simulate(
     policy
         ``(N,)`` integer control indices into ``model.controls``, ``-1`` on target boxes (an
         object with a ``policy`` attribute, such as :class:`lmcontrol.solution.Solution`, is
-        accepted too). An entry of ``-1`` *outside* the target means "use the local controller
-        in this box" too, so a policy of all ``-1`` applies the local controller everywhere.
+        accepted too, and refused when it was computed on another model, see
+        :func:`lmcontrol.solution.check_same_model`). An entry of ``-1`` *outside* the target
+        means "use the local controller in this box" too, so a policy of all ``-1`` applies
+        the local controller everywhere.
     samples_per_box
         Initial states per box ``S`` (8 in the paper), drawn by
         ``model.grid.sample_points(S, "random", seed)``; target boxes are included.
@@ -284,10 +287,9 @@ def simulate(
             exit_rule=exit_rule,
         )
 
-    if exit != "both":
+    ex = run.exit_view  # _rollout reads the exit rule off the rollout exactly when exit="both"
+    if ex is None:
         return result(run.final, run.lost, run.counts, run.traj, exit)
-    assert run.exit_view is not None
-    ex = run.exit_view
     return result(run.final, run.lost, run.counts, run.traj, "saturate",
                   result(ex.final, ex.lost, ex.counts, ex.traj, "exit"))
 
@@ -385,13 +387,12 @@ def _stepper(system: ControlledSystem, engine: str
         raise InputError("engine", engine, "The compiled engine needs numba and a system built "
                          "from a vector field (ControlledSystem.from_vector_field); use "
                          "engine='numpy' or 'auto'.", problem="compiled engine unavailable")
-    if engine == "numpy" or not can:
+    if engine == "numpy" or flow is None or not can:
         def numpy_step(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
             # copies both ways: the user's step never holds the rollout's own arrays
             return np.array(system.step(x.copy(), u, xi), dtype=float)
 
         return numpy_step
-    assert flow is not None
 
     def compiled(x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
         return kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
@@ -534,7 +535,9 @@ def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
 def _law(model: TransferModel, policy: Any, system: ControlledSystem,
          local: str | LocalController | None,
          target_radius: float | Sequence[float] | None) -> FeedbackLaw:
-    """The feedback law of :func:`lmcontrol.controller` for this simulation."""
+    """The feedback law of :func:`lmcontrol.controller` for this simulation (a Solution of
+    another model is refused, naming ``policy``)."""
+    check_same_model(model, policy, "policy")
     if getattr(policy, "status", None) is not None and not policy.status.has_solution:
         raise InputError("policy", f"a Solution with status {policy.status}",
                          "This solution has no certified policy; simulate a policy array "

@@ -53,6 +53,7 @@ from ..model.grid import BoxGrid
 from ..model.policy import full_policy
 from ..model.systems.base import ControlledSystem
 from ..model.transfer import TransferModel
+from ..solution import check_same_model
 from ..validation import check_radius
 from .lqr import check_system, format_vector, lqr_controller
 
@@ -149,12 +150,45 @@ class FeedbackLaw:
         box = self.grid.index(x)
         return self.target[box] & (box >= 0)
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        x = np.atleast_2d(np.asarray(x, dtype=float))
+    def states(self, x: Any) -> np.ndarray:
+        """``x`` as an ``(n, q)`` float array of finite states (a ``(q,)`` state gives
+        ``(1, q)``); anything else raises :class:`~lmcontrol.errors.InputError` naming ``x``.
+
+        A state outside the domain gets the control of the boundary box it saturates onto (the
+        discretization's rule); a NaN or infinite state has no box and is refused.
+        """
+        q = self.grid.dim
+        fix = f"Give states as a numeric (n, {q}) array (one state of shape ({q},) also works)."
+        if isinstance(x, str | bytes):
+            raise InputError("x", x, fix + " Parse text first, e.g. np.fromstring(s, sep=',').",
+                             problem="text, not numbers")
+        try:
+            raw = np.asarray(x)
+            if raw.dtype.kind not in "iufO":  # not bools, complex numbers, text or bytes
+                raise TypeError(raw.dtype)
+            arr = np.atleast_2d(np.asarray(raw, dtype=float))
+        except (TypeError, ValueError):
+            raise InputError("x", type(x).__name__, fix + " Ragged lists and arrays of objects, "
+                             "booleans, complex numbers or text are not states.",
+                             problem="not an array of real numbers") from None
+        if arr.ndim != 2 or arr.shape[1] != q:
+            raise InputError("x", arr, fix, problem="wrong shape")
+        bad = ~np.all(np.isfinite(arr), axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise InputError("x", arr, f"Give finite states of shape (n, {q}): state {k} is "
+                             f"{arr[k].tolist()} ({int(bad.sum())} of {arr.shape[0]} are not "
+                             "finite); a NaN or infinite state lies in no box, so it has no "
+                             "control.", problem="non-finite state")
+        return arr
+
+    def __call__(self, x: Any) -> np.ndarray:
+        x = self.states(x)
         q, d = self.grid.dim, self.control_dim
-        if x.ndim != 2 or x.shape[1] != q:
-            raise InputError("x", x, f"Give states as an (n, {q}) array.")
         box = self.grid.index(x)
+        if np.any(box < 0):  # saturate gives every finite state a box; never read policy[-1]
+            raise InputError("x", x, f"Give finite states of shape (n, {q}).",
+                             problem="a state in no box")
         a = self.policy[box]
         local = self.target[box] | (a < 0)
         if self.radius is not None:
@@ -175,20 +209,6 @@ class FeedbackLaw:
                 f"local: {self.description})")
 
 
-def _check_same_model(model: TransferModel, solution: Any) -> None:
-    """A Solution records its model's grid, controls and target: they must be ``model``'s."""
-    checks = (("grid", lambda g: g == model.grid),
-              ("controls", lambda c: np.array_equal(np.asarray(c), model.controls)),
-              ("target", lambda tg: np.array_equal(np.sort(np.asarray(tg)), model.target)))
-    for name, same in checks:
-        value = getattr(solution, name, None)
-        if value is not None and not isinstance(solution, np.ndarray) and not same(value):
-            raise InputError("solution", f"a solution whose {name} differs from the model's",
-                             "Pass the model the solution was computed on (rebuild it with the "
-                             "same lmcontrol.discretize settings, or TransferModel.load it).",
-                             problem="a solution of another model")
-
-
 def controller(
     model: TransferModel,
     solution: Any,
@@ -206,8 +226,9 @@ def controller(
     model
         The :class:`~lmcontrol.TransferModel` the policy was computed on (it needs a grid).
     solution
-        A :class:`~lmcontrol.Solution` or an ``(N,)`` policy array (-1 on target boxes, and
-        wherever the local law should act).
+        A :class:`~lmcontrol.Solution` of ``model`` (one whose ``model_digest`` is another
+        model's, or empty, is refused: :func:`lmcontrol.solution.check_same_model`) or an
+        ``(N,)`` policy array (-1 on target boxes, and wherever the local law should act).
     local
         The law inside the target: ``"lqr"`` (saturated LQR of the system's linearization),
         ``"zero"`` or a callable ``u = f(x)`` on ``(n, q)`` arrays.
@@ -222,6 +243,9 @@ def controller(
     local_name
         The name of the ``local`` argument in error messages (for callers that call it
         differently, such as :func:`lmcontrol.simulate`'s ``local_controller``).
+
+    The law refuses (:class:`~lmcontrol.errors.InputError` naming ``x``) states that are
+    not a real ``(n, q)`` array and NaN or infinite states (see :meth:`FeedbackLaw.states`).
 
     Examples
     --------
@@ -245,7 +269,7 @@ def controller(
                              "This solution has no certified policy (its status is not "
                              "'optimal'); solve again, or pass allow_unproved=True to use its "
                              "policy anyway.", problem="no certified policy")
-    _check_same_model(model, solution)
+    check_same_model(model, solution)
     policy = full_policy(model, solution, "policy", allow_unset=True)
     sys_ = system if system is not None else model.system
     if sys_ is not None:
