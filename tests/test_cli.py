@@ -307,11 +307,119 @@ def test_unexpected_failure_is_one_line_not_a_traceback(capsys, monkeypatch):
     assert "ZeroDivisionError: boom" in err and "bug" in err
 
 
-def test_a_good_out_path_in_a_new_folder_still_works(tmp_path, capsys):
+def test_good_out_paths_in_existing_folders_work(tmp_path, capsys):
+    (tmp_path / "new" / "deeper").mkdir(parents=True)
+    (tmp_path / "new2").mkdir()
     path = tmp_path / "new" / "deeper" / "sol.lmc"
-    js = tmp_path / "new3" / "sol.json"
+    js = tmp_path / "sol.json"
     assert main(["solve", "--boxes", "8", "--samples", "3", "--out", str(path), "--json",
                  str(js), "--save-model", str(tmp_path / "new2" / "m.npz"), "--quiet"]) == 0
     assert lmc.Solution.load(path).status == "optimal"
     assert json.loads(js.read_text())["status"] == "optimal"
     assert (tmp_path / "new2" / "m.npz").is_file()
+
+
+@pytest.mark.parametrize("flag", ["--out", "--json", "--save-model"])
+def test_a_file_in_a_missing_folder_is_refused_and_no_folder_created(tmp_path, capsys, no_work,
+                                                                     flag):
+    """Issue 22, item 7: `--out /nonexistent/x.lmc` created /nonexistent/."""
+    missing = tmp_path / "nonexistent"
+    assert main(["solve", flag, str(missing / "x.lmc")]) == 2
+    err = _error(capsys)
+    assert flag in err and "no such folder" in err and str(missing) in err
+    assert not missing.exists()
+
+
+def test_compare_and_paper_create_their_output_folder(tmp_path, capsys):
+    """An output *folder* (compare's, paper's) is still created, parents included."""
+    out = tmp_path / "a" / "cmp"
+    assert main(["compare", "--boxes", "6", "--samples", "2", "--solvers", "pi", "--forms",
+                 "primal", "--out", str(out), "--quiet"]) == 0
+    assert (out / "compare.csv").is_file() and (out / "compare.json").is_file()
+
+
+# ----------------------------------------------------------------------------- issue 19
+@pytest.mark.parametrize("argv, flag", [
+    (["solve", "--out", ""], "--out"),
+    (["solve", "--json", ""], "--json"),
+    (["solve", "--model", ""], "--model"),
+    (["solve", "--save-model", ""], "--save-model"),
+    (["compare", "--out", ""], "--out"),
+    (["paper", "--out", ""], "--out"),
+    (["gamma-max", "--model", ""], "--model"),
+    (["compare", "--solvers", ""], "--solvers"),
+    (["compare", "--forms", ""], "--forms"),
+])
+def test_an_empty_option_is_a_usage_error_naming_it(capsys, no_work, argv, flag):
+    """Item 12: `--out ""` and `--json ""` were ignored, `--model ""` built the pendulum and
+    `compare --solvers ""` ran every backend."""
+    assert main(argv) == 2
+    err = _error(capsys)
+    assert f"invalid `{flag}`" in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("value", ["1000000000000000000000000000000", "1.5", "0", "true",
+                                   '"many"'])
+def test_a_bad_max_iter_option_is_a_usage_error(capsys, no_work, value):
+    """Item 9: `--option max_iter=10**30` was "unexpected TypeError"."""
+    assert main(["solve", "--option", f"max_iter={value}"]) == 2
+    err = _error(capsys)
+    assert "invalid `--option max_iter`" in err and "unexpected" not in err, err
+
+
+def test_a_huge_integer_in_any_option_is_a_usage_error(capsys, no_work):
+    assert main(["solve", "--solver", "highs", "--option", "presolve=" + "9" * 40]) == 2
+    assert "invalid `--option presolve`: too large" in _error(capsys)
+
+
+def test_good_count_options_still_run(capsys):
+    assert main(["solve", "--boxes", "6", "--samples", "2", "--option", "max_iter=1e3",
+                 "--option", "vi_iters=50", "--quiet"]) == 0
+    assert "optimal" in capsys.readouterr().out
+
+
+@pytest.fixture
+def saved_model(tmp_path):
+    from problems import chain_model
+
+    path = tmp_path / "m.npz"
+    chain_model().save(path)
+    return path
+
+
+@pytest.mark.parametrize("argv, flag, other", [
+    (["solve", "--model", "{m}", "--out", "{m}"], "--out", "--model"),
+    (["solve", "--model", "{m}", "--json", "{m}"], "--json", "--model"),
+    (["solve", "--model", "{m}", "--save-model", "{m}"], "--save-model", "--model"),
+    (["solve", "--model", "{m}", "--out", "{dir}/sub/../m.npz"], "--out", "--model"),
+    (["solve", "--model", "{m}", "--out", "{dir}/link.npz"], "--out", "--model"),
+    (["solve", "--model", "{m}", "--out", "{dir}/hard.npz"], "--out", "--model"),
+    (["solve", "--json", "{dir}/x", "--out", "{dir}/x"], "--json", "--out"),
+    (["solve", "--json", "{dir}/new", "--save-model", "{dir}/new"], "--save-model", "--json"),
+    (["compare", "--model", "{dir}/compare.csv", "--out", "{dir}"], "--out", "--model"),
+])
+def test_an_output_that_is_an_input_or_another_output_is_refused(tmp_path, capsys, no_work,
+                                                                 saved_model, argv, flag, other):
+    """Item 3: `solve --model m.npz --out m.npz` exited 0 and m.npz was no model any more;
+    `--json X --out X` wrote both to one path. Compared resolved: `..`, symbolic and hard
+    links included."""
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "link.npz").symlink_to(saved_model)
+    os.link(saved_model, tmp_path / "hard.npz")
+    (tmp_path / "compare.csv").write_text("x")
+    before = saved_model.read_bytes()
+    argv = [a.format(m=saved_model, dir=tmp_path) for a in argv]
+    assert main(argv) == 2
+    err = _error(capsys)
+    assert f"invalid `{flag}`: the same file as {other}" in err and err.count("\n") == 1, err
+    assert saved_model.read_bytes() == before
+    assert not (tmp_path / "x").exists() and not (tmp_path / "new").exists()
+
+
+def test_distinct_outputs_beside_the_input_still_work(tmp_path, capsys, saved_model):
+    out, js = tmp_path / "sol.lmc", tmp_path / "sol.json"
+    assert main(["solve", "--model", str(saved_model), "--gamma", "1.5", "--out", str(out),
+                 "--json", str(js)]) == 0
+    assert lmc.Solution.load(out).status == "optimal"
+    assert json.loads(js.read_text())["status"] == "optimal"
+    assert lmc.TransferModel.load(saved_model).n_boxes == 3

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -73,7 +74,7 @@ def _model_args(p: argparse.ArgumentParser) -> None:
 def _build_model(args: argparse.Namespace) -> Any:
     import lmcontrol as lmc
 
-    if args.model:
+    if args.model is not None:
         return lmc.TransferModel.load(args.model)
     system = lmc.systems.cart_pendulum(noise=args.case, sigma=args.sigma, p=args.p)
     model = lmc.discretize(system, boxes=(args.boxes, args.boxes), samples_per_box=args.samples,
@@ -165,7 +166,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         sol.save(args.out)
         print(f"wrote {args.out} (lmcontrol.Solution.load reads it)")
     if args.json:
-        atomic_write_text(args.json, json.dumps(sol.to_dict(arrays=True), indent=1))
+        atomic_write_text(args.json, json.dumps(sol.to_dict(arrays=True), indent=1),
+                          argument="--json")
         print(f"wrote {args.json}")
     return 0 if sol.ok else 2
 
@@ -174,7 +176,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from ..compare import compare
 
     model = _build_model(args)
-    solvers = args.solvers.split(",") if args.solvers else None
+    solvers = args.solvers.split(",") if args.solvers is not None else None
     table = compare(model, gamma=args.gamma, solvers=solvers, forms=tuple(args.forms.split(",")),
                     time_limit=args.time_limit, quiet=args.quiet, verbose=args.verbose)
     print(f"{model!r}\ngamma = {args.gamma:g}; agreement measured against "
@@ -184,8 +186,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         if r["status"] != "optimal" and r["message"]:
             print(f"- {r['solver']} ({r['form']}): {r['status']}: {r['message']}")
     out = Path(args.out)
-    atomic_write_text(out / "compare.csv", table.to_csv(index=False))
-    atomic_write_text(out / "compare.json", table.to_json(orient="records", indent=1))
+    out.mkdir(parents=True, exist_ok=True)  # the output folder is created, as paper's is
+    atomic_write_text(out / "compare.csv", table.to_csv(index=False), argument="--out")
+    atomic_write_text(out / "compare.json", table.to_json(orient="records", indent=1),
+                      argument="--out")
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'} (every column)")
     return 0
 
@@ -297,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-limit", type=float, default=60.0, metavar="SECONDS",
                    help="seconds each run may take")
     p.add_argument("--out", default="lmcontrol-compare", metavar="DIR",
-                   help="folder for compare.csv and compare.json (every column)")
+                   help="folder for compare.csv and compare.json (every column; created)")
     p.add_argument("--wide", action="store_true",
                    help="print every column (default: the " + str(len(COMPARE_COLUMNS))
                         + " that fit a terminal)")
@@ -315,8 +319,82 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: ``--option`` keys that are iteration counts (:func:`~lmcontrol.validation.check_max_iter`).
+COUNT_OPTIONS = ("max_iter", "max_iters", "vi_iters", "check_every")
+#: The path options that name a file the command reads, and those that name what it writes.
+INPUT_OPTIONS = ("model",)
+OUTPUT_OPTIONS = ("out", "json", "save_model")
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def _outputs(args: argparse.Namespace) -> list[tuple[str, str]]:
+    """``(flag, path)`` of every file the command writes (compare's two files in --out)."""
+    out = []
+    for dest in OUTPUT_OPTIONS:
+        value = getattr(args, dest, None)
+        if value is None:
+            continue
+        if dest == "out" and args.command == "compare":
+            out += [("--out", os.path.join(value, "compare.csv")),
+                    ("--out", os.path.join(value, "compare.json"))]
+        elif not (dest == "out" and args.command == "paper"):  # paper: its own file names
+            out.append((_flag(dest), value))
+    return out
+
+
+def _same_file(a: str, b: str) -> bool:
+    """Whether paths ``a`` and ``b`` name one file: :func:`os.path.samefile` where both exist
+    (hard and symbolic links included), else their resolved absolute paths are equal."""
+    if os.path.exists(a) and os.path.exists(b):
+        try:
+            return os.path.samefile(a, b)
+        except OSError:  # pragma: no cover - vanished meanwhile: compare the names
+            pass
+    return os.path.realpath(a) == os.path.realpath(b)
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """No empty path option; no output that is an input or another output."""
+    from ..errors import InputError
+
+    for dest in (*INPUT_OPTIONS, *OUTPUT_OPTIONS):
+        if getattr(args, dest, None) == "":
+            raise InputError(_flag(dest), "", f"Give {_flag(dest)} a path, or leave the option "
+                             "out.", problem="empty path")
+    outputs = _outputs(args)
+    inputs = [(_flag(d), getattr(args, d)) for d in INPUT_OPTIONS
+              if getattr(args, d, None) is not None]
+    for k, (flag, path) in enumerate(outputs):
+        for other, known in [*inputs, *outputs[:k]]:
+            if _same_file(path, known):
+                what = "an input" if (other, known) in inputs else "another output"
+                raise InputError(flag, path, f"Give {flag} and {other} different paths: "
+                                 f"{flag} would overwrite {what}.",
+                                 problem=f"the same file as {other}")
+
+
+def _check_options(items: list[str] | None) -> dict[str, Any]:
+    """The ``--option`` values, with the iteration counts (and any other integer too large
+    for a solver) refused before any work."""
+    from ..errors import InputError
+    from ..validation import MAX_COUNT, check_max_iter
+
+    opts = _parse_options(items)
+    for key, value in opts.items():
+        if key in COUNT_OPTIONS:
+            check_max_iter(value, f"--option {key}")
+        elif isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_COUNT:
+            raise InputError(f"--option {key}", value, f"Give a number of magnitude at most "
+                             f"{MAX_COUNT} (no backend option is larger).", problem="too large")
+    return opts
+
+
 def _check_args(args: argparse.Namespace) -> None:
     """Every argument and output path, before any work (a bad one raises InputError)."""
+    from ..errors import InputError
     from ..files import check_writable
     from ..solvers import FORMS, get_backend
     from ..validation import check_choice, check_gamma, check_int, check_time_limit
@@ -331,16 +409,27 @@ def _check_args(args: argparse.Namespace) -> None:
     if getattr(args, "forms", None) is not None:
         for form in args.forms.split(","):
             check_choice("--forms", form, FORMS)
+    if getattr(args, "solvers", None) == "":
+        raise InputError("--solvers", "", "Give comma-separated backend names (e.g. "
+                         "pi,highs), or leave the option out for every installed one.",
+                         problem="empty")
     for name in (args.solvers.split(",") if getattr(args, "solvers", None) else []):
         get_backend(name)
     if getattr(args, "solver", None) is not None:
         get_backend(args.solver)
-    if getattr(args, "save_model", None):
+    if getattr(args, "option", None) is not None:
+        _check_options(args.option)
+    _check_paths(args)
+    if getattr(args, "save_model", None) is not None:
         check_writable(args.save_model, "--save-model")
-    if getattr(args, "json", None):
+    if getattr(args, "json", None) is not None:
         check_writable(args.json, "--json")
-    if getattr(args, "out", None):
+    if getattr(args, "out", None) is not None:
         check_writable(args.out, "--out", folder=args.command in ("compare", "paper"))
+        if args.command == "compare":  # the two files it writes in --out, where they exist
+            for flag, path in _outputs(args):
+                if flag == "--out" and os.path.lexists(path):
+                    check_writable(path, flag)
 
 
 def main(argv: list[str] | None = None) -> int:
