@@ -171,3 +171,22 @@ def test_a_worker_that_always_dies_is_a_cluster_error_naming_client(failures):
     msg = str(e.value)
     assert "the distributed build on `client` failed" in msg and "client=None" in msg
     assert "chunks=" in msg and e.value.__cause__ is not None
+
+
+# ----------------------------------------------------------------------------- no assert
+def test_paper_checks_the_exit_rule_reading_without_assert(tmp_path, monkeypatch):
+    """apps/paper.py's `assert sim_exit is not None` (gone under `python -O`) is an explicit
+    check: a simulate that broke its promise is an LmcontrolError, not an AttributeError."""
+    import dataclasses
+
+    from lmcontrol.apps.paper import run_paper
+    from lmcontrol.errors import LmcontrolError
+
+    real = lmc.simulate
+
+    def no_exit_reading(*args, **kwargs):
+        return dataclasses.replace(real(*args, **kwargs), exit_rule=None)
+
+    monkeypatch.setattr(lmc, "simulate", no_exit_reading)
+    with pytest.raises(LmcontrolError, match=r"simulate\(exit='both'\) returned no exit-rule"):
+        run_paper(out=tmp_path / "paper", quick=True, boxes=6, quiet=True, figures=False)

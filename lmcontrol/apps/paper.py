@@ -188,7 +188,12 @@ def run_paper(
                 sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
                                    steps=steps, seed=1, exit="both", quiet=quiet)
                 sim_exit = sim.exit_rule
-                assert sim_exit is not None
+                if sim_exit is None:  # simulate(exit="both") promises the exit-rule reading
+                    from ..errors import LmcontrolError
+
+                    raise LmcontrolError("internal error: simulate(exit='both') returned no "
+                                         "exit-rule reading (this is a bug in lmcontrol; "
+                                         "please report it)")
                 bar.update(1)
                 row["seconds"]["simulate"] = time.perf_counter() - t1
                 row["attracted_fraction"] = float(sim.attracted_fraction)

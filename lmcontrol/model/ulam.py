@@ -507,7 +507,11 @@ def discretize(
         if client is not None:
             from . import distributed
 
-            assert seed is not None  # drawn above for a distributed build
+            if seed is None:  # pragma: no cover - unreachable: drawn above when client is set
+                from ..errors import LmcontrolError
+
+                raise LmcontrolError("internal error: a distributed build without a seed (this "
+                                     "is a bug in lmcontrol; please report it)")
             build = functools.partial(distributed.build, client, system, grid,
                                       samples_per_box, sampling, seed, exit)
             rest = (keep_noise_matrices, chunks, chunk_samples, S, bar)
