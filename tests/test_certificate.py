@@ -92,19 +92,23 @@ def test_a_suboptimal_policy_fails_on_policy_gap_alone():
 
 @pytest.mark.parametrize("field, value", [
     ("primal_residual", 1e-3), ("primal_negativity", 1e-3), ("dual_infeasibility", 1e-3),
-    ("duality_gap", 1e-3), ("complementarity", 1e-3), ("mu_nonnegative", False),
-    ("spectral_radius_bound", 1.0), ("policy_gap", 1e-3)])
+    ("duality_gap", 1e-3), ("complementarity", 1e-3), ("mu_min", -1e-3),
+    ("mu_min", float("nan")), ("spectral_radius_bound", 1.0), ("policy_gap", 1e-3)])
 def test_every_check_of_passes_can_fail(field, value):
     """Each check in Certificate.passes decides ``ok`` on its own."""
     cert = certify(restrict(chain_model()), GAMMA, CHAIN_V, CHAIN_THETA)
     assert cert.ok
     ok, failed = replace(cert, **{field: value}).passes(lmc.mdp.STRICT)
-    name = {"mu_nonnegative": "lyapunov_measure",
+    name = {"mu_min": "lyapunov_measure",
             "spectral_radius_bound": "spectral_radius"}.get(field, field)
     assert not ok and failed == (name,)
+    # each check is decided at the tolerances passed, the Lyapunov measure's included (a
+    # min mu of -1e-3 is within LOOSE's 1e-3, a NaN within none)
     assert replace(cert, **{field: value}).passes(lmc.mdp.LOOSE)[0] == (
         field in ("primal_residual", "primal_negativity", "dual_infeasibility", "duality_gap",
-                  "complementarity", "policy_gap"))
+                  "complementarity", "policy_gap") or (field == "mu_min" and value == -1e-3))
+    assert not replace(cert, **{field: value}).passes(lmc.mdp.Tolerances(
+        feasibility=1e-4, gap=1e-4, complementarity=1e-4))[0]
 
 
 # ----------------------------------------------------------------------------- independent
@@ -113,7 +117,7 @@ def _independent(model, gamma, V, theta, policy, support=1e-6):
     P1, G1, m1 = restricted_dense(model)
     M, n = G1.shape
     flow = theta.sum(axis=0) - gamma * sum(P1[a].T @ theta[a] for a in range(M))
-    size = 1 + np.max(np.abs(m1)) + np.max(np.abs(theta).sum(axis=0))
+    size = np.max(np.abs(m1)) + np.max(np.abs(theta).sum(axis=0))
     s = np.stack([G1[a] + gamma * P1[a] @ V - V for a in range(M)])
     p, d = float(np.sum(G1 * theta)), float(m1 @ V)
     Pu = np.stack([P1[policy[j]][j] for j in range(n)])
@@ -125,24 +129,25 @@ def _independent(model, gamma, V, theta, policy, support=1e-6):
     share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
     return {
         "primal_residual": np.max(np.abs(flow - m1)) / size,
-        "primal_negativity": max(0.0, -theta.min()) / (1 + np.max(np.abs(theta))),
-        "dual_infeasibility": max(0.0, -s.min()) / (1 + np.max(np.abs(V))),
+        "primal_negativity": max(0.0, -theta.min()) / np.max(np.abs(theta)),
+        "dual_infeasibility": max(0.0, -s.min()) / (np.max(np.abs(V)) + np.max(G1)),
         "primal_objective": p, "dual_objective": d,
-        "duality_gap": abs(p - d) / max(1.0, abs(p), abs(d)),
-        "complementarity": np.sum(np.abs(pos * s)) / (1 + abs(p) + abs(d)),
+        "duality_gap": abs(p - d) / max(abs(p), abs(d)),
+        "complementarity": np.sum(np.abs(pos * s)) / (abs(p) + abs(d)),
         "multi_control_boxes": int(np.sum((pos > support * total).sum(axis=0) > 1)),
         "max_split": float(np.max(1 - share)),
         "mu_min": mu.min() / np.max(np.abs(mu)),
         "spectral_radius_bound": float(np.max(gamma * (Pu.T @ mu) / mu)),
         "policy_objective": float(m1 @ Vu),
-        "policy_gap": abs(float(m1 @ Vu) - d) / max(1.0, abs(d)),
+        "policy_gap": abs(float(m1 @ Vu) - d) / abs(d),
     }
 
 
 @pytest.mark.parametrize("seed, scale", [(0, 1.0), (1, 1.0), (2, 1e-3), (3, 1e-3)])
 def test_every_field_matches_an_independent_computation(seed, scale):
     """``scale`` shrinks the costs and the measure so that the objectives and mu are below one
-    (where the relative measures switch from relative to absolute)."""
+    (where a measure relative to ``1 + |x|`` would be absolute: these are relative at every
+    scale)."""
     base = random_model(seed, 7, 3)
     model = base.replace(G=np.asarray(base.G) * scale, m=np.asarray(base.m) * scale)
     gamma = pick_gamma(model)
@@ -194,7 +199,7 @@ def _ref_extract(theta, support, s=None, V=None, tie=1e-7):
         cands = [a for a in range(M) if total > 0 and theta[a, j] > support * total]
         if s is not None and cands:
             best = min(s[a, j] for a in cands)
-            scale = 1.0 + (abs(V[j]) if V is not None else 0.0)
+            scale = abs(V[j]) if V is not None else float(np.max(np.abs(s[np.isfinite(s)])))
             cands = [a for a in cands if s[a, j] <= best + tie * scale]
         out[j] = min(cands) if cands else -1
     return out
@@ -217,21 +222,46 @@ def test_extract_policy_follows_its_documented_rule(seed):
     np.testing.assert_array_equal(extract_policy(theta, 0.3), _ref_extract(theta, 0.3))
 
 
-def test_a_given_evaluation_is_used_only_when_it_matches():
-    model = chain_model()
-    mdp = restrict(model)
+def test_the_certificate_evaluates_on_its_own_chain():
+    """No evaluation is handed to the certificate (issue 19, item 4): model A's evaluation of a
+    policy, kept on A's chain, never enters model B's certificate, even with the same shapes,
+    policy and gamma; B's certificate equals the independent computation on B."""
+    import inspect
     import json
+
+    assert "evaluation" not in inspect.signature(certify).parameters
 
     def text(c):
         return json.dumps(c.to_dict(), sort_keys=True)  # NaN == NaN in JSON text
 
-    plain = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA)
-    other = lmc.mdp.evaluate(mdp, np.array([0, 0]), 1.2)  # another gamma
-    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=other)) == text(plain)
-    wrong = lmc.mdp.evaluate(mdp, np.array([1, 0]), GAMMA)  # another policy
-    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=wrong)) == text(plain)
-    same = lmc.mdp.evaluate(mdp, np.array([0, 0]), GAMMA)
-    assert text(certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, evaluation=same)) == text(plain)
+    a, b = random_model(0, 7, 3), random_model(1, 7, 3)
+    gamma = min(pick_gamma(a), pick_gamma(b))
+    sol = lmc.solve(b, gamma, "pi")
+    keep = b.nontarget
+    policy = sol.policy[keep]
+    lmc.mdp.evaluate(restrict(a), policy, gamma)  # kept on A's chain
+    cert = certify(restrict(b), gamma, sol.V[keep], sol.theta[:, keep], policy=policy)
+    ref = _independent(b, gamma, sol.V[keep], sol.theta[:, keep], policy)
+    for key, value in ref.items():
+        assert getattr(cert, key) == pytest.approx(value, rel=1e-8, abs=1e-14), key
+    restrict(b).forget_evaluations()
+    fresh = certify(restrict(b), gamma, sol.V[keep], sol.theta[:, keep], policy=policy)
+    assert text(fresh) == text(cert)
+
+
+def test_the_bound_never_uses_a_system_of_another_chain():
+    """verified._Resolvent takes the system of its own chain's kept evaluation, and only when
+    it is that chain's (same object), that policy's and that gamma's."""
+    from lmcontrol.mdp.verified import _Resolvent
+
+    a, b = restrict(random_model(0, 7, 3)), restrict(random_model(1, 7, 3))
+    u = np.zeros(a.n, dtype=np.int64)
+    ev = lmc.mdp.evaluate(a, u, 1.01)
+    assert _Resolvent(a, u, 1.01).system is ev.system
+    assert _Resolvent(b, u, 1.01).system is not ev.system
+    assert _Resolvent(b, u, 1.01).system.mdp is b
+    assert not ev.system.belongs_to(b, u, 1.01)
+    assert not ev.system.belongs_to(a, u, 1.02)
 
 
 def test_certify_refuses_non_finite_or_misshapen_input():
@@ -308,12 +338,18 @@ def test_thresholds_are_strict():
     assert below.multi_control_boxes == 1
 
 
-def test_tie_scale_without_values_is_one():
+def test_tie_scale_without_values_is_the_largest_reduced_cost():
+    """Without V the tie scale is the largest finite reduced cost (never 1): the rule is the
+    same at every scale of the costs."""
     theta = np.ones((2, 1))
-    s = np.array([[1.5e-7], [0.0]])  # control 0 is worse by 1.5e-7 > tie * 1
-    assert extract_policy(theta, 1e-6, s, tie=1e-7).tolist() == [1]
-    assert extract_policy(theta, 1e-6, s, tie=2e-7).tolist() == [0]
-    assert extract_policy(theta, 1e-6, s, V=np.array([1.0]), tie=1e-7).tolist() == [0]
+    for k in (-12, 0, 12):
+        c = 10.0 ** k
+        s = np.array([[1.5e-7], [0.0], ]) * c + np.array([[1.0], [1.0]]) * c
+        s[1, 0] = 1.0 * c  # control 0 is worse by 1.5e-7 of the largest reduced cost
+        assert extract_policy(theta, 1e-6, s, tie=1e-7).tolist() == [1], k
+        assert extract_policy(theta, 1e-6, s, tie=2e-7).tolist() == [0], k
+        assert extract_policy(theta, 1e-6, s, V=np.array([0.5 * c]), tie=1e-7).tolist() == [1]
+        assert extract_policy(theta, 1e-6, s, V=np.array([2.0 * c]), tie=1e-7).tolist() == [0]
 
 
 def test_a_singular_closed_loop_fails_every_policy_check():
@@ -321,9 +357,11 @@ def test_a_singular_closed_loop_fails_every_policy_check():
     cert = lmc.certify_policy(model, np.array([-1, 1, 1]), 1.0)
     assert not cert.ok and not cert.mu_nonnegative and np.isnan(cert.mu_min)
     assert cert.policy_objective == float("inf") and cert.policy_gap == float("inf")
-    assert {"lyapunov_measure", "spectral_radius", "policy_gap"} <= set(cert.failures)
+    assert {"lyapunov_measure", "spectral_radius"} <= set(cert.failures)
+    # V and theta come from the policy's own evaluation: the policy gap proves nothing there
+    assert "policy_gap" in cert.not_applicable and "policy_gap" not in cert.failures
     text = cert.summary()
-    assert text.startswith("certificate at gamma=1: FAILED (") and "policy_gap" in text
+    assert text.startswith("certificate at gamma=1: FAILED (") and "n/a" in text
     ok = certify(restrict(model), GAMMA, CHAIN_V, CHAIN_THETA).summary()
     assert ok.startswith("certificate at gamma=1.5: OK")
 
@@ -335,12 +373,15 @@ def test_a_non_finite_lyapunov_measure_fails_the_check(bad):
     infinite entry slipped through when finiteness was tested with np.any)."""
     from lmcontrol.mdp.evaluate import evaluate
 
+    import lmcontrol.mdp.certificate as certificate_module
+
     mdp = restrict(chain_model())
     good = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA)
     ev = evaluate(mdp, good.policy, GAMMA)
     mu = ev.mu.copy()
     mu[0] = bad
-    cert = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, policy=good.policy,
-                   evaluation=replace(ev, mu=mu))
+    with pytest.MonkeyPatch.context() as mp:  # the evaluation the certificate makes, spoiled
+        mp.setattr(certificate_module, "evaluate", lambda *a, **k: replace(ev, mu=mu))
+        cert = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA, policy=good.policy)
     assert good.ok and good.mu_nonnegative
     assert not cert.mu_nonnegative and not cert.ok, cert.summary()

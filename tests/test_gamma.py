@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 from problems import brute_force_rho
 from problems import leak_chain as chain
 from problems import random_model as _random_model
+from problems import restricted_dense
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
-from lmcontrol.mdp import GammaMax, gamma_max
+from lmcontrol.mdp import GammaMax, gamma_max, restrict
 
 
 def random_model(seed: int, N: int, M: int) -> lmc.TransferModel:
@@ -217,8 +218,16 @@ def test_lower_end_without_the_re_check_is_still_inside_the_bracket() -> None:
     model = random_model(2, 10, 3)
     tol = 1e-7
     gm = gamma_max(model, tol=tol, verify=False)
-    assert gm.method == "spectral policy iteration" and gm.lower_verified
+    # without the re-check the lower end is not claimed as verified (issue 19, item 7) ...
+    assert gm.method == "spectral policy iteration" and not gm.lower_verified
     assert (1 / gm.rho_upper) / (1 + tol) <= gm.lower <= 1 / gm.rho_upper
+    # ... though it is feasible: an independent evaluation of the policy proves it there
+    mdp = restrict(model)
+    u = gm.policy[model.nontarget]
+    P1, _, _ = restricted_dense(model)
+    B = gm.lower * np.stack([P1[u[j]][j] for j in range(mdp.n)])
+    assert np.max(np.abs(np.linalg.eigvals(B))) < 1
+    assert gamma_max(model, tol=tol).lower_verified
     assert gamma_max(model, tol=1e-13, max_iter=3).tol == 1e-13  # the smallest tol accepted
 
 

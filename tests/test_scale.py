@@ -52,7 +52,10 @@ def test_krylov_evaluation_on_the_pendulum(pendulum_model):
     A = np.eye(mdp.n) - 1.05 * mdp.closed_loop(u).toarray()
     assert np.max(np.abs(A @ kr.V - mdp.cost(u))) <= 1e-11 * np.max(np.abs(kr.V))
     assert np.max(np.abs(A.T @ kr.mu - mdp.m1)) <= 1e-11 * np.max(np.abs(kr.mu))
+    # asked again, the chain's kept evaluation is returned, not solved again
+    assert evaluate(mdp, u, 1.05, method="krylov") is kr
     # a warm start from this evaluation converges at once
+    mdp.forget_evaluations()
     warm = evaluate(mdp, u, 1.05, method="krylov", guess=kr)
     assert warm.iterations < kr.iterations
     np.testing.assert_allclose(warm.V, lu.V, rtol=1e-10)

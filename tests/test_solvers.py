@@ -312,14 +312,18 @@ def test_ill_typed_option_is_an_input_error(solver):
 
 
 @pytest.mark.parametrize("solver", [s for s in (*FIRST_ORDER, "glop") if s in INSTALLED])
-def test_scaling_default_for_first_order(solver):
+def test_first_order_backends_solve_the_normalized_chain(solver):
+    """lmc.solve hands every LP backend the chain normalized to max G = max m = 1 (so the
+    runner scales no further) and scales the answer back to the model's units."""
     base = chain_model()
     model = base.replace(G=base.G * 1000.0)
     sol = _solve(model, 1.5, solver, "dual")
-    assert sol.options["scale_G"] == 2000.0 and sol.options["scale_m"] == 1.0
+    assert sol.options["scale_G"] == 1.0 and sol.options["scale_m"] == 1.0
     assert sol.status == "optimal"
     assert sol.objective == pytest.approx(3500.0, rel=1e-4)
-    assert _solve(model, 1.5, "highs", "dual").options["scale_G"] == 1.0  # exact: unscaled
+    exact = _solve(model, 1.5, "highs", "dual")
+    assert exact.options["scale_G"] == 1.0 and exact.objective == pytest.approx(3500.0,
+                                                                              rel=1e-12)
 
 
 def test_lp_reuse_across_gamma():

@@ -248,10 +248,9 @@ def test_optimal_needs_the_proved_gap_within_the_tolerance():
     assert loose.status == "optimal"
 
 
-def test_the_bound_solves_with_the_evaluations_system_and_proves_the_same():
-    """The certificate hands its evaluation's ClosedLoopSystem to the bound (no second
-    assembly, the LU reused); the proved numbers are those of a fresh system, and a system of
-    another policy or gamma is not used."""
+def test_the_bound_solves_with_the_chains_kept_system_and_proves_the_same():
+    """The bound solves with the ClosedLoopSystem of its own chain's kept evaluation (no
+    second assembly, the LU reused); the proved numbers are those of a fresh system."""
     from lmcontrol.mdp.verified import verify_bound
 
     model = random_model(5, 12, 3)
@@ -260,10 +259,8 @@ def test_the_bound_solves_with_the_evaluations_system_and_proves_the_same():
     sol = lmc.solve(model, gamma=gamma, solver="pi")
     u = sol.certificate.policy  # restricted: one control per non-target box
     ev = evaluate(mdp, u, gamma)
-    assert ev.system is not None and np.array_equal(ev.system.u, u)
-    shared = verify_bound(mdp, gamma, u, ev.V, system=ev.system)
+    assert ev.system is not None and ev.system.belongs_to(mdp, u, gamma)
+    shared = verify_bound(mdp, gamma, u, ev.V)
+    mdp.forget_evaluations()
     fresh = verify_bound(mdp, gamma, u, ev.V)
-    other = evaluate(mdp, u, 0.5 * gamma).system  # another gamma: must not be used
-    guarded = verify_bound(mdp, gamma, u, ev.V, system=other)
-    for a in (shared, guarded):
-        assert a.to_dict() == fresh.to_dict()
+    assert shared.to_dict() == fresh.to_dict()

@@ -12,12 +12,16 @@ LP and V optimal for the dual (value function) LP:
   closed-loop Lyapunov measure mu solving ``gamma (P^1_u)' mu - mu = -m`` is nonnegative, the
   spectral radius of ``gamma P^1_u`` is below one, and its cost ``m' V_u`` equals the optimum.
 
-Residuals are relative: a residual of ``r`` against data of size ``b`` is ``r / (1 + |b|)``.
+Every check is relative to the problem's own scale, never to 1: a residual is divided by the
+size of the terms it is a residual of (norms of m, theta, V and G), a gap by the objectives.
+Multiplying the costs by ``10^k`` and the measure by ``10^j`` multiplies V by ``10^k``, theta by
+``10^j`` and the objective by ``10^(k+j)``, and changes no check (``tests/test_scale_free.py``).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -26,7 +30,7 @@ from ..errors import InputError
 from ..model.policy import full_policy
 from ..model.transfer import TransferModel
 from ..validation import check_gamma
-from .evaluate import Evaluation, evaluate
+from .evaluate import evaluate
 from .restricted import RestrictedMDP, restrict
 from .verified import VerifiedBound, verify_bound
 
@@ -36,7 +40,8 @@ __all__ = ["Certificate", "Tolerances", "STRICT", "LOOSE", "certify", "certify_p
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Thresholds of :attr:`Certificate.ok` (all relative, see module docstring)."""
+    """Thresholds of :attr:`Certificate.ok` (all relative to the problem's scale, see the
+    module docstring)."""
 
     feasibility: float = 1e-6
     gap: float = 1e-6
@@ -57,18 +62,18 @@ class Certificate:
     Attributes
     ----------
     primal_residual
-        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (1 + max m + max_j sum_a
+        ``max_j |sum_a (theta^a - gamma P^1_a' theta^a) - m|_j / (max m + max_j sum_a
         |theta^a_j|)``.
     primal_negativity
-        ``max(0, -min theta) / (1 + max theta)``.
+        ``max(0, -min theta) / max |theta|``.
     dual_infeasibility
-        ``max_{a,j} (V - gamma P^1_a V - G^a)_j^+ / (1 + max |V|)``.
+        ``max_{a,j} (V - gamma P^1_a V - G^a)_j^+ / (max |V| + max G)``.
     primal_objective, dual_objective
         ``sum_a G^a' theta^a`` and ``m' V`` recomputed here.
     duality_gap
-        ``|p - d| / max(1, |p|, |d|)``.
+        ``|p - d| / max(|p|, |d|)``.
     complementarity
-        ``sum_{a,j} |theta^a_j s^a_j| / (1 + |p| + |d|)`` with reduced costs
+        ``sum_{a,j} |theta^a_j s^a_j| / (|p| + |d|)`` with reduced costs
         ``s^a = G^a + gamma P^1_a V - V``.
     multi_control_boxes
         Number of boxes where more than one control carries mass (above ``tol.support``).
@@ -77,6 +82,9 @@ class Certificate:
     mu_min
         Smallest entry of the closed-loop Lyapunov measure mu of the extracted policy
         (relative to ``max mu``); negative or NaN means no Lyapunov measure exists.
+    mu_nonnegative
+        ``mu_min >= -tolerances.feasibility`` (:meth:`passes` decides it again at its own
+        tolerances).
     spectral_radius_bound
         Collatz-Wielandt bound ``max_j (gamma P_u' mu)_j / mu_j`` on the spectral radius of
         ``gamma P^1_u`` (valid where mu > 0); below one proves the closed loop transient.
@@ -86,7 +94,17 @@ class Certificate:
     policy_objective
         ``m' V_u`` for the extracted policy u, with ``V_u = (I - gamma P^1_u)^{-1} G_u``.
     policy_gap
-        ``|policy_objective - d| / max(1, |d|)``: the policy achieves the LP optimum.
+        ``|policy_objective - d| / |d|``: the policy achieves the LP optimum.
+    bound_distance
+        With a verified bound: how far the reported objective ``d`` and the policy's
+        ``policy_objective`` lie outside the proved interval of ``m' V*``
+        (:attr:`~lmcontrol.mdp.verified.VerifiedBound.objective_bounds`), relative to its upper
+        end (0 inside it); NaN without a bound.
+    not_applicable
+        Checks that hold by construction for this kind of certificate and so prove nothing:
+        :func:`certify_policy` builds V and theta from the policy's own evaluation, so its
+        residual, duality gap, complementarity and policy gap are reported as not applicable
+        (never as passed).
     ok
         Every check passed at the tolerances in ``tolerances``.
     failures
@@ -118,6 +136,8 @@ class Certificate:
     spectral_radius: float
     policy_objective: float
     policy_gap: float
+    bound_distance: float = float("nan")
+    not_applicable: tuple[str, ...] = ()
     tolerances: Tolerances = field(default_factory=Tolerances)
     ok: bool = False
     failures: tuple[str, ...] = ()
@@ -125,55 +145,125 @@ class Certificate:
     mu: np.ndarray | None = field(default=None, repr=False, compare=False)
     bound: VerifiedBound | None = field(default=None, repr=False, compare=False)
 
-    def passes(self, tol: Tolerances) -> tuple[bool, tuple[str, ...]]:
-        """Whether the certificate passes at other tolerances, and what fails."""
+    def checks(self, tol: Tolerances) -> dict[str, bool]:
+        """Each applicable check and whether it passes at ``tol`` (decided here from the
+        numbers, never read from :attr:`ok`)."""
+        n_a = set(self.not_applicable)
+        mu_ok = bool(self.mu_min >= -tol.feasibility)  # False for NaN
         checks = {
             "primal_residual": self.primal_residual <= tol.feasibility,
             "primal_negativity": self.primal_negativity <= tol.feasibility,
             "dual_infeasibility": self.dual_infeasibility <= tol.feasibility,
             "duality_gap": self.duality_gap <= tol.gap,
             "complementarity": self.complementarity <= tol.complementarity,
-            "lyapunov_measure": bool(self.mu_nonnegative),
+            "lyapunov_measure": mu_ok,
             "spectral_radius": bool(self.spectral_radius_bound < 1.0),
             "policy_gap": self.policy_gap <= tol.gap,
         }
-        if self.bound is not None:  # proved, and proving the policy optimal to the gap tolerance
+        if self.bound is not None:
+            # proved, proving the policy optimal to the gap tolerance, and the reported
+            # objective and the policy's value inside the proved interval of m'V*
             checks["verified_bound"] = bool(self.bound.verified
-                                            and self.bound.relative_gap <= tol.gap)
-        failed = tuple(k for k, v in checks.items() if not v)
+                                            and self.bound.relative_gap <= tol.gap
+                                            and self.bound_distance <= tol.gap)
+        return {k: bool(v) for k, v in checks.items() if k not in n_a}
+
+    def passes(self, tol: Tolerances) -> tuple[bool, tuple[str, ...]]:
+        """Whether the certificate passes at other tolerances, and what fails."""
+        failed = tuple(k for k, v in self.checks(tol).items() if not v)
         return (not failed), failed
 
     def to_dict(self) -> dict:
-        """The checks as JSON-ready scalars (the arrays ``policy`` and ``mu`` left out)."""
+        """The checks as JSON-ready scalars (the arrays ``policy`` and ``mu`` left out);
+        :meth:`from_dict` reads it back."""
         d = {k: v for k, v in asdict(self).items() if k not in ("policy", "mu", "bound")}
         if self.bound is not None:
             d["bound"] = self.bound.to_dict()
         d["tolerances"] = asdict(self.tolerances)
         d["failures"] = list(self.failures)
+        d["not_applicable"] = list(self.not_applicable)
         return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], policy: np.ndarray | None = None,
+                  mu: np.ndarray | None = None, bound_lower: np.ndarray | None = None,
+                  bound_upper: np.ndarray | None = None) -> Certificate:
+        """The certificate written by :meth:`to_dict` (validated: keys, types), with its arrays.
+
+        ``ok`` and ``failures`` are not taken from ``d``: they are decided again from the
+        numbers by :meth:`passes` at the stored tolerances (a stored ``ok`` that its own
+        numbers contradict is not believed), and ``mu_nonnegative`` from ``mu_min``."""
+        if not isinstance(d, dict):
+            raise InputError("certificate", type(d).__name__, "Give a dict from to_dict().")
+        c = dict(d)
+        bound = c.pop("bound", None)  # the verified bound is optional (certify(bound=True))
+        names = {f.name for f in fields(cls)} - {"policy", "mu", "bound"}
+        if set(c) != names:
+            raise InputError("certificate", sorted(set(c) ^ names),
+                             f"Give exactly the keys {sorted(names)}.")
+        tol = c.pop("tolerances")
+        tnames = {f.name for f in fields(Tolerances)}
+        if not isinstance(tol, dict) or set(tol) != tnames:
+            raise InputError("certificate.tolerances", tol, f"Give the keys {sorted(tnames)}.")
+        tolerances = Tolerances(**{k: _number(v, f"certificate.tolerances.{k}")
+                                   for k, v in tol.items()})
+        labels = {}
+        for key in ("failures", "not_applicable"):
+            v = c.pop(key)
+            if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+                raise InputError(f"certificate.{key}", v, "Give a list of strings.")
+            labels[key] = tuple(v)
+        for key in ("ok", "mu_nonnegative"):
+            if not isinstance(c.pop(key), bool):
+                raise InputError(f"certificate.{key}", d[key], "Give a boolean.")
+        split = c.pop("multi_control_boxes")
+        if isinstance(split, bool) or not isinstance(split, int) or split < 0:
+            raise InputError("certificate.multi_control_boxes", split,
+                             "Give a nonnegative integer.")
+        scalars = {k: _number(v, f"certificate.{k}") for k, v in c.items()}
+        vb = None if bound is None else VerifiedBound.from_dict(bound, bound_lower, bound_upper)
+        draft = cls(**scalars, multi_control_boxes=split,
+                    mu_nonnegative=bool(scalars["mu_min"] >= -tolerances.feasibility),
+                    not_applicable=labels["not_applicable"], tolerances=tolerances,
+                    policy=policy, mu=mu, bound=vb)
+        ok, failures = draft.passes(tolerances)
+        return replace(draft, ok=ok, failures=failures)
 
     def summary(self) -> str:
         """A readable account of every check."""
         mark = "OK" if self.ok else "FAILED (" + ", ".join(self.failures) + ")"
         t = self.tolerances
+        n_a = set(self.not_applicable)
+
+        def value(name: str, x: float) -> str:
+            return "n/a (holds by construction)" if name in n_a else f"{x:.2e}"
+
+        arnoldi = ("" if not np.isfinite(self.spectral_radius)
+                   else f" (Arnoldi {self.spectral_radius:.6f})")
         lines = [
             f"certificate at gamma={self.gamma:g}: {mark}",
-            f"  primal residual      {self.primal_residual:.2e}  (tol {t.feasibility:.0e}),"
-            f" negativity {self.primal_negativity:.2e}",
+            f"  primal residual      {value('primal_residual', self.primal_residual)}  (tol "
+            f"{t.feasibility:.0e}), negativity {self.primal_negativity:.2e}",
             f"  dual infeasibility   {self.dual_infeasibility:.2e}  (tol {t.feasibility:.0e})",
             f"  objectives           primal {self.primal_objective:.10g}, dual "
-            f"{self.dual_objective:.10g}, gap {self.duality_gap:.2e} (tol {t.gap:.0e})",
-            f"  complementarity      {self.complementarity:.2e}  (tol {t.complementarity:.0e})",
+            f"{self.dual_objective:.10g}, gap {value('duality_gap', self.duality_gap)} (tol "
+            f"{t.gap:.0e})",
+            f"  complementarity      {value('complementarity', self.complementarity)}  (tol "
+            f"{t.complementarity:.0e})",
             f"  one control per box  {self.multi_control_boxes} boxes split, max split "
             f"{self.max_split:.2e}",
             f"  Lyapunov measure     min mu/max mu {self.mu_min:.2e} "
-            f"({'nonnegative' if self.mu_nonnegative else 'NOT nonnegative'})",
+            f"({'nonnegative' if self.mu_min >= -t.feasibility else 'NOT nonnegative'})",
             f"  closed loop          rho(gamma P_u) <= {self.spectral_radius_bound:.6f}"
-            f" (Arnoldi {self.spectral_radius:.6f})",
-            f"  policy cost          {self.policy_objective:.10g}, gap {self.policy_gap:.2e}",
+            + arnoldi,
+            f"  policy cost          {self.policy_objective:.10g}, gap "
+            f"{value('policy_gap', self.policy_gap)}",
         ]
         if self.bound is not None:
             lines.append(f"  {self.bound.summary()}")
+            if np.isfinite(self.bound_distance) and self.bound_distance > 0:
+                lines.append(f"  reported objective outside the proved interval by "
+                             f"{self.bound_distance:.2e} (relative; tol {t.gap:.0e})")
         return "\n".join(lines)
 
     def __str__(self) -> str:
@@ -189,8 +279,9 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
     An interior-point answer may leave a sliver of mass above the threshold on a control that is
     not optimal on that box; given the reduced costs ``s^a = G^a + gamma P^1_a V - V`` the rule
     keeps, among the positive controls, only those whose reduced cost is within
-    ``tie * (1 + |V_j|)`` of the smallest one (on exact ties: all of them, so the paper's
-    smallest index is still chosen).
+    ``tie * |V_j|`` of the smallest one (relative to the box's own value, so the rule does not
+    depend on the scale of the costs; on exact ties: all of them, so the paper's smallest index
+    is still chosen).
 
     Parameters
     ----------
@@ -201,7 +292,8 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
     reduced_costs
         Optional ``(M, n)`` reduced costs s^a (see above).
     V
-        ``(n,)`` values scaling the tie tolerance (with ``reduced_costs``).
+        ``(n,)`` values scaling the tie tolerance (with ``reduced_costs``; without V the
+        largest finite reduced cost sets the scale).
     tie
         Relative tolerance of a tie between reduced costs.
 
@@ -216,7 +308,11 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
     positive &= total > 0
     if reduced_costs is not None:
         s = np.where(positive, reduced_costs, np.inf)
-        scale = 1.0 + (np.abs(V) if V is not None else 0.0)
+        if V is not None:
+            scale = np.abs(np.asarray(V, dtype=float))
+        else:
+            finite = np.abs(reduced_costs[np.isfinite(reduced_costs)])
+            scale = float(finite.max()) if finite.size else 0.0
         positive &= s <= s.min(axis=0) + tie * scale
     pol = np.argmax(positive, axis=0)
     pol[~positive.any(axis=0)] = -1
@@ -234,6 +330,18 @@ def _spectral_radius(B) -> float:
         return float("nan")
 
 
+def _ratio(num: float, scale: float) -> float:
+    """``num / scale`` for a residual ``num >= 0`` against the size ``scale`` of its terms:
+    0 when the residual is exactly 0 (whatever the scale), inf when only the scale is 0."""
+    if num == 0:
+        return 0.0
+    return float(num / scale) if scale > 0 else float("inf")
+
+
+def _vmax(x: np.ndarray) -> float:
+    return float(np.max(np.abs(x), initial=0.0))
+
+
 def certify(
     mdp: RestrictedMDP,
     gamma: float,
@@ -243,8 +351,8 @@ def certify(
     policy: np.ndarray | None = None,
     *,
     spectral: bool = False,
-    evaluation: Evaluation | None = None,
     bound: bool = False,
+    not_applicable: tuple[str, ...] = (),
 ) -> Certificate:
     """Check a primal-dual pair ``(V, theta)`` of the paper's LPs on the restricted data.
 
@@ -265,23 +373,30 @@ def certify(
     spectral
         Also compute an Arnoldi estimate of ``rho(gamma P^1_u)`` (informational; costly on
         large models).
-    evaluation
-        The policy's :func:`~lmcontrol.mdp.evaluate.evaluate` result at this gamma, when the
-        caller already has it (policy iteration does): it is the same function, so passing it
-        only saves the factorization.
     bound
         Also prove rigorous bounds on ``max |V - V*|`` and the policy's optimality gap
         (:func:`~lmcontrol.mdp.verified.verify_bound`: two more solves with ``I - gamma P_u``).
+    not_applicable
+        Names of checks that hold by construction for the caller's (V, theta) and so are not
+        reported as passed (:func:`certify_policy` uses it).
 
     Returns
     -------
     Certificate
         Every check, ``ok``, the failures, and the policy and measure that were checked.
+
+    Notes
+    -----
+    The policy is evaluated by :func:`~lmcontrol.mdp.evaluate.evaluate` on ``mdp`` itself (a
+    kept evaluation of the same policy on the same chain is reused): no evaluation is taken
+    from the caller, so a certificate is always about the data it was given.
     """
     if not isinstance(mdp, RestrictedMDP):
         raise InputError("mdp", type(mdp).__name__, "Pass the RestrictedMDP of the model "
                          "(lmcontrol.mdp.restrict(model)).")
     gamma = check_gamma(gamma)
+    if not isinstance(tolerances, Tolerances):
+        raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
     M, n = mdp.M, mdp.n
     try:
         V = np.asarray(V, dtype=float).reshape(n)
@@ -294,17 +409,17 @@ def certify(
     slack = mdp.reduced_costs(V, gamma)  # s^a >= 0 at dual feasibility
     flow = mdp.flow(theta, gamma)
     m1 = mdp.m1
-    # relative to the terms summed: rounding alone leaves ~eps * sum_a theta_j, and theta (the
-    # Lyapunov measure) grows without bound as gamma approaches gamma_max
-    size = 1 + np.max(np.abs(m1)) + float(np.max(np.abs(theta).sum(axis=0), initial=0.0))
-    primal_residual = float(np.max(np.abs(flow - m1)) / size)
-    tmax = float(np.max(np.abs(theta))) if theta.size else 0.0
-    primal_negativity = float(max(0.0, -theta.min()) / (1 + tmax))
-    dual_inf = float(max(0.0, -slack.min()) / (1 + np.max(np.abs(V))))
+    # every check relative to the size of the terms it is a residual of, never to 1: rounding
+    # alone leaves ~eps * sum_a theta_j, and theta (the Lyapunov measure) grows without bound
+    # as gamma approaches gamma_max
+    colsum = float(np.max(np.abs(theta).sum(axis=0), initial=0.0))
+    primal_residual = _ratio(_vmax(flow - m1), _vmax(m1) + colsum)
+    primal_negativity = _ratio(max(0.0, -float(theta.min(initial=0.0))), _vmax(theta))
+    dual_inf = _ratio(max(0.0, -float(slack.min(initial=0.0))), _vmax(V) + _vmax(mdp.G1))
     p = float(np.sum(mdp.G1 * theta))
     d = float(m1 @ V)
-    gap = abs(p - d) / max(1.0, abs(p), abs(d))
-    compl = float(np.sum(np.abs(np.clip(theta, 0, None) * slack)) / (1 + abs(p) + abs(d)))
+    gap = _ratio(abs(p - d), max(abs(p), abs(d)))
+    compl = _ratio(float(np.sum(np.abs(np.clip(theta, 0, None) * slack))), abs(p) + abs(d))
 
     pos = np.clip(theta, 0, None)
     total = pos.sum(axis=0)
@@ -316,36 +431,70 @@ def certify(
             # a box without mass cannot be given a control from theta; fall back to the
             # control attaining the Bellman minimum so the closed loop is still defined
             policy = np.where(policy < 0, np.argmin(slack, axis=0), policy)
-    policy = np.asarray(policy, dtype=np.int64)
-    if policy.shape != (n,) or (n and (policy.min() < 0 or policy.max() >= M)):
+    policy = np.asarray(policy)
+    if (policy.shape != (n,) or not (np.issubdtype(policy.dtype, np.integer) or n == 0)
+            or (n and (policy.min() < 0 or policy.max() >= M))):
         raise InputError("policy", policy, f"Give {n} control indices in 0..{M - 1}.")
+    policy = policy.astype(np.int64)
     share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
     max_split = float(np.max(1.0 - share)) if n else 0.0
 
-    if evaluation is None or not (evaluation.gamma == gamma
-                                  and np.array_equal(evaluation.policy, policy)):
-        evaluation = evaluate(mdp, policy, gamma)
+    evaluation = evaluate(mdp, policy, gamma)
     mu, Vu = evaluation.mu, evaluation.V
     finite = bool(np.all(np.isfinite(mu)))
-    mu_scale = float(np.max(np.abs(mu))) if finite and n else 1.0
-    mu_min = float(mu.min() / mu_scale) if finite and n and mu_scale > 0 else float("nan")
-    mu_nonneg = finite and (not n or mu_min >= -tolerances.feasibility)
+    mu_scale = _vmax(mu) if finite else 0.0
+    if not n:
+        mu_min = 0.0
+    else:
+        mu_min = float(mu.min() / mu_scale) if finite and mu_scale > 0 else float("nan")
     rho_bound = evaluation.rho_bound
     rho = (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral and n
            else float("nan"))
     pol_obj = float(m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
-    pol_gap = abs(pol_obj - d) / max(1.0, abs(d)) if np.isfinite(pol_obj) else float("inf")
+    pol_gap = _ratio(abs(pol_obj - d), abs(d)) if np.isfinite(pol_obj) else float("inf")
+    vb = verify_bound(mdp, gamma, policy, Vu, V) if bound else None
+    distance = float("nan")
+    if vb is not None:
+        distance = _outside(vb.objective_bounds, (d, pol_obj)) if vb.verified else float("inf")
+    n_a = tuple(not_applicable)
+    unknown = set(n_a) - set(_CHECKS)
+    if unknown:
+        raise InputError("not_applicable", sorted(unknown), f"Name checks among {_CHECKS}.")
     draft = Certificate(
         gamma=gamma, primal_residual=primal_residual, primal_negativity=primal_negativity,
         dual_infeasibility=dual_inf, primal_objective=p, dual_objective=d, duality_gap=gap,
         complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
-        mu_nonnegative=bool(mu_nonneg), spectral_radius_bound=rho_bound, spectral_radius=rho,
-        policy_objective=pol_obj, policy_gap=float(pol_gap), tolerances=tolerances,
-        bound=(verify_bound(mdp, gamma, policy, Vu, V, system=evaluation.system)
-               if bound else None),
+        mu_nonnegative=bool(mu_min >= -tolerances.feasibility),
+        spectral_radius_bound=rho_bound, spectral_radius=rho, policy_objective=pol_obj,
+        policy_gap=float(pol_gap), bound_distance=distance, not_applicable=n_a,
+        tolerances=tolerances, bound=vb,
     )
     ok, failures = draft.passes(tolerances)
     return replace(draft, ok=ok, failures=failures, policy=policy, mu=mu)
+
+
+#: The names of the checks (:meth:`Certificate.checks`).
+_CHECKS = ("primal_residual", "primal_negativity", "dual_infeasibility", "duality_gap",
+           "complementarity", "lyapunov_measure", "spectral_radius", "policy_gap",
+           "verified_bound")
+
+
+def _outside(interval: tuple[float, float], values: tuple[float, ...]) -> float:
+    """How far the farthest of ``values`` lies outside ``[low, high]``, relative to
+    ``max(|low|, |high|)`` (0 when all are inside; inf for a non-finite value)."""
+    low, high = interval
+    worst = 0.0
+    for v in values:
+        if not np.isfinite(v):
+            return float("inf")
+        worst = max(worst, low - v, v - high)
+    return _ratio(worst, max(abs(low), abs(high)))
+
+
+def _number(v: Any, key: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise InputError(key, v, "Give a number.")
+    return float(v)
 
 
 def certify_policy(
@@ -392,6 +541,14 @@ def certify_policy(
     >>> sol = lmc.solve(model, gamma=1.05)                      # doctest: +SKIP
     >>> lmc.certify_policy(model, sol.policy, 1.05).ok          # doctest: +SKIP
     True
+
+    Notes
+    -----
+    V and theta come from the policy's own evaluation, so the primal residual, the duality gap,
+    complementarity and the policy gap hold by construction (up to the evaluation's rounding):
+    they are listed in :attr:`Certificate.not_applicable`, not reported as passed. What proves
+    the policy optimal is dual feasibility of ``V_u``, the Lyapunov measure, the spectral bound
+    and, with ``bound=True``, the verified bound.
     """
     gamma = check_gamma(gamma)
     u = full_policy(model, policy)[model.nontarget]
@@ -401,5 +558,10 @@ def certify_policy(
     # a singular closed loop: certify a zero V so that every field is defined; the
     # Lyapunov-measure check fails, as it must
     theta = mdp.theta_from_policy(u, np.nan_to_num(ev.mu, nan=0.0, posinf=0.0, neginf=0.0))
-    return certify(mdp, gamma, V, theta, tolerances, policy=u, spectral=spectral,
-                   evaluation=ev, bound=bound)
+    return certify(mdp, gamma, V, theta, tolerances, policy=u, spectral=spectral, bound=bound,
+                   not_applicable=BY_CONSTRUCTION)
+
+
+#: The checks that hold by construction when V and theta come from the policy's own
+#: evaluation (:func:`certify_policy`): they measure only the evaluation's rounding.
+BY_CONSTRUCTION = ("primal_residual", "duality_gap", "complementarity", "policy_gap")

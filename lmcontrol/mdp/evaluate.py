@@ -38,6 +38,7 @@ from ..errors import InputError
 from ..model.policy import full_policy
 from ..model.transfer import TransferModel
 from ..validation import check_gamma
+from .graph import is_nilpotent
 from .restricted import RestrictedMDP, restrict
 
 __all__ = ["Evaluation", "evaluate", "ClosedLoopSystem", "PolicyEvaluation", "evaluate_policy",
@@ -196,6 +197,8 @@ class ClosedLoopSystem:
     def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float, method: str = "auto"):
         if method not in METHODS:
             raise InputError("method", method, f"Use one of {METHODS}.")
+        #: the chain it was assembled from: a system is only ever used with this one
+        self.mdp = mdp
         self.n = mdp.n
         self.gamma = gamma
         self.method = method
@@ -206,6 +209,11 @@ class ClosedLoopSystem:
         self._At: sp.csr_matrix | None = None
         self._factor: tuple[sp.csc_matrix, spla.SuperLU] | None = None
         self.iterations = 0
+
+    @property
+    def factored(self) -> bool:
+        """Whether the sparse LU has been computed (and is kept)."""
+        return self._factor is not None
 
     @property
     def iterative(self) -> bool:
@@ -237,6 +245,11 @@ class ClosedLoopSystem:
             for _ in range(refine):
                 x = x + lu.solve(b - (Ac.T @ x if trans else Ac @ x), trans=t)
             return x
+
+    def belongs_to(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> bool:
+        """Whether this is ``I - gamma P_u`` of policy ``u`` on ``mdp`` (the same object)."""
+        return (self.mdp is mdp and self.gamma == gamma
+                and np.array_equal(self.u, np.asarray(u, dtype=np.int64)))
 
     def solve(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False,
               refine: int = 1) -> np.ndarray:
@@ -274,11 +287,44 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
         One of :data:`METHODS`. ``"auto"``: BiCGSTAB from :data:`ITERATIVE_MIN` boxes on, a
         sparse LU (one factorization for both systems) below that and whenever BiCGSTAB's
         answer does not pass the residual check.
+
+    Notes
+    -----
+    The chain keeps its most recent evaluations (:meth:`RestrictedMDP._remembered`): asking
+    again for the same policy at the same gamma (the certificate after policy iteration) returns
+    the kept one, made on this very chain, instead of solving again. An evaluation is never
+    handed from one chain to another: callers pass policies, not evaluations.
     """
-    n = mdp.n
-    u = np.asarray(u, dtype=np.int64)
+    if not isinstance(mdp, RestrictedMDP):
+        raise InputError("mdp", type(mdp).__name__, "Pass the RestrictedMDP of the model "
+                         "(lmcontrol.mdp.restrict(model)).")
+    gamma = check_gamma(gamma)
     if method not in METHODS:
         raise InputError("method", method, f"Use one of {METHODS}.")
+    u = _checked_policy(mdp, u)
+    kept = mdp._remembered(gamma, u)
+    if kept is not None and refine == 1 and method in ("auto", kept.solver):
+        return kept
+    ev = _evaluate(mdp, u, gamma, refine, guess, method, V0)
+    if kept is None or ev.transient or not kept.transient:
+        mdp._remember(ev)
+    return ev
+
+
+def _checked_policy(mdp: RestrictedMDP, u: np.ndarray) -> np.ndarray:
+    """``u`` as ``(n,)`` int64 control indices in ``0..M-1`` (InputError otherwise)."""
+    arr = np.asarray(u)
+    if (arr.shape != (mdp.n,) or not (np.issubdtype(arr.dtype, np.integer)
+                                      or arr.dtype == bool and arr.size == 0)
+            or (mdp.n and (arr.min() < 0 or arr.max() >= mdp.M))):
+        raise InputError("policy", arr if arr.size <= 8 else f"shape {arr.shape}",
+                         f"Give {mdp.n} control indices in 0..{mdp.M - 1}.")
+    return arr.astype(np.int64)
+
+
+def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
+              guess: Evaluation | None, method: str, V0: np.ndarray | None) -> Evaluation:
+    n = mdp.n
     system = ClosedLoopSystem(mdp, u, gamma, method)
     B = system.B
     nan = np.full(n, np.nan)
@@ -301,23 +347,58 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
             V = system.lu(g, refine)
             mu = system.lu(mdp.m1, refine, trans=True)
         except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
+            if is_nilpotent(system.Pu):  # never singular (det = 1): the factorization overflowed
+                return Evaluation(u, gamma, nan, nan.copy(), True, 0.0, _overflow(gamma), "lu",
+                                  iterations, system)
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
                               f"I - gamma P_u is singular ({e})", "lu", iterations, system)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
+        if is_nilpotent(system.Pu):
+            return Evaluation(u, gamma, V, mu, True, 0.0, _overflow(gamma), solver, iterations,
+                              system)
         return Evaluation(u, gamma, V, mu, False, float("inf"),
                           "the closed-loop solve is not finite (gamma P_u is not transient)",
                           solver, iterations, system)
-    if n and mu.min() <= 0:
-        return Evaluation(u, gamma, V, mu, False, float("inf"),
-                          f"the closed-loop Lyapunov measure has a nonpositive entry "
-                          f"(min mu = {mu.min():.3g}): gamma P_u is not transient", solver,
-                          iterations, system)
+    bound = _collatz_wielandt(B, mu)
+    if not bound < 1.0 and n:
+        # transience is a fact of P_u alone: where m's entries span many orders of magnitude
+        # (or one is subnormal) mu's small entries can be lost in rounding, so the proof is
+        # tried once more with x = (I - gamma P_u')^-1 1, whose entries are all >= 1
+        ones = np.ones(n)
+        try:
+            x = (system.krylov(ones, trans=True) if system.iterative and not system.factored
+                 else system.lu(ones, refine, trans=True))
+        except RuntimeError:
+            x = None
+        if x is not None and np.all(np.isfinite(x)):
+            bound = min(bound, _collatz_wielandt(B, x))
+    if not bound < 1.0 and is_nilpotent(system.Pu):
+        # a closed loop without cycles reaches the target within n steps: rho = 0 exactly, at
+        # every gamma, even where the Collatz-Wielandt ratio rounds to one (large gamma)
+        bound = 0.0
+    if not bound < 1.0:
+        why = (f"the closed-loop Lyapunov measure has a nonpositive entry (min mu = "
+               f"{mu.min():.3g}): gamma P_u is not transient" if n and mu.min() <= 0
+               else f"Collatz-Wielandt bound {bound:.6g} >= 1")
+        return Evaluation(u, gamma, V, mu, False, float("inf") if n and mu.min() <= 0
+                          else bound, why, solver, system.iterations, system)
+    return Evaluation(u, gamma, V, mu, True, bound, "", solver, system.iterations, system)
+
+
+def _overflow(gamma: float) -> str:
+    return ("the closed loop is nilpotent (rho(gamma P_u) = 0, transient at every gamma), but "
+            f"its value and measure overflow double precision at gamma={gamma:g} (they grow "
+            "like gamma^depth): solve at a smaller gamma")
+
+
+def _collatz_wielandt(B: sp.csr_matrix, x: np.ndarray) -> float:
+    """``max_j (B' x)_j / x_j`` where ``x > 0`` (then ``rho(B) <=`` it); inf otherwise."""
+    if x.size == 0:
+        return 0.0
+    if not (np.all(np.isfinite(x)) and x.min() > 0):
+        return float("inf")
     with np.errstate(all="ignore"):
-        bound = float(np.max((B.T @ mu) / mu)) if n else 0.0
-    ok = bound < 1.0
-    return Evaluation(u, gamma, V, mu, ok, bound,
-                      "" if ok else f"Collatz-Wielandt bound {bound:.6g} >= 1", solver,
-                      iterations, system)
+        return float(np.max((B.T @ x) / x))
 
 
 @dataclass(frozen=True)
@@ -361,7 +442,8 @@ class PolicyEvaluation:
 
 
 def evaluate_policy(model: TransferModel, policy: np.ndarray, gamma: float) -> PolicyEvaluation:
-    """Evaluate ``policy`` exactly at ``gamma`` (one sparse LU; see :func:`evaluate`).
+    """Evaluate ``policy`` exactly at ``gamma`` (:func:`evaluate` on the model's restricted
+    chain: a sparse LU on small models, BiCGSTAB with a residual check on large ones).
 
     Parameters
     ----------

@@ -198,7 +198,7 @@ def gamma_max(
     rho_lo, rho_hi = sr.lower, sr.upper
     # lower end: slightly inside the proven region, then re-verified by the Lyapunov measure
     lower = (1.0 / rho_hi) / (1.0 + 0.1 * tol)
-    lower_ok = True
+    lower_ok = False  # proved only by the re-check below; without it, not claimed
     if verify:
         lower_ok = False
         # at gamma_max I - lower P_u is nearly singular: one LU beats BiCGSTAB's thousands of

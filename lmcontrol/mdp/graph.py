@@ -16,16 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .restricted import RestrictedMDP
 
-__all__ = ["ABSORB_TOL", "unreachable_boxes", "reach_policy", "nilpotent_policy",
-           "unreachable_message"]
-
-#: A row of P^1_a that sums below ``1 - ABSORB_TOL`` loses mass to the target (or out of the
-#: domain); such a box can leave the restricted chain in one step.
-ABSORB_TOL = 1e-9
+__all__ = ["unreachable_boxes", "reach_policy", "nilpotent_policy", "unreachable_message",
+           "is_nilpotent"]
 
 
 def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
@@ -40,10 +36,11 @@ def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
 
 def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """BFS from a super node (index n) standing for "left the chain", on the reversed union
-    graph. Returns ``(order, predecessors, absorbing, deficit)``."""
+    graph. Returns ``(order, predecessors, absorbing, leaks)``: a box is absorbing when
+    some control's row leaks (:attr:`RestrictedMDP.leaks`, a structural fact)."""
     n = mdp.n
-    deficit = mdp.row_deficit
-    absorbing = np.any(deficit > ABSORB_TOL, axis=0)  # (n,): some control leaks mass
+    leaks = mdp.leaks
+    absorbing = np.any(leaks, axis=0)  # (n,): some control leaks mass
     S = _union_graph(mdp)
     src = np.nonzero(absorbing)[0]
     R = sp.csr_matrix((np.ones(S.nnz + src.size),
@@ -51,7 +48,7 @@ def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray
                         np.concatenate([np.repeat(np.arange(n), np.diff(S.indptr)), src]))),
                       shape=(n + 1, n + 1))
     order, pred = breadth_first_order(R, n, directed=True, return_predecessors=True)
-    return order, pred, absorbing, deficit
+    return order, pred, absorbing, leaks
 
 
 def unreachable_boxes(mdp: RestrictedMDP) -> np.ndarray:
@@ -75,10 +72,10 @@ def reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     takes a control with positive probability of moving one step closer. Its closed loop has
     ``rho(P_u) < 1`` (transient at every gamma <= 1). None when some box cannot reach the target.
     """
-    order, pred, absorbing, deficit = _reverse_bfs(mdp)
+    order, pred, absorbing, leaks = _reverse_bfs(mdp)
     if order.size < mdp.n + 1:
         return None
-    u = np.argmax(deficit > ABSORB_TOL, axis=0).astype(np.int64)
+    u = np.argmax(leaks, axis=0).astype(np.int64)
     j = np.nonzero(~absorbing)[0]
     if j.size:
         k = pred[j]
@@ -114,6 +111,23 @@ def nilpotent_policy(mdp: RestrictedMDP, max_layers: int | None = None) -> np.nd
         new = (remaining == 0).any(axis=0) & ~layered
     return u if layered.all() else None
 
+
+
+def is_nilpotent(P: sp.csr_matrix) -> bool:
+    """Whether the square nonnegative matrix ``P`` is nilpotent (``rho(P) = 0``, at any gamma).
+
+    A structural fact: ``P^k = 0`` for some k exactly when the graph of its positive entries
+    has no cycle, i.e. every strongly connected component is a single box without a self-loop.
+    One pass over the nonzeros (``scipy.sparse.csgraph.connected_components``)."""
+    A = sp.csr_matrix(P, copy=True)
+    A.data = (A.data > 0).astype(float)
+    A.eliminate_zeros()
+    if A.shape[0] == 0:
+        return True
+    if np.any(A.diagonal() > 0):
+        return False
+    count, _ = connected_components(A, directed=True, connection="strong")
+    return bool(count == A.shape[0])
 
 
 def unreachable_message(unreach: np.ndarray, keep: np.ndarray | None = None) -> str:

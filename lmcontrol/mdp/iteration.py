@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..status import Status
+from ..validation import check_gamma
 from .evaluate import Evaluation, evaluate
 from .farkas import FarkasCertificate, check_farkas, repair_farkas
 from .graph import nilpotent_policy, reach_policy, unreachable_boxes, unreachable_message
@@ -58,7 +59,9 @@ def greedy(Q: np.ndarray, current: np.ndarray | None = None, rel_eps: float = 0.
         ``(M, n)`` values.
     current
         If given, box j keeps ``current[j]`` unless another control is better by more than
-        ``rel_eps * (1 + |Q_min|)`` (Howard's rule; it prevents cycling on numerical ties).
+        ``rel_eps * |Q_min,j|`` (Howard's rule; it prevents cycling on numerical ties). The
+        threshold is relative to the box's own value (the Q-values are sums of nonnegative
+        terms, so ``|Q_min,j|`` is their size): scaling the costs changes no decision.
     rel_eps
         Relative improvement threshold.
     """
@@ -68,7 +71,7 @@ def greedy(Q: np.ndarray, current: np.ndarray | None = None, rel_eps: float = 0.
     n = Q.shape[1]
     qmin = Q[best, np.arange(n)]
     qcur = Q[current, np.arange(n)]
-    keep = qcur <= qmin + rel_eps * (1.0 + np.abs(qmin))
+    keep = qcur <= qmin + rel_eps * np.abs(qmin)
     return np.where(keep, current, best).astype(np.int64)
 
 
@@ -111,7 +114,8 @@ def value_sweeps(
     """``V_{k+1} = min_a (G^a + gamma P^1_a V_k)`` from ``V_0`` (default 0).
 
     For nonnegative G the iterates from 0 increase monotonically (``V_k`` is the optimal k-step
-    cost). Convergence: ``max |V_{k+1} - V_k| <= tol (1 + max |V_k|)``. Every ``check_every``
+    cost). Convergence: ``max |V_{k+1} - V_k| <= tol max |V_{k+1}|`` (relative to V's own
+    scale, so scaling the costs changes nothing). Every ``check_every``
     sweeps, growing increments ``d_k >= 0`` are tried as a Farkas vector (thresholded copies,
     verified by :func:`~lmcontrol.mdp.farkas.check_farkas`). Growth without such a proof ends
     as ``DIVERGING``.
@@ -136,7 +140,7 @@ def value_sweeps(
             return VIResult(VIStop.DIVERGING, V, u, k, float("inf"),
                             message="value iteration overflowed (V is not finite)")
         delta = float(np.max(np.abs(d))) if n else 0.0
-        scale = 1.0 + float(np.max(np.abs(TV))) if n else 1.0
+        scale = float(np.max(np.abs(TV))) if n else 0.0
         if stop_when_transient and k > 1 and np.all(d < mdp.cost(u)) and V.min() > 0:
             return VIResult(VIStop.TRANSIENT, V, u, k, delta)
         V = TV
@@ -244,6 +248,7 @@ def find_transient_policy(
     spectral decision, so the answer is proved feasible, proved infeasible, or ``UNKNOWN``.
     """
     t0 = time.perf_counter()
+    gamma = check_gamma(gamma)
 
     def left() -> float | None:
         return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
@@ -368,7 +373,7 @@ class DPResult:
     feasibility
         The start search's :class:`Feasibility` (pi).
     bellman_residual
-        ``max (V_u - min_a Q_a(V_u)) / (1 + max |V_u|)`` at the end (vi).
+        ``max (V_u - min_a Q_a(V_u)) / max |V_u|`` at the end (vi).
     message
         A sentence for reports.
     seconds
@@ -421,7 +426,8 @@ def policy_iteration(
     gamma
         The paper's gamma.
     tol
-        A box switches only when another control is better by more than ``tol (1 + |Q|)``.
+        A box switches only when another control is better by more than ``tol |Q|`` (relative
+        to the box's own value; see :func:`greedy`).
     max_iter
         Policy improvements at most.
     start
@@ -432,11 +438,17 @@ def policy_iteration(
         Seconds.
     """
     t0 = time.perf_counter()
+    gamma = check_gamma(gamma)
     feas = find_transient_policy(mdp, gamma, start=start, vi_iters=vi_iters,
                                  time_limit=time_limit)
     if feas.decision is not Decision.FEASIBLE or feas.evaluation is None:
         return _not_feasible(feas, t0)
     ev = feas.evaluation
+    if not (np.all(np.isfinite(ev.V)) and np.all(np.isfinite(ev.mu))):
+        return DPResult(Status.ERROR, ev, start=feas.method, feasibility=feas,
+                        message=f"gamma={gamma:g} is stabilizable ({feas.method} policy), but "
+                        f"{ev.message or 'its evaluation is not finite'}",
+                        seconds=time.perf_counter() - t0)
     u = ev.policy
     changes: list[int] = []
     status, message = Status.OPTIMAL, ""
@@ -487,6 +499,7 @@ def value_iteration(
     * ``TIME_LIMIT`` when ``max_iter`` or the time limit is reached first.
     """
     t0 = time.perf_counter()
+    gamma = check_gamma(gamma)
     n = mdp.n
     unreach = unreachable_boxes(mdp)
     if unreach.any() and gamma >= 1.0:
@@ -521,23 +534,36 @@ def value_iteration(
                                     message=f"value iteration diverges: {feas.message}",
                                     seconds=time.perf_counter() - t0)
                 continue  # feasible (a slow transient) or undecided: keep iterating
+            if res.stop is VIStop.DIVERGING and not np.isfinite(res.delta):
+                return DPResult(Status.ERROR, iterations=sweeps, seconds=time.perf_counter() - t0,
+                                message="value iteration overflowed: the values exceed double "
+                                f"precision at gamma={gamma:g} and lmcontrol could not decide "
+                                "whether the LP is feasible there")
             if res.stop is VIStop.DIVERGING:
                 continue
             if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps, message=res.message,
+                why = (res.message if res.stop is VIStop.TIME_LIMIT
+                       else f"no convergence within {sweeps} sweeps (max_iter={max_iter})")
+                return DPResult(Status.TIME_LIMIT, iterations=sweeps, message=why,
                                 seconds=time.perf_counter() - t0)
             break  # converged
         u = greedy(mdp.q_values(V, gamma))
         ev = evaluate(mdp, u, gamma)
         if ev.transient:
             Q = mdp.q_values(ev.V, gamma)
-            resid = float(np.max(ev.V - Q.min(axis=0))) / (1.0 + float(np.max(np.abs(ev.V))))
+            excess = float(np.max(ev.V - Q.min(axis=0), initial=0.0))
+            size = float(np.max(np.abs(ev.V), initial=0.0))
+            resid = 0.0 if excess <= 0 else (excess / size if size > 0 else float("inf"))
             if resid <= bellman_tol:
                 return DPResult(Status.OPTIMAL, ev, iterations=sweeps, bellman_residual=resid,
                                 seconds=time.perf_counter() - t0)
         elif not spectral_done:
             spectral_done = True
-            feas = find_transient_policy(mdp, gamma, start="spectral")
+            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
+            if left is not None and left <= 0:
+                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
+                                message="time limit reached", seconds=time.perf_counter() - t0)
+            feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
             if feas.decision is Decision.INFEASIBLE:
                 return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
                                 feasibility=feas,

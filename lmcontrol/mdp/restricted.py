@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Sequence
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -20,7 +21,13 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays
 
+if TYPE_CHECKING:
+    from .evaluate import Evaluation
+
 __all__ = ["RestrictedMDP", "restrict"]
+
+#: Evaluations a RestrictedMDP keeps (the most recent ones; see :meth:`RestrictedMDP._remember`).
+EVALUATIONS_KEPT = 2
 
 _CACHE: weakref.WeakKeyDictionary[TransferModel, RestrictedMDP] = weakref.WeakKeyDictionary()
 
@@ -32,8 +39,14 @@ def restrict(model: TransferModel) -> RestrictedMDP:
     mdp = _CACHE.get(model)
     if mdp is None:
         keep = model.nontarget
-        P1 = tuple(Pa[keep][:, keep].tocsr() for Pa in model.P)
-        mdp = RestrictedMDP._trusted(P1, np.asarray(model.G)[:, keep], np.asarray(model.m)[keep])
+        rows = [Pa[keep] for Pa in model.P]
+        P1 = tuple(R[:, keep].tocsr() for R in rows)
+        # structural: a row leaks when it has a positive entry in a target column (however
+        # small), or loses mass out of the domain beyond the rounding of its row sum
+        into_target = np.stack([np.asarray((R[:, np.asarray(model.target)] > 0).sum(axis=1))
+                                .ravel() > 0 for R in rows])
+        mdp = RestrictedMDP._trusted(P1, np.asarray(model.G)[:, keep], np.asarray(model.m)[keep],
+                                     into_target)
         _CACHE[model] = mdp
     return mdp
 
@@ -60,10 +73,13 @@ class RestrictedMDP:
     G1: np.ndarray
     m1: np.ndarray
     stacked: sp.csr_matrix = field(repr=False)
+    #: ``(M, n)`` rows known to have an entry into the target (from the model), or None
+    into_target: np.ndarray | None = field(default=None, repr=False)
+    _evaluations: OrderedDict = field(default_factory=OrderedDict, repr=False)
 
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
-                 m1: np.ndarray) -> RestrictedMDP:
+                 m1: np.ndarray, into_target: np.ndarray | None = None) -> RestrictedMDP:
         M = len(P1)
         n = P1[0].shape[0]
         stacked = sp.vstack(tuple(P1), format="csr")
@@ -85,7 +101,10 @@ class RestrictedMDP:
                                                     stacked.data[lo:hi])
             view.has_sorted_indices = True
             views.append(view)
-        return cls(tuple(views), G1, m1, stacked)
+        if into_target is not None:
+            into_target = np.array(into_target, dtype=bool).reshape(M, n)
+            into_target.setflags(write=False)
+        return cls(tuple(views), G1, m1, stacked, into_target)
 
     @classmethod
     def from_arrays(cls, P1: Sequence[Any], G1: Any, m1: Any) -> RestrictedMDP:
@@ -202,6 +221,72 @@ class RestrictedMDP:
         out = 1.0 - sums
         out.setflags(write=False)
         return out
+
+    @cached_property
+    def leaks(self) -> np.ndarray:
+        """``(M, n)`` bool: row j of ``P^1_a`` loses mass (to the target or out of the domain).
+
+        A structural fact, not a threshold on the amount: a row leaks when it has any positive
+        entry in a target column (known from the model) or when its sum falls short of one by
+        more than the rounding of summing its entries (``2 k eps`` for k entries), so a leak of
+        1e-10 counts as much as one of 0.5."""
+        nnz = np.diff(self.stacked.indptr).reshape(self.M, self.n)
+        rounding = 2.0 * (nnz + 1) * np.finfo(float).eps
+        out = self.row_deficit > rounding
+        if self.into_target is not None:
+            out = out | self.into_target
+        out.setflags(write=False)
+        return out
+
+    def normalized(self) -> tuple[RestrictedMDP, float, float]:
+        """``(mdp, cG, cm)``: the same chain with costs ``G1 / cG`` and measure ``m1 / cm``,
+        where ``cG = max G1`` and ``cm = max m1`` (1 where that is 0).
+
+        The LP backends solve this copy (sharing the matrices, no copy of the nonzeros): their
+        own tolerances are absolute, so without it a model whose costs are 1e-8 would be
+        "solved" at once. The LP solutions scale back exactly as ``V = cG V_n``,
+        ``theta = cm theta_n``, and the normalized problem of ``10^k G`` and ``10^j m`` is
+        that of ``G`` and ``m`` up to rounding of the division."""
+        cached = self.__dict__.get("_normalized")
+        if cached is not None:
+            return cached
+        cG = float(np.max(self.G1, initial=0.0))
+        cm = float(np.max(self.m1, initial=0.0))
+        cG = cG if np.isfinite(cG) and cG > 0 else 1.0
+        cm = cm if np.isfinite(cm) and cm > 0 else 1.0
+        if cG == 1.0 and cm == 1.0:
+            out = (self, 1.0, 1.0)
+        else:
+            G = self.G1 / cG
+            m = self.m1 / cm
+            for arr in (G, m):
+                arr.setflags(write=False)
+            out = (RestrictedMDP(self.P1, G, m, self.stacked, self.into_target), cG, cm)
+            out[0].__dict__["leaks"] = self.leaks  # the same structure: shared, not recomputed
+        self.__dict__["_normalized"] = out
+        return out
+
+    # -- the evaluations of this chain (lmcontrol.mdp.evaluate.evaluate keeps them here) --
+    def _remembered(self, gamma: float, u: np.ndarray) -> Evaluation | None:
+        """The evaluation of policy ``u`` at ``gamma`` made on this chain, if still kept."""
+        key = (float(gamma), np.asarray(u, dtype=np.int64).tobytes())
+        ev = self._evaluations.get(key)
+        if ev is not None:
+            self._evaluations.move_to_end(key)
+        return ev
+
+    def _remember(self, ev: Evaluation) -> None:
+        """Keep ``ev`` (an evaluation made on this chain) for the next :meth:`_remembered`; only
+        the :data:`EVALUATIONS_KEPT` most recent are kept."""
+        key = (float(ev.gamma), np.asarray(ev.policy, dtype=np.int64).tobytes())
+        self._evaluations[key] = ev
+        self._evaluations.move_to_end(key)
+        while len(self._evaluations) > EVALUATIONS_KEPT:
+            self._evaluations.popitem(last=False)
+
+    def forget_evaluations(self) -> None:
+        """Drop the kept evaluations (their vectors and factorizations)."""
+        self._evaluations.clear()
 
     def theta_from_policy(self, u: np.ndarray, mu: np.ndarray) -> np.ndarray:
         """``(M, n)`` theta with ``theta[u[j], j] = mu[j]`` and zeros elsewhere."""

@@ -197,13 +197,14 @@ class _Resolvent:
     rigorous lower bounds of ``(I - gamma P_u) z``. The solves need not be accurate: every
     use of their result is checked with outward rounding."""
 
-    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float,
-                 system: ClosedLoopSystem | None = None):
+    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float):
         self.gamma = gamma
-        # the evaluation's own system where it is this policy's at this gamma (no second
-        # assembly of I - gamma P_u, and its LU reused); the proof does not depend on it
-        if not (system is not None and system.gamma == gamma and system.n == mdp.n
-                and np.array_equal(system.u, u)):
+        # the system of this chain's own kept evaluation of u at gamma, where there is one (no
+        # second assembly of I - gamma P_u, and its LU reused); never one handed in from
+        # outside, and the proof does not depend on it
+        kept = mdp._remembered(gamma, u)
+        system = kept.system if kept is not None else None
+        if system is None or not system.belongs_to(mdp, u, gamma):
             system = ClosedLoopSystem(mdp, u, gamma)
         self.system: ClosedLoopSystem = system
         self.Pu = system.Pu
@@ -231,14 +232,13 @@ def prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> Transien
     return _prove_transient(mdp, u, gamma)[0]
 
 
-def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float,
-                     system: ClosedLoopSystem | None = None
+def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
                      ) -> tuple[TransienceProof, _Resolvent | None]:
     n = mdp.n
     if n == 0:
         return TransienceProof(u, gamma, True, 1.0, np.zeros(0),
                                "no boxes outside the target"), None
-    res = _Resolvent(mdp, u, gamma, system)
+    res = _Resolvent(mdp, u, gamma)
     try:
         x = res.solve(np.ones(n))
     except RuntimeError as e:  # exactly singular
@@ -260,8 +260,7 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float,
 
 
 def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
-                 V_policy: np.ndarray, V: np.ndarray | None = None, *,
-                 system: ClosedLoopSystem | None = None) -> VerifiedBound:
+                 V_policy: np.ndarray, V: np.ndarray | None = None) -> VerifiedBound:
     """Rigorous bounds on ``|V - V*|`` and on the policy's optimality gap (module docstring).
 
     Parameters
@@ -276,10 +275,9 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
         ``(n,)`` the float evaluation of u (``Vp``; e.g. :attr:`Evaluation.V`).
     V
         ``(n,)`` the float answer to bound (default ``V_policy``).
-    system
-        The evaluation's :class:`~lmcontrol.mdp.evaluate.ClosedLoopSystem`
-        (:attr:`Evaluation.system`), solved with where it is u's at gamma; otherwise (and by
-        default) one is assembled here.
+
+    The float solves use the ``I - gamma P_u`` of this chain's kept evaluation of u at gamma
+    where there is one (:meth:`RestrictedMDP._remembered`), else one assembled here.
     """
     gamma = check_gamma(gamma)
     u = _checked_policy(mdp, policy)
@@ -288,7 +286,7 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
     Vc = Vp if V is None else as_real_vector("V", V)
     if Vp.shape != (n,) or Vc.shape != (n,):
         raise InputError("V", (Vp.shape, Vc.shape), f"Give values of shape ({n},).")
-    transience, res = _prove_transient(mdp, u, gamma, system)
+    transience, res = _prove_transient(mdp, u, gamma)
     inf = float("inf")
 
     def failed(why: str) -> VerifiedBound:

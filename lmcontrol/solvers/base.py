@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..mdp.evaluate import Evaluation
 from ..mdp.farkas import FarkasCertificate
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
@@ -46,9 +45,6 @@ class BackendResult:
         ``(n,)`` and ``(M, n)`` when the backend has them (None otherwise).
     policy
         ``(n,)`` when the backend knows the policy it means (the DP backends).
-    evaluation
-        The :func:`~lmcontrol.mdp.evaluate.evaluate` result behind V and theta (DP backends),
-        reused by the certificate.
     farkas_candidate
         ``(n,)`` a vector the backend offers for an infeasible / unbounded claim (a solver's
         ray), checked by lmcontrol.
@@ -78,7 +74,6 @@ class BackendResult:
     V: np.ndarray | None = None
     theta: np.ndarray | None = None
     policy: np.ndarray | None = None
-    evaluation: Evaluation | None = None
     farkas_candidate: np.ndarray | None = None
     farkas: FarkasCertificate | None = None
     objective: float = float("nan")
@@ -111,6 +106,11 @@ class Backend(ABC):
     #: options whose value is a policy: :func:`lmcontrol.solve` validates them against the
     #: model and passes the restricted ``(n,)`` policy
     policy_options: tuple[str, ...] = ()
+    #: whether :func:`lmcontrol.solve` hands the backend the normalized chain
+    #: (:meth:`~lmcontrol.mdp.RestrictedMDP.normalized`: max G = max m = 1) and scales its
+    #: answer back. True for the LP solvers, whose tolerances are absolute; the DP backends,
+    #: whose every tolerance is relative, solve the data as given.
+    normalize: bool = True
 
     def available(self) -> bool:
         """Whether the backend can run here (its modules are installed)."""

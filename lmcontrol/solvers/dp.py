@@ -5,10 +5,13 @@
 divergence detection and an exact final evaluation (:func:`lmcontrol.mdp.value_iteration`).
 Both answer both LP forms at once (V is the value LP's solution, theta the measure LP's) and
 need only numpy and scipy. Their answer is a policy with its exact evaluation, so the registry's
-certificate is sharp; an infeasible answer carries a Farkas certificate already verified.
+certificate is sharp (it finds that evaluation kept on the chain, it is not handed over); an
+infeasible answer carries a Farkas certificate already verified. Every tolerance is relative to
+the problem's own scale, so these backends solve the model as given (the LP backends solve its
+normalized copy, :meth:`~lmcontrol.mdp.RestrictedMDP.normalized`).
 
 Options: ``pi`` -- ``tol`` (1e-11: a box switches only when another control is better by more
-than ``tol (1 + |Q|)``), ``max_iter`` (1000 improvements), ``start`` (``"auto"``, ``"vi"``,
+than ``tol |Q|``, relative to the box's own value), ``max_iter`` (1000 improvements), ``start`` (``"auto"``, ``"vi"``,
 ``"reach"``, ``"spectral"`` or a policy array), ``vi_iters`` (500 sweeps to find a transient
 start); ``vi`` -- ``tol`` (1e-10), ``max_iter`` (200000 sweeps), ``check_every`` (50).
 """
@@ -54,7 +57,7 @@ def _result(mdp: RestrictedMDP, dp: DPResult, compile_time: float, options: dict
     if dp.bellman_residual is not None:
         info["bellman_residual"] = dp.bellman_residual
     return BackendResult(dp.status, native_status=native, V=V, theta=theta, policy=policy,
-                         evaluation=ev, farkas=dp.farkas, objective=objective,
+                         farkas=dp.farkas, objective=objective,
                          iterations=dp.iterations, compile_time=compile_time,
                          solve_time=dp.seconds, message=dp.message, options=options, info=info,
                          time_limit_hit=dp.status is Status.TIME_LIMIT)
@@ -62,6 +65,7 @@ def _result(mdp: RestrictedMDP, dp: DPResult, compile_time: float, options: dict
 
 class _DPBackend(Backend):
     forms = FORMS
+    normalize = False
     requires = ("numpy", "scipy")
     distribution = "scipy"
     install_hint = "pip install lmcontrol"

@@ -131,7 +131,7 @@ def solve(
     t0 = time.perf_counter()
     try:
         with captured(not verbose) as cap:
-            raw = backend.run(mdp, gamma, form, opts, time_limit)
+            raw = _run(backend, mdp, gamma, form, opts, time_limit)
     except SolverError as e:
         if raise_on_error:
             raise
@@ -147,6 +147,27 @@ def solve(
     raw.log = (raw.log + cap.text) if raw.log else cap.text
     return _finish(model, mdp, gamma, backend, form, raw, tolerances, t0, verify_claims,
                    time_limit, bound)
+
+
+def _run(backend: Backend, mdp: RestrictedMDP, gamma: float, form: str,
+         options: dict[str, Any], time_limit: float | None) -> BackendResult:
+    """The backend's answer on ``mdp``'s own scale.
+
+    An LP backend (:attr:`Backend.normalize`) solves the normalized chain (max G = max m = 1)
+    and its V, theta and objective are scaled back: its tolerances are absolute, so a model
+    whose costs are 1e-8 would otherwise be "solved" before it starts, and one whose costs are
+    1e8 never. A Farkas vector depends on P alone and is not scaled."""
+    if not backend.normalize:
+        return backend.run(mdp, gamma, form, options, time_limit)
+    scaled, cG, cm = mdp.normalized()
+    raw = backend.run(scaled, gamma, form, options, time_limit)
+    with np.errstate(over="ignore"):
+        if raw.V is not None:
+            raw.V = np.asarray(raw.V, dtype=float) * cG
+        if raw.theta is not None:
+            raw.theta = np.asarray(raw.theta, dtype=float) * cm
+        raw.objective = float(raw.objective) * (cG * cm)
+    return raw
 
 
 def _version(backend: Backend) -> str:
@@ -175,8 +196,7 @@ def _certify_answer(mdp: RestrictedMDP, gamma: float, raw: BackendResult,
                           f"({mdp.n},) and ({mdp.M}, {mdp.n})")
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(theta))):
         return None
-    return certify(mdp, gamma, V, theta, tolerances, policy=raw.policy,
-                   evaluation=raw.evaluation, bound=bound)
+    return certify(mdp, gamma, V, theta, tolerances, policy=raw.policy, bound=bound)
 
 
 def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult,

@@ -31,7 +31,6 @@ class GlopBackend(CvxpyBackend):
     description = "GLOP (OR-Tools simplex) through cvxpy; scaled data"
     defaults: dict[str, Any] = {}
     time_limit_option = "time_limit_sec"
-    default_scale = True
     # OR-Tools' MPSolver reports GLOP's presolve verdict INFEASIBLE_OR_UNBOUNDED as INFEASIBLE
     # (measured: the unbounded value LP came back "infeasible" with presolve, "unbounded"
     # with use_preprocessing=False)

@@ -39,7 +39,6 @@ class OsqpBackend(CvxpyBackend):
     description = "OSQP (ADMM) through cvxpy; scaled data, tight tolerances, polishing"
     defaults = OSQP_DEFAULTS
     time_limit_option = "time_limit"
-    default_scale = True
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         out = super().solver_options(options, time_limit)

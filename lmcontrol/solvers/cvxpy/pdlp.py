@@ -46,7 +46,6 @@ class PdlpBackend(CvxpyBackend):
     description = "PDLP (OR-Tools first-order) through cvxpy; scaled data, tol 1e-7"
     defaults: dict[str, Any] = {}
     time_limit_option = "time_limit_sec"
-    default_scale = True
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         from ortools.pdlp import solvers_pb2

@@ -231,8 +231,10 @@ def run_cvxpy(
 ) -> BackendResult:
     """Solve ``form`` at ``gamma`` with ``backend``'s cvxpy solver; see the module docstring.
 
-    Runner options (popped from ``options``): ``scale`` (bool or pair, default
-    ``backend.default_scale``), ``canon_backend`` (default
+    Runner options (popped from ``options``): ``scale`` (bool or pair, default False: the
+    chain :func:`lmcontrol.solve` hands every LP backend is already normalized to max G = max m
+    = 1, :meth:`~lmcontrol.mdp.RestrictedMDP.normalized`; a pair applies further factors),
+    ``canon_backend`` (default
     :data:`lmcontrol.lp.DEFAULT_CANON_BACKEND`) and ``reuse`` (True: re-use a built LP). Every
     other option goes to the solver, over ``backend.defaults``. The solver runs verbosely (its
     output is captured into the Solution's log, or shown with ``lmc.solve(..., verbose=True)``).
@@ -242,7 +244,7 @@ def run_cvxpy(
     from ...lp.problems import DEFAULT_CANON_BACKEND
 
     opts = dict(options)
-    scale = opts.pop("scale", backend.default_scale)
+    scale = opts.pop("scale", False)
     canon_backend = opts.pop("canon_backend", DEFAULT_CANON_BACKEND)
     reuse = opts.pop("reuse", True)
     if not isinstance(reuse, bool):
@@ -372,8 +374,6 @@ class CvxpyBackend(Backend):
     defaults: dict[str, Any] = {}
     #: the solver's option for a time limit in seconds ("" when there is none)
     time_limit_option: str = ""
-    #: scale m and G to size one before solving (first-order solvers)
-    default_scale: bool = False
     #: the solver's "infeasible" may mean "infeasible or unbounded" (see :func:`map_status`)
     infeasible_or_unbounded: bool = False
 

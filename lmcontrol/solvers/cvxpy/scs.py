@@ -37,7 +37,6 @@ class ScsBackend(CvxpyBackend):
     description = "SCS (ADMM conic) through cvxpy; scaled data, tight tolerances"
     defaults = SCS_DEFAULTS
     time_limit_option = "time_limit_secs"
-    default_scale = True
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         opts = dict(options)
