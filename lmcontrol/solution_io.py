@@ -35,6 +35,16 @@ dtype and range (policy indices within the controls, target boxes within the gri
 count everywhere), and the grid through :class:`~lmcontrol.BoxGrid`'s own validation. Every
 failure raises :class:`~lmcontrol.errors.SolutionFileError`. The checksum is unkeyed: it detects
 corruption, not tampering; a tampered file with a recomputed checksum is still fully validated.
+
+The stored status is never taken as it is. Without a model, the stored numbers must agree with
+each other (:func:`_rederive`: V and theta finite, the policy the certificate's, mu the
+certificate's, lengths, gamma and objective those of the certificate, target and controls
+recorded) and a claimed optimum's status is decided by the stored checks
+(:meth:`~lmcontrol.mdp.Certificate.passes`), not by the stored ``ok``; what the file cannot
+show without the model's data (a V that is not the LP's optimum, a Farkas vector that does not
+verify) needs ``Solution.load(path, model=model)``, which refuses another model's solution and
+certifies the stored V, theta and policy again (:func:`lmcontrol.mdp.certify`,
+:func:`lmcontrol.mdp.check_farkas`). :attr:`~lmcontrol.Solution.load_check` says which was done.
 """
 
 from __future__ import annotations
