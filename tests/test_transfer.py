@@ -135,6 +135,7 @@ def test_save_load_roundtrip(tmp_path):
     s = lmc.systems.cart_pendulum(noise="erasure", p=0.85)
     model = lmc.discretize(s, boxes=(8, 8), samples_per_box=3, quiet=True,
                            keep_noise_matrices=True)
+    (tmp_path / "sub").mkdir()  # lmcontrol writes into existing folders only
     path = model.save(tmp_path / "sub" / "model.npz")
     back = lmc.TransferModel.load(path)
     for Pa, Pb in zip(model.P, back.P, strict=True):

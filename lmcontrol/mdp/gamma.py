@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.transfer import TransferModel
-from ..validation import check_float, check_int, check_time_limit
+from ..validation import check_float, check_max_iter, check_time_limit
 from .evaluate import evaluate
 from .farkas import check_farkas, farkas_lower_bound
 from .graph import nilpotent_policy, unreachable_boxes, unreachable_message
@@ -161,7 +161,7 @@ def gamma_max(
     tol = check_float("tol", tol, positive=True, example="1e-6")
     if not 1e-13 <= tol < 1:
         raise InputError("tol", tol, "Give a relative tolerance in [1e-13, 1), e.g. 1e-6.")
-    max_iter = check_int("max_iter", max_iter, minimum=1)
+    max_iter = check_max_iter(max_iter)
     time_limit = check_time_limit(time_limit)
     if not isinstance(verify, bool):
         raise InputError("verify", verify, "Give True or False.")

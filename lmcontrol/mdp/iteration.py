@@ -26,7 +26,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..status import Status
-from ..validation import check_gamma
+from ..validation import check_count, check_gamma, check_max_iter
 from .evaluate import Evaluation, evaluate
 from .farkas import FarkasCertificate, check_farkas, repair_farkas
 from .graph import nilpotent_policy, reach_policy, unreachable_boxes, unreachable_message
@@ -125,6 +125,8 @@ def value_sweeps(
     proves ``rho(gamma P_u) < 1``).
     """
     t0 = time.perf_counter()
+    gamma = check_gamma(gamma)
+    max_iter = check_count("max_iter", max_iter, minimum=0)
     n = mdp.n
     V = np.zeros(n) if V0 is None else np.asarray(V0, dtype=float).copy()
     u = np.argmin(mdp.G1, axis=0).astype(np.int64)
@@ -439,6 +441,7 @@ def policy_iteration(
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
+    max_iter = check_max_iter(max_iter)
     feas = find_transient_policy(mdp, gamma, start=start, vi_iters=vi_iters,
                                  time_limit=time_limit)
     if feas.decision is not Decision.FEASIBLE or feas.evaluation is None:
@@ -500,6 +503,7 @@ def value_iteration(
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
+    max_iter = check_max_iter(max_iter)
     n = mdp.n
     unreach = unreachable_boxes(mdp)
     if unreach.any() and gamma >= 1.0:

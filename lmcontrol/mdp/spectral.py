@@ -28,6 +28,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import InputError
+from ..validation import check_gamma, check_max_iter
 from .evaluate import _bicgstab
 from .farkas import farkas_lower_bound
 from .graph import reach_policy
@@ -258,6 +259,9 @@ def min_spectral_radius(
         floor's bias out of the boxes where the Perron vector is small).
     """
     t0 = time.perf_counter()
+    max_iter = check_max_iter(max_iter)
+    if decide_gamma is not None:
+        decide_gamma = check_gamma(decide_gamma, "decide_gamma")
     n = mdp.n
     reach = reach_policy(mdp)
     if reach is None:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..validation import check_count, check_float
 from ..mdp.farkas import FarkasCertificate
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
@@ -160,11 +161,9 @@ def check_options(options: dict[str, Any], allowed: dict[str, Any], solver: str)
 
 
 def positive_option(name: str, value: Any, integer: bool = False) -> None:
-    """Raise InputError unless ``value`` is a positive number (an integer if asked)."""
-    ok = isinstance(value, int | float | np.integer | np.floating) and not isinstance(
-        value, bool | np.bool_)
-    if ok:
-        ok = bool(np.isfinite(value) and value > 0 and (not integer or float(value).is_integer()))
-    if not ok:
-        kind = "a positive integer" if integer else "a positive number"
-        raise InputError(name, value, f"Give {kind}.")
+    """Raise InputError unless ``value`` is a positive number (a count of at most 2**63 - 1 if
+    ``integer``: ``max_iter=10**30`` is refused, not passed on to overflow)."""
+    if integer:
+        check_count(name, value)
+    else:
+        check_float(name, value, positive=True)
