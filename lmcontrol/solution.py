@@ -267,12 +267,20 @@ def certificate_status(certificate: Certificate) -> tuple[Status, str]:
         parts.append("certificate passed only at loose tolerances (" + ", ".join(loose)
                      + " above strict tolerance)")
     b = certificate.bound
+    tol = certificate.tolerances.gap
     if "verified_bound" in certificate.failures and b is not None:
-        parts.append(("the rigorous bound on |V - V*| could not be proved "
-                      f"({b.message})") if not b.verified else (
-            "the rigorous bound proves the policy optimal only to a relative gap of "
-            f"{b.relative_gap:.2e} (tolerance {certificate.tolerances.gap:.0e}): the LP is "
-            "ill-conditioned here (e.g. gamma close to gamma_max)"))
+        if not b.verified:
+            parts.append(f"the rigorous bound on |V - V*| could not be proved ({b.message})")
+        else:
+            # say what was proved and what was not; never guess a cause
+            if b.relative_gap > tol:
+                parts.append("the rigorous bound proves the policy optimal only to a relative "
+                             f"gap of {b.relative_gap:.2e} (tolerance {tol:.0e})")
+            if certificate.bound_distance > tol:
+                lo, hi = b.objective_bounds
+                parts.append("the reported objective or the policy's value lies outside the "
+                             f"proved interval [{lo:.12g}, {hi:.12g}] of the optimum by "
+                             f"{certificate.bound_distance:.2e} of it (tolerance {tol:.0e})")
     return Status.OPTIMAL_INACCURATE, "; ".join(parts)
 
 

@@ -429,8 +429,16 @@ def _certificate(c: dict[str, Any], policy: np.ndarray | None, mu: np.ndarray | 
                  enclosure: tuple[np.ndarray | None, np.ndarray | None] = (None, None)
                  ) -> Certificate:
     """The stored certificate, read by :meth:`Certificate.from_dict` (the one reader of
-    :meth:`Certificate.to_dict`; it decides ``ok`` again from the numbers)."""
-    return Certificate.from_dict(_dict(c, "certificate"), policy, mu, *enclosure)
+    :meth:`Certificate.to_dict`; it decides ``ok`` again from the numbers).
+
+    A solution's certificate checks a solver's answer (:func:`lmcontrol.mdp.certify`), where
+    every check applies: a file that declares checks not applicable (as only
+    :func:`~lmcontrol.certify_policy`'s certificates do) would hide them, and is refused."""
+    c = _dict(c, "certificate")
+    if c.get("not_applicable"):
+        raise _bad("certificate.not_applicable", c["not_applicable"],
+                   "an empty list (every check applies to a solution)")
+    return Certificate.from_dict(c, policy, mu, *enclosure)
 
 
 def _farkas(f: dict[str, Any], w: np.ndarray) -> FarkasCertificate:

@@ -371,9 +371,8 @@ def test_a_non_finite_lyapunov_measure_fails_the_check(bad):
     """An evaluation whose mu has one infinite (or NaN) entry is no Lyapunov measure, even
     where every other entry and every other check is fine (the mutation run found that an
     infinite entry slipped through when finiteness was tested with np.any)."""
-    from lmcontrol.mdp.evaluate import evaluate
-
     import lmcontrol.mdp.certificate as certificate_module
+    from lmcontrol.mdp.evaluate import evaluate
 
     mdp = restrict(chain_model())
     good = certify(mdp, GAMMA, CHAIN_V, CHAIN_THETA)

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from problems import brute_force_rho
+from problems import brute_force_rho, restricted_dense
 from problems import leak_chain as chain
 from problems import random_model as _random_model
-from problems import restricted_dense
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError

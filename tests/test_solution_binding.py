@@ -256,6 +256,19 @@ def test_a_stored_ok_that_its_numbers_contradict_is_recomputed(case1, tmp_path):
         lmc.controller(model, back, local="zero")
 
 
+def test_checks_declared_not_applicable_in_a_file_are_refused(case1, tmp_path):
+    """A forger cannot hide a failed check by declaring it not applicable: only certify_policy
+    makes such certificates, never a solve, so a solution file with any is refused."""
+    from lmcontrol.errors import SolutionFileError
+
+    _, _, sol = case1
+    path = _rewrite(sol, tmp_path / "na.lmc",
+                    lambda a: _edit_meta_certificate(a, primal_residual=0.5,
+                                                     not_applicable=["primal_residual"]))
+    with pytest.raises(SolutionFileError, match="not_applicable"):
+        lmc.Solution.load(path)
+
+
 def test_the_stored_status_is_not_read(case1, tmp_path):
     """Stored words that the numbers contradict either way are replaced by the numbers'."""
     _, _, sol = case1

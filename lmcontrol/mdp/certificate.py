@@ -220,7 +220,7 @@ class Certificate:
         if isinstance(split, bool) or not isinstance(split, int) or split < 0:
             raise InputError("certificate.multi_control_boxes", split,
                              "Give a nonnegative integer.")
-        scalars = {k: _number(v, f"certificate.{k}") for k, v in c.items()}
+        scalars: dict[str, Any] = {k: _number(v, f"certificate.{k}") for k, v in c.items()}
         vb = None if bound is None else VerifiedBound.from_dict(bound, bound_lower, bound_upper)
         draft = cls(**scalars, multi_control_boxes=split,
                     mu_nonnegative=bool(scalars["mu_min"] >= -tolerances.feasibility),

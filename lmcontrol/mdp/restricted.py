@@ -9,8 +9,8 @@ from box i, as in the paper.
 from __future__ import annotations
 
 import weakref
-from collections.abc import Sequence
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any

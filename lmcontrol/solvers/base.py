@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..validation import check_count, check_float
 from ..mdp.farkas import FarkasCertificate
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
+from ..validation import check_count, check_float
 
 __all__ = ["FORMS", "Backend", "BackendResult", "check_options", "positive_option"]
 

@@ -11,9 +11,10 @@ the problem's own scale, so these backends solve the model as given (the LP back
 normalized copy, :meth:`~lmcontrol.mdp.RestrictedMDP.normalized`).
 
 Options: ``pi`` -- ``tol`` (1e-11: a box switches only when another control is better by more
-than ``tol |Q|``, relative to the box's own value), ``max_iter`` (1000 improvements), ``start`` (``"auto"``, ``"vi"``,
-``"reach"``, ``"spectral"`` or a policy array), ``vi_iters`` (500 sweeps to find a transient
-start); ``vi`` -- ``tol`` (1e-10), ``max_iter`` (200000 sweeps), ``check_every`` (50).
+than ``tol |Q|``, relative to the box's own value), ``max_iter`` (1000 improvements),
+``start`` (``"auto"``, ``"vi"``, ``"reach"``, ``"spectral"`` or a policy array), ``vi_iters``
+(500 sweeps to find a transient start); ``vi`` -- ``tol`` (1e-10), ``max_iter`` (200000
+sweeps), ``check_every`` (50).
 """
 
 from __future__ import annotations

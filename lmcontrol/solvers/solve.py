@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, SolverError
-from ..mdp.certificate import LOOSE, STRICT, Certificate, Tolerances, certify
+from ..mdp.certificate import STRICT, Certificate, Tolerances, certify
 from ..mdp.farkas import FarkasCertificate, repair_farkas
 from ..mdp.iteration import find_transient_policy
 from ..mdp.restricted import RestrictedMDP, restrict
@@ -38,7 +38,7 @@ from ..mdp.spectral import Decision
 from ..mdp.verified import prove_transient
 from ..model.policy import restricted_policy
 from ..model.transfer import TransferModel
-from ..solution import Solution
+from ..solution import Solution, certificate_status
 from ..status import Status
 from ..validation import check_bool, check_choice, check_gamma, check_time_limit
 from .base import FORMS, Backend, BackendResult
@@ -263,29 +263,11 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
         policy, mu = cert.policy, cert.mu
         objective = float(mdp.m1 @ V)
         if claimed.has_solution:
-            _, loose_failures = cert.passes(LOOSE)
-            loose_ok = not [f for f in loose_failures if f != "verified_bound"]
-            if cert.ok:
-                status = Status.OPTIMAL
-            elif loose_ok:
-                status = Status.OPTIMAL_INACCURATE
-                loose = [f for f in cert.failures if f != "verified_bound"]
-                if loose:
-                    message = _join(message, "certificate passed only at loose tolerances ("
-                                    + ", ".join(loose) + " above strict tolerance)")
-                if "verified_bound" in cert.failures and cert.bound is not None:
-                    b = cert.bound
-                    message = _join(message, (
-                        "the rigorous bound on |V - V*| could not be proved "
-                        f"({b.message})") if not b.verified else (
-                        "the rigorous bound proves the policy optimal only to a relative gap "
-                        f"of {b.relative_gap:.2e} (tolerance {tolerances.gap:.0e}): the LP is "
-                        "ill-conditioned here (e.g. gamma close to gamma_max)"))
-            else:
-                status = Status.ERROR
-                message = _join(message, f"the backend reported {raw.native_status or claimed}"
-                                ", but its answer failed lmcontrol's certificate ("
-                                + ", ".join(cert.failures) + ")")
+            status, why = certificate_status(cert)
+            if status is Status.ERROR:
+                why = (f"the backend reported {raw.native_status or claimed}, but its answer "
+                       + why.removeprefix("the answer "))
+            message = _join(message, why)
     elif claimed.has_solution:
         status = Status.ERROR
         message = _join(message, "the backend reported success but returned no usable (finite) "
