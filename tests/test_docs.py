@@ -53,11 +53,13 @@ API_NAMES = [
     "lmcontrol.GammaMax.value", "lmcontrol.GammaMax.lower", "lmcontrol.GammaMax.upper",
     "lmcontrol.controller", "lmcontrol.mdp", "lmcontrol.simulate", "lmcontrol.SimulationResult",
     "lmcontrol.SimulationResult.attracted_fraction", "lmcontrol.Status",
+    "lmcontrol.show_versions", "lmcontrol.systems.from_python_control", "lmcontrol.adapt",
 ]
 #: API.md names that the package does not have yet (other issues add them). Each gets its page
 #: automatically once it exists (the API pages are generated from ``__all__``); until then it
 #: must be absent from the package, not merely undocumented.
-PENDING = {"lmcontrol.Solution.save", "lmcontrol.Solution.load"}
+PENDING = {"lmcontrol.show_versions", "lmcontrol.systems.from_python_control",  # issue 22
+           "lmcontrol.adapt"}  # issue 23
 #: Console lines of the guide that are not examples: installing and building the docs.
 NOT_RUN = ("python -m pip install", "python -m sphinx")
 
@@ -137,10 +139,14 @@ def test_every_api_md_name_has_an_api_page(built: dict) -> None:
 
 
 def test_the_name_list_covers_api_md() -> None:
-    """Every ``lmc.X`` of ../shared/API.md is in API_NAMES (when the file is beside the repo)."""
-    api_md = ROOT.parent / "shared" / "API.md"
-    if not api_md.is_file():
-        pytest.skip(f"{api_md} is not here (it sits beside the repository in the workspace)")
+    """Every ``lmc.X`` of the workspace's API.md is in API_NAMES. The suite reads nothing
+    outside the repository by itself: point LMCONTROL_API_MD at the file to run this check
+    (e.g. ``LMCONTROL_API_MD=../shared/API.md``)."""
+    given = os.environ.get("LMCONTROL_API_MD")
+    if not given:
+        pytest.skip("set LMCONTROL_API_MD to the workspace's API.md to compare the name list")
+    api_md = Path(given)
+    assert api_md.is_file(), f"LMCONTROL_API_MD={given} is not a file"
     written = {"lmcontrol." + m for m in re.findall(r"\blmc\.([A-Za-z_][\w.]*[A-Za-z_\d])",
                                                      api_md.read_text())}
     assert written - set(API_NAMES) == set(), "add these API.md names to API_NAMES"

@@ -1,7 +1,7 @@
 """The paper's reference figures (PAPER_CASES) pinned to the paper's own words.
 
 The sentences below are quoted verbatim from section 5 of Das, Raghunathan and Vaidya (ACC
-2017); when the paper's source is at hand (``LMCONTROL_PAPER_TEX`` or the shared copy) the
+2017); when the paper's source is named by ``LMCONTROL_PAPER_TEX`` the
 quotes are also checked against it. Each case's reference fraction and noise parameter must
 be the one its sentence states (changing 0.97 to 0.79 in PAPER_CASES must fail here).
 """
@@ -24,8 +24,10 @@ QUOTES = {
     "case2_erasure0.5": "While for $1-p=0.5$ only  $66\\%$  of points are attracted to the "
                         "origin",
 }
-TEX = Path(os.environ.get("LMCONTROL_PAPER_TEX",
-                          "/work/shared/paper/stochastic_lyapunov_measure_paper.tex"))
+#: The paper's source, only where LMCONTROL_PAPER_TEX names it: the suite reads nothing outside
+#: the repository by itself (e.g. LMCONTROL_PAPER_TEX=../shared/paper/<name>.tex).
+TEX = Path(os.environ.get("LMCONTROL_PAPER_TEX", "")) if os.environ.get("LMCONTROL_PAPER_TEX") \
+    else None
 
 
 def _percent(quote: str) -> float:
@@ -53,8 +55,9 @@ def test_reference_fraction_is_the_papers(case):
             assert text in case.paper_statement
 
 
-@pytest.mark.skipif(not TEX.is_file(), reason="the paper's LaTeX source is not available")
+@pytest.mark.skipif(TEX is None, reason="set LMCONTROL_PAPER_TEX to the paper's LaTeX source")
 def test_quotes_are_verbatim_from_the_paper():
+    assert TEX is not None and TEX.is_file(), f"LMCONTROL_PAPER_TEX={TEX} is not a file"
     text = " ".join(TEX.read_text(errors="replace").split())
     for quote in QUOTES.values():
         assert " ".join(quote.split()) in text, quote
