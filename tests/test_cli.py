@@ -66,6 +66,14 @@ def test_paper_quick_writes_all_files(quick_paper):
         assert path.stat().st_mode & 0o777 == 0o644, path.name
 
 
+def test_paper_table_and_figure_data_are_those_before_the_refactor(quick_paper):
+    """Issue 20's identity check: the quick paper's numbers and every drawn datum."""
+    from test_identity import check_paper
+
+    _, out, drawn = quick_paper
+    check_paper(json.loads((out / "report.json").read_text()), drawn)
+
+
 def test_paper_figures_draw_the_right_data(quick_paper):
     _, out, drawn = quick_paper
     report = json.loads((out / "report.json").read_text())
