@@ -47,7 +47,7 @@ from ..errors import ClusterError, InputError, MissingExtraError
 from ..validation import check_int
 from .grid import BoxGrid
 from .systems.base import ControlledSystem
-from .ulam import _compiled_images, _costs, _numpy_images, ulam_block
+from .ulam import _compiled_images, _costs, _numpy_images, _sorted_entries, ulam_block
 
 __all__ = ["BuildSpec", "Chunk", "chunk_sizes", "plan", "build", "rows_task", "counts_task",
            "combine_task", "CHUNK_KEYS"]
@@ -179,22 +179,10 @@ def _count_rows(idx: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, np.nda
     rows = np.repeat(np.arange(nb, dtype=np.int64), T * S)
     col = idx.reshape(-1)
     which = np.tile(np.repeat(np.arange(T, dtype=np.int64), S), nb)
-    keep = col >= 0
-    key = rows[keep] * N + col[keep]
-    order = np.argsort(key, kind="stable")
-    key, which = key[order], which[keep][order]
-    indptr = np.zeros(nb + 1, dtype=np.int64)
-    if key.size == 0:
-        return indptr, np.zeros(0, dtype=np.int64), np.zeros((0, T), dtype=np.int32)
-    first = np.empty(key.size, dtype=bool)
-    first[0] = True
-    np.not_equal(key[1:], key[:-1], out=first[1:])
-    group = np.cumsum(first) - 1
-    counts = np.zeros((int(group[-1]) + 1, T), dtype=np.int32)
-    np.add.at(counts, (group, which), 1)
-    ukey = key[first]
-    np.cumsum(np.bincount(ukey // N, minlength=nb), out=indptr[1:])
-    return indptr, ukey % N, counts
+    entries = _sorted_entries(rows, col, nb, N)
+    counts = np.zeros((entries.indices.size, T), dtype=np.int32)
+    np.add.at(counts, (entries.group, which[entries.pick]), 1)
+    return entries.indptr, entries.indices, counts
 
 
 def _fold(parts: Sequence[tuple[tuple[int, ...], tuple[np.ndarray, np.ndarray, np.ndarray]]],

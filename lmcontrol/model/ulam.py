@@ -197,22 +197,42 @@ def _numpy_rows(idx: np.ndarray, probs: np.ndarray, N: int
     cols = idx.transpose(1, 0, 2).ravel()
     rows = np.tile(np.repeat(np.arange(nb, dtype=np.int64), S), L)
     weights = np.repeat(probs, nb * S)
-    keep = cols >= 0
-    key = rows[keep] * N + cols[keep]
+    entries = _sorted_entries(rows, cols, nb, N)
+    vals = np.zeros(entries.indices.size)
+    np.add.at(vals, entries.group, weights[entries.pick])
+    return entries.indptr, entries.indices, vals / S
+
+
+@dataclass(frozen=True)
+class _Entries:
+    """Entries ``(rows[k], cols[k])`` with ``cols[k] >= 0``, sorted by (row, column) with a
+    stable sort: ``pick`` indexes them in sorted order, ``group[t]`` is the distinct (row,
+    column) of entry ``pick[t]``, and ``indptr``, ``indices`` are the CSR pattern of the
+    distinct ones."""
+
+    pick: np.ndarray
+    group: np.ndarray
+    indptr: np.ndarray
+    indices: np.ndarray
+
+
+def _sorted_entries(rows: np.ndarray, cols: np.ndarray, nb: int, N: int) -> _Entries:
+    """Sort and dedupe the entries of ``nb`` rows of an ``N``-column matrix (negative columns
+    dropped); the one sort of the serial assembly and of a distributed chunk's counts."""
+    pick = np.flatnonzero(cols >= 0)
+    key = rows[pick] * N + cols[pick]
     order = np.argsort(key, kind="stable")
-    key, w = key[order], weights[keep][order]
+    key, pick = key[order], pick[order]
     indptr = np.zeros(nb + 1, dtype=np.int64)
     if key.size == 0:
-        return indptr, np.zeros(0, dtype=np.int64), np.zeros(0)
+        return _Entries(pick, np.zeros(0, dtype=np.int64), indptr, np.zeros(0, dtype=np.int64))
     first = np.empty(key.size, dtype=bool)
     first[0] = True
     np.not_equal(key[1:], key[:-1], out=first[1:])
     group = np.cumsum(first) - 1
-    vals = np.zeros(int(group[-1]) + 1)
-    np.add.at(vals, group, w)
     ukey = key[first]
     np.cumsum(np.bincount(ukey // N, minlength=nb), out=indptr[1:])
-    return indptr, ukey % N, vals / S
+    return _Entries(pick, group, indptr, ukey % N)
 
 
 def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int, hi: int,
