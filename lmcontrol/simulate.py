@@ -246,52 +246,76 @@ def simulate(
     seed = check_seed(seed)
     radius = check_radius(target_radius, grid.dim)
     law = _law(model, policy, system, local_controller, target_radius)
+    x0, rng, keep = _initial_states(grid, S, seed, n_keep)
+    spec = _RolloutSpec(system, grid.domain, T, law, _stepper(system, engine), keep, exit,
+                        law.in_target, check_bool("quiet", quiet))
+    run = _rollout(spec, x0, rng)
+    return _Readout(law, x0, keep, S, T, seed, _target_text(model, radius)).result(run, exit)
 
-    N, q = grid.n_boxes, grid.dim
-    x0 = grid.sample_points(S, "random", seed).reshape(N * S, q)
+
+def _initial_states(grid: BoxGrid, S: int, seed: int | None, n_keep: int
+                    ) -> tuple[np.ndarray, np.random.Generator, np.ndarray]:
+    """The ``(N * S, q)`` initial states (box-major), the true noise's stream and the sorted
+    rows of the stored trajectories (independent streams spawned from ``SeedSequence(seed)``)."""
+    x0 = grid.sample_points(S, "random", seed).reshape(grid.n_boxes * S, grid.dim)
     noise_seq, pick_seq = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(noise_seq)
     n = x0.shape[0]
-    n_keep = min(n_keep, n)
-    keep = np.sort(np.random.default_rng(pick_seq).choice(n, size=n_keep, replace=False))
+    keep = np.sort(np.random.default_rng(pick_seq).choice(n, size=min(n_keep, n), replace=False))
+    return x0, rng, keep
 
-    step = _stepper(system, engine)
-    run = _rollout(system, grid, x0, T, law, rng, exit, law.in_target, keep, step,
-                   check_bool("quiet", quiet))
+
+def _target_text(model: TransferModel, radius: np.ndarray | None) -> str:
     if radius is None:
-        target_text = f"union of the {model.target.size} target boxes"
-    else:
-        target_text = (f"|x - x_eq| <= {format_vector(radius)} componentwise (periodic: "
-                       "wrap-around)")
+        return f"union of the {model.target.size} target boxes"
+    return f"|x - x_eq| <= {format_vector(radius)} componentwise (periodic: wrap-around)"
 
-    def result(final: np.ndarray, lost: np.ndarray, counts: np.ndarray, traj: np.ndarray,
-               rule: str, exit_rule: SimulationResult | None = None) -> SimulationResult:
-        attracted = law.in_target(final) & ~lost
+
+@dataclass(frozen=True)
+class _Readout:
+    """What turns a rollout of :func:`simulate` into its :class:`SimulationResult`: the law
+    (whose ``in_target`` says who is attracted), the initial states, the stored rows, the
+    settings and the description of the target neighbourhood."""
+
+    law: FeedbackLaw
+    x0: np.ndarray
+    keep: np.ndarray
+    samples_per_box: int
+    steps: int
+    seed: int | None
+    target: str
+
+    def result(self, run: _Run, exit: str) -> SimulationResult:
+        """The result of ``run`` under ``exit`` (with ``"both"``: the saturated reading, the
+        exit rule's in its ``exit_rule``)."""
+        ex = run.exit_view  # _rollout reads the exit rule off the rollout exactly when "both"
+        if ex is None:
+            return self._reading(run, exit)
+        return self._reading(run, "saturate", self._reading(ex, "exit"))
+
+    def _reading(self, run: _Run, rule: str, exit_rule: SimulationResult | None = None
+                 ) -> SimulationResult:
+        S, n = self.samples_per_box, self.x0.shape[0]
+        attracted = self.law.in_target(run.final) & ~run.lost
         return SimulationResult(
             attracted_fraction=float(attracted.mean()),
-            attracted_over_time=counts / n,
-            attracted_by_box=attracted.reshape(N, S).mean(axis=1),
-            initial_states=x0,
-            final_states=final,
-            trajectories=traj,
-            trajectory_boxes=keep // S,
-            steps=T,
+            attracted_over_time=run.counts / n,
+            attracted_by_box=attracted.reshape(n // S, S).mean(axis=1),
+            initial_states=self.x0,
+            final_states=run.final,
+            trajectories=run.traj,
+            trajectory_boxes=self.keep // S,
+            steps=self.steps,
             samples_per_box=S,
-            seed=seed,
-            local_controller=law.description,
+            seed=self.seed,
+            local_controller=self.law.description,
             attracted=attracted,
-            lost=lost,
-            trajectory_indices=keep,
-            target=target_text,
+            lost=run.lost,
+            trajectory_indices=self.keep,
+            target=self.target,
             exit=rule,
             exit_rule=exit_rule,
         )
-
-    ex = run.exit_view  # _rollout reads the exit rule off the rollout exactly when exit="both"
-    if ex is None:
-        return result(run.final, run.lost, run.counts, run.traj, exit)
-    return result(run.final, run.lost, run.counts, run.traj, "saturate",
-                  result(ex.final, ex.lost, ex.counts, ex.traj, "exit"))
 
 
 def _check_simulation_exit(exit: object) -> str:
@@ -343,6 +367,19 @@ def trajectory(
         ``exit="exit"`` stays at its last value.
     """
     check_system(system)
+    x = _one_state(system, x0)
+    T = check_int("steps", steps, minimum=0)
+    check_exit(exit)
+    seed = check_seed(seed)
+    grid, control = _trajectory_law(system, policy, model, local_controller, target_radius)
+    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
+    spec = _RolloutSpec(system, grid.domain, T, control, _stepper(system, engine),
+                        np.zeros(1, dtype=np.int64), exit)
+    return _rollout(spec, x[None, :], rng).traj[0]
+
+
+def _one_state(system: ControlledSystem, x0: Any) -> np.ndarray:
+    """``x0`` as one finite ``(q,)`` state, or an error naming it."""
     q = system.state_dim
     try:
         x = np.asarray(x0, dtype=float)
@@ -350,30 +387,30 @@ def trajectory(
         raise InputError("x0", x0, f"Give one finite initial state of shape ({q},).") from None
     if x.shape != (q,) or not np.all(np.isfinite(x)):
         raise InputError("x0", x, f"Give one finite initial state of shape ({q},).")
-    T = check_int("steps", steps, minimum=0)
-    check_exit(exit)
-    seed = check_seed(seed)
-    control: Callable[[np.ndarray], np.ndarray]
-    if policy is None:
-        if model is not None and model.grid is not None:
-            grid = model.grid
-        else:
-            grid = BoxGrid.from_domain(system.domain, (1,) * q)
-        zeros = np.zeros((1, system.control_dim))
+    return x
 
-        def zero_control(z: np.ndarray) -> np.ndarray:
-            return np.broadcast_to(zeros, (z.shape[0], zeros.shape[1]))
 
-        control = zero_control
-    else:
+def _trajectory_law(system: ControlledSystem, policy: Any, model: TransferModel | None,
+                    local_controller: str | LocalController | None,
+                    target_radius: float | Sequence[float] | None
+                    ) -> tuple[BoxGrid, Callable[[np.ndarray], np.ndarray]]:
+    """The grid and the law of :func:`trajectory`: u = 0 without a policy (on the model's grid,
+    else one box of the domain), else the law of :func:`simulate`."""
+    if policy is not None:
         if model is None:
             raise InputError("model", None, "Pass the TransferModel the policy was computed on.")
         grid = _model_grid(model, system)
-        control = _law(model, policy, system, local_controller, target_radius)
-    rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
-    run = _rollout(system, grid, x[None, :], T, control, rng, exit, None,
-                   np.zeros(1, dtype=np.int64), _stepper(system, engine), True)
-    return run.traj[0]
+        return grid, _law(model, policy, system, local_controller, target_radius)
+    if model is not None and model.grid is not None:
+        grid = model.grid
+    else:
+        grid = BoxGrid.from_domain(system.domain, (1,) * system.state_dim)
+    zeros = np.zeros((1, system.control_dim))
+
+    def zero_control(z: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(zeros, (z.shape[0], zeros.shape[1]))
+
+    return grid, zero_control
 
 
 def _stepper(system: ControlledSystem, engine: str
@@ -401,6 +438,24 @@ def _stepper(system: ControlledSystem, engine: str
 
 
 # ====================================================================== the stepping helper
+@dataclass(frozen=True)
+class _RolloutSpec:
+    """One rollout: ``x <- settle(step(x, control(x), xi))`` on ``domain`` for ``steps`` steps
+    under the rule ``exit`` (``"both"``: saturated, with the exit rule read off it), storing the
+    trajectories of the rows ``keep`` and, with ``inside`` (the target neighbourhood's
+    indicator), the number of states inside at each step."""
+
+    system: ControlledSystem
+    domain: Any
+    steps: int
+    control: Callable[[np.ndarray], np.ndarray]
+    step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    keep: np.ndarray
+    exit: str = "saturate"
+    inside: Callable[[np.ndarray], np.ndarray] | None = None
+    quiet: bool = True
+
+
 @dataclass
 class _Run:
     """What a rollout returns: the final states, the lost mask, the number of states inside the
@@ -449,86 +504,80 @@ class _ExitView:
         return np.where(self.left[:, None], self.frozen, x)
 
 
-def _rollout(
-    system: ControlledSystem,
-    grid: BoxGrid,
-    x0: np.ndarray,
-    steps: int,
-    control: Callable[[np.ndarray], np.ndarray],
-    rng: np.random.Generator,
-    exit: str,
-    inside: Callable[[np.ndarray], np.ndarray] | None,
-    keep: np.ndarray,
-    step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-    quiet: bool,
-) -> _Run:
-    """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once (see
-    :class:`_Run`; ``exit="both"`` runs the saturated rule and reads the exit rule off it)."""
-    n, q = x0.shape
-    dom = grid.domain
-    x = dom.confine(dom.wrap(x0))
-    lost = np.zeros(n, dtype=bool)
-    counts = np.zeros(steps + 1)
-    traj = np.empty((keep.size, steps + 1, q))
-    view = _ExitView(x, keep, steps) if exit == "both" else None
-    _record(0, x, lost, counts, traj, keep, inside, view)
-    bar = progress(total=steps, desc="closed loop", unit="step", disable=quiet)
-    try:
-        _steps(system, dom, x, lost, counts, traj, steps, control, rng, exit, inside, keep, step,
-               view, bar)
-    finally:
-        bar.close()
-    run = _Run(x, lost, counts, traj)
-    if view is not None:
-        run.exit_view = _Run(view.states(x), lost | view.left, view.counts, view.traj)
-    return run
+class _Loop:
+    """The changing state of a rollout: the states ``x`` (moved in place), the lost mask, the
+    counts, the stored trajectories and, with ``exit="both"``, the exit rule's view."""
 
+    def __init__(self, spec: _RolloutSpec, x0: np.ndarray) -> None:
+        n, q = x0.shape
+        dom = spec.domain
+        self.spec = spec
+        self.x = dom.confine(dom.wrap(x0))
+        self.lost = np.zeros(n, dtype=bool)
+        self.counts = np.zeros(spec.steps + 1)
+        self.traj = np.empty((spec.keep.size, spec.steps + 1, q))
+        self.view = _ExitView(self.x, spec.keep, spec.steps) if spec.exit == "both" else None
 
-def _record(t: int, x: np.ndarray, lost: np.ndarray, counts: np.ndarray, traj: np.ndarray,
-            keep: np.ndarray, inside: Callable[[np.ndarray], np.ndarray] | None,
-            view: _ExitView | None) -> None:
-    """Store step t's trajectories and in-target counts (of both rules with a view)."""
-    traj[:, t] = x[keep]
-    mask = inside(x) if inside is not None else None
-    if mask is not None:
-        counts[t] = np.count_nonzero(mask & ~lost)
-    if view is not None:
-        view.record(t, x, lost, keep, mask)
+    def record(self, t: int) -> None:
+        """Store step t's trajectories and in-target counts (of both rules with a view)."""
+        x, keep, inside = self.x, self.spec.keep, self.spec.inside
+        self.traj[:, t] = x[keep]
+        mask = inside(x) if inside is not None else None
+        if mask is not None:
+            self.counts[t] = np.count_nonzero(mask & ~self.lost)
+        if self.view is not None:
+            self.view.record(t, x, self.lost, keep, mask)
 
-
-def _steps(system: ControlledSystem, dom: Any, x: np.ndarray, lost: np.ndarray,
-           counts: np.ndarray, traj: np.ndarray, steps: int,
-           control: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, exit: str,
-           inside: Callable[[np.ndarray], np.ndarray] | None, keep: np.ndarray,
-           step: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
-           view: _ExitView | None, bar: Any) -> None:
-    """The time loop of :func:`_rollout` (updates x, lost, counts, traj and view in place)."""
-    n, q = x.shape
-    d = system.control_dim
-    saturate = exit != "exit"
-    for t in range(1, steps + 1):
-        xi = system.noise.sample(rng, n)  # drawn for every state, so streams stay aligned
+    def advance(self, rng: np.random.Generator) -> None:
+        """One step of every state not lost (the noise is drawn for all of them)."""
+        spec, x, lost = self.spec, self.x, self.lost
+        n, q = x.shape
+        saturate = spec.exit != "exit"
+        xi = spec.system.noise.sample(rng, n)  # drawn for every state, so streams stay aligned
         everyone = not lost.any()  # then no copies of the states: all of them step
         active = np.arange(n) if everyone else np.nonzero(~lost)[0]
-        if active.size:
-            xa = x if everyone else x[active]
-            u = np.asarray(control(xa), dtype=float).reshape(active.size, d)
-            y = np.asarray(step(xa, u, xi if everyone else xi[active]), dtype=float)
-            if y.shape != (active.size, q):
-                raise InputError("system.step", y.shape,
-                                 f"step must return an array of shape (n, {q}).")
-            code = dom.settle(y, saturate)  # in place: the stepper's array is ours
-            if view is not None:  # finite and off the domain: lost under the exit rule
-                view.leave(active[code == 1], x)
-            bad = code != 0 if not saturate else code == 2
-            if everyone and not bad.any():
-                x[...] = y
-            else:
-                good = ~bad
-                x[active[good]] = y[good]
-                lost[active[bad]] = True
-        _record(t, x, lost, counts, traj, keep, inside, view)
-        bar.update(1)
+        if not active.size:
+            return
+        xa = x if everyone else x[active]
+        u = np.asarray(spec.control(xa), dtype=float).reshape(active.size,
+                                                              spec.system.control_dim)
+        y = np.asarray(spec.step(xa, u, xi if everyone else xi[active]), dtype=float)
+        if y.shape != (active.size, q):
+            raise InputError("system.step", y.shape,
+                             f"step must return an array of shape (n, {q}).")
+        code = spec.domain.settle(y, saturate)  # in place: the stepper's array is ours
+        if self.view is not None:  # finite and off the domain: lost under the exit rule
+            self.view.leave(active[code == 1], x)
+        bad = code != 0 if not saturate else code == 2
+        if everyone and not bad.any():
+            x[...] = y
+        else:
+            x[active[~bad]] = y[~bad]
+            lost[active[bad]] = True
+
+    def run(self) -> _Run:
+        """The rollout's outcome (with the exit rule's reading where there is a view)."""
+        out = _Run(self.x, self.lost, self.counts, self.traj)
+        if self.view is not None:
+            v = self.view
+            out.exit_view = _Run(v.states(self.x), self.lost | v.left, v.counts, v.traj)
+        return out
+
+
+def _rollout(spec: _RolloutSpec, x0: np.ndarray, rng: np.random.Generator) -> _Run:
+    """Iterate ``x <- wrap/clip(step(x, control(x), xi))`` for all states at once (see
+    :class:`_RolloutSpec` and :class:`_Run`)."""
+    loop = _Loop(spec, x0)
+    loop.record(0)
+    bar = progress(total=spec.steps, desc="closed loop", unit="step", disable=spec.quiet)
+    try:
+        for t in range(1, spec.steps + 1):
+            loop.advance(rng)
+            loop.record(t)
+            bar.update(1)
+    finally:
+        bar.close()
+    return loop.run()
 
 
 # ====================================================================== helpers
