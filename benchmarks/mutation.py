@@ -10,9 +10,10 @@ makes every single-site mutant of these kinds, one at a time,
 * constants: ``True`` <-> ``False``, an integer ``k`` -> ``k + 1``, a float ``x`` -> ``2 x``
   (``0.0`` -> ``1.0``),
 
-writes it into a scratch copy of the repository (the working tree is never touched) and runs
-the module's tests there (``pytest -x``, with a time limit of ``--timeout-factor`` times the
-unmutated run). A mutant is *killed* when the tests fail or time out, *survived* otherwise.
+writes it into a scratch copy of the repository (the working tree is never touched; one copy per
+``--jobs``) and runs the module's tests there (``tests/test_mutants.py`` first, then the
+module's selection in ``TARGETS``; ``nice -n 10 pytest -x``, with a time limit of
+``--timeout-factor`` times the unmutated run plus 30 s). A mutant is *killed* when the tests fail or time out, *survived* otherwise.
 Docstrings, ``__all__``, signature defaults and message-building code (f-strings, ``raise``
 arguments) are not mutated. Some survivors are equivalent mutants (the
 mutation changes nothing observable, e.g. a tolerance that only affects speed); the CSV lists
@@ -20,10 +21,13 @@ every survivor with its line so that each can be judged.
 
 Usage::
 
-    python benchmarks/mutation.py                         # certificate, farkas, gamma
-    python benchmarks/mutation.py --modules all           # + evaluate, iteration, verified
+    python benchmarks/mutation.py --jobs 2                # all: certificate, verified,
+                                                          # farkas, gamma, evaluate, spectral
+    python benchmarks/mutation.py --modules iteration     # (not in all)
     python benchmarks/mutation.py --modules farkas --sample 40 --seed 1
     python benchmarks/mutation.py --quick                 # 8 mutants per module
+    python benchmarks/mutation.py --survivors-of benchmarks/results/mutation.csv \\
+        --csv /tmp/recheck.csv                            # only an earlier run's survivors
 
 Results go to ``benchmarks/results/mutation.csv`` (one row per mutant) and the score per module
 is printed. Not run in CI (a full run takes tens of minutes).
@@ -35,34 +39,80 @@ import argparse
 import ast
 import csv
 import os
+import queue
 import random
 import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 
-#: module -> the tests that exercise it (run with -x for each mutant)
+#: Tests every module's selection starts with: the killing tests written for the survivors
+#: of earlier runs (fast, each checked against an independent computation).
+KILLERS = ("tests/test_mutants.py",)
+_SF = "tests/test_scale_free.py::"
+#: The scale-free tests (issue 19), trimmed: the reproducers for policy iteration and HiGHS at
+#: the two smallest scales, the property test for pi only (the other backends repeat the same
+#: kernel checks and cost a second each).
+_SCALE_FREE = (*(f"{_SF}test_the_issues_reproducers_are_optimal_and_right[{b}-{s}-{k}]"
+                 for b in ("True", "False") for s in ("pi-primal", "highs-dual")
+                 for k in ("1e-08", "1e-12")),
+               f"{_SF}test_an_objective_outside_the_proved_interval_is_not_optimal",
+               f"{_SF}test_certify_policy_reports_checks_true_by_construction_as_not_applicable",
+               f"{_SF}test_a_leak_of_1e_10_is_a_leak",
+               f"{_SF}test_a_subnormal_measure_entry_is_solved_by_every_exact_backend",
+               f"{_SF}test_a_measure_spanning_600_orders_is_solved_by_policy_iteration",
+               f"{_SF}test_a_nilpotent_closed_loop_is_transient_at_any_gamma",
+               f"{_SF}test_scaling_costs_and_measure_changes_no_status_policy_or_check[pi]")
+_V = "tests/test_verified.py::"
+_D = "tests/test_dp.py::"
+
+#: module -> (its file, the tests that exercise it). Each mutant runs ``KILLERS`` and then these
+#: with ``pytest -x`` (in this order: the fast, sharp ones first, so that a killed mutant stops
+#: within seconds; a survivor costs the whole selection, ~10-15 s).
 TARGETS: dict[str, tuple[str, tuple[str, ...]]] = {
     "certificate": ("lmcontrol/mdp/certificate.py",
-                    ("tests/test_certificate.py", "tests/test_verified.py", "tests/test_dp.py")),
+                    ("tests/test_certificate.py", *_SCALE_FREE,
+                     f"{_V}test_optimal_needs_the_proved_gap_within_the_tolerance",
+                     f"{_V}test_the_certificate_carries_the_bound_and_checks_it",
+                     f"{_D}test_certificate_accepts_optimum_and_rejects_perturbed_policy")),
+    "verified": ("lmcontrol/mdp/verified.py",
+                 ("tests/test_verified.py",
+                  f"{_SF}test_an_objective_outside_the_proved_interval_is_not_optimal",
+                  f"{_SF}test_a_nilpotent_closed_loop_is_transient_at_any_gamma")),
     "farkas": ("lmcontrol/mdp/farkas.py",
                ("tests/test_farkas.py",
                 "tests/test_claims.py::test_unproved_claim_is_inaccurate_not_proved",
                 "tests/test_solvers.py::test_farkas_check_on_the_chain",
-                "tests/test_gamma.py", "tests/test_dp.py")),
-    "gamma": ("lmcontrol/mdp/gamma.py", ("tests/test_gamma.py", "tests/test_dp.py")),
+                f"{_D}test_above_gamma_max_is_infeasible_with_a_farkas_certificate",
+                f"{_D}test_unreachable_target_is_infeasible_for_pi_and_vi",
+                "tests/test_gamma.py")),
+    "gamma": ("lmcontrol/mdp/gamma.py",
+              ("tests/test_gamma.py",
+               f"{_D}test_above_gamma_max_is_infeasible_with_a_farkas_certificate",
+               f"{_D}test_pi_never_returns_garbage_near_gamma_max")),
     "evaluate": ("lmcontrol/mdp/evaluate.py",
-                 ("tests/test_dp.py", "tests/test_certificate.py", "tests/test_gamma.py")),
-    "iteration": ("lmcontrol/mdp/iteration.py", ("tests/test_dp.py", "tests/test_gamma.py")),
-    "verified": ("lmcontrol/mdp/verified.py", ("tests/test_verified.py",)),
+                 ("tests/test_dp.py", "tests/test_certificate.py", *_SCALE_FREE,
+                  f"{_V}test_transience_proofs_agree_with_exact_arithmetic",
+                  f"{_V}test_the_bound_solves_with_the_chains_kept_system_and_proves_the_same")),
+    "spectral": ("lmcontrol/mdp/spectral.py",
+                 ("tests/test_gamma.py",
+                  "tests/test_certificate.py::test_spectral_estimate_is_the_dense_spectral_radius",
+                  f"{_D}test_above_gamma_max_is_infeasible_with_a_farkas_certificate",
+                  f"{_D}test_pi_never_returns_garbage_near_gamma_max")),
+    "iteration": ("lmcontrol/mdp/iteration.py",
+                  ("tests/test_dp.py", *_SCALE_FREE, "tests/test_gamma.py")),
 }
-DEFAULT = ("certificate", "farkas", "gamma")
+#: ``--modules all``: the kernel's trust path (issue 19); ``iteration`` on request.
+ALL = ("certificate", "verified", "farkas", "gamma", "evaluate", "spectral")
+DEFAULT = ALL
 
 _CMP = {ast.Lt: (ast.LtE, ast.Gt), ast.LtE: (ast.Lt,), ast.Gt: (ast.GtE, ast.Lt),
         ast.GtE: (ast.Gt,), ast.Eq: (ast.NotEq,), ast.NotEq: (ast.Eq,)}
@@ -181,9 +231,10 @@ def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float,
                show: bool = False) -> tuple[str, float]:
     env = {**os.environ, "PYTHONPATH": str(copy), "MPLBACKEND": "Agg",
            "PYTHONDONTWRITEBYTECODE": "1"}
-    # a fixed hypothesis seed: every mutant meets the same examples
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-           "--hypothesis-seed=0", *tests]
+    # niced (the machine is shared); a fixed hypothesis seed: every mutant meets the same
+    # examples; -x: the first failure kills the mutant
+    cmd = ["nice", "-n", str(NICE), sys.executable, "-m", "pytest", "-x", "-q", "--no-header",
+           "-p", "no:cacheprovider", "--hypothesis-seed=0", *KILLERS, *tests]
     t0 = time.perf_counter()
     try:
         res = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, timeout=timeout,
@@ -195,69 +246,150 @@ def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float,
     return ("survived" if res.returncode == 0 else "killed"), time.perf_counter() - t0
 
 
+#: niceness of the test subprocesses
+NICE = 10
+
+
+def _copy_repo(dest: Path) -> Path:
+    shutil.copytree(ROOT, dest, ignore=shutil.ignore_patterns(
+        ".git", "__pycache__", "*.npz", ".hypothesis", "results", "notebooks", ".venv",
+        "*.egg-info", "build", "dist"))
+    return dest
+
+
+def _previous_survivors(path: Path) -> set[tuple[str, int, str]]:
+    """(module, index, after) of every mutant a CSV of an earlier run lists as survived."""
+    with path.open() as fh:
+        return {(r["module"], int(r["index"]), r["after"]) for r in csv.DictReader(fh)
+                if r["outcome"] == "survived" and r.get("index", "") != ""}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--modules", default=",".join(DEFAULT),
-                    help=f"comma separated, from {', '.join(TARGETS)}, or 'all'")
+                    help=f"comma separated, from {', '.join(TARGETS)}, or 'all' "
+                         f"({', '.join(ALL)})")
     ap.add_argument("--sample", type=int, default=0,
                     help="mutants per module, drawn at random (0: every one)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="8 mutants per module")
+    ap.add_argument("--jobs", type=int, default=1,
+                    help="mutants run in parallel (each in its own scratch copy)")
     ap.add_argument("--timeout-factor", type=float, default=4.0)
+    ap.add_argument("--survivors-of", type=Path, default=None,
+                    help="run only the mutants a CSV of an earlier run lists as survived (a "
+                         "quick check of new tests; the score then counts only those)")
+    ap.add_argument("--csv", type=Path, default=RESULTS / "mutation.csv",
+                    help="where the per-mutant rows go")
+    ap.add_argument("--update", action="store_true",
+                    help="with --survivors-of: write that CSV's rows with the re-run mutants' "
+                         "rows replaced (the others were killed there and stay so: the tests "
+                         "only grew)")
     args = ap.parse_args()
-    names = list(TARGETS) if args.modules == "all" else args.modules.split(",")
+    names = list(ALL) if args.modules == "all" else args.modules.split(",")
+    unknown = [n for n in names if n not in TARGETS]
+    if unknown:
+        raise SystemExit(f"unknown modules {unknown}: choose from {', '.join(TARGETS)}")
     sample = 8 if args.quick else args.sample
-    rows = []
+    only = _previous_survivors(args.survivors_of) if args.survivors_of else None
+    jobs = max(1, args.jobs)
+    rows: list[dict] = []
+    started = time.time()
+    fieldnames = ["module", "index", "line", "kind", "before", "after", "outcome", "seconds"]
+    # rows are written as they come (a run stopped early keeps what it did); the final
+    # write below puts them in order
+    partial = args.csv.with_suffix(".partial.csv")
+    partial.parent.mkdir(parents=True, exist_ok=True)
+    with partial.open("w", newline="") as fh:
+        csv.DictWriter(fh, fieldnames=fieldnames).writeheader()
     with tempfile.TemporaryDirectory(prefix="lmcontrol-mutation-") as tmp:
-        copy = Path(tmp) / "repo"
-        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(
-            ".git", "__pycache__", "*.npz", ".hypothesis", "results", "notebooks"))
-        print(f"scratch copy in {copy}; load average {os.getloadavg()[0]:.2f} on "
-              f"{os.cpu_count()} cores", flush=True)
+        copies: queue.Queue[Path] = queue.Queue()
+        for w in range(jobs):
+            copies.put(_copy_repo(Path(tmp) / f"repo{w}"))
+        print(f"{jobs} scratch copies in {tmp}; load average "
+              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores",
+              flush=True)
         for name in names:
             rel, tests = TARGETS[name]
-            path = copy / rel
-            original = path.read_text()
-            status, base = _run_tests(copy, tests, timeout=3600, show=True)
+            original = (ROOT / rel).read_text()
+            probe = copies.get()
+            try:
+                status, base = _run_tests(probe, tests, timeout=3600, show=True)
+            finally:
+                copies.put(probe)
             if status != "survived":
                 raise SystemExit(f"the unmutated tests of {name} fail: fix them first")
             found = mutants(original)
             chosen = found
-            if sample and sample < len(found):
+            if only is not None:
+                chosen = [m for m in found if (name, m.index, m.after) in only]
+            elif sample and sample < len(found):
                 chosen = sorted(random.Random(args.seed).sample(found, sample),
                                 key=lambda m: m.index)
-            print(f"\n{name}: {len(found)} mutants, running {len(chosen)}; tests "
-                  f"{' '.join(tests)} take {base:.1f} s unmutated", flush=True)
-            killed = 0
-            try:
-                for k, m in enumerate(chosen, 1):
+            print(f"\n{name}: {len(found)} mutants, running {len(chosen)} ({jobs} at a time); "
+                  f"tests {' '.join((*KILLERS, *tests))} take {base:.1f} s unmutated",
+                  flush=True)
+            limit = args.timeout_factor * base + 30
+            lock = threading.Lock()
+            done = [0, 0]  # finished, killed
+
+            def one(m: Mutant, rel: str = rel, original: str = original, name: str = name,
+                    limit: float = limit, lock: threading.Lock = lock,
+                    done: list[int] = done, total: int = len(chosen)) -> dict:
+                copy = copies.get()
+                path = copy / rel
+                try:
                     path.write_text(mutate(original, m))
-                    outcome, secs = _run_tests(copy, tests, args.timeout_factor * base + 30)
-                    killed += outcome.startswith("killed")
-                    rows.append({"module": name, "line": m.line, "kind": m.kind,
-                                 "before": m.before, "after": m.after, "outcome": outcome,
-                                 "seconds": round(secs, 2)})
+                    outcome, secs = _run_tests(copy, tests, limit)
+                finally:
+                    path.write_text(original)
+                    copies.put(copy)
+                row = {"module": name, "index": m.index, "line": m.line, "kind": m.kind,
+                       "before": m.before, "after": m.after, "outcome": outcome,
+                       "seconds": round(secs, 2)}
+                with lock:
+                    with partial.open("a", newline="") as fh:
+                        csv.DictWriter(fh, fieldnames=fieldnames).writerow(row)
+                    done[0] += 1
+                    done[1] += outcome.startswith("killed")
                     mark = "" if outcome.startswith("killed") else "   <-- SURVIVED"
-                    print(f"  [{k}/{len(chosen)}] line {m.line:4d} {m.kind:8s} "
+                    print(f"  [{done[0]}/{total}] #{m.index} line {m.line:4d} {m.kind:8s} "
                           f"{m.before!r} -> {m.after}: {outcome} ({secs:.1f} s){mark}",
                           flush=True)
-            finally:
-                path.write_text(original)
-            score = 100 * killed / max(len(chosen), 1)
-            print(f"{name}: {killed}/{len(chosen)} killed = {score:.1f} %", flush=True)
-    RESULTS.mkdir(exist_ok=True)
-    out = RESULTS / "mutation.csv"
-    with out.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["module"])
+                return row
+
+            with ThreadPoolExecutor(max_workers=jobs) as pool:
+                mine = list(pool.map(one, chosen))
+            rows.extend(mine)
+            score = 100 * done[1] / max(len(chosen), 1)
+            print(f"{name}: {done[1]}/{len(chosen)} killed = {score:.1f} %", flush=True)
+    if args.update and args.survivors_of:
+        new = {(r["module"], str(r["index"]), r["after"]): r for r in rows}
+        with args.survivors_of.open() as fh:
+            old = list(csv.DictReader(fh))
+        rows = [new.get((r["module"], r["index"], r["after"]), r) for r in old]
+        names = list(dict.fromkeys(r["module"] for r in rows))
+    args.csv.parent.mkdir(parents=True, exist_ok=True)
+    with args.csv.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fieldnames)
         w.writeheader()
         w.writerows(rows)
+    partial.unlink(missing_ok=True)
     total = len(rows)
     killed = sum(r["outcome"].startswith("killed") for r in rows)
-    print(f"\ntotal: {killed}/{total} killed = {100 * killed / max(total, 1):.1f} %; wrote {out}")
+    print(f"\ntotal: {killed}/{total} killed = {100 * killed / max(total, 1):.1f} % in "
+          f"{(time.time() - started) / 60:.1f} min; load average now "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; wrote {args.csv}")
+    print("| module | mutants | killed | survived | score |\n|---|---|---|---|---|")
     for name in names:
         mine = [r for r in rows if r["module"] == name]
         k = sum(r["outcome"].startswith("killed") for r in mine)
-        print(f"  {name:12s} {k:4d}/{len(mine):<4d} {100 * k / max(len(mine), 1):5.1f} %")
+        print(f"| `mdp/{name}.py` | {len(mine)} | {k} | {len(mine) - k} | "
+              f"{100 * k / max(len(mine), 1):.1f} % |")
+    for r in rows:
+        if r["outcome"] == "survived":
+            print(f"  survived: {r['module']}.py:{r['line']} {r['kind']} {r['before']!r} -> "
+                  f"{r['after']}")
 
 
 if __name__ == "__main__":
