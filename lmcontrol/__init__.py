@@ -2,10 +2,11 @@
 
 The data flow is the package layout::
 
-    model   (systems, box grid, Ulam build, TransferModel, file format)
+    model   (systems, box grid, Ulam build, TransferModel)
       -> mdp      (the solver-free kernel: restricted data, policy evaluation, certificate,
                    Farkas proofs, gamma_max, policy and value iteration)
       -> lp, solvers   (the two LPs in cvxpy; a registry of backends; solve)
+      -> io       (the model, chunked-model and solution files, on one container)
       -> control, simulate, plotting, compare
       -> apps     (the command line and the paper runner)
 
@@ -52,6 +53,7 @@ __all__ = [
     "discretize",
     "errors",
     "gamma_max",
+    "io",
     "lp",
     "lqr_gain",
     "mdp",
@@ -62,11 +64,12 @@ __all__ = [
     "trajectory",
 ]
 
-_LAZY = {"lp": ".lp", "plotting": ".plotting", "apps": ".apps"}
+_LAZY = {"lp": ".lp", "plotting": ".plotting", "apps": ".apps", "io": ".io"}
 
 
 def __getattr__(name: str) -> Any:
-    """Import :mod:`lmcontrol.lp` (cvxpy) and :mod:`lmcontrol.plotting` (matplotlib) on use."""
+    """Import :mod:`lmcontrol.lp` (cvxpy), :mod:`lmcontrol.plotting` (matplotlib) and the file
+    formats (:mod:`lmcontrol.io`) on use."""
     if name in _LAZY:
         return import_module(_LAZY[name], __name__)
     raise AttributeError(f"module 'lmcontrol' has no attribute {name!r}")

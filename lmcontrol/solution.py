@@ -161,9 +161,9 @@ class Solution:
         times, message, the backend's log and info, and the model's grid (with coordinate names
         and units), control values and target boxes, so that it can be used without the
         model's matrices: ``lmc.controller(model, lmc.Solution.load(path))``. The bytes are a
-        pure function of the solution. See :mod:`lmcontrol.solution_io`.
+        pure function of the solution. See :mod:`lmcontrol.io.solution_file`.
         """
-        from .solution_io import save_solution
+        from .io.solution_file import save_solution  # deferred: the format builds on Solution
 
         return save_solution(self, path)
 
@@ -182,7 +182,7 @@ class Solution:
             certified again on the model's data (:func:`lmcontrol.mdp.certify`): the status is
             the one :func:`lmcontrol.solve` gives that certificate. Without it, the status is
             re-derived from the stored numbers and their consistency (see
-            :func:`lmcontrol.solution_io.load_solution`).
+            :func:`lmcontrol.io.solution_file.load_solution`).
         tolerances
             The tolerances the status is decided at (those of the solve, default
             :data:`lmcontrol.mdp.STRICT`).
@@ -196,7 +196,7 @@ class Solution:
         InputError
             ``model`` is not the model the solution was computed on.
         """
-        from .solution_io import load_solution
+        from .io.solution_file import load_solution
 
         return load_solution(path, model, tolerances=tolerances, bound=bound)
 

@@ -10,7 +10,7 @@ import pytest
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, ModelFileError
-from lmcontrol.model.chunked_io import MANIFEST, is_chunked, load_chunked, save_chunked
+from lmcontrol.io.chunked import MANIFEST, is_chunked, load_chunked, save_chunked
 
 
 @pytest.fixture(scope="module")
@@ -66,10 +66,10 @@ def test_saving_over_an_old_model_replaces_it(model, tmp_path):
 def test_a_failed_write_leaves_the_old_model(model, tmp_path, monkeypatch):
     folder = save_chunked(model, tmp_path / "m")
     before = _files(folder)
-    from lmcontrol.model import chunked_io
+    from lmcontrol.io import chunked
 
     calls = {"n": 0}
-    real = chunked_io.write_npz
+    real = chunked.write_npz
 
     def failing(path, arrays):
         calls["n"] += 1
@@ -77,7 +77,7 @@ def test_a_failed_write_leaves_the_old_model(model, tmp_path, monkeypatch):
             raise OSError("disk full")
         return real(path, arrays)
 
-    monkeypatch.setattr(chunked_io, "write_npz", failing)
+    monkeypatch.setattr(chunked, "write_npz", failing)
     with pytest.raises(OSError, match="disk full"):
         save_chunked(model.replace(G=3 * model.G), folder)
     monkeypatch.undo()
@@ -121,7 +121,7 @@ def test_files_of_another_model_are_refused(model, tmp_path):
         if f.name != MANIFEST:
             os.replace(f, a / f.name)
     ma["files"]["meta"] = mb["files"]["meta"]
-    from lmcontrol.model.chunked_io import _manifest_checksum
+    from lmcontrol.io.chunked import _manifest_checksum
 
     ma["checksum"] = _manifest_checksum(ma)
     (a / MANIFEST).write_text(json.dumps(ma))

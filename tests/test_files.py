@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from problems import chain_model
 
-from lmcontrol.files import (
+from lmcontrol.io.container import (
     TMP_SUFFIX,
     atomic_open,
     atomic_write_json,
@@ -74,7 +74,7 @@ def test_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
 
 _WRITER = """
 import sys, time
-from lmcontrol.files import atomic_open
+from lmcontrol.io.container import atomic_open
 with atomic_open(sys.argv[1], "w") as fh:
     fh.write("half of the new content")
     fh.flush()
@@ -111,12 +111,12 @@ def test_only_this_hosts_dead_writers_are_cleaned(tmp_path):
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
     time.sleep(0.05)
-    from lmcontrol import files
+    from lmcontrol.io import container
 
-    mine_dead = tmp_path / f".x.txt.{files._HOST}-{dead.pid}.abc{TMP_SUFFIX}"
-    mine_alive = tmp_path / f".x.txt.{files._HOST}-{os.getpid()}.abc{TMP_SUFFIX}"
+    mine_dead = tmp_path / f".x.txt.{container._HOST}-{dead.pid}.abc{TMP_SUFFIX}"
+    mine_alive = tmp_path / f".x.txt.{container._HOST}-{os.getpid()}.abc{TMP_SUFFIX}"
     other_host = tmp_path / f".x.txt.0000zzzz-{dead.pid}.abc{TMP_SUFFIX}"
-    other_name = tmp_path / f".y.txt.{files._HOST}-{dead.pid}.abc{TMP_SUFFIX}"
+    other_name = tmp_path / f".y.txt.{container._HOST}-{dead.pid}.abc{TMP_SUFFIX}"
     for f in (mine_dead, mine_alive, other_host, other_name):
         f.write_text("stale?")
     assert remove_stale_temporaries(path) == [mine_dead]

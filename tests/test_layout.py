@@ -17,15 +17,27 @@ import lmcontrol as lmc
 ROOT = Path(lmc.__file__).parent
 
 #: Layers in the order imports may flow (a module may import its own layer and those before).
+#: The file container (lmcontrol.io.container: atomic writes, JSON, .npy zips, checksums)
+#: imports nothing of lmcontrol at import time, so it sits at the bottom; the formats
+#: (lmcontrol.io.model_file, .chunked, .solution_file) import the data classes they store and
+#: sit above them, below the features that write files.
 LAYERS = [
-    ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.files",
+    ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
      "lmcontrol.progress"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
-    ("lmcontrol.solution", "lmcontrol.solution_io", "lmcontrol.lp", "lmcontrol.solvers"),
+    ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
+    ("lmcontrol.io",),
     ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
     ("lmcontrol.apps",),
 ]
+#: The one way up, and only inside a function: a data class's ``save``/``load`` (and the
+#: model's ``digest``, the checksum of what ``save`` writes) import the format that stores it
+#: when called; the format imports the data class, so nothing below io imports it at import time.
+DEFERRED_UP = {
+    ("lmcontrol.model.transfer", "lmcontrol.io.model_file"),
+    ("lmcontrol.solution", "lmcontrol.io.solution_file"),
+}
 HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")
 
 
@@ -49,7 +61,7 @@ def _imports(path: Path) -> list[tuple[str, list[str], int]]:
     mod = _module_name(path)
     package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
     out = []
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in ast.walk(ast.parse(path.read_text())):  # every import, deferred ones too
         if isinstance(node, ast.Import):
             for a in node.names:
                 out.append((a.name, [], node.lineno))
@@ -62,6 +74,15 @@ def _imports(path: Path) -> list[tuple[str, list[str], int]]:
                 target = node.module or ""
             out.append((target, [a.name for a in node.names], node.lineno))
     return out
+
+
+def _deferred_lines(path: Path) -> set[int]:
+    """The lines of the imports made inside a function (when it is called, not at import)."""
+    lines = set()
+    for fn in ast.walk(ast.parse(path.read_text())):
+        if isinstance(fn, ast.FunctionDef | ast.AsyncFunctionDef):
+            lines |= {n.lineno for n in ast.walk(fn) if isinstance(n, ast.Import | ast.ImportFrom)}
+    return lines
 
 
 MODULES = sorted(p for p in ROOT.rglob("*.py"))
@@ -77,7 +98,7 @@ def test_imports_flow_one_way(path: Path) -> None:
     for target, names, line in _imports(path):
         if not target.startswith("lmcontrol"):
             if mine <= 2 and me.split(".")[1] in ("model", "mdp", "errors", "status",
-                                                    "validation", "files"):
+                                                    "validation", "io"):
                 assert target.split(".")[0] not in HEAVY, f"{me}:{line} imports {target}"
             continue
         candidates = [f"{target}.{n}" for n in names] or [target]
@@ -87,6 +108,8 @@ def test_imports_flow_one_way(path: Path) -> None:
                 theirs = _layer(target)
             if full in ("lmcontrol.__version__",) or target == "lmcontrol":
                 theirs = 0  # the package's own version string
+            if (me, target) in DEFERRED_UP and line in _deferred_lines(path):
+                continue
             assert theirs is not None and theirs <= mine, (
                 f"{me}:{line} imports {full} from a later layer")
 

@@ -24,8 +24,9 @@ from problems import random_model
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, ModelFileError
-from lmcontrol.model.io import model_arrays
-from lmcontrol.model.transfer import content_digest, csr_from_arrays
+from lmcontrol.io.container import content_digest
+from lmcontrol.io.model_file import model_arrays
+from lmcontrol.model.transfer import csr_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -14,9 +14,8 @@ from problems import solved_pendulum
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, LmcontrolError, SolutionFileError
-from lmcontrol.files import text_array, to_jsonable, write_npz
-from lmcontrol.model.transfer import content_digest
-from lmcontrol.solution_io import solution_arrays
+from lmcontrol.io.container import content_digest, text_array, to_jsonable, write_npz
+from lmcontrol.io.solution_file import solution_arrays
 
 
 @pytest.fixture(scope="module")

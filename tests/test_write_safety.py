@@ -3,7 +3,7 @@
 A FIFO, a character device, a socket or a folder at the path is refused before anything is
 written and is still what it was afterwards; a symbolic link is followed (its target is written
 atomically, the link kept); a path whose folder does not exist is refused and no folder is
-created. Every writer of lmcontrol goes through :func:`lmcontrol.files.atomic_open`, so the
+created. Every writer of lmcontrol goes through :func:`lmcontrol.io.container.atomic_open`, so the
 checks run through the public savers (``model.save``, ``Solution.save``) and the CLI.
 """
 
@@ -20,10 +20,10 @@ import pytest
 from problems import CHAIN_GAMMA, chain_model
 
 import lmcontrol as lmc
-from lmcontrol import files
 from lmcontrol.apps.cli import main
 from lmcontrol.errors import InputError
-from lmcontrol.files import TMP_SUFFIX, atomic_open, atomic_write_json, atomic_write_text
+from lmcontrol.io import container
+from lmcontrol.io.container import TMP_SUFFIX, atomic_open, atomic_write_json, atomic_write_text
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def _writers(model, solution) -> dict[str, Callable[[Path], object]]:
         "Solution.save": solution.save,
         "atomic_write_text": lambda p: atomic_write_text(p, "text"),
         "atomic_write_json": lambda p: atomic_write_json(p, {"a": 1}),
-        "write_npz": lambda p: files.write_npz(p, {"x": np.arange(3)}),
+        "write_npz": lambda p: container.write_npz(p, {"x": np.arange(3)}),
     }
 
 
@@ -121,7 +121,7 @@ def _no_write(*args, **kwargs):
 def test_dev_null_is_refused_before_any_write(monkeypatch, model):
     """The report's `--out /dev/null`: refused by the check alone (a temporary file is never
     even opened, so a regression could not replace the real device)."""
-    monkeypatch.setattr(files.tempfile, "mkstemp", _no_write)
+    monkeypatch.setattr(container.tempfile, "mkstemp", _no_write)
     rdev = os.stat("/dev/null").st_rdev
     for write in (model.save, lambda p: atomic_write_text(p, "x")):
         with pytest.raises(InputError, match="is a character device"):
@@ -249,7 +249,7 @@ def test_the_cli_refuses_a_fifo_before_any_work(tmp_path, capsys, no_work, flag)
 
 
 def test_the_cli_refuses_dev_null_before_any_work(capsys, no_work, monkeypatch):
-    monkeypatch.setattr(files.tempfile, "mkstemp", _no_write)
+    monkeypatch.setattr(container.tempfile, "mkstemp", _no_write)
     assert main(["solve", "--out", "/dev/null"]) == 2
     assert "invalid `--out`: is a character device" in capsys.readouterr().err
     assert stat.S_ISCHR(os.lstat("/dev/null").st_mode)

@@ -18,7 +18,7 @@ from typing import Any
 
 from .. import __version__
 from ..errors import LmcontrolError
-from ..files import atomic_write_text
+from ..io.container import atomic_write_text
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER, FORMS, registered_solvers
 
 __all__ = ["main", "build_parser", "COMPARE_COLUMNS"]
@@ -395,7 +395,7 @@ def _check_options(items: list[str] | None) -> dict[str, Any]:
 def _check_args(args: argparse.Namespace) -> None:
     """Every argument and output path, before any work (a bad one raises InputError)."""
     from ..errors import InputError
-    from ..files import check_writable
+    from ..io.container import check_writable
     from ..solvers import FORMS, get_backend
     from ..validation import check_choice, check_gamma, check_int, check_time_limit
 

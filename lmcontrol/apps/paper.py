@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..files import atomic_open, atomic_write_text, to_jsonable
+from ..io.container import atomic_open, atomic_write_text, to_jsonable
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER
 from ..validation import check_choice, check_int
 

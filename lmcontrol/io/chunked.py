@@ -5,11 +5,11 @@
     model.lmcd/
       manifest.json          what the folder holds (below), written last
       meta-<hash>.npz        everything but the matrices: N, M, G, target, m, controls, params,
-                             the grid (the entries of a one-file model, lmcontrol.model.io)
+                             the grid (the entries of a one-file model, lmcontrol.io.model_file)
       P0-<hash>.npz          control 0: the CSR arrays of P[0] (and of P_noise[0][l], if kept)
       P1-<hash>.npz          ...
 
-Each ``.npz`` holds exactly the entries a one-file model (:mod:`lmcontrol.model.io`) stores
+Each ``.npz`` holds exactly the entries a one-file model (:mod:`lmcontrol.io.model_file`) stores
 for it, under the same names, so the two formats describe a model by the same arrays and a
 chunked model has the one-file model's :attr:`~lmcontrol.TransferModel.digest`. The guarantees
 are those of the one-file format:
@@ -20,7 +20,7 @@ are those of the one-file format:
   never a mixture; files the new manifest no longer lists are removed afterwards.
 * **checksummed**: the manifest holds each file's SHA-256, the model's digest and its own
   checksum; :func:`load_chunked` checks all three.
-* **validated on load**: each file is read through :func:`lmcontrol.files.read_npz` (sizes
+* **validated on load**: each file is read through :func:`lmcontrol.io.container.read_npz` (sizes
   checked before reading, no pickles), each matrix through
   :func:`~lmcontrol.model.transfer.csr_from_arrays` and the model through
   :class:`~lmcontrol.TransferModel`; any failure is a :class:`~lmcontrol.errors.ModelFileError`.
@@ -43,10 +43,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ModelFileError
-from ..files import atomic_write_text, read_npz, write_npz
-from .grid import BoxGrid
-from .io import model_arrays
-from .transfer import FrozenCSR, TransferModel, csr_from_arrays
+from ..model.grid import BoxGrid
+from ..model.transfer import FrozenCSR, TransferModel, csr_from_arrays
+from .container import atomic_write_text, read_npz, write_npz
+from .model_file import model_arrays
 
 __all__ = ["save_chunked", "load_chunked", "is_chunked", "FORMAT", "FORMAT_VERSION",
            "MANIFEST"]

@@ -1,4 +1,5 @@
-"""Files: atomic writes with the umask's permissions, one JSON encoding, and ``.npy`` zips.
+"""The container of every lmcontrol file: atomic writes with the umask's permissions, the
+rules for what a write may replace, one JSON encoding, ``.npy`` zips and their checksum.
 
 Every file lmcontrol writes goes through :func:`atomic_open`: it is written under a temporary
 name in the target folder, flushed and fsynced, given the mode a plain ``open()`` would give it
@@ -17,6 +18,12 @@ kept; a dangling link creates its target, a loop of links is refused.
 ``.npy`` arrays, as :func:`numpy.savez`): written with sorted entries and a fixed timestamp, so
 the bytes are a pure function of the arrays, and read back without trusting the file (each
 entry's declared size is checked against the zip's before it is read, no pickles, no objects).
+:func:`content_digest` is the checksum the formats store beside the arrays (and the model's
+:attr:`~lmcontrol.TransferModel.digest`).
+
+This module imports nothing of lmcontrol at import time (only :mod:`lmcontrol.errors`, when an
+error is raised), so every layer may use it; the formats built on it are
+:mod:`lmcontrol.io.model_file`, :mod:`lmcontrol.io.chunked` and :mod:`lmcontrol.io.solution_file`.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ import socket
 import stat
 import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, is_dataclass
 from enum import Enum
 from pathlib import Path
@@ -42,7 +49,7 @@ import numpy as np
 
 __all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
            "remove_stale_temporaries", "check_writable", "write_target", "write_npz", "read_npz",
-           "text_array", "array_text"]
+           "text_array", "array_text", "content_digest"]
 
 #: Suffix of the temporary files, named ``.<name>.<host>-<pid>.<random>.tmp``.
 TMP_SUFFIX = ".tmp"
@@ -92,7 +99,7 @@ def write_target(path: str | os.PathLike[str], argument: str = "path") -> Path:
         the folder that would hold the file does not exist or is a file. Nothing is written or
         created.
     """
-    from .errors import InputError
+    from ..errors import InputError
 
     try:
         raw = os.fspath(path)
@@ -174,7 +181,7 @@ def atomic_open(path: str | os.PathLike[str], mode: str = "wb", *,
             fh.flush()
             os.fsync(fh.fileno())
         if write_target(path, argument) != target:  # the link was re-pointed meanwhile
-            from .errors import InputError
+            from ..errors import InputError
 
             raise InputError(argument, os.fspath(path), "The symbolic link changed while the "
                              "file was written; nothing was replaced. Write again.",
@@ -233,7 +240,7 @@ def check_writable(path: str | os.PathLike[str], argument: str, *, folder: bool 
     for commands that create their output folder) must be a folder or absent, and the nearest
     existing folder on the way to it writable. Nothing is created. Returns the path given.
     """
-    from .errors import InputError
+    from ..errors import InputError
 
     if not folder:
         target = write_target(path, argument)
@@ -323,6 +330,18 @@ def text_array(s: str) -> np.ndarray:
 def array_text(a: np.ndarray) -> str:
     """The string stored by :func:`text_array` (invalid UTF-8 raises ``UnicodeDecodeError``)."""
     return bytes(np.asarray(a, dtype=np.uint8)).decode()
+
+
+def content_digest(arrays: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 over the sorted keys, dtypes, shapes and bytes of ``arrays``."""
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[key])
+        h.update(key.encode())
+        h.update(str(arr.dtype).encode())
+        h.update(str(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
 
 
 def write_npz(path: str | os.PathLike[str], arrays: dict[str, np.ndarray]) -> Path:

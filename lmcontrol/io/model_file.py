@@ -17,6 +17,7 @@ A saved model is a zip archive (``.npz``) of named arrays, written by :func:`sav
                        ``labels`` (JSON: names and units)
 ``params``             JSON (sorted keys) of how the model was built
 ``checksum``           SHA-256 (hex) over every other entry's key, dtype, shape and bytes
+                       (:func:`lmcontrol.io.container.content_digest`)
 =====================  ========================================================================
 
 The bytes are a pure function of the model: entries are written in sorted order with a fixed
@@ -40,9 +41,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ModelFileError
-from ..files import read_npz, text_array, write_npz
-from .grid import BoxGrid
-from .transfer import TransferModel, content_digest, csr_from_arrays
+from ..model.grid import BoxGrid
+from ..model.transfer import TransferModel, csr_from_arrays
+from .container import content_digest, read_npz, text_array, write_npz
 
 __all__ = ["save_model", "load_model", "model_arrays", "FORMAT", "FORMAT_VERSION"]
 

@@ -1,8 +1,8 @@
 """The solution file format: a :class:`~lmcontrol.Solution` that travels without its model.
 
 ``res.save("sol.lmc")`` writes, and ``lmc.Solution.load("sol.lmc")`` reads, a zip of ``.npy``
-arrays (:func:`lmcontrol.files.write_npz`) with a content checksum, like a model file
-(:mod:`lmcontrol.model.io`):
+arrays (:func:`lmcontrol.io.container.write_npz`) with a content checksum, like a model file
+(:mod:`lmcontrol.io.model_file`):
 
 =====================  ========================================================================
 ``format``             the bytes ``lmcontrol.Solution``
@@ -58,9 +58,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError, SolutionFileError
-from .files import array_text, read_npz, text_array, to_jsonable, write_npz
-from .mdp import (
+from ..errors import InputError, SolutionFileError
+from ..mdp import (
     STRICT,
     Certificate,
     FarkasCertificate,
@@ -69,11 +68,12 @@ from .mdp import (
     check_farkas,
     restrict,
 )
-from .model.grid import BoxGrid
-from .model.transfer import TransferModel, content_digest
-from .solution import Solution, certificate_status, check_same_model
-from .status import Status
-from .validation import check_bool
+from ..model.grid import BoxGrid
+from ..model.transfer import TransferModel
+from ..solution import Solution, certificate_status, check_same_model
+from ..status import Status
+from ..validation import check_bool
+from .container import array_text, content_digest, read_npz, text_array, to_jsonable, write_npz
 
 __all__ = ["save_solution", "load_solution", "solution_arrays", "FORMAT", "FORMAT_VERSION",
            "SUFFIX"]

@@ -1,12 +1,11 @@
-"""The model layer: systems, the box grid, the Ulam build, the immutable TransferModel and its file.
+"""The model layer: systems, the box grid, the Ulam build and the immutable TransferModel.
 
-Nothing here knows about solvers: :mod:`lmcontrol.mdp` and everything above build on it.
+Nothing here knows about solvers: :mod:`lmcontrol.mdp` and everything above build on it. The
+model's file formats are :mod:`lmcontrol.io.model_file` and :mod:`lmcontrol.io.chunked`.
 """
 
 from . import distributed, systems
-from .chunked_io import load_chunked, save_chunked
 from .grid import EXIT_RULES, BoxGrid, Domain, check_exit
-from .io import load_model, save_model
 from .policy import full_policy, restricted_policy
 from .transfer import TransferModel
 from .ulam import discretize
@@ -20,10 +19,6 @@ __all__ = [
     "discretize",
     "distributed",
     "full_policy",
-    "load_chunked",
-    "load_model",
     "restricted_policy",
-    "save_chunked",
-    "save_model",
     "systems",
 ]

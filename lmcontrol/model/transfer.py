@@ -11,7 +11,6 @@ model is a new model: ``model.replace(G=2 * model.G)``.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -23,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..files import to_jsonable
+from ..io.container import content_digest, to_jsonable
 from .grid import BoxGrid
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -482,7 +481,7 @@ class TransferModel:
     @cached_property
     def digest(self) -> str:
         """SHA-256 of the model's content (what :meth:`save` writes), for caching and diffs."""
-        from .io import model_arrays
+        from ..io.model_file import model_arrays  # deferred: the format builds on this module
 
         return content_digest(model_arrays(self))
 
@@ -497,27 +496,16 @@ class TransferModel:
         """Write the model to ``path`` (a ``.npz`` file) atomically, with a checksum.
 
         The bytes written are a pure function of the model (no times, fixed zip metadata), so
-        two saves of the same model are identical. See :mod:`lmcontrol.model.io`.
+        two saves of the same model are identical. See :mod:`lmcontrol.io.model_file`.
         """
-        from .io import save_model
+        from ..io.model_file import save_model
 
         return save_model(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TransferModel:
         """Read a model written by :meth:`save`; refuse a truncated, corrupted or crafted file."""
-        from .io import load_model
+        from ..io.model_file import load_model
 
         return load_model(path)
 
-
-def content_digest(arrays: Mapping[str, np.ndarray]) -> str:
-    """SHA-256 over the sorted keys, dtypes, shapes and bytes of ``arrays``."""
-    h = hashlib.sha256()
-    for key in sorted(arrays):
-        arr = np.ascontiguousarray(arrays[key])
-        h.update(key.encode())
-        h.update(str(arr.dtype).encode())
-        h.update(str(arr.shape).encode())
-        h.update(arr.tobytes())
-    return h.hexdigest()
