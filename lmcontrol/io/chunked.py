@@ -43,10 +43,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, ModelFileError
-from ..model.grid import BoxGrid
 from ..model.transfer import FrozenCSR, TransferModel, csr_from_arrays
 from .container import atomic_write_text, read_npz, write_npz
-from .model_file import model_arrays
+from .model_file import _grid, _params, _scalar_int, model_arrays
 
 __all__ = ["save_chunked", "load_chunked", "is_chunked", "FORMAT", "FORMAT_VERSION",
            "MANIFEST"]
@@ -184,30 +183,9 @@ def _entry(folder: Path, item: Any) -> dict[str, np.ndarray]:
     return read_npz(path, ModelFileError, "chunk of an lmcontrol model")
 
 
-def _int(d: dict[str, np.ndarray], key: str) -> int:
-    arr = d[key]
-    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
-        raise InputError(key, arr, "expected an integer scalar")
-    return int(arr)
-
-
 def _csr(d: dict[str, np.ndarray], key: str, N: int) -> FrozenCSR:
     A = csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N, key)
     return FrozenCSR.freeze(A)
-
-
-def _grid(meta: dict[str, np.ndarray]) -> BoxGrid | None:
-    if "grid_lower" not in meta:
-        return None
-    shape = meta["grid_shape"]
-    if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
-        raise InputError("grid_shape", shape, "expected integer box counts")
-    if meta["grid_periodic"].dtype != bool:
-        raise InputError("grid_periodic", meta["grid_periodic"].dtype, "expected booleans")
-    labels = (json.loads(bytes(meta["grid_labels"]).decode()) if "grid_labels" in meta
-              else {})
-    return BoxGrid(meta["grid_lower"], meta["grid_upper"], tuple(int(s) for s in shape),
-                   meta["grid_periodic"], labels.get("names"), labels.get("units"))
 
 
 def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
@@ -226,13 +204,13 @@ def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
     try:
         files = manifest["files"]
         meta = _entry(folder, files["meta"])
-        N, M = _int(meta, "N"), _int(meta, "M")
+        N, M = _scalar_int(meta, "N"), _scalar_int(meta, "M")
         if N < 2 or M < 1 or manifest.get("N") != N or manifest.get("M") != M or not (
                 isinstance(files["controls"], list) and len(files["controls"]) == M):
             raise InputError("N/M", (N, M), "the manifest and the meta file disagree on the "
                              "numbers of boxes and controls")
         keep_noise = "L" in meta
-        L = _int(meta, "L") if keep_noise else 0
+        L = _scalar_int(meta, "L") if keep_noise else 0
         P, P_noise = [], []
         for a, item in enumerate(files["controls"]):
             d = _entry(folder, item)
@@ -240,9 +218,7 @@ def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
             if keep_noise:
                 P_noise.append(tuple(_csr(d, f"Pn{a}_{l}", N) for l in range(L)))
             del d
-        params = json.loads(bytes(meta["params"]).decode())
-        if not isinstance(params, dict):
-            raise InputError("params", type(params).__name__, "expected a JSON object")
+        params = _params(meta)
         model = TransferModel(tuple(P), meta["G"], meta["target"], meta["m"], meta["controls"],
                               _grid(meta), params, tuple(P_noise) if keep_noise else None)
     except ModelFileError:

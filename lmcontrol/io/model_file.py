@@ -95,6 +95,61 @@ def model_arrays(model: TransferModel) -> dict[str, np.ndarray]:
     return out
 
 
+def _scalar_int(d: dict[str, np.ndarray], key: str) -> int:
+    arr = d[key]
+    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(key, arr, "expected an integer scalar")
+    return int(arr)
+
+
+def _from_arrays(d: dict[str, np.ndarray]) -> TransferModel:
+    """The model of the entries :func:`model_arrays` writes, validated by
+    :func:`~lmcontrol.model.transfer.csr_from_arrays`, :class:`BoxGrid` and
+    :class:`TransferModel`."""
+    N, M = _scalar_int(d, "N"), _scalar_int(d, "M")
+    if N < 2 or M < 1 or M > 1_000_000:
+        raise InputError("N/M", (N, M), "expected N >= 2 boxes and M >= 1 controls")
+
+    def mat(key: str) -> Any:
+        return csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N,
+                               key)
+
+    P = tuple(mat(f"P{a}") for a in range(M))
+    P_noise = None
+    if "L" in d:
+        L = _scalar_int(d, "L")
+        if L < 1:
+            raise InputError("L", L, "expected L >= 1 noise values")
+        P_noise = tuple(tuple(mat(f"Pn{a}_{l}") for l in range(L)) for a in range(M))
+    grid = _grid(d)
+    params = _params(d)
+    params.pop("build_seconds", None)  # version-1 files stored the build time
+    return TransferModel(P, d["G"], d["target"], d["m"], d["controls"], grid, params, P_noise)
+
+
+def _grid(d: dict[str, np.ndarray]) -> BoxGrid | None:
+    """The stored grid (checked by :class:`BoxGrid`), or None; the reader of the ``grid_*``
+    entries :func:`model_arrays` writes (a chunked model's meta file holds the same)."""
+    if "grid_lower" not in d:
+        return None
+    shape = d["grid_shape"]
+    if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
+        raise InputError("grid_shape", shape, "expected integer box counts")
+    labels = json.loads(bytes(d["grid_labels"]).decode()) if "grid_labels" in d else {}
+    if d["grid_periodic"].dtype != bool:
+        raise InputError("grid_periodic", d["grid_periodic"].dtype, "expected booleans")
+    return BoxGrid(d["grid_lower"], d["grid_upper"], tuple(int(s) for s in shape),
+                   d["grid_periodic"], labels.get("names"), labels.get("units"))
+
+
+def _params(d: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The stored build parameters (a JSON object)."""
+    params = json.loads(bytes(d["params"]).decode())
+    if not isinstance(params, dict):
+        raise InputError("params", type(params).__name__, "expected a JSON object")
+    return params
+
+
 def save_model(model: TransferModel, path: str | os.PathLike[str]) -> Path:
     """Write ``model`` to ``path`` atomically (see the module docstring for the format)."""
     if not isinstance(model, TransferModel):
@@ -135,42 +190,3 @@ def load_model(path: str | os.PathLike[str]) -> TransferModel:
         raise ModelFileError(f"{str(path)!r} does not hold a valid model: "
                              f"{type(e).__name__}: {e}") from e
 
-
-def _scalar_int(d: dict[str, np.ndarray], key: str) -> int:
-    arr = d[key]
-    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
-        raise InputError(key, arr, "expected an integer scalar")
-    return int(arr)
-
-
-def _from_arrays(d: dict[str, np.ndarray]) -> TransferModel:
-    N, M = _scalar_int(d, "N"), _scalar_int(d, "M")
-    if N < 2 or M < 1 or M > 1_000_000:
-        raise InputError("N/M", (N, M), "expected N >= 2 boxes and M >= 1 controls")
-
-    def mat(key: str) -> Any:
-        return csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N,
-                               key)
-
-    P = tuple(mat(f"P{a}") for a in range(M))
-    P_noise = None
-    if "L" in d:
-        L = _scalar_int(d, "L")
-        if L < 1:
-            raise InputError("L", L, "expected L >= 1 noise values")
-        P_noise = tuple(tuple(mat(f"Pn{a}_{l}") for l in range(L)) for a in range(M))
-    grid = None
-    if "grid_lower" in d:
-        shape = d["grid_shape"]
-        if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
-            raise InputError("grid_shape", shape, "expected integer box counts")
-        labels = json.loads(bytes(d["grid_labels"]).decode()) if "grid_labels" in d else {}
-        if d["grid_periodic"].dtype != bool:
-            raise InputError("grid_periodic", d["grid_periodic"].dtype, "expected booleans")
-        grid = BoxGrid(d["grid_lower"], d["grid_upper"], tuple(int(s) for s in shape),
-                       d["grid_periodic"], labels.get("names"), labels.get("units"))
-    params = json.loads(bytes(d["params"]).decode())
-    if not isinstance(params, dict):
-        raise InputError("params", type(params).__name__, "expected a JSON object")
-    params.pop("build_seconds", None)  # version-1 files stored the build time
-    return TransferModel(P, d["G"], d["target"], d["m"], d["controls"], grid, params, P_noise)

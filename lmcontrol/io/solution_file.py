@@ -75,13 +75,10 @@ from ..status import Status
 from ..validation import check_bool
 from .container import array_text, content_digest, read_npz, text_array, to_jsonable, write_npz
 
-__all__ = ["save_solution", "load_solution", "solution_arrays", "FORMAT", "FORMAT_VERSION",
-           "SUFFIX"]
+__all__ = ["save_solution", "load_solution", "solution_arrays", "FORMAT", "FORMAT_VERSION"]
 
 FORMAT = "lmcontrol.Solution"
 FORMAT_VERSION = 1
-#: The suffix ``lmcontrol solve --out`` suggests.
-SUFFIX = ".lmc"
 
 _ARRAYS = ("V", "theta", "policy", "mu")
 _META_KEYS = {
@@ -119,8 +116,7 @@ def solution_arrays(solution: Solution) -> dict[str, np.ndarray]:
         else str(solution.claimed_status),
         "info": solution.info, "log": solution.log, "model_digest": solution.model_digest,
         "certificate": None if cert is None else cert.to_dict(),
-        "farkas": None if farkas is None else {k: v for k, v in asdict(farkas).items()
-                                               if k != "w"},
+        "farkas": None if farkas is None else _farkas_dict(farkas),
     }
     out: dict[str, np.ndarray] = {
         "format": text_array(FORMAT),
@@ -441,7 +437,15 @@ def _certificate(c: dict[str, Any], policy: np.ndarray | None, mu: np.ndarray | 
     return Certificate.from_dict(c, policy, mu, *enclosure)
 
 
+def _farkas_dict(farkas: FarkasCertificate) -> dict[str, Any]:
+    """The Farkas certificate's scalars as ``meta["farkas"]`` stores them (the vector ``w`` is
+    the entry ``farkas_w``); read back by :func:`_farkas`."""
+    return {k: v for k, v in asdict(farkas).items() if k != "w"}
+
+
 def _farkas(f: dict[str, Any], w: np.ndarray) -> FarkasCertificate:
+    """The Farkas certificate of :func:`_farkas_dict`'s scalars and the vector ``w``, every key
+    and type checked."""
     f = _dict(f, "farkas")
     names = {x.name for x in fields(FarkasCertificate)} - {"w"}
     if set(f) != names:
