@@ -129,6 +129,90 @@ def test_no_private_names_across_packages(path: Path) -> None:
             pytest.fail(f"{me}:{line} reaches into {target} for {private}")
 
 
+# ---------------------------------------------------------------------- import circles
+#: Circles that close only through an import inside a function. The persistence pairs stay
+#: while save/load are methods of the data classes their formats build (DEFERRED_UP); the
+#: other two are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
+DEFERRED_CIRCLES = [
+    {"lmcontrol.model.transfer", "lmcontrol.io.model_file"},
+    {"lmcontrol.solution", "lmcontrol.io.solution_file"},
+    {"lmcontrol.model.kernels", "lmcontrol.model._numba_kernels"},
+    {"lmcontrol.model.ulam", "lmcontrol.model.distributed"},
+]
+
+
+def _import_graph(deferred: bool) -> dict[str, set[str]]:
+    """Each lmcontrol module -> the lmcontrol modules it imports (``from pkg import mod`` is an
+    import of ``mod``): at import time (module level, outside ``if TYPE_CHECKING:``) or, with
+    ``deferred``, also inside functions."""
+    names = {_module_name(p) for p in MODULES}
+    graph: dict[str, set[str]] = {}
+    for path in MODULES:
+        me = _module_name(path)
+        tree = ast.parse(path.read_text())
+        typing_only = {n.lineno for node in ast.walk(tree) if isinstance(node, ast.If)
+                       and "TYPE_CHECKING" in ast.unparse(node.test)
+                       for n in ast.walk(node) if isinstance(n, ast.Import | ast.ImportFrom)}
+        skip = typing_only | (set() if deferred else _deferred_lines(path))
+        graph[me] = set()
+        for target, imported, line in _imports(path):
+            if line in skip or not target.startswith("lmcontrol"):
+                continue
+            for mod in [f"{target}.{n}" for n in imported if f"{target}.{n}" in names] or [
+                    target]:
+                while mod not in names:
+                    mod = mod.rpartition(".")[0]
+                if mod != me:
+                    graph[me].add(mod)
+    return graph
+
+
+def _circles(graph: dict[str, set[str]]) -> list[set[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[set[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while not comp or v not in comp:
+                comp.add(stack.pop())
+            if len(comp) > 1:
+                out.append(comp)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_circle_finder_finds_a_planted_circle() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
+    assert _circles(graph) == [{"a", "b", "c"}]
+    assert _circles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circle_at_import_time() -> None:
+    assert _circles(_import_graph(deferred=False)) == []
+
+
+def test_every_deferred_circle_is_a_known_one() -> None:
+    """Counting the imports inside functions too, the only circles are the listed ones (a
+    format and the data class whose save/load call it, and two that issue 20 removes)."""
+    unknown = [c for c in _circles(_import_graph(deferred=True)) if c not in DEFERRED_CIRCLES]
+    assert not unknown, f"new import circles: {unknown}"
+
+
 def test_public_names_of_the_api_import() -> None:
     import lmcontrol.mdp  # noqa: F401
 
