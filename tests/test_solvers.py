@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import warnings
 
-import cvxpy.settings as cs
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -142,37 +141,6 @@ def test_just_below_gamma_max_is_feasible(solver):
     assert np.allclose(sol.V[1:], [4.0, 7.0], rtol=tol(solver))
 
 
-# ----------------------------------------------------------------------------- status mapping
-@pytest.mark.parametrize(
-    ("native", "form", "expected"),
-    [
-        (cs.OPTIMAL, "primal", "optimal"),
-        (cs.OPTIMAL_INACCURATE, "dual", "optimal_inaccurate"),
-        (cs.INFEASIBLE, "primal", "infeasible"),
-        (cs.INFEASIBLE_INACCURATE, "primal", "infeasible"),
-        (cs.INFEASIBLE, "dual", "error"),  # V = 0 is always feasible
-        (cs.UNBOUNDED, "dual", "unbounded"),
-        (cs.UNBOUNDED_INACCURATE, "dual", "unbounded"),
-        (cs.UNBOUNDED, "primal", "error"),  # the primal objective is >= 0
-        (cs.INFEASIBLE_OR_UNBOUNDED, "primal", "infeasible"),
-        (cs.INFEASIBLE_OR_UNBOUNDED, "dual", "unbounded"),
-        (cs.USER_LIMIT, "primal", "time_limit"),
-        (cs.SOLVER_ERROR, "dual", "error"),
-        (None, "dual", "error"),
-    ],
-)
-def test_map_status(native, form, expected):
-    status, message = _cvxpy.map_status(native, form)
-    assert status == expected and isinstance(status, lmc.Status)
-    if native in (cs.INFEASIBLE_INACCURATE, cs.UNBOUNDED_INACCURATE):
-        assert "inaccurate" in message
-
-
-def test_map_status_infeasible_or_unbounded_wording():
-    assert _cvxpy.map_status(cs.INFEASIBLE, "dual", True)[0] == "unbounded"
-    assert _cvxpy.map_status(cs.INFEASIBLE, "primal", True)[0] == "infeasible"
-
-
 # ----------------------------------------------------------------------------- options, limits
 @pytest.mark.parametrize(
     ("solver", "key"),
@@ -235,38 +203,58 @@ def test_iteration_limit_is_honest():
     assert sol.iterations is not None and sol.iterations <= 5
 
 
-def test_scs_limit_worded_optimal_inaccurate_is_a_limit():
+def test_scs_limit_is_a_limit():
+    """SCS labels its unconverged iterate at max_iters UNBOUNDED_INACCURATE (on a feasible
+    value LP): its code alone says it stopped at a limit; its words are only recorded."""
     sol = _solve(chain_model(0.5), 1.9, "scs", "dual", max_iters=5, eps_abs=1e-12,
                  eps_rel=1e-12)
     assert sol.status == "time_limit", sol.summary()
-    assert "max_iters" in sol.native_status
+    assert sol.native_status.startswith("UNBOUNDED_INACCURATE") and "max_iters" in sol.native_status
 
 
-def test_failure_at_time_limit_is_time_limit(monkeypatch):
+def test_limit_without_a_solution_is_time_limit_from_the_code():
+    """SciPy's linprog returns no solution at its limit (status 1, x None); cvxpy would raise.
+    The status comes from the code, not from how long the run took."""
+    _cvxpy.clear_lp_cache()
+    sol = _solve(chain_model(), 1.5, "scipy", "primal", maxiter=1, presolve=False)
+    assert sol.status == "time_limit" and "limit" in sol.message, sol.summary()
+    assert sol.native_status.startswith("LIMIT_REACHED") and sol.V is None
+
+
+def test_no_wall_clock_heuristic(monkeypatch):
+    """A run that takes longer than its time limit but whose solver says optimal is optimal;
+    a failure without a solution is an error, however long it took."""
     import time
 
-    import cvxpy as cp
+    from lmcontrol.solvers.cvxpy.scipy import ScipyBackend
 
-    def slow_failure(self, *args, **kwargs):
+    real = ScipyBackend.solve_data
+
+    def slow(self, *args, **kwargs):
         time.sleep(0.06)
-        raise cp.error.SolverError("no solution")
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(cp.Problem, "solve", slow_failure)
+    monkeypatch.setattr(ScipyBackend, "solve_data", slow)
     _cvxpy.clear_lp_cache()
+    assert _solve(chain_model(), 1.5, "scipy", "primal", time_limit=0.05).status == "optimal"
+
+    def failed(self, problem, chain, data, options):
+        out = real(self, problem, chain, data, options)
+        out["status"], out["x"] = 4, None  # linprog's "numerical difficulties", no solution
+        time.sleep(0.06)
+        return out
+
+    monkeypatch.setattr(ScipyBackend, "solve_data", failed)
     sol = _solve(chain_model(), 1.5, "scipy", "primal", time_limit=0.05)
-    assert sol.status == "time_limit" and "time limit" in sol.message
-    sol = _solve(chain_model(), 1.5, "scipy", "primal", time_limit=100)
-    assert sol.status == "error" and "no solution" in sol.message
+    assert sol.status == "error" and "NUMERICAL_DIFFICULTIES" in sol.message, sol.summary()
     _cvxpy.clear_lp_cache()
 
 
 def test_solver_crash_becomes_error(monkeypatch):
-    import cvxpy as cp
-
     def crash(self, *args, **kwargs):
         raise ValueError("the solver crashed")
 
-    monkeypatch.setattr(cp.Problem, "solve", crash)
+    monkeypatch.setattr(_cvxpy.CvxpyBackend, "solve_data", crash)
     sol = _solve(chain_model(), 1.5, "highs", "primal")
     assert sol.status == "error" and "HIGHS" in sol.message and "crashed" in sol.message
     with pytest.raises(SolverError) as info:
@@ -287,6 +275,10 @@ def test_unknown_option_is_refused_before_solving_on_every_backend(solver, monke
         raise AssertionError("the solver ran despite an unknown option")
 
     monkeypatch.setattr(cp.Problem, "solve", no_solve)
+    monkeypatch.setattr(_cvxpy.CvxpyBackend, "solve_data", no_solve)
+    for backend in ("glop", "pdlp"):
+        if backend in INSTALLED:
+            monkeypatch.setattr(type(get_backend(backend)), "solve_data", no_solve)
     monkeypatch.setattr(highspy.Highs, "run", no_solve)
     monkeypatch.setattr(dp, "policy_iteration", no_solve)
     monkeypatch.setattr(dp, "value_iteration", no_solve)

@@ -8,19 +8,21 @@ The LP is passed as one :class:`highspy.HighsLp` built from CSC arrays (no Pytho
 * ``form="dual"``: columns V (free), minimize ``-m' V``, rows ``a n + j``:
   ``((I - gamma P^1_a) V)_j <= G^a_j``.
 
-**Sign conventions.** HiGHS reports duals with ``c - A' y = z`` (``z = col_dual``, the reduced
-costs): for the primal form the equality multipliers ``y = row_dual`` *are* the value function,
-``V = +row_dual``. (cvxpy's ``dual_value`` follows ``c + A' y - s = 0`` and is the opposite:
-``V = -dual_value`` there.) For the dual form, minimized as ``-m' V``, the multipliers of the
-``<=`` rows are ``row_dual <= 0`` and ``theta = -row_dual``.
+**Sign conventions** (the one statement for lmcontrol is in :mod:`lmcontrol.lp.problems`):
+HiGHS reports duals with ``c - A' y = z`` (``z = col_dual``, the reduced costs). The primal
+form's rows are written ``sum_a (I - gamma P^1_a') theta^a = m``, so their multipliers *are*
+the value function, ``V = +row_dual``. (cvxpy reports the opposite sign for the same row, but
+lmcontrol's cvxpy LP writes that row negated, so there too ``V = +dual_value``.) For the dual
+form, minimized as ``-m' V``, the multipliers of the ``<=`` rows are ``row_dual <= 0`` and
+``theta = -row_dual``.
 
-**Statuses.** ``kOptimal`` -> ``"optimal"`` (then certified by the registry); ``kInfeasible``
--> ``"infeasible"`` (primal form); ``kUnbounded`` -> ``"unbounded"`` (dual form);
-``kUnboundedOrInfeasible`` (what presolve often says) is resolved by the structure: the primal
-cannot be unbounded (``G >= 0``, ``theta >= 0``), so it is ``"infeasible"``; the dual cannot be
-infeasible (``V = 0`` is feasible for ``G >= 0``), so it is ``"unbounded"``. ``kTimeLimit`` and
-``kIterationLimit`` (and the objective/solution limits) -> ``"time_limit"``; everything else ->
-``"error"``.
+**Statuses** are one table, :data:`HIGHS_STATUS` (every ``HighsModelStatus``): ``kOptimal``
+-> ``"optimal"`` (then certified by the registry); ``kInfeasible`` -> ``"infeasible"`` (primal
+form); ``kUnbounded`` -> ``"unbounded"`` (dual form); ``kUnboundedOrInfeasible`` (what presolve
+often says) is resolved by the structure: the primal cannot be unbounded (``G >= 0``,
+``theta >= 0``), so it is ``"infeasible"``; the dual cannot be infeasible (``V = 0`` is feasible
+for ``G >= 0``), so it is ``"unbounded"``. ``kTimeLimit`` and ``kIterationLimit`` (and the
+objective/solution limits) -> ``"time_limit"``; everything else -> ``"error"``.
 
 **Options** (``lmc.solve(..., solver="highspy", presolve="off")``): ``presolve`` ("on" default,
 "off", "choose"; HiGHS presolve can dominate the run time on these LPs: record both),
@@ -40,6 +42,7 @@ candidate ``w`` with ``(I - gamma P^1_a) w <= 0`` for every a and ``m' w > 0``.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -49,8 +52,17 @@ from ..errors import InputError, SolverError
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
 from .base import FORMS, Backend, BackendResult
+from .status_table import (
+    Verdict,
+    infeasible,
+    infeasible_or_unbounded,
+    limit,
+    lookup,
+    same,
+    unbounded,
+)
 
-__all__ = ["HighspySimplex", "HighspyIPM", "HighspyPDLP", "build_lp", "map_status",
+__all__ = ["HighspySimplex", "HighspyIPM", "HighspyPDLP", "build_lp", "map_status", "HIGHS_STATUS",
            "basis_from_policy", "check_highs_options"]
 
 _STRATEGIES = {"auto": 0, "choose": 0, "dual": 1, "primal": 4}
@@ -144,31 +156,45 @@ def basis_from_policy(u: np.ndarray, M: int, form: str) -> Any:
     return basis
 
 
+def _highs_limit(name: str) -> Verdict:
+    return limit(name, f"HiGHS stopped at a limit ({name})")
+
+
+def _highs_error(name: str) -> Verdict:
+    return same(name, Status.ERROR, f"HiGHS ended with model status {name}")
+
+
+#: HiGHS's model statuses (``highspy.HighsModelStatus`` names) -> the shared set, per LP form.
+#: Used by the highspy backends and by cvxpy's HiGHS (``solver="highs"``), whose raw result
+#: carries the same name.
+HIGHS_STATUS: dict[str, Verdict] = {
+    "kOptimal": same("kOptimal", Status.OPTIMAL),
+    "kInfeasible": infeasible(
+        "kInfeasible",
+        dual="HiGHS reported the value (dual) LP infeasible, but V = 0 is feasible for G >= 0"),
+    "kUnbounded": unbounded(
+        "kUnbounded",
+        primal="HiGHS reported the measure (primal) LP unbounded, but its objective is "
+               "nonnegative"),
+    "kUnboundedOrInfeasible": infeasible_or_unbounded(
+        "kUnboundedOrInfeasible",
+        primal="HiGHS said 'unbounded or infeasible'; the measure LP cannot be unbounded "
+               "(G >= 0, theta >= 0), so it is infeasible",
+        dual="HiGHS said 'unbounded or infeasible'; the value LP cannot be infeasible "
+             "(V = 0 is feasible), so it is unbounded"),
+    **{name: _highs_limit(name) for name in ("kTimeLimit", "kIterationLimit", "kObjectiveBound",
+                                             "kObjectiveTarget", "kSolutionLimit")},
+    **{name: _highs_error(name) for name in (
+        "kNotset", "kLoadError", "kModelError", "kPresolveError", "kSolveError",
+        "kPostsolveError", "kModelEmpty", "kUnknown", "kInterrupt", "kMemoryLimit",
+        "kHighsInterrupt")},
+}
+
+
 def map_status(native: str, form: str) -> tuple[Status, str]:
-    """Map a HiGHS model status name (e.g. ``"kOptimal"``) to the shared set, with a reason."""
-    if native == "kOptimal":
-        return Status.OPTIMAL, ""
-    if native == "kInfeasible":
-        if form == "primal":
-            return Status.INFEASIBLE, ""
-        return Status.ERROR, ("HiGHS reported the value (dual) LP infeasible, but V = 0 is "
-                              "feasible for G >= 0")
-    if native == "kUnbounded":
-        if form == "dual":
-            return Status.UNBOUNDED, ""
-        return Status.ERROR, ("HiGHS reported the measure (primal) LP unbounded, but its objective "
-                       "is nonnegative")
-    if native == "kUnboundedOrInfeasible":
-        if form == "primal":
-            return Status.INFEASIBLE, ("HiGHS said 'unbounded or infeasible'; the measure LP "
-                                       "cannot be unbounded (G >= 0, theta >= 0), so it is "
-                                       "infeasible")
-        return Status.UNBOUNDED, ("HiGHS said 'unbounded or infeasible'; the value LP cannot be "
-                           "infeasible (V = 0 is feasible), so it is unbounded")
-    if native in ("kTimeLimit", "kIterationLimit", "kObjectiveBound", "kObjectiveTarget",
-                  "kSolutionLimit"):
-        return Status.TIME_LIMIT, f"HiGHS stopped at a limit ({native})"
-    return Status.ERROR, f"HiGHS ended with model status {native}"
+    """A HiGHS model status name (e.g. ``"kOptimal"``) -> ``(shared status, reason)``, read
+    from :data:`HIGHS_STATUS`."""
+    return lookup(HIGHS_STATUS, native, form, f"HiGHS ended with model status {native}")
 
 
 class _HighspyBackend(Backend):
@@ -248,85 +274,98 @@ class _HighspyBackend(Backend):
     def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> BackendResult:
         recorded, highs_opts, policy = self._options(mdp, options)
-        hs = _highspy()
-        M, n = mdp.M, mdp.n
         t0 = time.perf_counter()
         try:
-            lp = build_lp(mdp, gamma, form)
-            h = hs.Highs()
-            h.setOptionValue("output_flag", False)
-            for key, value in highs_opts.items():
-                if isinstance(value, np.generic):
-                    value = value.item()
-                st = h.setOptionValue(key, value)
-                if st == hs.HighsStatus.kError:
-                    raise InputError(key, value, "Not a valid HiGHS option or value; see "
-                                     "https://ergo-code.github.io/HiGHS/stable/options/"
-                                     "definitions/", problem="rejected by HiGHS")
-            if time_limit is not None:
-                h.setOptionValue("time_limit", float(time_limit))
-            if h.passModel(lp) == hs.HighsStatus.kError:
-                raise SolverError("HiGHS rejected the LP (passModel returned kError)")
-            if policy is not None:
-                if h.setBasis(basis_from_policy(policy, M, form)) == hs.HighsStatus.kError:
-                    raise SolverError("HiGHS rejected the starting basis built from the policy")
-            if "threads" in highs_opts:
-                # HiGHS's thread pool is global: a new thread count needs a fresh scheduler
-                hs.Highs.resetGlobalScheduler(True)
+            h = _configured(build_lp(mdp, gamma, form), highs_opts, time_limit,
+                            None if policy is None else basis_from_policy(policy, mdp.M, form))
             compile_time = time.perf_counter() - t0
             t1 = time.perf_counter()
             run_status = h.run()
             solve_time = time.perf_counter() - t1
-            status_obj = h.getModelStatus()
-            native = status_obj.name if hasattr(status_obj, "name") else str(status_obj)
-            native = native.split(".")[-1]
-            info = h.getInfo()
-            sol = h.getSolution()
-            counts = {"simplex_iterations": int(info.simplex_iteration_count),
-                      "ipm_iterations": int(info.ipm_iteration_count),
-                      "crossover_iterations": int(info.crossover_iteration_count),
-                      "pdlp_iterations": int(info.pdlp_iteration_count)}
-            obj = float(info.objective_function_value)
-            value_valid, dual_valid = bool(sol.value_valid), bool(sol.dual_valid)
-            col = np.asarray(sol.col_value, dtype=float) if value_valid else None
-            row_dual = np.asarray(sol.row_dual, dtype=float) if dual_valid else None
-            run_time = float(h.getRunTime())
-            ray = None
-            if native in ("kInfeasible", "kUnbounded", "kUnboundedOrInfeasible"):
-                ray = _ray(h, form)
+            out = _read(h, form)
         except (InputError, SolverError):
             raise
         except Exception as e:  # any highspy failure
             raise SolverError(f"highspy failed: {type(e).__name__}: {e}") from e
-        status, reason = map_status(native, form)
-        if run_status == hs.HighsStatus.kError and status is Status.ERROR:
-            reason += " (Highs.run() returned kError)"
-
-        V = theta = None
-        if col is not None and row_dual is not None:
-            if form == "primal":
-                theta = col.reshape(M, n)
-                V = row_dual  # HiGHS sign: V = +row_dual (cvxpy: V = -dual_value)
-            else:
-                V = col
-                theta = -row_dual.reshape(M, n)  # <= rows of a min problem: row_dual <= 0
-        objective = obj if form == "primal" else -obj
-        if self.highs_solver == "simplex":
-            iterations = counts["simplex_iterations"]
-        elif self.highs_solver == "ipm":
-            iterations = counts["ipm_iterations"]
-        else:
-            iterations = counts["pdlp_iterations"]
-        message = reason
+        status, message = map_status(out.native, form)
+        if run_status == _highspy().HighsStatus.kError and status is Status.ERROR:
+            message += " (Highs.run() returned kError)"
+        V, theta = _values(out, form, mdp.M, mdp.n)
         if status is Status.OPTIMAL and (V is None or theta is None):
             status = Status.ERROR
             message = "HiGHS reported optimal without a valid primal-dual solution"
-        return BackendResult(status, native_status=native, V=V, theta=theta, objective=objective,
-                             iterations=iterations, compile_time=compile_time,
+        key = {"simplex": "simplex_iterations", "ipm": "ipm_iterations"}.get(
+            self.highs_solver, "pdlp_iterations")
+        return BackendResult(status, native_status=out.native, V=V, theta=theta,
+                             iterations=out.counts[key], compile_time=compile_time,
                              solve_time=solve_time, message=message,
-                             options={**recorded, "form": form}, farkas_candidate=ray,
-                             info={**counts, "highs_run_time": run_time},
-                             time_limit_hit=status is Status.TIME_LIMIT)
+                             options={**recorded, "form": form}, farkas_candidate=out.ray,
+                             info={**out.counts, "highs_run_time": out.run_time})
+
+
+def _configured(lp: Any, highs_opts: dict[str, Any], time_limit: float | None,
+                basis: Any) -> Any:
+    """A ``highspy.Highs`` holding ``lp``, with the options, time limit and starting basis."""
+    hs = _highspy()
+    h = hs.Highs()
+    h.setOptionValue("output_flag", False)
+    for key, value in highs_opts.items():
+        if isinstance(value, np.generic):
+            value = value.item()
+        if h.setOptionValue(key, value) == hs.HighsStatus.kError:
+            raise InputError(key, value, "Not a valid HiGHS option or value; see "
+                             "https://ergo-code.github.io/HiGHS/stable/options/"
+                             "definitions/", problem="rejected by HiGHS")
+    if time_limit is not None:
+        h.setOptionValue("time_limit", float(time_limit))
+    if h.passModel(lp) == hs.HighsStatus.kError:
+        raise SolverError("HiGHS rejected the LP (passModel returned kError)")
+    if basis is not None and h.setBasis(basis) == hs.HighsStatus.kError:
+        raise SolverError("HiGHS rejected the starting basis built from the policy")
+    if "threads" in highs_opts:
+        # HiGHS's thread pool is global: a new thread count needs a fresh scheduler
+        hs.Highs.resetGlobalScheduler(True)
+    return h
+
+
+@dataclass(frozen=True)
+class _Readout:
+    """What a finished ``Highs`` run reports: model status name, iteration counts, the primal
+    columns and row duals (None where HiGHS marks them invalid) and the Farkas candidate."""
+
+    native: str
+    counts: dict[str, int]
+    col: np.ndarray | None
+    row_dual: np.ndarray | None
+    run_time: float
+    ray: np.ndarray | None
+
+
+def _read(h: Any, form: str) -> _Readout:
+    status_obj = h.getModelStatus()
+    native = status_obj.name if hasattr(status_obj, "name") else str(status_obj)
+    native = native.split(".")[-1]
+    info = h.getInfo()
+    sol = h.getSolution()
+    counts = {"simplex_iterations": int(info.simplex_iteration_count),
+              "ipm_iterations": int(info.ipm_iteration_count),
+              "crossover_iterations": int(info.crossover_iteration_count),
+              "pdlp_iterations": int(info.pdlp_iteration_count)}
+    col = np.asarray(sol.col_value, dtype=float) if bool(sol.value_valid) else None
+    row_dual = np.asarray(sol.row_dual, dtype=float) if bool(sol.dual_valid) else None
+    claim = map_status(native, form)[0]
+    ray = _ray(h, form) if claim.is_infeasibility_claim else None
+    return _Readout(native, counts, col, row_dual, float(h.getRunTime()), ray)
+
+
+def _values(out: _Readout, form: str, M: int, n: int) -> tuple[np.ndarray | None,
+                                                                np.ndarray | None]:
+    """``(V, theta)`` from HiGHS's columns and row duals (signs: see the module docstring)."""
+    if out.col is None or out.row_dual is None:
+        return None, None
+    if form == "primal":
+        return out.row_dual, out.col.reshape(M, n)  # V = +row_dual
+    return out.col, -out.row_dual.reshape(M, n)  # <= rows of a min problem: row_dual <= 0
 
 
 class HighspySimplex(_HighspyBackend):
@@ -361,7 +400,8 @@ def _ray(h: Any, form: str) -> np.ndarray | None:
 
     Primal form: the dual ray y of the equality rows satisfies ``A' y <= 0`` up to sign, i.e.
     ``(I - gamma P^1_a) y <= 0``. Dual form: the primal ray d of V satisfies ``(I - gamma
-    P^1_a) d <= 0`` with ``-m' d < 0``. lmcontrol tries both signs (the check decides).
+    P^1_a) d <= 0`` with ``-m' d < 0``. HiGHS's sign is not relied on: the sign that makes the
+    larger entries positive is offered, and lmcontrol's Farkas check decides.
     """
     try:
         if form == "primal":

@@ -5,14 +5,16 @@ these LPs, presolve on), so the answer is a vertex and the extracted policy has 
 box. A time limit is HiGHS's ``time_limit`` option (seconds). HiGHS options pass through by
 their HiGHS names, e.g. ``lmc.solve(model, solver="highs", presolve="off")``; HiGHS's own
 ``solver`` option clashes with lmcontrol's argument, so write it ``highs_solver="ipm"`` (or pass
-``highs_options={"solver": "ipm"}``, which cvxpy merges in).
+``highs_options={"solver": "ipm"}``, which cvxpy merges in). Statuses: the highspy backends'
+table :data:`lmcontrol.solvers.highspy.HIGHS_STATUS`, from the model status name in cvxpy's raw
+result.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from ..highspy import check_highs_options
+from ..highspy import HIGHS_STATUS, check_highs_options
 from .runner import CvxpyBackend
 
 __all__ = ["HighsBackend"]
@@ -27,6 +29,10 @@ class HighsBackend(CvxpyBackend):
     description = "HiGHS through cvxpy (dual simplex by default: vertex solutions)"
     defaults: dict[str, Any] = {}
     time_limit_option = "time_limit"
+    status_table = HIGHS_STATUS
+
+    def native_code(self, raw: Any) -> str:
+        return str(raw["model_status"])
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         opts = dict(options)

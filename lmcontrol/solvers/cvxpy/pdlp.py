@@ -6,7 +6,10 @@ size one (``scale=True``: m / max m, G / max G, undone exactly) and tighter term
 PDLP's own defaults are 1e-6). cvxpy turns on PDLP's GLOP presolve.
 Options: ``parameters_proto`` (an ``ortools.pdlp.solvers_pb2.PrimalDualHybridGradientParams``,
 merged over the defaults), or the shortcuts ``eps_optimal_absolute``, ``eps_optimal_relative``
-and ``iteration_limit``. A time limit is cvxpy's ``time_limit_sec`` for PDLP.
+and ``iteration_limit``. A time limit is cvxpy's ``time_limit_sec`` for PDLP. Statuses:
+:data:`PDLP_STATUS`, from PDLP's ``TerminationReason`` (kept by
+:func:`~lmcontrol.solvers.cvxpy.runner.solve_keeping_code`); a numerical error is ``"error"``
+(cvxpy calls it a user limit).
 """
 
 from __future__ import annotations
@@ -14,10 +17,47 @@ from __future__ import annotations
 from typing import Any
 
 from ...errors import InputError
+from ...status import Status
 from ..base import positive_option
-from .runner import CvxpyBackend, check_proto_options, option_error
+from ..status_table import Verdict, infeasible, infeasible_or_unbounded, limit, same, unbounded
+from .runner import CvxpyBackend, check_proto_options, option_error, solve_keeping_code
 
-__all__ = ["PdlpBackend", "default_parameters"]
+__all__ = ["PdlpBackend", "default_parameters", "PDLP_STATUS"]
+
+
+def _error(name: str) -> Verdict:
+    return same(name, Status.ERROR, f"PDLP ended with {name}")
+
+
+def _limit(name: str) -> Verdict:
+    return limit(name, f"PDLP stopped at a limit ({name})")
+
+
+#: PDLP's ``TerminationReason`` values (``ortools.pdlp.solve_log_pb2``) -> the shared set.
+PDLP_STATUS: dict[int, Verdict] = {
+    1: same("TERMINATION_REASON_OPTIMAL", Status.OPTIMAL),
+    2: infeasible("TERMINATION_REASON_PRIMAL_INFEASIBLE",
+                  dual="PDLP reported the value LP infeasible, which cannot be: V = 0 is "
+                  "feasible since G >= 0; a numerical failure"),
+    3: unbounded("TERMINATION_REASON_DUAL_INFEASIBLE",
+                 primal="PDLP reported the measure LP unbounded, which cannot be: its "
+                 "objective is >= 0 since G >= 0 and theta >= 0; a numerical failure"),
+    11: infeasible_or_unbounded(
+        "TERMINATION_REASON_PRIMAL_OR_DUAL_INFEASIBLE",
+        primal="PDLP reported primal or dual infeasible; the measure LP is bounded below, so "
+               "it is infeasible",
+        dual="PDLP reported primal or dual infeasible; the value LP is feasible (V = 0), so "
+             "it is unbounded"),
+    **{code: _limit(name) for code, name in (
+        (4, "TERMINATION_REASON_TIME_LIMIT"), (5, "TERMINATION_REASON_ITERATION_LIMIT"),
+        (8, "TERMINATION_REASON_KKT_MATRIX_PASS_LIMIT"))},
+    **{code: _error(name) for code, name in (
+        (0, "TERMINATION_REASON_UNSPECIFIED"), (6, "TERMINATION_REASON_NUMERICAL_ERROR"),
+        (7, "TERMINATION_REASON_OTHER"), (9, "TERMINATION_REASON_INVALID_PROBLEM"),
+        (10, "TERMINATION_REASON_INVALID_PARAMETER"),
+        (12, "TERMINATION_REASON_INTERRUPTED_BY_USER"),
+        (13, "TERMINATION_REASON_INVALID_INITIAL_SOLUTION"))},
+}
 
 #: the termination tolerances lmcontrol sets (PDLP's own defaults are 1e-6): a margin below
 #: the certificate's strict 1e-6 (the trade-off measured is in benchmarks/results/).
@@ -46,6 +86,14 @@ class PdlpBackend(CvxpyBackend):
     description = "PDLP (OR-Tools first-order) through cvxpy; scaled data, tol 1e-7"
     defaults: dict[str, Any] = {}
     time_limit_option = "time_limit_sec"
+    status_table = PDLP_STATUS
+
+    def solve_data(self, problem: Any, chain: Any, data: Any, options: dict[str, Any]) -> Any:
+        return solve_keeping_code(problem, chain, data, options,
+                                  lambda log: log.termination_reason)
+
+    def native_code(self, raw: Any) -> int | None:
+        return raw["native_status"]
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         from ortools.pdlp import solvers_pb2

@@ -20,14 +20,18 @@ Nothing here imports cvxpy at module import time. :func:`run_cvxpy` then
    and the highspy backends;
 4. solves with ``warm_start=False`` (cvxpy would otherwise warm-start HiGHS and OSQP from the
    previous answer, which falsifies timings and hides failures), the backend's defaults merged
-   under the user's options, and the time limit mapped to the solver's own option;
-5. maps cvxpy's status into the shared set and reads V and theta from variables and constraint
-   duals (sign conventions in :mod:`lmcontrol.lp`) *only* when a solution is present (cvxpy fills
-   ``.value`` even for inaccurate or time-limited runs; the registry certifies every answer);
-6. reads a stop at a limit as ``"time_limit"`` whatever cvxpy calls it: SCS words its
-   iteration or time limit as ``optimal_inaccurate`` and even ``unbounded_inaccurate`` (on a
-   feasible LP), SciPy as ``optimal_inaccurate``, and SciPy and GLOP return no solution at a
-   time limit, which cvxpy raises as a failure;
+   under the user's options, and the time limit mapped to the solver's own option. It takes
+   ``Problem.solve``'s three steps itself (``get_problem_data``, the solver's
+   ``solve_via_data``, ``unpack_results``) so that it keeps the solver's raw result;
+5. reads the claim from the solver's *native* status code in that raw result, through the
+   backend's declarative :attr:`CvxpyBackend.status_table`
+   (:mod:`lmcontrol.solvers.status_table`): a stop at a time or iteration limit is
+   ``"time_limit"`` because the code says so (SCS's inaccurate codes, OSQP's
+   ``MAX_ITER_REACHED``, Clarabel's ``MaxIterations``, SciPy's status 1, ...), with or without
+   a solution; no solver message is parsed and no wall clock is compared with the limit;
+6. reads V and theta from variables and constraint duals (sign conventions in
+   :mod:`lmcontrol.lp.problems`) *only* when a solution is present (cvxpy fills ``.value`` even
+   for inaccurate or time-limited runs; the registry certifies every answer);
 7. on a primal ``"infeasible"``, hands the solver's Farkas ray (the balance constraint's dual
    value, where cvxpy gives one) to :func:`lmcontrol.solve`, which verifies it (or finds its own
    proof) before reporting ``"infeasible"``.
@@ -35,10 +39,8 @@ Nothing here imports cvxpy at module import time. :func:`run_cvxpy` then
 Measured timings and accuracies of every backend live in ``benchmarks/`` (``bench_solvers.py``
 and ``benchmarks/results/``), not here.
 
-Structural facts used in the status mapping: ``V = 0`` is feasible for the dual LP (G >= 0), and
-the primal objective is bounded below by 0 (G >= 0, theta >= 0). So a solver's "infeasible or
-unbounded" means "primal infeasible" in the primal form and "dual unbounded" in the dual form,
-while a claimed "unbounded" primal or "infeasible" dual cannot be true and is reported ``error``.
+The structural facts the status tables use (a claimed "unbounded" measure LP or "infeasible"
+value LP cannot be true and is ``error``) are stated in :mod:`lmcontrol.solvers.status_table`.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ from __future__ import annotations
 import importlib.util
 import time
 import weakref
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -54,12 +58,13 @@ from ...errors import InputError, SolverError
 from ...mdp.restricted import RestrictedMDP
 from ...status import Status
 from ..base import Backend, BackendResult, positive_option
+from ..status_table import StatusTable, lookup, native_text
 
 if TYPE_CHECKING:  # pragma: no cover
     from ...lp.problems import MeasureLP, ValueLP
 
-__all__ = ["CvxpyBackend", "run_cvxpy", "build_lp", "clear_lp_cache", "map_status",
-           "scaling_for", "native_detail", "option_error", "check_proto_options"]
+__all__ = ["CvxpyBackend", "run_cvxpy", "build_lp", "clear_lp_cache", "scaling_for",
+           "option_error", "check_proto_options", "solve_keeping_code"]
 
 #: Built LPs, per restricted model (immutable, so an LP can never go stale), form and scaling.
 _LP_CACHE: weakref.WeakKeyDictionary[RestrictedMDP, dict[tuple, Any]] = \
@@ -126,81 +131,6 @@ def build_lp(mdp: RestrictedMDP, gamma: float, form: str, scale: tuple[float, fl
     return lp, time.perf_counter() - t0, False
 
 
-def map_status(cvxpy_status: str | None, form: str,
-               infeasible_or_unbounded: bool = False) -> tuple[Status, str]:
-    """cvxpy's status -> ``(shared status, message)`` for the LP ``form`` that was solved.
-
-    ``infeasible_or_unbounded``: the solver words "infeasible or unbounded" as ``infeasible``
-    (GLOP does when its presolve decides). The value LP is feasible, so for the dual form such
-    an ``infeasible`` is read as ``unbounded``.
-    """
-    import cvxpy.settings as s
-
-    st = cvxpy_status
-    if infeasible_or_unbounded and form == "dual" and st in (s.INFEASIBLE,
-                                                             s.INFEASIBLE_INACCURATE):
-        return Status.UNBOUNDED, (f"the solver reported {st}, which for it means infeasible or "
-                           "unbounded; the value LP is feasible (V = 0), so it is unbounded")
-    if st == s.OPTIMAL:
-        return Status.OPTIMAL, ""
-    if st == s.OPTIMAL_INACCURATE:
-        return Status.OPTIMAL_INACCURATE, "the solver reported optimal_inaccurate"
-    if st in (s.INFEASIBLE, s.INFEASIBLE_INACCURATE):
-        inacc = st == s.INFEASIBLE_INACCURATE
-        if form == "primal":
-            return Status.INFEASIBLE, ("the solver reported infeasible_inaccurate (infeasibility "
-                                "detected at a loose tolerance)" if inacc else "")
-        return Status.ERROR, (f"the solver reported the value LP {st}, which cannot be: V = 0 is "
-                       "feasible since G >= 0; a numerical failure")
-    if st in (s.UNBOUNDED, s.UNBOUNDED_INACCURATE):
-        inacc = st == s.UNBOUNDED_INACCURATE
-        if form == "dual":
-            return Status.UNBOUNDED, ("the solver reported unbounded_inaccurate (unboundedness "
-                               "detected at a loose tolerance)" if inacc else "")
-        return Status.ERROR, (f"the solver reported the measure LP {st}, which cannot be: its "
-                       "objective is >= 0 since G >= 0 and theta >= 0; a numerical failure")
-    if st == getattr(s, "INFEASIBLE_OR_UNBOUNDED", "infeasible_or_unbounded"):
-        if form == "primal":
-            return Status.INFEASIBLE, ("the solver reported infeasible_or_unbounded; the measure "
-                                       "LP is bounded below, so it is infeasible")
-        return Status.UNBOUNDED, ("the solver reported infeasible_or_unbounded; the value LP is "
-                           "feasible (V = 0), so it is unbounded")
-    if st == s.USER_LIMIT:
-        return Status.TIME_LIMIT, "the solver stopped at a user limit (time or iteration limit)"
-    return Status.ERROR, f"the solver returned status {st!r}"
-
-
-def native_detail(problem: Any) -> str:
-    """The solver's own status words where cvxpy keeps them (SCS, OSQP, Clarabel), else ""."""
-    stats = getattr(problem, "solver_stats", None)
-    extra = getattr(stats, "extra_stats", None) if stats is not None else None
-    if extra is None:
-        return ""
-    try:
-        if isinstance(extra, dict):
-            info = extra.get("info")
-            if isinstance(info, dict) and isinstance(info.get("status"), str):
-                return info["status"]  # SCS
-            return ""
-        info = getattr(extra, "info", None)
-        if info is not None and isinstance(getattr(info, "status", None), str):
-            return info.status  # OSQP
-        st = getattr(extra, "status", None)  # Clarabel
-        return str(st) if st is not None and not isinstance(st, int | float) else ""
-    except Exception:  # pragma: no cover - best effort only
-        return ""
-
-
-def _limit_words(detail: str) -> bool:
-    d = detail.lower()
-    return any(w in d for w in ("reached max_iters", "reached time_limit", "maximum iterations",
-                                "time limit reached", "maxiterations", "maxtime"))
-
-
-def _at_time_limit(wall: float, time_limit: float | None) -> bool:
-    return time_limit is not None and wall >= 0.9 * float(time_limit)
-
-
 def _recordable(value: Any) -> Any:
     """Protobuf parameters (GLOP, PDLP) as one line of text, for ``Solution.options``."""
     if hasattr(value, "SerializeToString") and hasattr(value, "ListFields"):
@@ -217,8 +147,28 @@ def _join(a: str, b: str) -> str:
     return b if not a else f"{a}; {b}"
 
 
-def _solution_present(status: Status) -> bool:
-    return status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE, Status.TIME_LIMIT)
+@dataclass(frozen=True)
+class _Plan:
+    """What one :func:`run_cvxpy` call does: the solver's options, the data scaling, the
+    runner's own options, and the options the Solution records."""
+
+    solver_opts: dict[str, Any]
+    scale: tuple[float, float]
+    canon_backend: str
+    reuse: bool
+    recorded: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What the solver returned: its native code (as text), the claim read from the backend's
+    status table, whether cvxpy unpacked a solution, and the wall time of the solve."""
+
+    native: str
+    status: Status
+    message: str
+    unpacked: bool
+    wall: float
 
 
 def run_cvxpy(
@@ -236,11 +186,21 @@ def run_cvxpy(
     = 1, :meth:`~lmcontrol.mdp.RestrictedMDP.normalized`; a pair applies further factors),
     ``canon_backend`` (default
     :data:`lmcontrol.lp.DEFAULT_CANON_BACKEND`) and ``reuse`` (True: re-use a built LP). Every
-    other option goes to the solver, over ``backend.defaults``. The solver runs verbosely (its
-    output is captured into the Solution's log, or shown with ``lmc.solve(..., verbose=True)``).
+    other option goes to the solver, over ``backend.defaults``.
     """
-    import cvxpy as cp
+    plan = _plan(backend, mdp, options, time_limit)
+    try:
+        lp, build_time, reused = build_lp(mdp, gamma, form, plan.scale, reuse=plan.reuse)
+    except MemoryError as e:
+        raise SolverError(f"building the {form} LP for cvxpy ran out of memory") from e
+    run = _solve(backend, lp, form, plan)
+    return _result(backend, lp, form, plan, run,
+                   {"build_time": build_time, "reused_lp": reused})
 
+
+def _plan(backend: CvxpyBackend, mdp: RestrictedMDP, options: dict[str, Any],
+          time_limit: float | None) -> _Plan:
+    """Split the runner's options from the solver's and check both before any work."""
     from ...lp.problems import DEFAULT_CANON_BACKEND
 
     opts = dict(options)
@@ -255,32 +215,26 @@ def run_cvxpy(
     solver_opts = backend.solver_options(opts, time_limit)
     backend.check_solver_options(solver_opts)  # unknown or ill-typed: InputError, before solving
     sm, sg = scaling_for(mdp, scale)
-    used = {**{k: _recordable(v) for k, v in solver_opts.items()}, "scale": scale,
-            "scale_m": sm, "scale_G": sg, "canon_backend": canon_backend}
+    recorded = {**{k: _recordable(v) for k, v in solver_opts.items()}, "scale": scale,
+                "scale_m": sm, "scale_G": sg, "canon_backend": canon_backend}
+    return _Plan(solver_opts, (sm, sg), canon_backend, reuse, recorded)
 
-    try:
-        lp, build_time, reused = build_lp(mdp, gamma, form, (sm, sg), reuse=reuse)
-    except InputError:
-        raise
-    except MemoryError as e:
-        raise SolverError(f"building the {form} LP for cvxpy ran out of memory") from e
 
+def _solve(backend: CvxpyBackend, lp: Any, form: str, plan: _Plan) -> _Run:
+    """Compile, run the solver and unpack its answer, as ``Problem.solve`` does, but keeping
+    the solver's raw result: the claim is read from its native status code."""
+    import cvxpy as cp
+
+    prob = lp.problem
+    opts = backend.copy_options(plan.solver_opts)
     t0 = time.perf_counter()
     try:
-        lp.problem.solve(solver=backend.solver, warm_start=False, verbose=False,
-                         canon_backend=canon_backend, **backend.copy_options(solver_opts))
+        data, chain, inverse = prob.get_problem_data(
+            backend.solver, canon_backend=plan.canon_backend, solver_opts=opts)
+        raw = backend.solve_data(prob, chain, data, opts)
+        code = backend.native_code(raw)
+        unpacked = _unpack(prob, raw, chain, inverse)
     except cp.error.SolverError as e:
-        wall = time.perf_counter() - t0
-        if _at_time_limit(wall, time_limit):
-            # SciPy and GLOP return no solution at their time limit and cvxpy raises
-            return BackendResult(status=Status.TIME_LIMIT, native_status="SolverError",
-                                 compile_time=build_time, solve_time=wall,
-                                 message=f"the solver stopped at the time limit "
-                                 f"({time_limit:g} s) without a solution (cvxpy: {e})",
-                                 options=used,
-                                 info={"build_time": build_time, "reused_lp": reused,
-                                       "wall_time": wall, "cvxpy_solver": backend.solver},
-                                 time_limit_hit=True)
         raise SolverError(f"cvxpy solver {backend.solver} failed on the {form} LP: {e}") from e
     except (KeyboardInterrupt, SystemExit):
         raise
@@ -288,61 +242,69 @@ def run_cvxpy(
         raise SolverError(f"cvxpy solver {backend.solver} raised {type(e).__name__} on the "
                           f"{form} LP: {e}") from e
     wall = time.perf_counter() - t0
+    table = backend.status_table
+    status, message = lookup(table, code, form, f"the solver returned status {code!r}")
+    native = native_text(table, code, backend.native_words(raw))
+    if not unpacked and status is not Status.TIME_LIMIT and not status.is_infeasibility_claim:
+        # cvxpy found no solution in the raw result: a solver failure, as Problem.solve raises
+        raise SolverError(f"cvxpy solver {backend.solver} failed on the {form} LP: the solver "
+                          f"returned {native}" + (f" ({message})" if message else ""))
+    return _Run(native, status, message, unpacked, wall)
 
+
+def _unpack(prob: Any, raw: Any, chain: Any, inverse: Any) -> bool:
+    """Put the solver's answer into the problem's variables; False where cvxpy finds none
+    (its status for the raw result is an error, e.g. no solution at a time limit)."""
+    import cvxpy as cp
+
+    try:
+        prob.unpack_results(raw, chain, inverse)
+    except cp.error.SolverError:
+        return False
+    return True
+
+
+def _result(backend: CvxpyBackend, lp: Any, form: str, plan: _Plan, run: _Run,
+            build: dict[str, Any]) -> BackendResult:
+    """The BackendResult of a finished run: V and theta only when a solution is present."""
     prob = lp.problem
-    compile_time = float(prob.compilation_time or 0.0) + build_time
-    stats = prob.solver_stats
-    solve_time = getattr(stats, "solve_time", None) if stats is not None else None
+    cvxpy_compile = float(prob.compilation_time or 0.0)
+    stats = prob.solver_stats if run.unpacked else None  # not stale stats of an earlier solve
+    solve_time = getattr(stats, "solve_time", None)
     if solve_time is None or not np.isfinite(solve_time):
-        solve_time = max(wall - float(prob.compilation_time or 0.0), 0.0)
-    iters = getattr(stats, "num_iters", None) if stats is not None else None
-    native = str(prob.status)
-    status, message = map_status(prob.status, form, backend.infeasible_or_unbounded)
-    detail = native_detail(prob)
-    if detail:
-        native = f"{native} ({detail})"
-    if _limit_words(detail) or (status is Status.OPTIMAL_INACCURATE
-                                and _at_time_limit(solve_time, time_limit)):
-        # SCS words "stopped at a limit" as optimal_inaccurate or even unbounded_inaccurate
-        # (measured on a feasible LP at max_iters = 5), SciPy as optimal_inaccurate: a limit
-        status = Status.TIME_LIMIT
-        message = (f"the solver stopped at its iteration or time limit ({native}); the "
-                   "registry checks its last iterate but does not call it optimal")
-    info: dict[str, Any] = {}
-    ray = None
-    if status.is_infeasibility_claim:
-        ray = _ray(lp, form)
-
+        solve_time = max(run.wall - cvxpy_compile, 0.0)
+    iters = getattr(stats, "num_iters", None)
+    status, message = run.status, run.message
     V = theta = None
-    objective = float("nan")
-    if _solution_present(status):
+    if run.unpacked and status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE, Status.TIME_LIMIT):
         try:
             V, theta = lp.values()
         except SolverError:
             V = theta = None
-        if V is None or theta is None:
-            if status is not Status.TIME_LIMIT:
-                status = Status.ERROR
-                message = ("the solver reported " + native
-                           + " but cvxpy returned no primal or dual values")
-        objective = lp.objective()
-    info.update({"build_time": build_time, "reused_lp": reused, "cvxpy_compile_time":
-                 float(prob.compilation_time or 0.0), "wall_time": wall,
-                 "cvxpy_solver": backend.solver})
-    return BackendResult(status=status, native_status=native, V=V, theta=theta,
-                         objective=float(objective),
+        if (V is None or theta is None) and status is not Status.TIME_LIMIT:
+            status = Status.ERROR
+            message = (f"the solver reported {run.native} but cvxpy returned no primal or "
+                       "dual values")
+    if status is Status.TIME_LIMIT and V is None:
+        message = _join(message, "the solver returned no solution")
+    ray = _ray(lp, form) if run.unpacked and status.is_infeasibility_claim else None
+    info = {**build, "cvxpy_compile_time": cvxpy_compile, "wall_time": run.wall,
+            "cvxpy_solver": backend.solver}
+    return BackendResult(status=status, native_status=run.native, V=V, theta=theta,
                          iterations=None if iters is None else int(iters),
-                         compile_time=compile_time, solve_time=float(solve_time),
-                         message=message, options=used, info=info, farkas_candidate=ray,
-                         time_limit_hit=status is Status.TIME_LIMIT)
+                         compile_time=cvxpy_compile + build["build_time"],
+                         solve_time=float(solve_time), message=message, options=plan.recorded,
+                         info=info, farkas_candidate=ray)
 
 
 def _ray(lp: Any, form: str) -> np.ndarray | None:
-    """The solver's Farkas direction, where cvxpy keeps one, as a candidate w (unscaled sign).
+    """The solver's Farkas direction, where cvxpy keeps one, as a candidate w.
 
-    Primal form: the balance constraint's dual value is a certificate of infeasibility (cvxpy's
-    sign: ``V = +dual_value``, see :mod:`lmcontrol.lp`); dual form: the direction of V along
-    which the value LP is unbounded is not exposed by cvxpy, so None.
+    Primal form: the balance constraint's dual value is a certificate of infeasibility (sign
+    conventions in :mod:`lmcontrol.lp.problems`); dual form: the direction of V along which the
+    value LP is unbounded is not exposed by cvxpy, so None. The solver's sign is not relied on:
+    the sign that makes the larger entries positive is offered, and lmcontrol's Farkas check
+    decides.
     """
     if form != "primal":
         return None
@@ -374,8 +336,9 @@ class CvxpyBackend(Backend):
     defaults: dict[str, Any] = {}
     #: the solver's option for a time limit in seconds ("" when there is none)
     time_limit_option: str = ""
-    #: the solver's "infeasible" may mean "infeasible or unbounded" (see :func:`map_status`)
-    infeasible_or_unbounded: bool = False
+    #: the solver's native status code -> the shared status and a sentence, per LP form
+    #: (:mod:`lmcontrol.solvers.status_table`); the code is read by :meth:`native_code`
+    status_table: StatusTable = {}
 
     def available(self) -> bool:
         """The packages are installed and cvxpy lists :attr:`solver` among its solvers."""
@@ -405,9 +368,44 @@ class CvxpyBackend(Backend):
         """A copy deep enough that cvxpy, which edits option dicts in place, leaves ours."""
         return {k: (dict(v) if isinstance(v, dict) else v) for k, v in options.items()}
 
+    def solve_data(self, problem: Any, chain: Any, data: Any, options: dict[str, Any]) -> Any:
+        """Run the solver on cvxpy's compiled ``data``; returns the solver's raw result (what
+        ``Problem.solve`` hands to ``unpack_results``)."""
+        return chain.solve_via_data(problem, data, False, False, options)
+
+    def native_code(self, raw: Any) -> Hashable:
+        """The solver's own status code in its raw result (a key of :attr:`status_table`)."""
+        raise NotImplementedError(f"backend {self.name!r} does not read its native status")
+
+    def native_words(self, raw: Any) -> str:
+        """The solver's own status words, where it has them (recorded, never parsed)."""
+        return ""
+
     def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> BackendResult:
         return run_cvxpy(self, mdp, gamma, form, options, time_limit)
+
+
+def solve_keeping_code(problem: Any, chain: Any, data: Any, options: dict[str, Any],
+                       read: Callable[[Any], int]) -> dict[str, Any]:
+    """Run cvxpy's OR-Tools interface (GLOP, PDLP), whose raw result keeps only cvxpy's own
+    status, keeping the native code as ``raw["native_status"]``.
+
+    The interface's ``_status_map`` (which receives GLOP's ``MPSolutionResponse`` or PDLP's
+    ``SolveLog``) is wrapped in a subclass; ``read`` takes the code from its argument. Where
+    the interface never reaches it (a refused parameter proto) the code is None.
+    """
+    seen: list[int] = []
+    base = type(chain.solver)
+
+    class Keeping(base):  # type: ignore[misc, valid-type]
+        def _status_map(self, arg: Any) -> Any:
+            seen.append(int(read(arg)))
+            return super()._status_map(arg)
+
+    raw = dict(Keeping().solve_via_data(data, False, False, options, None))
+    raw["native_status"] = seen[-1] if seen else None
+    return raw
 
 
 def check_proto_options(solver: str, options: dict[str, Any], proto: type) -> None:

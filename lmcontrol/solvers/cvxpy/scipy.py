@@ -3,16 +3,32 @@
 Defaults: ``method="highs"`` (SciPy's bundled HiGHS, simplex or IPM as HiGHS chooses), so this
 is a second, independently packaged HiGHS. Options go to ``linprog``'s ``options`` dict: pass
 them by name (``method="highs-ds"``, ``presolve=False``, ...) or as ``scipy_options={...}``.
-A time limit is linprog's ``time_limit`` (seconds).
+A time limit is linprog's ``time_limit`` (seconds). Statuses: :data:`SCIPY_STATUS`, from
+``linprog``'s integer ``status`` (1: its iteration or time limit, with or without a solution).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from ...status import Status
+from ..status_table import Verdict, infeasible, limit, same, unbounded
 from .runner import CvxpyBackend, option_error
 
-__all__ = ["ScipyBackend"]
+__all__ = ["ScipyBackend", "SCIPY_STATUS"]
+
+#: ``scipy.optimize.linprog``'s integer ``status`` (names from its documentation) -> the shared
+#: set, per LP form.
+SCIPY_STATUS: dict[int, Verdict] = {
+    0: same("OPTIMAL", Status.OPTIMAL),
+    1: limit("LIMIT_REACHED", "linprog stopped at its iteration or time limit"),
+    2: infeasible("INFEASIBLE", dual="linprog reported the value LP infeasible, which cannot "
+                  "be: V = 0 is feasible since G >= 0; a numerical failure"),
+    3: unbounded("UNBOUNDED", primal="linprog reported the measure LP unbounded, which cannot "
+                 "be: its objective is >= 0 since G >= 0 and theta >= 0; a numerical failure"),
+    4: same("NUMERICAL_DIFFICULTIES", Status.ERROR,
+            "linprog reported numerical difficulties"),
+}
 
 
 class ScipyBackend(CvxpyBackend):
@@ -23,6 +39,13 @@ class ScipyBackend(CvxpyBackend):
     requires = ("cvxpy", "scipy")
     description = "SciPy linprog (bundled HiGHS) through cvxpy"
     defaults: dict[str, Any] = {"method": "highs"}
+    status_table = SCIPY_STATUS
+
+    def native_code(self, raw: Any) -> int:
+        return int(raw["status"])
+
+    def native_words(self, raw: Any) -> str:
+        return str(raw.get("message", "") or "")
 
     def solver_options(self, options: dict[str, Any], time_limit: float | None) -> dict[str, Any]:
         # cvxpy wants every linprog option inside one dict called scipy_options
