@@ -52,8 +52,6 @@ class BackendResult:
     farkas
         A Farkas certificate the backend already ran through
         :func:`~lmcontrol.mdp.farkas.check_farkas` (DP backends).
-    objective
-        The backend's objective (lmcontrol recomputes its own).
     iterations
         Backend iterations.
     compile_time, solve_time
@@ -66,8 +64,6 @@ class BackendResult:
         Extras with the keys of :data:`lmcontrol.solution.INFO_KEYS`.
     log
         The solver's own output, captured.
-    time_limit_hit
-        The backend stopped at a time or iteration limit.
     """
 
     status: Status
@@ -77,7 +73,6 @@ class BackendResult:
     policy: np.ndarray | None = None
     farkas_candidate: np.ndarray | None = None
     farkas: FarkasCertificate | None = None
-    objective: float = float("nan")
     iterations: int | None = None
     compile_time: float = 0.0
     solve_time: float = 0.0
@@ -85,7 +80,6 @@ class BackendResult:
     options: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     log: str = ""
-    time_limit_hit: bool = False
 
 
 class Backend(ABC):

@@ -19,6 +19,7 @@ sweeps), ``check_every`` (50).
 
 from __future__ import annotations
 
+import importlib.metadata
 import time
 from typing import Any
 
@@ -33,15 +34,22 @@ from .base import FORMS, Backend, BackendResult, check_options, positive_option
 __all__ = ["PolicyIterationBackend", "ValueIterationBackend"]
 
 
+def _lmcontrol_version() -> str:
+    """lmcontrol's installed version, from its distribution's metadata (as the package top
+    reads it, without importing the package top from inside it)."""
+    try:
+        return importlib.metadata.version("lmcontrol")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
 def _result(mdp: RestrictedMDP, dp: DPResult, compile_time: float, options: dict[str, Any],
             native: str) -> BackendResult:
     ev = dp.evaluation
     V = theta = policy = None
-    objective = float("nan")
     if ev is not None:
         V, policy = ev.V, ev.policy
         theta = mdp.theta_from_policy(ev.policy, ev.mu)
-        objective = float(mdp.m1 @ ev.V)
     info: dict[str, Any] = {}
     if dp.start:
         info["start"] = dp.start
@@ -58,10 +66,9 @@ def _result(mdp: RestrictedMDP, dp: DPResult, compile_time: float, options: dict
     if dp.bellman_residual is not None:
         info["bellman_residual"] = dp.bellman_residual
     return BackendResult(dp.status, native_status=native, V=V, theta=theta, policy=policy,
-                         farkas=dp.farkas, objective=objective,
-                         iterations=dp.iterations, compile_time=compile_time,
-                         solve_time=dp.seconds, message=dp.message, options=options, info=info,
-                         time_limit_hit=dp.status is Status.TIME_LIMIT)
+                         farkas=dp.farkas, iterations=dp.iterations,
+                         compile_time=compile_time, solve_time=dp.seconds, message=dp.message,
+                         options=options, info=info)
 
 
 class _DPBackend(Backend):
@@ -75,9 +82,7 @@ class _DPBackend(Backend):
     defaults: dict[str, Any] = {}
 
     def version(self) -> str:
-        from .. import __version__
-
-        return f"lmcontrol {__version__} (scipy {super().version()})"
+        return f"lmcontrol {_lmcontrol_version()} (scipy {super().version()})"
 
     def checked_options(self, options: dict[str, Any]) -> dict[str, Any]:
         """The defaults updated by ``options``; unknown names and bad numbers raise."""

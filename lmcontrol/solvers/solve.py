@@ -154,7 +154,7 @@ def _run(backend: Backend, mdp: RestrictedMDP, gamma: float, form: str,
     """The backend's answer on ``mdp``'s own scale.
 
     An LP backend (:attr:`Backend.normalize`) solves the normalized chain (max G = max m = 1)
-    and its V, theta and objective are scaled back: its tolerances are absolute, so a model
+    and its V and theta are scaled back: its tolerances are absolute, so a model
     whose costs are 1e-8 would otherwise be "solved" before it starts, and one whose costs are
     1e8 never. A Farkas vector depends on P alone and is not scaled."""
     if not backend.normalize:
@@ -166,7 +166,6 @@ def _run(backend: Backend, mdp: RestrictedMDP, gamma: float, form: str,
             raw.V = np.asarray(raw.V, dtype=float) * cG
         if raw.theta is not None:
             raw.theta = np.asarray(raw.theta, dtype=float) * cm
-        raw.objective = float(raw.objective) * (cG * cm)
     return raw
 
 
