@@ -29,6 +29,33 @@ def test_cvxpy_dual_sign_pitfall():
     assert np.allclose(nn.dual_value, [0.0, 1.0])  # reduced costs c + A'y, nonnegative
 
 
+def test_highs_and_cvxpy_signs_are_opposite_and_both_lps_give_plus_V():
+    """The one sign convention (lmcontrol.lp.problems): for the same row HiGHS's row_dual is
+    +1 where cvxpy's dual_value is -1; lmcontrol's cvxpy and highspy measure LPs both give
+    V = +dual (balance.dual_value, row_dual)."""
+    import highspy
+
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    toy = highspy.HighsLp()
+    toy.num_col_, toy.num_row_ = 2, 1
+    toy.col_cost_, toy.col_lower_ = np.array([1.0, 2.0]), np.zeros(2)
+    toy.col_upper_ = np.full(2, highspy.kHighsInf)
+    toy.row_lower_ = toy.row_upper_ = np.ones(1)
+    toy.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    toy.a_matrix_.start_ = np.array([0, 1, 2], dtype=np.int32)
+    toy.a_matrix_.index_ = np.array([0, 0], dtype=np.int32)
+    toy.a_matrix_.value_ = np.ones(2)
+    h.passModel(toy)
+    h.run()
+    assert list(h.getSolution().row_dual) == pytest.approx([1.0])
+    m = lp.measure_lp(chain_model(), CHAIN_GAMMA)
+    m.problem.solve(solver="HIGHS")
+    np.testing.assert_allclose(m.balance.dual_value, CHAIN_V, atol=1e-9)
+    direct = lmc.solve(chain_model(), CHAIN_GAMMA, "highspy", "primal")
+    np.testing.assert_allclose(direct.V[1:], CHAIN_V, atol=1e-9)
+
+
 def test_structure_and_dpp():
     model = chain_model()
     m = lp.measure_lp(model, 1.2)

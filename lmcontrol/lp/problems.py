@@ -26,17 +26,26 @@ gamma is a :class:`cvxpy.Parameter` and both problems are DPP, so a gamma sweep 
 compile only re-applies the parameter. gamma multiplies the *product* (``gamma * (PT @ theta)``),
 never the matrix: a parameter-scaled matrix is DPP as well but exhausted memory at full size.
 
-Sign conventions (checked in ``tests/test_lp.py``)
---------------------------------------------------
-cvxpy writes the Lagrangian of ``min c'x s.t. A x == b`` as ``c'x + y'(A x - b)``; for
-``min x0 + 2 x1 s.t. x0 + x1 == 1, x >= 0`` every solver here returns ``dual_value = -1``.
-With the primal equality written as ``(gamma PT - S) theta == -m1`` the standard dual
-(``max b'y s.t. A'y <= c``) has ``y = -V`` and cvxpy reports ``-y``, so
+Sign conventions (the one statement for lmcontrol; checked in ``tests/test_lp.py``)
+------------------------------------------------------------------------------------
+For one and the same row, cvxpy's ``dual_value`` and HiGHS's ``row_dual`` have opposite signs:
+cvxpy writes the Lagrangian of ``min c'x s.t. A x == b`` as ``c'x + y'(A x - b)``, HiGHS as
+``c - A'y = z``; for ``min x0 + 2 x1 s.t. x0 + x1 == 1, x >= 0`` cvxpy returns
+``dual_value = -1`` and HiGHS ``row_dual = +1``. Each of lmcontrol's LPs writes its balance row so
+that the value function comes out with a plus sign:
 
-* primal form: ``V = balance.dual_value`` (no sign flip) and the reduced costs
+* cvxpy measure LP (this module): the row is ``(gamma PT - S) theta == -m1``, so
+  ``V = +balance.dual_value`` (no sign flip), and the reduced costs
   ``s_a = G1[a] + gamma P1[a] V - V >= 0`` are ``nonneg.dual_value``;
-* dual form: ``theta = bellman.dual_value`` (the multipliers of ``V <= gamma P V + G`` are
-  returned nonnegative and satisfy ``sum_a (I - gamma P1[a]') theta_a = m1``).
+* highspy measure LP (:mod:`lmcontrol.solvers.highspy`): the row is
+  ``sum_a (I - gamma P1[a]') theta_a = m1``, so ``V = +row_dual``;
+* value LP: ``theta = bellman.dual_value`` in cvxpy (the multipliers of
+  ``V <= gamma P V + G`` are returned nonnegative and satisfy
+  ``sum_a (I - gamma P1[a]') theta_a = m1``); in highspy, minimized as ``-m' V``, the ``<=``
+  rows have ``row_dual <= 0`` and ``theta = -row_dual``.
+
+A solver's Farkas ray is offered with the sign that makes its larger entries positive; lmcontrol's
+own Farkas check decides whether it proves anything, so no solver's ray sign is relied on.
 
 Scaling
 -------
