@@ -26,13 +26,12 @@ not once per control: their images are the same for every control, so the model 
 
 from __future__ import annotations
 
-import functools
 import re
 import time
 import warnings
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import Any, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -311,6 +310,37 @@ def ulam_block(
     check_exit(exit)
     eng = resolve_engine(engine, system)
     N = grid.n_boxes
+    lo, hi, first = _block_range(grid, points, lo, hi, first)
+    ctrl = _block_controls(controls, system.n_controls)
+    lo, hi = lo - first, hi - first  # rows of points from here on
+    noise = system.noise
+    L = noise.n_values
+    images = _compiled_images if eng == "compiled" else _numpy_images
+
+    def images_of(a: int, which: np.ndarray) -> np.ndarray:
+        return images(system, grid, points, lo, hi, a, which, exit, first)
+
+    free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
+    dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
+    shared = images_of(ctrl[0], free) if free.size and ctrl else None
+    rows, noise_rows = [], []
+    for a in ctrl:
+        idx = _merged(shared, free, images_of(a, dep) if dep.size else None, dep,
+                      (hi - lo, L, points.shape[1]))
+        rows.append(_assemble(idx, noise.probs, N, eng))
+        if keep_noise_matrices:
+            one = np.ones(1)
+            noise_rows.append(tuple(_assemble(idx[:, l:l + 1], one, N, eng) for l in range(L)))
+    G = _costs(system, grid, points, lo, hi, ctrl, first)
+    return UlamBlock(first + lo, first + hi, ctrl, tuple(rows), G,
+                     tuple(noise_rows) if keep_noise_matrices else None)
+
+
+def _block_range(grid: BoxGrid, points: np.ndarray, lo: int, hi: int, first: int
+                 ) -> tuple[int, int, int]:
+    """``lo, hi, first`` as ints, refused unless the box range lies in the grid and in the
+    sample points given."""
+    N = grid.n_boxes
     lo, hi = int(lo), int(hi)
     first = int(first)
     if not 0 <= lo <= hi <= N:
@@ -320,41 +350,34 @@ def ulam_block(
         raise InputError("points", points.shape, f"Give the (N, S, q) = ({N}, S, {grid.dim}) "
                          "sample points of grid.sample_points, or those of a box range "
                          f"holding {lo}..{hi - 1} with first= its first box.")
-    lo, hi = lo - first, hi - first  # rows of points from here on
-    M = system.n_controls
+    return lo, hi, first
+
+
+def _block_controls(controls: Sequence[int] | None, M: int) -> tuple[int, ...]:
     ctrl = tuple(range(M)) if controls is None else tuple(int(a) for a in controls)
     if any(a < 0 or a >= M for a in ctrl):
         raise InputError("controls", ctrl, f"Give control indices in 0..{M - 1}.")
-    noise = system.noise
-    L = noise.n_values
-    images = _compiled_images if eng == "compiled" else _numpy_images
-    free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
-    dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
-    shared = (images(system, grid, points, lo, hi, ctrl[0], free, exit, first)
-              if free.size and ctrl else None)
-    rows, noise_rows = [], []
-    for a in ctrl:
-        part = images(system, grid, points, lo, hi, a, dep, exit, first) if dep.size else None
-        if shared is None:
-            idx = part
-        else:
-            idx = np.empty((hi - lo, L, points.shape[1]), dtype=np.int64)
-            idx[:, free] = shared
-            if part is not None:
-                idx[:, dep] = part
-        assert idx is not None
-        if eng == "compiled":
-            rows.append(kernels.assemble(idx, noise.probs))
-        else:
-            rows.append(_numpy_rows(idx, noise.probs, N))
-        if keep_noise_matrices:
-            one = np.ones(1)
-            noise_rows.append(tuple(
-                kernels.assemble(idx[:, l:l + 1], one) if eng == "compiled"
-                else _numpy_rows(idx[:, l:l + 1], one, N) for l in range(L)))
-    G = _costs(system, grid, points, lo, hi, ctrl, first)
-    return UlamBlock(first + lo, first + hi, ctrl, tuple(rows), G,
-                     tuple(noise_rows) if keep_noise_matrices else None)
+    return ctrl
+
+
+def _merged(shared: np.ndarray | None, free: np.ndarray, part: np.ndarray | None,
+            dep: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
+    """One control's ``(nb, L, S)`` images from those of the control-free noise values
+    (``shared``, computed once per block) and its own (``part``, noise values ``dep``)."""
+    if shared is None:
+        assert part is not None
+        return part
+    idx = np.empty(shape, dtype=np.int64)
+    idx[:, free] = shared
+    if part is not None:
+        idx[:, dep] = part
+    return idx
+
+
+def _assemble(idx: np.ndarray, probs: np.ndarray, N: int, engine: str
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR rows of images ``idx`` weighted by ``probs`` (the engine's assembly)."""
+    return kernels.assemble(idx, probs) if engine == "compiled" else _numpy_rows(idx, probs, N)
 
 
 def _check_control_free(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
@@ -455,132 +478,254 @@ def discretize(
         and noise values per task (each optional; default: every control and noise value, and
         the serial block's boxes, at least four tasks per worker).
     """
+    options = _BuildOptions(boxes, samples_per_box, seed, sampling, exit, target, target_radius,
+                            measure, keep_noise_matrices, quiet, engine, substeps, substep_tol,
+                            chunk_samples, client, chunks)
+    plan = _plan(system, options)
+    pts = _sample_points(plan)
+    _check_control_free(plan.system, plan.grid, pts, plan.options.exit)
+    target_idx, m = _target_and_measure(plan)
+    t0 = time.perf_counter()
+    blocks = _run_blocks(plan, pts)
+    P, P_noise = blocks.matrices(plan.grid.n_boxes)
+    elapsed = time.perf_counter() - t0
+    return TransferModel(P, blocks.G, target_idx, m, plan.system.controls, plan.grid,
+                         _params(plan, pts.shape[1], blocks.engine), P_noise,
+                         build_seconds=elapsed, system=plan.system)
+
+
+# ====================================================================== the build's steps
+Rows = tuple[np.ndarray, np.ndarray, np.ndarray]  # (indptr, indices, data) of a box range
+_T = TypeVar("_T")
+
+
+@dataclass(frozen=True)
+class _BuildOptions:
+    """The keywords of :func:`discretize` (as given; :func:`_plan` checks them)."""
+
+    boxes: int | Sequence[int]
+    samples_per_box: int | Sequence[int]
+    seed: int | None
+    sampling: str
+    exit: str
+    target: Sequence[int] | np.ndarray | None
+    target_radius: float | Sequence[float] | None
+    measure: str | np.ndarray
+    keep_noise_matrices: bool
+    quiet: bool
+    engine: str
+    substeps: int | str | None
+    substep_tol: float
+    chunk_samples: int
+    client: Any
+    chunks: Mapping[str, int] | None
+
+
+@dataclass(frozen=True)
+class _BuildPlan:
+    """One build, checked and fixed before any block runs: the system (with the substeps the
+    build integrates with), the grid and its box counts, the checked options (with a
+    distributed build's seed drawn), the engine resolved from ``options.engine`` and the
+    substep choice of ``substeps="auto"``."""
+
+    system: ControlledSystem
+    grid: BoxGrid
+    shape: tuple[int, ...]
+    options: _BuildOptions
+    engine: str
+    substep_choice: Any = None
+
+
+def _plan(system: ControlledSystem, options: _BuildOptions) -> _BuildPlan:
+    """Check the options in the order the messages assume, refuse a build the machine cannot
+    hold before anything is allocated, and fix the system, grid, engine and seed."""
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
-    check_exit(exit)
-    check_choice("sampling", sampling, ("random", "grid"))
-    seed = check_seed(seed)
-    keep_noise_matrices = check_bool("keep_noise_matrices", keep_noise_matrices)
-    quiet = check_bool("quiet", quiet)
-    chunk_samples = check_int("chunk_samples", chunk_samples, minimum=1)
+    o = options
+    check_exit(o.exit)
+    check_choice("sampling", o.sampling, ("random", "grid"))
+    o = replace(o, seed=check_seed(o.seed),
+                keep_noise_matrices=check_bool("keep_noise_matrices", o.keep_noise_matrices),
+                quiet=check_bool("quiet", o.quiet),
+                chunk_samples=check_int("chunk_samples", o.chunk_samples, minimum=1))
     dom = system.domain
-    if isinstance(boxes, int | np.integer) and not isinstance(boxes, bool | np.bool_):
-        shape: tuple = (boxes,) * dom.dim
-    elif isinstance(boxes, tuple | list):
-        shape = tuple(boxes)
-    else:
-        raise InputError("boxes", boxes, f"Give a positive integer or {dom.dim} positive "
-                         "integers, one box count per dimension.", problem="not integers")
-    check_radius(target_radius, dom.dim)
+    shape = _box_shape(o.boxes, dom.dim)
+    check_radius(o.target_radius, dom.dim)
     grid = BoxGrid.from_domain(dom, shape)
-    check_build(estimate_build(grid.n_boxes, samples_count(samples_per_box, sampling), dom.dim,
-                               system.n_controls, system.noise.n_values, system.noise.dim,
-                               keep_noise_matrices, chunk_samples))  # refuse before allocating
-    choice = None
-    if substeps is not None:
-        if isinstance(substeps, str):
-            if substeps != "auto":
-                raise InputError("substeps", substeps, "Give None, a positive integer or "
-                                 "'auto'.")
-            choice = choose_substeps(system, grid, substep_tol,
-                                     engine="numpy" if engine == "numpy" else "auto")
-            system = system.with_substeps(choice.substeps)
-        else:
-            system = system.with_substeps(check_int("substeps", substeps, minimum=1))
-    eng = resolve_engine(engine, system)
-    N = grid.n_boxes
-    if client is None:
-        if chunks is not None:
-            raise InputError("chunks", chunks, "chunks= cuts a distributed build into tasks; "
-                             "pass client= too (or chunk_samples= for the serial blocks).")
-        pts = grid.sample_points(samples_per_box, sampling, seed)  # (N, S, q)
-    else:
-        if seed is None:  # every worker must draw the same points: fix the seed here
-            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
-        pts = grid.sample_points(samples_per_box, sampling, seed, boxes=(0, min(N, 64)))
-    S = pts.shape[1]
-    noise = system.noise
-    L = noise.n_values
-    _check_control_free(system, grid, pts, exit)
+    check_build(estimate_build(grid.n_boxes, samples_count(o.samples_per_box, o.sampling),
+                               dom.dim, system.n_controls, system.noise.n_values,
+                               system.noise.dim, o.keep_noise_matrices, o.chunk_samples))
+    system, choice = _with_substeps(system, grid, o)
+    engine = resolve_engine(o.engine, system)
+    if o.client is None and o.chunks is not None:
+        raise InputError("chunks", o.chunks, "chunks= cuts a distributed build into tasks; "
+                         "pass client= too (or chunk_samples= for the serial blocks).")
+    if o.client is not None and o.seed is None:  # every worker must draw the same points
+        o = replace(o, seed=int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1))
+    return _BuildPlan(system, grid, shape, o, engine, choice)
 
-    if target is None:
-        target_idx = grid.target_boxes(system.equilibrium, target_radius)
-    else:
-        target_idx = TransferModel._check_target(target, N)
-    if isinstance(measure, str):
-        if measure != "lebesgue":
-            raise InputError("measure", measure, "Use 'lebesgue' or pass an (N,) array.")
-        m = grid.volumes()
-    else:
-        m = measure  # validated by TransferModel
 
-    M = system.n_controls
-    per_block = max(1, chunk_samples // (L * S))
-    starts = list(range(0, N, per_block)) if client is None else []
-    Rows = tuple[np.ndarray, np.ndarray, np.ndarray]  # (indptr, indices, data) of a box range
-    parts: list[list[Rows]] = [[] for _ in range(M)]
-    noise_parts: list[list[list[Rows]]] = [[[] for _ in range(L)] for _ in range(M)]
-    G = np.empty((M, N))
-    t0 = time.perf_counter()
-    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=quiet)
+def _box_shape(boxes: object, dim: int) -> tuple:
+    """Boxes per dimension from an int (every dimension) or one count per dimension."""
+    if isinstance(boxes, int | np.integer) and not isinstance(boxes, bool | np.bool_):
+        return (boxes,) * dim
+    if isinstance(boxes, tuple | list):
+        return tuple(boxes)
+    raise InputError("boxes", boxes, f"Give a positive integer or {dim} positive "
+                     "integers, one box count per dimension.", problem="not integers")
+
+
+def _with_substeps(system: ControlledSystem, grid: BoxGrid, o: _BuildOptions
+                   ) -> tuple[ControlledSystem, Any]:
+    """The system with the substeps asked for, and the choice of ``substeps="auto"``."""
+    if o.substeps is None:
+        return system, None
+    if not isinstance(o.substeps, str):
+        return system.with_substeps(check_int("substeps", o.substeps, minimum=1)), None
+    if o.substeps != "auto":
+        raise InputError("substeps", o.substeps, "Give None, a positive integer or 'auto'.")
+    choice = choose_substeps(system, grid, o.substep_tol,
+                             engine="numpy" if o.engine == "numpy" else "auto")
+    return system.with_substeps(choice.substeps), choice
+
+
+def _sample_points(plan: _BuildPlan) -> np.ndarray:
+    """The ``(N, S, q)`` sample points of a serial build; a distributed build's workers draw
+    their own, so only the first 64 boxes' (those the control-free check reads)."""
+    o, grid = plan.options, plan.grid
+    if o.client is None:
+        return grid.sample_points(o.samples_per_box, o.sampling, o.seed)
+    return grid.sample_points(o.samples_per_box, o.sampling, o.seed,
+                              boxes=(0, min(grid.n_boxes, 64)))
+
+
+def _target_and_measure(plan: _BuildPlan) -> tuple[np.ndarray, np.ndarray]:
+    """The target boxes and the measure m of the model."""
+    o, grid = plan.options, plan.grid
+    if o.target is None:
+        target_idx = grid.target_boxes(plan.system.equilibrium, o.target_radius)
+    else:
+        target_idx = TransferModel._check_target(o.target, grid.n_boxes)
+    if not isinstance(o.measure, str):
+        return target_idx, o.measure  # validated by TransferModel
+    if o.measure != "lebesgue":
+        raise InputError("measure", o.measure, "Use 'lebesgue' or pass an (N,) array.")
+    return target_idx, grid.volumes()
+
+
+@dataclass
+class _Blocks:
+    """What the blocks of a build return, collected: per control the rows of every box range
+    in order (and per noise value with ``keep_noise_matrices``), ``G``, and the engine that
+    computed them."""
+
+    parts: list[list[Rows]]
+    noise_parts: list[list[list[Rows]]]
+    G: np.ndarray
+    engine: str
+    keep_noise: bool
+
+    def add(self, blk: UlamBlock) -> None:
+        for a in range(len(self.parts)):
+            self.parts[a].append(blk.rows[a])
+            if blk.noise_rows is not None:
+                for l in range(len(self.noise_parts[a])):
+                    self.noise_parts[a][l].append(blk.noise_rows[a][l])
+        self.G[:, blk.lo:blk.hi] = blk.G
+
+    def matrices(self, N: int) -> tuple[tuple[FrozenCSR, ...],
+                                        tuple[tuple[FrozenCSR, ...], ...] | None]:
+        """``P[a]`` and, where kept, ``P_{a,l}``, each one frozen ``N x N`` CSR."""
+        P = tuple(_concat(p, N) for p in self.parts)
+        if not self.keep_noise:
+            return P, None
+        return P, tuple(tuple(_concat(rows, N) for rows in per) for per in self.noise_parts)
+
+
+def _run_blocks(plan: _BuildPlan, pts: np.ndarray) -> _Blocks:
+    """Every block of the build, on the client or here, behind one progress bar."""
+    M, L, N = plan.system.n_controls, plan.system.noise.n_values, plan.grid.n_boxes
+    blocks = _Blocks([[] for _ in range(M)], [[[] for _ in range(L)] for _ in range(M)],
+                     np.empty((M, N)), plan.engine, plan.options.keep_noise_matrices)
+    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=plan.options.quiet)
     try:
-        if client is not None:
-            from . import distributed
-
-            if seed is None:  # pragma: no cover - unreachable: drawn above when client is set
-                from ..errors import LmcontrolError
-
-                raise LmcontrolError("internal error: a distributed build without a seed (this "
-                                     "is a bug in lmcontrol; please report it)")
-            build = functools.partial(distributed.build, client, system, grid,
-                                      samples_per_box, sampling, seed, exit)
-            rest = (keep_noise_matrices, chunks, chunk_samples, S, bar)
-            try:
-                out = build(eng, *rest)
-            except NotCompilable as e:
-                if engine != "auto":
-                    raise
-                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
-                eng = "numpy"
-                out = build(eng, *rest)
-            parts, dist_noise, G, _ = out
-            if dist_noise is not None:
-                noise_parts = dist_noise
-        for lo in starts:
-            hi = min(lo + per_block, N)
-            try:
-                blk = ulam_block(system, grid, pts, lo, hi, exit=exit, engine=eng,
-                                 keep_noise_matrices=keep_noise_matrices)
-            except NotCompilable as e:
-                if engine != "auto" or lo != 0:
-                    raise
-                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
-                eng = "numpy"
-                blk = ulam_block(system, grid, pts, lo, hi, exit=exit, engine=eng,
-                                 keep_noise_matrices=keep_noise_matrices)
-            for a in range(M):
-                parts[a].append(blk.rows[a])
-                if blk.noise_rows is not None:
-                    for l in range(L):
-                        noise_parts[a][l].append(blk.noise_rows[a][l])
-            G[:, lo:hi] = blk.G
-            bar.update(hi - lo)
+        if plan.options.client is not None:
+            _distributed_blocks(plan, pts.shape[1], bar, blocks)
+        else:
+            _serial_blocks(plan, pts, bar, blocks)
     finally:
         bar.close()
-    P = tuple(_concat(p, N) for p in parts)
-    P_noise = (tuple(tuple(_concat(noise_parts[a][l], N) for l in range(L)) for a in range(M))
-               if keep_noise_matrices else None)
-    elapsed = time.perf_counter() - t0
-    flow = system.flow
+    return blocks
+
+
+def _serial_blocks(plan: _BuildPlan, pts: np.ndarray, bar: Any, blocks: _Blocks) -> None:
+    """The blocks of ``chunk_samples`` images each, in order (the first may fall back)."""
+    o, N = plan.options, plan.grid.n_boxes
+    per_block = max(1, o.chunk_samples // (plan.system.noise.n_values * pts.shape[1]))
+    for lo in range(0, N, per_block):
+        hi = min(lo + per_block, N)
+
+        def block(engine: str, lo: int = lo, hi: int = hi) -> UlamBlock:
+            return ulam_block(plan.system, plan.grid, pts, lo, hi, exit=o.exit, engine=engine,
+                              keep_noise_matrices=o.keep_noise_matrices)
+
+        if lo == 0:
+            blk, blocks.engine = _falling_back(plan, block)
+        else:
+            blk = block(blocks.engine)
+        blocks.add(blk)
+        bar.update(hi - lo)
+
+
+def _distributed_blocks(plan: _BuildPlan, S: int, bar: Any, blocks: _Blocks) -> None:
+    """The build's tasks on ``options.client`` (see :mod:`lmcontrol.model.distributed`)."""
+    from . import distributed
+
+    o = plan.options
+    if o.seed is None:  # pragma: no cover - unreachable: _plan draws one when client is set
+        from ..errors import LmcontrolError
+
+        raise LmcontrolError("internal error: a distributed build without a seed (this "
+                             "is a bug in lmcontrol; please report it)")
+    seed = o.seed
+
+    def build(engine: str) -> Any:
+        return distributed.build(o.client, plan.system, plan.grid, o.samples_per_box,
+                                 o.sampling, seed, o.exit, engine, o.keep_noise_matrices,
+                                 o.chunks, o.chunk_samples, S, bar)
+
+    (parts, noise_parts, G, _), blocks.engine = _falling_back(plan, build)
+    blocks.parts, blocks.G = parts, G
+    if noise_parts is not None:
+        blocks.noise_parts = noise_parts
+
+
+def _falling_back(plan: _BuildPlan, run: Callable[[str], _T]) -> tuple[_T, str]:
+    """``run(plan.engine)`` and the engine it ran on: where the compiled engine cannot compile
+    the vector field and the engine was ``"auto"``, a warning and ``run("numpy")``."""
+    try:
+        return run(plan.engine), plan.engine
+    except NotCompilable as e:
+        if plan.options.engine != "auto":
+            raise
+        # stacklevel: the warning names the caller of discretize
+        warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=5)
+        return run("numpy"), "numpy"
+
+
+def _params(plan: _BuildPlan, S: int, engine: str) -> dict[str, Any]:
+    """``model.params``: what the model was built from and how."""
+    system, o, noise = plan.system, plan.options, plan.system.noise
+    M, L, N = system.n_controls, noise.n_values, plan.grid.n_boxes
     params = {
         "system": system.name,
         "system_params": system.params,
-        "boxes": list(shape),
+        "boxes": list(plan.shape),
         "samples_per_box": int(S),
-        "sampling": sampling,
-        "seed": seed,
-        "exit": exit,
-        "target_radius": target_radius,
+        "sampling": o.sampling,
+        "seed": o.seed,
+        "exit": o.exit,
+        "target_radius": o.target_radius,
         "noise": noise.name,
         "noise_values": noise.values,
         "noise_probs": noise.probs,
@@ -590,16 +735,15 @@ def discretize(
         "control_units": list(system.control_units or ()),
         "dt": system.dt,
     }
-    if flow is not None:
-        params["substeps"] = flow.substeps
+    if system.flow is not None:
+        params["substeps"] = system.flow.substeps
         free = len(system.control_free_noise)
         params["integrations"] = int(((M * (L - free)) + (free if M else 0)) * N * S)
-    if choice is not None:
-        params["substep_choice"] = {"tol": choice.tol, "errors": choice.errors,
-                                    "met": choice.met}
-    params["engine"] = eng
-    return TransferModel(P, G, target_idx, m, system.controls, grid, params, P_noise,
-                         build_seconds=elapsed, system=system)
+    if plan.substep_choice is not None:
+        c = plan.substep_choice
+        params["substep_choice"] = {"tol": c.tol, "errors": c.errors, "met": c.met}
+    params["engine"] = engine
+    return params
 
 
 def _concat(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], N: int) -> FrozenCSR:
