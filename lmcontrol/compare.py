@@ -77,7 +77,22 @@ def compare(
         from .errors import MissingExtraError
 
         raise MissingExtraError("pandas") from e
+    runs, time_limit, options = _runs(model, solvers, forms, time_limit, options)
+    quiet, verbose = check_bool("quiet", quiet), check_bool("verbose", verbose)
+    sols = _solve_all(model, gamma, runs, options, time_limit=time_limit, verbose=verbose,
+                      quiet=quiet)
+    ref = _reference(sols)
+    table = pd.DataFrame([_row(s, ref, model.nontarget) for s in sols], columns=COLUMNS)
+    table.attrs["gamma"] = float(gamma)
+    table.attrs["reference"] = None if ref is None else f"{ref.solver} ({ref.form})"
+    return (table, sols) if return_solutions else table
 
+
+def _runs(model: TransferModel, solvers: Sequence[str] | None, forms: Sequence[str],
+          time_limit: float | None, options: dict[str, dict[str, Any]] | None
+          ) -> tuple[list[tuple[str, str]], float | None, dict[str, dict[str, Any]]]:
+    """The checked ``(solver, form)`` runs, time limit and per-solver options (every check
+    before any solve: an unknown or missing solver fails here)."""
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
     if solvers is not None and (isinstance(solvers, str) or not isinstance(solvers, Sequence)
@@ -100,10 +115,15 @@ def compare(
     if not isinstance(options, dict) or not all(isinstance(v, dict) for v in options.values()):
         raise InputError("options", options, "Give per-solver options as a dict of dicts, e.g. "
                          "{'highs': {'presolve': 'off'}}.")
-    quiet = check_bool("quiet", quiet)
-    verbose = check_bool("verbose", verbose)
     runs = [(name, form) for name in names for form in forms
             if form in get_backend(name).forms]
+    return runs, time_limit, options
+
+
+def _solve_all(model: TransferModel, gamma: float, runs: list[tuple[str, str]],
+               options: dict[str, dict[str, Any]], *, time_limit: float | None, verbose: bool,
+               quiet: bool) -> list[Solution]:
+    """Every run in turn, with a progress bar naming the one running."""
     sols: list[Solution] = []
     bar = progress(total=len(runs), desc="compare", unit="run", disable=quiet or verbose)
     try:
@@ -114,39 +134,36 @@ def compare(
             bar.update(1)
     finally:
         bar.close()
-    ref = _reference(sols)
-    keep = model.nontarget
-    rows = []
-    for s in sols:
-        c = s.certificate
-        row: dict[str, Any] = {
-            "solver": s.solver, "form": s.form, "status": str(s.status),
-            "objective": s.objective,
-            "rel_objective_error": np.nan, "duality_gap": np.nan, "primal_residual": np.nan,
-            "dual_infeasibility": np.nan, "complementarity": np.nan,
-            "multi_control_boxes": np.nan, "max_split": np.nan,
-            "certificate_ok": bool(c.ok) if c is not None else False,
-            "V_agreement": np.nan, "policy_agreement": np.nan, "iterations": s.iterations,
-            "compile_s": s.times.get("compile", np.nan), "solve_s": s.times.get("solve", np.nan),
-            "total_s": s.times.get("total", np.nan), "version": s.version, "message": s.message,
-        }
-        if c is not None:
-            row.update(duality_gap=c.duality_gap, primal_residual=c.primal_residual,
-                       dual_infeasibility=c.dual_infeasibility, complementarity=c.complementarity,
-                       multi_control_boxes=c.multi_control_boxes, max_split=c.max_split)
-        # solve() gives V and the policy together (from the certificate), a reference too
-        if (ref is not None and ref.V is not None and ref.policy is not None
-                and s.V is not None and s.policy is not None):
-            row["rel_objective_error"] = abs(s.objective - ref.objective) / max(
-                1.0, abs(ref.objective))
-            row["V_agreement"] = float(np.max(np.abs(s.V[keep] - ref.V[keep]))
-                                       / (1 + np.max(np.abs(ref.V[keep]))))
-            row["policy_agreement"] = float(np.mean(s.policy[keep] == ref.policy[keep]))
-        rows.append(row)
-    table = pd.DataFrame(rows, columns=COLUMNS)
-    table.attrs["gamma"] = float(gamma)
-    table.attrs["reference"] = None if ref is None else f"{ref.solver} ({ref.form})"
-    return (table, sols) if return_solutions else table
+    return sols
+
+
+def _row(s: Solution, ref: Solution | None, keep: np.ndarray) -> dict[str, Any]:
+    """One table row: the answer, its certificate's numbers and its agreement with ``ref``."""
+    c = s.certificate
+    row: dict[str, Any] = {
+        "solver": s.solver, "form": s.form, "status": str(s.status),
+        "objective": s.objective,
+        "rel_objective_error": np.nan, "duality_gap": np.nan, "primal_residual": np.nan,
+        "dual_infeasibility": np.nan, "complementarity": np.nan,
+        "multi_control_boxes": np.nan, "max_split": np.nan,
+        "certificate_ok": bool(c.ok) if c is not None else False,
+        "V_agreement": np.nan, "policy_agreement": np.nan, "iterations": s.iterations,
+        "compile_s": s.times.get("compile", np.nan), "solve_s": s.times.get("solve", np.nan),
+        "total_s": s.times.get("total", np.nan), "version": s.version, "message": s.message,
+    }
+    if c is not None:
+        row.update(duality_gap=c.duality_gap, primal_residual=c.primal_residual,
+                   dual_infeasibility=c.dual_infeasibility, complementarity=c.complementarity,
+                   multi_control_boxes=c.multi_control_boxes, max_split=c.max_split)
+    # solve() gives V and the policy together (from the certificate), a reference too
+    if (ref is not None and ref.V is not None and ref.policy is not None
+            and s.V is not None and s.policy is not None):
+        row["rel_objective_error"] = abs(s.objective - ref.objective) / max(
+            1.0, abs(ref.objective))
+        row["V_agreement"] = float(np.max(np.abs(s.V[keep] - ref.V[keep]))
+                                   / (1 + np.max(np.abs(ref.V[keep]))))
+        row["policy_agreement"] = float(np.mean(s.policy[keep] == ref.policy[keep]))
+    return row
 
 
 def _reference(sols: list[Solution]) -> Solution | None:
