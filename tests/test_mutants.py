@@ -1,0 +1,380 @@
+"""Tests written for the survivors of the kernel's mutation runs (``benchmarks/mutation.py``,
+issue 19; the survivors and why the remaining ones are equivalent: ``benchmarks/README.md``).
+
+Each test checks real mathematics against an independent computation: exact rational
+arithmetic (:mod:`fractions`) for the verified bound, brute force over every policy and dense
+numpy eigenvalues and solves for the certificate, the evaluation and the spectral radius. They
+are kept small (tiny models) because they run first for every mutant and in CI.
+"""
+
+from __future__ import annotations
+
+import itertools
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from problems import (brute_force_rho, chain_model, leak_chain, pick_gamma, random_model,
+                      restricted_dense)
+
+import lmcontrol as lmc
+from lmcontrol.mdp import certify, evaluate, restrict
+from lmcontrol.mdp.certificate import Certificate
+from lmcontrol.mdp.verified import prove_transient, verify_bound
+
+
+# ----------------------------------------------------------------------------- references
+def exact_value(model, gamma, u):
+    """``V_u = (I - gamma P_u)^{-1} G_u`` in exact rationals (the stored floats taken exact)."""
+    P1, G1, _ = restricted_dense(model)
+    n = G1.shape[1]
+    g = Fraction(gamma)
+    A = [[Fraction(int(i == j)) - g * Fraction(float(P1[u[i]][i, j])) for j in range(n)]
+         + [Fraction(float(G1[u[i], i]))] for i in range(n)]
+    for c in range(n):  # Gauss-Jordan
+        p = next(r for r in range(c, n) if A[r][c] != 0)
+        A[c], A[p] = A[p], A[c]
+        for r in range(n):
+            if r != c and A[r][c] != 0:
+                f = A[r][c] / A[c][c]
+                A[r] = [a - f * b for a, b in zip(A[r], A[c], strict=True)]
+    return [A[i][n] / A[i][i] for i in range(n)]
+
+
+def dense_optimum(model, gamma):
+    """``(V*, u*)`` by brute force over every policy with a transient closed loop (dense
+    eigenvalues and solves): the componentwise smallest value, which the optimum is."""
+    P1, G1, _ = restricted_dense(model)
+    n = G1.shape[1]
+    best = None
+    for u in itertools.product(range(len(P1)), repeat=n):
+        B = gamma * np.stack([P1[a][j] for j, a in enumerate(u)])
+        if n and np.max(np.abs(np.linalg.eigvals(B))) >= 1:
+            continue
+        V = np.linalg.solve(np.eye(n) - B, G1[list(u), np.arange(n)])
+        if best is None or V.sum() < best[0].sum():
+            best = (V, np.array(u))
+    return best
+
+
+def two_direct_boxes(c0, c1):
+    """Boxes 1 and 2 go straight to the target (box 0) under both controls, at cost
+    ``c0[j]`` under control 0 and ``c1[j]`` under control 1: ``V*_j = min(c0_j, c1_j)`` and
+    the value of any policy is its own cost, whatever gamma."""
+    P = np.array([[1.0, 0, 0], [1, 0, 0], [1, 0, 0]])
+    G = np.array([[0.0, *c0], [0.0, *c1]])
+    return lmc.TransferModel.from_matrices([P, P.copy()], G, [0])
+
+
+# ----------------------------------------------------------------------------- verified.py
+def test_the_proved_lower_bound_of_a_suboptimal_policy_holds_exactly():
+    """lambda is the *smallest* ratio G / (G + eta) (verified.py): with two boxes whose
+    ratios differ (1/2 and 1/4), any larger lambda puts lambda V_u above V* on the second box,
+    an unsound "proof". Checked exactly: V* = (1, 1), V_u = (2, 4), the gap 4 of m'V."""
+    model = two_direct_boxes((1.0, 1.0), (2.0, 4.0))
+    mdp = restrict(model)
+    u = np.array([1, 1])
+    ev = evaluate(mdp, u, 1.5)
+    b = verify_bound(mdp, 1.5, u, ev.V)
+    assert b.verified
+    Vstar = [Fraction(1), Fraction(1)]
+    assert exact_value(model, 1.5, [0, 0]) == Vstar
+    assert exact_value(model, 1.5, [1, 1]) == [Fraction(2), Fraction(4)]
+    for j in range(2):
+        assert Fraction(float(b.V_lower[j])) <= Vstar[j] <= Fraction(float(b.V_upper[j]))
+    lo, hi = b.objective_bounds
+    assert Fraction(lo) <= 2 <= Fraction(hi)
+    assert Fraction(b.objective_gap) >= 4 and Fraction(b.policy_gap) >= 3
+    assert 0.25 * (1 - 1e-12) <= b.lam <= 0.25  # min(1/2, 1/4), rounded down
+    assert Fraction(b.value_error) >= 3  # |V_u - V*| = 3 on box 2
+
+
+# ----------------------------------------------------------------------------- certificate.py
+def test_a_certificate_survives_its_dict_round_trip():
+    model = random_model(1, 5, 2)
+    sol = lmc.solve(model, 1.2, "pi")
+    cert = sol.certificate
+    d = cert.to_dict()
+    back = Certificate.from_dict(d, cert.policy, cert.mu)
+    assert back.to_dict() == d and back.ok == cert.ok
+
+
+@pytest.mark.parametrize("edit", ["missing key", "extra key", "bool number", "not a dict",
+                                  "tolerances", "labels", "ok type", "split"])
+def test_a_malformed_certificate_dict_is_refused(edit):
+    from lmcontrol.errors import InputError
+
+    d = lmc.solve(chain_model(), 1.5, "pi").certificate.to_dict()
+    if edit == "missing key":
+        del d["max_split"]
+    elif edit == "extra key":
+        d["surprise"] = 1.0
+    elif edit == "bool number":
+        d["max_split"] = True
+    elif edit == "not a dict":
+        d = list(d.items())
+    elif edit == "tolerances":
+        d["tolerances"] = {**d["tolerances"], "extra": 1.0}
+    elif edit == "labels":
+        d["failures"] = [1]
+    elif edit == "ok type":
+        d["ok"] = 1
+    elif edit == "split":
+        d["multi_control_boxes"] = -1
+    with pytest.raises(InputError):
+        Certificate.from_dict(d)
+
+
+# ----------------------------------------------------------------------------- evaluate.py
+def _dense_closed_loop(model, u, gamma):
+    P1, G1, m1 = restricted_dense(model)
+    n = m1.size
+    B = gamma * np.stack([P1[a][j] for j, a in enumerate(u)])
+    return B, G1[list(u), np.arange(n)], m1
+
+
+@pytest.mark.parametrize("method", ["lu", "krylov"])
+@pytest.mark.parametrize("seed", [0, 3])
+def test_every_policy_is_evaluated_as_dense_numpy_says(method, seed):
+    """For every policy of a small model: transient exactly when the dense spectral radius is
+    below one (clear cases), then V, mu as dense solves, rho_bound a Collatz-Wielandt bound
+    (>= the dense spectral radius, = max (B' mu) / mu); otherwise not transient."""
+    model = random_model(seed, 5, 2)
+    gamma = 0.97 / brute_force_rho(model)  # the best policies transient, not all
+    mdp = restrict(model)
+    seen = {True: 0, False: 0}
+    for u in itertools.product(range(mdp.M), repeat=mdp.n):
+        u = np.array(u)
+        B, g, m1 = _dense_closed_loop(model, u, gamma)
+        rho = float(np.max(np.abs(np.linalg.eigvals(B))))
+        mdp.forget_evaluations()
+        ev = evaluate(mdp, u, gamma, method=method)
+        if abs(rho - 1) < 1e-6:
+            continue
+        assert ev.transient == (rho < 1), (u, rho, ev.message)
+        seen[ev.transient] += 1
+        if rho < 1:
+            I = np.eye(mdp.n)
+            V = np.linalg.solve(I - B, g)
+            mu = np.linalg.solve((I - B).T, m1)
+            np.testing.assert_allclose(ev.V, V, rtol=1e-10, atol=0)
+            np.testing.assert_allclose(ev.mu, mu, rtol=1e-10, atol=0)
+            assert ev.rho_bound >= rho * (1 - 1e-12)
+            assert ev.rho_bound == pytest.approx(float(np.max(B.T @ mu / mu)), rel=1e-9)
+            assert ev.solver == method and (ev.iterations > 0) == (method == "krylov")
+            assert ev.message == ""
+        else:
+            assert not ev.rho_bound < 1 and ev.message
+    assert seen[True] and seen[False]
+
+
+def test_bicgstab_solves_a_nonsymmetric_system_as_numpy_does():
+    from lmcontrol.mdp.evaluate import _bicgstab
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(0)
+    n = 30
+    A = np.eye(n) * 3 + rng.uniform(-1, 1, (n, n)) * (rng.random((n, n)) < 0.2)
+    b = rng.uniform(-1, 1, n)
+    x, it = _bicgstab(sp.csr_matrix(A), b, None, 1e-13, 500)
+    ref = np.linalg.solve(A, b)
+    assert 0 < it < 500
+    assert np.max(np.abs(x - ref)) <= 1e-11 * np.max(np.abs(ref))
+    x2, it2 = _bicgstab(sp.csr_matrix(A), b, ref, 1e-13, 500)  # warm start: at once
+    assert it2 <= 2 and np.max(np.abs(x2 - ref)) <= 1e-11 * np.max(np.abs(ref))
+    z, k = _bicgstab(sp.csr_matrix(A), np.zeros(n), None, 1e-13, 500)
+    assert k == 0 and not z.any()
+
+
+def test_a_krylov_evaluation_meets_the_documented_residual_check():
+    """A BiCGSTAB answer is accepted only with max |b - A x| <= 1e-14 (max |b| + max |x|)."""
+    from lmcontrol.mdp.evaluate import ClosedLoopSystem
+
+    model = random_model(2, 40, 3)
+    mdp = restrict(model)
+    gamma = pick_gamma(model)
+    u = lmc.solve(model, gamma, "pi").policy[model.nontarget]
+    system = ClosedLoopSystem(mdp, u, gamma, method="krylov")
+    B, g, m1 = _dense_closed_loop(model, u, gamma)
+    A = np.eye(mdp.n) - B
+    for trans, rhs, M in ((False, g, A), (True, m1, A.T)):
+        x = system.krylov(rhs, trans=trans)
+        assert x is not None
+        assert np.max(np.abs(rhs - M @ x)) <= 1e-14 * (np.max(np.abs(rhs)) + np.max(np.abs(x)))
+        ref = np.linalg.solve(M, rhs)
+        assert np.max(np.abs(x - ref)) <= 1e-11 * np.max(np.abs(ref))
+        assert np.max(np.abs(system.solve(rhs, trans=trans) - ref)) <= 1e-11 * np.max(
+            np.abs(ref))
+    assert system.iterations > 0 and system.iterative and not system.factored
+    x = system.lu(g, refine=0)
+    assert system.factored
+    ref = np.linalg.solve(A, g)
+    assert np.max(np.abs(x - ref)) <= 1e-11 * np.max(np.abs(ref))
+
+
+def test_a_model_without_costs_is_optimal_with_every_residual_exactly_zero():
+    """G = 0: V* = 0 and every objective is 0. A residual that is exactly 0 is 0 whatever its
+    scale (certificate._ratio), so the exact answer passes; 0 / 0 is not inf."""
+    model = chain_model().replace(G=np.zeros((2, 3)))
+    sol = lmc.solve(model, 1.5, "pi", bound=False)
+    cert = sol.certificate
+    assert sol.status == "optimal" and cert.ok, cert.summary()
+    for key in ("primal_residual", "dual_infeasibility", "duality_gap", "complementarity",
+                "policy_gap", "primal_objective", "dual_objective", "policy_objective"):
+        assert getattr(cert, key) == 0.0, key
+    assert not sol.V.any()
+
+
+@pytest.mark.xfail(strict=True, reason="verified.py: at G = 0 the outward rounding of exact "
+                   "zeros (up(0) > 0) leaves subnormal eta > 0 where G = 0, so lambda = 0 and "
+                   "the relative gap is inf: the exact optimum V = 0 is called "
+                   "optimal_inaccurate (reported in benchmarks/README.md)")
+def test_a_model_without_costs_is_optimal_with_the_verified_bound():
+    model = chain_model().replace(G=np.zeros((2, 3)))
+    sol = lmc.solve(model, 1.5, "pi")
+    assert sol.status == "optimal", sol.certificate.summary()
+
+
+def test_a_duality_gap_of_exactly_one_is_reported_relative_to_the_objectives():
+    """On the hand-solved chain (optimum 3.5) V raised so that m'V = 4.5: the gap |p - d| is
+    exactly 1, reported as 1 / 4.5, and the pair is not optimal."""
+    mdp = restrict(chain_model())
+    theta = np.array([[2.5, 1.0], [0.0, 0.0]])
+    V = np.array([1.0, 3.5])  # m'V = 4.5; box 2: V2 > 1.5 V1 + 1, dual infeasible by 1
+    cert = certify(mdp, 1.5, V, theta)
+    assert cert.primal_objective == 3.5 and cert.dual_objective == 4.5
+    assert cert.duality_gap == pytest.approx(1 / 4.5, rel=1e-15)
+    assert cert.dual_infeasibility == pytest.approx(1 / (3.5 + 2.0), rel=1e-15)
+    assert not cert.ok and {"duality_gap", "dual_infeasibility"} <= set(cert.failures)
+
+
+# ----------------------------------------------------------------------------- farkas.py
+def _dyadic_model():
+    """4 boxes (box 0 the target), 2 controls, every probability a multiple of 1/4 and the
+    measure (1, 1, 2, 1/2): the rows of gamma P^1_a w are exact in floats for dyadic w, and
+    many are tight (gamma (P w)_j = w_j) at gamma = 2."""
+    P0 = np.array([[1, 0, 0, 0], [1, 2, 1, 0], [0, 1, 2, 1], [0, 0, 2, 2]]) / 4
+    P1 = np.array([[4, 0, 0, 0], [0, 2, 0, 2], [1, 0, 2, 1], [0, 2, 0, 2]]) / 4
+    return lmc.TransferModel.from_matrices([P0, P1], np.ones((2, 4)), [0],
+                                           m=np.array([1.0, 1.0, 2.0, 0.5]))
+
+
+@pytest.mark.parametrize("gamma", [1.5, 2.0, 8 / 3])
+def test_farkas_verdicts_are_exact_on_every_small_candidate(gamma):
+    """check_farkas proves infeasibility with w exactly when m'w > 0 and gamma P^1_a w >= w for
+    every control, in exact rationals: for every w in {-1, -1/2, 0, 1/2, 1}^3 (tight rows
+    included), verified is exactly that truth; rho_lower and violation follow their
+    definitions (Fractions / dense numpy)."""
+    from lmcontrol.mdp.farkas import check_farkas
+
+    model = _dyadic_model()
+    mdp = restrict(model)
+    P1, _, m1 = restricted_dense(model)
+    g = Fraction(gamma)
+    Pf = [[[Fraction(float(v)) for v in row] for row in Pa] for Pa in P1]
+    counts = {True: 0, False: 0}
+    for w in itertools.product((-1.0, -0.5, 0.0, 0.5, 1.0), repeat=3):
+        w = np.array(w)
+        if not w.any():
+            continue
+        wf = [Fraction(float(x)) for x in w]
+        mw = sum(Fraction(float(a)) * b for a, b in zip(m1, wf, strict=True))
+        rows = all(g * sum(Pa[j][k] * wf[k] for k in range(3)) >= wf[j]
+                   for Pa in Pf for j in range(3))
+        truth = mw > 0 and rows
+        cert = check_farkas(mdp, gamma, w * 3.0)  # any positive scale: the same verdict
+        assert cert.verified == truth, (w, cert.message)
+        assert cert.nonnegative == bool(np.all(w >= 0))
+        counts[truth] += 1
+        if np.all(w >= 0):
+            pos = w > 0
+            ratios = [float(np.min((Pa @ w)[pos] / w[pos])) for Pa in P1]
+            assert cert.rho_lower == pytest.approx(min(ratios), rel=1e-15)
+        else:
+            assert cert.rho_lower == 0.0
+        ws = cert.w
+        excess = max(float(np.max(ws - gamma * (Pa @ ws))) for Pa in P1)
+        if m1 @ ws > 0:
+            md = max(float(m1 @ ws), 1e-300) / float(m1.sum())
+            assert cert.violation == pytest.approx(max(excess, 0.0) / md, rel=1e-12, abs=1e-300)
+        else:
+            assert cert.violation == float("inf")
+    assert counts[True] and counts[False]
+
+
+# ----------------------------------------------------------------------------- spectral.py
+@pytest.mark.parametrize("seed, N, M", [(0, 5, 2), (1, 6, 3), (4, 7, 2)])
+def test_the_spectral_bracket_and_its_proofs_against_brute_force(seed, N, M):
+    """min_spectral_radius: lower <= rho* <= upper with rho* = min_u rho(P^1_u) by brute force
+    (dense eigenvalues of every policy), the upper end proved by its policy and vector
+    (P_u x <= upper x, x > 0), the lower end by w (P^1_a w >= lower w for every a, w >= 0),
+    and converged means upper <= (1 + tol) lower."""
+    from lmcontrol.mdp.spectral import Decision, min_spectral_radius
+
+    model = random_model(seed, N, M)
+    mdp = restrict(model)
+    P1, _, _ = restricted_dense(model)
+    rho_star = brute_force_rho(model)
+    tol = 1e-9
+    sr = min_spectral_radius(mdp, tol=tol)
+    assert sr.converged and sr.decided is Decision.UNKNOWN
+    assert sr.lower <= rho_star * (1 + 1e-12) and rho_star <= sr.upper * (1 + 1e-12)
+    assert sr.upper <= (1 + tol) * sr.lower and sr.lower > 0
+    Pu = np.stack([P1[a][j] for j, a in enumerate(sr.policy)])
+    assert np.all(sr.x > 0) and np.all(Pu @ sr.x <= sr.upper * sr.x * (1 + 1e-12))
+    assert float(np.max(np.abs(np.linalg.eigvals(Pu)))) == pytest.approx(rho_star, rel=1e-8)
+    assert np.all(sr.w >= 0) and sr.w.any()
+    for Pa in P1:
+        assert np.all(Pa @ sr.w >= sr.lower * sr.w * (1 - 1e-12))
+    assert sr.history and sr.history[-1] == (sr.lower, sr.upper)
+    assert sr.iterations > 0 and sr.message == "" and not sr.hit_time_limit
+    # decision mode: feasible below 1 / rho*, infeasible above, each proved by its end
+    below = min_spectral_radius(mdp, decide_gamma=0.9 / rho_star)
+    assert below.decided is Decision.FEASIBLE and 0.9 / rho_star * below.upper < 1
+    above = min_spectral_radius(mdp, decide_gamma=1.1 / rho_star)
+    assert above.decided is Decision.INFEASIBLE and 1.1 / rho_star * above.lower >= 1
+    # from a given start policy: the same bracket
+    start = min_spectral_radius(mdp, tol=tol, start=np.zeros(mdp.n, dtype=np.int64))
+    assert start.lower <= rho_star * (1 + 1e-12) <= start.upper * (1 + 2e-12)
+    assert start.converged
+
+
+def test_the_farkas_lower_bound_of_a_vector_is_its_smallest_ratio():
+    """best_lower_bound / polished_lower_bound: min over w_j > 0 of min_a (P^1_a w)_j / w_j
+    (dense numpy), never above rho*, and the polish does not lose the first bound."""
+    from lmcontrol.mdp.spectral import best_lower_bound, polished_lower_bound
+
+    model = random_model(1, 6, 3)
+    mdp = restrict(model)
+    P1, _, _ = restricted_dense(model)
+    rho_star = brute_force_rho(model)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        y = rng.random(mdp.n) * (rng.random(mdp.n) < 0.8)
+        y[0] = 1.0
+        lb, w = best_lower_bound(mdp, y)
+        pos = w > 0
+        ref = min(float(np.min((Pa @ w)[pos] / w[pos])) for Pa in P1)
+        assert lb == pytest.approx(ref, rel=1e-13) and lb <= rho_star * (1 + 1e-12)
+        pl, pw = polished_lower_bound(mdp, y)
+        assert lb <= pl <= rho_star * (1 + 1e-12)
+        pos = pw > 0
+        assert pl == pytest.approx(min(float(np.min((Pa @ pw)[pos] / pw[pos])) for Pa in P1),
+                                   rel=1e-12)
+    # the polish converges to rho* (min-power iteration from a positive vector)
+    pl, _ = polished_lower_bound(mdp, np.ones(mdp.n), sweeps=2000)
+    assert pl == pytest.approx(rho_star, rel=1e-6)
+
+
+def test_the_summary_names_a_distance_outside_the_proved_interval_only_when_there_is_one():
+    model = random_model(0, 5, 2)
+    sol = lmc.solve(model, pick_gamma(model), "pi")
+    cert = sol.certificate
+    assert cert.ok and cert.bound is not None and cert.bound_distance == 0.0
+    assert "outside the proved interval" not in cert.summary()
+    lo, hi = cert.bound.objective_bounds
+    mdp = restrict(model)
+    keep = model.nontarget
+    far = certify(mdp, sol.gamma, sol.V[keep] * 1.01, sol.theta[:, keep], bound=True)
+    assert far.bound_distance > 0 and "outside the proved interval" in far.summary()
+    assert far.bound_distance == pytest.approx((far.dual_objective - hi) / hi, rel=1e-9)
