@@ -738,18 +738,20 @@ def plot_phase_portrait(
     system: ControlledSystem,
     grid_density: int = 25,
     ax: Axes | None = None,
-    steps: int = 0,
-    n_trajectories: int = 8,
-    seed: int = 0,
+    trajectories: Any = None,
     title: str | None = None,
 ) -> Axes:
     """Phase portrait of the uncontrolled (u = 0) system at its nominal noise.
 
     The vector field is approximated on a ``grid_density x grid_density`` grid by
     ``(step(x, 0, nominal) - x) / dt`` (``dt = system.dt``, else 1), with the difference of
-    periodic coordinates wrapped, and drawn with ``streamplot``. With ``steps > 0`` it also
-    overlays ``n_trajectories`` open-loop orbits of ``steps`` steps from seeded random initial
-    states. The equilibrium is marked.
+    periodic coordinates wrapped, and drawn with ``streamplot``. The equilibrium is marked.
+
+    ``trajectories`` are orbits to overlay, computed beforehand (this function simulates
+    nothing): a ``(T + 1, 2)`` array, an ``(n, T + 1, 2)`` array or a list of such, or a
+    :class:`~lmcontrol.simulate.SimulationResult` (its stored trajectories). Open-loop orbits
+    from seeded random states: ``lmcontrol.simulate.open_loop_trajectories(system, 8, steps)``.
+    A line is broken where a periodic coordinate wraps.
     """
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
@@ -774,19 +776,13 @@ def plot_phase_portrait(
     ax.streamplot(gx, gy, U, W, color=speed, cmap="Greys", density=1.2, linewidth=0.8,
                   arrowsize=0.8)
     span = dom.span
-    if steps and steps > 0 and n_trajectories > 0:
-        from .simulate import trajectory
-
-        rng = np.random.default_rng(seed)
-        starts = dom.lower + rng.random((int(n_trajectories), 2)) * span
-        for k, x0 in enumerate(starts):
-            tr = trajectory(system, x0, int(steps), seed=seed + k)
-            # break the line where a periodic coordinate wraps
-            jump = np.any(np.abs(np.diff(tr, axis=0)) > 0.5 * span, axis=1)
-            tr_plot = tr.copy()
-            if jump.any():
-                tr_plot = np.insert(tr_plot, np.nonzero(jump)[0] + 1, np.nan, axis=0)
-            ax.plot(tr_plot[:, 0], tr_plot[:, 1], lw=1.2)
+    for tr in _orbits(trajectories):
+        # break the line where a periodic coordinate wraps
+        jump = np.any(np.abs(np.diff(tr, axis=0)) > 0.5 * span, axis=1)
+        tr_plot = tr.copy()
+        if jump.any():
+            tr_plot = np.insert(tr_plot, np.nonzero(jump)[0] + 1, np.nan, axis=0)
+        ax.plot(tr_plot[:, 0], tr_plot[:, 1], lw=1.2)
     eq = system.equilibrium
     ax.plot([eq[0]], [eq[1]], "r*", ms=10, label="equilibrium")
     ax.set_xlim(dom.lower[0], dom.upper[0])
@@ -795,3 +791,27 @@ def plot_phase_portrait(
     ax.set_ylabel(dom.label(1))
     ax.set_title(f"Phase portrait, u = 0 ({system.name})" if title is None else title)
     return ax
+
+
+def _orbits(trajectories: Any) -> list[np.ndarray]:
+    """The ``(T + 1, 2)`` orbits of :func:`plot_phase_portrait`'s ``trajectories``."""
+    if trajectories is None:
+        return []
+    given = getattr(trajectories, "trajectories", trajectories)
+    arrays = list(given) if isinstance(given, list | tuple) else [given]
+    out: list[np.ndarray] = []
+    for a in arrays:
+        try:
+            arr = np.asarray(a, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.zeros(0)
+        if arr.ndim == 2:
+            arr = arr[None]
+        if arr.ndim != 3 or arr.shape[2] != 2 or arr.shape[1] == 0:
+            raise InputError("trajectories", np.shape(a),
+                             "Give (T + 1, 2) or (n, T + 1, 2) state trajectories, or a "
+                             "SimulationResult; for open-loop orbits pass "
+                             "lmcontrol.simulate.open_loop_trajectories(system, n, steps) "
+                             "(the plot no longer simulates).", problem="not trajectories")
+        out.extend(arr)
+    return out

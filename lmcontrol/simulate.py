@@ -63,7 +63,8 @@ ENGINES = ("auto", "compiled", "numpy")
 #: Exit rules of :func:`simulate`: the discretization's two, and both read from one rollout.
 SIMULATION_EXIT_RULES = ("saturate", "exit", "both")
 
-__all__ = ["SimulationResult", "simulate", "trajectory", "LocalController"]
+__all__ = ["SimulationResult", "simulate", "trajectory", "open_loop_trajectories",
+           "LocalController"]
 
 
 @dataclass(repr=False)
@@ -376,6 +377,23 @@ def trajectory(
     spec = _RolloutSpec(system, grid.domain, T, control, _stepper(system, engine),
                         np.zeros(1, dtype=np.int64), exit)
     return _rollout(spec, x[None, :], rng).traj[0]
+
+
+def open_loop_trajectories(system: ControlledSystem, n_trajectories: int = 8, steps: int = 100,
+                           seed: int = 0) -> np.ndarray:
+    """``(n_trajectories, steps + 1, q)`` orbits of the uncontrolled (u = 0) true system from
+    states drawn uniformly on the domain with ``default_rng(seed)``; orbit k is
+    :func:`trajectory` with ``seed + k`` (what :func:`lmcontrol.plotting.plot_phase_portrait`
+    overlays, given as its ``trajectories``)."""
+    check_system(system)
+    n = check_int("n_trajectories", n_trajectories, minimum=0)
+    T = check_int("steps", steps, minimum=0)
+    seed = check_int("seed", seed, minimum=0)
+    dom = system.domain
+    starts = dom.lower + np.random.default_rng(seed).random((n, system.state_dim)) * dom.span
+    if n == 0:
+        return np.zeros((0, T + 1, system.state_dim))
+    return np.stack([trajectory(system, x0, T, seed=seed + k) for k, x0 in enumerate(starts)])
 
 
 def _one_state(system: ControlledSystem, x0: Any) -> np.ndarray:

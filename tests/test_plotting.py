@@ -17,7 +17,7 @@ import pytest
 import lmcontrol as lmc
 from lmcontrol import plotting
 from lmcontrol.errors import InputError
-from lmcontrol.simulate import simulate, trajectory
+from lmcontrol.simulate import open_loop_trajectories, simulate, trajectory
 
 matplotlib = pytest.importorskip("matplotlib")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -258,11 +258,24 @@ def test_plot_phase_portrait(pendulum, tmp_path):
     system, _, _ = pendulum
     ax = plotting.plot_phase_portrait(system, grid_density=15)
     _saved(ax, tmp_path / "phase.png")
-    ax = plotting.plot_phase_portrait(system, grid_density=10, steps=10, n_trajectories=3)
+    orbits = open_loop_trajectories(system, 3, 10)
+    assert orbits.shape == (3, 11, 2)
+    for k in range(3):  # orbit k is the open-loop trajectory with seed k from a seeded start
+        np.testing.assert_array_equal(orbits[k], lmc.trajectory(system, orbits[k, 0], 10, seed=k))
+    ax = plotting.plot_phase_portrait(system, grid_density=10, trajectories=orbits)
     _saved(ax, tmp_path / "phase_traj.png")
     assert ax.get_xlabel() == "x [rad]" and ax.get_ylabel() == "xdot [rad/s]"
     eq = [ln for ln in ax.get_lines() if ln.get_label() == "equilibrium"][0]
     assert (eq.get_xdata()[0], eq.get_ydata()[0]) == (0.0, 0.0)
+    drawn = [ln for ln in ax.get_lines() if ln.get_label() != "equilibrium"]
+    assert len(drawn) == 3  # the given orbits, nothing simulated by the plot
+    for ln, orbit in zip(drawn, orbits, strict=True):
+        x = np.asarray(ln.get_xdata(), dtype=float)
+        np.testing.assert_array_equal(x[~np.isnan(x)], orbit[:, 0])
+    one = plotting.plot_phase_portrait(system, grid_density=10, trajectories=orbits[0])
+    assert len(one.get_lines()) == 2
+    with pytest.raises(InputError, match="open_loop_trajectories"):
+        plotting.plot_phase_portrait(system, grid_density=10, trajectories=10)
 
 
 def test_box_field_rejects_wrong_length(pendulum):
