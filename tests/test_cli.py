@@ -45,6 +45,8 @@ def test_paper_quick_writes_all_files(quick_paper):
     assert rc == 0
     report = json.loads((out / "report.json").read_text())
     assert [c["case"] for c in report["cases"]] == [c.case for c in PAPER_CASES]
+    # read off the cases' systems, not written in by hand
+    assert report["settings"]["controls"] == lmc.systems.cart_pendulum().n_controls == 17
     for c in report["cases"]:
         for key in ("case", "gamma", "solver", "status", "objective", "certificate_ok",
                     "attracted_fraction", "paper_attracted_fraction"):

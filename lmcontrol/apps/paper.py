@@ -107,11 +107,6 @@ def run_paper(
     dict
         The content of ``report.json``: ``{"settings": ..., "cases": [...], "figures": ...}``.
     """
-    import lmcontrol as lmc
-
-    from ..mdp.gamma import gamma_max as compute_gamma_max
-    from ..progress import progress
-
     fmt = check_choice("fmt", fmt, FIGURE_FORMATS)
     dpi = check_int("dpi", dpi, minimum=10, maximum=2400)
     if boxes is not None:
@@ -121,106 +116,192 @@ def run_paper(
 
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot  # noqa: F401
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    n = boxes or (24 if quick else 70)
-    samples = 5 if quick else 10
-    sim_samples = 4 if quick else 8
-    steps = 100
-    g_default = DEFAULT_GAMMA if gamma is None else float(gamma)
-    settings = {"boxes": [n, n], "samples_per_box": samples, "controls": 17,
-                "simulation_samples_per_box": sim_samples, "steps": steps, "solver": solver,
-                "gamma": g_default, "quick": quick, "seed": 0, "simulation_seed": 1,
-                "figure_format": fmt, "dpi": dpi, "lmcontrol": lmc.__version__}
-    bar = progress(total=len(PAPER_CASES) * len(_PHASES) + bool(figures),
-                   desc="lmcontrol paper", unit="phase", disable=quiet, leave=False)
-    say = (lambda *a: None) if quiet else bar.write
-    say(f"lmcontrol paper: {n} x {n} boxes, {samples} samples per box, solver {solver}, "
-        f"gamma {g_default:g}{' (quick)' if quick else ''}")
+    run = _PaperRun(Path(out), quick, solver, DEFAULT_GAMMA if gamma is None else float(gamma),
+                    boxes or (24 if quick else 70), 5 if quick else 10, 4 if quick else 8,
+                    quiet, figures, fmt, dpi)
+    run.out.mkdir(parents=True, exist_ok=True)
+    cases, figs = _run_cases(run)
+    report = {"settings": run.settings(), "cases": cases, "figures": figs}
+    _write_report(run, report)
+    return report
+
+
+@dataclass(frozen=True)
+class _PaperRun:
+    """The settings of one ``lmcontrol paper`` run, checked."""
+
+    out: Path
+    quick: bool
+    solver: str
+    gamma: float  # the default gamma of every case
+    boxes: int  # per dimension
+    samples: int  # sample points per box of the build
+    sim_samples: int  # initial states per box of the simulation
+    quiet: bool
+    figures: bool
+    fmt: str
+    dpi: int
+    steps: int = 100
+
+    def settings(self) -> dict[str, Any]:
+        """``report.json``'s settings (the controls read off the cases' systems)."""
+        import lmcontrol as lmc
+
+        controls = {_system(case).n_controls for case in PAPER_CASES}
+        return {"boxes": [self.boxes, self.boxes], "samples_per_box": self.samples,
+                "controls": controls.pop() if len(controls) == 1 else sorted(controls),
+                "simulation_samples_per_box": self.sim_samples, "steps": self.steps,
+                "solver": self.solver, "gamma": self.gamma, "quick": self.quick, "seed": 0,
+                "simulation_seed": 1, "figure_format": self.fmt, "dpi": self.dpi,
+                "lmcontrol": lmc.__version__}
+
+
+def _system(case: PaperCase) -> Any:
+    """The true system of a case: the paper's cart pendulum with the case's noise."""
+    import lmcontrol as lmc
+
+    return lmc.systems.cart_pendulum(noise=case.noise, sigma=case.sigma, p=case.p)
+
+
+def _run_cases(run: _PaperRun) -> tuple[list[dict[str, Any]], dict[str, list[str]]]:
+    """The uncontrolled phase portrait, then every case of :data:`PAPER_CASES` in order,
+    behind one progress bar: the report's rows and the figures written."""
+    from ..progress import progress
+
+    bar = progress(total=len(PAPER_CASES) * len(_PHASES) + bool(run.figures),
+                   desc="lmcontrol paper", unit="phase", disable=run.quiet, leave=False)
+    say = (lambda *a: None) if run.quiet else bar.write
+    say(f"lmcontrol paper: {run.boxes} x {run.boxes} boxes, {run.samples} samples per box, "
+        f"solver {run.solver}, gamma {run.gamma:g}{' (quick)' if run.quick else ''}")
     cases: list[dict[str, Any]] = []
     figs: dict[str, list[str]] = {}
-    fig = _Figures(out, fmt, dpi)
+    fig = _Figures(run.out, run.fmt, run.dpi)
     try:
-        if figures:
+        if run.figures:
             bar.set_postfix_str("phase portrait")
-            nominal = lmc.systems.cart_pendulum(noise="none")
-            figs["uncontrolled"] = fig.save("phase_portrait", lmc.plotting.plot_phase_portrait,
-                                            nominal, title="Phase portrait of the uncontrolled "
-                                            "pendulum (u = 0)")
+            figs["uncontrolled"] = _phase_portrait(fig)
             bar.update(1)
         for case in PAPER_CASES:
-            def phase(name: str, case: PaperCase = case) -> None:
-                bar.set_postfix_str(f"{case.case}: {name}")
-
-            phase("build")
-            t0 = time.perf_counter()
-            system = lmc.systems.cart_pendulum(noise=case.noise, sigma=case.sigma, p=case.p)
-            model = lmc.discretize(system, boxes=(n, n), samples_per_box=samples, seed=0,
-                                   quiet=quiet)
-            t_build = time.perf_counter() - t0
-            bar.update(1)
-            phase("gamma_max")
-            gm = compute_gamma_max(model)
-            bar.update(1)
-            g = g_default
-            note = ""
-            if not g < gm.lower:
-                g = 1.0 + (gm.lower - 1.0) / 2 if gm.lower > 1 else 0.5 * gm.lower
-                note = (f"gamma {g_default:g} is not stabilizable on this partition (gamma_max "
-                        f"= {gm.value:.6g}); solved at gamma = {g:.6g} instead")
-            phase("solve")
-            sol = lmc.solve(model, gamma=g, solver=solver, form="primal")
-            bar.update(1)
-            row: dict[str, Any] = {
-                "case": case.case, "noise": system.noise.name, "gamma": g,
-                "gamma_max": gm.value, "solver": sol.solver, "status": str(sol.status),
-                "objective": sol.objective,
-                "certificate_ok": bool(sol.certificate is not None and sol.certificate.ok),
-                "attracted_fraction": None, "attracted_fraction_exit_rule": None,
-                "paper_attracted_fraction": case.paper_attracted_fraction,
-                "paper_statement": case.paper_statement, "note": note, "message": sol.message,
-                "seconds": {"build": t_build, "solve": sol.times.get("total", float("nan"))},
-            }
-            if sol.status.has_solution and sol.policy is not None:
-                phase("simulate")
-                t1 = time.perf_counter()
-                # one rollout read under both rules (the noise is the same for both)
-                sim = lmc.simulate(system, model, sol.policy, samples_per_box=sim_samples,
-                                   steps=steps, seed=1, exit="both", quiet=quiet)
-                sim_exit = sim.exit_rule
-                if sim_exit is None:  # simulate(exit="both") promises the exit-rule reading
-                    from ..errors import LmcontrolError
-
-                    raise LmcontrolError("internal error: simulate(exit='both') returned no "
-                                         "exit-rule reading (this is a bug in lmcontrol; "
-                                         "please report it)")
-                bar.update(1)
-                row["seconds"]["simulate"] = time.perf_counter() - t1
-                row["attracted_fraction"] = float(sim.attracted_fraction)
-                row["attracted_fraction_exit_rule"] = float(sim_exit.attracted_fraction)
-                row["comparison"] = _compare_with_paper(row["attracted_fraction"], case)
-                if figures:
-                    phase("figures")
-                    figs[case.case] = _case_figures(fig, case, system, model, sol, sim, g)
-            else:
-                bar.update(1)
-                row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
-            bar.update(1)
+            row, names = _run_case(run, case, fig, bar)
+            if names is not None:
+                figs[case.case] = names
             cases.append(row)
-            say(f"  {case.case}: gamma {g:.4g}, {sol.status}, objective {sol.objective:.6g}, "
-                f"attracted {_pct(row['attracted_fraction'])} "
+            say(f"  {case.case}: gamma {row['gamma']:.4g}, {row['status']}, objective "
+                f"{row['objective']:.6g}, attracted {_pct(row['attracted_fraction'])} "
                 f"(paper {_pct(case.paper_attracted_fraction)})")
     finally:
         bar.close()
-    say = (lambda *a: None) if quiet else print
-    report = {"settings": settings, "cases": cases, "figures": figs}
-    atomic_write_text(out / "report.json", json.dumps(to_jsonable(report), indent=1))
-    atomic_write_text(out / "report.md", _markdown(report))
-    say("")
-    say(_table(cases))
-    say(f"\nwrote {out / 'report.md'}, {out / 'report.json'} and "
-        f"{sum(len(v) for v in figs.values())} figures ({fmt})")
-    return report
+    return cases, figs
+
+
+def _phase_portrait(fig: _Figures) -> list[str]:
+    import lmcontrol as lmc
+
+    nominal = lmc.systems.cart_pendulum(noise="none")
+    return fig.save("phase_portrait", lmc.plotting.plot_phase_portrait, nominal,
+                    title="Phase portrait of the uncontrolled pendulum (u = 0)")
+
+
+def _run_case(run: _PaperRun, case: PaperCase, fig: _Figures, bar: Any
+              ) -> tuple[dict[str, Any], list[str] | None]:
+    """One case: build, gamma_max, solve, simulate (where a policy is certified), figures.
+    Returns its report row and the names of its figures (None where none were drawn)."""
+    import lmcontrol as lmc
+
+    from ..mdp.gamma import gamma_max as compute_gamma_max
+
+    def phase(name: str) -> None:
+        bar.set_postfix_str(f"{case.case}: {name}")
+
+    phase("build")
+    t0 = time.perf_counter()
+    system = _system(case)
+    model = lmc.discretize(system, boxes=(run.boxes, run.boxes), samples_per_box=run.samples,
+                           seed=0, quiet=run.quiet)
+    t_build = time.perf_counter() - t0
+    bar.update(1)
+    phase("gamma_max")
+    gm = compute_gamma_max(model)
+    bar.update(1)
+    g, note = _case_gamma(run.gamma, gm)
+    phase("solve")
+    sol = lmc.solve(model, gamma=g, solver=run.solver, form="primal")
+    bar.update(1)
+    row = _row(case, system, sol, g, gm, note, t_build)
+    names = None
+    if sol.status.has_solution and sol.policy is not None:
+        phase("simulate")
+        sim = _simulate(run, case, system, model, sol, row)
+        bar.update(1)
+        if run.figures:
+            phase("figures")
+            names = _case_figures(fig, case, system, model, sol, sim, g)
+    else:
+        bar.update(1)
+        row["comparison"] = ("no certified policy, so no simulation: " + sol.message)
+    bar.update(1)
+    return row, names
+
+
+def _case_gamma(gamma: float, gm: Any) -> tuple[float, str]:
+    """The gamma a case is solved at, and a note where it is not ``gamma``: beyond
+    ``gamma_max`` the case is solved halfway between 1 and ``gamma_max``'s lower bound."""
+    if gamma < gm.lower:
+        return gamma, ""
+    g = 1.0 + (gm.lower - 1.0) / 2 if gm.lower > 1 else 0.5 * gm.lower
+    return g, (f"gamma {gamma:g} is not stabilizable on this partition (gamma_max "
+               f"= {gm.value:.6g}); solved at gamma = {g:.6g} instead")
+
+
+def _row(case: PaperCase, system: Any, sol: Any, g: float, gm: Any, note: str,
+         t_build: float) -> dict[str, Any]:
+    """A case's report row before its simulation."""
+    return {
+        "case": case.case, "noise": system.noise.name, "gamma": g,
+        "gamma_max": gm.value, "solver": sol.solver, "status": str(sol.status),
+        "objective": sol.objective,
+        "certificate_ok": bool(sol.certificate is not None and sol.certificate.ok),
+        "attracted_fraction": None, "attracted_fraction_exit_rule": None,
+        "paper_attracted_fraction": case.paper_attracted_fraction,
+        "paper_statement": case.paper_statement, "note": note, "message": sol.message,
+        "seconds": {"build": t_build, "solve": sol.times.get("total", float("nan"))},
+    }
+
+
+def _simulate(run: _PaperRun, case: PaperCase, system: Any, model: Any, sol: Any,
+              row: dict[str, Any]) -> Any:
+    """The closed loop of a case, one rollout read under both exit rules (the noise is the
+    same for both); its fractions and the comparison with the paper go into ``row``."""
+    import lmcontrol as lmc
+
+    t1 = time.perf_counter()
+    sim = lmc.simulate(system, model, sol.policy, samples_per_box=run.sim_samples,
+                       steps=run.steps, seed=1, exit="both", quiet=run.quiet)
+    sim_exit = sim.exit_rule
+    if sim_exit is None:  # simulate(exit="both") promises the exit-rule reading
+        from ..errors import LmcontrolError
+
+        raise LmcontrolError("internal error: simulate(exit='both') returned no "
+                             "exit-rule reading (this is a bug in lmcontrol; "
+                             "please report it)")
+    row["seconds"]["simulate"] = time.perf_counter() - t1
+    row["attracted_fraction"] = float(sim.attracted_fraction)
+    row["attracted_fraction_exit_rule"] = float(sim_exit.attracted_fraction)
+    row["comparison"] = _compare_with_paper(row["attracted_fraction"], case)
+    return sim
+
+
+def _write_report(run: _PaperRun, report: dict[str, Any]) -> None:
+    """``report.json`` and ``report.md``, and the table on the terminal."""
+    atomic_write_text(run.out / "report.json", json.dumps(to_jsonable(report), indent=1))
+    atomic_write_text(run.out / "report.md", _markdown(report))
+    if run.quiet:
+        return
+    figs = report["figures"]
+    print("")
+    print(_table(report["cases"]))
+    print(f"\nwrote {run.out / 'report.md'}, {run.out / 'report.json'} and "
+          f"{sum(len(v) for v in figs.values())} figures ({run.fmt})")
 
 
 #: The phases of one case (the progress bar counts them).
