@@ -25,6 +25,7 @@ the words of the form that was solved.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -109,17 +110,58 @@ def solve(
     Solution
         ``status == "optimal"`` only when the certificate passed; see :mod:`lmcontrol.status`.
     """
+    req = _request(model, gamma, solver, form, time_limit, tolerances, verbose, raise_on_error,
+                   verify_claims, bound, options)
+    t0 = time.perf_counter()
+    try:
+        with captured(not req.verbose) as cap:
+            raw = _run(req.backend, req.mdp, req.gamma, req.form, req.options, req.time_limit)
+    except SolverError as e:
+        if req.raise_on_error:
+            raise
+        return _solution(req, status=Status.ERROR, times={"total": time.perf_counter() - t0},
+                         options=_recordable(req.options), log=cap.text,
+                         message=f"{Status.ERROR.meaning}: {e}",
+                         native_status=type(e.__cause__ or e).__name__)
+    if not isinstance(raw.status, Status):
+        raise SolverError(f"backend {req.backend.name!r} returned an untyped status "
+                          f"{raw.status!r}")
+    raw.log = (raw.log + cap.text) if raw.log else cap.text
+    return _finish(req, raw, t0)
+
+
+@dataclass(frozen=True)
+class _Request:
+    """One validated call of :func:`solve`: what to solve, with which backend, how checked."""
+
+    model: TransferModel
+    mdp: RestrictedMDP
+    gamma: float
+    backend: Backend
+    form: str
+    options: dict[str, Any]
+    time_limit: float | None
+    tolerances: Tolerances
+    verbose: bool
+    raise_on_error: bool
+    verify_claims: bool
+    bound: bool
+
+
+def _request(model: Any, gamma: Any, solver: Any, form: Any, time_limit: Any, tolerances: Any,
+             verbose: Any, raise_on_error: Any, verify_claims: Any, bound: Any,
+             options: dict[str, Any]) -> _Request:
+    """Every argument of :func:`solve` checked (InputError naming it), before any work."""
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    gamma = check_gamma(gamma)
-    form = check_choice("form", form, FORMS)
-    time_limit = check_time_limit(time_limit)
-    verbose = check_bool("verbose", verbose)
-    raise_on_error = check_bool("raise_on_error", raise_on_error)
-    verify_claims = check_bool("verify_claims", verify_claims)
-    bound = check_bool("bound", bound)
     if not isinstance(tolerances, Tolerances):
         raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
+    gamma = check_gamma(gamma)
+    form = check_choice("form", form, FORMS)
+    flags = {name: check_bool(name, value) for name, value in (
+        ("verbose", verbose), ("raise_on_error", raise_on_error),
+        ("verify_claims", verify_claims), ("bound", bound))}
+    time_limit = check_time_limit(time_limit)
     backend = get_backend(solver)
     if form not in backend.forms:
         raise InputError("form", form, f"Solver {backend.name!r} solves forms {backend.forms}.")
@@ -127,26 +169,20 @@ def solve(
     for key in backend.policy_options:
         if opts.get(key) is not None and not isinstance(opts[key], str):
             opts[key] = restricted_policy(model, opts[key], key)
-    mdp = restrict(model)
-    t0 = time.perf_counter()
-    try:
-        with captured(not verbose) as cap:
-            raw = _run(backend, mdp, gamma, form, opts, time_limit)
-    except SolverError as e:
-        if raise_on_error:
-            raise
-        return Solution(status=Status.ERROR, objective=float("nan"), V=None, theta=None,
-                        policy=None, gamma=gamma, solver=backend.name, form=form,
-                        times={"total": time.perf_counter() - t0}, version=_version(backend),
-                        options=_recordable(opts), message=f"{Status.ERROR.meaning}: {e}",
-                        native_status=type(e.__cause__ or e).__name__, log=cap.text,
-                        target=np.asarray(model.target), controls=np.asarray(model.controls),
-                        grid=model.grid, model_digest=model.digest)
-    if not isinstance(raw.status, Status):
-        raise SolverError(f"backend {backend.name!r} returned an untyped status {raw.status!r}")
-    raw.log = (raw.log + cap.text) if raw.log else cap.text
-    return _finish(model, mdp, gamma, backend, form, raw, tolerances, t0, verify_claims,
-                   time_limit, bound)
+    return _Request(model, restrict(model), gamma, backend, form, opts, time_limit, tolerances,
+                    **flags)
+
+
+def _solution(req: _Request, **fields: Any) -> Solution:
+    """THE Solution of a request: ``fields`` over what every solution records (the model's
+    target, controls, grid and digest; the solver, form and gamma)."""
+    base: dict[str, Any] = dict(
+        objective=float("nan"), V=None, theta=None, policy=None, gamma=req.gamma,
+        solver=req.backend.name, form=req.form, version=_version(req.backend),
+        target=np.asarray(req.model.target), controls=np.asarray(req.model.controls),
+        grid=req.model.grid, model_digest=req.model.digest)
+    base.update(fields)
+    return Solution(**base)
 
 
 def _run(backend: Backend, mdp: RestrictedMDP, gamma: float, form: str,
@@ -245,22 +281,22 @@ def _check_claim(mdp: RestrictedMDP, gamma: float, form: str, raw: BackendResult
         f"feasible ({feas.message})"), "undecided"
 
 
-def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Backend, form: str,
-            raw: BackendResult, tolerances: Tolerances, t0: float, verify: bool,
-            time_limit: float | None, bound: bool) -> Solution:
+def _finish(req: _Request, raw: BackendResult, t0: float) -> Solution:
+    """The backend's claim checked: a claimed optimum by the certificate, a claimed
+    infeasibility by a Farkas vector (or lmcontrol's own decision)."""
     t_cert = time.perf_counter()
-    claimed = raw.status
+    model, mdp, claimed = req.model, req.mdp, raw.status
     status, message = claimed, raw.message
     info = dict(raw.info)
     farkas = raw.farkas
-    cert = (_certify_answer(mdp, gamma, raw, tolerances, bound)
+    cert = (_certify_answer(mdp, req.gamma, raw, req.tolerances, req.bound)
             if not claimed.is_infeasibility_claim else None)
-    V = theta = policy = mu = None
-    objective = float("nan")
+    arrays: dict[str, Any] = {}
     if cert is not None:
-        V, theta = np.asarray(raw.V, dtype=float), np.asarray(raw.theta, dtype=float)
-        policy, mu = cert.policy, cert.mu
-        objective = float(mdp.m1 @ V)
+        V = np.asarray(raw.V, dtype=float)
+        arrays = dict(objective=float(mdp.m1 @ V), V=model.expand(V),
+                      theta=model.expand(np.asarray(raw.theta, dtype=float)),
+                      policy=model.expand(cert.policy, fill=-1), mu=model.expand(cert.mu))
         if claimed.has_solution:
             status, why = certificate_status(cert)
             if status is Status.ERROR:
@@ -272,7 +308,8 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
         message = _join(message, "the backend reported success but returned no usable (finite) "
                         "V and theta")
     if claimed.is_infeasibility_claim:
-        status, farkas, why, how = _check_claim(mdp, gamma, form, raw, verify, time_limit)
+        status, farkas, why, how = _check_claim(mdp, req.gamma, req.form, raw,
+                                                req.verify_claims, req.time_limit)
         message = _join(message, why)
         info["claim_check"] = how
     if status is not Status.OPTIMAL and not message:
@@ -280,11 +317,7 @@ def _finish(model: TransferModel, mdp: RestrictedMDP, gamma: float, backend: Bac
     t_end = time.perf_counter()
     times = {"compile": raw.compile_time, "solve": raw.solve_time,
              "certify": t_end - t_cert, "total": t_end - t0}
-    return Solution(
-        status=status, objective=objective, V=model.expand(V), theta=model.expand(theta),
-        policy=model.expand(policy, fill=-1), gamma=gamma, solver=backend.name, form=form,
-        times=times, iterations=raw.iterations, version=_version(backend),
-        options=raw.options, certificate=cert, message=message,
-        native_status=raw.native_status, mu=model.expand(mu), info=info, farkas=farkas,
-        claimed_status=claimed, log=raw.log, target=np.asarray(model.target),
-        controls=np.asarray(model.controls), grid=model.grid, model_digest=model.digest)
+    return _solution(req, status=status, times=times, iterations=raw.iterations,
+                     options=raw.options, certificate=cert, message=message,
+                     native_status=raw.native_status, info=info, farkas=farkas,
+                     claimed_status=claimed, log=raw.log, **arrays)
