@@ -226,8 +226,6 @@ def _parse_options(items: list[str] | None) -> dict[str, Any]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``lmcontrol`` (every option with help, default and choices)."""
-    from .paper import DEFAULT_DPI, FIGURE_FORMATS
-
     solvers = registered_solvers()
     ap = argparse.ArgumentParser(
         prog="lmcontrol", formatter_class=_HelpFormatter,
@@ -236,34 +234,56 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"lmcontrol {__version__}",
                     help="print the version and exit")
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _paper_parser(sub, solvers)
+    _solve_parser(sub, solvers)
+    _compare_parser(sub, solvers)
+    p = _command(sub, "solvers", "list the solver backends, their versions and what is "
+                 "installed")
+    p.add_argument("--wide", action="store_true", help="print the descriptions in full")
+    p.set_defaults(func=_cmd_solvers)
+    p = _command(sub, "gamma-max", "the largest stabilizable gamma of a model, with proofs")
+    _model_args(p)
+    p.add_argument("--tol", type=float, default=1e-6, help="relative accuracy of the bracket")
+    p.set_defaults(func=_cmd_gamma_max)
+    return ap
 
-    def command(name: str, text: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=text, description=text, formatter_class=_HelpFormatter)
 
-    def solver_arg(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--solver", default=DEFAULT_SOLVER, choices=solvers, metavar="NAME",
-                       help=f"backend, {_choices(solvers)} ('pi': certified policy iteration; "
-                            "`lmcontrol solvers` says which are installed)")
+def _command(sub: Any, name: str, text: str) -> argparse.ArgumentParser:
+    parser: argparse.ArgumentParser = sub.add_parser(name, help=text, description=text,
+                                                     formatter_class=_HelpFormatter)
+    return parser
 
-    def gamma_arg(p: argparse.ArgumentParser, default: float | None) -> None:
-        p.add_argument("--gamma", type=float, default=default,
-                       help="the paper's gamma > 1" + ("" if default is not None else
-                                                       f" (default: {DEFAULT_GAMMA:g})"))
 
-    def verbose_arg(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--verbose", action="store_true",
-                       help="let the solvers print their own output (otherwise captured into "
-                            "each solution's log)")
+def _solver_arg(p: argparse.ArgumentParser, solvers: Sequence[str]) -> None:
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=solvers, metavar="NAME",
+                   help=f"backend, {_choices(solvers)} ('pi': certified policy iteration; "
+                        "`lmcontrol solvers` says which are installed)")
 
-    p = command("paper", "run the paper's section 5 and write its figures and a report")
+
+def _gamma_arg(p: argparse.ArgumentParser, default: float | None) -> None:
+    p.add_argument("--gamma", type=float, default=default,
+                   help="the paper's gamma > 1" + ("" if default is not None else
+                                                   f" (default: {DEFAULT_GAMMA:g})"))
+
+
+def _verbose_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--verbose", action="store_true",
+                   help="let the solvers print their own output (otherwise captured into "
+                        "each solution's log)")
+
+
+def _paper_parser(sub: Any, solvers: Sequence[str]) -> None:
+    from .paper import DEFAULT_DPI, FIGURE_FORMATS
+
+    p = _command(sub, "paper", "run the paper's section 5 and write its figures and a report")
     p.add_argument("--out", default="lmcontrol-paper", metavar="DIR",
                    help="output folder (created)")
     p.add_argument("--quick", action="store_true",
                    help="a coarse grid (24 x 24 boxes) that runs in well under a minute")
     p.add_argument("--boxes", type=int, default=None, metavar="N",
                    help="boxes per dimension (default: 70, the paper's; 24 with --quick)")
-    solver_arg(p)
-    gamma_arg(p, None)
+    _solver_arg(p, solvers)
+    _gamma_arg(p, None)
     p.add_argument("--format", default="png", choices=FIGURE_FORMATS,
                    help="figure format, " + _choices(FIGURE_FORMATS))
     p.add_argument("--dpi", type=int, default=DEFAULT_DPI,
@@ -271,10 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="print nothing, no progress bars")
     p.set_defaults(func=_cmd_paper)
 
-    p = command("solve", "solve one LP with one backend and print its certificate")
+
+def _solve_parser(sub: Any, solvers: Sequence[str]) -> None:
+    p = _command(sub, "solve", "solve one LP with one backend and print its certificate")
     _model_args(p)
-    gamma_arg(p, DEFAULT_GAMMA)
-    solver_arg(p)
+    _gamma_arg(p, DEFAULT_GAMMA)
+    _solver_arg(p, solvers)
     p.add_argument("--form", choices=FORMS, default="primal",
                    help="the primal (Lyapunov measure) or dual (value function) LP, "
                         + _choices(FORMS))
@@ -287,12 +309,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "target) to PATH, e.g. sol.lmc; read it with lmcontrol.Solution.load")
     p.add_argument("--json", metavar="PATH",
                    help="also write the solution's scalars and arrays as JSON to PATH")
-    verbose_arg(p)
+    _verbose_arg(p)
     p.set_defaults(func=_cmd_solve)
 
-    p = command("compare", "run every backend on the same model and compare the answers")
+
+def _compare_parser(sub: Any, solvers: Sequence[str]) -> None:
+    p = _command(sub, "compare", "run every backend on the same model and compare the answers")
     _model_args(p)
-    gamma_arg(p, DEFAULT_GAMMA)
+    _gamma_arg(p, DEFAULT_GAMMA)
     p.add_argument("--solvers", metavar="A,B,...",
                    help="comma-separated backends, from: " + ", ".join(solvers)
                         + " (default: every installed one)")
@@ -305,18 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wide", action="store_true",
                    help="print every column (default: the " + str(len(COMPARE_COLUMNS))
                         + " that fit a terminal)")
-    verbose_arg(p)
+    _verbose_arg(p)
     p.set_defaults(func=_cmd_compare)
-
-    p = command("solvers", "list the solver backends, their versions and what is installed")
-    p.add_argument("--wide", action="store_true", help="print the descriptions in full")
-    p.set_defaults(func=_cmd_solvers)
-
-    p = command("gamma-max", "the largest stabilizable gamma of a model, with proofs")
-    _model_args(p)
-    p.add_argument("--tol", type=float, default=1e-6, help="relative accuracy of the bracket")
-    p.set_defaults(func=_cmd_gamma_max)
-    return ap
 
 
 #: ``--option`` keys that are iteration counts (:func:`~lmcontrol.validation.check_max_iter`).
