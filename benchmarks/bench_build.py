@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         "noise": "erasure", "p": 0.85}
     system = lmc.systems.cart_pendulum(**kwargs)
     print(f"{machine()}; lmcontrol {lmc.__version__}, numba "
-          f"{'yes' if lmc.model.kernels.numba_available() else 'NO'}")
+          f"{'yes' if lmc.kernels.numba_available() else 'NO'}")
     t0 = time.perf_counter()
     lmc.discretize(system, boxes=(4, 4), samples_per_box=2, quiet=True, engine="compiled")
     compile_s = time.perf_counter() - t0

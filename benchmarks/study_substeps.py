@@ -36,7 +36,7 @@ import numpy as np
 from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
-from lmcontrol.model import kernels
+from lmcontrol import kernels
 from lmcontrol.model.substeps import choose_substeps
 
 

@@ -32,7 +32,7 @@ Conventions
   ``numpy.random.SeedSequence(seed)``, so the same seed reproduces a run exactly.
 * Engines: for a system built from a vector field (an
   :class:`~lmcontrol.model.systems.RK4Flow`) the map runs through the compiled kernel of
-  :mod:`lmcontrol.model.kernels` (``engine="auto"``, the default, when numba is installed);
+  :mod:`lmcontrol.kernels` (``engine="auto"``, the default, when numba is installed);
   everything else (the feedback law, the noise, wrapping and the exit rule) is the same numpy
   code on both engines. The compiled map is bit-identical to numpy's for a field of arithmetic
   and numpy functions and within a few ulp where it uses ``sincos``.
@@ -46,10 +46,10 @@ from typing import Any
 
 import numpy as np
 
+from . import kernels
 from .control.feedback import FeedbackLaw, LocalController, check_radius, controller
 from .control.lqr import check_system, format_vector
 from .errors import InputError
-from .model import kernels
 from .model.budget import check_memory, estimate_simulation
 from .model.grid import BoxGrid, check_exit
 from .model.systems.base import ControlledSystem

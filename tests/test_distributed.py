@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import lmcontrol as lmc
+from lmcontrol import kernels
 from lmcontrol.errors import InputError
 from lmcontrol.model import distributed as dist
-from lmcontrol.model import kernels
 
 distributed = pytest.importorskip("distributed", reason="pip install 'lmcontrol[distributed]'")
 

@@ -13,8 +13,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import lmcontrol as lmc
+from lmcontrol import kernels
 from lmcontrol.errors import InputError
-from lmcontrol.model import kernels
 from lmcontrol.model.grid import BoxGrid, Domain
 from lmcontrol.model.substeps import REFERENCE_SUBSTEPS, choose_substeps
 from lmcontrol.model.systems import ControlledSystem, RK4Flow, discrete_noise
@@ -69,7 +69,7 @@ def _hard_values(b: float, rng: np.random.Generator) -> np.ndarray:
 def test_compiled_mod_is_numpys_mod_bit_for_bit():
     import numba
 
-    from lmcontrol.model import _numba_kernels as nk
+    from lmcontrol.kernels import _compiled as nk
 
     @numba.njit
     def mods(a, b):
@@ -150,7 +150,7 @@ def test_compiled_settle_is_numpys_bit_for_bit(monkeypatch, saturate):
 # ----------------------------------------------------------------------------- sincos
 @needs_numba
 def test_sincos_is_within_two_ulp_of_the_c_library():
-    from lmcontrol.model import _numba_kernels as nk
+    from lmcontrol.kernels import _compiled as nk
 
     rng = np.random.default_rng(0)
     for lo, hi in [(-4.0, 4.0), (-1e4, 1e4), (-5e7, 5e7)]:
@@ -173,7 +173,7 @@ def test_sincos_near_every_quadrant_edge():
     of pi/4 and at the roundings' half-way points: a wrong quadrant or sign would be an O(1)
     error, while the kernel stays within 2^-52 of the C library everywhere (in ulp, near a zero
     of sin or cos, the reduction's last bits show: there only the absolute error is small)."""
-    from lmcontrol.model import _numba_kernels as nk
+    from lmcontrol.kernels import _compiled as nk
 
     k = np.arange(-20_000, 20_000, dtype=float)
     edges = np.concatenate([k * (np.pi / 4), (k + 0.5) / nk._TWO_OVER_PI])
@@ -188,7 +188,7 @@ def test_sincos_near_every_quadrant_edge():
 
 @needs_numba
 def test_sincos_is_odd_and_even_bit_for_bit():
-    from lmcontrol.model import _numba_kernels as nk
+    from lmcontrol.kernels import _compiled as nk
 
     x = np.random.default_rng(3).uniform(0, 9.9e7, 200_000)
     s, c = nk.sincos_array(x)
@@ -206,7 +206,7 @@ def test_kernels_are_compiled_once_with_the_interleave_and_it_is_reset():
 
     import numba as nb
 
-    from lmcontrol.model import _numba_kernels as nk
+    from lmcontrol.kernels import _compiled as nk
 
     def field(x, u, xi, out):
         out[0] = x[1]

@@ -23,7 +23,7 @@ ROOT = Path(lmc.__file__).parent
 #: sit above them, below the features that write files.
 LAYERS = [
     ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
-     "lmcontrol.progress"),
+     "lmcontrol.progress", "lmcontrol.kernels"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
@@ -136,7 +136,6 @@ def test_no_private_names_across_packages(path: Path) -> None:
 DEFERRED_CIRCLES = [
     {"lmcontrol.model.transfer", "lmcontrol.io.model_file"},
     {"lmcontrol.solution", "lmcontrol.io.solution_file"},
-    {"lmcontrol.model.kernels", "lmcontrol.model._numba_kernels"},
     {"lmcontrol.model.ulam", "lmcontrol.model.distributed"},
 ]
 

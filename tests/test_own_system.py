@@ -16,9 +16,8 @@ import numpy as np
 import pytest
 
 import lmcontrol as lmc
-from lmcontrol import plotting
+from lmcontrol import kernels, plotting
 from lmcontrol.errors import InputError
-from lmcontrol.model import kernels
 from lmcontrol.model.systems import ControlledSystem, QuadraticCost
 
 DT = 0.1

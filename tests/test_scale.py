@@ -8,18 +8,17 @@ import pytest
 from problems import pick_gamma, random_model
 
 import lmcontrol as lmc
+from lmcontrol import kernels
 from lmcontrol.mdp import restrict
 from lmcontrol.mdp import spectral as spectral_mod
 from lmcontrol.mdp.evaluate import evaluate
 from lmcontrol.mdp.iteration import policy_iteration
 from lmcontrol.mdp.spectral import min_spectral_radius
-from lmcontrol.model import kernels
 
 
 @pytest.fixture(scope="module")
-def pendulum_model() -> lmc.TransferModel:
-    sys_ = lmc.systems.cart_pendulum(substeps=3)
-    return lmc.discretize(sys_, boxes=(40, 40), samples_per_box=4, seed=0, quiet=True)
+def pendulum_model(pendulum) -> lmc.TransferModel:
+    return pendulum(40, 4, substeps=3)[1]
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

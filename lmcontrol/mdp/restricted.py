@@ -180,7 +180,7 @@ class RestrictedMDP:
 
     def _min_q(self, G: np.ndarray, V: np.ndarray, gamma: float
                ) -> tuple[np.ndarray, np.ndarray]:
-        from ..model import kernels
+        from .. import kernels
 
         fast = (kernels.bellman_sweep(self.box_major, G, V, gamma)
                 if kernels.numba_available() else None)

@@ -158,10 +158,10 @@ class Domain:
 
         Wraps the periodic coordinates (:meth:`wrap`) and, with ``saturate``, clips the others
         (:meth:`confine`). Returns a code per point: 0 on the domain, 1 finite but off the
-        domain before clipping, 2 not finite. Compiled (:func:`lmcontrol.model.kernels.settle`,
+        domain before clipping, 2 not finite. Compiled (:func:`lmcontrol.kernels.settle`,
         bit for bit the same) where that pays.
         """
-        from . import kernels
+        from .. import kernels
 
         code = kernels.settle(points, self, saturate)
         if code is not None:
@@ -318,7 +318,7 @@ class BoxGrid:
         pts = np.asarray(points, dtype=float)
         if pts.ndim != 2 or pts.shape[1] != self.dim:
             raise InputError("points", pts, f"Pass an array of shape (n, {self.dim}).")
-        from . import kernels
+        from .. import kernels
 
         fast = kernels.box_index(pts, self, exit)  # the same arithmetic, compiled
         if fast is not None:

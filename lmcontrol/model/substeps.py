@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import kernels
 from ..errors import InputError
 from ..validation import check_float, check_int, check_seed
-from . import kernels
 from .grid import BoxGrid
 from .systems.base import ControlledSystem
 

@@ -11,15 +11,15 @@ build is the model's nonzeros plus one block; and a block is the unit a distribu
 hands to a worker. Two engines compute a block:
 
 * ``"compiled"``: for a system whose map is an :class:`~lmcontrol.model.systems.RK4Flow`, the
-  numba kernels of :mod:`lmcontrol.model.kernels` (map, box index and per-box assembly in one
+  numba kernels of :mod:`lmcontrol.kernels` (map, box index and per-box assembly in one
   pass, parallel over boxes);
 * ``"numpy"``: the reference, for any system: the map on all the block's points at once,
   :meth:`BoxGrid.index`, and scipy's COO-to-CSR assembly.
 
 Same seed, same sample points, same model: the engines agree exactly where the field uses no
-:func:`~lmcontrol.model.kernels.sincos` and, where it does, up to
-:data:`~lmcontrol.model.kernels.BOX_CHANGE_BOUND` of the samples changing box (and the
-rounding of a sum of unequal noise probabilities, see :func:`lmcontrol.model.kernels.assemble`).
+:func:`~lmcontrol.kernels.sincos` and, where it does, up to
+:data:`~lmcontrol.kernels.BOX_CHANGE_BOUND` of the samples changing box (and the
+rounding of a sum of unequal noise probabilities, see :func:`lmcontrol.kernels.assemble`).
 Noise values that erase the input (``system.control_free_noise``) are integrated once per block,
 not once per control: their images are the same for every control, so the model is unchanged.
 """
@@ -36,10 +36,10 @@ from typing import Any, TypeVar
 import numpy as np
 import scipy.sparse as sp
 
+from .. import kernels
 from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
-from . import kernels
 from .budget import check_build, estimate_build, samples_count
 from .grid import BoxGrid, check_exit
 from .substeps import SUBSTEP_TOL, choose_substeps
@@ -153,7 +153,7 @@ def _not_compilable(system: ControlledSystem, error: Exception) -> NotCompilable
         "engine", "compiled",
         f"numba cannot compile the vector field of {system.name!r}: {why[:200]}"
         f"{' (' + where.rstrip(':') + ')' if where else ''}. Write the field with arithmetic "
-        "and numpy functions only (see lmcontrol.model.kernels), or pass engine='numpy'.",
+        "and numpy functions only (see lmcontrol.kernels), or pass engine='numpy'.",
         problem="the vector field does not compile")
 
 

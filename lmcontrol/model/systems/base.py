@@ -326,7 +326,7 @@ class ControlledSystem:
 
             import numpy as np
             import lmcontrol as lmc
-            from lmcontrol.model.kernels import sincos
+            from lmcontrol.kernels import sincos
 
             def pendulum(x, u, xi, out):
                 s, c = sincos(x[0])          # fast in compiled code, np.sin/np.cos in numpy

@@ -31,9 +31,9 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import InputError
+from ...kernels import sincos
 from ...validation import check_int
 from ..grid import Domain
-from ..kernels import sincos
 from .base import (
     ControlledSystem,
     QuadraticCost,

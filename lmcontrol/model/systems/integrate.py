@@ -2,7 +2,7 @@
 
 :func:`rk4` integrates any vectorized right-hand side. :class:`RK4Flow` is the map of a sampled
 continuous-time system written as a *vector field* once (coordinate-major, see
-:mod:`lmcontrol.model.kernels`): numpy evaluates it for every point at once, and the compiled
+:mod:`lmcontrol.kernels`): numpy evaluates it for every point at once, and the compiled
 kernels of the Ulam build and of the closed-loop simulation evaluate the same function.
 """
 
@@ -20,7 +20,7 @@ from ...validation import check_int
 __all__ = ["rk4", "RK4Flow", "VectorField", "substep_error", "check_vector_field"]
 
 #: ``field(x, u, xi, out)``: writes ``xdot[k]`` into ``out[k]`` for coordinates ``x[k]``,
-#: controls ``u[k]`` and noise ``xi[k]`` (coordinate-major; see :mod:`lmcontrol.model.kernels`).
+#: controls ``u[k]`` and noise ``xi[k]`` (coordinate-major; see :mod:`lmcontrol.kernels`).
 VectorField = Callable[[Any, Any, Any, Any], None]
 
 
@@ -59,7 +59,7 @@ class RK4Flow:
     vector_field
         ``field(x, u, xi, out)``, coordinate-major (``x[k]`` is coordinate k of every point);
         numba-compatible for the compiled path (arithmetic and numpy functions; see
-        :mod:`lmcontrol.model.kernels`).
+        :mod:`lmcontrol.kernels`).
     dt
         The sampling period.
     substeps

@@ -26,9 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import InputError
+from ...kernels import sincos
 from ...validation import check_float, check_int
 from ..grid import Domain
-from ..kernels import sincos
 from .base import (
     ControlledSystem,
     NoiseModel,
@@ -56,7 +56,7 @@ _DAMP = 2.0 * float(np.sqrt(_A))
 def damping_field(x, u, xi, out):
     """The pendulum's vector field with damping ``zeta = xi[0]`` (Case 1; xi = 0: no noise).
 
-    Coordinate-major (see :mod:`lmcontrol.model.kernels`): ``x[0]`` the angle, ``x[1]`` the
+    Coordinate-major (see :mod:`lmcontrol.kernels`): ``x[0]`` the angle, ``x[1]`` the
     angular velocity, ``u[0]`` the control; ``sin 2x = 2 sin x cos x`` saves a transcendental.
     """
     th = x[0]

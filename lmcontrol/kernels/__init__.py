@@ -1,4 +1,9 @@
-"""Compiled kernels: the Ulam build and the closed-loop step at native speed (numba).
+"""Compiled kernels: the Ulam build, the closed-loop step and the Bellman sweep at native speed.
+
+The one leaf of compiled code (numba), shared by :mod:`lmcontrol.model` (the Ulam build, the
+box index, the RK4 flow), :mod:`lmcontrol.mdp` (the Bellman sweep and the min-operator of the
+spectral iterations) and :mod:`lmcontrol.simulate` (the closed-loop step); it imports nothing
+of lmcontrol but its own modules.
 
 A system whose map is the RK4 flow of a vector field (:class:`~lmcontrol.model.systems.RK4Flow`,
 e.g. ``ControlledSystem.from_vector_field``) runs through one compiled kernel: map evaluation,
@@ -9,7 +14,7 @@ which is also the reference the compiled path is tested against.
 
 The vector field is written once, in *coordinate-major* style, and serves both paths::
 
-    from lmcontrol.model.kernels import sincos
+    from lmcontrol.kernels import sincos
 
     def field(x, u, xi, out):         # x[k]: coordinate k; u[k], xi[k] likewise
         s, c = sincos(x[0])
@@ -40,13 +45,17 @@ vector field (:func:`field_digest`).
 from __future__ import annotations
 
 import hashlib
+import os
 import pickle
+import sys
 import threading
 from collections.abc import Callable
 from importlib.util import find_spec
 from typing import Any
 
 import numpy as np
+
+from .elementary import sincos
 
 __all__ = [
     "NUMBA_AVAILABLE",
@@ -84,18 +93,6 @@ def numba_available() -> bool:
     return bool(NUMBA_AVAILABLE)
 
 
-def sincos(x: Any) -> tuple[Any, Any]:
-    """``(sin x, cos x)``: numpy's in Python, a vectorizable polynomial in compiled code.
-
-    In a vector field this is the fast way to get both: numpy's ``np.sin``/``np.cos`` on the
-    numpy path (so that path reproduces a model built with them bit for bit), a branch-free
-    reduction and Cephes' polynomials in compiled code (vectorized by LLVM across the points
-    of a block; within 2 ulp of the C library away from the zeros of sin and cos, within
-    2^-52 of it everywhere, and sin(-x) = -sin(x), cos(-x) = cos(x) bit for bit).
-    """
-    return np.sin(x), np.cos(x)
-
-
 _LOCK = threading.RLock()
 _FIELDS: dict[int, tuple[Any, Any]] = {}
 _KERNELS: dict[tuple[str, tuple[int, int, int] | None], tuple[Any, Any, Any]] = {}
@@ -103,9 +100,16 @@ _NO_POINTS: set[tuple[str, tuple[int, int, int]]] = set()
 
 
 def _numba() -> Any:
-    from . import _numba_kernels
+    """The compiled module, imported on first use. Before that first import (and so before
+    numba starts its threads), waiting OpenMP threads are asked to sleep instead of spinning:
+    on a machine shared with other work spinning threads steal the cores the kernels need
+    (``benchmarks/README.md``). Read by libgomp when numba first starts its threads; a value
+    the user set is kept."""
+    if "lmcontrol.kernels._compiled" not in sys.modules:
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from . import _compiled
 
-    return _numba_kernels
+    return _compiled
 
 
 def field_digest(field: Callable[..., Any]) -> str:

@@ -1,4 +1,4 @@
-"""The numba code behind :mod:`lmcontrol.model.kernels` (imported only when it is used).
+"""The numba code behind :mod:`lmcontrol.kernels` (imported only when it is used).
 
 Two kinds of function live here:
 
@@ -33,16 +33,9 @@ points (:func:`compile_interleaved`), which changes the speed, never the bits.
 from __future__ import annotations
 
 import math
-import os
 import types
 from collections.abc import Callable
 from typing import Any, Literal, TypedDict
-
-# Threads that wait between parallel regions sleep instead of spinning: on a machine shared with
-# other work, spinning OpenMP threads steal the cores the kernels need (measured: a 39,200-point
-# box index took 11 ms instead of 4). Read by libgomp when numba first starts its threads; a
-# value the user set is kept.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import llvmlite.binding as llvm  # noqa: E402
 import numba as nb  # noqa: E402
@@ -55,7 +48,7 @@ from numba.core.compiler_lock import global_compiler_lock  # noqa: E402
 from numba.extending import intrinsic, overload  # noqa: E402
 from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 
-from .kernels import sincos  # noqa: E402
+from .elementary import sincos  # noqa: E402
 
 __all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field",
            "compile_interleaved", "INTERLEAVE"]
