@@ -1,4 +1,7 @@
-"""Shared pytest configuration: headless matplotlib, figures closed after every test."""
+"""Shared pytest configuration and fixtures: headless matplotlib, figures closed after every
+test, and the paper's pendulum models built once per session for every test file that needs
+one (:func:`pendulum` and :func:`solved_pendulum`; the problems themselves are written in
+``tests/problems.py``)."""
 
 from __future__ import annotations
 
@@ -16,3 +19,45 @@ def _close_figures():
     yield
     if "matplotlib.pyplot" in sys.modules:
         sys.modules["matplotlib.pyplot"].close("all")
+
+
+@pytest.fixture(scope="session")
+def pendulum():
+    """``pendulum(boxes, samples, *, substeps=None, seed=0, noise="damping", **params)`` ->
+    ``(system, model)``: the paper's cart pendulum discretized on ``boxes x boxes``, built once
+    per session for each set of arguments (models are immutable, so sharing is safe)."""
+    import lmcontrol as lmc
+
+    built: dict[tuple, tuple] = {}
+
+    def build(boxes: int, samples: int, *, substeps: int | None = None, seed: int | None = 0,
+              noise: str = "damping", **params: float) -> tuple:
+        key = (boxes, samples, substeps, seed, noise, tuple(sorted(params.items())))
+        if key not in built:
+            if noise == "damping":
+                params.setdefault("sigma", 0.1)
+            kw = {} if substeps is None else {"substeps": substeps}
+            system = lmc.systems.cart_pendulum(noise=noise, **params, **kw)
+            model = lmc.discretize(system, boxes=(boxes, boxes), samples_per_box=samples,
+                                   seed=seed, quiet=True)
+            built[key] = (system, model)
+        return built[key]
+
+    return build
+
+
+@pytest.fixture(scope="session")
+def solved_pendulum():
+    """``solved_pendulum(boxes, samples=3)`` -> ``(system, model, solution)``: Case 1 solved by
+    certified policy iteration at gamma = 1.05 (:func:`problems.solved_pendulum`), once per
+    session for each size."""
+    from problems import solved_pendulum as solve
+
+    solved: dict[tuple[int, int], tuple] = {}
+
+    def get(boxes: int, samples: int = 3) -> tuple:
+        if (boxes, samples) not in solved:
+            solved[(boxes, samples)] = solve(boxes, samples)
+        return solved[(boxes, samples)]
+
+    return get

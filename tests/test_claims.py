@@ -29,17 +29,15 @@ def _solve(*args, **kwargs) -> lmc.Solution:
 
 
 @pytest.fixture(scope="module")
-def pendulum20():
+def pendulum20(pendulum):
     """Issue 9's model: 20 x 20 boxes, 4 samples per box, seed 0."""
-    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
-    model = lmc.discretize(system, boxes=(20, 20), samples_per_box=4, seed=0, quiet=True)
+    _, model = pendulum(20, 4)
     return model, lmc.gamma_max(model)
 
 
 @pytest.fixture(scope="module")
-def pendulum10():
-    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
-    model = lmc.discretize(system, boxes=(10, 10), samples_per_box=3, seed=0, quiet=True)
+def pendulum10(pendulum):
+    _, model = pendulum(10, 3)
     return model, lmc.gamma_max(model)
 
 

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from problems import solved_pendulum
 
 import lmcontrol as lmc
 
@@ -17,7 +16,7 @@ EXAMPLE = Path(__file__).parent.parent / "examples" / "python_control.py"
 
 
 @pytest.fixture(scope="module")
-def case():
+def case(solved_pendulum):
     return solved_pendulum(12)
 
 

@@ -25,17 +25,17 @@ from matplotlib.axes import Axes  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def pendulum():
-    system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=4)
-    model = lmc.discretize(system, boxes=(10, 10), samples_per_box=2, quiet=True)
+def case(pendulum):
+    """The 10 x 10 pendulum (2 samples per box, 4 substeps) with the all-zero-index policy."""
+    system, model = pendulum(10, 2, substeps=4)
     policy = np.zeros(model.n_boxes, dtype=np.int64)
     policy[model.target] = -1
     return system, model, policy
 
 
 @pytest.fixture(scope="module")
-def sim(pendulum):
-    system, model, policy = pendulum
+def sim(case):
+    system, model, policy = case
     return simulate(system, model, policy, samples_per_box=4, steps=5)
 
 
@@ -53,8 +53,8 @@ def _saved(ax, path) -> None:
     assert path.stat().st_size > 0
 
 
-def test_plot_box_field_draws_the_values_box_by_box(pendulum, tmp_path):
-    _, model, _ = pendulum
+def test_plot_box_field_draws_the_values_box_by_box(case, tmp_path):
+    _, model, _ = case
     values = np.arange(model.n_boxes, dtype=float)
     values[model.target] = np.nan
     ax = plotting.plot_box_field(model.grid, values, "field", "viridis", label="v [m]")
@@ -75,8 +75,8 @@ def test_plot_box_field_draws_the_values_box_by_box(pendulum, tmp_path):
     assert (norm.vmin, norm.vmax) == (np.nanmin(values), np.nanmax(values))
 
 
-def test_plots_draw_into_the_given_axes_and_return_it(pendulum, sim):
-    system, model, policy = pendulum
+def test_plots_draw_into_the_given_axes_and_return_it(case, sim):
+    system, model, policy = case
     fig, axes = plt.subplots(2, 4)
     calls = [
         lambda ax: plotting.plot_box_field(model.grid, np.linspace(1e-6, 1, 100), ax=ax,
@@ -95,8 +95,8 @@ def test_plots_draw_into_the_given_axes_and_return_it(pendulum, sim):
     assert len(plt.get_fignums()) == 1  # nothing drew a figure of its own
 
 
-def test_lyapunov_measure_on_a_log_scale_with_the_measure_unit(pendulum, tmp_path):
-    _, model, _ = pendulum
+def test_lyapunov_measure_on_a_log_scale_with_the_measure_unit(case, tmp_path):
+    _, model, _ = case
     mu = np.random.default_rng(0).lognormal(0, 3, model.n_boxes)
     ax = plotting.plot_lyapunov_measure(model, mu)
     _saved(ax, tmp_path / "mu.png")
@@ -113,8 +113,8 @@ def test_lyapunov_measure_on_a_log_scale_with_the_measure_unit(pendulum, tmp_pat
         ~np.ma.getmaskarray(_mesh(ax).get_array()).ravel()])
 
 
-def test_plot_control_map_shows_the_control_values_with_their_unit(pendulum, tmp_path):
-    _, model, policy = pendulum
+def test_plot_control_map_shows_the_control_values_with_their_unit(case, tmp_path):
+    _, model, policy = case
     rng = np.random.default_rng(1)
     pol = rng.integers(0, model.n_controls, model.n_boxes)
     pol[model.target] = -1
@@ -151,8 +151,8 @@ def test_labels_come_from_the_model_not_the_pendulum():
     assert ax.get_ylabel() == "F [kN]"
 
 
-def test_plot_value_function(pendulum, tmp_path):
-    _, model, _ = pendulum
+def test_plot_value_function(case, tmp_path):
+    _, model, _ = case
     V = np.random.default_rng(2).random(model.n_boxes) * 100
     ax = plotting.plot_value_function(model, V, title="V")
     _saved(ax, tmp_path / "V.png")
@@ -195,8 +195,8 @@ def test_paper_attraction_curves_put_the_reference_at_the_papers_percentage(tmp_
         assert ax.get_lines()[1].get_ydata()[0] == pytest.approx(expected[case.case])
 
 
-def test_attraction_map_pools_boxes_and_scales_to_the_data(pendulum, sim):
-    _, model, _ = pendulum
+def test_attraction_map_pools_boxes_and_scales_to_the_data(case, sim):
+    _, model, _ = case
     # single boxes: the per-box percentages, colour scale from the data's floor to 100
     ax = plotting.plot_attraction_map(sim, model, block=None)
     Z = np.ma.getdata(_mesh(ax).get_array()).reshape(10, 10).T
@@ -219,8 +219,8 @@ def test_attraction_map_pools_boxes_and_scales_to_the_data(pendulum, sim):
         plotting.plot_attraction_map(sim, model, block=0)
 
 
-def test_plot_trajectories_in_seconds_with_wraps_broken(pendulum, tmp_path):
-    system, model, policy = pendulum
+def test_plot_trajectories_in_seconds_with_wraps_broken(case, tmp_path):
+    system, model, policy = case
     x0 = np.array([0.3, 0.0])
     open_loop = trajectory(system, x0, steps=20)
     closed = trajectory(system, x0, steps=20, policy=policy, model=model)
@@ -254,8 +254,8 @@ def test_plot_controls_is_a_zero_order_hold(tmp_path):
         plotting.plot_controls(0.1, np.zeros((0, 1)))
 
 
-def test_plot_phase_portrait(pendulum, tmp_path):
-    system, _, _ = pendulum
+def test_plot_phase_portrait(case, tmp_path):
+    system, _, _ = case
     ax = plotting.plot_phase_portrait(system, grid_density=15)
     _saved(ax, tmp_path / "phase.png")
     orbits = open_loop_trajectories(system, 3, 10)
@@ -278,7 +278,7 @@ def test_plot_phase_portrait(pendulum, tmp_path):
         plotting.plot_phase_portrait(system, grid_density=10, trajectories=10)
 
 
-def test_box_field_rejects_wrong_length(pendulum):
-    _, model, _ = pendulum
+def test_box_field_rejects_wrong_length(case):
+    _, model, _ = case
     with pytest.raises(InputError):
         plotting.plot_box_field(model.grid, np.zeros(7), "bad", "viridis")
