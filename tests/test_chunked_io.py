@@ -10,7 +10,8 @@ import pytest
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, ModelFileError
-from lmcontrol.io.chunked import MANIFEST, is_chunked, load_chunked, save_chunked
+from lmcontrol.io import load_chunked, save_chunked
+from lmcontrol.io.chunked import MANIFEST, is_chunked
 
 
 @pytest.fixture(scope="module")

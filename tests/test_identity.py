@@ -31,7 +31,7 @@ def _sha(path: Path) -> str:
 
 @pytest.mark.parametrize("noise, params", [("damping", {"sigma": 0.1}), ("erasure", {"p": 0.85})])
 def test_saved_bytes_and_answers_are_those_before_the_refactor(noise, params, tmp_path):
-    from lmcontrol.io.chunked import save_chunked
+    from lmcontrol.io import save_chunked
 
     gold = GOLDEN["files"][noise]
     system = lmc.systems.cart_pendulum(noise=noise, **params)

@@ -17,13 +17,15 @@ import lmcontrol as lmc
 ROOT = Path(lmc.__file__).parent
 
 #: Layers in the order imports may flow (a module may import its own layer and those before).
-#: The file container (lmcontrol.io.container: atomic writes, JSON, .npy zips, checksums)
-#: imports nothing of lmcontrol at import time, so it sits at the bottom; the formats
-#: (lmcontrol.io.model_file, .chunked, .solution_file) import the data classes they store and
-#: sit above them, below the features that write files.
+#: The file container (lmcontrol.io.container: atomic writes, JSON, .npy zips, checksums) and
+#: the model's formats built on it (lmcontrol.io.model_file, .chunked) know the files, not the
+#: class: they import only each other, errors and numpy, so they sit at the bottom and the model
+#: calls them (model.save, TransferModel.load). The solution format (lmcontrol.io.solution_file)
+#: imports the data classes it stores and sits above them; the package lmcontrol.io itself (its
+#: save_model, load_chunked, ... over the classes) sits above the classes it calls.
 LAYERS = [
     ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
-     "lmcontrol.progress", "lmcontrol.kernels"),
+     "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.progress"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
@@ -31,11 +33,10 @@ LAYERS = [
     ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
     ("lmcontrol.apps",),
 ]
-#: The one way up, and only inside a function: a data class's ``save``/``load`` (and the
-#: model's ``digest``, the checksum of what ``save`` writes) import the format that stores it
-#: when called; the format imports the data class, so nothing below io imports it at import time.
+#: The one way up, and only inside a function: ``Solution.save``/``load`` import the format
+#: that stores it when called; the format imports the class, so nothing below io imports it at
+#: import time.
 DEFERRED_UP = {
-    ("lmcontrol.model.transfer", "lmcontrol.io.model_file"),
     ("lmcontrol.solution", "lmcontrol.io.solution_file"),
 }
 HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")
@@ -130,12 +131,12 @@ def test_no_private_names_across_packages(path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- import circles
-#: Circles that close only through an import inside a function. The persistence pairs stay
-#: while save/load are methods of the data classes their formats build (DEFERRED_UP); the
-#: other two are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
+#: Circles that close only through an import inside a function. The persistence pair stays
+#: while Solution.save/load call a format that builds Solutions (DEFERRED_UP); the other two
+#: are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
 DEFERRED_CIRCLES = [
-    {"lmcontrol.model.transfer", "lmcontrol.io.model_file"},
     {"lmcontrol.solution", "lmcontrol.io.solution_file"},
+    {"lmcontrol.model.kernels", "lmcontrol.model._numba_kernels"},
     {"lmcontrol.model.ulam", "lmcontrol.model.distributed"},
 ]
 

@@ -25,7 +25,7 @@ from problems import random_model
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, ModelFileError
 from lmcontrol.io.container import content_digest
-from lmcontrol.io.model_file import model_arrays
+from lmcontrol.io.model_file import file_entries
 from lmcontrol.model.transfer import csr_from_arrays
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,7 +126,7 @@ def _crafted(model) -> dict:
 def test_crafted_file_with_recomputed_checksum_is_refused(tmp_path, name):
     system = lmc.systems.cart_pendulum()
     model = lmc.discretize(system, boxes=(6, 6), samples_per_box=2, quiet=True)
-    arrays = model_arrays(model)
+    arrays = file_entries(model.to_arrays())
     _crafted(model)[name](arrays)
     path = _write(tmp_path / "crafted.npz", arrays)
     with pytest.raises(ModelFileError):
@@ -137,7 +137,7 @@ def test_crafted_file_never_crashes_the_process(tmp_path):
     """The issue-9 crash, end to end in a fresh process: a shifted ``P0_indices`` with a
     recomputed checksum once loaded and then segfaulted in ``restricted()``."""
     model = random_model(0, 8, 2)
-    arrays = model_arrays(model)
+    arrays = file_entries(model.to_arrays())
     arrays["P0_indices"] = arrays["P0_indices"] + 3
     path = _write(tmp_path / "shifted.npz", arrays)
     code = ("import sys, lmcontrol as lmc\n"

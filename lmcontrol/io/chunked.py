@@ -1,6 +1,7 @@
 """A model saved in chunks: a folder with one file per control, for models too big for one file.
 
-:func:`save_chunked` writes a folder; :func:`load_chunked` reads it back::
+:func:`lmcontrol.io.save_chunked` writes a folder (through :func:`write`);
+:func:`lmcontrol.io.load_chunked` reads it back (through :func:`read`)::
 
     model.lmcd/
       manifest.json          what the folder holds (below), written last
@@ -19,16 +20,22 @@ are those of the one-file format:
   lists them, is written last, by one rename. A reader sees the old model or the new one,
   never a mixture; files the new manifest no longer lists are removed afterwards.
 * **checksummed**: the manifest holds each file's SHA-256, the model's digest and its own
-  checksum; :func:`load_chunked` checks all three.
+  checksum; :func:`read` checks all three.
 * **validated on load**: each file is read through :func:`lmcontrol.io.container.read_npz` (sizes
-  checked before reading, no pickles), each matrix through
-  :func:`~lmcontrol.model.transfer.csr_from_arrays` and the model through
-  :class:`~lmcontrol.TransferModel`; any failure is a :class:`~lmcontrol.errors.ModelFileError`.
+  checked before reading, no pickles), and the model through
+  :meth:`~lmcontrol.TransferModel.from_arrays` (each matrix by
+  :func:`~lmcontrol.model.transfer.csr_from_arrays`); any failure is a
+  :class:`~lmcontrol.errors.ModelFileError`.
 * **reproducible bytes**: every file is a pure function of the model (sorted entries, fixed
   timestamps, sorted JSON keys, no times), so saving a model twice gives identical folders.
 
 Memory: saving streams one control at a time; loading holds the model plus one control's
-arrays.
+arrays (:func:`read` hands the model's arrays to their reader as a mapping that loads one
+control's file at a time).
+
+Like :mod:`lmcontrol.io.model_file`, this module knows the files, not the class: it splits and
+joins the model's arrays dict (:meth:`~lmcontrol.TransferModel.to_arrays`) and imports nothing
+of lmcontrol but the container, the one-file format and the errors.
 """
 
 from __future__ import annotations
@@ -37,18 +44,19 @@ import hashlib
 import json
 import os
 import re
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from ..errors import InputError, ModelFileError
-from ..model.transfer import FrozenCSR, TransferModel, csr_from_arrays
-from .container import atomic_write_text, read_npz, write_npz
-from .model_file import _grid, _params, _scalar_int, model_arrays
+from . import model_file
+from .container import atomic_write_text, int_scalar, read_npz, write_npz
 
-__all__ = ["save_chunked", "load_chunked", "is_chunked", "FORMAT", "FORMAT_VERSION",
-           "MANIFEST"]
+__all__ = ["write", "read", "is_chunked", "FORMAT", "FORMAT_VERSION", "MANIFEST"]
+
+T = TypeVar("T")
 
 FORMAT = "lmcontrol.TransferModel.chunked"
 FORMAT_VERSION = 1
@@ -99,14 +107,13 @@ def _write_chunk(folder: Path, stem: str, arrays: dict[str, np.ndarray]) -> dict
     return {"name": name, "sha256": digest}
 
 
-def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
-    """Write ``model`` as a folder of one file per control (see the module docstring).
+def write(path: str | os.PathLike[str], arrays: Mapping[str, np.ndarray]) -> Path:
+    """Write the model's ``arrays`` (:meth:`~lmcontrol.TransferModel.to_arrays`) as a folder of
+    one file per control (see the module docstring).
 
     ``path`` is a folder: new, empty, or a chunked model written before (it is replaced
     atomically). Returns the folder.
     """
-    if not isinstance(model, TransferModel):
-        raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
     folder = Path(path)
     if folder.exists() and not folder.is_dir():
         raise InputError("path", str(folder), "A chunked model is a folder; this is a file. "
@@ -115,8 +122,8 @@ def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
         raise InputError("path", str(folder), "The folder holds other files and no chunked "
                          "model; choose a new or empty folder.", problem="not a model folder")
     folder.mkdir(parents=True, exist_ok=True)
-    arrays = model_arrays(model)
-    meta, per = _split(arrays, model.n_controls)
+    N, M = int(arrays["N"]), int(arrays["M"])
+    meta, per = _split(model_file.file_entries(arrays), M)
     before = {f.name for f in folder.iterdir()}
     try:
         meta_file = _write_chunk(folder, "meta", meta)
@@ -129,10 +136,10 @@ def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
     manifest: dict[str, Any] = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
-        "N": model.n_boxes,
-        "M": model.n_controls,
-        "noise_matrices": model.P_noise is not None,
-        "digest": model.digest,
+        "N": N,
+        "M": M,
+        "noise_matrices": "L" in arrays,
+        "digest": model_file.digest(arrays),
         "files": {"meta": meta_file, "controls": control_files},
     }
     manifest["checksum"] = _manifest_checksum(manifest)
@@ -183,13 +190,50 @@ def _entry(folder: Path, item: Any) -> dict[str, np.ndarray]:
     return read_npz(path, ModelFileError, "chunk of an lmcontrol model")
 
 
-def _csr(d: dict[str, np.ndarray], key: str, N: int) -> FrozenCSR:
-    A = csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N, key)
-    return FrozenCSR.freeze(A)
+class _Joined(Mapping[str, np.ndarray]):
+    """The model's arrays of a chunked folder as one mapping: the meta file's entries (less
+    the file's own ``format`` and ``version``), and each control's entries read from its file
+    when first asked for, one control's file held at a time."""
+
+    def __init__(self, folder: Path, meta: dict[str, np.ndarray], controls: list[Any]) -> None:
+        self._folder = folder
+        self._meta = {k: v for k, v in meta.items() if k not in ("format", "version")}
+        self._controls = controls
+        self._held: tuple[int, dict[str, np.ndarray]] | None = None
+
+    def _control(self, a: int) -> dict[str, np.ndarray]:
+        if self._held is None or self._held[0] != a:
+            self._held = None  # let the last control's arrays go before reading the next
+            self._held = (a, _entry(self._folder, self._controls[a]))
+        return self._held[1]
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        own = _OWN_KEY.match(key)
+        if own is None:
+            return self._meta[key]
+        a = int(own.group(1))
+        if a >= len(self._controls):
+            raise KeyError(key)
+        return self._control(a)[key]
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self._meta
+        for a in range(len(self._controls)):
+            yield from self._control(a)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
 
 
-def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
-    """Read a folder written by :func:`save_chunked`; refuse anything that is not one.
+def read(path: str | os.PathLike[str], build: Callable[[Mapping[str, np.ndarray]], T],
+         digest: Callable[[T], str]) -> T:
+    """``build`` of the model's arrays in the folder written by :func:`write`; refuse anything
+    that is not one.
+
+    The folder's own facts are checked here (the manifest, its checksum and version, each
+    file's SHA-256 and sizes, the numbers of boxes and controls); ``build``
+    (:meth:`lmcontrol.TransferModel.from_arrays`) checks the arrays, and ``digest`` of what it
+    built (:attr:`lmcontrol.TransferModel.digest`) must be the manifest's.
 
     Raises
     ------
@@ -204,29 +248,18 @@ def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
     try:
         files = manifest["files"]
         meta = _entry(folder, files["meta"])
-        N, M = _scalar_int(meta, "N"), _scalar_int(meta, "M")
+        N, M = int_scalar(meta, "N"), int_scalar(meta, "M")
         if N < 2 or M < 1 or manifest.get("N") != N or manifest.get("M") != M or not (
                 isinstance(files["controls"], list) and len(files["controls"]) == M):
             raise InputError("N/M", (N, M), "the manifest and the meta file disagree on the "
                              "numbers of boxes and controls")
-        keep_noise = "L" in meta
-        L = _scalar_int(meta, "L") if keep_noise else 0
-        P, P_noise = [], []
-        for a, item in enumerate(files["controls"]):
-            d = _entry(folder, item)
-            P.append(_csr(d, f"P{a}", N))
-            if keep_noise:
-                P_noise.append(tuple(_csr(d, f"Pn{a}_{l}", N) for l in range(L)))
-            del d
-        params = _params(meta)
-        model = TransferModel(tuple(P), meta["G"], meta["target"], meta["m"], meta["controls"],
-                              _grid(meta), params, tuple(P_noise) if keep_noise else None)
+        model = build(_Joined(folder, meta, files["controls"]))
     except ModelFileError:
         raise
     except Exception as e:  # KeyError, InputError from validation, JSON, ...
         raise ModelFileError(f"{name} does not hold a valid model: {type(e).__name__}: "
                              f"{e}") from e
-    if model.digest != manifest.get("digest"):
+    if digest(model) != manifest.get("digest"):
         raise ModelFileError(f"{name}: the files do not make up the manifest's model (its "
                              "digest does not match)")
     return model

@@ -19,7 +19,8 @@ kept; a dangling link creates its target, a loop of links is refused.
 the bytes are a pure function of the arrays, and read back without trusting the file (each
 entry's declared size is checked against the zip's before it is read, no pickles, no objects).
 :func:`content_digest` is the checksum the formats store beside the arrays (and the model's
-:attr:`~lmcontrol.TransferModel.digest`).
+:attr:`~lmcontrol.TransferModel.digest`); :func:`text_array`, :func:`array_text` and
+:func:`int_scalar` read and write the text and count entries every format has.
 
 This module imports nothing of lmcontrol at import time (only :mod:`lmcontrol.errors`, when an
 error is raised), so every layer may use it; the formats built on it are
@@ -49,7 +50,7 @@ import numpy as np
 
 __all__ = ["atomic_open", "atomic_write_text", "atomic_write_json", "to_jsonable", "umask_mode",
            "remove_stale_temporaries", "check_writable", "write_target", "write_npz", "read_npz",
-           "text_array", "array_text", "content_digest"]
+           "text_array", "array_text", "int_scalar", "content_digest"]
 
 #: Suffix of the temporary files, named ``.<name>.<host>-<pid>.<random>.tmp``.
 TMP_SUFFIX = ".tmp"
@@ -330,6 +331,20 @@ def text_array(s: str) -> np.ndarray:
 def array_text(a: np.ndarray) -> str:
     """The string stored by :func:`text_array` (invalid UTF-8 raises ``UnicodeDecodeError``)."""
     return bytes(np.asarray(a, dtype=np.uint8)).decode()
+
+
+def int_scalar(arrays: Mapping[str, np.ndarray], key: str) -> int:
+    """The entry ``key`` of ``arrays``, which must be an integer scalar (a count, a version).
+
+    Raises ``KeyError`` when it is absent and :class:`~lmcontrol.errors.InputError` naming
+    ``key`` when it is not an integer scalar.
+    """
+    from ..errors import InputError
+
+    arr = arrays[key]
+    if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError(key, arr, "expected an integer scalar")
+    return int(arr)
 
 
 def content_digest(arrays: Mapping[str, np.ndarray]) -> str:

@@ -11,6 +11,7 @@ model is a new model: ``model.replace(G=2 * model.G)``.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
@@ -22,7 +23,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..io.container import content_digest, to_jsonable
+from ..io import model_file
+from ..io.container import int_scalar, text_array, to_jsonable
 from .grid import BoxGrid
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -481,9 +483,7 @@ class TransferModel:
     @cached_property
     def digest(self) -> str:
         """SHA-256 of the model's content (what :meth:`save` writes), for caching and diffs."""
-        from ..io.model_file import model_arrays  # deferred: the format builds on this module
-
-        return content_digest(model_arrays(self))
+        return model_file.digest(self.to_arrays())
 
     def __repr__(self) -> str:
         nnz = sum(Pa.nnz for Pa in self.P)
@@ -492,20 +492,123 @@ class TransferModel:
                 f"target={self.target.size} boxes, nnz(P)={nnz})")
 
     # ------------------------------------------------------------------ persistence
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The model as named arrays, as a model file stores them (read back by
+        :meth:`from_arrays`): ``N``, ``M``, ``G``, ``target``, ``m``, ``controls``, ``params``
+        (JSON, sorted keys), the CSR arrays ``P{a}_data``, ``_indices``, ``_indptr`` of each
+        ``P[a]`` (and ``L`` and ``Pn{a}_{l}_*`` for ``P_noise``) and the ``grid_*`` entries.
+        The file's own entries (format, version, checksum) are :mod:`lmcontrol.io.model_file`'s.
+        """
+        N, M = self.n_boxes, self.n_controls
+        idx = _index_dtype(max(N, max(Pa.nnz for Pa in self.P) + 1))
+        out: dict[str, np.ndarray] = {
+            "N": np.asarray(N, dtype=np.int64),
+            "M": np.asarray(M, dtype=np.int64),
+            "G": np.asarray(self.G, dtype=float),
+            "target": np.asarray(self.target, dtype=np.int64),
+            "m": np.asarray(self.m, dtype=float),
+            "controls": np.asarray(self.controls, dtype=float),
+            "params": text_array(json.dumps(dict(self.params), sort_keys=True,
+                                            separators=(",", ":"))),
+        }
+
+        def put(key: str, A: Any) -> None:
+            out[f"{key}_data"] = np.asarray(A.data, dtype=float)
+            out[f"{key}_indices"] = np.asarray(A.indices, dtype=idx)
+            out[f"{key}_indptr"] = np.asarray(A.indptr, dtype=idx)
+
+        for a, Pa in enumerate(self.P):
+            put(f"P{a}", Pa)
+        if self.P_noise is not None:
+            out["L"] = np.asarray(len(self.P_noise[0]), dtype=np.int64)
+            for a, row in enumerate(self.P_noise):
+                for l, Pal in enumerate(row):
+                    put(f"Pn{a}_{l}", Pal)
+        g = self.grid
+        if g is not None:
+            out["grid_lower"] = np.asarray(g.lower, dtype=float)
+            out["grid_upper"] = np.asarray(g.upper, dtype=float)
+            out["grid_shape"] = np.asarray(g.shape, dtype=np.int64)
+            out["grid_periodic"] = np.asarray(g.periodic, dtype=bool)
+            out["grid_labels"] = text_array(json.dumps(
+                {"names": list(g.names), "units": list(g.units)}, sort_keys=True,
+                separators=(",", ":")))
+        return out
+
+    @classmethod
+    def from_arrays(cls, d: Mapping[str, np.ndarray]) -> TransferModel:
+        """The model of the arrays :meth:`to_arrays` gives, trusting none of them: each matrix
+        is checked by :func:`csr_from_arrays` before scipy reads it, the grid by
+        :class:`~lmcontrol.model.grid.BoxGrid` and the whole by the constructor.
+
+        The matrices are read control by control (``P{a}``, then its ``Pn{a}_{l}``), so a
+        mapping that loads one control's arrays at a time (a chunked model's) holds no more.
+
+        Raises
+        ------
+        InputError
+            For an array that cannot be part of a model; ``KeyError`` for a missing one.
+        """
+        N, M = int_scalar(d, "N"), int_scalar(d, "M")
+        if N < 2 or M < 1 or M > 1_000_000:
+            raise InputError("N/M", (N, M), "expected N >= 2 boxes and M >= 1 controls")
+        L = None
+        if "L" in d:
+            L = int_scalar(d, "L")
+            if L < 1:
+                raise InputError("L", L, "expected L >= 1 noise values")
+
+        def mat(key: str) -> FrozenCSR:
+            return FrozenCSR.freeze(csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"],
+                                                    d[f"{key}_indptr"], N, key))
+
+        P, P_noise = [], []
+        for a in range(M):
+            P.append(mat(f"P{a}"))
+            if L is not None:
+                P_noise.append(tuple(mat(f"Pn{a}_{l}") for l in range(L)))
+        grid = _grid_from_arrays(d)
+        params = _params_from_arrays(d)
+        return cls(tuple(P), d["G"], d["target"], d["m"], d["controls"], grid, params,
+                   None if L is None else tuple(P_noise))
+
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the model to ``path`` (a ``.npz`` file) atomically, with a checksum.
 
         The bytes written are a pure function of the model (no times, fixed zip metadata), so
         two saves of the same model are identical. See :mod:`lmcontrol.io.model_file`.
         """
-        from ..io.model_file import save_model
-
-        return save_model(self, path)
+        return model_file.write(path, self.to_arrays())
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> TransferModel:
-        """Read a model written by :meth:`save`; refuse a truncated, corrupted or crafted file."""
-        from ..io.model_file import load_model
+        """Read a model written by :meth:`save`; refuse a truncated, corrupted or crafted file
+        (:class:`~lmcontrol.errors.ModelFileError`)."""
+        return model_file.read(path, cls.from_arrays)
 
-        return load_model(path)
 
+def _index_dtype(n: int) -> type:
+    return np.int32 if n < 2**31 - 1 else np.int64
+
+
+def _grid_from_arrays(d: Mapping[str, np.ndarray]) -> BoxGrid | None:
+    """The stored grid (checked by :class:`BoxGrid`), or None; the reader of the ``grid_*``
+    entries :meth:`TransferModel.to_arrays` writes."""
+    if "grid_lower" not in d:
+        return None
+    shape = d["grid_shape"]
+    if shape.ndim != 1 or not np.issubdtype(shape.dtype, np.integer):
+        raise InputError("grid_shape", shape, "expected integer box counts")
+    labels = json.loads(bytes(d["grid_labels"]).decode()) if "grid_labels" in d else {}
+    if d["grid_periodic"].dtype != bool:
+        raise InputError("grid_periodic", d["grid_periodic"].dtype, "expected booleans")
+    return BoxGrid(d["grid_lower"], d["grid_upper"], tuple(int(s) for s in shape),
+                   d["grid_periodic"], labels.get("names"), labels.get("units"))
+
+
+def _params_from_arrays(d: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """The stored build parameters (a JSON object)."""
+    params = json.loads(bytes(d["params"]).decode())
+    if not isinstance(params, dict):
+        raise InputError("params", type(params).__name__, "expected a JSON object")
+    return params
