@@ -25,7 +25,8 @@ ROOT = Path(lmc.__file__).parent
 #: save_model, load_chunked, ... over the classes) sits above the classes it calls.
 LAYERS = [
     ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
-     "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.progress"),
+     "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.progress",
+     "lmcontrol.kernels"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
@@ -136,7 +137,6 @@ def test_no_private_names_across_packages(path: Path) -> None:
 #: are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
 DEFERRED_CIRCLES = [
     {"lmcontrol.solution", "lmcontrol.io.solution_file"},
-    {"lmcontrol.model.kernels", "lmcontrol.model._numba_kernels"},
     {"lmcontrol.model.ulam", "lmcontrol.model.distributed"},
 ]
 
