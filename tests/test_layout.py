@@ -137,7 +137,6 @@ def test_no_private_names_across_packages(path: Path) -> None:
 #: are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
 DEFERRED_CIRCLES = [
     {"lmcontrol.solution", "lmcontrol.io.solution_file"},
-    {"lmcontrol.model.ulam", "lmcontrol.model.distributed"},
 ]
 
 

@@ -10,7 +10,7 @@ the serial build's for the same seed and engine:
   itself (:meth:`BoxGrid.sample_points` with ``boxes=``, which advances the seeded generator
   past the other boxes' draws), so no points travel;
 * a task over all noise values computes its rows with the serial build's own code
-  (:func:`~lmcontrol.model.ulam.ulam_block`);
+  (:func:`~lmcontrol.model.ulam_block.ulam_block`);
 * a task over some noise values returns, per control, the number of images of each box in each
   box under each of its noise values (integers: exact), and a *combine* task per box range and
   control chunk folds them in the serial order, adding ``v^l`` once per image for l = 0, 1, ...
@@ -47,7 +47,7 @@ from ..errors import ClusterError, InputError, MissingExtraError
 from ..validation import check_int
 from .grid import BoxGrid
 from .systems.base import ControlledSystem
-from .ulam import _compiled_images, _costs, _numpy_images, _sorted_entries, ulam_block
+from .ulam_block import _compiled_images, _costs, _numpy_images, _sorted_entries, ulam_block
 
 __all__ = ["BuildSpec", "Chunk", "chunk_sizes", "plan", "build", "rows_task", "counts_task",
            "combine_task", "CHUNK_KEYS"]
