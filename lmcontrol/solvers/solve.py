@@ -110,8 +110,9 @@ def solve(
     Solution
         ``status == "optimal"`` only when the certificate passed; see :mod:`lmcontrol.status`.
     """
-    req = _request(model, gamma, solver, form, time_limit, tolerances, verbose, raise_on_error,
-                   verify_claims, bound, options)
+    req = _request(model, gamma, solver, form, options, time_limit=time_limit,
+                   tolerances=tolerances, verbose=verbose, raise_on_error=raise_on_error,
+                   verify_claims=verify_claims, bound=bound)
     t0 = time.perf_counter()
     try:
         with captured(not req.verbose) as cap:
@@ -148,19 +149,18 @@ class _Request:
     bound: bool
 
 
-def _request(model: Any, gamma: Any, solver: Any, form: Any, time_limit: Any, tolerances: Any,
-             verbose: Any, raise_on_error: Any, verify_claims: Any, bound: Any,
-             options: dict[str, Any]) -> _Request:
-    """Every argument of :func:`solve` checked (InputError naming it), before any work."""
+def _request(model: Any, gamma: Any, solver: Any, form: Any, options: dict[str, Any], *,
+             time_limit: Any, tolerances: Any, **switches: Any) -> _Request:
+    """Every argument of :func:`solve` checked (InputError naming it), before any work;
+    ``switches`` are its four flags (verbose, raise_on_error, verify_claims, bound)."""
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
     if not isinstance(tolerances, Tolerances):
         raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
     gamma = check_gamma(gamma)
     form = check_choice("form", form, FORMS)
-    flags = {name: check_bool(name, value) for name, value in (
-        ("verbose", verbose), ("raise_on_error", raise_on_error),
-        ("verify_claims", verify_claims), ("bound", bound))}
+    flags = {name: check_bool(name, switches[name])
+             for name in ("verbose", "raise_on_error", "verify_claims", "bound")}
     time_limit = check_time_limit(time_limit)
     backend = get_backend(solver)
     if form not in backend.forms:
