@@ -160,7 +160,7 @@ def counts_task(spec: BuildSpec, lo: int, hi: int, controls: tuple[int, ...],
     free_set = set(system.control_free_noise)
     is_free = np.array([l in free_set for l in noise], dtype=bool)
     nb = hi - lo
-    shared = (images(system, grid, pts, 0, nb, controls[0], nz[is_free], spec.exit, lo)
+    shared = (images(system, grid, pts, (0, nb, lo), controls[0], nz[is_free], spec.exit)
               if is_free.any() else None)
     out = []
     for a in controls:
@@ -168,7 +168,7 @@ def counts_task(spec: BuildSpec, lo: int, hi: int, controls: tuple[int, ...],
         if shared is not None:
             idx[:, is_free] = shared
         if not is_free.all():
-            idx[:, ~is_free] = images(system, grid, pts, 0, nb, a, nz[~is_free], spec.exit, lo)
+            idx[:, ~is_free] = images(system, grid, pts, (0, nb, lo), a, nz[~is_free], spec.exit)
         out.append(_count_rows(idx, grid.n_boxes))
     return {"lo": lo, "hi": hi, "controls": controls, "noise": noise, "counts": out}
 

@@ -86,11 +86,13 @@ def _nonfinite(what: str, values: np.ndarray, a: int, l: int, box: int, xi: np.n
     )
 
 
-def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
-                  hi: int, a: int, noise_idx: np.ndarray, exit: str, first: int = 0
+def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
+                  rows: tuple[int, int, int], a: int, noise_idx: np.ndarray, exit: str
                   ) -> np.ndarray:
-    """The numpy engine's ``(hi - lo, L', S)`` box indices (the reference); ``points[k]`` are
-    the samples of box ``first + k``."""
+    """The numpy engine's ``(hi - lo, L', S)`` box indices (the reference) for
+    ``rows = (lo, hi, first)``: ``points[k]`` are the samples of box ``first + k``, and rows
+    ``lo..hi`` of them are mapped."""
+    lo, hi, first = rows
     nb, S, q = hi - lo, points.shape[1], points.shape[2]
     X = points[lo:hi].reshape(nb * S, q)
     xis = system.noise.values[noise_idx]
@@ -131,9 +133,11 @@ def _not_compilable(system: ControlledSystem, error: Exception) -> NotCompilable
         problem="the vector field does not compile")
 
 
-def _compiled_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
-                     hi: int, a: int, noise_idx: np.ndarray, exit: str, first: int = 0
+def _compiled_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
+                     rows: tuple[int, int, int], a: int, noise_idx: np.ndarray, exit: str
                      ) -> np.ndarray:
+    """The compiled engine's box indices, as :func:`_numpy_images`."""
+    lo, hi, first = rows
     flow = system.flow
     assert flow is not None
     xis = system.noise.values[noise_idx]
@@ -292,7 +296,7 @@ def ulam_block(
     images = _compiled_images if eng == "compiled" else _numpy_images
 
     def images_of(a: int, which: np.ndarray) -> np.ndarray:
-        return images(system, grid, points, lo, hi, a, which, exit, first)
+        return images(system, grid, points, (lo, hi, first), a, which, exit)
 
     free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
     dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
