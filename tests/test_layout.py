@@ -18,15 +18,14 @@ ROOT = Path(lmc.__file__).parent
 
 #: Layers in the order imports may flow (a module may import its own layer and those before).
 #: The file container (lmcontrol.io.container: atomic writes, JSON, .npy zips, checksums) and
-#: the model's formats built on it (lmcontrol.io.model_file, .chunked) know the files, not the
-#: class: they import only each other, errors and numpy, so they sit at the bottom and the model
-#: calls them (model.save, TransferModel.load). The solution format (lmcontrol.io.solution_file)
-#: imports the data classes it stores and sits above them; the package lmcontrol.io itself (its
-#: save_model, load_chunked, ... over the classes) sits above the classes it calls.
+#: the formats built on it (lmcontrol.io.model_file, .chunked, .solution_file) know the files,
+#: not the classes: they import only each other, errors and numpy, so they sit at the bottom
+#: and the data classes call them (model.save, Solution.load). The package lmcontrol.io itself
+#: (its save_model, load_chunked, ... over the classes) sits above the classes it calls.
 LAYERS = [
     ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
-     "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.progress",
-     "lmcontrol.kernels"),
+     "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.io.solution_file",
+     "lmcontrol.progress", "lmcontrol.kernels"),
     ("lmcontrol.model",),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
@@ -34,12 +33,6 @@ LAYERS = [
     ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
     ("lmcontrol.apps",),
 ]
-#: The one way up, and only inside a function: ``Solution.save``/``load`` import the format
-#: that stores it when called; the format imports the class, so nothing below io imports it at
-#: import time.
-DEFERRED_UP = {
-    ("lmcontrol.solution", "lmcontrol.io.solution_file"),
-}
 HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")
 
 
@@ -110,8 +103,6 @@ def test_imports_flow_one_way(path: Path) -> None:
                 theirs = _layer(target)
             if full in ("lmcontrol.__version__",) or target == "lmcontrol":
                 theirs = 0  # the package's own version string
-            if (me, target) in DEFERRED_UP and line in _deferred_lines(path):
-                continue
             assert theirs is not None and theirs <= mine, (
                 f"{me}:{line} imports {full} from a later layer")
 
@@ -132,11 +123,10 @@ def test_no_private_names_across_packages(path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- import circles
-#: Circles that close only through an import inside a function. The persistence pair stays
-#: while Solution.save/load call a format that builds Solutions (DEFERRED_UP); the other two
-#: are issue 20's items 8 (compiled code in one leaf) and 2 (one Ulam build), to go.
+#: Circles that close only through an import inside a function, each one that issue 20 is
+#: removing. (The persistence pairs, model.transfer <-> io.model_file and solution <->
+#: io.solution_file, went when the formats stopped importing the classes they store.)
 DEFERRED_CIRCLES = [
-    {"lmcontrol.solution", "lmcontrol.io.solution_file"},
 ]
 
 
@@ -206,8 +196,8 @@ def test_no_import_circle_at_import_time() -> None:
 
 
 def test_every_deferred_circle_is_a_known_one() -> None:
-    """Counting the imports inside functions too, the only circles are the listed ones (a
-    format and the data class whose save/load call it, and two that issue 20 removes)."""
+    """Counting the imports inside functions too, the only circles are the listed ones (those
+    that issue 20 is removing)."""
     unknown = [c for c in _circles(_import_graph(deferred=True)) if c not in DEFERRED_CIRCLES]
     assert not unknown, f"new import circles: {unknown}"
 

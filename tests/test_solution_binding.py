@@ -5,7 +5,7 @@
 * ``Solution.load(path, model=...)`` certifies the stored numbers again on the model's data
   and refuses another model; without a model the status is re-derived from the stored numbers
   and their consistency, never read from the file (tampered files are rewritten through
-  :func:`lmcontrol.io.solution_file.solution_arrays` with a recomputed checksum, as a forger would);
+  :meth:`lmcontrol.Solution.to_arrays` with a recomputed checksum, as a forger would);
 * the feedback law refuses NaN/inf states and anything that is not a real (n, q) array.
 """
 

@@ -15,7 +15,7 @@ from problems import solved_pendulum
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, LmcontrolError, SolutionFileError
 from lmcontrol.io.container import content_digest, text_array, to_jsonable, write_npz
-from lmcontrol.io.solution_file import solution_arrays
+from lmcontrol.io.solution_file import file_entries
 
 
 @pytest.fixture(scope="module")
@@ -126,7 +126,7 @@ def test_a_solution_of_another_model_is_refused_by_the_controller(case, tmp_path
 # ---------------------------------------------------------------------- bad files
 def _rewrite(sol, path, change):
     """Save ``sol`` with ``change(arrays)`` applied and a recomputed (valid) checksum."""
-    arrays = solution_arrays(sol)
+    arrays = file_entries(sol.to_arrays())
     change(arrays)
     arrays["checksum"] = text_array(content_digest(arrays))
     write_npz(path, arrays)
