@@ -54,9 +54,14 @@ def _layer(name: str) -> int | None:
 def _imports(path: Path) -> list[tuple[str, list[str], int]]:
     """(module imported, names imported, line) for every import in the file, resolved."""
     mod = _module_name(path)
-    package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+    return _imports_in(path.read_text(), mod, path.name == "__init__.py")
+
+
+def _imports_in(source: str, mod: str, is_package: bool) -> list[tuple[str, list[str], int]]:
+    """:func:`_imports` of ``source`` as the text of module ``mod``."""
+    package = mod if is_package else mod.rpartition(".")[0]
     out = []
-    for node in ast.walk(ast.parse(path.read_text())):  # every import, deferred ones too
+    for node in ast.walk(ast.parse(source)):  # every import, deferred ones too
         if isinstance(node, ast.Import):
             for a in node.names:
                 out.append((a.name, [], node.lineno))
@@ -83,28 +88,63 @@ def _deferred_lines(path: Path) -> set[int]:
 MODULES = sorted(p for p in ROOT.rglob("*.py"))
 
 
+def _layer_violations(me: str, imports: list[tuple[str, list[str], int]]) -> list[str]:
+    """The imports of module ``me`` that flow the wrong way: from a later layer, of a heavy
+    package into the kernel, or from no layer at all. Only ``lmcontrol.__version__`` may be
+    read from the package top; ``from .. import plotting`` is an import of lmcontrol.plotting
+    like any other (issue 20: the top used to be exempt as a whole)."""
+    mine = _layer(me)
+    if mine is None:
+        return [f"{me} is in no layer of the data flow"]
+    out = []
+    for target, names, line in imports:
+        if not target.startswith("lmcontrol"):
+            if mine <= 2 and me.split(".")[1] in ("model", "mdp", "errors", "status",
+                                                    "validation", "io", "kernels"):
+                if target.split(".")[0] in HEAVY:
+                    out.append(f"{me}:{line} imports {target}")
+            continue
+        for full in [f"{target}.{n}" for n in names] or [target]:
+            if full == "lmcontrol.__version__":
+                continue  # the package's own version string
+            if full == "lmcontrol":  # the curated top re-exports everything: the top layer
+                full, theirs = "lmcontrol (the package top)", len(LAYERS) - 1
+                if theirs > mine:
+                    out.append(f"{me}:{line} imports {full} from a later layer")
+                continue
+            theirs = _layer(full)
+            if theirs is None and target != "lmcontrol":
+                theirs = _layer(target)
+            if theirs is None or theirs > mine:
+                out.append(f"{me}:{line} imports {full} from a later layer")
+    return out
+
+
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
 def test_imports_flow_one_way(path: Path) -> None:
     me = _module_name(path)
-    mine = _layer(me)
     if me in ("lmcontrol", "lmcontrol.__main__"):
         return  # the curated re-exports and the entry point sit on top of everything
-    assert mine is not None, f"{me} is in no layer of the data flow"
-    for target, names, line in _imports(path):
-        if not target.startswith("lmcontrol"):
-            if mine <= 2 and me.split(".")[1] in ("model", "mdp", "errors", "status",
-                                                    "validation", "io"):
-                assert target.split(".")[0] not in HEAVY, f"{me}:{line} imports {target}"
-            continue
-        candidates = [f"{target}.{n}" for n in names] or [target]
-        for full in candidates:
-            theirs = _layer(full)
-            if theirs is None:
-                theirs = _layer(target)
-            if full in ("lmcontrol.__version__",) or target == "lmcontrol":
-                theirs = 0  # the package's own version string
-            assert theirs is not None and theirs <= mine, (
-                f"{me}:{line} imports {full} from a later layer")
+    assert not _layer_violations(me, _imports(path))
+
+
+def test_the_layer_rule_fails_on_a_planted_upward_import() -> None:
+    """A kernel module importing plotting through the package top, the apps, or a heavy
+    package is caught; its version string and its own layer are not."""
+    planted = ("from .. import plotting\n"
+               "from ..apps import cli\n"
+               "import matplotlib\n"
+               "from .. import __version__\n"
+               "from .restricted import RestrictedMDP\n"
+               "from .. import errors\n"
+               "import lmcontrol\n")
+    found = _layer_violations("lmcontrol.mdp.planted",
+                              _imports_in(planted, "lmcontrol.mdp.planted", False))
+    assert found == ["lmcontrol.mdp.planted:1 imports lmcontrol.plotting from a later layer",
+                     "lmcontrol.mdp.planted:2 imports lmcontrol.apps.cli from a later layer",
+                     "lmcontrol.mdp.planted:3 imports matplotlib",
+                     "lmcontrol.mdp.planted:7 imports lmcontrol (the package top) from a later "
+                     "layer"]
 
 
 @pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
