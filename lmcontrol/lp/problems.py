@@ -97,12 +97,16 @@ def _check_scale(name: str, value: float) -> float:
 def restricted_data(model: TransferModel | RestrictedMDP
                     ) -> tuple[tuple[sp.csr_matrix, ...], np.ndarray, np.ndarray]:
     """``(P1, G1, m1)`` of a model or of restricted data, type-checked."""
+    mdp = _chain(model)
+    return mdp.P1, mdp.G1, mdp.m1
+
+
+def _chain(model: TransferModel | RestrictedMDP) -> RestrictedMDP:
     if isinstance(model, RestrictedMDP):
-        return model.P1, model.G1, model.m1
+        return model
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    mdp = restrict(model)
-    return mdp.P1, mdp.G1, mdp.m1
+    return restrict(model)
 
 
 @dataclass
@@ -279,11 +283,12 @@ def value_lp(model: TransferModel | RestrictedMDP, gamma: float = 1.05, *, scale
     ValueLP
         Holding the problem, the gamma parameter, ``V`` and the stacked Bellman constraint.
     """
-    P1, G1, m1 = restricted_data(model)
+    mdp = _chain(model)
+    G1, m1 = mdp.G1, mdp.m1
     sm, sg = _check_scale("scale_m", scale_m), _check_scale("scale_G", scale_G)
-    M, n = len(P1), P1[0].shape[0]
+    M, n = mdp.M, mdp.n
     g = _gamma_param(gamma)
-    Pstack = sp.vstack(P1, format="csr")
+    Pstack = mdp.stacked  # the kernel's stacked P^1_a, not a second copy
     R = sp.vstack([sp.identity(n, format="csr")] * M, format="csr")
     V = cp.Variable(n, name="V")
     bellman = R @ V <= g * (Pstack @ V) + np.asarray(G1, dtype=float).ravel() / sg
