@@ -67,26 +67,192 @@ def two_direct_boxes(c0, c1):
 
 
 # ----------------------------------------------------------------------------- verified.py
-def test_the_proved_lower_bound_of_a_suboptimal_policy_holds_exactly():
-    """lambda is the *smallest* ratio G / (G + eta) (verified.py): with two boxes whose
-    ratios differ (1/2 and 1/4), any larger lambda puts lambda V_u above V* on the second box,
-    an unsound "proof". Checked exactly: V* = (1, 1), V_u = (2, 4), the gap 4 of m'V."""
-    model = two_direct_boxes((1.0, 1.0), (2.0, 4.0))
+@pytest.mark.parametrize("scale", [1.0, 1e-3])
+def test_the_proved_lower_bound_of_a_suboptimal_policy_holds_exactly(scale):
+    """lambda is the *smallest* ratio G / (G + eta) over the other controls (verified.py):
+    with two boxes whose ratios differ (1/2 and 1/4), any larger lambda puts lambda V_u above
+    V* on the second box, an unsound "proof". Checked exactly: V* = (1, 1) scale, V_u = (2, 4)
+    scale; the bounds' documented formulas and their soundness (values below 1 at scale 1e-3:
+    nothing may be clipped at 1)."""
+    model = two_direct_boxes((scale, scale), (2 * scale, 4 * scale))
     mdp = restrict(model)
     u = np.array([1, 1])
     ev = evaluate(mdp, u, 1.5)
     b = verify_bound(mdp, 1.5, u, ev.V)
     assert b.verified
-    Vstar = [Fraction(1), Fraction(1)]
-    assert exact_value(model, 1.5, [0, 0]) == Vstar
-    assert exact_value(model, 1.5, [1, 1]) == [Fraction(2), Fraction(4)]
+    Vstar = [Fraction(scale), Fraction(scale)]
+    Vu = [Fraction(2 * scale), Fraction(4 * scale)]
+    assert exact_value(model, 1.5, [0, 0]) == Vstar and exact_value(model, 1.5, [1, 1]) == Vu
     for j in range(2):
         assert Fraction(float(b.V_lower[j])) <= Vstar[j] <= Fraction(float(b.V_upper[j]))
+        assert Fraction(float(b.V_upper[j])) >= Vu[j]
     lo, hi = b.objective_bounds
-    assert Fraction(lo) <= 2 <= Fraction(hi)
-    assert Fraction(b.objective_gap) >= 4 and Fraction(b.policy_gap) >= 3
+    assert Fraction(lo) <= 2 * Fraction(scale) <= Fraction(hi)
+    assert Fraction(b.objective_gap) >= 4 * Fraction(scale)
+    assert Fraction(b.policy_gap) >= 3 * Fraction(scale)
     assert 0.25 * (1 - 1e-12) <= b.lam <= 0.25  # min(1/2, 1/4), rounded down
-    assert Fraction(b.value_error) >= 3  # |V_u - V*| = 3 on box 2
+    assert Fraction(b.value_error) >= 3 * Fraction(scale)  # |V_u - V*| = 3 scale on box 2
+    # the documented formulas (module docstring of verified.py), up to outward rounding
+    U = float(np.max(b.V_upper))
+    assert b.policy_gap == pytest.approx(0.75 * U, rel=1e-12)
+    assert b.objective_gap == pytest.approx(0.75 * hi, rel=1e-12)
+    assert b.relative_gap == pytest.approx(b.objective_gap / lo, rel=1e-12)
+    np.testing.assert_allclose(b.V_lower, 0.25 * ev.V, rtol=1e-12)
+    assert b.value_error == pytest.approx(float(np.max(ev.V - b.V_lower)), rel=1e-12)
+    assert lo == pytest.approx(0.25 * 6 * scale, rel=1e-12)
+    assert hi == pytest.approx(6 * scale, rel=1e-12)
+
+
+def test_a_lambda_above_one_half_gives_the_documented_gap():
+    """Ratios 3/4 and 3/5: lambda = 3/5, the policy gap (1 - lambda) max V_u = 2 and the
+    objective gap (1 - lambda) m'V_u = 3.6 >= the true 3 (exact), V_lower = lambda V_u."""
+    model = two_direct_boxes((3.0, 3.0), (4.0, 5.0))
+    mdp = restrict(model)
+    u = np.array([1, 1])
+    ev = evaluate(mdp, u, 2.0)
+    b = verify_bound(mdp, 2.0, u, ev.V)
+    assert b.verified and 0.6 * (1 - 1e-12) <= b.lam <= 0.6
+    assert "lambda V_u is proved dual feasible" in b.message and "policy gap" in b.summary()
+    assert b.policy_gap == pytest.approx(0.4 * 5, rel=1e-12)
+    assert b.objective_gap == pytest.approx(0.4 * 9, rel=1e-12)
+    assert Fraction(b.objective_gap) >= 3
+    np.testing.assert_allclose(b.V_lower, [2.4, 3.0], rtol=1e-12)
+    lo, hi = b.objective_bounds
+    assert Fraction(lo) <= 6 <= Fraction(hi) and lo == pytest.approx(5.4, rel=1e-12)
+    # the optimal policy: lambda = 1, no gap at all, V* enclosed to rounding
+    best = verify_bound(mdp, 2.0, np.array([0, 0]), np.array([3.0, 3.0]))
+    assert best.lam == 1.0 and best.objective_gap == 0.0 and best.policy_gap == 0.0
+    assert best.relative_gap == 0.0 and best.value_error <= 1e-14
+    assert best.objective_bounds[0] <= 6 <= best.objective_bounds[1]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_transience_proofs_and_residual_bounds_hold_exactly_and_are_sharp(seed):
+    """For every policy of a small model: the proved delta is a lower bound of min((I - B) x)
+    in exact rationals for the x it reports, and within 1e-9 of it; for a transient policy the
+    proved residual bound R covers the exact residual of its float value, and the proved
+    |V_u - Vp| (policy_error) covers the exact error and is at most R max(x) / delta."""
+    model = random_model(seed, 4, 2)
+    mdp = restrict(model)
+    gamma = 0.97 / brute_force_rho(model)
+    P1, G1, _ = restricted_dense(model)
+    n = mdp.n
+    g = Fraction(gamma)
+    proved = 0
+    for w in itertools.product(range(mdp.M), repeat=n):
+        u = np.array(w)
+        proof = prove_transient(mdp, u, gamma)
+        if not np.all(np.isfinite(proof.x)):
+            assert not proof.verified
+            continue
+        x = [Fraction(float(v)) for v in proof.x]
+        Pf = [[Fraction(float(P1[w[i]][i, j])) for j in range(n)] for i in range(n)]
+        exact = min(x[i] - g * sum(Pf[i][j] * x[j] for j in range(n)) for i in range(n))
+        if proof.verified or np.isfinite(proof.delta):
+            assert Fraction(proof.delta) <= exact
+            assert proof.delta >= float(exact) - 1e-9 * float(max(x))
+        assert proof.verified == (proof.delta > 0 and min(x) >= 0)
+        if not proof.verified:
+            continue
+        proved += 1
+        ev = evaluate(mdp, u, gamma)
+        b = verify_bound(mdp, gamma, u, ev.V)
+        assert b.verified and b.delta == proof.delta
+        Vp = [Fraction(float(v)) for v in ev.V]
+        r = [Fraction(float(G1[w[i], i])) + g * sum(Pf[i][j] * Vp[j] for j in range(n)) - Vp[i]
+             for i in range(n)]
+        assert Fraction(b.residual) >= max(abs(v) for v in r)
+        Vu = exact_value(model, gamma, list(w))
+        assert Fraction(b.policy_error) >= max(abs(a - c) for a, c in zip(Vu, Vp, strict=True))
+        # and no looser than documented: e <= max R x / delta
+        assert b.policy_error <= b.residual * float(np.max(proof.x)) / proof.delta * (1 + 1e-12)
+    assert proved
+
+
+def test_the_value_enclosure_is_tight_box_by_box():
+    """A value wrong by 1e-3 on one box only: the proved |V_u - Vp| is, box by box, about
+    (I - B)^{-1} |r| (dense numpy, r the residual computed independently), so boxes that never
+    reach the wrong one keep an enclosure at rounding level, and every box's enclosure holds
+    exactly (Fractions)."""
+    model = random_model(6, 6, 2)
+    mdp = restrict(model)
+    gamma = pick_gamma(model)
+    u = lmc.solve(model, gamma, "pi").policy[model.nontarget]
+    ev = evaluate(mdp, u, gamma)
+    B, g, _ = _dense_closed_loop(model, u, gamma)
+    reach = np.linalg.matrix_power(np.eye(mdp.n) + (B > 0), mdp.n) > 0  # j reaches k
+    k = int(np.argmin(reach.sum(axis=0)))  # the box reached by the fewest
+    assert not reach[:, k].all()
+    Vp = ev.V.copy()
+    Vp[k] += 1e-3 * float(np.max(np.abs(ev.V)))
+    bnd = verify_bound(mdp, gamma, u, Vp)
+    assert bnd.verified
+    r = np.abs(g + B @ Vp - Vp)
+    e_ref = np.linalg.solve(np.eye(mdp.n) - B, r)
+    e = np.maximum(bnd.V_upper - Vp, 0)
+    scale = float(np.max(np.abs(ev.V)))
+    assert np.all(e <= e_ref * (1 + 1e-6) + 1e-12 * scale), (e, e_ref)
+    Vu = exact_value(model, gamma, [int(a) for a in u])
+    for j in range(mdp.n):
+        assert Fraction(float(bnd.V_upper[j])) >= Vu[j]
+        assert abs(Vu[j] - Fraction(float(Vp[j]))) <= Fraction(bnd.policy_error)
+
+
+def test_a_single_box_gets_a_real_bound():
+    """One box, two controls (leak_chain): the suboptimal control's proved gap covers the
+    exact one, V* = G / (1 - gamma q) is enclosed, and the optimum is proved exactly."""
+    model = leak_chain((0.5, 0.25), G=(1.0, 3.0))
+    mdp = restrict(model)
+    gamma = 1.5
+    # control 0: V = 1 / (1 - 0.75) = 4; control 1: V = 3 / (1 - 0.375) = 4.8
+    for a, Va in ((0, Fraction(4)), (1, Fraction(24, 5))):
+        assert exact_value(model, gamma, [a]) == [Va]
+        b = verify_bound(mdp, gamma, np.array([a]), evaluate(mdp, np.array([a]), gamma).V)
+        assert b.verified
+        assert Fraction(float(b.V_lower[0])) <= 4 <= Fraction(float(b.V_upper[0]))
+        assert Fraction(b.objective_gap) >= Va - 4 and Fraction(b.policy_error) >= 0
+        if a == 1:
+            assert b.lam < 1 and b.objective_gap > 0.8 and b.value_error > 0.8
+        else:
+            assert b.lam == 1 and b.objective_gap == 0
+
+
+def test_bounds_are_frozen_round_trip_and_refuse_malformed_input():
+    """TransienceProof and VerifiedBound are frozen; a VerifiedBound survives to_dict /
+    from_dict; a V of the wrong shape (even with the right V_policy) is refused; the summary
+    says what was proved."""
+    import dataclasses
+
+    from lmcontrol.errors import InputError
+    from lmcontrol.mdp.verified import VerifiedBound
+
+    mdp = restrict(chain_model())
+    u = np.array([0, 0])
+    proof = prove_transient(mdp, u, 1.5)
+    b = verify_bound(mdp, 1.5, u, evaluate(mdp, u, 1.5).V)
+    for obj, name in ((proof, "delta"), (b, "lam")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(obj, name, 0.0)
+    d = b.to_dict()
+    assert VerifiedBound.from_dict(d, b.V_lower, b.V_upper).to_dict() == d
+    older = VerifiedBound.from_dict({k: v for k, v in d.items() if k != "gamma"})  # optional
+    assert np.isnan(older.gamma) and older.lam == b.lam
+    for key, value in (("verified", 1), ("message", 3), ("lam", "one"), ("lam", True),
+                       ("objective_bounds", [1.0]), ("surprise", 1.0)):
+        bad = {**d, key: value}
+        with pytest.raises(InputError):
+            VerifiedBound.from_dict(bad)
+    with pytest.raises(InputError):
+        VerifiedBound.from_dict({k: v for k, v in d.items() if k != "delta"})
+    with pytest.raises(InputError):
+        VerifiedBound.from_dict(list(d.items()))
+    with pytest.raises(InputError):
+        verify_bound(mdp, 1.5, u, np.array([1.0, 2.5]), np.zeros(3))
+    assert b.summary().startswith("verified bound: max|V - V*| <=")
+    assert "proved exactly optimal" in b.summary() and "exactly optimal" in b.message
+    assert not verify_bound(mdp, 1.5, u, np.array([1.0, 2.5]), np.array([np.nan, 0.0])).verified
+    failed = verify_bound(mdp, 1.5, np.array([1, 1]), np.zeros(2))
+    assert "NOT proved" in failed.summary() and not failed.verified
 
 
 # ----------------------------------------------------------------------------- certificate.py
@@ -378,3 +544,34 @@ def test_the_summary_names_a_distance_outside_the_proved_interval_only_when_ther
     far = certify(mdp, sol.gamma, sol.V[keep] * 1.01, sol.theta[:, keep], bound=True)
     assert far.bound_distance > 0 and "outside the proved interval" in far.summary()
     assert far.bound_distance == pytest.approx((far.dual_objective - hi) / hi, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed, N", [(0, 7), (2, 9)])
+def test_the_arnoldi_estimate_is_the_dense_spectral_radius(seed, N):
+    """certify(spectral=True): the informational spectral_radius is the largest |eigenvalue|
+    of gamma P^1_u (dense numpy), and the Collatz-Wielandt bound is above it."""
+    model = random_model(seed, N, 2)
+    gamma = pick_gamma(model)
+    sol = lmc.solve(model, gamma, "pi")
+    mdp = restrict(model)
+    keep = model.nontarget
+    cert = certify(mdp, gamma, sol.V[keep], sol.theta[:, keep], spectral=True)
+    B, _, _ = _dense_closed_loop(model, cert.policy, gamma)
+    rho = float(np.max(np.abs(np.linalg.eigvals(B))))
+    assert cert.spectral_radius == pytest.approx(rho, rel=1e-8)
+    assert rho <= cert.spectral_radius_bound * (1 + 1e-12) and cert.spectral_radius_bound < 1
+
+
+@pytest.mark.parametrize("model", [leak_chain((0.5, 0.25)), chain_model()],
+                         ids=["one box", "two boxes"])
+def test_a_policy_of_floats_is_refused(model):
+    from lmcontrol.errors import InputError
+
+    mdp = restrict(model)
+    V = np.zeros(mdp.n)
+    theta = np.ones((mdp.M, mdp.n))
+    with pytest.raises(InputError):
+        certify(mdp, 1.2, V, theta, policy=np.zeros(mdp.n))
+    assert certify(mdp, 1.2, V, theta, policy=np.zeros(mdp.n, dtype=int)).policy.tolist() == [
+        0] * mdp.n
+
