@@ -36,8 +36,8 @@ box face may land in the neighbouring box: the build's tests bound the number of
 
 Threads: the kernels run on numba's threads (``NUMBA_NUM_THREADS``, default all cores). Unless
 ``OMP_WAIT_POLICY`` is set, lmcontrol sets it to ``PASSIVE`` before numba starts them: waiting
-threads then sleep instead of spinning, which on a machine shared with other work made short
-kernels three times faster. Kernels are compiled on first use and cached on disk by numba
+threads then sleep instead of spinning, which pays on a machine shared with other work
+(``benchmarks/README.md``). Kernels are compiled on first use and cached on disk by numba
 (next to this module, or under ``NUMBA_CACHE_DIR``), under names that carry a digest of the
 vector field (:func:`field_digest`).
 """

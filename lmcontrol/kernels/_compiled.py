@@ -15,7 +15,7 @@ does: its elementwise expressions become loops over the block, each with its own
 The *point* flow calls it on one point at a time, ``x``, ``u``, ``xi`` and ``out`` being short
 vectors on the stack (:func:`stack_vector`): with the field inlined, LLVM keeps every stage in
 registers and vectorizes the loop over the block's points (AVX2: four points per
-instruction), about 1.2x faster on the pendulum. Both perform the same operations in the same
+instruction; ``benchmarks/README.md`` measures it). Both perform the same operations in the same
 order, so their images are bit for bit the same. The point flow is used where the field
 compiles for scalars (arithmetic, ``np.*`` and ``math.*`` functions, :func:`sincos`); its
 ``sincos`` is the polynomial without the branch to the C library (which would stop the
@@ -301,8 +301,7 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
                      span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
                      saturate: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
     """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (-1 for a
-    non-finite point, as there), parallel over chunks of :data:`INDEX_CHUNK` points (a
-    simulation step's 39,200 states: 0.68 ms on one thread, 0.39 ms on two)."""
+    non-finite point, as there), parallel over chunks of :data:`INDEX_CHUNK` points."""
     n, q = points.shape
     chunks = (n + INDEX_CHUNK - 1) // INDEX_CHUNK
     for c in prange(chunks):

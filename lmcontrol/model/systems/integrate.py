@@ -17,7 +17,7 @@ import numpy as np
 from ...errors import InputError
 from ...validation import check_int
 
-__all__ = ["rk4", "RK4Flow", "VectorField", "substep_error", "check_vector_field"]
+__all__ = ["rk4", "RK4Flow", "VectorField", "check_vector_field"]
 
 #: ``field(x, u, xi, out)``: writes ``xdot[k]`` into ``out[k]`` for coordinates ``x[k]``,
 #: controls ``u[k]`` and noise ``xi[k]`` (coordinate-major; see :mod:`lmcontrol.kernels`).
@@ -108,14 +108,6 @@ class RK4Flow:
     def step_size(self) -> float:
         """``dt / substeps``."""
         return self.dt / self.substeps
-
-
-def substep_error(flow: RK4Flow, x: np.ndarray, u: np.ndarray, xi: np.ndarray,
-                  reference: int = 256) -> np.ndarray:
-    """``|T_k(x) - T_ref(x)|`` per point and coordinate: the integration error of ``flow``
-    against the same flow with ``reference`` substeps (numpy path), shape ``(n, q)``."""
-    ref = flow.with_substeps(reference)(x, u, xi)
-    return np.abs(flow(x, u, xi) - ref)
 
 
 _CONVENTION = (
