@@ -16,7 +16,6 @@ import json
 
 import numpy as np
 import pytest
-from problems import solved_pendulum
 from test_solution_io import _meta, _rewrite
 
 import lmcontrol as lmc
@@ -26,16 +25,15 @@ from lmcontrol.solution import certificate_status, check_same_model
 
 
 @pytest.fixture(scope="module")
-def case1():
+def case1(solved_pendulum):
     """The paper's Case 1 (damping) on 8 x 8 boxes, solved and certified."""
     return solved_pendulum(8)
 
 
 @pytest.fixture(scope="module")
-def erasure_model():
+def erasure_model(pendulum):
     """Case 2 (input erasure) on the same 8 x 8 grid: same grid, controls and target."""
-    system = lmc.systems.cart_pendulum(noise="erasure", p=0.5, substeps=4)
-    return system, lmc.discretize(system, boxes=(8, 8), samples_per_box=3, quiet=True)
+    return pendulum(8, 3, substeps=4, noise="erasure", p=0.5)
 
 
 @pytest.fixture

@@ -10,7 +10,6 @@ import zipfile
 
 import numpy as np
 import pytest
-from problems import solved_pendulum
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError, LmcontrolError, SolutionFileError
@@ -19,7 +18,7 @@ from lmcontrol.io.solution_file import file_entries
 
 
 @pytest.fixture(scope="module")
-def case():
+def case(solved_pendulum):
     return solved_pendulum(10)
 
 
