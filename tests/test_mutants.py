@@ -217,6 +217,34 @@ def test_a_single_box_gets_a_real_bound():
             assert b.lam == 1 and b.objective_gap == 0
 
 
+def test_a_free_better_control_gives_lambda_zero_and_an_honest_relative_gap():
+    """Box 1 could reach the target at cost 0: lambda = 0 (G = 0 where eta > 0), the proved
+    lower objective bound is 0, the relative gap inf, and the bounds still hold exactly."""
+    model = two_direct_boxes((0.0, 1.0), (2.0, 4.0))
+    mdp = restrict(model)
+    u = np.array([1, 1])
+    b = verify_bound(mdp, 1.5, u, evaluate(mdp, u, 1.5).V)
+    assert b.verified and b.lam == 0.0 and b.objective_bounds[0] == 0.0
+    assert b.relative_gap == float("inf")
+    assert Fraction(b.objective_gap) >= 5 and Fraction(b.objective_bounds[1]) >= 1
+    assert np.all(b.V_lower <= 0.0) and np.all(b.V_lower > -1e-300)  # lambda L = 0, rounded down
+
+
+@pytest.mark.parametrize("gamma", [float(np.nextafter(2.0, 0.0)), 2.0 * (1 - 2e-16),
+                                   2.0 * (1 - 1e-15), 2.0 * (1 - 1e-12)])
+def test_a_proof_is_claimed_only_with_a_positive_delta(gamma):
+    """Right below the singular gamma = 2 of a box that stays with probability 1/2: x of
+    (I - B) x = 1 is huge and positive, and the rounding bound may leave delta <= 0; then
+    nothing is claimed. A claimed proof has delta > 0, and delta <= min((I - B) x) exactly."""
+    mdp = restrict(leak_chain((0.5,)))
+    proof = prove_transient(mdp, np.array([0]), gamma)
+    assert proof.verified == (proof.delta > 0)
+    if np.all(np.isfinite(proof.x)):
+        x = Fraction(float(proof.x[0]))
+        exact = x - Fraction(gamma) * Fraction(1, 2) * x
+        assert not proof.verified or Fraction(proof.delta) <= exact
+
+
 def test_bounds_are_frozen_round_trip_and_refuse_malformed_input():
     """TransienceProof and VerifiedBound are frozen; a VerifiedBound survives to_dict /
     from_dict; a V of the wrong shape (even with the right V_policy) is refused; the summary
@@ -238,7 +266,8 @@ def test_bounds_are_frozen_round_trip_and_refuse_malformed_input():
     older = VerifiedBound.from_dict({k: v for k, v in d.items() if k != "gamma"})  # optional
     assert np.isnan(older.gamma) and older.lam == b.lam
     for key, value in (("verified", 1), ("message", 3), ("lam", "one"), ("lam", True),
-                       ("objective_bounds", [1.0]), ("surprise", 1.0)):
+                       ("objective_bounds", [1.0]), ("objective_bounds", [True, 1.0]),
+                       ("objective_bounds", [1.0, "2"]), ("surprise", 1.0)):
         bad = {**d, key: value}
         with pytest.raises(InputError):
             VerifiedBound.from_dict(bad)
@@ -332,6 +361,37 @@ def test_every_policy_is_evaluated_as_dense_numpy_says(method, seed):
         else:
             assert not ev.rho_bound < 1 and ev.message
     assert seen[True] and seen[False]
+
+
+def test_the_chain_keeps_its_evaluation_and_refines_on_request():
+    """Asked again for the same policy at the same gamma, evaluate returns the kept
+    evaluation itself (documented); a different refinement or gamma is solved anew, and
+    agrees with dense numpy."""
+    model = random_model(3, 6, 2)
+    mdp = restrict(model)
+    gamma = pick_gamma(model)
+    u = lmc.solve(model, gamma, "pi").policy[model.nontarget]
+    mdp.forget_evaluations()
+    first = evaluate(mdp, u, gamma)
+    assert evaluate(mdp, u, gamma) is first
+    again = evaluate(mdp, u, gamma, refine=3)
+    assert again is not first
+    B, g, _ = _dense_closed_loop(model, u, gamma)
+    ref = np.linalg.solve(np.eye(mdp.n) - B, g)
+    assert np.max(np.abs(again.V - ref)) <= 1e-12 * np.max(np.abs(ref))
+    other = evaluate(mdp, u, gamma * 0.9)
+    assert other is not first and other.gamma == gamma * 0.9
+
+
+def test_a_policy_of_booleans_or_out_of_range_is_refused_by_evaluate():
+    from lmcontrol.errors import InputError
+
+    mdp = restrict(chain_model())
+    for bad in (np.array([True, False]), np.array([0, 2]), np.array([-1, 0]), np.array([0]),
+                np.array([0.0, 1.0])):
+        with pytest.raises(InputError):
+            evaluate(mdp, bad, 1.5)
+    assert evaluate(mdp, np.array([0, 0]), 1.5).transient
 
 
 def test_bicgstab_solves_a_nonsymmetric_system_as_numpy_does():
