@@ -243,6 +243,16 @@ def test_a_proof_is_claimed_only_with_a_positive_delta(gamma):
         x = Fraction(float(proof.x[0]))
         exact = x - Fraction(gamma) * Fraction(1, 2) * x
         assert not proof.verified or Fraction(proof.delta) <= exact
+    # two boxes: box 1 as above, box 2 moves to box 1; delta is the smallest row's bound
+    P = np.array([[1.0, 0, 0], [0.5, 0.5, 0], [0, 1, 0]])
+    mdp2 = restrict(lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0]))
+    proof = prove_transient(mdp2, np.array([0, 0]), gamma)
+    assert proof.verified == (proof.delta > 0)
+    if proof.verified:
+        x1, x2 = (Fraction(float(v)) for v in proof.x)
+        g = Fraction(gamma)
+        exact = min(x1 - g * x1 / 2, x2 - g * x1)
+        assert Fraction(proof.delta) <= exact
 
 
 def test_bounds_are_frozen_round_trip_and_refuse_malformed_input():
@@ -277,6 +287,11 @@ def test_bounds_are_frozen_round_trip_and_refuse_malformed_input():
         VerifiedBound.from_dict(list(d.items()))
     with pytest.raises(InputError):
         verify_bound(mdp, 1.5, u, np.array([1.0, 2.5]), np.zeros(3))
+    for bad in (np.array([0, 2]), np.array([-1, 0]), np.array([0.0, 0.0]), np.array([0])):
+        with pytest.raises(InputError):  # M = 2 controls: index 2 is out of range
+            verify_bound(mdp, 1.5, bad, np.array([1.0, 2.5]))
+        with pytest.raises(InputError):
+            prove_transient(mdp, bad, 1.5)
     assert b.summary().startswith("verified bound: max|V - V*| <=")
     assert "proved exactly optimal" in b.summary() and "exactly optimal" in b.message
     assert not verify_bound(mdp, 1.5, u, np.array([1.0, 2.5]), np.array([np.nan, 0.0])).verified
