@@ -9,7 +9,7 @@ from problems import pick_gamma, random_model
 
 import lmcontrol as lmc
 from lmcontrol.mdp import restrict
-from lmcontrol.mdp import spectral as spectral_mod
+from lmcontrol.mdp import linsolve
 from lmcontrol.mdp.evaluate import evaluate
 from lmcontrol.mdp.iteration import policy_iteration
 from lmcontrol.mdp.spectral import min_spectral_radius
@@ -86,7 +86,7 @@ def test_compiled_bellman_sweep_is_the_numpy_sweep(pendulum_model, monkeypatch):
 def test_spectral_krylov_solves_give_the_lu_bracket(pendulum_model, monkeypatch):
     mdp = restrict(pendulum_model)
     ref = min_spectral_radius(mdp, tol=1e-7)
-    monkeypatch.setattr(spectral_mod, "KRYLOV_MIN", 100)
+    monkeypatch.setattr(linsolve, "SHIFTED_ITERATIVE_MIN", 100)
     kr = min_spectral_radius(mdp, tol=1e-7)
     assert ref.converged and kr.converged
     # both brackets are proved (upper: Collatz-Wielandt, lower: a Farkas vector), so they

@@ -17,13 +17,9 @@ says whether it is, never assumes it.
 How the two linear systems are solved does not enter the proof: transience is decided on the
 vector mu that comes out (any positive mu with ``max_j (gamma P_u' mu)_j / mu_j < 1`` proves
 ``rho(gamma P_u) < 1``), and the certificate recomputes every residual from V and mu. So the
-solver is chosen for speed: from :data:`ITERATIVE_MIN` boxes on, BiCGSTAB (a few hundred
-products with ``P_u``, memory linear in the nonzeros; warm-started from a previous evaluation,
-e.g. the last policy in policy iteration) with explicit residual checks and refinement, and a
-sparse LU when that does not reach :data:`RESIDUAL_TOL` (near gamma_max, where ``I - gamma P_u``
-is nearly singular) or for small problems. Measured on the paper's pendulum: at 200 x 200 boxes
-one LU of ``I - gamma P_u`` takes tens of seconds (the fill grows like the flow's reach in boxes)
-while BiCGSTAB converges in under a hundred iterations (``benchmarks/bench_scale.py``).
+solver is chosen for speed, in :mod:`lmcontrol.mdp.linsolve` (BiCGSTAB with explicit residual
+checks on large problems, warm-started from a previous evaluation; a sparse LU on small ones and
+wherever BiCGSTAB's answer is not accepted; ``benchmarks/bench_scale.py`` measures both).
 """
 
 from __future__ import annotations
@@ -32,29 +28,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from ..model.policy import full_policy
 from ..model.transfer import TransferModel
 from ..validation import check_gamma
 from .graph import is_nilpotent
+from .linsolve import METHODS, ClosedLoopSystem
 from .restricted import RestrictedMDP, restrict
 
-__all__ = ["Evaluation", "evaluate", "ClosedLoopSystem", "PolicyEvaluation", "evaluate_policy",
-           "ITERATIVE_MIN", "RESIDUAL_TOL", "METHODS"]
-
-#: Restricted boxes from which :func:`evaluate` tries BiCGSTAB before a sparse LU.
-ITERATIVE_MIN = 2500
-#: An iterative solution x of ``A x = b`` is accepted when
-#: ``max |b - A x| <= RESIDUAL_TOL * (max |b| + max |x|)``.
-RESIDUAL_TOL = 1e-14
-#: BiCGSTAB iterations per solve, at most.
-KRYLOV_MAXITER = 3000
-#: Ways to solve: ``"auto"`` (BiCGSTAB from ITERATIVE_MIN boxes, LU otherwise or on failure),
-#: ``"lu"`` or ``"krylov"`` (BiCGSTAB, LU only on failure).
-METHODS = ("auto", "lu", "krylov")
-
+__all__ = ["Evaluation", "evaluate", "PolicyEvaluation", "evaluate_policy"]
 
 @dataclass(frozen=True)
 class Evaluation:
@@ -97,171 +80,6 @@ class Evaluation:
     system: ClosedLoopSystem | None = field(default=None, repr=False, compare=False)
 
 
-def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray) -> bool:
-    if not np.all(np.isfinite(x)):
-        return False
-    r = b - A @ x
-    return bool(np.max(np.abs(r), initial=0.0)
-                <= RESIDUAL_TOL * (np.max(np.abs(b), initial=0.0) + np.max(np.abs(x), initial=0.0)))
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    # numpy's own pairwise sum, not BLAS: a multi-threaded BLAS dot of a few 10^4 entries
-    # spends its time waking threads (measured 7 ms per dot on a loaded 2-core machine)
-    return float(np.add.reduce(a * b))
-
-
-def _bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float,
-              maxiter: int) -> tuple[np.ndarray, int]:
-    """BiCGSTAB (van der Vorst) for ``A x = b`` until ``||b - A x||_2 <= rtol ||b||_2``;
-    restarted from the current iterate on a breakdown. Returns ``(x, iterations)``."""
-    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=float)
-    bnorm = np.sqrt(_dot(b, b))
-    if bnorm == 0.0:
-        return np.zeros_like(b), 0
-    target = rtol * bnorm
-    r = b - A @ x
-    it = 0
-    while it < maxiter:
-        rhat = r.copy()
-        rho_old = alpha = omega = 1.0
-        v = np.zeros_like(b)
-        p = np.zeros_like(b)
-        while it < maxiter:
-            it += 1
-            rho = _dot(rhat, r)
-            if rho == 0.0 or omega == 0.0 or not np.isfinite(rho):
-                break  # breakdown: restart
-            beta = (rho / rho_old) * (alpha / omega)
-            p = r + beta * (p - omega * v)
-            v = A @ p
-            den = _dot(rhat, v)
-            if den == 0.0 or not np.isfinite(den):
-                break
-            alpha = rho / den
-            s_ = r - alpha * v
-            if np.sqrt(_dot(s_, s_)) <= target:
-                x += alpha * p
-                return x, it
-            t = A @ s_
-            tt = _dot(t, t)
-            omega = _dot(t, s_) / tt if tt > 0 else 0.0
-            x += alpha * p + omega * s_
-            r = s_ - omega * t
-            rn = np.sqrt(_dot(r, r))
-            if not np.isfinite(rn):
-                return x, it
-            if rn <= target:
-                return x, it
-            rho_old = rho
-        r = b - A @ x
-        if np.sqrt(_dot(r, r)) <= target or not np.all(np.isfinite(x)):
-            return x, it
-    return x, it
-
-
-def _krylov(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None) -> tuple[np.ndarray | None,
-                                                                             int]:
-    """BiCGSTAB for ``A x = b`` plus up to three refinement solves on the residual; None when
-    the result does not pass :func:`_accepted`."""
-    with np.errstate(all="ignore"):
-        x, count = _bicgstab(A, b, x0, 1e-13, KRYLOV_MAXITER)
-        for _ in range(3):
-            if not np.all(np.isfinite(x)):
-                return None, count
-            if _accepted(A, b, x):
-                return x, count
-            d, k = _bicgstab(A, b - A @ x, None, 1e-9, KRYLOV_MAXITER)
-            count += k
-            x = x + d
-    return (x, count) if _accepted(A, b, x) else (None, count)
-
-
-class ClosedLoopSystem:
-    """``I - gamma P_u`` of one policy, and THE way its linear systems are solved.
-
-    :meth:`krylov` is BiCGSTAB with refinement, accepted only on the residual check
-    (:data:`RESIDUAL_TOL`); :meth:`lu` a sparse LU (factored once, kept) with ``refine``
-    refinement steps; :meth:`solve` chooses as :func:`evaluate` does (BiCGSTAB from
-    :data:`ITERATIVE_MIN` boxes on, the LU below that and whenever BiCGSTAB is not accepted).
-    :func:`evaluate` and the verified bound (:mod:`lmcontrol.mdp.verified`) both solve here.
-
-    Attributes
-    ----------
-    Pu
-        The closed loop ``P^1_u`` (CSR), as stored.
-    A
-        ``I - gamma P^1_u`` (CSR).
-    """
-
-    def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float, method: str = "auto"):
-        if method not in METHODS:
-            raise InputError("method", method, f"Use one of {METHODS}.")
-        #: the chain it was assembled from: a system is only ever used with this one
-        self.mdp = mdp
-        self.n = mdp.n
-        self.gamma = gamma
-        self.method = method
-        self.u = np.asarray(u, dtype=np.int64)
-        self.Pu = mdp.closed_loop(u)
-        self.B = gamma * self.Pu
-        self.A = (sp.identity(self.n, format="csr") - self.B).tocsr()
-        self._At: sp.csr_matrix | None = None
-        self._factor: tuple[sp.csc_matrix, spla.SuperLU] | None = None
-        self.iterations = 0
-
-    @property
-    def factored(self) -> bool:
-        """Whether the sparse LU has been computed (and is kept)."""
-        return self._factor is not None
-
-    @property
-    def iterative(self) -> bool:
-        """Whether :meth:`solve` tries BiCGSTAB first."""
-        return self.method == "krylov" or (self.method == "auto" and self.n >= ITERATIVE_MIN)
-
-    def krylov(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False
-               ) -> np.ndarray | None:
-        """BiCGSTAB for ``A x = b`` (``A' x = b`` with ``trans``) from ``x0`` (ignored unless
-        finite); None when the answer does not pass the residual check."""
-        if trans and self._At is None:
-            self._At = self.A.T.tocsr()
-        A = self._At if trans else self.A
-        start = x0 if x0 is not None and np.all(np.isfinite(x0)) else None
-        x, it = _krylov(A, b, start)
-        self.iterations += it
-        return x
-
-    def lu(self, b: np.ndarray, refine: int = 1, trans: bool = False) -> np.ndarray:
-        """``A^{-1} b`` (``A'^{-1} b`` with ``trans``) by a sparse LU plus ``refine``
-        refinement steps. Raises ``RuntimeError`` when ``A`` is exactly singular."""
-        with np.errstate(all="ignore"):
-            if self._factor is None:
-                Ac = self.A.tocsc()
-                self._factor = (Ac, spla.splu(Ac))
-            Ac, lu = self._factor
-            t = "T" if trans else "N"
-            x = lu.solve(b, trans=t)
-            for _ in range(refine):
-                x = x + lu.solve(b - (Ac.T @ x if trans else Ac @ x), trans=t)
-            return x
-
-    def belongs_to(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> bool:
-        """Whether this is ``I - gamma P_u`` of policy ``u`` on ``mdp`` (the same object)."""
-        return (self.mdp is mdp and self.gamma == gamma
-                and np.array_equal(self.u, np.asarray(u, dtype=np.int64)))
-
-    def solve(self, b: np.ndarray, x0: np.ndarray | None = None, trans: bool = False,
-              refine: int = 1) -> np.ndarray:
-        """``A^{-1} b``: BiCGSTAB where :attr:`iterative`, the LU otherwise or on failure
-        (``RuntimeError`` when exactly singular)."""
-        if self.iterative:
-            x = self.krylov(b, x0, trans)
-            if x is not None:
-                return x
-        return self.lu(b, refine, trans)
-
-
 def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *,
              guess: Evaluation | None = None, method: str = "auto",
              V0: np.ndarray | None = None) -> Evaluation:
@@ -284,7 +102,8 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
     V0
         A start for V when there is no ``guess`` (e.g. value iteration's last iterate).
     method
-        One of :data:`METHODS`. ``"auto"``: BiCGSTAB from :data:`ITERATIVE_MIN` boxes on, a
+        One of :data:`~lmcontrol.mdp.linsolve.METHODS`. ``"auto"``: BiCGSTAB from
+        :data:`~lmcontrol.mdp.linsolve.ITERATIVE_MIN` boxes on, a
         sparse LU (one factorization for both systems) below that and whenever BiCGSTAB's
         answer does not pass the residual check.
 

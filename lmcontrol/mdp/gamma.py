@@ -33,8 +33,9 @@ from ..validation import check_float, check_max_iter, check_time_limit
 from .evaluate import evaluate
 from .farkas import check_farkas, farkas_lower_bound
 from .graph import nilpotent_policy, unreachable_boxes, unreachable_message
+from .linsolve import near_singular_method
 from .restricted import restrict
-from .spectral import KRYLOV_MIN, min_spectral_radius
+from .spectral import min_spectral_radius
 
 __all__ = ["GammaMax", "gamma_max"]
 
@@ -201,9 +202,8 @@ def gamma_max(
     lower_ok = False  # proved only by the re-check below; without it, not claimed
     if verify:
         lower_ok = False
-        # at gamma_max I - lower P_u is nearly singular: one LU beats BiCGSTAB's thousands of
-        # iterations wherever spectral policy iteration itself factorizes
-        method = "lu" if mdp.n < KRYLOV_MIN else "auto"
+        # at gamma_max I - lower P_u is nearly singular (see linsolve.near_singular_method)
+        method = near_singular_method(mdp.n)
         for _ in range(5):
             ev = evaluate(mdp, sr.policy, lower, method=method)
             if ev.transient:

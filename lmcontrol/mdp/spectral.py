@@ -20,29 +20,18 @@ symmetric ordering (and is stable), so the fill-reducing ordering is kept as it 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from ..validation import check_gamma, check_max_iter
-from .evaluate import _bicgstab
 from .farkas import farkas_lower_bound
 from .graph import reach_policy
+from .linsolve import ShiftedSystem
 from .restricted import RestrictedMDP
-
-#: Relative shift ``s / upper - 1`` from which the inverse iteration's solves use BiCGSTAB (at
-#: smaller shifts ``s I - P_u`` is too ill-conditioned and one LU serves many solves).
-KRYLOV_SHIFT = 1e-5
-#: Restricted boxes from which the inverse iteration solves with BiCGSTAB. Below, one LU serves
-#: the several solves at a shift and is cheaper (measured at 70 x 70 boxes: 34 LUs and 280
-#: solves 2.8 s, BiCGSTAB 3.5 s); above, the LU's fill grows faster than the problem (one LU
-#: of the 200 x 200 pendulum takes ~20 s, BiCGSTAB's solves grow linearly).
-KRYLOV_MIN = 20_000
-
 
 #: Sweeps of the policy search at most, and how many consecutive sweeps its greedy policy must
 #: stay unchanged before policy iteration takes it over.
@@ -51,38 +40,6 @@ SEARCH_STABLE = 40
 #: Solves one factorization serves before the shift may move closer to the bound (one LU costs
 #: as much as dozens of its solves: at 70 x 70 boxes ~60 ms against ~1.5 ms).
 MIN_SOLVES_PER_SHIFT = 5
-
-
-class _Shifted:
-    """Solves ``(s I - P_u) z = b``: BiCGSTAB on large problems while the shift is not tiny
-    (memory linear in the nonzeros, no fill), a sparse LU otherwise or when BiCGSTAB does not
-    return a positive, converged z (z > 0 holds exactly for b > 0 and s > rho(P_u))."""
-
-    def __init__(self, Pu: sp.csr_matrix, s: float, rel_shift: float) -> None:
-        n = Pu.shape[0]
-        self.A = (s * sp.identity(n, format="csr") - Pu).tocsr()
-        self.krylov = n >= KRYLOV_MIN and rel_shift >= KRYLOV_SHIFT
-        self.lu: spla.SuperLU | None = None
-        self.last: np.ndarray | None = None
-        self.uses = 0
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        self.uses += 1
-        if self.krylov:
-            with np.errstate(all="ignore"):
-                x0 = None if self.last is None else self.last * (b.max() / self.last.max())
-                z, _ = _bicgstab(self.A, b, x0, 1e-12, 400)
-                r = b - self.A @ z
-            if (np.all(np.isfinite(z)) and z.min() > 0
-                    and np.max(np.abs(r)) <= 1e-10 * np.max(np.abs(b))):
-                self.last = z
-                return z
-            self.krylov = False
-        if self.lu is None:
-            # s > rho(P_u): a nonsingular M-matrix, so no pivoting is needed (see the module)
-            self.lu = spla.splu(self.A.tocsc(), diag_pivot_thresh=0.0,
-                                options={"SymmetricMode": True})
-        return self.lu.solve(b)
 
 
 def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
@@ -111,8 +68,8 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
             break
     return u, x, y, float(np.max(Tx / x))
 
-__all__ = ["Decision", "SpectralResult", "min_spectral_radius", "best_lower_bound",
-           "polished_lower_bound"]
+__all__ = ["Decision", "SpectralResult", "SpectralOptions", "min_spectral_radius",
+           "best_lower_bound", "polished_lower_bound"]
 
 
 class Decision(StrEnum):
@@ -171,18 +128,17 @@ def polished_lower_bound(mdp: RestrictedMDP, v: np.ndarray, goal: float = np.inf
     return best, best_w
 
 
-@dataclass
+@dataclass(frozen=True)
 class SpectralResult:
     """Bracket on ``rho* = min_u rho(P^1_u)`` from spectral policy iteration.
 
-    ``upper`` is proved by ``policy`` (a positive ``x`` with ``P_u x <= upper x``), ``lower`` by
-    the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
+    ``upper`` is proved by ``policy`` (a positive vector y with ``P_u y <= upper y``), ``lower``
+    by the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
     """
 
     lower: float
     upper: float
     policy: np.ndarray
-    x: np.ndarray
     w: np.ndarray
     iterations: int
     policy_changes: int
@@ -190,7 +146,65 @@ class SpectralResult:
     decided: Decision = Decision.UNKNOWN  # in decision mode (``decide_gamma``)
     message: str = ""
     hit_time_limit: bool = False
-    history: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class SpectralOptions:
+    """The knobs of spectral policy iteration (:func:`min_spectral_radius`).
+
+    Attributes
+    ----------
+    shift
+        Relative gap of the shift ``s`` above the current upper bound (refined when stalling).
+    switch_tol
+        Relative gain a switch needs.
+    settle_tol
+        y has settled when ``max |y_new - y| <= settle_tol``.
+    search_tol
+        The same while the policy still changes: a rough Perron vector is enough to improve
+        the policy, so the solves of a full settling (and of the lower bound) are spent only
+        once it is stable.
+    inner_max
+        Inverse-iteration steps per policy before an improvement step regardless.
+    floor
+        ``eps`` of the inverse iteration: keeps the ratios of boxes outside the Perron support
+        meaningful.
+    pure_steps
+        Inverse-iteration steps without the floor before each lower bound (they wash the
+        floor's bias out of the boxes where the Perron vector is small).
+    """
+
+    shift: float = 1e-3
+    switch_tol: float = 1e-9
+    settle_tol: float = 1e-9
+    search_tol: float = 1e-5
+    inner_max: int = 40
+    floor: float = 1e-10
+    pure_steps: int = 12
+
+
+@dataclass
+class _Run:
+    """The state of one spectral policy iteration (mutable, private to this module)."""
+
+    u: np.ndarray
+    Pu: sp.csr_matrix
+    y: np.ndarray
+    s: float
+    shift: float
+    settle_tol: float
+    best_upper: float
+    best_u: np.ndarray
+    best_lower: float = 0.0
+    best_w: np.ndarray | None = None
+    system: ShiftedSystem | None = None
+    it: int = 0
+    changes: int = 0
+    inner: int = 0
+    stalls: int = 0
+    searched: bool = False  # the policy is stable at the search tolerance
+    upper: float = float("inf")  # the bound of the current iterate
+    change: float = float("inf")  # max |y_new - y| of the last step
 
 
 def min_spectral_radius(
@@ -201,13 +215,7 @@ def min_spectral_radius(
     start: np.ndarray | None = None,
     decide_gamma: float | None = None,
     time_limit: float | None = None,
-    shift: float = 1e-3,
-    switch_tol: float = 1e-9,
-    settle_tol: float = 1e-9,
-    search_tol: float = 1e-5,
-    inner_max: int = 40,
-    floor: float = 1e-10,
-    pure_steps: int = 12,
+    options: SpectralOptions | None = None,
 ) -> SpectralResult:
     """Minimize the spectral radius of ``P^1_u`` over policies (rows chosen independently).
 
@@ -239,143 +247,151 @@ def min_spectral_radius(
         (infeasible) is proved.
     time_limit
         Seconds.
-    shift
-        Relative gap of the shift ``s`` above the current upper bound (refined when stalling).
-    switch_tol
-        Relative gain a switch needs.
-    settle_tol
-        y has settled when ``max |y_new - y| <= settle_tol``.
-    search_tol
-        The same while the policy still changes: a rough Perron vector is enough to improve
-        the policy, so the solves of a full settling (and of the lower bound) are spent only
-        once it is stable (at 70 x 70 boxes of the paper's pendulum this cut the LU
-        factorizations of gamma_max from 35 to the ones listed in benchmarks/README.md).
-    inner_max
-        Inverse-iteration steps per policy before an improvement step regardless.
-    floor
-        ``eps`` above: keeps the ratios of boxes outside the Perron support meaningful.
-    pure_steps
-        Inverse-iteration steps without the floor before each lower bound (they wash the
-        floor's bias out of the boxes where the Perron vector is small).
+    options
+        :class:`SpectralOptions` (default ``SpectralOptions()``).
     """
     t0 = time.perf_counter()
     max_iter = check_max_iter(max_iter)
     if decide_gamma is not None:
         decide_gamma = check_gamma(decide_gamma, "decide_gamma")
-    n = mdp.n
-    reach = reach_policy(mdp)
-    if reach is None:
-        raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
-                         "minimal spectral radius is one (see unreachable_boxes).")
-    s = 1.0 + shift  # rho(P_u) <= 1 for every substochastic P_u
-    y = np.ones(n)
-    best_upper, best_lower = float("inf"), 0.0
-    found = None
-    if start is None:
-        found = _search(mdp, floor, None if time_limit is None else t0 + 0.5 * time_limit)
-    if found is not None:
-        u, best_x, y, best_upper = found
-        s = min(best_upper, 1.0) * (1.0 + shift)  # above rho(P_u): a Collatz-Wielandt bound
-    else:
-        u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
-        best_x = y.copy()
-    cols = np.arange(n)
-    best_u, best_w = u.copy(), np.zeros(n)
-    history: list[tuple[float, float]] = []
-    changes = 0
-    it = 0
-    decided, message, converged = Decision.UNKNOWN, "", False
-    hit_limit = False
-    Pu = mdp.closed_loop(u)
-    lu = None
-    inner = 0
-    stalls = 0
-    searched = False  # policy search (loose settling) done
-    while it < max_iter:
+    opts = SpectralOptions() if options is None else options
+    if not isinstance(opts, SpectralOptions):
+        raise InputError("options", opts, "Pass an lmcontrol.mdp.spectral.SpectralOptions.")
+    run = _start(mdp, opts, start, None if time_limit is None else t0 + 0.5 * time_limit)
+    decided, message, converged, hit_limit = Decision.UNKNOWN, "", False, False
+    while run.it < max_iter:
         if time_limit is not None and time.perf_counter() - t0 > time_limit:
-            message = "time limit reached"
-            hit_limit = True
+            message, hit_limit = "time limit reached", True
             break
-        if lu is None:
-            try:
-                lu = _Shifted(Pu, s, s / min(best_upper, 1.0) - 1.0)
-                if not lu.krylov:
-                    lu.solve(y + floor)  # factorize now, so a singular shift is caught here
-            except RuntimeError:  # s hit an eigenvalue exactly
-                s = s * (1.0 + 10 * shift)
-                continue
-        with np.errstate(all="ignore"):
-            z = lu.solve(y + floor)
-        it += 1
-        inner += 1
-        if not (np.all(np.isfinite(z)) and z.min() > 0):
-            # s is not above rho(P_u) numerically: move it up, restart from a positive vector
-            s = s * (1.0 + 10 * shift) if s >= 1.0 else min(1.0 + shift, s * (1.0 + 100 * shift))
-            lu = None
-            y = np.ones(n)
-            continue
-        z = z / z.max()
-        change = float(np.max(np.abs(z - y)))
-        y = z
-        upper = float(np.max((Pu @ y) / y))
-        if upper < best_upper:
-            best_upper, best_u, best_x = upper, u.copy(), y.copy()
-        if decide_gamma is not None and decide_gamma * best_upper < 1.0:
+        if not _inverse_step(run, opts):
+            continue  # the shift moved: a new system, the same iterate count
+        if decide_gamma is not None and decide_gamma * run.best_upper < 1.0:
             decided = Decision.FEASIBLE
             break
-        if s > upper * (1.0 + 10 * shift) and lu.uses >= MIN_SOLVES_PER_SHIFT:
-            s = upper * (1.0 + shift)  # the shift lags behind the bound: move it closer
-            lu = None
-        if change > (settle_tol if searched else search_tol) and inner < inner_max:
+        if _unsettled(run, opts) or _improved(mdp, run, opts):
             continue
-        # y has settled: policy improvement on it first (a rough Perron vector is enough to
-        # improve the policy; the lower bound is only worth its solves at a stable policy)
-        Q = mdp.products(y)
-        best = np.argmin(Q, axis=0)
-        gain = Q[u, cols] - Q[best, cols]
-        switch = gain > switch_tol * upper * np.maximum(y, 1e-3)
-        inner = 0
-        if switch.any():
-            changes += 1
-            u = np.where(switch, best, u).astype(np.int64)
-            Pu = mdp.closed_loop(u)
-            s = upper * (1.0 + shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
-            lu = None
+        if not run.searched:  # the policy is stable at the search tolerance: settle y fully
+            run.searched = True
             continue
-        if not searched:  # the policy is stable at the search tolerance: settle y fully
-            searched = True
-            continue
-        # lower bound from a few pure inverse-iteration steps
-        if lu is None:
-            lu = _Shifted(Pu, s, s / upper - 1.0)
-        v = y
-        with np.errstate(all="ignore"):
-            for _ in range(pure_steps):
-                # entries below rounding (~1e-16 max) may come out negative: clip them
-                v2 = np.clip(lu.solve(v), 0.0, None)
-                if not (np.all(np.isfinite(v2)) and v2.max() > 0):
-                    break
-                v = v2 / v2.max()
-        lower, w = polished_lower_bound(mdp, v, goal=best_upper / (1.0 + tol))
-        if lower > best_lower:
-            best_lower, best_w = lower, w
-        history.append((best_lower, best_upper))
-        if decide_gamma is not None and decide_gamma * best_lower >= 1.0:
+        _lower_bound(mdp, run, opts, tol)
+        if decide_gamma is not None and decide_gamma * run.best_lower >= 1.0:
             decided = Decision.INFEASIBLE
             break
-        if best_upper <= (1.0 + tol) * best_lower:
+        if run.best_upper <= (1.0 + tol) * run.best_lower:
             converged = True
             break
-        # no improvement: sharpen the eigenvector (closer shift, tighter settling)
-        stalls += 1
-        shift = max(shift / 10.0, 1e-10)
-        settle_tol = max(settle_tol / 100.0, 1e-15)
-        s = upper * (1.0 + shift)
-        lu = None
-        if stalls > 8:
+        if not _sharpen(run):
             message = "no further improvement: the bounds are limited by rounding"
             break
     if not converged and decided is Decision.UNKNOWN and not message:
         message = f"iteration limit ({max_iter}) reached"
-    return SpectralResult(best_lower, best_upper, best_u, best_x, best_w, it, changes, converged,
-                          decided, message, hit_limit, history)
+    w = run.best_w if run.best_w is not None else np.zeros(mdp.n)
+    return SpectralResult(run.best_lower, run.best_upper, run.best_u, w, run.it, run.changes,
+                          converged, decided, message, hit_limit)
+
+
+def _start(mdp: RestrictedMDP, opts: SpectralOptions, start: np.ndarray | None,
+           deadline: float | None) -> _Run:
+    """The first policy, vector and shift: the policy search's (or ``start``, or the reach
+    policy where the search's products vanish)."""
+    reach = reach_policy(mdp)
+    if reach is None:
+        raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
+                         "minimal spectral radius is one (see unreachable_boxes).")
+    found = _search(mdp, opts.floor, deadline) if start is None else None
+    if found is not None:
+        u, _, y, upper = found
+        s = min(upper, 1.0) * (1.0 + opts.shift)  # above rho(P_u): a Collatz-Wielandt bound
+    else:
+        u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
+        y, upper = np.ones(mdp.n), float("inf")
+        s = 1.0 + opts.shift  # rho(P_u) <= 1 for every substochastic P_u
+    return _Run(u=u, Pu=mdp.closed_loop(u), y=y, s=s, shift=opts.shift,
+                settle_tol=opts.settle_tol, best_upper=upper, best_u=u.copy())
+
+
+def _inverse_step(run: _Run, opts: SpectralOptions) -> bool:
+    """One step ``y <- (s I - P_u)^{-1} (y + eps)`` and its Collatz-Wielandt bound; False when
+    the shift had to move instead (an eigenvalue hit, or s not above rho(P_u) numerically)."""
+    if run.system is None:
+        try:
+            run.system = ShiftedSystem(run.Pu, run.s, run.s / min(run.best_upper, 1.0) - 1.0)
+            if not run.system.krylov:
+                run.system.solve(run.y + opts.floor)  # factorize now: a singular s shows here
+        except RuntimeError:  # s hit an eigenvalue exactly
+            run.system = None
+            run.s = run.s * (1.0 + 10 * run.shift)
+            return False
+    with np.errstate(all="ignore"):
+        z = run.system.solve(run.y + opts.floor)
+    run.it += 1
+    run.inner += 1
+    if not (np.all(np.isfinite(z)) and z.min() > 0):
+        # s is not above rho(P_u) numerically: move it up, restart from a positive vector
+        run.s = (run.s * (1.0 + 10 * run.shift) if run.s >= 1.0
+                 else min(1.0 + run.shift, run.s * (1.0 + 100 * run.shift)))
+        run.system = None
+        run.y = np.ones(run.y.size)
+        return False
+    z = z / z.max()
+    run.change = float(np.max(np.abs(z - run.y)))
+    run.y = z
+    run.upper = float(np.max((run.Pu @ z) / z))
+    if run.upper < run.best_upper:
+        run.best_upper, run.best_u = run.upper, run.u.copy()
+    if run.s > run.upper * (1.0 + 10 * run.shift) and run.system.uses >= MIN_SOLVES_PER_SHIFT:
+        run.s = run.upper * (1.0 + run.shift)  # the shift lags behind the bound: move it closer
+        run.system = None
+    return True
+
+
+def _unsettled(run: _Run, opts: SpectralOptions) -> bool:
+    """Whether y still moves (at the settling tolerance of the phase) within the inner budget."""
+    tol = run.settle_tol if run.searched else opts.search_tol
+    return run.change > tol and run.inner < opts.inner_max
+
+
+def _improved(mdp: RestrictedMDP, run: _Run, opts: SpectralOptions) -> bool:
+    """Policy improvement on the settled y (a rough Perron vector is enough to improve the
+    policy; the lower bound is only worth its solves at a stable policy)."""
+    Q = mdp.products(run.y)
+    cols = np.arange(mdp.n)
+    best = np.argmin(Q, axis=0)
+    gain = Q[run.u, cols] - Q[best, cols]
+    switch = gain > opts.switch_tol * run.upper * np.maximum(run.y, 1e-3)
+    run.inner = 0
+    if not switch.any():
+        return False
+    run.changes += 1
+    run.u = np.where(switch, best, run.u).astype(np.int64)
+    run.Pu = mdp.closed_loop(run.u)
+    run.s = run.upper * (1.0 + run.shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
+    run.system = None
+    return True
+
+
+def _lower_bound(mdp: RestrictedMDP, run: _Run, opts: SpectralOptions, tol: float) -> None:
+    """A Farkas lower bound from a few pure inverse-iteration steps from y, polished."""
+    if run.system is None:
+        run.system = ShiftedSystem(run.Pu, run.s, run.s / run.upper - 1.0)
+    v = run.y
+    with np.errstate(all="ignore"):
+        for _ in range(opts.pure_steps):
+            # entries below rounding (~1e-16 max) may come out negative: clip them
+            v2 = np.clip(run.system.solve(v), 0.0, None)
+            if not (np.all(np.isfinite(v2)) and v2.max() > 0):
+                break
+            v = v2 / v2.max()
+    lower, w = polished_lower_bound(mdp, v, goal=run.best_upper / (1.0 + tol))
+    if lower > run.best_lower:
+        run.best_lower, run.best_w = lower, w
+
+
+def _sharpen(run: _Run) -> bool:
+    """No improvement: a closer shift and a tighter settling; False after too many stalls."""
+    run.stalls += 1
+    run.shift = max(run.shift / 10.0, 1e-10)
+    run.settle_tol = max(run.settle_tol / 100.0, 1e-15)
+    run.s = run.upper * (1.0 + run.shift)
+    run.system = None
+    return run.stalls <= 8

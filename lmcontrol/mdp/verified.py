@@ -46,7 +46,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..validation import as_real_vector, check_gamma
-from .evaluate import ClosedLoopSystem
+from .linsolve import ClosedLoopSystem
 from .restricted import RestrictedMDP
 from .rounding import dot_enclosure, down, matvec_enclosure, up
 
@@ -192,7 +192,7 @@ def _checked_policy(mdp: RestrictedMDP, u: np.ndarray) -> np.ndarray:
 
 
 class _Resolvent:
-    """Float solves with ``I - gamma P_u`` (:class:`~lmcontrol.mdp.evaluate.ClosedLoopSystem`:
+    """Float solves with ``I - gamma P_u`` (:class:`~lmcontrol.mdp.linsolve.ClosedLoopSystem`:
     BiCGSTAB on large problems, a sparse LU on small ones or where BiCGSTAB fails) and
     rigorous lower bounds of ``(I - gamma P_u) z``. The solves need not be accurate: every
     use of their result is checked with outward rounding."""
