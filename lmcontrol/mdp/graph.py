@@ -14,14 +14,32 @@ These need no numerics beyond the sparsity pattern of the P^1_a (plus which rows
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TypeVar
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from .restricted import RestrictedMDP
 
+_T = TypeVar("_T")
+
 __all__ = ["unreachable_boxes", "reach_policy", "nilpotent_policy", "unreachable_message",
            "is_nilpotent"]
+
+
+def _once(mdp: RestrictedMDP, name: str, compute: Callable[[], _T]) -> _T:
+    """``compute()`` once per chain: a RestrictedMDP is immutable, so its graph facts are
+    computed on first use and kept with it (read-only where they are arrays)."""
+    facts = mdp.__dict__.setdefault("_graph_facts", {})
+    if name not in facts:
+        value = compute()
+        for arr in (value if isinstance(value, tuple) else (value,)):
+            if isinstance(arr, np.ndarray):
+                arr.setflags(write=False)
+        facts[name] = value
+    return facts[name]
 
 
 def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
@@ -37,7 +55,12 @@ def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
 def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """BFS from a super node (index n) standing for "left the chain", on the reversed union
     graph. Returns ``(order, predecessors, absorbing, leaks)``: a box is absorbing when
-    some control's row leaks (:attr:`RestrictedMDP.leaks`, a structural fact)."""
+    some control's row leaks (:attr:`RestrictedMDP.leaks`, a structural fact). Once per
+    chain."""
+    return _once(mdp, "reverse_bfs", lambda: _bfs(mdp))
+
+
+def _bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     n = mdp.n
     leaks = mdp.leaks
     absorbing = np.any(leaks, axis=0)  # (n,): some control leaks mass
@@ -57,12 +80,16 @@ def unreachable_boxes(mdp: RestrictedMDP) -> np.ndarray:
     A box is *reachable* when some path in the union of the supports of the P^1_a leads to a
     box whose row (for some control) loses mass to the target. The unreachable boxes form a set
     that every policy keeps with probability one, so ``rho(P_u) = 1`` for every u: the LP is
-    infeasible for every gamma >= 1 (and feasible for every gamma < 1).
+    infeasible for every gamma >= 1 (and feasible for every gamma < 1). Computed once per
+    chain (read-only).
     """
-    order, _, _, _ = _reverse_bfs(mdp)
-    mask = np.ones(mdp.n + 1, dtype=bool)
-    mask[order] = False
-    return mask[: mdp.n]
+    def compute() -> np.ndarray:
+        order, _, _, _ = _reverse_bfs(mdp)
+        mask = np.ones(mdp.n + 1, dtype=bool)
+        mask[order] = False
+        return mask[: mdp.n]
+
+    return _once(mdp, "unreachable", compute)
 
 
 def reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
@@ -71,7 +98,12 @@ def reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     Built by breadth-first search backwards from the boxes that can leave the chain: each box
     takes a control with positive probability of moving one step closer. Its closed loop has
     ``rho(P_u) < 1`` (transient at every gamma <= 1). None when some box cannot reach the target.
+    Computed once per chain (read-only).
     """
+    return _once(mdp, "reach_policy", lambda: _reach_policy(mdp))
+
+
+def _reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     order, pred, absorbing, leaks = _reverse_bfs(mdp)
     if order.size < mdp.n + 1:
         return None
@@ -84,7 +116,7 @@ def reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     return u
 
 
-def nilpotent_policy(mdp: RestrictedMDP, max_layers: int | None = None) -> np.ndarray | None:
+def nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     """A policy whose closed loop is nilpotent (the target is reached surely in at most n
     steps), or None when none exists.
 
@@ -92,7 +124,12 @@ def nilpotent_policy(mdp: RestrictedMDP, max_layers: int | None = None) -> np.nd
     control whose row only reaches layers < k. Every box layered means ``rho(P_u) = 0`` for the
     layered policy, so every gamma is feasible (gamma_max is infinite). When some box is never
     layered, every policy has a cycle among the unlayered boxes and ``min_u rho(P_u) > 0``.
+    Computed once per chain (read-only).
     """
+    return _once(mdp, "nilpotent_policy", lambda: _nilpotent_policy(mdp))
+
+
+def _nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     n, M = mdp.n, mdp.M
     pattern = mdp.stacked.copy()
     pattern.eliminate_zeros()
@@ -101,8 +138,7 @@ def nilpotent_policy(mdp: RestrictedMDP, max_layers: int | None = None) -> np.nd
     layered = np.zeros(n, dtype=bool)
     u = np.zeros(n, dtype=np.int64)
     new = (remaining == 0).any(axis=0)
-    limit = n + 1 if max_layers is None else max_layers
-    for _ in range(limit):
+    for _ in range(n + 1):
         if not new.any():
             break
         u[new] = np.argmax(remaining[:, new] == 0, axis=0)

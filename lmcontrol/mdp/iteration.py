@@ -18,6 +18,7 @@ is checked by :func:`lmcontrol.mdp.farkas.check_farkas`.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import TypedDict
@@ -194,16 +195,12 @@ class Feasibility:
         The transient policy's :class:`~lmcontrol.mdp.evaluate.Evaluation` (feasible case).
     farkas
         The Farkas certificate (infeasible case, or the candidate that failed).
-    unreachable
-        ``(n,)`` boxes that cannot reach the target (reachability case).
     hit_time_limit
         The search stopped at its time limit.
     vi_iterations, spectral_iterations
         Work done.
     rho_bracket
         ``(lower, upper)`` on ``min_u rho(P^1_u)`` when the spectral method ran.
-    tried
-        The starts tried, in order.
     message
         A sentence for reports.
     """
@@ -212,12 +209,10 @@ class Feasibility:
     method: str
     evaluation: Evaluation | None = None
     farkas: FarkasCertificate | None = None
-    unreachable: np.ndarray | None = None
     hit_time_limit: bool = False
     vi_iterations: int = 0
     spectral_iterations: int = 0
     rho_bracket: tuple[float, float] | None = None
-    tried: tuple[str, ...] = ()
     message: str = ""
 
 
@@ -227,7 +222,6 @@ class _SpectralFields(TypedDict):
     vi_iterations: int
     spectral_iterations: int
     rho_bracket: tuple[float, float]
-    tried: tuple[str, ...]
 
 
 def find_transient_policy(
@@ -251,67 +245,85 @@ def find_transient_policy(
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
+    if isinstance(start, str) and start not in STARTS:
+        raise InputError("start", start, f"Use start in {STARTS} or a policy array.")
 
     def left() -> float | None:
         return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
 
-    if isinstance(start, str) and start not in STARTS:
-        raise InputError("start", start, f"Use start in {STARTS} or a policy array.")
+    decided = _by_reachability(mdp, gamma)
+    if decided is None:
+        decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left)
+    if decided is None:
+        decided = _by_spectral_decision(mdp, gamma, spectral_iters, left(), vi_iterations)
+    return decided
+
+
+def _by_reachability(mdp: RestrictedMDP, gamma: float) -> Feasibility | None:
+    """Infeasible at gamma >= 1 when some box cannot reach the target (a structural fact)."""
     unreach = unreachable_boxes(mdp)
-    if unreach.any() and gamma >= 1.0:
-        cert = check_farkas(mdp, gamma, unreach.astype(float), "reachability")
-        msg = unreachable_message(unreach)
-        if cert.verified:
-            return Feasibility(Decision.INFEASIBLE, "reachability", farkas=cert,
-                               unreachable=unreach, message=msg)
-        return Feasibility(Decision.UNKNOWN, "reachability", farkas=cert, unreachable=unreach,
-                           message=msg + f"; at gamma = {gamma:.17g} this is within rounding "
-                           "of the row sums and not proved")
+    if not (unreach.any() and gamma >= 1.0):
+        return None
+    cert = check_farkas(mdp, gamma, unreach.astype(float), "reachability")
+    msg = unreachable_message(unreach)
+    if cert.verified:
+        return Feasibility(Decision.INFEASIBLE, "reachability", farkas=cert, message=msg)
+    return Feasibility(Decision.UNKNOWN, "reachability", farkas=cert,
+                       message=msg + f"; at gamma = {gamma:.17g} this is within rounding "
+                       "of the row sums and not proved")
+
+
+def _by_cheap_starts(mdp: RestrictedMDP, gamma: float, start: str | np.ndarray, vi_iters: int,
+                     left: Callable[[], float | None]) -> tuple[Feasibility | None, int]:
+    """The starts that cost at most a few evaluations, in order: any policy (gamma < 1), the
+    given one, the reach policy (gamma <= 1 or asked for), value iteration stopped at a proved
+    transient greedy policy (``"auto"``/``"vi"``), a nilpotent policy. Returns the decision
+    (None if none of them decided) and the value-iteration sweeps spent."""
+    named = isinstance(start, str)
+    candidates: list[tuple[str, Callable[[], np.ndarray | None]]] = []
     if gamma < 1.0:  # rho(gamma P_u) <= gamma < 1 for every policy
-        ev = evaluate(mdp, np.argmin(mdp.G1, axis=0), gamma)
-        if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "any policy (gamma < 1)", ev)
-    tried: list[str] = []
-    if not isinstance(start, str):
-        ev = evaluate(mdp, np.asarray(start, dtype=np.int64), gamma)
-        tried.append("given")
-        if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "given", ev, tried=tuple(tried))
-    if gamma <= 1.0 or (isinstance(start, str) and start == "reach"):
-        u = reach_policy(mdp)
+        candidates.append(("any policy (gamma < 1)", lambda: np.argmin(mdp.G1, axis=0)))
+    if not named:
+        candidates.append(("given", lambda: np.asarray(start, dtype=np.int64)))
+    if gamma <= 1.0 or (named and start == "reach"):
+        candidates.append(("reach", lambda: reach_policy(mdp)))
+    for method, policy in candidates:
+        u = policy()
         if u is not None:
             ev = evaluate(mdp, u, gamma)
-            tried.append("reach")
             if ev.transient:
-                return Feasibility(Decision.FEASIBLE, "reach", ev, tried=tuple(tried))
+                return Feasibility(Decision.FEASIBLE, method, ev), 0
     vi_iterations = 0
-    if isinstance(start, str) and start in ("auto", "vi"):
+    if named and start in ("auto", "vi"):
         vi = value_sweeps(mdp, gamma, max_iter=vi_iters, time_limit=left(),
                           stop_when_transient=True)
         vi_iterations = vi.iterations
-        tried.append("vi")
         if vi.stop is VIStop.INFEASIBLE:
             return Feasibility(Decision.INFEASIBLE, "vi", farkas=vi.farkas,
-                               vi_iterations=vi_iterations, tried=tuple(tried),
-                               message=vi.message)
+                               vi_iterations=vi_iterations, message=vi.message), vi_iterations
         if vi.stop in (VIStop.TRANSIENT, VIStop.CONVERGED):
             ev = evaluate(mdp, vi.policy, gamma, V0=vi.V)
             if ev.transient:
-                return Feasibility(Decision.FEASIBLE, "vi", ev, vi_iterations=vi_iterations,
-                                   tried=tuple(tried))
+                return Feasibility(Decision.FEASIBLE, "vi", ev,
+                                   vi_iterations=vi_iterations), vi_iterations
     nil = nilpotent_policy(mdp)
     if nil is not None:
         ev = evaluate(mdp, nil, gamma)
-        tried.append("nilpotent")
         if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "nilpotent", ev, vi_iterations=vi_iterations,
-                               tried=tuple(tried))
+            return Feasibility(Decision.FEASIBLE, "nilpotent", ev,
+                               vi_iterations=vi_iterations), vi_iterations
+    return None, vi_iterations
+
+
+def _by_spectral_decision(mdp: RestrictedMDP, gamma: float, spectral_iters: int,
+                          time_limit: float | None, vi_iterations: int) -> Feasibility:
+    """Spectral policy iteration in decision mode: a proved transient policy, a verified Farkas
+    vector, or UNKNOWN with the bracket it reached."""
     sr = min_spectral_radius(mdp, decide_gamma=gamma, max_iter=spectral_iters,
-                             time_limit=left())
-    tried.append("spectral")
+                             time_limit=time_limit)
     common: _SpectralFields = {"vi_iterations": vi_iterations,
                                "spectral_iterations": sr.iterations,
-                               "rho_bracket": (sr.lower, sr.upper), "tried": tuple(tried)}
+                               "rho_bracket": (sr.lower, sr.upper)}
     note = sr.message
     if sr.decided is Decision.FEASIBLE:
         ev = _evaluate_transient(mdp, sr.policy, gamma)

@@ -262,7 +262,9 @@ class RestrictedMDP:
             for arr in (G, m):
                 arr.setflags(write=False)
             out = (RestrictedMDP(self.P1, G, m, self.stacked, self.into_target), cG, cm)
-            out[0].__dict__["leaks"] = self.leaks  # the same structure: shared, not recomputed
+            # the same structure: its leaks and graph facts shared, not recomputed
+            out[0].__dict__["leaks"] = self.leaks
+            out[0].__dict__["_graph_facts"] = self.__dict__.setdefault("_graph_facts", {})
         self.__dict__["_normalized"] = out
         return out
 
