@@ -303,9 +303,7 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
         ``(n,)`` control indices; -1 where a box carries no positive mass at all.
     """
     theta = np.asarray(theta, dtype=float)
-    total = np.clip(theta, 0, None).sum(axis=0)
-    positive = theta > support * total
-    positive &= total > 0
+    positive = _support(theta, support)
     if reduced_costs is not None:
         s = np.where(positive, reduced_costs, np.inf)
         if V is not None:
@@ -317,6 +315,13 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
     pol = np.argmax(positive, axis=0)
     pol[~positive.any(axis=0)] = -1
     return pol.astype(np.int64)
+
+
+def _support(theta: np.ndarray, support: float) -> np.ndarray:
+    """``(M, n)``: theta^a_j counts as positive, ``theta^a_j > support * sum_a (theta^a_j)^+``
+    on a box with mass (the one support rule of :func:`extract_policy` and :func:`certify`)."""
+    total = np.clip(theta, 0, None).sum(axis=0)
+    return (theta > support * total) & (total > 0)
 
 
 def _spectral_radius(B) -> float:
@@ -397,6 +402,25 @@ def certify(
     gamma = check_gamma(gamma)
     if not isinstance(tolerances, Tolerances):
         raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances.")
+    unknown = set(not_applicable) - set(_CHECKS)
+    if unknown:
+        raise InputError("not_applicable", sorted(unknown), f"Name checks among {_CHECKS}.")
+    V, theta = _checked_pair(mdp, V, theta)
+    slack = mdp.reduced_costs(V, gamma)  # s^a >= 0 at dual feasibility
+    pair = _pair_checks(mdp, gamma, V, theta, slack)
+    policy, split = _checked_policy(theta, slack, V, policy, tolerances.support, mdp.M)
+    loop = _policy_checks(mdp, gamma, policy, V, pair["dual_objective"], spectral, bound)
+    mu = loop.pop("mu")
+    draft = Certificate(
+        gamma=gamma, **pair, **split, **loop,
+        mu_nonnegative=bool(loop["mu_min"] >= -tolerances.feasibility),
+        not_applicable=tuple(not_applicable), tolerances=tolerances,
+    )
+    ok, failures = draft.passes(tolerances)
+    return replace(draft, ok=ok, failures=failures, policy=policy, mu=mu)
+
+
+def _checked_pair(mdp: RestrictedMDP, V: Any, theta: Any) -> tuple[np.ndarray, np.ndarray]:
     M, n = mdp.M, mdp.n
     try:
         V = np.asarray(V, dtype=float).reshape(n)
@@ -406,27 +430,38 @@ def certify(
                          f"Give V of shape ({n},) and theta of shape ({M}, {n}).") from None
     if not (np.all(np.isfinite(V)) and np.all(np.isfinite(theta))):
         raise InputError("V/theta", "non-finite entries", "Certify finite V and theta only.")
-    slack = mdp.reduced_costs(V, gamma)  # s^a >= 0 at dual feasibility
-    flow = mdp.flow(theta, gamma)
+    return V, theta
+
+
+def _pair_checks(mdp: RestrictedMDP, gamma: float, V: np.ndarray, theta: np.ndarray,
+                 slack: np.ndarray) -> dict[str, Any]:
+    """Feasibility, objectives, gap and complementarity of (V, theta), each relative to the
+    size of the terms it is a residual of, never to 1: rounding alone leaves ~eps * sum_a
+    theta_j, and theta (the Lyapunov measure) grows without bound as gamma nears gamma_max."""
     m1 = mdp.m1
-    # every check relative to the size of the terms it is a residual of, never to 1: rounding
-    # alone leaves ~eps * sum_a theta_j, and theta (the Lyapunov measure) grows without bound
-    # as gamma approaches gamma_max
+    flow = mdp.flow(theta, gamma)
     colsum = float(np.max(np.abs(theta).sum(axis=0), initial=0.0))
-    primal_residual = _ratio(_vmax(flow - m1), _vmax(m1) + colsum)
-    primal_negativity = _ratio(max(0.0, -float(theta.min(initial=0.0))), _vmax(theta))
-    dual_inf = _ratio(max(0.0, -float(slack.min(initial=0.0))), _vmax(V) + _vmax(mdp.G1))
     p = float(np.sum(mdp.G1 * theta))
     d = float(m1 @ V)
-    gap = _ratio(abs(p - d), max(abs(p), abs(d)))
-    compl = _ratio(float(np.sum(np.abs(np.clip(theta, 0, None) * slack))), abs(p) + abs(d))
+    return {
+        "primal_residual": _ratio(_vmax(flow - m1), _vmax(m1) + colsum),
+        "primal_negativity": _ratio(max(0.0, -float(theta.min(initial=0.0))), _vmax(theta)),
+        "dual_infeasibility": _ratio(max(0.0, -float(slack.min(initial=0.0))),
+                                     _vmax(V) + _vmax(mdp.G1)),
+        "primal_objective": p, "dual_objective": d,
+        "duality_gap": _ratio(abs(p - d), max(abs(p), abs(d))),
+        "complementarity": _ratio(float(np.sum(np.abs(np.clip(theta, 0, None) * slack))),
+                                  abs(p) + abs(d)),
+    }
 
-    pos = np.clip(theta, 0, None)
-    total = pos.sum(axis=0)
-    positive = pos > tolerances.support * np.maximum(total, 1e-300)
-    multi = int(np.sum(positive.sum(axis=0) > 1))
+
+def _checked_policy(theta: np.ndarray, slack: np.ndarray, V: np.ndarray,
+                    policy: np.ndarray | None, support: float, M: int
+                    ) -> tuple[np.ndarray, dict[str, Any]]:
+    """The policy to check (given, or extracted from theta) and how theta splits over it."""
+    n = theta.shape[1]
     if policy is None:
-        policy = extract_policy(theta, tolerances.support, slack, V)
+        policy = extract_policy(theta, support, slack, V)
         if np.any(policy < 0):
             # a box without mass cannot be given a control from theta; fall back to the
             # control attaining the Bellman minimum so the closed loop is still defined
@@ -436,9 +471,18 @@ def certify(
             or (n and (policy.min() < 0 or policy.max() >= M))):
         raise InputError("policy", policy, f"Give {n} control indices in 0..{M - 1}.")
     policy = policy.astype(np.int64)
+    pos = np.clip(theta, 0, None)
+    total = pos.sum(axis=0)
     share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
-    max_split = float(np.max(1.0 - share)) if n else 0.0
+    return policy, {"multi_control_boxes": int(np.sum(_support(theta, support).sum(axis=0) > 1)),
+                    "max_split": float(np.max(1.0 - share)) if n else 0.0}
 
+
+def _policy_checks(mdp: RestrictedMDP, gamma: float, policy: np.ndarray, V: np.ndarray,
+                   d: float, spectral: bool, bound: bool) -> dict[str, Any]:
+    """The policy's closed loop, evaluated here on ``mdp``: its Lyapunov measure, spectral
+    bound, cost against the optimum and (with ``bound``) the verified bound."""
+    n = mdp.n
     evaluation = evaluate(mdp, policy, gamma)
     mu, Vu = evaluation.mu, evaluation.V
     finite = bool(np.all(np.isfinite(mu)))
@@ -447,30 +491,20 @@ def certify(
         mu_min = 0.0
     else:
         mu_min = float(mu.min() / mu_scale) if finite and mu_scale > 0 else float("nan")
-    rho_bound = evaluation.rho_bound
-    rho = (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral and n
-           else float("nan"))
-    pol_obj = float(m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
-    pol_gap = _ratio(abs(pol_obj - d), abs(d)) if np.isfinite(pol_obj) else float("inf")
+    pol_obj = float(mdp.m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
     vb = verify_bound(mdp, gamma, policy, Vu, V) if bound else None
     distance = float("nan")
     if vb is not None:
         distance = _outside(vb.objective_bounds, (d, pol_obj)) if vb.verified else float("inf")
-    n_a = tuple(not_applicable)
-    unknown = set(n_a) - set(_CHECKS)
-    if unknown:
-        raise InputError("not_applicable", sorted(unknown), f"Name checks among {_CHECKS}.")
-    draft = Certificate(
-        gamma=gamma, primal_residual=primal_residual, primal_negativity=primal_negativity,
-        dual_infeasibility=dual_inf, primal_objective=p, dual_objective=d, duality_gap=gap,
-        complementarity=compl, multi_control_boxes=multi, max_split=max_split, mu_min=mu_min,
-        mu_nonnegative=bool(mu_min >= -tolerances.feasibility),
-        spectral_radius_bound=rho_bound, spectral_radius=rho, policy_objective=pol_obj,
-        policy_gap=float(pol_gap), bound_distance=distance, not_applicable=n_a,
-        tolerances=tolerances, bound=vb,
-    )
-    ok, failures = draft.passes(tolerances)
-    return replace(draft, ok=ok, failures=failures, policy=policy, mu=mu)
+    return {
+        "mu": mu, "mu_min": mu_min, "spectral_radius_bound": evaluation.rho_bound,
+        "spectral_radius": (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral and n
+                            else float("nan")),
+        "policy_objective": pol_obj,
+        "policy_gap": float(_ratio(abs(pol_obj - d), abs(d)) if np.isfinite(pol_obj)
+                            else float("inf")),
+        "bound_distance": distance, "bound": vb,
+    }
 
 
 #: The names of the checks (:meth:`Certificate.checks`).

@@ -41,8 +41,8 @@ __all__ = ["GammaMax", "gamma_max"]
 
 #: The upper end is first tried this many ulps (relative) above ``1 / rho_lower``: the Farkas
 #: vector's tightest rows then hold in floating point with their error bounds, not only in
-#: exact rational arithmetic (which takes seconds at 70 x 70 boxes); the bracket widens by
-#: ~1e-14, far below any tolerance.
+#: exact rational arithmetic (much slower); the bracket widens by ~1e-14, far below any
+#: tolerance.
 UPPER_ULPS = 64
 
 
@@ -167,49 +167,57 @@ def gamma_max(
     if not isinstance(verify, bool):
         raise InputError("verify", verify, "Give True or False.")
     mdp = restrict(model)
+    found = _by_reachability(model, mdp, tol, t0)
+    if found is None:
+        found = _by_nilpotent_policy(model, mdp, tol, t0)
+    if found is None:
+        found = _by_spectral_iteration(model, mdp, tol, max_iter, time_limit, verify, t0)
+    return found
 
+
+def _by_reachability(model: TransferModel, mdp: Any, tol: float, t0: float) -> GammaMax | None:
+    """Some box cannot reach the target: gamma_max = 1 (feasible exactly for gamma < 1)."""
     unreach = unreachable_boxes(mdp)
-    if unreach.any():
-        w = unreach.astype(float)
-        lam = farkas_lower_bound(mdp, w)  # 1 up to rounding of the row sums
-        upper = max(1.0, 1.0 / lam if lam > 0 else float("inf"))
-        upper, upper_ok = _verified_upper(mdp, w, upper)
-        return GammaMax(
-            value=1.0, lower=1.0, upper=upper, accuracy=max(0.0, upper - 1.0), tol=tol,
-            method="reachability", policy=None, rho_lower=min(1.0, lam), rho_upper=1.0,
-            lower_verified=True, upper_verified=upper_ok,
-            converged=True, certificate=model.expand(w), iterations=0,
-            time=time.perf_counter() - t0,
-            message=unreachable_message(unreach, model.nontarget)
-            + "; the LP is feasible exactly for gamma < 1 (gamma_max = 1 is not attained)")
+    if not unreach.any():
+        return None
+    w = unreach.astype(float)
+    lam = farkas_lower_bound(mdp, w)  # 1 up to rounding of the row sums
+    upper = max(1.0, 1.0 / lam if lam > 0 else float("inf"))
+    upper, upper_ok = _verified_upper(mdp, w, upper)
+    return GammaMax(
+        value=1.0, lower=1.0, upper=upper, accuracy=max(0.0, upper - 1.0), tol=tol,
+        method="reachability", policy=None, rho_lower=min(1.0, lam), rho_upper=1.0,
+        lower_verified=True, upper_verified=upper_ok,
+        converged=True, certificate=model.expand(w), iterations=0,
+        time=time.perf_counter() - t0,
+        message=unreachable_message(unreach, model.nontarget)
+        + "; the LP is feasible exactly for gamma < 1 (gamma_max = 1 is not attained)")
 
+
+def _by_nilpotent_policy(model: TransferModel, mdp: Any, tol: float,
+                         t0: float) -> GammaMax | None:
+    """A policy reaches the target surely in bounded time: every gamma is stabilizable."""
     nil = nilpotent_policy(mdp)
-    if nil is not None:
-        return GammaMax(
-            value=float("inf"), lower=float("inf"), upper=float("inf"), accuracy=0.0, tol=tol,
-            method="nilpotent policy", rho_lower=0.0,
-            policy=model.expand(np.asarray(nil, dtype=np.int64), fill=-1),
-            rho_upper=0.0, lower_verified=True, upper_verified=True, converged=True,
-            iterations=0, time=time.perf_counter() - t0,
-            message="a policy reaches the target surely within a bounded number of steps "
-                    "(its closed loop P^1_u is nilpotent, rho = 0): every gamma is stabilizable")
+    if nil is None:
+        return None
+    return GammaMax(
+        value=float("inf"), lower=float("inf"), upper=float("inf"), accuracy=0.0, tol=tol,
+        method="nilpotent policy", rho_lower=0.0,
+        policy=model.expand(np.asarray(nil, dtype=np.int64), fill=-1),
+        rho_upper=0.0, lower_verified=True, upper_verified=True, converged=True,
+        iterations=0, time=time.perf_counter() - t0,
+        message="a policy reaches the target surely within a bounded number of steps "
+                "(its closed loop P^1_u is nilpotent, rho = 0): every gamma is stabilizable")
 
-    left = time_limit
-    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=left)
+
+def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float, max_iter: int,
+                           time_limit: float | None, verify: bool, t0: float) -> GammaMax:
+    """Spectral policy iteration's bracket on rho*, both ends proved again here."""
+    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=time_limit)
     rho_lo, rho_hi = sr.lower, sr.upper
     # lower end: slightly inside the proven region, then re-verified by the Lyapunov measure
     lower = (1.0 / rho_hi) / (1.0 + 0.1 * tol)
-    lower_ok = False  # proved only by the re-check below; without it, not claimed
-    if verify:
-        lower_ok = False
-        # at gamma_max I - lower P_u is nearly singular (see linsolve.near_singular_method)
-        method = near_singular_method(mdp.n)
-        for _ in range(5):
-            ev = evaluate(mdp, sr.policy, lower, method=method)
-            if ev.transient:
-                lower_ok = True
-                break
-            lower /= 1.0 + 0.1 * tol
+    lower, lower_ok = _verified_lower(mdp, sr.policy, lower, tol) if verify else (lower, False)
     # upper end: the Farkas vector, re-checked (bumped by a few ulps where rounding needs it)
     if rho_lo > 0:
         upper, upper_ok = _verified_upper(mdp, sr.w, 1.0 / rho_lo, UPPER_ULPS)
@@ -229,6 +237,19 @@ def gamma_max(
         lower_verified=lower_ok, upper_verified=upper_ok, converged=converged,
         certificate=model.expand(sr.w), iterations=sr.iterations,
         time=time.perf_counter() - t0, message=msg)
+
+
+def _verified_lower(mdp: Any, policy: np.ndarray, lower: float, tol: float
+                    ) -> tuple[float, bool]:
+    """The first of ``lower / (1 + 0.1 tol)^k`` (k = 0..4) at which the policy's evaluation
+    proves its closed loop transient, and whether one did."""
+    # at gamma_max I - lower P_u is nearly singular (see linsolve.near_singular_method)
+    method = near_singular_method(mdp.n)
+    for _ in range(5):
+        if evaluate(mdp, policy, lower, method=method).transient:
+            return lower, True
+        lower /= 1.0 + 0.1 * tol
+    return lower, False
 
 
 def _verified_upper(mdp: Any, w: np.ndarray, upper: float, ulps: int = 0

@@ -77,7 +77,7 @@ def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray) -> bool:
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
     # numpy's own pairwise sum, not BLAS: a multi-threaded BLAS dot of a few 10^4 entries
-    # spends its time waking threads (measured 7 ms per dot on a loaded 2-core machine)
+    # spends its time waking threads
     return float(np.add.reduce(a * b))
 
 

@@ -88,9 +88,9 @@ class RestrictedMDP:
         m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
             arr.setflags(write=False)
-        # P1[a] are views of the stacked arrays: one copy of the nonzeros, not two (at 500 x 500
-        # boxes of the pendulum that is 1.2 GB). The arrays are set after construction because
-        # scipy's constructor copies a view of a much larger array (sparse ``prune``).
+        # P1[a] are views of the stacked arrays: one copy of the nonzeros, not two. The arrays
+        # are set after construction because scipy's constructor copies a view of a much
+        # larger array (sparse ``prune``).
         views = []
         for a in range(M):
             lo, hi = int(stacked.indptr[a * n]), int(stacked.indptr[(a + 1) * n])

@@ -38,7 +38,7 @@ from .restricted import RestrictedMDP
 SEARCH_SWEEPS = 400
 SEARCH_STABLE = 40
 #: Solves one factorization serves before the shift may move closer to the bound (one LU costs
-#: as much as dozens of its solves: at 70 x 70 boxes ~60 ms against ~1.5 ms).
+#: as much as dozens of its solves).
 MIN_SOLVES_PER_SHIFT = 5
 
 
