@@ -23,6 +23,7 @@ produces.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -34,7 +35,8 @@ from ..validation import as_real_vector, check_gamma
 from .restricted import RestrictedMDP
 from .rounding import ETA, dot_enclosure, down, matvec_enclosure
 
-__all__ = ["FarkasCertificate", "check_farkas", "farkas_lower_bound", "repair_farkas"]
+__all__ = ["FarkasCertificate", "check_farkas", "farkas_lower_bound", "repair_farkas",
+           "thresholded", "THRESHOLDS"]
 
 #: At most this many products are summed in exact rational arithmetic per check (tight rows).
 EXACT_TERMS = 500_000
@@ -151,6 +153,19 @@ def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
     return FarkasCertificate(w, gamma, verified, nonneg, violation, rho, source, msg)
 
 
+#: The thresholds (relative to the largest entry) of the thresholded copies of a candidate
+#: Farkas vector: the one ladder of :func:`repair_farkas` and the spectral lower bounds.
+THRESHOLDS = (0.0, 1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 0.3)
+
+
+def thresholded(v: np.ndarray) -> Iterator[np.ndarray]:
+    """Copies of ``v`` with the entries at or below ``thr * max v`` set to zero, for each
+    threshold of :data:`THRESHOLDS` in turn."""
+    top = float(v.max())
+    for thr in THRESHOLDS:
+        yield np.where(v > thr * top, v, 0.0)
+
+
 def repair_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
                   source: str = "") -> FarkasCertificate:
     """:func:`check_farkas` on ``w`` and on its thresholded copies; the first that verifies.
@@ -169,8 +184,7 @@ def repair_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
         return first
     base = base / base.max()
     best = first
-    for thr in (0.0, 1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 0.3):
-        cand = np.where(base > thr, base, 0.0)
+    for cand in thresholded(base):
         res = check_farkas(mdp, gamma, cand, source)
         if res.verified:
             return res

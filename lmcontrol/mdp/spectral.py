@@ -28,7 +28,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..validation import check_gamma, check_max_iter
-from .farkas import farkas_lower_bound
+from .farkas import farkas_lower_bound, thresholded
 from .graph import reach_policy
 from .linsolve import ShiftedSystem
 from .restricted import RestrictedMDP
@@ -83,9 +83,7 @@ class Decision(StrEnum):
 def best_lower_bound(mdp: RestrictedMDP, y: np.ndarray) -> tuple[float, np.ndarray]:
     """Best Farkas lower bound over thresholded copies of ``y`` (drops small entries)."""
     best, best_w = 0.0, y
-    top = float(y.max())
-    for thr in (0.0, 1e-14, 1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-3, 1e-2, 1e-1, 0.3):
-        w = np.where(y > thr * top, y, 0.0)
+    for w in thresholded(y):
         lb = farkas_lower_bound(mdp, w)
         if lb > best:
             best, best_w = lb, w
