@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TypedDict
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -516,79 +516,103 @@ def value_iteration(
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
     max_iter = check_max_iter(max_iter)
-    n = mdp.n
-    unreach = unreachable_boxes(mdp)
-    if unreach.any() and gamma >= 1.0:
-        feas = find_transient_policy(mdp, gamma, start="reach")
-        return _not_feasible(feas, t0)
-    V = np.zeros(n)
-    sweeps = 0
-    spectral_done = False
+    if unreachable_boxes(mdp).any() and gamma >= 1.0:
+        return _not_feasible(find_transient_policy(mdp, gamma, start="reach"), t0)
+    run = _VIRun(np.zeros(mdp.n), t0, time_limit, max_iter)
     cur_tol = tol
-    resid = None
     for _ in range(refinements + 1):
-        while True:
-            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
-            if left is not None and left <= 0:
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
-                                message="time limit reached", seconds=time.perf_counter() - t0)
-            res = value_sweeps(mdp, gamma, tol=cur_tol, max_iter=max_iter - sweeps,
-                               time_limit=left, check_every=check_every, V0=V)
-            sweeps += res.iterations
-            V = res.V
-            if res.stop is VIStop.INFEASIBLE:
-                return DPResult(Status.INFEASIBLE, farkas=res.farkas, iterations=sweeps,
-                                message=f"value iteration diverges: {res.message}",
-                                seconds=time.perf_counter() - t0)
-            if res.stop is VIStop.DIVERGING and not spectral_done:
-                # growth without a certificate yet: settle feasibility once, rigorously
-                spectral_done = True
-                feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
-                if feas.decision is Decision.INFEASIBLE:
-                    return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
-                                    feasibility=feas,
-                                    message=f"value iteration diverges: {feas.message}",
-                                    seconds=time.perf_counter() - t0)
-                continue  # feasible (a slow transient) or undecided: keep iterating
-            if res.stop is VIStop.DIVERGING and not np.isfinite(res.delta):
-                return DPResult(Status.ERROR, iterations=sweeps, seconds=time.perf_counter() - t0,
-                                message="value iteration overflowed: the values exceed double "
-                                f"precision at gamma={gamma:g} and lmcontrol could not decide "
-                                "whether the LP is feasible there")
-            if res.stop is VIStop.DIVERGING:
-                continue
-            if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
-                why = (res.message if res.stop is VIStop.TIME_LIMIT
-                       else f"no convergence within {sweeps} sweeps (max_iter={max_iter})")
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps, message=why,
-                                seconds=time.perf_counter() - t0)
-            break  # converged
-        u = greedy(mdp.q_values(V, gamma))
-        ev = evaluate(mdp, u, gamma)
-        if ev.transient:
-            Q = mdp.q_values(ev.V, gamma)
-            excess = float(np.max(ev.V - Q.min(axis=0), initial=0.0))
-            size = float(np.max(np.abs(ev.V), initial=0.0))
-            resid = 0.0 if excess <= 0 else (excess / size if size > 0 else float("inf"))
-            if resid <= bellman_tol:
-                return DPResult(Status.OPTIMAL, ev, iterations=sweeps, bellman_residual=resid,
-                                seconds=time.perf_counter() - t0)
-        elif not spectral_done:
-            spectral_done = True
-            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
-            if left is not None and left <= 0:
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
-                                message="time limit reached", seconds=time.perf_counter() - t0)
-            feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
-            if feas.decision is Decision.INFEASIBLE:
-                return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
-                                feasibility=feas,
-                                message=f"value iteration reached a fixed point whose greedy "
-                                f"policy is not stabilizing: {feas.message}",
-                                seconds=time.perf_counter() - t0)
+        done = _sweep_until_converged(mdp, gamma, run, cur_tol, check_every)
+        if done is None:
+            done = _greedy_checked(mdp, gamma, run, bellman_tol)
+        if done is not None:
+            return done
         cur_tol /= 100.0
-    return DPResult(Status.ERROR, iterations=sweeps, bellman_residual=resid,
+    return DPResult(Status.ERROR, iterations=run.sweeps, bellman_residual=run.resid,
                     message="value iteration converged, but its greedy policy is not optimal "
                     f"(or not transient) even at tol {cur_tol * 100:.1e}; zero-cost cycles make "
-                    "the greedy policy ambiguous: use solver='pi'",
-                    seconds=time.perf_counter() - t0)
+                    "the greedy policy ambiguous: use solver='pi'", seconds=run.seconds())
+
+
+@dataclass
+class _VIRun:
+    """The state of one :func:`value_iteration` (mutable, private)."""
+
+    V: np.ndarray
+    t0: float
+    time_limit: float | None
+    max_iter: int
+    sweeps: int = 0
+    spectral_done: bool = False
+    resid: float | None = None
+
+    def seconds(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def left(self) -> float | None:
+        return None if self.time_limit is None else self.time_limit - self.seconds()
+
+    def result(self, status: Status, **fields: Any) -> DPResult:
+        return DPResult(status, iterations=self.sweeps, seconds=self.seconds(), **fields)
+
+
+def _sweep_until_converged(mdp: RestrictedMDP, gamma: float, run: _VIRun, tol: float,
+                           check_every: int) -> DPResult | None:
+    """Sweeps until they converge at ``tol`` (None) or something else decides the answer: a
+    verified Farkas vector, spectral policy iteration proving infeasibility after sustained
+    growth, overflow, or a limit."""
+    while True:
+        left = run.left()
+        if left is not None and left <= 0:
+            return run.result(Status.TIME_LIMIT, message="time limit reached")
+        res = value_sweeps(mdp, gamma, tol=tol, max_iter=run.max_iter - run.sweeps,
+                           time_limit=left, check_every=check_every, V0=run.V)
+        run.sweeps += res.iterations
+        run.V = res.V
+        if res.stop is VIStop.INFEASIBLE:
+            return run.result(Status.INFEASIBLE, farkas=res.farkas,
+                              message=f"value iteration diverges: {res.message}")
+        if res.stop is VIStop.DIVERGING and not run.spectral_done:
+            # growth without a certificate yet: settle feasibility once, rigorously
+            run.spectral_done = True
+            feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
+            if feas.decision is Decision.INFEASIBLE:
+                return run.result(Status.INFEASIBLE, farkas=feas.farkas, feasibility=feas,
+                                  message=f"value iteration diverges: {feas.message}")
+            continue  # feasible (a slow transient) or undecided: keep iterating
+        if res.stop is VIStop.DIVERGING and not np.isfinite(res.delta):
+            return run.result(Status.ERROR, message="value iteration overflowed: the values "
+                              f"exceed double precision at gamma={gamma:g} and lmcontrol could "
+                              "not decide whether the LP is feasible there")
+        if res.stop is VIStop.DIVERGING:
+            continue
+        if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
+            why = (res.message if res.stop is VIStop.TIME_LIMIT else
+                   f"no convergence within {run.sweeps} sweeps (max_iter={run.max_iter})")
+            return run.result(Status.TIME_LIMIT, message=why)
+        return None  # converged
+
+
+def _greedy_checked(mdp: RestrictedMDP, gamma: float, run: _VIRun,
+                    bellman_tol: float) -> DPResult | None:
+    """The greedy policy of the converged V, evaluated exactly: OPTIMAL when it is transient
+    and Bellman-consistent to ``bellman_tol``, INFEASIBLE when it is not transient and spectral
+    policy iteration proves no policy is, None to refine the sweeps."""
+    ev = evaluate(mdp, greedy(mdp.q_values(run.V, gamma)), gamma)
+    if ev.transient:
+        Q = mdp.q_values(ev.V, gamma)
+        excess = float(np.max(ev.V - Q.min(axis=0), initial=0.0))
+        size = float(np.max(np.abs(ev.V), initial=0.0))
+        run.resid = 0.0 if excess <= 0 else (excess / size if size > 0 else float("inf"))
+        if run.resid <= bellman_tol:
+            return run.result(Status.OPTIMAL, evaluation=ev, bellman_residual=run.resid)
+    elif not run.spectral_done:
+        run.spectral_done = True
+        left = run.left()
+        if left is not None and left <= 0:
+            return run.result(Status.TIME_LIMIT, message="time limit reached")
+        feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
+        if feas.decision is Decision.INFEASIBLE:
+            return run.result(Status.INFEASIBLE, farkas=feas.farkas, feasibility=feas,
+                              message="value iteration reached a fixed point whose greedy "
+                              f"policy is not stabilizing: {feas.message}")
+    return None

@@ -130,13 +130,14 @@ def polished_lower_bound(mdp: RestrictedMDP, v: np.ndarray, goal: float = np.inf
 class SpectralResult:
     """Bracket on ``rho* = min_u rho(P^1_u)`` from spectral policy iteration.
 
-    ``upper`` is proved by ``policy`` (a positive vector y with ``P_u y <= upper y``), ``lower``
-    by the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
+    ``upper`` is proved by ``policy`` and ``x`` (a positive vector with ``P_u x <= upper x``),
+    ``lower`` by the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
     """
 
     lower: float
     upper: float
     policy: np.ndarray
+    x: np.ndarray
     w: np.ndarray
     iterations: int
     policy_changes: int
@@ -193,6 +194,7 @@ class _Run:
     settle_tol: float
     best_upper: float
     best_u: np.ndarray
+    best_x: np.ndarray
     best_lower: float = 0.0
     best_w: np.ndarray | None = None
     system: ShiftedSystem | None = None
@@ -284,8 +286,8 @@ def min_spectral_radius(
     if not converged and decided is Decision.UNKNOWN and not message:
         message = f"iteration limit ({max_iter}) reached"
     w = run.best_w if run.best_w is not None else np.zeros(mdp.n)
-    return SpectralResult(run.best_lower, run.best_upper, run.best_u, w, run.it, run.changes,
-                          converged, decided, message, hit_limit)
+    return SpectralResult(run.best_lower, run.best_upper, run.best_u, run.best_x, w, run.it,
+                          run.changes, converged, decided, message, hit_limit)
 
 
 def _start(mdp: RestrictedMDP, opts: SpectralOptions, start: np.ndarray | None,
@@ -298,14 +300,15 @@ def _start(mdp: RestrictedMDP, opts: SpectralOptions, start: np.ndarray | None,
                          "minimal spectral radius is one (see unreachable_boxes).")
     found = _search(mdp, opts.floor, deadline) if start is None else None
     if found is not None:
-        u, _, y, upper = found
+        u, x, y, upper = found
         s = min(upper, 1.0) * (1.0 + opts.shift)  # above rho(P_u): a Collatz-Wielandt bound
     else:
         u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
         y, upper = np.ones(mdp.n), float("inf")
+        x = y.copy()
         s = 1.0 + opts.shift  # rho(P_u) <= 1 for every substochastic P_u
     return _Run(u=u, Pu=mdp.closed_loop(u), y=y, s=s, shift=opts.shift,
-                settle_tol=opts.settle_tol, best_upper=upper, best_u=u.copy())
+                settle_tol=opts.settle_tol, best_upper=upper, best_u=u.copy(), best_x=x)
 
 
 def _inverse_step(run: _Run, opts: SpectralOptions) -> bool:
@@ -336,7 +339,7 @@ def _inverse_step(run: _Run, opts: SpectralOptions) -> bool:
     run.y = z
     run.upper = float(np.max((run.Pu @ z) / z))
     if run.upper < run.best_upper:
-        run.best_upper, run.best_u = run.upper, run.u.copy()
+        run.best_upper, run.best_u, run.best_x = run.upper, run.u.copy(), z.copy()
     if run.s > run.upper * (1.0 + 10 * run.shift) and run.system.uses >= MIN_SOLVES_PER_SHIFT:
         run.s = run.upper * (1.0 + run.shift)  # the shift lags behind the bound: move it closer
         run.system = None

@@ -259,6 +259,44 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
                            f"{delta:.6g} (max x = {float(np.max(x)):.6g})"), res
 
 
+def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarray,
+                  res: _Resolvent, transience: TransienceProof) -> tuple[np.ndarray, float]:
+    """Step 2: ``(e, R)`` with ``|V_u - Vp| <= e`` box by box and ``R = max |r|`` for the
+    residual ``r = G_u + gamma P_u Vp - Vp``: ``|V_u - Vp| <= (I - B)^-1 R <= z0 + tau x``,
+    with z0 a float solve of ``(I - B) z = R`` and tau >= 0 making ``(I - B)(z0 + tau x) >= R``
+    proved (so ``e <= max R x / delta``, and tighter box by box)."""
+    Gu = mdp.cost(u)
+    y, err = matvec_enclosure(res.Pu, Vp)
+    r_up = up(up(Gu + up(gamma * up(y + err))) - Vp)
+    r_lo = down(down(Gu + down(gamma * down(y - err))) - Vp)
+    Rv = np.maximum(np.abs(r_up), np.abs(r_lo))
+    R = float(np.max(Rv))
+    z0 = res.solve(Rv)
+    short = up(Rv - res.lower(z0))  # >= R - (I - B) z0
+    tau = float(up(max(float(np.max(short)), 0.0) / transience.delta))
+    e = up(z0 + up(tau * transience.x))
+    crude = up(up(R * transience.x) / transience.delta)
+    return np.where(np.isfinite(e), np.minimum(e, crude), crude), R
+
+
+def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
+                U: np.ndarray) -> float:
+    """Step 3: the lambda of the module docstring, from proved lower bounds of the reduced
+    costs at V_u (``L <= V_u <= U``): ``lambda V_u`` is dual feasible."""
+    n = mdp.n
+    yL, errL = matvec_enclosure(mdp.stacked, L)
+    s_low = down(down(mdp.G1.ravel() + down(gamma * down(yL - errL)))
+                 - np.tile(U, mdp.M)).reshape(mdp.M, n)
+    eta = np.maximum(-s_low, 0.0)
+    eta[u, np.arange(n)] = 0.0  # s^{u(j)}_j(V_u) = 0 exactly
+    pos = eta > 0
+    if not pos.any():
+        return 1.0
+    G = mdp.G1[pos]
+    ratio = np.where(G > 0, down(G / up(G + eta[pos])), 0.0)
+    return float(max(np.min(ratio), 0.0))
+
+
 def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
                  V_policy: np.ndarray, V: np.ndarray | None = None) -> VerifiedBound:
     """Rigorous bounds on ``|V - V*|`` and on the policy's optimality gap (module docstring).
@@ -301,36 +339,10 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
         return VerifiedBound(gamma, True, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 1.0, 0.0,
                              transience.delta, np.zeros(0), np.zeros(0), "nothing to bound")
     with np.errstate(all="ignore"):
-        # step 2: |r| <= R for r = G_u + gamma P_u Vp - Vp, then |V_u - Vp| <= (I - B)^-1 R
-        # <= z0 + tau x =: e, with z0 a float solve of (I - B) z = R and tau >= 0 making
-        # (I - B)(z0 + tau x) >= R proved (so e <= max R x / delta, and tighter box by box)
-        Gu = mdp.cost(u)
-        y, err = matvec_enclosure(res.Pu, Vp)
-        r_up = up(up(Gu + up(gamma * up(y + err))) - Vp)
-        r_lo = down(down(Gu + down(gamma * down(y - err))) - Vp)
-        Rv = np.maximum(np.abs(r_up), np.abs(r_lo))
-        R = float(np.max(Rv))
-        z0 = res.solve(Rv)
-        short = up(Rv - res.lower(z0))  # >= R - (I - B) z0
-        tau = float(up(max(float(np.max(short)), 0.0) / transience.delta))
-        e = up(z0 + up(tau * transience.x))
-        crude = up(up(R * transience.x) / transience.delta)
-        e = np.where(np.isfinite(e), np.minimum(e, crude), crude)
-        # step 3: reduced costs at V_u bounded below, eta, lambda
+        e, R = _policy_error(mdp, gamma, u, Vp, res, transience)
         L = np.maximum(down(Vp - e), 0.0)
         U = up(Vp + e)
-        yL, errL = matvec_enclosure(mdp.stacked, L)
-        s_low = down(down(mdp.G1.ravel() + down(gamma * down(yL - errL)))
-                     - np.tile(U, mdp.M)).reshape(mdp.M, n)
-        eta = np.maximum(-s_low, 0.0)
-        eta[u, np.arange(n)] = 0.0  # s^{u(j)}_j(V_u) = 0 exactly
-        pos = eta > 0
-        if not pos.any():
-            lam = 1.0
-        else:
-            G = mdp.G1[pos]
-            ratio = np.where(G > 0, down(G / up(G + eta[pos])), 0.0)
-            lam = float(max(np.min(ratio), 0.0))
+        lam = _dual_scale(mdp, gamma, u, L, U)
         V_low = down(lam * L) if lam < 1 else L
         # 1 - lam is exact for lam in [1/2, 1] (Sterbenz): lam = 1 gives a gap of exactly 0
         one_minus = 1.0 - lam if lam >= 0.5 else float(up(1.0 - lam))
