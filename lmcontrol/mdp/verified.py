@@ -338,6 +338,15 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
     if n == 0 or res is None:
         return VerifiedBound(gamma, True, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 1.0, 0.0,
                              transience.delta, np.zeros(0), np.zeros(0), "nothing to bound")
+    if not mdp.G1.any():
+        # no costs at all: V* = 0 exactly (V = 0 is dual feasible, and every dual-feasible V
+        # is <= V_u = 0 for the transient u), so the policy is exactly optimal; outward
+        # rounding of the zeros below would leave subnormal slacks and a useless lambda = 0
+        zero = np.zeros(n)
+        value_error = float(np.max(np.abs(Vc)))
+        return VerifiedBound(gamma, True, value_error, float(np.max(np.abs(Vp))), 0.0, 0.0,
+                             0.0, (0.0, 0.0), 1.0, 0.0, transience.delta, zero, zero.copy(),
+                             "no costs: V* = 0 exactly and every transient policy is optimal")
     with np.errstate(all="ignore"):
         e, R = _policy_error(mdp, gamma, u, Vp, res, transience)
         L = np.maximum(down(Vp - e), 0.0)
