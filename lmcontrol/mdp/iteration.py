@@ -18,9 +18,10 @@ is checked by :func:`lmcontrol.mdp.farkas.check_farkas`.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import TypedDict
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -194,16 +195,12 @@ class Feasibility:
         The transient policy's :class:`~lmcontrol.mdp.evaluate.Evaluation` (feasible case).
     farkas
         The Farkas certificate (infeasible case, or the candidate that failed).
-    unreachable
-        ``(n,)`` boxes that cannot reach the target (reachability case).
     hit_time_limit
         The search stopped at its time limit.
     vi_iterations, spectral_iterations
         Work done.
     rho_bracket
         ``(lower, upper)`` on ``min_u rho(P^1_u)`` when the spectral method ran.
-    tried
-        The starts tried, in order.
     message
         A sentence for reports.
     """
@@ -212,12 +209,10 @@ class Feasibility:
     method: str
     evaluation: Evaluation | None = None
     farkas: FarkasCertificate | None = None
-    unreachable: np.ndarray | None = None
     hit_time_limit: bool = False
     vi_iterations: int = 0
     spectral_iterations: int = 0
     rho_bracket: tuple[float, float] | None = None
-    tried: tuple[str, ...] = ()
     message: str = ""
 
 
@@ -227,7 +222,6 @@ class _SpectralFields(TypedDict):
     vi_iterations: int
     spectral_iterations: int
     rho_bracket: tuple[float, float]
-    tried: tuple[str, ...]
 
 
 def find_transient_policy(
@@ -251,67 +245,85 @@ def find_transient_policy(
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
+    if isinstance(start, str) and start not in STARTS:
+        raise InputError("start", start, f"Use start in {STARTS} or a policy array.")
 
     def left() -> float | None:
         return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
 
-    if isinstance(start, str) and start not in STARTS:
-        raise InputError("start", start, f"Use start in {STARTS} or a policy array.")
+    decided = _by_reachability(mdp, gamma)
+    if decided is None:
+        decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left)
+    if decided is None:
+        decided = _by_spectral_decision(mdp, gamma, spectral_iters, left(), vi_iterations)
+    return decided
+
+
+def _by_reachability(mdp: RestrictedMDP, gamma: float) -> Feasibility | None:
+    """Infeasible at gamma >= 1 when some box cannot reach the target (a structural fact)."""
     unreach = unreachable_boxes(mdp)
-    if unreach.any() and gamma >= 1.0:
-        cert = check_farkas(mdp, gamma, unreach.astype(float), "reachability")
-        msg = unreachable_message(unreach)
-        if cert.verified:
-            return Feasibility(Decision.INFEASIBLE, "reachability", farkas=cert,
-                               unreachable=unreach, message=msg)
-        return Feasibility(Decision.UNKNOWN, "reachability", farkas=cert, unreachable=unreach,
-                           message=msg + f"; at gamma = {gamma:.17g} this is within rounding "
-                           "of the row sums and not proved")
+    if not (unreach.any() and gamma >= 1.0):
+        return None
+    cert = check_farkas(mdp, gamma, unreach.astype(float), "reachability")
+    msg = unreachable_message(unreach)
+    if cert.verified:
+        return Feasibility(Decision.INFEASIBLE, "reachability", farkas=cert, message=msg)
+    return Feasibility(Decision.UNKNOWN, "reachability", farkas=cert,
+                       message=msg + f"; at gamma = {gamma:.17g} this is within rounding "
+                       "of the row sums and not proved")
+
+
+def _by_cheap_starts(mdp: RestrictedMDP, gamma: float, start: str | np.ndarray, vi_iters: int,
+                     left: Callable[[], float | None]) -> tuple[Feasibility | None, int]:
+    """The starts that cost at most a few evaluations, in order: any policy (gamma < 1), the
+    given one, the reach policy (gamma <= 1 or asked for), value iteration stopped at a proved
+    transient greedy policy (``"auto"``/``"vi"``), a nilpotent policy. Returns the decision
+    (None if none of them decided) and the value-iteration sweeps spent."""
+    named = isinstance(start, str)
+    candidates: list[tuple[str, Callable[[], np.ndarray | None]]] = []
     if gamma < 1.0:  # rho(gamma P_u) <= gamma < 1 for every policy
-        ev = evaluate(mdp, np.argmin(mdp.G1, axis=0), gamma)
-        if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "any policy (gamma < 1)", ev)
-    tried: list[str] = []
-    if not isinstance(start, str):
-        ev = evaluate(mdp, np.asarray(start, dtype=np.int64), gamma)
-        tried.append("given")
-        if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "given", ev, tried=tuple(tried))
-    if gamma <= 1.0 or (isinstance(start, str) and start == "reach"):
-        u = reach_policy(mdp)
+        candidates.append(("any policy (gamma < 1)", lambda: np.argmin(mdp.G1, axis=0)))
+    if not named:
+        candidates.append(("given", lambda: np.asarray(start, dtype=np.int64)))
+    if gamma <= 1.0 or (named and start == "reach"):
+        candidates.append(("reach", lambda: reach_policy(mdp)))
+    for method, policy in candidates:
+        u = policy()
         if u is not None:
             ev = evaluate(mdp, u, gamma)
-            tried.append("reach")
             if ev.transient:
-                return Feasibility(Decision.FEASIBLE, "reach", ev, tried=tuple(tried))
+                return Feasibility(Decision.FEASIBLE, method, ev), 0
     vi_iterations = 0
-    if isinstance(start, str) and start in ("auto", "vi"):
+    if named and start in ("auto", "vi"):
         vi = value_sweeps(mdp, gamma, max_iter=vi_iters, time_limit=left(),
                           stop_when_transient=True)
         vi_iterations = vi.iterations
-        tried.append("vi")
         if vi.stop is VIStop.INFEASIBLE:
             return Feasibility(Decision.INFEASIBLE, "vi", farkas=vi.farkas,
-                               vi_iterations=vi_iterations, tried=tuple(tried),
-                               message=vi.message)
+                               vi_iterations=vi_iterations, message=vi.message), vi_iterations
         if vi.stop in (VIStop.TRANSIENT, VIStop.CONVERGED):
             ev = evaluate(mdp, vi.policy, gamma, V0=vi.V)
             if ev.transient:
-                return Feasibility(Decision.FEASIBLE, "vi", ev, vi_iterations=vi_iterations,
-                                   tried=tuple(tried))
+                return Feasibility(Decision.FEASIBLE, "vi", ev,
+                                   vi_iterations=vi_iterations), vi_iterations
     nil = nilpotent_policy(mdp)
     if nil is not None:
         ev = evaluate(mdp, nil, gamma)
-        tried.append("nilpotent")
         if ev.transient:
-            return Feasibility(Decision.FEASIBLE, "nilpotent", ev, vi_iterations=vi_iterations,
-                               tried=tuple(tried))
+            return Feasibility(Decision.FEASIBLE, "nilpotent", ev,
+                               vi_iterations=vi_iterations), vi_iterations
+    return None, vi_iterations
+
+
+def _by_spectral_decision(mdp: RestrictedMDP, gamma: float, spectral_iters: int,
+                          time_limit: float | None, vi_iterations: int) -> Feasibility:
+    """Spectral policy iteration in decision mode: a proved transient policy, a verified Farkas
+    vector, or UNKNOWN with the bracket it reached."""
     sr = min_spectral_radius(mdp, decide_gamma=gamma, max_iter=spectral_iters,
-                             time_limit=left())
-    tried.append("spectral")
+                             time_limit=time_limit)
     common: _SpectralFields = {"vi_iterations": vi_iterations,
                                "spectral_iterations": sr.iterations,
-                               "rho_bracket": (sr.lower, sr.upper), "tried": tuple(tried)}
+                               "rho_bracket": (sr.lower, sr.upper)}
     note = sr.message
     if sr.decided is Decision.FEASIBLE:
         ev = _evaluate_transient(mdp, sr.policy, gamma)
@@ -504,79 +516,103 @@ def value_iteration(
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
     max_iter = check_max_iter(max_iter)
-    n = mdp.n
-    unreach = unreachable_boxes(mdp)
-    if unreach.any() and gamma >= 1.0:
-        feas = find_transient_policy(mdp, gamma, start="reach")
-        return _not_feasible(feas, t0)
-    V = np.zeros(n)
-    sweeps = 0
-    spectral_done = False
+    if unreachable_boxes(mdp).any() and gamma >= 1.0:
+        return _not_feasible(find_transient_policy(mdp, gamma, start="reach"), t0)
+    run = _VIRun(np.zeros(mdp.n), t0, time_limit, max_iter)
     cur_tol = tol
-    resid = None
     for _ in range(refinements + 1):
-        while True:
-            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
-            if left is not None and left <= 0:
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
-                                message="time limit reached", seconds=time.perf_counter() - t0)
-            res = value_sweeps(mdp, gamma, tol=cur_tol, max_iter=max_iter - sweeps,
-                               time_limit=left, check_every=check_every, V0=V)
-            sweeps += res.iterations
-            V = res.V
-            if res.stop is VIStop.INFEASIBLE:
-                return DPResult(Status.INFEASIBLE, farkas=res.farkas, iterations=sweeps,
-                                message=f"value iteration diverges: {res.message}",
-                                seconds=time.perf_counter() - t0)
-            if res.stop is VIStop.DIVERGING and not spectral_done:
-                # growth without a certificate yet: settle feasibility once, rigorously
-                spectral_done = True
-                feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
-                if feas.decision is Decision.INFEASIBLE:
-                    return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
-                                    feasibility=feas,
-                                    message=f"value iteration diverges: {feas.message}",
-                                    seconds=time.perf_counter() - t0)
-                continue  # feasible (a slow transient) or undecided: keep iterating
-            if res.stop is VIStop.DIVERGING and not np.isfinite(res.delta):
-                return DPResult(Status.ERROR, iterations=sweeps, seconds=time.perf_counter() - t0,
-                                message="value iteration overflowed: the values exceed double "
-                                f"precision at gamma={gamma:g} and lmcontrol could not decide "
-                                "whether the LP is feasible there")
-            if res.stop is VIStop.DIVERGING:
-                continue
-            if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
-                why = (res.message if res.stop is VIStop.TIME_LIMIT
-                       else f"no convergence within {sweeps} sweeps (max_iter={max_iter})")
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps, message=why,
-                                seconds=time.perf_counter() - t0)
-            break  # converged
-        u = greedy(mdp.q_values(V, gamma))
-        ev = evaluate(mdp, u, gamma)
-        if ev.transient:
-            Q = mdp.q_values(ev.V, gamma)
-            excess = float(np.max(ev.V - Q.min(axis=0), initial=0.0))
-            size = float(np.max(np.abs(ev.V), initial=0.0))
-            resid = 0.0 if excess <= 0 else (excess / size if size > 0 else float("inf"))
-            if resid <= bellman_tol:
-                return DPResult(Status.OPTIMAL, ev, iterations=sweeps, bellman_residual=resid,
-                                seconds=time.perf_counter() - t0)
-        elif not spectral_done:
-            spectral_done = True
-            left = None if time_limit is None else time_limit - (time.perf_counter() - t0)
-            if left is not None and left <= 0:
-                return DPResult(Status.TIME_LIMIT, iterations=sweeps,
-                                message="time limit reached", seconds=time.perf_counter() - t0)
-            feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
-            if feas.decision is Decision.INFEASIBLE:
-                return DPResult(Status.INFEASIBLE, farkas=feas.farkas, iterations=sweeps,
-                                feasibility=feas,
-                                message=f"value iteration reached a fixed point whose greedy "
-                                f"policy is not stabilizing: {feas.message}",
-                                seconds=time.perf_counter() - t0)
+        done = _sweep_until_converged(mdp, gamma, run, cur_tol, check_every)
+        if done is None:
+            done = _greedy_checked(mdp, gamma, run, bellman_tol)
+        if done is not None:
+            return done
         cur_tol /= 100.0
-    return DPResult(Status.ERROR, iterations=sweeps, bellman_residual=resid,
+    return DPResult(Status.ERROR, iterations=run.sweeps, bellman_residual=run.resid,
                     message="value iteration converged, but its greedy policy is not optimal "
                     f"(or not transient) even at tol {cur_tol * 100:.1e}; zero-cost cycles make "
-                    "the greedy policy ambiguous: use solver='pi'",
-                    seconds=time.perf_counter() - t0)
+                    "the greedy policy ambiguous: use solver='pi'", seconds=run.seconds())
+
+
+@dataclass
+class _VIRun:
+    """The state of one :func:`value_iteration` (mutable, private)."""
+
+    V: np.ndarray
+    t0: float
+    time_limit: float | None
+    max_iter: int
+    sweeps: int = 0
+    spectral_done: bool = False
+    resid: float | None = None
+
+    def seconds(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def left(self) -> float | None:
+        return None if self.time_limit is None else self.time_limit - self.seconds()
+
+    def result(self, status: Status, **fields: Any) -> DPResult:
+        return DPResult(status, iterations=self.sweeps, seconds=self.seconds(), **fields)
+
+
+def _sweep_until_converged(mdp: RestrictedMDP, gamma: float, run: _VIRun, tol: float,
+                           check_every: int) -> DPResult | None:
+    """Sweeps until they converge at ``tol`` (None) or something else decides the answer: a
+    verified Farkas vector, spectral policy iteration proving infeasibility after sustained
+    growth, overflow, or a limit."""
+    while True:
+        left = run.left()
+        if left is not None and left <= 0:
+            return run.result(Status.TIME_LIMIT, message="time limit reached")
+        res = value_sweeps(mdp, gamma, tol=tol, max_iter=run.max_iter - run.sweeps,
+                           time_limit=left, check_every=check_every, V0=run.V)
+        run.sweeps += res.iterations
+        run.V = res.V
+        if res.stop is VIStop.INFEASIBLE:
+            return run.result(Status.INFEASIBLE, farkas=res.farkas,
+                              message=f"value iteration diverges: {res.message}")
+        if res.stop is VIStop.DIVERGING and not run.spectral_done:
+            # growth without a certificate yet: settle feasibility once, rigorously
+            run.spectral_done = True
+            feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
+            if feas.decision is Decision.INFEASIBLE:
+                return run.result(Status.INFEASIBLE, farkas=feas.farkas, feasibility=feas,
+                                  message=f"value iteration diverges: {feas.message}")
+            continue  # feasible (a slow transient) or undecided: keep iterating
+        if res.stop is VIStop.DIVERGING and not np.isfinite(res.delta):
+            return run.result(Status.ERROR, message="value iteration overflowed: the values "
+                              f"exceed double precision at gamma={gamma:g} and lmcontrol could "
+                              "not decide whether the LP is feasible there")
+        if res.stop is VIStop.DIVERGING:
+            continue
+        if res.stop in (VIStop.TIME_LIMIT, VIStop.ITERATION_LIMIT):
+            why = (res.message if res.stop is VIStop.TIME_LIMIT else
+                   f"no convergence within {run.sweeps} sweeps (max_iter={run.max_iter})")
+            return run.result(Status.TIME_LIMIT, message=why)
+        return None  # converged
+
+
+def _greedy_checked(mdp: RestrictedMDP, gamma: float, run: _VIRun,
+                    bellman_tol: float) -> DPResult | None:
+    """The greedy policy of the converged V, evaluated exactly: OPTIMAL when it is transient
+    and Bellman-consistent to ``bellman_tol``, INFEASIBLE when it is not transient and spectral
+    policy iteration proves no policy is, None to refine the sweeps."""
+    ev = evaluate(mdp, greedy(mdp.q_values(run.V, gamma)), gamma)
+    if ev.transient:
+        Q = mdp.q_values(ev.V, gamma)
+        excess = float(np.max(ev.V - Q.min(axis=0), initial=0.0))
+        size = float(np.max(np.abs(ev.V), initial=0.0))
+        run.resid = 0.0 if excess <= 0 else (excess / size if size > 0 else float("inf"))
+        if run.resid <= bellman_tol:
+            return run.result(Status.OPTIMAL, evaluation=ev, bellman_residual=run.resid)
+    elif not run.spectral_done:
+        run.spectral_done = True
+        left = run.left()
+        if left is not None and left <= 0:
+            return run.result(Status.TIME_LIMIT, message="time limit reached")
+        feas = find_transient_policy(mdp, gamma, start="spectral", time_limit=left)
+        if feas.decision is Decision.INFEASIBLE:
+            return run.result(Status.INFEASIBLE, farkas=feas.farkas, feasibility=feas,
+                              message="value iteration reached a fixed point whose greedy "
+                              f"policy is not stabilizing: {feas.message}")
+    return None
