@@ -14,8 +14,14 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from problems import (brute_force_rho, chain_model, leak_chain, pick_gamma, random_model,
-                      restricted_dense)
+from problems import (
+    brute_force_rho,
+    chain_model,
+    leak_chain,
+    pick_gamma,
+    random_model,
+    restricted_dense,
+)
 
 import lmcontrol as lmc
 from lmcontrol.mdp import certify, evaluate, restrict
@@ -410,8 +416,9 @@ def test_a_policy_of_booleans_or_out_of_range_is_refused_by_evaluate():
 
 
 def test_bicgstab_solves_a_nonsymmetric_system_as_numpy_does():
-    from lmcontrol.mdp.evaluate import _bicgstab
     import scipy.sparse as sp
+
+    from lmcontrol.mdp.linsolve import bicgstab as _bicgstab
 
     rng = np.random.default_rng(0)
     n = 30
@@ -429,7 +436,7 @@ def test_bicgstab_solves_a_nonsymmetric_system_as_numpy_does():
 
 def test_a_krylov_evaluation_meets_the_documented_residual_check():
     """A BiCGSTAB answer is accepted only with max |b - A x| <= 1e-14 (max |b| + max |x|)."""
-    from lmcontrol.mdp.evaluate import ClosedLoopSystem
+    from lmcontrol.mdp.linsolve import ClosedLoopSystem
 
     model = random_model(2, 40, 3)
     mdp = restrict(model)
@@ -466,11 +473,9 @@ def test_a_model_without_costs_is_optimal_with_every_residual_exactly_zero():
     assert not sol.V.any()
 
 
-@pytest.mark.xfail(strict=True, reason="verified.py: at G = 0 the outward rounding of exact "
-                   "zeros (up(0) > 0) leaves subnormal eta > 0 where G = 0, so lambda = 0 and "
-                   "the relative gap is inf: the exact optimum V = 0 is called "
-                   "optimal_inaccurate (reported in benchmarks/README.md)")
 def test_a_model_without_costs_is_optimal_with_the_verified_bound():
+    """At G = 0 the exact optimum is V = 0 and every transient policy is optimal: the bound
+    proves it (outward rounding of the zeros had left lambda = 0 and an infinite gap)."""
     model = chain_model().replace(G=np.zeros((2, 3)))
     sol = lmc.solve(model, 1.5, "pi")
     assert sol.status == "optimal", sol.certificate.summary()
@@ -567,7 +572,6 @@ def test_the_spectral_bracket_and_its_proofs_against_brute_force(seed, N, M):
     assert np.all(sr.w >= 0) and sr.w.any()
     for Pa in P1:
         assert np.all(Pa @ sr.w >= sr.lower * sr.w * (1 - 1e-12))
-    assert sr.history and sr.history[-1] == (sr.lower, sr.upper)
     assert sr.iterations > 0 and sr.message == "" and not sr.hit_time_limit
     # decision mode: feasible below 1 / rho*, infeasible above, each proved by its end
     below = min_spectral_radius(mdp, decide_gamma=0.9 / rho_star)

@@ -9,8 +9,7 @@ from problems import pick_gamma, random_model
 
 import lmcontrol as lmc
 from lmcontrol import kernels
-from lmcontrol.mdp import restrict
-from lmcontrol.mdp import linsolve
+from lmcontrol.mdp import linsolve, restrict
 from lmcontrol.mdp.evaluate import evaluate
 from lmcontrol.mdp.iteration import policy_iteration
 from lmcontrol.mdp.spectral import min_spectral_radius
