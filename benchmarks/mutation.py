@@ -269,8 +269,9 @@ def main() -> None:
     ap.add_argument("--modules", default=",".join(DEFAULT),
                     help=f"comma separated, from {', '.join(TARGETS)}, or 'all' "
                          f"({', '.join(ALL)})")
-    ap.add_argument("--sample", type=int, default=0,
-                    help="mutants per module, drawn at random (0: every one)")
+    ap.add_argument("--sample", default="0",
+                    help="mutants per module, drawn at random (0: every one); one number for "
+                         "every module or per module, e.g. 'evaluate=80,farkas=30'")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="8 mutants per module")
     ap.add_argument("--jobs", type=int, default=1,
@@ -290,7 +291,12 @@ def main() -> None:
     unknown = [n for n in names if n not in TARGETS]
     if unknown:
         raise SystemExit(f"unknown modules {unknown}: choose from {', '.join(TARGETS)}")
-    sample = 8 if args.quick else args.sample
+    if "=" in args.sample:
+        per = {k: int(v) for k, v in (x.split("=") for x in args.sample.split(","))}
+    else:
+        per = {n: int(args.sample) for n in names}
+    if args.quick:
+        per = {n: 8 for n in names}
     only = _previous_survivors(args.survivors_of) if args.survivors_of else None
     jobs = max(1, args.jobs)
     rows: list[dict] = []
@@ -323,8 +329,8 @@ def main() -> None:
             chosen = found
             if only is not None:
                 chosen = [m for m in found if (name, m.index, m.after) in only]
-            elif sample and sample < len(found):
-                chosen = sorted(random.Random(args.seed).sample(found, sample),
+            elif 0 < per.get(name, 0) < len(found):
+                chosen = sorted(random.Random(args.seed).sample(found, per[name]),
                                 key=lambda m: m.index)
             print(f"\n{name}: {len(found)} mutants, running {len(chosen)} ({jobs} at a time); "
                   f"tests {' '.join((*KILLERS, *tests))} take {base:.1f} s unmutated",
