@@ -213,14 +213,8 @@ class Solution:
             out["target"] = np.asarray(self.target, dtype=np.int64)
         if self.controls is not None:
             out["controls"] = np.asarray(self.controls, dtype=float)
-        g = self.grid
-        if g is not None:
-            out["grid_lower"] = np.asarray(g.lower, dtype=float)
-            out["grid_upper"] = np.asarray(g.upper, dtype=float)
-            out["grid_shape"] = np.asarray(g.shape, dtype=np.int64)
-            out["grid_periodic"] = np.asarray(g.periodic, dtype=bool)
-            out["grid_labels"] = text_array(_json({"names": list(g.names),
-                                                   "units": list(g.units)}))
+        if self.grid is not None:
+            out.update(self.grid.to_arrays())
         if cert is not None:
             if cert.policy is not None:
                 out["certificate_policy"] = np.asarray(cert.policy, dtype=np.int64)

@@ -9,6 +9,7 @@ non-periodic dimension are handled by an exit rule (:data:`EXIT_RULES`).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..io.container import text_array
 from ..validation import check_int, check_radius, check_seed
 
 __all__ = ["Domain", "BoxGrid", "EXIT_RULES", "check_exit"]
@@ -270,6 +272,17 @@ class BoxGrid:
     def box_volume(self) -> float:
         """Lebesgue measure of one box."""
         return float(np.prod(self.widths))
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The grid as the entries of lmcontrol's files (the model and the solution formats
+        store it alike): bounds, shape, periodic flags and the coordinates' names and units."""
+        labels = json.dumps({"names": list(self.names), "units": list(self.units)},
+                            sort_keys=True, separators=(",", ":"))
+        return {"grid_lower": np.asarray(self.lower, dtype=float),
+                "grid_upper": np.asarray(self.upper, dtype=float),
+                "grid_shape": np.asarray(self.shape, dtype=np.int64),
+                "grid_periodic": np.asarray(self.periodic, dtype=bool),
+                "grid_labels": text_array(labels)}
 
     def volumes(self) -> np.ndarray:
         """Lebesgue measure m(D_i) of every box, shape ``(N,)``."""

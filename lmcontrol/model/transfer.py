@@ -524,15 +524,8 @@ class TransferModel:
             for a, row in enumerate(self.P_noise):
                 for l, Pal in enumerate(row):
                     put(f"Pn{a}_{l}", Pal)
-        g = self.grid
-        if g is not None:
-            out["grid_lower"] = np.asarray(g.lower, dtype=float)
-            out["grid_upper"] = np.asarray(g.upper, dtype=float)
-            out["grid_shape"] = np.asarray(g.shape, dtype=np.int64)
-            out["grid_periodic"] = np.asarray(g.periodic, dtype=bool)
-            out["grid_labels"] = text_array(json.dumps(
-                {"names": list(g.names), "units": list(g.units)}, sort_keys=True,
-                separators=(",", ":")))
+        if self.grid is not None:
+            out.update(self.grid.to_arrays())
         return out
 
     @classmethod
