@@ -107,11 +107,14 @@ TARGETS: dict[str, tuple[str, tuple[str, ...]]] = {
                   "tests/test_certificate.py::test_spectral_estimate_is_the_dense_spectral_radius",
                   f"{_D}test_above_gamma_max_is_infeasible_with_a_farkas_certificate",
                   f"{_D}test_pi_never_returns_garbage_near_gamma_max")),
+    "linsolve": ("lmcontrol/mdp/linsolve.py",
+                 ("tests/test_scale.py", "tests/test_dp.py", "tests/test_verified.py",
+                  *_SCALE_FREE)),
     "iteration": ("lmcontrol/mdp/iteration.py",
                   ("tests/test_dp.py", *_SCALE_FREE, "tests/test_gamma.py")),
 }
 #: ``--modules all``: the kernel's trust path (issue 19); ``iteration`` on request.
-ALL = ("certificate", "verified", "farkas", "gamma", "evaluate", "spectral")
+ALL = ("certificate", "verified", "farkas", "gamma", "evaluate", "spectral", "linsolve")
 DEFAULT = ALL
 
 _CMP = {ast.Lt: (ast.LtE, ast.Gt), ast.LtE: (ast.Lt,), ast.Gt: (ast.GtE, ast.Lt),
