@@ -21,13 +21,12 @@ from typing import Any
 
 # .progress imports tqdm.auto once, without its notebook warning "IProgress not found"
 from . import errors, mdp, progress  # noqa: F401
-from .compare import compare
 from .control import controller, lqr_gain
 from .mdp import Certificate, GammaMax, certify, certify_policy, gamma_max
 from .model import BoxGrid, Domain, TransferModel, discretize, systems
 from .simulate import SimulationResult, simulate, trajectory
 from .solution import Solution
-from .solvers import available_solvers, solve
+from .solvers import available_solvers, compare, solve
 from .status import Status
 
 try:

@@ -30,7 +30,7 @@ LAYERS = [
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
     ("lmcontrol.io",),
-    ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting", "lmcontrol.compare"),
+    ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting"),
     ("lmcontrol.apps",),
 ]
 HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")

@@ -173,7 +173,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from ..compare import compare
+    from ..solvers import compare
 
     model = _build_model(args)
     solvers = args.solvers.split(",") if args.solvers is not None else None

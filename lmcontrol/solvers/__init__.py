@@ -1,11 +1,13 @@
 """Solver backends: an explicit registry, one file per backend, and ``solve``.
 
 ``lmc.available_solvers()`` lists what can run here; ``lmc.solve(model, gamma, solver, form)``
-runs one backend and returns a :class:`~lmcontrol.Solution` whose status lmcontrol certified.
+runs one backend and returns a :class:`~lmcontrol.Solution` whose status lmcontrol certified;
+``lmc.compare`` runs several side by side.
 Importing this package imports no solver: backends load on first use (:mod:`.registry`).
 """
 
 from .base import FORMS, Backend, BackendResult
+from .compare import compare  # noqa: E402  (after solve: it runs solve on each backend)
 from .registry import (
     DEFAULT_SOLVER,
     REGISTRY,
@@ -25,6 +27,7 @@ __all__ = [
     "BackendResult",
     "available_solvers",
     "backend_table",
+    "compare",
     "get_backend",
     "registered_solvers",
     "solve",

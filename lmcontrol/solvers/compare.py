@@ -7,14 +7,15 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .model.transfer import TransferModel
-from .progress import progress
-from .solution import Solution
-from .solvers import FORMS, available_solvers, get_backend, solve
-from .solvers.solve import DEFAULT_GAMMA
-from .status import Status
-from .validation import check_bool, check_choice, check_time_limit
+from ..errors import InputError
+from ..model.transfer import TransferModel
+from ..progress import progress
+from ..solution import Solution
+from ..status import Status
+from ..validation import check_bool, check_choice, check_time_limit
+from .base import FORMS
+from .registry import available_solvers, get_backend
+from .solve import DEFAULT_GAMMA, solve
 
 __all__ = ["compare", "COLUMNS"]
 
@@ -74,7 +75,7 @@ def compare(
     try:
         import pandas as pd
     except ImportError as e:
-        from .errors import MissingExtraError
+        from ..errors import MissingExtraError
 
         raise MissingExtraError("pandas") from e
     runs, time_limit, options = _runs(model, solvers, forms, time_limit, options)
