@@ -27,7 +27,7 @@ FILES = sorted({*ROOT.glob("mdp/*.py"), ROOT / "model" / "ulam.py",
 PUBLIC_SIGNATURES = {
     "solvers/solve.py:solve", "model/ulam.py:discretize", "simulate.py:simulate",
     "simulate.py:trajectory", "mdp/certificate.py:certify", "model/ulam_block.py:ulam_block",
-    "apps/paper.py:run_paper",
+    "apps/paper.py:run_paper", "solvers/compare.py:compare",
 }
 
 
