@@ -13,7 +13,8 @@ makes every single-site mutant of these kinds, one at a time,
 writes it into a scratch copy of the repository (the working tree is never touched; one copy per
 ``--jobs``) and runs the module's tests there (``tests/test_mutants.py`` first, then the
 module's selection in ``TARGETS``; ``nice -n 10 pytest -x``, with a time limit of
-``--timeout-factor`` times the unmutated run plus 30 s). A mutant is *killed* when the tests fail or time out, *survived* otherwise.
+``--timeout-factor`` times the unmutated run plus 30 s). A mutant is *killed* when the tests
+fail or time out, *survived* otherwise.
 Docstrings, ``__all__``, signature defaults and message-building code (f-strings, ``raise``
 arguments) are not mutated. Some survivors are equivalent mutants (the
 mutation changes nothing observable, e.g. a tolerance that only affects speed); the CSV lists
@@ -344,7 +345,8 @@ def main() -> None:
 
             def one(m: Mutant, rel: str = rel, original: str = original, name: str = name,
                     limit: float = limit, lock: threading.Lock = lock,
-                    done: list[int] = done, total: int = len(chosen)) -> dict:
+                    done: list[int] = done, total: int = len(chosen),
+                    tests: tuple[str, ...] = tests) -> dict:
                 copy = copies.get()
                 path = copy / rel
                 try:
