@@ -20,14 +20,15 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 # .progress imports tqdm.auto once, without its notebook warning "IProgress not found"
-from . import errors, mdp, progress  # noqa: F401
+from . import errors, mdp, progress, systems  # noqa: F401
 from .control import controller, lqr_gain
 from .mdp import Certificate, GammaMax, certify, certify_policy, gamma_max
-from .model import BoxGrid, Domain, TransferModel, discretize, systems
+from .model import BoxGrid, Domain, TransferModel, discretize
 from .simulate import SimulationResult, simulate, trajectory
 from .solution import Solution
 from .solvers import available_solvers, compare, solve
 from .status import Status
+from .versions import show_versions
 
 try:
     __version__ = version("lmcontrol")
@@ -57,6 +58,7 @@ __all__ = [
     "lqr_gain",
     "mdp",
     "plotting",
+    "show_versions",
     "simulate",
     "solve",
     "systems",

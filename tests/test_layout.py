@@ -25,8 +25,8 @@ ROOT = Path(lmc.__file__).parent
 LAYERS = [
     ("lmcontrol.errors", "lmcontrol.status", "lmcontrol.validation", "lmcontrol.io.container",
      "lmcontrol.io.model_file", "lmcontrol.io.chunked", "lmcontrol.io.solution_file",
-     "lmcontrol.progress", "lmcontrol.kernels"),
-    ("lmcontrol.model",),
+     "lmcontrol.progress", "lmcontrol.kernels", "lmcontrol.versions"),
+    ("lmcontrol.model", "lmcontrol.systems"),
     ("lmcontrol.mdp",),
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
     ("lmcontrol.io",),

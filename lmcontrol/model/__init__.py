@@ -1,7 +1,9 @@
 """The model layer: systems, the box grid, the Ulam build and the immutable TransferModel.
 
 Nothing here knows about solvers: :mod:`lmcontrol.mdp` and everything above build on it. The
-model's file formats are :mod:`lmcontrol.io.model_file` and :mod:`lmcontrol.io.chunked`.
+model's file formats are :mod:`lmcontrol.io.model_file` and :mod:`lmcontrol.io.chunked`. The
+systems (``lmcontrol.model.systems``) are documented, and imported by users, as
+:mod:`lmcontrol.systems`.
 """
 
 from . import distributed, systems
@@ -20,5 +22,4 @@ __all__ = [
     "distributed",
     "full_policy",
     "restricted_policy",
-    "systems",
 ]
