@@ -61,3 +61,17 @@ def solved_pendulum():
         return solved[(boxes, samples)]
 
     return get
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if the CLI starts any work (a build, a load or a solve): what it must
+    check (arguments, paths) it checks first."""
+    import lmcontrol as lmc
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the CLI started working before checking its arguments")
+
+    for name in ("discretize", "solve", "compare", "gamma_max"):
+        monkeypatch.setattr(lmc, name, refuse)
+    monkeypatch.setattr(lmc.TransferModel, "load", refuse)

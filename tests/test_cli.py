@@ -248,17 +248,6 @@ def test_help_lists_every_option_with_its_default_and_choices(capsys):
 
 
 # ----------------------------------------------------------------------------- issue 9, item 7
-@pytest.fixture
-def no_work(monkeypatch):
-    """Fail the test if the CLI starts any work (a build, a load or a solve)."""
-    import lmcontrol as lmc
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("the CLI started working before checking its arguments")
-
-    for name in ("discretize", "solve", "compare", "gamma_max"):
-        monkeypatch.setattr(lmc, name, refuse)
-    monkeypatch.setattr(lmc.TransferModel, "load", refuse)
 
 
 def _error(capsys) -> str:

@@ -227,15 +227,6 @@ def test_empty_and_non_paths_are_refused(model):
 
 
 # ----------------------------------------------------------------------------- the CLI
-@pytest.fixture
-def no_work(monkeypatch):
-    """Fail the test if the CLI starts any work (a build, a load or a solve)."""
-    def refuse(*args, **kwargs):
-        raise AssertionError("the CLI started working before checking its arguments")
-
-    for name in ("discretize", "solve", "compare", "gamma_max"):
-        monkeypatch.setattr(lmc, name, refuse)
-    monkeypatch.setattr(lmc.TransferModel, "load", refuse)
 
 
 @pytest.mark.parametrize("flag", ["--out", "--json", "--save-model"])

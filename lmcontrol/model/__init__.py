@@ -6,7 +6,8 @@ systems (``lmcontrol.model.systems``) are documented, and imported by users, as
 :mod:`lmcontrol.systems`.
 """
 
-from . import distributed, systems
+from . import distributed
+from . import systems as systems  # the subpackage; its documented path is lmcontrol.systems
 from .grid import EXIT_RULES, BoxGrid, Domain, check_exit
 from .policy import full_policy, restricted_policy
 from .transfer import TransferModel
