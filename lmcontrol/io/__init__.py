@@ -70,15 +70,9 @@ def save_chunked(model: TransferModel, path: str | os.PathLike[str]) -> Path:
 
 
 def load_chunked(path: str | os.PathLike[str]) -> TransferModel:
-    """Read a folder written by :func:`save_chunked`; refuse anything that is not one.
-
-    Raises
-    ------
-    ModelFileError
-        For a missing folder, manifest or file, a corrupted or crafted one, an unknown
-        version, or content that is not a valid model (including files that do not belong to
-        the manifest's model: the loaded model's digest must be the manifest's).
-    """
+    """Read a folder written by :func:`save_chunked`; refuse anything that is not one
+    (:class:`~lmcontrol.errors.ModelFileError`, for the reasons
+    :func:`lmcontrol.io.chunked.read` lists)."""
     from ..model.transfer import TransferModel
 
     return chunked.read(path, TransferModel.from_arrays, _digest)
