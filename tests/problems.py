@@ -120,6 +120,21 @@ def dense_dual(model: lmc.TransferModel, gamma: float) -> tuple[np.ndarray, floa
     return res.x, float(m1 @ res.x)
 
 
+def solve_exact(A: list, b: list) -> list:
+    """``A^{-1} b`` by Gauss-Jordan elimination in exact rationals (``fractions.Fraction``
+    entries; A square and nonsingular): the exact reference of the verified-bound tests."""
+    n = len(b)
+    M = [list(A[i]) + [b[i]] for i in range(n)]
+    for c in range(n):
+        p = next(r for r in range(c, n) if M[r][c] != 0)
+        M[c], M[p] = M[p], M[c]
+        for r in range(n):
+            if r != c and M[r][c] != 0:
+                f = M[r][c] / M[c][c]
+                M[r] = [a - f * b_ for a, b_ in zip(M[r], M[c], strict=True)]
+    return [M[i][n] / M[i][i] for i in range(n)]
+
+
 def brute_force_rho(model: lmc.TransferModel) -> float:
     """min over every policy of the spectral radius of P^1_u (dense eigenvalues)."""
     dense, _, _ = restricted_dense(model)

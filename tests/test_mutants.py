@@ -21,6 +21,7 @@ from problems import (
     pick_gamma,
     random_model,
     restricted_dense,
+    solve_exact,
 )
 
 import lmcontrol as lmc
@@ -36,15 +37,8 @@ def exact_value(model, gamma, u):
     n = G1.shape[1]
     g = Fraction(gamma)
     A = [[Fraction(int(i == j)) - g * Fraction(float(P1[u[i]][i, j])) for j in range(n)]
-         + [Fraction(float(G1[u[i], i]))] for i in range(n)]
-    for c in range(n):  # Gauss-Jordan
-        p = next(r for r in range(c, n) if A[r][c] != 0)
-        A[c], A[p] = A[p], A[c]
-        for r in range(n):
-            if r != c and A[r][c] != 0:
-                f = A[r][c] / A[c][c]
-                A[r] = [a - f * b for a, b in zip(A[r], A[c], strict=True)]
-    return [A[i][n] / A[i][i] for i in range(n)]
+         for i in range(n)]
+    return solve_exact(A, [Fraction(float(G1[u[i], i])) for i in range(n)])
 
 
 def dense_optimum(model, gamma):

@@ -14,7 +14,7 @@ from fractions import Fraction
 
 import numpy as np
 import pytest
-from problems import chain_model, pick_gamma, random_model, restricted_dense
+from problems import chain_model, pick_gamma, random_model, restricted_dense, solve_exact
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
@@ -32,24 +32,10 @@ def _exact_data(model, gamma):
     return g, P, G, m
 
 
-def _solve_exact(A, b):
-    """Gaussian elimination in Fractions (A square, nonsingular)."""
-    n = len(b)
-    M = [list(A[i]) + [b[i]] for i in range(n)]
-    for c in range(n):
-        p = next(r for r in range(c, n) if M[r][c] != 0)
-        M[c], M[p] = M[p], M[c]
-        for r in range(n):
-            if r != c and M[r][c] != 0:
-                f = M[r][c] / M[c][c]
-                M[r] = [a - f * b_ for a, b_ in zip(M[r], M[c], strict=True)]
-    return [M[i][n] / M[i][i] for i in range(n)]
-
-
 def _exact_value(g, P, G, u):
     n = len(u)
     A = [[(1 if i == j else 0) - g * P[u[i]][i][j] for j in range(n)] for i in range(n)]
-    return _solve_exact(A, [G[u[i]][i] for i in range(n)])
+    return solve_exact(A, [G[u[i]][i] for i in range(n)])
 
 
 def _reduced(g, P, G, V):
@@ -209,7 +195,7 @@ def test_transience_proofs_agree_with_exact_arithmetic(seed, N, M):
         proof = prove_transient(mdp, np.array(w), gamma)
         A = [[(1 if i == j else 0) - g * P[w[i]][i][j] for j in range(n)] for i in range(n)]
         try:
-            x = _solve_exact(A, [Fraction(1)] * n)
+            x = solve_exact(A, [Fraction(1)] * n)
             exact = all(v > 0 for v in x)
         except StopIteration:  # singular
             exact, x = False, None
