@@ -84,6 +84,12 @@ def check_highs_options(options: dict[str, Any], solver: str) -> None:
     type or range is refused by HiGHS's own ``setOptionValue``. Used by the highspy backends
     and by cvxpy's HiGHS (``solver="highs"``), so both refuse the same options.
     """
+    _with_options(options, solver)
+
+
+def _with_options(options: dict[str, Any], solver: str) -> Any:
+    """A quiet ``highspy.Highs`` with ``options`` set, each one refused (InputError naming
+    it) where HiGHS's own ``setOptionValue`` refuses it: the one place options reach HiGHS."""
     hs = _highspy()
     h = hs.Highs()
     h.setOptionValue("output_flag", False)
@@ -98,6 +104,7 @@ def check_highs_options(options: dict[str, Any], solver: str) -> None:
             raise InputError(key, value, f"Not a valid HiGHS option or value for solver "
                              f"{solver!r}; see https://ergo-code.github.io/HiGHS/stable/"
                              "options/definitions/", problem="rejected by HiGHS")
+    return h
 
 
 def build_lp(mdp: RestrictedMDP, gamma: float, form: str) -> Any:
@@ -307,15 +314,7 @@ def _configured(lp: Any, highs_opts: dict[str, Any], time_limit: float | None,
                 basis: Any) -> Any:
     """A ``highspy.Highs`` holding ``lp``, with the options, time limit and starting basis."""
     hs = _highspy()
-    h = hs.Highs()
-    h.setOptionValue("output_flag", False)
-    for key, value in highs_opts.items():
-        if isinstance(value, np.generic):
-            value = value.item()
-        if h.setOptionValue(key, value) == hs.HighsStatus.kError:
-            raise InputError(key, value, "Not a valid HiGHS option or value; see "
-                             "https://ergo-code.github.io/HiGHS/stable/options/"
-                             "definitions/", problem="rejected by HiGHS")
+    h = _with_options(highs_opts, "highspy")
     if time_limit is not None:
         h.setOptionValue("time_limit", float(time_limit))
     if h.passModel(lp) == hs.HighsStatus.kError:
