@@ -3,7 +3,13 @@
 Every option has a help text that shows its default and its choices (``lmcontrol CMD --help``).
 Tables are aligned and fit a terminal by default; ``--wide`` shows every column. Solver banners
 and third-party warnings never reach the terminal: they are captured into each solution's log
-(``--verbose`` lets the solvers print). Long phases show tqdm progress bars on a terminal.
+(``--verbose`` lets the solvers print). Long phases show tqdm progress bars on a terminal, and
+every backend run says on stderr when it starts and ends, with its wall time
+(:class:`~lmcontrol.solvers.compare.Heartbeat`; ``--quiet`` silences both).
+
+Exit status (:data:`EXIT_CODES`): 0 success (every answer certified ``optimal``), 1 the command
+ran but an answer is not certified optimal (any other status, a proved infeasibility included)
+or a solver failed while running, 2 a usage or input error, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -20,8 +26,22 @@ from .. import __version__
 from ..errors import LmcontrolError
 from ..io.container import atomic_write_text
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER, FORMS, registered_solvers
+from ..solvers.compare import Heartbeat, format_seconds
 
-__all__ = ["main", "build_parser", "COMPARE_COLUMNS"]
+__all__ = ["main", "build_parser", "COMPARE_COLUMNS", "EXIT_CODES"]
+
+#: The exit statuses of ``lmcontrol`` and what each one means.
+EXIT_CODES = {
+    0: "success: every answer certified optimal (gamma-max: the bracket proved; solvers: "
+       "listed)",
+    1: "not optimal: the command ran but an answer is not certified optimal (any other status, "
+       "a proved infeasible or unbounded LP included), or a solver failed while running",
+    2: "usage or input error: a bad argument, option or path, an unreadable input file, a "
+       "missing package (one line `lmcontrol: error: ...`, before any work where it can be "
+       "seen then)",
+    130: "interrupted (Ctrl-C)",
+}
+_OK, _NOT_OPTIMAL, _USAGE, _INTERRUPTED = 0, 1, 2, 130
 
 #: Width that the default (not ``--wide``) tables fit.
 NARROW = 100
@@ -115,6 +135,39 @@ def _g(digits: int) -> Callable[[Any], str]:
     return lambda v: f"{float(v):.{digits}g}"
 
 
+def _without_repeats(text: str) -> str:
+    """``text`` with every clause (a ``"; "``-separated part of a line, 20 characters or more)
+    that an earlier line already holds left out, and a line with nothing left dropped: a
+    summary whose message quotes its Farkas certificate's sentence prints that sentence once."""
+    kept: list[str] = []
+    for line in text.splitlines():
+        before = "\n".join(kept)
+        parts = [c for c in line.split("; ") if len(c.strip()) < 20 or c.strip() not in before]
+        if parts and parts[0].strip():
+            kept.append("; ".join(parts))
+        elif parts:  # the head was a repeat: keep the indent
+            kept.append(line[: len(line) - len(line.lstrip())] + "; ".join(parts).lstrip())
+    return "\n".join(kept)
+
+
+def _notes(table: Any) -> list[str]:
+    """One line per solver and message for the runs that are not optimal (a message shared by
+    a solver's forms is printed once, naming both)."""
+    groups: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for r in table.to_dict("records"):
+        if r["status"] != "optimal" and r["message"]:
+            groups.setdefault((r["solver"], r["message"]), []).append((r["form"], r["status"]))
+    lines = []
+    for (solver, message), runs in groups.items():
+        statuses = {status for _, status in runs}
+        if len(statuses) == 1:
+            which = f"({', '.join(f for f, _ in runs)}): {statuses.pop()}"
+        else:
+            which = "(" + "; ".join(f"{f}: {st}" for f, st in runs) + ")"
+        lines.append(f"- {solver} {which}: {message}")
+    return lines
+
+
 def _compare_table(table: Any, wide: bool) -> str:
     records = table.to_dict("records")
     if wide:
@@ -123,6 +176,7 @@ def _compare_table(table: Any, wide: bool) -> str:
         cols = COMPARE_COLUMNS
     rows = [{name: r[col] for name, col in cols.items()} for r in records]
     fmt: dict[str, Callable[[Any], str]] = {c: _g(3) for c in cols}
+    fmt.update({c: format_seconds for c in ("seconds", "compile_s", "solve_s", "total_s")})
     fmt.update({"solver": str, "form": str, "status": str, "version": str,
                 "objective": _g(10 if wide else 7),
                 "cert": lambda v: "ok" if v else "FAIL",
@@ -159,9 +213,12 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
     model = _build_model(args)
     opts = _parse_options(args.option)
-    sol = lmc.solve(model, gamma=args.gamma, solver=args.solver, form=args.form,
-                    time_limit=args.time_limit, verbose=args.verbose, **opts)
-    print(sol.summary())
+    with Heartbeat(f"{args.solver} ({args.form})", quiet=args.quiet,
+                   bar=not args.verbose) as beat:
+        sol = lmc.solve(model, gamma=args.gamma, solver=args.solver, form=args.form,
+                        time_limit=args.time_limit, verbose=args.verbose, **opts)
+        beat.outcome = str(sol.status)
+    print(_without_repeats(sol.summary()))
     if args.out:
         sol.save(args.out)
         print(f"wrote {args.out} (lmcontrol.Solution.load reads it)")
@@ -169,7 +226,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
         atomic_write_text(args.json, json.dumps(sol.to_dict(arrays=True), indent=1),
                           argument="--json")
         print(f"wrote {args.json}")
-    return 0 if sol.ok else 2
+    return _OK if sol.ok else _NOT_OPTIMAL
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -179,19 +236,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     solvers = args.solvers.split(",") if args.solvers is not None else None
     table = compare(model, gamma=args.gamma, solvers=solvers, forms=tuple(args.forms.split(",")),
                     time_limit=args.time_limit, quiet=args.quiet, verbose=args.verbose)
-    print(f"{model!r}\ngamma = {args.gamma:g}; agreement measured against "
-          f"{table.attrs['reference']}")
+    ref = table.attrs["reference"]
+    print(f"{model!r}\ngamma = {args.gamma:g}; " + (
+        f"agreement measured against {ref}" if ref is not None
+        else "no run certified optimal, so no agreement is measured"))
     print(_compare_table(table, args.wide))
-    for _, r in table.iterrows():
-        if r["status"] != "optimal" and r["message"]:
-            print(f"- {r['solver']} ({r['form']}): {r['status']}: {r['message']}")
+    for line in _notes(table):
+        print(line)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)  # the output folder is created, as paper's is
     atomic_write_text(out / "compare.csv", table.to_csv(index=False), argument="--out")
     atomic_write_text(out / "compare.json", table.to_json(orient="records", indent=1),
                       argument="--out")
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'} (every column)")
-    return 0
+    return _OK if (table["status"] == "optimal").all() else _NOT_OPTIMAL
 
 
 def _cmd_gamma_max(args: argparse.Namespace) -> int:
@@ -208,7 +266,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
     report = run_paper(out=args.out, quick=args.quick, solver=args.solver, gamma=args.gamma,
                        boxes=args.boxes, quiet=args.quiet, fmt=args.format, dpi=args.dpi)
-    return 0 if all(c["certificate_ok"] for c in report["cases"]) else 2
+    return _OK if all(c["certificate_ok"] for c in report["cases"]) else _NOT_OPTIMAL
 
 
 def _parse_options(items: list[str] | None) -> dict[str, Any]:
@@ -245,7 +303,24 @@ def build_parser() -> argparse.ArgumentParser:
     _model_args(p)
     p.add_argument("--tol", type=float, default=1e-6, help="relative accuracy of the bracket")
     p.set_defaults(func=_cmd_gamma_max)
+    _warmup_parser(sub)
     return ap
+
+
+def _warmup_parser(sub: Any) -> None:
+    p = _command(sub, "warmup", "compile the numerical kernels of `lmcontrol paper` now and "
+                 "cache them on disk (for cluster and CI images)")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=_cmd_warmup)
+
+
+def _cmd_warmup(args: argparse.Namespace) -> int:
+    from ..kernels import warmup
+
+    seconds = warmup(quiet=args.quiet)
+    if not args.quiet:
+        print(f"lmcontrol warmup: kernels ready in {seconds:.1f} s")
+    return 0
 
 
 def _command(sub: Any, name: str, text: str) -> argparse.ArgumentParser:

@@ -49,6 +49,7 @@ import os
 import pickle
 import sys
 import threading
+import time
 from collections.abc import Callable
 from importlib.util import find_spec
 from typing import Any
@@ -71,6 +72,8 @@ __all__ = [
     "bellman_sweep",
     "numba_available",
     "COMPILED_INDEX_MIN",
+    "warmup",
+    "warmup_field",
 ]
 
 #: Whether numba can be imported (checked without importing it; tests monkeypatch this flag).
@@ -86,6 +89,17 @@ BLOCK_POINTS = 1024
 #: :meth:`BoxGrid.index` uses the compiled kernel from this many points on (and only once
 #: numba has been imported for another kernel: a small query never pays numba's import).
 COMPILED_INDEX_MIN = 4096
+
+
+def _ro(a: Any, dtype: Any = float) -> np.ndarray:
+    """``a`` as a read-only C-contiguous array of ``dtype`` (a view where it already is one):
+    every input array of a kernel is passed this way, so each kernel compiles one
+    specialization per dtype whatever its caller holds (writable or not, any layout)."""
+    a = np.ascontiguousarray(a, dtype=dtype)
+    if a.flags.writeable:
+        a = a.view()
+        a.setflags(write=False)
+    return a
 
 
 def numba_available() -> bool:
@@ -254,13 +268,11 @@ def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
         return out
     h = dt / substeps
     block = max(1, BLOCK_POINTS // S)
-    u = np.ascontiguousarray(u, dtype=float)
-    xis = np.ascontiguousarray(xis, dtype=float)
+    u = _ro(u)
+    xis = _ro(xis)
     dims = (int(points.shape[2]), int(u.size), int(xis.shape[1]))
-    _run(field, dims, 1, points, int(lo), int(hi), u, xis, float(h), int(substeps),
-          np.ascontiguousarray(grid.lower), np.ascontiguousarray(grid.widths),
-          np.ascontiguousarray(grid.upper - grid.lower), np.asarray(grid.shape, dtype=np.int64),
-          np.ascontiguousarray(grid.periodic), exit == "saturate", int(block), out)
+    _run(field, dims, 1, _ro(points), int(lo), int(hi), u, xis, float(h), int(substeps),
+         *_geometry(grid), exit == "saturate", int(block), out)
     return out
 
 
@@ -268,9 +280,9 @@ def flow_points(field: Callable[..., Any], x: np.ndarray, u: np.ndarray, xi: np.
                 dt: float, substeps: int) -> np.ndarray:
     """The RK4 flow of every point ``x[k]`` under its own control ``u[k]`` and noise ``xi[k]``
     (compiled; rows are points, as in :attr:`ControlledSystem.step`)."""
-    x = np.ascontiguousarray(x, dtype=float)
-    u = np.ascontiguousarray(np.broadcast_to(u, (x.shape[0], np.shape(u)[-1])), dtype=float)
-    xi = np.ascontiguousarray(np.broadcast_to(xi, (x.shape[0], np.shape(xi)[-1])), dtype=float)
+    x = _ro(x)
+    u = _ro(np.broadcast_to(u, (x.shape[0], np.shape(u)[-1])))
+    xi = _ro(np.broadcast_to(xi, (x.shape[0], np.shape(xi)[-1])))
     out = np.empty_like(x)
     if x.shape[0]:
         dims = (int(x.shape[1]), int(u.shape[1]), int(xi.shape[1]))
@@ -285,12 +297,17 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     entry ``(i, j)`` is the sum of ``probs[l]`` over the images in box j, added in ``(l, s)``
     order, divided by S (compiled, parallel over rows).
     """
-    counts, cols, vals = _numba().assemble_rows(np.ascontiguousarray(idx, dtype=np.int64),
-                                                np.ascontiguousarray(probs, dtype=float))
+    counts, cols, vals = _numba().assemble_rows(_ro(idx, np.int64), _ro(probs))
     indptr = np.zeros(counts.size + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
     return indptr, cols[keep], vals[keep]
+
+
+def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
+    """``(lower, widths, span, shape, periodic)`` of a box grid as the kernels take them."""
+    return (_ro(grid.lower), _ro(grid.widths), _ro(grid.upper - grid.lower),
+            _ro(grid.shape, np.int64), _ro(grid.periodic, bool))
 
 
 def _pays(n: int) -> bool:
@@ -309,10 +326,8 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
             or not _pays(points.shape[0])):
         return None
     code = np.empty(points.shape[0], dtype=np.int8)
-    _numba().settle_points(points, np.ascontiguousarray(domain.lower),
-                           np.ascontiguousarray(domain.upper),
-                           np.ascontiguousarray(domain.span),
-                           np.ascontiguousarray(domain.periodic), bool(saturate), code)
+    _numba().settle_points(points, _ro(domain.lower), _ro(domain.upper), _ro(domain.span),
+                           _ro(domain.periodic, bool), bool(saturate), code)
     return code
 
 
@@ -322,12 +337,7 @@ def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
     if not _pays(points.shape[0]):
         return None
     out = np.empty(points.shape[0], dtype=np.int64)
-    _numba().box_index_points(np.ascontiguousarray(points, dtype=float),
-                              np.ascontiguousarray(grid.lower),
-                              np.ascontiguousarray(grid.widths),
-                              np.ascontiguousarray(grid.upper - grid.lower),
-                              np.asarray(grid.shape, dtype=np.int64),
-                              np.ascontiguousarray(grid.periodic), exit == "saturate", out)
+    _numba().box_index_points(_ro(points), *_geometry(grid), exit == "saturate", out)
     return out
 
 
@@ -344,7 +354,89 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     M, n = G1.shape
     TV = np.empty(n)
     u = np.empty(n, dtype=np.int64)
-    _numba().bellman_sweep(*box_major,
-                           np.ascontiguousarray(G1, dtype=float),
-                           np.ascontiguousarray(V, dtype=float), float(gamma), TV, u)
+    indptr, indices, data = box_major
+    _numba().bellman_sweep(_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data),
+                           _ro(G1), _ro(V), float(gamma), TV, u)
     return TV, u
+
+
+#: The vector fields whose kernels :func:`warmup` compiles, with their ``(q, d, p)`` state,
+#: control and noise dimensions: those of the default job (``lmcontrol paper``), registered by
+#: the modules that define them (:func:`warmup_field`).
+WARMUP_FIELDS: dict[str, tuple[Callable[..., Any], tuple[int, int, int]]] = {}
+
+
+def warmup_field(q: int, d: int, p: int) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Decorator: :func:`warmup` compiles this vector field's kernels for ``q`` states, ``d``
+    controls and ``p`` noise values (the field itself is returned unchanged)."""
+
+    def register(field: Callable[..., Any]) -> Callable[..., Any]:
+        WARMUP_FIELDS[f"{field.__module__}.{field.__qualname__}"] = (field, (q, d, p))
+        return field
+
+    return register
+
+
+class _Grid:
+    """The attributes of a box grid (and of its domain) that the kernels read: the unit box
+    ``[0, 1]^q`` in two boxes per dimension, the first dimension periodic."""
+
+    def __init__(self, q: int):
+        self.lower = np.zeros(q)
+        self.upper = np.ones(q)
+        self.span = self.upper - self.lower
+        self.widths = np.full(q, 0.5)
+        self.shape = (2,) * q
+        self.periodic = np.arange(q) == 0
+
+
+def warmup(*, quiet: bool = False) -> float:
+    """Compile every kernel of the default job (``lmcontrol paper``) now, or load it from
+    numba's disk cache: the Ulam build and the flow of every field of :data:`WARMUP_FIELDS`,
+    the box index, the domain's wrap and clip, the assembly of Ulam rows and the Bellman
+    sweep. ``lmcontrol warmup`` runs it (for cluster and CI images: the cache is written next
+    to this module, or under ``NUMBA_CACHE_DIR``).
+
+    Parameters
+    ----------
+    quiet
+        Print nothing.
+
+    Returns
+    -------
+    float
+        Seconds spent (compiling, or loading from the cache).
+    """
+    t0 = time.perf_counter()
+    if not numba_available():
+        if not quiet:
+            print("lmcontrol warmup: numba is not installed; nothing to compile",
+                  file=sys.stderr)
+        return time.perf_counter() - t0
+    _numba()
+    for field, (q, d, p) in list(WARMUP_FIELDS.values()):
+        _warm_field(field, q, d, p)
+    _warm_shared(2)
+    return time.perf_counter() - t0
+
+
+def _warm_field(field: Callable[..., Any], q: int, d: int, p: int) -> None:
+    """Compile the image and point-flow kernels of one field on a few points."""
+    grid = _Grid(q)
+    points = np.full((2, 3, q), 0.25)
+    image_boxes(field, points, 0, 2, np.zeros(d), np.zeros((2, p)), 0.1, 2, grid, "saturate")
+    flow_points(field, np.full((3, q), 0.25), np.zeros((3, d)), np.zeros((3, p)), 0.1, 2)
+
+
+def _warm_shared(q: int) -> None:
+    """Compile the field-free kernels (box index, settle, assembly, Bellman sweep)."""
+    grid = _Grid(q)
+    pts = np.full((COMPILED_INDEX_MIN, q), 0.25)
+    box_index(pts, grid, "saturate")
+    settle(pts, grid, True)
+    indptr, _, _ = assemble(np.zeros((2, 2, 3), dtype=np.int64), np.array([0.5, 0.5]))
+    n, M = 2, 2
+    ptr = np.arange(n * M + 1, dtype=np.uint64)
+    cols = np.zeros(n * M, dtype=np.uint32)
+    vals = np.full(n * M, 0.5)
+    bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import InputError
-from ...kernels import sincos
+from ...kernels import sincos, warmup_field
 from ...validation import check_float, check_int
 from ..grid import Domain
 from .base import (
@@ -53,6 +53,7 @@ _DEN = _C["den"]
 _DAMP = 2.0 * float(np.sqrt(_A))
 
 
+@warmup_field(2, 1, 1)  # the default job's fields: `lmcontrol warmup` compiles them
 def damping_field(x, u, xi, out):
     """The pendulum's vector field with damping ``zeta = xi[0]`` (Case 1; xi = 0: no noise).
 
@@ -67,6 +68,7 @@ def damping_field(x, u, xi, out):
     out[1] = num / (_DEN - _M_R * co * co) - _DAMP * xi[0] * om
 
 
+@warmup_field(2, 1, 1)
 def erasure_field(x, u, xi, out):
     """The pendulum's vector field with the input multiplied by ``xi[0]`` (Case 2: 1 received,
     0 erased), no damping."""
