@@ -152,7 +152,8 @@ def test_compare_prints_a_narrow_table_and_no_solver_output(tmp_path, capfd):
         rc = main(["compare", "--boxes", "8", "--samples", "3", "--solvers",
                    "highs,highspy,clarabel,osqp,pi", "--out", str(tmp_path), "--quiet"])
     out, err = capfd.readouterr()
-    assert rc == 0
+    rows = json.loads((tmp_path / "compare.json").read_text())
+    assert rc == (0 if all(r["status"] == "optimal" for r in rows) else 1)  # issue 22
     lines = out.splitlines()[2:]
     header = lines[0].split()
     assert header == list(COMPARE_COLUMNS)
@@ -167,7 +168,6 @@ def test_compare_prints_a_narrow_table_and_no_solver_output(tmp_path, capfd):
         assert "HiGHS" not in text and "Running" not in text and "OSQP v" not in text
         assert "Warning" not in text
     assert not [w for w in seen if issubclass(w.category, UserWarning)]
-    rows = json.loads((tmp_path / "compare.json").read_text())
     assert {r["solver"] for r in rows} == {"highs", "highspy", "clarabel", "osqp", "pi"}
     assert (tmp_path / "compare.csv").read_text().startswith("solver,form,status")
 
@@ -222,7 +222,7 @@ def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.Argument
 def test_help_lists_every_option_with_its_default_and_choices(capsys):
     parser = build_parser()
     commands = _subcommands(parser)
-    assert set(commands) == {"paper", "solve", "compare", "solvers", "gamma-max"}
+    assert set(commands) == {"paper", "solve", "compare", "solvers", "gamma-max", "warmup"}
     for name, sub in commands.items():
         with pytest.raises(SystemExit):
             main([name, "--help"])
@@ -301,7 +301,7 @@ def test_unexpected_failure_is_one_line_not_a_traceback(capsys, monkeypatch):
         raise ZeroDivisionError("boom")
 
     monkeypatch.setattr(lmc, "discretize", boom)
-    assert main(["solve", "--boxes", "6", "--samples", "2"]) == 2
+    assert main(["solve", "--boxes", "6", "--samples", "2"]) == 1  # no usage error (issue 22)
     err = _error(capsys)
     assert "ZeroDivisionError: boom" in err and "bug" in err
 
@@ -422,3 +422,4 @@ def test_distinct_outputs_beside_the_input_still_work(tmp_path, capsys, saved_mo
     assert lmc.Solution.load(out).status == "optimal"
     assert json.loads(js.read_text())["status"] == "optimal"
     assert lmc.TransferModel.load(saved_model).n_boxes == 3
+

@@ -5,9 +5,9 @@ Tables are aligned and fit a terminal by default; ``--wide`` shows every column.
 and third-party warnings never reach the terminal: they are captured into each solution's log
 (``--verbose`` lets the solvers print). Long phases show tqdm progress bars on a terminal, and
 every backend run says on stderr when it starts and ends, with its wall time
-(:class:`~lmcontrol.solvers.compare.Heartbeat`; ``--quiet`` silences both).
+(``lmcontrol.solvers.compare.Heartbeat``; ``--quiet`` silences both).
 
-Exit status (:data:`EXIT_CODES`): 0 success (every answer certified ``optimal``), 1 the command
+Exit status (``EXIT_CODES``): 0 success (every answer certified ``optimal``), 1 the command
 ran but an answer is not certified optimal (any other status, a proved infeasibility included)
 or a solver failed while running, 2 a usage or input error, 130 interrupted.
 """
@@ -23,7 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from ..errors import LmcontrolError
+from ..errors import (
+    InputError,
+    LmcontrolError,
+    MissingExtraError,
+    SolverNotAvailableError,
+)
 from ..io.container import atomic_write_text
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER, FORMS, registered_solvers
 from ..solvers.compare import Heartbeat, format_seconds
@@ -142,30 +147,39 @@ def _without_repeats(text: str) -> str:
     kept: list[str] = []
     for line in text.splitlines():
         before = "\n".join(kept)
-        parts = [c for c in line.split("; ") if len(c.strip()) < 20 or c.strip() not in before]
-        if parts and parts[0].strip():
-            kept.append("; ".join(parts))
-        elif parts:  # the head was a repeat: keep the indent
-            kept.append(line[: len(line) - len(line.lstrip())] + "; ".join(parts).lstrip())
+        parts = [c.strip() for c in line.split("; ")]
+        parts = [c for c in parts if len(c) < 20 or c not in before]
+        if parts:
+            kept.append(line[: len(line) - len(line.lstrip())] + "; ".join(parts))
     return "\n".join(kept)
 
 
 def _notes(table: Any) -> list[str]:
-    """One line per solver and message for the runs that are not optimal (a message shared by
-    a solver's forms is printed once, naming both)."""
-    groups: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    """One line per message of the runs that are not optimal: runs that share a message (a
+    solver's two forms, two interfaces to one solver) are named together and it is printed
+    once."""
+    groups: dict[str, dict[str, list[tuple[str, str]]]] = {}
     for r in table.to_dict("records"):
         if r["status"] != "optimal" and r["message"]:
-            groups.setdefault((r["solver"], r["message"]), []).append((r["form"], r["status"]))
+            groups.setdefault(r["message"], {}).setdefault(r["solver"], []).append(
+                (r["form"], r["status"]))
     lines = []
-    for (solver, message), runs in groups.items():
-        statuses = {status for _, status in runs}
-        if len(statuses) == 1:
-            which = f"({', '.join(f for f, _ in runs)}): {statuses.pop()}"
-        else:
-            which = "(" + "; ".join(f"{f}: {st}" for f, st in runs) + ")"
-        lines.append(f"- {solver} {which}: {message}")
+    for message, by_solver in groups.items():
+        alike: dict[tuple[tuple[str, str], ...], list[str]] = {}
+        for solver, runs in by_solver.items():
+            alike.setdefault(tuple(runs), []).append(solver)
+        which = " and ".join(f"{', '.join(names)} ({_runs_text(runs)})"
+                             for runs, names in alike.items())
+        lines.append(f"- {which}: {message}")
     return lines
+
+
+def _runs_text(runs: Sequence[tuple[str, str]]) -> str:
+    """``primal, dual: time_limit``, or ``primal: infeasible; dual: unbounded``."""
+    statuses = {status for _, status in runs}
+    if len(statuses) == 1:
+        return f"{', '.join(form for form, _ in runs)}: {statuses.pop()}"
+    return "; ".join(f"{form}: {status}" for form, status in runs)
 
 
 def _compare_table(table: Any, wide: bool) -> str:
@@ -273,7 +287,8 @@ def _parse_options(items: list[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:
-            raise LmcontrolError(f"--option expects KEY=VALUE, got {item!r}")
+            raise InputError("--option", item, "Give KEY=VALUE, e.g. --option presolve=off.",
+                             problem="not KEY=VALUE")
         k, v = item.split("=", 1)
         try:
             out[k] = json.loads(v)
@@ -447,7 +462,6 @@ def _same_file(a: str, b: str) -> bool:
 
 def _check_paths(args: argparse.Namespace) -> None:
     """No empty path option; no output that is an input or another output."""
-    from ..errors import InputError
 
     for dest in (*INPUT_OPTIONS, *OUTPUT_OPTIONS):
         if getattr(args, dest, None) == "":
@@ -468,7 +482,6 @@ def _check_paths(args: argparse.Namespace) -> None:
 def _check_options(items: list[str] | None) -> dict[str, Any]:
     """The ``--option`` values, with the iteration counts (and any other integer too large
     for a solver) refused before any work."""
-    from ..errors import InputError
     from ..validation import MAX_COUNT, check_max_iter
 
     opts = _parse_options(items)
@@ -483,7 +496,6 @@ def _check_options(items: list[str] | None) -> dict[str, Any]:
 
 def _check_args(args: argparse.Namespace) -> None:
     """Every argument and output path, before any work (a bad one raises InputError)."""
-    from ..errors import InputError
     from ..io.container import check_writable
     from ..solvers import FORMS, get_backend
     from ..validation import check_choice, check_gamma, check_int, check_time_limit
@@ -522,26 +534,37 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``lmcontrol`` console script.
+    """Entry point of the ``lmcontrol`` console script; returns the exit status.
 
-    Exit status 0 on success, 2 on a usage or input error (``lmcontrol: error: ...``, never a
-    traceback) and on an uncertified answer; 130 when interrupted.
+    * 0: success; ``solve``: the answer is certified ``optimal``; ``compare``: every run is;
+      ``paper``: every case's certificate passed; ``gamma-max``: the bracket is proved.
+    * 1: the command ran but an answer is not certified optimal: any other status
+      (``optimal_inaccurate``, ``time_limit``, ``error``, ...), a *proved* ``infeasible`` or
+      ``unbounded`` LP included (a gamma above ``gamma_max``), or a solver failed while running
+      (also a bug in lmcontrol, reported in one line).
+    * 2: a usage or input error: a bad argument or option (argparse's own exit status), a path
+      that cannot be written, an input file that cannot be read, a backend or package that is
+      not installed; one line ``lmcontrol: error: ...``, never a traceback.
+    * 130: interrupted (Ctrl-C).
+
+    ``EXIT_CODES`` holds the same list.
     """
     args = build_parser().parse_args(argv)
     try:
         _check_args(args)
         return int(args.func(args))
-    except LmcontrolError as e:
-        print(f"lmcontrol: error: {e}", file=sys.stderr)
-    except OSError as e:
+    except (InputError, MissingExtraError, SolverNotAvailableError, OSError) as e:
+        print(f"lmcontrol: error: {e}", file=sys.stderr)  # file errors are OSErrors too
+        return _USAGE
+    except LmcontrolError as e:  # a solver or cluster failure while running
         print(f"lmcontrol: error: {e}", file=sys.stderr)
     except KeyboardInterrupt:
         print("lmcontrol: interrupted", file=sys.stderr)
-        return 130
+        return _INTERRUPTED
     except Exception as e:  # a bug: say so in one line instead of a traceback
         print(f"lmcontrol: error: unexpected {type(e).__name__}: {e} (this is a bug in "
               "lmcontrol; please report it)", file=sys.stderr)
-    return 2
+    return _NOT_OPTIMAL
 
 
 if __name__ == "__main__":

@@ -1,9 +1,18 @@
-"""Run several backends on the same data and tabulate how their certified answers agree."""
+"""Run several backends on the same data and tabulate how their certified answers agree.
+
+While each run solves, a ``Heartbeat`` tells a person which one runs and for how long: a
+line on stderr when it starts (where no bar can be drawn) and one when it ends, with its wall
+time, and on a terminal a bar between the two that counts the seconds.
+"""
 
 from __future__ import annotations
 
+import sys
+import threading
+import time
 from collections.abc import Sequence
-from typing import Any
+from types import TracebackType
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -17,7 +26,7 @@ from .base import FORMS
 from .registry import available_solvers, get_backend
 from .solve import DEFAULT_GAMMA, solve
 
-__all__ = ["compare", "COLUMNS"]
+__all__ = ["compare", "COLUMNS", "Heartbeat", "format_seconds"]
 
 COLUMNS = [
     "solver", "form", "status", "objective", "rel_objective_error", "duality_gap",
@@ -59,7 +68,10 @@ def compare(
     return_solutions
         Also return the list of :class:`~lmcontrol.Solution` objects.
     quiet
-        No progress bar (otherwise one counts the runs on a terminal, naming the one running).
+        Nothing on stderr. Otherwise each run reports itself there
+        (``lmcontrol.solvers.compare.Heartbeat``): a line ``[k/n] solver (form): status,
+        seconds s`` when it ends, a line when it starts where stderr is no terminal, and on a
+        terminal a bar counting its elapsed seconds.
     verbose
         Let the backends print to the terminal (their output is otherwise captured into each
         :attr:`Solution.log <lmcontrol.Solution.log>`, warnings included).
@@ -124,18 +136,94 @@ def _runs(model: TransferModel, solvers: Sequence[str] | None, forms: Sequence[s
 def _solve_all(model: TransferModel, gamma: float, runs: list[tuple[str, str]],
                options: dict[str, dict[str, Any]], *, time_limit: float | None, verbose: bool,
                quiet: bool) -> list[Solution]:
-    """Every run in turn, with a progress bar naming the one running."""
+    """Every run in turn, each with its ``Heartbeat`` (no bar while the backends print)."""
     sols: list[Solution] = []
-    bar = progress(total=len(runs), desc="compare", unit="run", disable=quiet or verbose)
-    try:
-        for name, form in runs:
-            bar.set_postfix_str(f"{name} ({form})")
-            sols.append(solve(model, gamma, name, form, time_limit=time_limit,
-                              verbose=verbose, **options.get(name, {})))
-            bar.update(1)
-    finally:
-        bar.close()
+    for k, (name, form) in enumerate(runs, 1):
+        with Heartbeat(f"[{k}/{len(runs)}] {name} ({form})", quiet=quiet, bar=not verbose) as beat:
+            sol = solve(model, gamma, name, form, time_limit=time_limit, verbose=verbose,
+                        **options.get(name, {}))
+            beat.outcome = str(sol.status)
+        sols.append(sol)
     return sols
+
+
+def format_seconds(seconds: float) -> str:
+    """A wall time as printed by lmcontrol: fixed three decimals (``0.091``, ``38.204``), so
+    that a column of times aligns on its decimal point."""
+    return f"{float(seconds):.3f}"
+
+
+class Heartbeat:
+    """Say on ``stream`` (stderr) that ``label`` runs and, when it ends, how long it took.
+
+    ``with Heartbeat("highs (primal)") as beat: ...; beat.outcome = "optimal"`` prints
+    ``highs (primal) ...`` when the block starts (where no bar can be drawn) and
+    ``highs (primal): optimal, 12.345 s`` when it ends (``interrupted`` or the exception's
+    name when it raised). On a terminal, a bar ``highs (primal): 00:12 elapsed`` (from
+    ``lmcontrol.progress.progress``) counts the seconds in between, refreshed every
+    ``every`` seconds by a background thread and removed at the end.
+
+    Parameters
+    ----------
+    label
+        What runs, e.g. ``"highs (primal)"``.
+    quiet
+        Print nothing.
+    bar
+        Draw the bar where ``stream`` is a terminal (off while a backend prints itself).
+    stream
+        Where to write (default :data:`sys.stderr`, looked up when the block starts).
+    every
+        Seconds between two refreshes of the bar, and before it first appears.
+    """
+
+    def __init__(self, label: str, *, quiet: bool = False, bar: bool = True,
+                 stream: TextIO | None = None, every: float = 1.0) -> None:
+        self.label, self.quiet, self.every = label, bool(quiet), float(every)
+        self._want_bar, self._stream = bool(bar), stream
+        self.outcome = ""
+        self.elapsed = 0.0
+        self._t0 = 0.0
+        self._bar: Any = None
+        self._stop = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def __enter__(self) -> Heartbeat:
+        self._t0 = time.perf_counter()
+        if self.quiet:
+            return self
+        out = self._out()
+        self._bar = progress(total=None, desc=self.label, unit="s", file=out,
+                             disable=not self._want_bar, delay=self.every,
+                             bar_format="{desc}: {elapsed} elapsed")
+        if self._bar.disable:
+            print(f"{self.label} ...", file=out, flush=True)
+        else:
+            self._ticker = threading.Thread(target=self._tick, daemon=True)
+            self._ticker.start()
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.elapsed = time.perf_counter() - self._t0
+        if self.quiet:
+            return
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join()
+        self._bar.close()
+        if kind is not None:
+            self.outcome = "interrupted" if issubclass(kind, KeyboardInterrupt) else kind.__name__
+        what = f"{self.outcome}, " if self.outcome else ""
+        print(f"{self.label}: {what}{format_seconds(self.elapsed)} s", file=self._out(),
+              flush=True)
+
+    def _out(self) -> TextIO:
+        return sys.stderr if self._stream is None else self._stream
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.every):
+            self._bar.update(0)  # redraws the elapsed time (and lets close clear it)
 
 
 def _row(s: Solution, ref: Solution | None, keep: np.ndarray) -> dict[str, Any]:
