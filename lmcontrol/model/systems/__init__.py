@@ -13,6 +13,7 @@ from .base import (
 from .cartpole import cart_pole_4d
 from .integrate import RK4Flow, VectorField, check_vector_field, rk4
 from .pendulum import cart_pendulum
+from .python_control import from_python_control
 
 __all__ = [
     "ControlledSystem",
@@ -27,6 +28,7 @@ __all__ = [
     "check_vector_field",
     "deterministic_noise",
     "discrete_noise",
+    "from_python_control",
     "rk4",
     "uniform_noise",
 ]
