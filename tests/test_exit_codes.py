@@ -235,14 +235,14 @@ class _Terminal(io.StringIO):
 def test_a_heartbeat_counts_seconds_on_a_terminal_and_clears_its_bar():
     screen = _Terminal()
     with Heartbeat("osqp (dual)", stream=screen, every=0.05) as beat:
-        time.sleep(1.3)
+        time.sleep(2.0)  # a second of ticks in which to show 00:01, even on a loaded machine
         beat.outcome = "time_limit"
     text = screen.getvalue()
     assert "osqp (dual): 00:01 elapsed" in text and "osqp (dual) ..." not in text
     bar, end = text.rsplit("\r", 1)
     assert bar.rsplit("\r", 1)[1].strip() == ""  # the bar was wiped before the last line
-    assert re.fullmatch(r"osqp \(dual\): time_limit, 1\.\d{3} s\n", end), end
-    assert beat.elapsed >= 1.3
+    assert re.fullmatch(r"osqp \(dual\): time_limit, \d+\.\d{3} s\n", end), end
+    assert beat.elapsed >= 2.0
     quiet = _Terminal()
     with Heartbeat("osqp (dual)", stream=quiet, quiet=True):
         pass
