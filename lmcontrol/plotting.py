@@ -17,6 +17,13 @@ A field on a grid of more dimensions is drawn as a projection onto two of them
 (:func:`project`, :func:`plot_projection`; the model's maps take ``dims=``): the values of the
 boxes that share a cell of the two dimensions are aggregated over the others (mean, sum,
 min or max, NaN boxes left out).
+
+Every mark and line has a key: the maps of a model outline its target set ("target set" in the
+legend below the axes), the control bounds, the equilibrium, the orbits and the phase
+portrait's speed shading (a colour bar) are named. One quantity has one colour scale across
+figures: the control map spans the whole control set, the attraction map the fixed 0-100 %
+(``vmin``/``vmax`` share any other scale). A periodic coordinate plotted against time is
+unwrapped (``np.unwrap`` with the domain's period), so an angle never jumps by a period.
 """
 
 from __future__ import annotations
@@ -51,6 +58,8 @@ __all__ = [
     "plot_trajectories",
     "plot_value_function",
     "control_label",
+    "density_unit",
+    "lyapunov_density",
     "measure_unit",
     "project",
     "PROJECTIONS",
@@ -85,6 +94,44 @@ def measure_unit(domain: Domain) -> str:
     dimensionless.
     """
     return "·".join(u for u in domain.units if u)
+
+
+def density_unit(domain: Domain, dims: Sequence[int] | None = None) -> str:
+    """The unit of a density per unit volume on ``domain`` (on its coordinates ``dims``, all
+    by default): one over :func:`measure_unit`.
+
+    ``"1/(rad·rad/s)"`` for the pendulum's (rad, rad/s), ``"1/m"`` for one coordinate in m;
+    ``""`` when every coordinate is dimensionless.
+    """
+    keep = range(domain.dim) if dims is None else dims
+    units = [domain.units[k] for k in keep if domain.units[k]]
+    if not units:
+        return ""
+    prod = "·".join(units)
+    return f"1/({prod})" if len(units) > 1 or "/" in prod else f"1/{prod}"
+
+
+def lyapunov_density(model: TransferModel, mu: Any, dims: Sequence[int] | None = None
+                     ) -> tuple[BoxGrid, np.ndarray]:
+    """The Lyapunov measure as a density per unit volume, for initial mass one.
+
+    ``mu`` solves ``mu = m + gamma P_u' mu`` on the non-target boxes (``m`` the model's box
+    measure), so ``mu(D_i) / m(X \\ target)`` is the gamma-weighted expected number of steps
+    spent in box ``D_i`` by initial states distributed as ``m`` normalized to one; divided by
+    the box's volume ``|D_i|`` it becomes a density, in one over the unit of volume
+    (:func:`density_unit`), that does not depend on the box size. On a grid of more than two
+    dimensions (or with ``dims``) the marginal measure of each cell of the two dimensions
+    ``dims`` is divided by that cell's area. Target boxes are NaN.
+
+    Returns
+    -------
+    tuple
+        ``(grid2, density)``: the 2-d :class:`~lmcontrol.BoxGrid` and one value per cell.
+    """
+    grid, vals = _model_field(model, mu, "mu")
+    mass = float(np.sum(np.asarray(model.m, dtype=float)[model.nontarget]))
+    sub, marginal = project(grid, vals, dims, "sum")
+    return sub, marginal / (sub.volumes() * mass)
 
 
 def control_label(model: TransferModel, k: int = 0) -> str:
@@ -213,10 +260,7 @@ def _of_solution(model: TransferModel, values: Any, name: str) -> Any:
 def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid, np.ndarray]:
     """Values on all N boxes (or on the non-target boxes), with the target set to NaN."""
     values = _of_solution(model, values, name)
-    grid = getattr(model, "grid", None)
-    if grid is None:
-        raise InputError("model", "model without a grid",
-                         "Plots need the box grid; build the model with lmcontrol.discretize.")
+    grid = _grid_of(model)
     vals = np.asarray(values, dtype=float).ravel()
     N = model.n_boxes
     keep = model.nontarget
@@ -235,25 +279,41 @@ def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid,
 
 def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None = None,
                           title: str = "Lyapunov measure", *,
-                          dims: Sequence[int] | None = None, how: str = "sum") -> Axes:
-    """The Lyapunov measure per box, on a log colour scale (it spans decades).
+                          dims: Sequence[int] | None = None, how: str = "sum",
+                          density: bool = False, vmin: float | None = None,
+                          vmax: float | None = None) -> Axes:
+    """The Lyapunov measure per box, or its density, on a log colour scale (it spans decades).
 
     ``mu`` is given on all N boxes (or on the non-target boxes), or as a
     :class:`~lmcontrol.Solution` of ``model`` (its ``mu``; a solution of another model is
-    refused); target boxes and boxes with zero measure are blank. mu solves
-    ``gamma P_u' mu - mu = -m`` with ``m`` the boxes' volumes, so it is a measure on the state
-    space: its unit is the product of the grid's coordinate units (:func:`measure_unit`). On a
-    grid of more than two dimensions the measure is projected onto ``dims`` (default the first
-    two); ``how="sum"`` (default) gives the marginal measure of each cell of those two
-    dimensions.
+    refused); target boxes and boxes with zero measure are blank, the target set is outlined.
+    mu solves ``gamma P_u' mu - mu = -m`` with ``m`` the boxes' volumes, so it is a measure on
+    the state space: the measure of each box has the unit of volume, the product of the grid's
+    coordinate units (:func:`measure_unit`). With ``density=True`` the figure shows
+    :func:`lyapunov_density` instead, per unit volume for initial mass one (unit
+    :func:`density_unit`, e.g. ``1/(rad·rad/s)``): it does not depend on the box size, so
+    grids of different resolution compare. On a grid of more than two dimensions the measure
+    is projected onto ``dims`` (default the first two); ``how="sum"`` (default, the only
+    aggregation of a density) gives the marginal measure of each cell of those two
+    dimensions. ``vmin``, ``vmax`` fix the colour limits (one scale across several panels).
     """
+    grid = _grid_of(model)
+    if density:
+        if how != "sum":
+            raise InputError("how", how, "A density is drawn from the marginal measure: "
+                             "use how='sum' with density=True.")
+        sub, vals = lyapunov_density(model, mu, dims)
+        unit = density_unit(grid.domain, _dims(grid, dims))
+        label = _label("Lyapunov measure density", unit)
+        ax = plot_box_field(sub, vals, _projected_title(grid, dims, how, title), "viridis",
+                            ax=ax, log=True, label=label, vmin=vmin, vmax=vmax)
+        return _model_key(ax, model, dims)
     grid, vals = _model_field(model, mu, "mu")
-    unit = measure_unit(grid.domain)
-    label = _label("Lyapunov measure μ", unit) + " (log scale)"
-    if grid.dim != 2 or dims is not None:
-        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="viridis",
-                               log=True, label=label)
-    return plot_box_field(grid, vals, title, "viridis", ax=ax, log=True, label=label)
+    label = _label("Lyapunov measure μ", measure_unit(grid.domain))
+    label += (" of each box" if grid.dim == 2 and dims is None else " of each cell")
+    label += " (log scale)"
+    return _draw_model_field(model, vals, dims, how, ax=ax, title=title, cmap="viridis",
+                             log=True, label=label, vmin=vmin, vmax=vmax)
 
 
 def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None = None,
@@ -265,39 +325,118 @@ def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None =
     ``model`` (a solution of another model is refused).
 
     The colour scale is symmetric about 0 over the whole control set, so equal colours mean
-    equal controls across figures of the same model. On a grid of more than two dimensions
-    the map is projected onto ``dims`` (default the first two): ``how="mean"`` (default)
-    shows the mean control over the boxes of each cell.
+    equal controls across figures of the same model (and of models with the same control
+    set). The target set is outlined. On a grid of more than two dimensions the map is
+    projected onto ``dims`` (default the first two): ``how="mean"`` (default) shows the mean
+    control over the boxes of each cell.
     """
     pol = full_policy(model, _of_solution(model, policy, "policy"), allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
-    grid, vals = _model_field(model, u, "policy")
+    _, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
-    if grid.dim != 2 or dims is not None:
-        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="coolwarm",
-                               label=control_label(model), vmin=-span, vmax=span)
-    return plot_box_field(grid, vals, title, "coolwarm", ax=ax, label=control_label(model),
-                          vmin=-span, vmax=span)
+    return _draw_model_field(model, vals, dims, how, ax=ax, title=title, cmap="coolwarm",
+                             label=control_label(model), vmin=-span, vmax=span)
 
 
 def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = None,
                         title: str = "Optimal cost", log: bool = False, *,
-                        dims: Sequence[int] | None = None, how: str = "mean") -> Axes:
-    """The optimal cost (value function) V per box; target boxes blank.
+                        dims: Sequence[int] | None = None, how: str = "mean",
+                        unit: str | None = None, vmin: float | None = None,
+                        vmax: float | None = None) -> Axes:
+    """The optimal cost (value function) V per box; target boxes blank and outlined.
 
     ``V`` is an ``(N,)`` (or ``(n,)``) array or a :class:`~lmcontrol.Solution` of ``model``
     (its ``V``; a solution of another model is refused).
 
-    V is a sum of stage costs ``G``, so it carries the stage cost's unit: the colour bar says
-    so (the stage cost of a model is a plain number). On a grid of more than two dimensions
-    it is projected onto ``dims`` (``how="mean"`` by default).
+    V is a sum of stage costs ``G``, so it carries the stage cost's unit: ``unit`` when the
+    cost has one (e.g. ``"J"``); by default the colour bar says it is dimensionless
+    (``"[–]"``), as a stage cost such as ``x^2 + xdot^2 + u^2`` that adds rad², (rad/s)² and
+    N² with unit weights is. On a grid of more than two dimensions it is projected onto
+    ``dims`` (``how="mean"`` by default). ``vmin``, ``vmax`` fix the colour limits.
     """
-    grid, vals = _model_field(model, V, "V")
-    label = "optimal cost V [stage-cost units]"
+    _, vals = _model_field(model, V, "V")
+    label = f"optimal cost V [{unit}]" if unit else "optimal cost V [–] (dimensionless)"
+    return _draw_model_field(model, vals, dims, how, ax=ax, title=title, cmap="magma",
+                             log=log, label=label, vmin=vmin, vmax=vmax)
+
+
+def _grid_of(model: TransferModel) -> BoxGrid:
+    grid = getattr(model, "grid", None)
+    if grid is None:
+        raise InputError("model", "model without a grid",
+                         "Plots need the box grid; build the model with lmcontrol.discretize.")
+    return grid
+
+
+def _projected_title(grid: BoxGrid, dims: Sequence[int] | None, how: str, title: str) -> str:
+    """``title``, with what a projection aggregated (as :func:`plot_projection` writes it)."""
+    i, j = _dims(grid, dims)
+    others = [grid.names[k] for k in range(grid.dim) if k not in (i, j)]
+    if not others:
+        return title
+    note = f"({how} over {', '.join(others)})"
+    return f"{title}\n{note}" if title else note
+
+
+def _draw_model_field(model: TransferModel, vals: np.ndarray, dims: Sequence[int] | None,
+                      how: str, **style: Any) -> Axes:
+    """A model's box field (projected onto ``dims`` where the grid has more than two
+    dimensions or ``dims`` is given), with its target set outlined and keyed."""
+    grid = _grid_of(model)
     if grid.dim != 2 or dims is not None:
-        return plot_projection(grid, vals, dims, how, ax=ax, title=title, cmap="magma",
-                               log=log, label=label)
-    return plot_box_field(grid, vals, title, "magma", ax=ax, log=log, label=label)
+        ax = plot_projection(grid, vals, dims, how, **style)
+    else:
+        title = style.pop("title")
+        cmap = style.pop("cmap")
+        ax = plot_box_field(grid, vals, title, cmap, **style)
+    return _model_key(ax, model, dims)
+
+
+def _model_key(ax: Axes, model: TransferModel, dims: Sequence[int] | None,
+               extra: Sequence[Any] = ()) -> Axes:
+    """Outline the model's target set (its boxes' cells on the drawn plane) and draw the
+    legend below the axes (with the ``extra`` handles: keys of marks not on the axes)."""
+    grid = _grid_of(model)
+    mask = np.zeros(grid.n_boxes)
+    mask[model.target] = 1.0
+    sub, cells = project(grid, mask, dims, "max")
+    _outline(ax, sub, cells.reshape(sub.shape) > 0, "target set")
+    _key(ax, [*ax.get_legend_handles_labels()[0], *extra])
+    return ax
+
+
+def _outline(ax: Axes, grid: BoxGrid, inside: np.ndarray, label: str) -> None:
+    """The boundary of the cells where ``inside`` (``grid.shape``, boolean) is True: every
+    cell edge between an inside and an outside cell, as one LineCollection keyed ``label``."""
+    from matplotlib.collections import LineCollection
+
+    xe = np.linspace(grid.lower[0], grid.upper[0], grid.shape[0] + 1)
+    ye = np.linspace(grid.lower[1], grid.upper[1], grid.shape[1] + 1)
+    pad = np.pad(inside, 1)
+    # edges x = xe[i] from ye[j] to ye[j + 1]; edges y = ye[j] from xe[i] to xe[i + 1]
+    i, j = np.nonzero(pad[1:, 1:-1] != pad[:-1, 1:-1])
+    vert = np.stack([np.stack([xe[i], ye[j]], 1), np.stack([xe[i], ye[j + 1]], 1)], 1)
+    i, j = np.nonzero(pad[1:-1, 1:] != pad[1:-1, :-1])
+    horiz = np.stack([np.stack([xe[i], ye[j]], 1), np.stack([xe[i + 1], ye[j]], 1)], 1)
+    segments = np.concatenate([vert, horiz])
+    if segments.size:
+        ax.add_collection(LineCollection(list(segments), colors="k", linewidths=1.2,
+                                         capstyle="projecting", label=label), autolim=False)
+
+
+def _key(ax: Axes, handles: list[Any] | None = None) -> None:
+    """The legend of a map, below the axes (below the axis label), so it covers no data."""
+    if handles is None:
+        handles = ax.get_legend_handles_labels()[0]
+    if handles:
+        from matplotlib.collections import PathCollection
+        from matplotlib.legend_handler import HandlerPathCollection
+
+        # scatter dots keyed at a readable size (the drawn dots may be tiny)
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                  borderaxespad=4.0, ncol=min(len(handles), 3), fontsize="small",
+                  frameon=False,
+                  handler_map={PathCollection: HandlerPathCollection(sizes=[30.0])})
 
 
 # ====================================================================== projections
@@ -401,27 +540,27 @@ def plot_projection(
         As for :func:`plot_box_field`.
     """
     sub, vals = project(grid, values, dims, how)
-    i, j = _dims(grid, dims)
-    others = [grid.names[k] for k in range(grid.dim) if k not in (i, j)]
-    if others:
-        note = f"({how} over {', '.join(others)})"
-        title = f"{title}\n{note}" if title else note
-    return plot_box_field(sub, vals, title, cmap, ax=ax, log=log, label=label, vmin=vmin,
-                          vmax=vmax)
+    return plot_box_field(sub, vals, _projected_title(grid, dims, how, title), cmap, ax=ax,
+                          log=log, label=label, vmin=vmin, vmax=vmax)
 
 
 def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
-                        ax: Axes | None = None, title: str = "Initial states attracted",
-                        block: int | Sequence[int] | str | None = "auto") -> Axes:
-    """Where the initial states that are *not* attracted start: percent attracted per region.
+                        ax: Axes | None = None, title: str = "Initial states not attracted",
+                        block: int | Sequence[int] | str | None = "auto", *,
+                        vmax: float = 100.0, final_states: bool = True) -> Axes:
+    """Where and how initial states fail: the percentage *not* attracted of each region.
 
     With a handful of initial states per box (8 in the paper) a single box's fraction is mostly
     sampling noise (one state more or less is 12.5 points), which hides the structure. The map
     therefore pools the boxes into ``block`` x ``block`` regions (``"auto"``: the smallest
     square block holding at least 64 initial states, enlarged up to twice that side to divide
-    the grid evenly; ``None`` or 1: single boxes) and draws the
-    percentage of each region's initial states attracted, on a colour scale from the smallest
-    region's value to 100 % (a map where every state is attracted is one colour at 100 %).
+    the grid evenly; ``None`` or 1: single boxes) and draws the percentage of each region's
+    initial states that are not in the target neighbourhood at the end, on the fixed scale
+    from 0 to ``vmax`` (100 % by default), so colours mean the same in every case's map.
+    Regions where every initial state is attracted are left blank (keyed "all attracted"),
+    so only the failing regions are coloured; the target set is outlined. With
+    ``final_states`` (and a result that records which states were attracted) the final states
+    of the states not attracted are drawn as dots: where the failing states end up.
     """
     grid = getattr(model, "grid", None)
     by_box = np.asarray(sim_result.attracted_by_box, dtype=float)
@@ -431,6 +570,30 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
     if grid.dim != 2:
         raise InputError("model", grid.shape, "Attraction maps are drawn for 2-d grids only.")
     S = int(sim_result.samples_per_box)
+    blocks = _blocks(block, grid, S)
+    xe, ye, failed, states = _pool_failures(grid, by_box, S, blocks)
+    pct = np.where(failed > 0, 100.0 * failed / states, np.nan)
+    if blocks != (1, 1):
+        title = (f"{title}\n(pooled over {blocks[0]} x {blocks[1]} boxes, "
+                 f"{blocks[0] * blocks[1] * S} initial states each)")
+    ax = _draw_field(grid.domain, xe, ye, pct, title, "plasma_r", ax, False,
+                     "initial states not attracted [%]", 0.0, float(vmax), None, None)
+    lost = ~np.asarray(sim_result.attracted, dtype=bool)
+    ends = np.asarray(sim_result.final_states, dtype=float)
+    if final_states and lost.shape == (ends.shape[0],) and lost.any():
+        ax.scatter(ends[lost, 0], ends[lost, 1], s=3.0, c="k", marker=".", linewidths=0,
+                   alpha=0.5, rasterized=True, label="final state of a state not attracted")
+    extra = []
+    if np.any(failed == 0):
+        from matplotlib.patches import Patch
+
+        extra.append(Patch(facecolor=ax.get_facecolor(), edgecolor="0.6",
+                           label="all attracted"))
+    return _model_key(ax, model, None, extra)
+
+
+def _blocks(block: int | Sequence[int] | str | None, grid: BoxGrid, S: int) -> tuple[int, int]:
+    """Boxes per region side of :func:`plot_attraction_map` (see its ``block``)."""
     if isinstance(block, str):
         if block != "auto":
             raise InputError("block", block, "Use 'auto', None or a positive integer (boxes "
@@ -440,32 +603,32 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
             b += 1
         # prefer a block size that divides both box counts (no ragged last region)
         even = [c for c in range(b, 2 * b + 1) if all(s % c == 0 for s in grid.shape)]
-        blocks = (even[0], even[0]) if even else (b, b)
-    elif block is None:
-        blocks = (1, 1)
-    else:
-        raw = np.broadcast_to(np.asarray(block), (2,))
-        if not all(int(v) == v and v >= 1 for v in raw):
-            raise InputError("block", block, "Give a positive integer number of boxes per "
-                             "region side (or one per dimension).")
-        blocks = (int(raw[0]), int(raw[1]))
-    # pool: region (i // b0, j // b1) holds box (i, j); every box has S initial states
+        return (even[0], even[0]) if even else (b, b)
+    if block is None:
+        return (1, 1)
+    raw = np.broadcast_to(np.asarray(block), (2,))
+    if not all(int(v) == v and v >= 1 for v in raw):
+        raise InputError("block", block, "Give a positive integer number of boxes per "
+                         "region side (or one per dimension).")
+    return (int(raw[0]), int(raw[1]))
+
+
+def _pool_failures(grid: BoxGrid, by_box: np.ndarray, S: int, blocks: tuple[int, int]
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Region edges ``xe``, ``ye`` and per region ``(nx, ny)`` the number of initial states
+    not attracted and of initial states: region ``(i // b0, j // b1)`` holds box ``(i, j)``,
+    every box has S initial states."""
     shape = grid.shape
     nx, ny = -(-shape[0] // blocks[0]), -(-shape[1] // blocks[1])
     mi = grid.multi_index(np.arange(grid.n_boxes))
     region = (mi[:, 0] // blocks[0]) * ny + mi[:, 1] // blocks[1]
-    pooled = (np.bincount(region, by_box, nx * ny)
-              / np.bincount(region, minlength=nx * ny)).reshape(nx, ny)
+    failed_by_box = np.rint(S * (1.0 - by_box))  # counts: S * fraction is an integer
+    failed = np.bincount(region, failed_by_box, nx * ny).reshape(nx, ny)
+    states = S * np.bincount(region, minlength=nx * ny).reshape(nx, ny).astype(float)
     w = grid.widths
     xe = np.minimum(grid.lower[0] + np.arange(nx + 1) * blocks[0] * w[0], grid.upper[0])
     ye = np.minimum(grid.lower[1] + np.arange(ny + 1) * blocks[1] * w[1], grid.upper[1])
-    pct = 100.0 * pooled
-    lo = float(np.floor(np.nanmin(pct) / 5.0) * 5.0)
-    if blocks != (1, 1):
-        title = (f"{title}\n(pooled over {blocks[0]} x {blocks[1]} boxes, "
-                 f"{blocks[0] * blocks[1] * S} initial states each)")
-    return _draw_field(grid.domain, xe, ye, pct, title, "viridis", ax, False,
-                       "initial states attracted [%]", min(lo, 99.0), 100.0, None, None)
+    return xe, ye, failed, states
 
 
 # ====================================================================== curves
@@ -516,7 +679,7 @@ def plot_attraction_curve(sim_result: SimulationResult, ax: Axes | None = None,
     ax.set_ylim(0, 105)
     ax.set_xlim(0, max(float(time[-1]), step or 1.0))
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right")
+    _key(ax)
     if title:
         ax.set_title(title)
     return ax
@@ -543,12 +706,64 @@ def _time_axis(t: float | np.ndarray | None, n: int, what: str) -> np.ndarray:
     return time
 
 
+def _domain_of(obj: Any) -> Domain | None:
+    """The :class:`~lmcontrol.Domain` given, or that of a system or grid (``.domain``) or of
+    a model (``.grid.domain``); None for None."""
+    if obj is None or isinstance(obj, Domain):
+        return obj
+    for dom in (getattr(obj, "domain", None), getattr(getattr(obj, "grid", None), "domain",
+                                                         None)):
+        if isinstance(dom, Domain):
+            return dom
+    raise InputError("domain", type(obj).__name__, "Pass an lmcontrol Domain "
+                     "(system.domain), or the system or model it belongs to.")
+
+
+def _state_label(domain: Domain | None, k: int, unwrapped: bool) -> str:
+    """Axis label of state coordinate k: the domain's ``"name [unit]"`` (``x{k}`` without a
+    domain), with ``" (unwrapped)"`` for an unwrapped periodic coordinate."""
+    label = domain.label(k) if domain is not None else f"x{k}"
+    return f"{label} (unwrapped)" if unwrapped else label
+
+
+def _equilibrium_lines(ax: Axes, domain: Domain, k: int, value: float,
+                       period: float | None) -> None:
+    """The equilibrium's coordinate k as dotted horizontal lines keyed once: the value, and
+    for an unwrapped coordinate its copies ``value + j * period`` within half a period of the
+    lines' range (the copy nearest to every drawn point, so a line that settles at a copy
+    ends on a drawn one)."""
+    ys = np.concatenate([np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines()])
+    ys = ys[np.isfinite(ys)]
+    copies = [0]
+    if period is not None and ys.size:
+        lo = np.ceil((ys.min() - value) / period - 0.5)
+        hi = np.floor((ys.max() - value) / period + 0.5)
+        copies = list(range(int(min(lo, 0)), int(max(hi, 0)) + 1))
+    key = f"equilibrium {domain.names[k]} = {value:g}"
+    if period is not None:
+        key += " (mod 2π)" if np.isclose(period, 2 * np.pi) else f" (mod {period:.4g})"
+    for n, j in enumerate(copies):
+        ax.axhline(value + j * period if period is not None else value, color="k", ls=":",
+                   lw=1.0, label=key if n == 0 else "_")
+
+
+def _unwrap(y: np.ndarray, period: float | None) -> np.ndarray:
+    """``y`` unwrapped with ``period`` (no step larger than half a period; the finite entries
+    only, NaN entries stay NaN); unchanged for None."""
+    if period is None:
+        return y
+    out = np.array(y, dtype=float, copy=True)
+    ok = np.isfinite(out)
+    out[ok] = np.unwrap(out[ok], period=float(period))
+    return out
+
+
 def _finish_time_axes(ax: Axes, t: Any, ylabel: str, title: str) -> Axes:
     """Time axis in seconds (time steps without a ``dt``), grid, legend and title."""
     ax.set_xlabel("time step" if t is None else "time [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
-    ax.legend()
+    _key(ax)
     if title:
         ax.set_title(title)
     return ax
@@ -581,13 +796,17 @@ def plot_trajectories(
     ax
         Axes to draw into.
     period
-        Period of a wrapped component: the line is broken where the component jumps by more
-        than half a period, instead of drawing the wrap as a vertical stroke. Default: the
-        domain's span when ``domain`` marks the component periodic, else no breaks.
+        Period of a wrapped component: the line is unwrapped (``np.unwrap`` with this period),
+        so it is continuous instead of jumping by a period where the stored state wraps.
+        Default: the domain's span when ``domain`` marks the component periodic, else none.
     ylabel
-        Label of the vertical axis (default ``domain.label(component)``, else ``x{component}``).
+        Label of the vertical axis (default ``domain.label(component)``, with
+        ``" (unwrapped)"`` for an unwrapped component; ``x{component}`` without a domain).
     domain
-        The state :class:`~lmcontrol.Domain` (``system.domain``): names, units and periodicity.
+        The state :class:`~lmcontrol.Domain`: names, units and periodicity; the system (or a
+        model, or a grid) is accepted for its domain. Given the system, its equilibrium's
+        value of the component is drawn dotted (with its copies a period apart where the
+        line is unwrapped) and keyed.
     title
         Axes title.
     """
@@ -599,23 +818,20 @@ def plot_trajectories(
         if tr.ndim != 2 or not (0 <= component < tr.shape[1]):
             raise InputError(name.replace(" ", "_"), tr,
                              f"Give a (steps + 1, q) trajectory with q > component={component}.")
-    if domain is not None and not isinstance(domain, Domain):
-        raise InputError("domain", type(domain).__name__, "Pass an lmcontrol Domain "
-                         "(system.domain).")
-    if period is None and domain is not None and domain.periodic[component]:
-        period = float(domain.span[component])
+    dom = _domain_of(domain)
+    if period is None and dom is not None and dom.periodic[component]:
+        period = float(dom.span[component])
     if ylabel is None:
-        ylabel = domain.label(component) if domain is not None else f"x{component}"
+        ylabel = _state_label(dom, component, unwrapped=period is not None)
     ax = _axes(ax)
     styles: dict[str, _LineStyle] = {"open loop": {"color": "tab:red", "ls": "--"},
                                      "closed loop": {"color": "tab:blue"}}
     for name, tr in trajs.items():
         time = _time_axis(t, tr.shape[0], name)
-        y = tr[:, component]
-        if period is not None:
-            jumps = np.nonzero(np.abs(np.diff(y)) > 0.5 * float(period))[0] + 1
-            time, y = np.insert(time, jumps, np.nan), np.insert(y, jumps, np.nan)
-        ax.plot(time, y, lw=1.8, label=name, **styles[name])
+        ax.plot(time, _unwrap(tr[:, component], period), lw=1.8, label=name, **styles[name])
+    eq = getattr(domain, "equilibrium", None)
+    if eq is not None and dom is not None:
+        _equilibrium_lines(ax, dom, component, float(np.asarray(eq)[component]), period)
     return _finish_time_axes(ax, t, ylabel, title)
 
 
@@ -630,7 +846,7 @@ def plot_simulated_trajectories(
     title: str | None = None,
 ) -> Axes:
     """Some of a closed-loop simulation's stored trajectories, one state component against
-    time (seconds with ``dt``, else time steps); wraps of a periodic component are broken.
+    time (seconds with ``dt``, else time steps); a periodic component is unwrapped.
 
     Parameters
     ----------
@@ -641,8 +857,8 @@ def plot_simulated_trajectories(
     ax
         Axes to draw into.
     domain
-        The state :class:`~lmcontrol.Domain` (``system.domain``): the axis label
-        (``domain.label(k)``) and the periodicity.
+        The state :class:`~lmcontrol.Domain` (or the system, model or grid, for its domain):
+        the axis label (``domain.label(k)``) and the periodicity.
     dt
         Sampling period in seconds (``system.dt``).
     n
@@ -656,24 +872,19 @@ def plot_simulated_trajectories(
                          "(simulate(..., store_trajectories=k) with k > 0).")
     if not 0 <= component < trajs.shape[2]:
         raise InputError("component", component, f"Give a state index in 0..{trajs.shape[2] - 1}.")
-    if domain is not None and not isinstance(domain, Domain):
-        raise InputError("domain", type(domain).__name__, "Pass an lmcontrol Domain "
-                         "(system.domain).")
+    dom = _domain_of(domain)
     n = min(int(n), trajs.shape[0])
     step = _dt(dt)
     time = _time_axis(step, trajs.shape[1], "the trajectories")
-    period = (float(domain.span[component])
-              if domain is not None and domain.periodic[component] else None)
+    period = float(dom.span[component]) if dom is not None and dom.periodic[component] else None
     ax = _axes(ax)
     for k in range(n):
-        t, y = time, trajs[k, :, component]
-        if period is not None:
-            jumps = np.nonzero(np.abs(np.diff(y)) > 0.5 * period)[0] + 1
-            t, y = np.insert(t, jumps, np.nan), np.insert(y, jumps, np.nan)
-        ax.plot(t, y, lw=1.0, alpha=0.8)
+        ax.plot(time, _unwrap(trajs[k, :, component], period), lw=1.0, alpha=0.8,
+                label=f"closed loop ({n} of {trajs.shape[0]} stored)" if k == 0 else "_")
     ax.set_xlabel("time step" if step is None else "time [s]")
-    ax.set_ylabel(domain.label(component) if domain is not None else f"x{component}")
+    ax.set_ylabel(_state_label(dom, component, unwrapped=period is not None))
     ax.grid(True, alpha=0.3)
+    _key(ax)
     ax.set_title(f"{n} closed-loop trajectories" if title is None else title)
     return ax
 
@@ -707,7 +918,8 @@ def plot_controls(
         Label of the vertical axis (``system.control_label(k)`` or
         :func:`control_label`); default ``u``.
     limits
-        The control set's bounds (``model.controls.min()``, ``.max()``), drawn dotted.
+        The control set's bounds (``model.controls.min()``, ``.max()``), drawn dotted and keyed
+        "control bounds".
     label
         Legend label.
     title
@@ -729,8 +941,11 @@ def plot_controls(
     ax.stairs(y, np.append(time, time[-1] + step), lw=1.8, color="tab:blue", label=label,
               baseline=None)
     if limits is not None:
-        for v in limits:
-            ax.axhline(float(v), color="0.5", ls=":", lw=1)
+        unit = ylabel[ylabel.rfind("[") + 1:-1] if ylabel and ylabel.endswith("]") else ""
+        key = "control bounds " + ", ".join(f"{float(v):g}" for v in limits)
+        for k, v in enumerate(limits):
+            ax.axhline(float(v), color="0.5", ls=":", lw=1,
+                       label=f"{key} {unit}".rstrip() if k == 0 else "_")
     return _finish_time_axes(ax, t, "u" if ylabel is None else ylabel, title)
 
 
@@ -740,18 +955,24 @@ def plot_phase_portrait(
     ax: Axes | None = None,
     trajectories: Any = None,
     title: str | None = None,
+    orbit_label: str = "orbit",
 ) -> Axes:
     """Phase portrait of the uncontrolled (u = 0) system at its nominal noise.
 
-    The vector field is approximated on a ``grid_density x grid_density`` grid by
+    The vector field ``f`` is approximated on a ``grid_density x grid_density`` grid by
     ``(step(x, 0, nominal) - x) / dt`` (``dt = system.dt``, else 1), with the difference of
-    periodic coordinates wrapped, and drawn with ``streamplot``. The equilibrium is marked.
+    periodic coordinates wrapped, and drawn with ``streamplot``. The streamlines are shaded by
+    the speed, each component taken relative to the domain's width in it,
+    ``|(f_0 / w_0, f_1 / w_1)|`` (the components have different units: rad/s and rad/s² for
+    the pendulum), in domain widths per second (per step without ``dt``), with a colour bar.
+    The equilibrium is marked; every mark and line is keyed in the legend below the axes.
 
     ``trajectories`` are orbits to overlay, computed beforehand (this function simulates
     nothing): a ``(T + 1, 2)`` array, an ``(n, T + 1, 2)`` array or a list of such, or a
     :class:`~lmcontrol.simulate.SimulationResult` (its stored trajectories). Open-loop orbits
     from seeded random states: ``lmcontrol.simulate.open_loop_trajectories(system, 8, steps)``.
-    A line is broken where a periodic coordinate wraps.
+    A line is broken where a periodic coordinate wraps (a phase plane has no room to unwrap
+    it); the first orbit is keyed ``orbit_label``.
     """
     if not isinstance(system, ControlledSystem):
         raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
@@ -772,19 +993,24 @@ def plot_phase_portrait(
     vel = diff / dt
     U, W = vel[:, 0].reshape(XX.shape), vel[:, 1].reshape(XX.shape)
     ax = _axes(ax)
-    speed = np.hypot(U, W)
-    ax.streamplot(gx, gy, U, W, color=speed, cmap="Greys", density=1.2, linewidth=0.8,
-                  arrowsize=0.8)
     span = dom.span
-    for tr in _orbits(trajectories):
+    speed = np.hypot(U / span[0], W / span[1])
+    stream = ax.streamplot(gx, gy, U, W, color=speed, cmap="Greys", density=1.2,
+                           linewidth=0.8, arrowsize=0.8)
+    per = "s" if system.dt is not None else "step"
+    ax.figure.colorbar(stream.lines, ax=ax).set_label(
+        f"speed of the flow, u = 0 [domain widths/{per}]")
+    for k, tr in enumerate(_orbits(trajectories)):
         # break the line where a periodic coordinate wraps
         jump = np.any(np.abs(np.diff(tr, axis=0)) > 0.5 * span, axis=1)
         tr_plot = tr.copy()
         if jump.any():
             tr_plot = np.insert(tr_plot, np.nonzero(jump)[0] + 1, np.nan, axis=0)
-        ax.plot(tr_plot[:, 0], tr_plot[:, 1], lw=1.2)
+        ax.plot(tr_plot[:, 0], tr_plot[:, 1], lw=1.2, label=orbit_label if k == 0 else "_")
     eq = system.equilibrium
-    ax.plot([eq[0]], [eq[1]], "r*", ms=10, label="equilibrium")
+    at = ", ".join(f"{dom.names[k]} = {eq[k]:g}" for k in range(2))
+    ax.plot([eq[0]], [eq[1]], "r*", ms=10, label=f"equilibrium ({at})")
+    _key(ax)
     ax.set_xlim(dom.lower[0], dom.upper[0])
     ax.set_ylim(dom.lower[1], dom.upper[1])
     ax.set_xlabel(dom.label(0))

@@ -366,13 +366,16 @@ def _case_figures(fig: _Figures, case: PaperCase, system: Any, model: Any, sol: 
                       reference=case.paper_attracted_fraction, dt=dt,
                       label=f"simulation ({100 * sim.attracted_fraction:.1f} % at the end)",
                       title=f"{head}\ninitial states attracted over time")
+    # one colour scale for every case (0-100 % not attracted): colours compare across cases
     names += fig.save(f"{c}_attraction_map", pl.plot_attraction_map, sim, model,
-                      title=f"{head}\ninitial states attracted after {sim.steps} steps")
+                      title=f"{head}\nwhere initial states are not attracted after "
+                            f"{sim.steps} steps")
     names += fig.save(f"{c}_control_map", pl.plot_control_map, model, sol.policy,
                       title=f"{head}\noptimal control per box")
     if case.all_figures:
         names += fig.save(f"{c}_lyapunov_measure", pl.plot_lyapunov_measure, model, sol.mu,
-                          title=f"{head}\nLyapunov measure of the closed loop")
+                          density=True,
+                          title=f"{head}\nLyapunov measure density of the closed loop")
         names += fig.save(f"{c}_value_function", pl.plot_value_function, model, sol.V,
                           title=f"{head}\noptimal cost")
         x0 = np.asarray(SAMPLE_X0)
@@ -382,7 +385,7 @@ def _case_figures(fig: _Figures, case: PaperCase, system: Any, model: Any, sol: 
         start = ", ".join(f"{system.domain.names[k]} = {x0[k]:g}" for k in range(x0.size))
         for k, comp in enumerate(system.domain.names):
             names += fig.save(f"{c}_trajectory_{comp}", pl.plot_trajectories, dt, open_loop,
-                              closed, component=k, domain=system.domain,
+                              closed, component=k, domain=system,
                               title=f"{head}\nsample trajectory from {start}")
         # the controls applied along the closed-loop trajectory: the same feedback law
         u = lmc.controller(model, sol, system=system)(closed[:-1])
