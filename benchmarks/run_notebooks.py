@@ -3,7 +3,8 @@
 Each notebook in ``notebooks/`` is executed in a fresh kernel as it is committed (the values of
 its ``parameters`` cell are the study's; ``--set NAME=VALUE`` overrides one, papermill-style, in
 an injected cell), with ``OUT`` pointing at ``<out>/<notebook>/``. Kept there: the executed
-notebook (outputs included), the figures the notebook saves and its computed ``conclusion.md``;
+notebook (outputs included), the figures the notebook saves, the table its conclusion is
+computed from (``results.csv``, one row per run, grid or gamma) and that ``conclusion.md``;
 ``<out>/conclusions.md`` collects every conclusion with the run's machine line and run time.
 The small values the test suite runs them at are in ``tests/test_notebooks.py``.
 
@@ -28,7 +29,6 @@ from common import RESULTS, machine
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
-
 
 
 def _override(text: str) -> tuple[str, object]:
