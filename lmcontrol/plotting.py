@@ -209,18 +209,22 @@ def plot_box_field(
         raise InputError("values", vals, f"Give one value per box: shape ({grid.n_boxes},).")
     xe = np.linspace(grid.lower[0], grid.upper[0], grid.shape[0] + 1)
     ye = np.linspace(grid.lower[1], grid.upper[1], grid.shape[1] + 1)
-    return _draw_field(grid.domain, xe, ye, vals.reshape(grid.shape), title, cmap, ax, log,
+    return _draw_field(grid.domain, xe, ye, vals.reshape(grid.shape), title, cmap, ax,
+                       "log" if log else "linear",
                        label, vmin, vmax, xlabel, ylabel)
 
 
 def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, title: str,
-                cmap: str, ax: Axes | None, log: bool, label: str | None, vmin: float | None,
+                cmap: str, ax: Axes | None, scale: str, label: str | None, vmin: float | None,
                 vmax: float | None, xlabel: str | None, ylabel: str | None) -> Axes:
-    """``Z[i, j]`` on the cell ``[xe[i], xe[i+1]] x [ye[j], ye[j+1]]``, with a colour bar."""
-    from matplotlib.colors import LogNorm, Normalize
+    """``Z[i, j]`` on the cell ``[xe[i], xe[i+1]] x [ye[j], ye[j+1]]``, with a colour bar;
+    ``scale`` is the colour scale: ``"linear"``, ``"log"`` or ``"sqrt"`` (a power norm with
+    exponent 1/2, which spreads the small values of a fixed 0-100 % scale)."""
+    from matplotlib.colors import LogNorm, Normalize, PowerNorm
 
     ax = _axes(ax)
     Z = Z.T  # rows: second dimension, columns: first dimension
+    log = scale == "log"
     if log:
         Z = np.where(Z > 0, Z, np.nan)
     Zm = np.ma.masked_invalid(Z)
@@ -229,7 +233,8 @@ def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, t
     hi = vmax if vmax is not None else (float(finite.max()) if finite.size else None)
     if lo is not None and hi is not None and lo == hi:
         lo, hi = (lo / 2, hi * 2) if log else (lo - 0.5, hi + 0.5)
-    norm = LogNorm(vmin=lo, vmax=hi) if log else Normalize(vmin=lo, vmax=hi)
+    norm = (LogNorm(vmin=lo, vmax=hi) if log else PowerNorm(0.5, vmin=lo, vmax=hi)
+            if scale == "sqrt" else Normalize(vmin=lo, vmax=hi))
     mesh = ax.pcolormesh(xe, ye, Zm, cmap=cmap, norm=norm, shading="flat")
     cbar = ax.figure.colorbar(mesh, ax=ax)
     if label:
@@ -556,7 +561,9 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
     square block holding at least 64 initial states, enlarged up to twice that side to divide
     the grid evenly; ``None`` or 1: single boxes) and draws the percentage of each region's
     initial states that are not in the target neighbourhood at the end, on the fixed scale
-    from 0 to ``vmax`` (100 % by default), so colours mean the same in every case's map.
+    from 0 to ``vmax`` (100 % by default), so colours mean the same in every case's map; the
+    scale is a square root (matplotlib's ``PowerNorm(0.5)``), which spreads the few percent
+    that a good controller loses over a visible part of the colour map.
     Regions where every initial state is attracted are left blank (keyed "all attracted"),
     so only the failing regions are coloured; the target set is outlined. With
     ``final_states`` (and a result that records which states were attracted) the final states
@@ -576,8 +583,11 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
     if blocks != (1, 1):
         title = (f"{title}\n(pooled over {blocks[0]} x {blocks[1]} boxes, "
                  f"{blocks[0] * blocks[1] * S} initial states each)")
-    ax = _draw_field(grid.domain, xe, ye, pct, title, "plasma_r", ax, False,
-                     "initial states not attracted [%]", 0.0, float(vmax), None, None)
+    ax = _draw_field(grid.domain, xe, ye, pct, title, "plasma_r", ax, "sqrt",
+                     "initial states not attracted [%] (square-root scale)", 0.0,
+                     float(vmax), None, None)
+    ticks = [t for t in (0, 1, 5, 10, 20, 40, 60, 80, 100) if t <= vmax]
+    ax.collections[-1].colorbar.set_ticks(ticks)  # type: ignore[union-attr]
     lost = ~np.asarray(sim_result.attracted, dtype=bool)
     ends = np.asarray(sim_result.final_states, dtype=float)
     if final_states and lost.shape == (ends.shape[0],) and lost.any():

@@ -1,6 +1,7 @@
 """Digests of what a run reports and draws, for the before/after identity tests
 (tests/test_identity.py, tests/test_cli.py): the numbers of the paper's table and every drawn
-line, image and collection of every figure, hashed exactly (hex floats, no rounding)."""
+line, image and collection of every figure with its colour limits, and every legend's
+entries, hashed exactly (hex floats, no rounding)."""
 
 from __future__ import annotations
 
@@ -20,15 +21,33 @@ def _h(*arrays: Any) -> str:
     return sha.hexdigest()[:16]
 
 
+def _limits(artist: Any) -> str:
+    """`` kind vmin vmax`` (the norm's class, hex limits; a power norm's exponent too) of a
+    colour-mapped artist, ``""`` for one without."""
+    norm = getattr(artist, "norm", None)
+    if getattr(artist, "get_array", lambda: None)() is None or norm is None \
+            or not norm.scaled():
+        return ""
+    kind = type(norm).__name__ + (f"({float(norm.gamma).hex()})" if hasattr(norm, "gamma")
+                                  else "")
+    return f" {kind} {float(norm.vmin).hex()} {float(norm.vmax).hex()}"
+
+
 def axes_digest(ax: Any) -> list[str]:
-    """One digest per drawn artist of ``ax``: lines (x, y), images (array), collections
-    (offsets and colour values), patches (their path's vertices), in drawing order."""
+    """One digest per drawn artist of ``ax``: lines (x, y), images (array and colour limits),
+    collections (offsets, colour values and colour limits), patches (their path's vertices),
+    in drawing order; then the legend's entries (its texts, hashed), where there is one."""
     out = [f"line {_h(*line.get_data())}" for line in ax.get_lines()]
-    out += [f"image {_h(im.get_array())}" for im in ax.get_images()]
+    out += [f"image {_h(im.get_array())}{_limits(im)}" for im in ax.get_images()]
     for c in ax.collections:
         arr = c.get_array()
-        out.append(f"collection {_h(c.get_offsets(), [] if arr is None else arr)}")
+        out.append(f"collection {_h(c.get_offsets(), [] if arr is None else arr)}"
+                   f"{_limits(c)}")
     out += [f"patch {_h(p.get_path().vertices)}" for p in ax.patches]
+    legend = ax.get_legend()
+    if legend is not None:
+        texts = json.dumps([t.get_text() for t in legend.get_texts()])
+        out.append(f"legend {hashlib.sha256(texts.encode()).hexdigest()[:16]}")
     return out
 
 

@@ -335,7 +335,9 @@ def test_attraction_map_pools_the_failures_on_a_fixed_scale(case, sim):
     assert (_mesh(ax).norm.vmin, _mesh(ax).norm.vmax) == (0.0, 100.0)
     assert _legend(ax) == ["final state of a state not attracted", "target set",
                            "all attracted"]
-    assert _colorbar_label(ax) == "initial states not attracted [%]"
+    assert _colorbar_label(ax) == "initial states not attracted [%] (square-root scale)"
+    assert type(_mesh(ax).norm).__name__ == "PowerNorm" and _mesh(ax).norm.gamma == 0.5
+    assert list(_mesh(ax).colorbar.get_ticks()) == [0, 1, 5, 10, 20, 40, 60, 80, 100]
     # 5 x 5 blocks: each region is the share of its 25 * S states not attracted
     ax = plotting.plot_attraction_map(sim, model, block=5)
     Z = np.ma.getdata(_mesh(ax).get_array()).reshape(2, 2).T
@@ -530,3 +532,24 @@ def test_box_field_rejects_wrong_length(case):
     _, model, _ = case
     with pytest.raises(InputError):
         plotting.plot_box_field(model.grid, np.zeros(7), "bad", "viridis")
+
+
+def test_the_figure_digest_sees_colour_limits_and_keys(case, sim):
+    """tests/figure_data.py (the identity golden's digests) changes when only a colour scale
+    or only a legend entry changes, so the golden guards both."""
+    from figure_data import axes_digest
+
+    _, model, _ = case
+    base = axes_digest(plotting.plot_attraction_map(sim, model))
+    assert axes_digest(plotting.plot_attraction_map(sim, model)) == base
+    assert axes_digest(plotting.plot_attraction_map(sim, model, vmax=50.0)) != base
+    field = np.linspace(1e-3, 1, model.n_boxes)
+    linear, log = (axes_digest(plotting.plot_box_field(model.grid, field, log=lg))
+                   for lg in (False, True))
+    assert linear != log  # the same data and limits, another colour scale
+    ax = plotting.plot_controls(0.1, np.ones(3), ylabel="u [N]", limits=(-1, 1))
+    other = plotting.plot_controls(0.1, np.ones(3), ylabel="u [N]", limits=(-1, 1),
+                                   label="other")
+    assert [d for d in axes_digest(ax) if not d.startswith("legend")] == \
+        [d for d in axes_digest(other) if not d.startswith("legend")]
+    assert axes_digest(ax) != axes_digest(other)
