@@ -217,8 +217,8 @@ def test_kernels_are_compiled_once_with_the_interleave_and_it_is_reset():
         noise=discrete_noise([0.0, 0.1], [0.5, 0.5]), cost=lambda x, u, xi: x[:, 0] ** 2,
         equilibrium=[0.0, 0.0])
     lmc.discretize(sys_, boxes=(6, 6), samples_per_box=3, quiet=True, engine="compiled")
-    image = kernels._kernels(field, (2, 1, 1))[1]
-    assert len(image.overloads) == 1
+    points = kernels._kernels(field, (2, 1, 1))[1]
+    assert len(points.overloads) == 1
 
     def axpy(a, b):
         for i in range(a.size):

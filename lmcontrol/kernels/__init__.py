@@ -109,7 +109,7 @@ def numba_available() -> bool:
 
 _LOCK = threading.RLock()
 _FIELDS: dict[int, tuple[Any, Any]] = {}
-_KERNELS: dict[tuple[str, tuple[int, int, int] | None], tuple[Any, Any, Any]] = {}
+_KERNELS: dict[tuple[str, tuple[int, int, int] | None], tuple[Any, Any]] = {}
 _NO_POINTS: set[tuple[str, tuple[int, int, int]]] = set()
 
 
@@ -123,7 +123,41 @@ def _numba() -> Any:
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from . import _compiled
 
+    if _WATCH[0] is None:
+        with _LOCK:
+            if _WATCH[0] is None:
+                _WATCH[0] = _compiled.CompileWatch(_compiling, _compiled_for)
     return _compiled
+
+
+#: The notice printed (once per process, on stderr) when a kernel starts compiling, that is when
+#: numba finds it neither in memory nor in its disk cache.
+COMPILE_NOTICE = ("lmcontrol: compiling numerical kernels (first run only, about a minute; "
+                  "`lmcontrol warmup` does it ahead) ...")
+
+_WATCH: list[Any] = [None]
+#: ``(kernel, signature, seconds, cpu_seconds)`` of every compilation of a kernel of lmcontrol
+#: in this process, in the order they ended (nested ones too: a kernel's time includes the
+#: functions compiled within it); loads from numba's disk cache are not compilations.
+COMPILATIONS: list[tuple[str, str, float, float]] = []
+
+
+def _compiling() -> None:
+    """A kernel of lmcontrol starts compiling (not loading from the cache): the notice."""
+    from ..progress import notice
+
+    notice("lmcontrol.kernels.compiling", COMPILE_NOTICE)
+
+
+def _compiled_for(name: str, signature: str, seconds: float, cpu: float,
+                  outermost: bool) -> None:
+    """A compilation ended: logged, and counted by the progress bars where outermost."""
+    from ..progress import add_compile_seconds
+
+    with _LOCK:
+        COMPILATIONS.append((name, signature, seconds, cpu))
+    if outermost:
+        add_compile_seconds(seconds)
 
 
 def field_digest(field: Callable[..., Any]) -> str:
@@ -198,8 +232,8 @@ def compiled_field(field: Callable[..., Any]) -> Any:
 
 
 def _kernels(field: Callable[..., Any], dims: tuple[int, int, int] | None
-             ) -> tuple[Any, Any, Any]:
-    """The compiled ``(flow, image_boxes, flow_points)`` of a field: with the point flow for
+             ) -> tuple[Any, Any]:
+    """The compiled ``(flow, flow_points)`` of a field: with the point flow for
     ``dims = (q, d, p)``, on the array flow alone for ``dims=None`` (and wherever the field
     proved not to compile for scalars)."""
     key = field_digest(field)
@@ -213,9 +247,11 @@ def _kernels(field: Callable[..., Any], dims: tuple[int, int, int] | None
         return hit
 
 
-def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *args: Any) -> None:
-    """Call kernel ``which`` (1: image_boxes, 2: flow_points) of ``field``; where its point flow
-    does not compile (a field written for arrays only), the array flow's kernel instead."""
+def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *args: Any) -> bool:
+    """Call kernel ``which`` (1: flow_points) of ``field``; where its point flow
+    does not compile (a field written for arrays only), the array flow's kernel instead.
+    Returns whether the point kernel ran (a block it could not integrate comes back NaN, for
+    :func:`_again` to integrate on the array flow)."""
     from numba.core.errors import NumbaError
 
     nk = _numba()
@@ -230,6 +266,20 @@ def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *arg
         kernel = _kernels(field, None)[which]
         nk.compile_interleaved(kernel, args)
     kernel(*args)
+    return (field_digest(field), dims) not in _NO_POINTS
+
+
+def _again(field: Callable[..., Any], which: int, bad: np.ndarray, block: int,
+           call: Callable[[int, int], tuple[Any, ...]]) -> None:
+    """Integrate again, on the array flow, every block of ``block`` rows with a row in ``bad``
+    (bool per row): ``call(r0, r1)`` gives the kernel's arguments for rows ``r0..r1-1``. The
+    blocks are those of the point kernel, so the images are those of one array-flow pass."""
+    nk = _numba()
+    for b in np.unique(np.flatnonzero(bad) // block):
+        args = call(int(b * block), int(min((b + 1) * block, bad.size)))
+        kernel = _kernels(field, None)[which]
+        nk.compile_interleaved(kernel, args)
+        kernel(*args)
 
 
 def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
@@ -262,17 +312,18 @@ def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
         ``(hi - lo, L', S)`` int64 flat box indices; -1 where the image left the domain (exit
         rule) or overflowed the index, -2 where it is not finite.
     """
-    S = points.shape[1]
-    out = np.empty((hi - lo, xis.shape[0], S), dtype=np.int64)
-    if hi <= lo:
+    n, S, q = hi - lo, points.shape[1], points.shape[2]
+    L = xis.shape[0]
+    out = np.empty((n, L, S), dtype=np.int64)
+    if n <= 0:
         return out
-    h = dt / substeps
-    block = max(1, BLOCK_POINTS // S)
-    u = _ro(u)
-    xis = _ro(xis)
-    dims = (int(points.shape[2]), int(u.size), int(xis.shape[1]))
-    _run(field, dims, 1, _ro(points), int(lo), int(hi), u, xis, float(h), int(substeps),
-         *_geometry(grid), exit == "saturate", int(block), out)
+    x = np.broadcast_to(points[lo:hi][None], (L, n, S, q)).reshape(L * n * S, q)
+    xi = np.broadcast_to(np.asarray(xis, dtype=float)[:, None, :], (L, n * S, xis.shape[1]))
+    y = flow_points(field, x, np.asarray(u, dtype=float)[None, :], xi.reshape(L * n * S, -1),
+                    dt, substeps)
+    idx = np.empty(y.shape[0], dtype=np.int64)
+    _numba().box_index_points(_ro(y), *_geometry(grid), exit == "saturate", -2, idx)
+    out[...] = idx.reshape(L, n, S).transpose(1, 0, 2)
     return out
 
 
@@ -286,7 +337,13 @@ def flow_points(field: Callable[..., Any], x: np.ndarray, u: np.ndarray, xi: np.
     out = np.empty_like(x)
     if x.shape[0]:
         dims = (int(x.shape[1]), int(u.shape[1]), int(xi.shape[1]))
-        _run(field, dims, 2, x, u, xi, float(dt / substeps), int(substeps), BLOCK_POINTS, out)
+
+        def rows(r0: int, r1: int) -> tuple[Any, ...]:
+            return (x[r0:r1], u[r0:r1], xi[r0:r1], float(dt / substeps), int(substeps),
+                    BLOCK_POINTS, out[r0:r1])
+
+        if _run(field, dims, 1, *rows(0, x.shape[0])):
+            _again(field, 1, ~np.isfinite(out).all(axis=1), BLOCK_POINTS, rows)
     return out
 
 
@@ -337,7 +394,7 @@ def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
     if not _pays(points.shape[0]):
         return None
     out = np.empty(points.shape[0], dtype=np.int64)
-    _numba().box_index_points(_ro(points), *_geometry(grid), exit == "saturate", out)
+    _numba().box_index_points(_ro(points), *_geometry(grid), exit == "saturate", -1, out)
     return out
 
 

@@ -33,6 +33,7 @@ points (:func:`compile_interleaved`), which changes the speed, never the bits.
 from __future__ import annotations
 
 import math
+import time
 import types
 from collections.abc import Callable
 from typing import Any, Literal, TypedDict
@@ -43,6 +44,7 @@ import numpy as np  # noqa: E402
 from llvmlite import ir as llvm_ir  # noqa: E402
 from numba import prange  # noqa: E402
 from numba.core import cgutils  # noqa: E402
+from numba.core import event as nb_event  # noqa: E402
 from numba.core import types as nbtypes  # noqa: E402
 from numba.core.compiler_lock import global_compiler_lock  # noqa: E402
 from numba.extending import intrinsic, overload  # noqa: E402
@@ -50,8 +52,8 @@ from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 
 from .elementary import sincos  # noqa: E402
 
-__all__ = ["specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector", "point_field",
-           "compile_interleaved", "INTERLEAVE"]
+__all__ = ["CompileWatch", "specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector",
+           "point_field", "compile_interleaved", "INTERLEAVE"]
 
 
 
@@ -70,6 +72,41 @@ class _KernelOptions(FieldOptions):
 #: not ZeroDivisionError), which also lets LLVM vectorize loops that divide.
 FIELD_OPTIONS: FieldOptions = {"error_model": "numpy"}
 _KERNEL: _KernelOptions = {"error_model": "numpy", "cache": True}
+
+# ---------------------------------------------------------------------------- compile events
+class CompileWatch(nb_event.Listener):
+    """Numba's ``numba:compile`` events (sent only when a function is really compiled, not
+    when it is loaded from the disk cache), for lmcontrol's own functions: ``start()`` as
+    the outermost compilation begins, ``end(name, signature, seconds, cpu_seconds,
+    outermost)`` as each ends (wall-clock and this thread's CPU seconds: compiling runs on the
+    calling thread). Registered with numba on construction, for the life of the process."""
+
+    def __init__(self, start: Callable[[], None],
+                 end: Callable[[str, str, float, float, bool], None]):
+        self._start, self._end = start, end
+        self._stack: list[tuple[float, float, bool]] = []
+        nb_event.register("numba:compile", self)
+
+    def on_start(self, event: Any) -> None:
+        ours = _ours(event.data["dispatcher"])
+        outer = not any(o for _, _, o in self._stack)
+        self._stack.append((time.perf_counter(), time.thread_time(), ours))
+        if ours and outer:
+            self._start()
+
+    def on_end(self, event: Any) -> None:
+        t0, c0, ours = self._stack.pop()
+        if ours:
+            disp = event.data["dispatcher"]
+            name = getattr(disp.py_func, "__qualname__", repr(disp))
+            sig = ", ".join(str(a) for a in event.data["args"])
+            self._end(name, sig, time.perf_counter() - t0, time.thread_time() - c0,
+                      not any(o for _, _, o in self._stack))
+
+
+def _ours(dispatcher: Any) -> bool:
+    return str(getattr(dispatcher.py_func, "__module__", "")).startswith("lmcontrol")
+
 
 # ---------------------------------------------------------------------------- sincos
 @intrinsic
@@ -299,9 +336,11 @@ INDEX_CHUNK = 4096
 @nb.njit(parallel=True, **_KERNEL)
 def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
                      span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
-                     saturate: bool, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (-1 for a
-    non-finite point, as there), parallel over chunks of :data:`INDEX_CHUNK` points."""
+                     saturate: bool, nonfinite: int,
+                     out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (``nonfinite`` for
+    a non-finite point: -1 in :meth:`BoxGrid.index`, -2 in the Ulam build, which reports it),
+    parallel over chunks of :data:`INDEX_CHUNK` points."""
     n, q = points.shape
     chunks = (n + INDEX_CHUNK - 1) // INDEX_CHUNK
     for c in prange(chunks):
@@ -310,7 +349,7 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
             for j in range(q):
                 col[j, 0] = points[k, j]
             r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
-            out[k] = -1 if r == -2 else r
+            out[k] = nonfinite if r == -2 else r
 
 
 @nb.njit(parallel=True, **_KERNEL)
@@ -441,49 +480,16 @@ def _no_points(x: np.ndarray, u: np.ndarray, xi: np.ndarray, h: float,
     return False
 
 
-def _image_boxes_template(points, lo, hi, u, xis, h, substeps, lower, widths, span, shape,
-                          periodic, saturate, block, out):  # pragma: no cover - compiled
-    """Box index of the image of every sample point of boxes ``lo..hi-1`` under control ``u``
-    and each noise value ``xis[l]``: ``out[i - lo, l, s]`` (-1 lost, -2 non-finite).
-
-    Parallel over blocks of ``block`` boxes; the points of a block are integrated together,
-    laid out coordinate-major ``(q, block * S)`` so that the field's loops vectorize.
-    """
-    S = points.shape[1]
-    q = points.shape[2]
-    n = hi - lo
-    nblocks = (n + block - 1) // block
-    for b in prange(nblocks):
-        i0 = lo + b * block
-        i1 = min(i0 + block, hi)
-        B = (i1 - i0) * S
-        x = np.empty((q, B))
-        ub = np.empty((u.shape[0], B))
-        xb = np.empty((xis.shape[1], B))
-        for c in range(B):
-            for j in range(u.shape[0]):
-                ub[j, c] = u[j]
-        for l in range(xis.shape[0]):
-            for i in range(i0, i1):
-                for s in range(S):
-                    c = (i - i0) * S + s
-                    for j in range(q):
-                        x[j, c] = points[i, s, j]
-            for c in range(B):
-                for j in range(xis.shape[1]):
-                    xb[j, c] = xis[l, j]
-            if not POINTS(x, ub, xb, h, substeps):
-                for i in range(i0, i1):
-                    for s in range(S):
-                        c = (i - i0) * S + s
-                        for j in range(q):
-                            x[j, c] = points[i, s, j]
-                FLOW(x, u, xis[l], h, substeps)
-            for i in range(i0, i1):
-                for s in range(S):
-                    c = (i - i0) * S + s
-                    out[i - lo, l, s] = _box_index(x, c, lower, widths, span, shape, periodic,
-                                                   saturate)
+@nb.njit(inline="always", **_KERNEL)
+def _nan_flow(x: np.ndarray, u: np.ndarray, xi: np.ndarray, h: float,
+              substeps: int) -> None:  # pragma: no cover - compiled
+    """The ``FLOW`` of the point kernels: NaN for every point of a block the point flow could
+    not integrate, which sends that block to the array kernels (:mod:`lmcontrol.kernels`
+    integrates it again there). The array flow is thus compiled only where it is needed."""
+    q, B = x.shape
+    for j in range(q):
+        for i in range(B):
+            x[j, i] = np.nan
 
 
 def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cover - compiled
@@ -561,23 +567,25 @@ def compile_interleaved(kernel: Any, args: tuple[object, ...]) -> None:
 
 
 def flow_kernels(field: Callable[..., object], suffix: str,
-                 dims: tuple[int, int, int] | None = None) -> tuple[object, object, object]:
-    """``(flow, image_boxes, flow_points)`` compiled for one vector field: with the point flows
-    for a field on ``dims = (q, d, p)`` (state, control, noise dimensions), or on the array flow
-    alone (``dims=None``)."""
-    flow = specialize(_rk4_template, suffix, False, FIELD=field)
+                 dims: tuple[int, int, int] | None = None) -> tuple[object, object]:
+    """``(flow, flow_points)`` compiled for one vector field: on the point flow
+    for a field on ``dims = (q, d, p)`` (state, control, noise dimensions; a block it cannot
+    integrate comes back NaN, and ``flow`` is :func:`_nan_flow`), or on the array flow alone
+    (``dims=None``)."""
     block: object  # the point flow, compiled
+    flow: object  # the array flow, compiled
     if dims is None:
         block = _no_points
+        flow = specialize(_rk4_template, suffix, False, FIELD=field)
     else:
+        flow = _nan_flow
         q, d, p = dims
         pfield = point_field(getattr(field, "py_func", field))
         suffix = f"{suffix}_p{q}_{d}_{p}"
         consts = {"PFIELD": pfield, "Q": q, "D": d, "P": p}
         block = specialize(_rk4_points_template, suffix, False, **consts)
-    image = specialize(_image_boxes_template, suffix, True, FLOW=flow, POINTS=block)
     points = specialize(_flow_points_template, suffix, True, FLOW=flow, POINTS=block)
-    return flow, image, points
+    return flow, points
 
 
 # ---------------------------------------------------------------------------- assembly
