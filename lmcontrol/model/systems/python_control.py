@@ -32,7 +32,7 @@ __all__ = ["from_python_control", "PythonControlMap"]
 DEFAULT_SUBSTEPS = 10
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity: params is a dict
 class PythonControlMap:
     """The map ``T(x, u, xi)`` of a python-control system's ``updfcn(t, x, u, params)``.
 
