@@ -245,7 +245,9 @@ def _grid_case(line, rs, gamma) -> None:
         while k > 0 and close[k - 1]:
             k -= 1
         assert f"{pct(fine['attracted'])} at {fine['n']}^2" in line
-        assert (f"from {solved.iloc[k]['n']}^2 on" in line) == (k < len(solved) - 1), line
+        within = re.findall(r"within 1 percentage point of it from (\d+)\^2 on", line)
+        assert within == ([str(solved.iloc[k]["n"])] if k < len(solved) - 1 else []), line
+        assert ("no coarser grid is within" in line) == (k == len(solved) - 1), line
     if len(known) >= 2:
         a, b = known.iloc[-2], known.iloc[-1]
         d = abs(b["gamma_max"] - a["gamma_max"]) / b["gamma_max"]
@@ -316,7 +318,7 @@ def check_gamma_study(conclusion, table, probe, values) -> None:
             assert text in line, (text, line)
     n_cases = table["case"].nunique()
     assert (f"in {short} of {n_cases} cases" in conclusion) or (
-        short == 0 and "already reaches that level in every case" in conclusion), conclusion
+        short == 0 and "already reaches that level in every case swept" in conclusion), conclusion
     measure = [p for p in probe["fig_measure"]["panels"] if p["title"]]
     first_case = table["case"].iloc[0]
     assert len(measure) == 3 and all(first_case in p["title"] for p in measure)
