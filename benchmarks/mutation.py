@@ -56,8 +56,9 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 
 #: Tests every module's selection starts with: the killing tests written for the survivors
-#: of earlier runs (fast, each checked against an independent computation).
-KILLERS = ("tests/test_mutants.py",)
+#: of earlier runs (fast, each checked against an independent computation): the full runs of
+#: the merged kernel's (``test_mutants_kernel.py``) first, then the earlier ones.
+KILLERS = ("tests/test_mutants_kernel.py", "tests/test_mutants.py")
 _SF = "tests/test_scale_free.py::"
 #: The scale-free tests (issue 19), trimmed: the reproducers for policy iteration and HiGHS at
 #: the two smallest scales, the property test for pi only (the other backends repeat the same
@@ -290,6 +291,10 @@ def main() -> None:
                     help="with --survivors-of: write that CSV's rows with the re-run mutants' "
                          "rows replaced (the others were killed there and stay so: the tests "
                          "only grew)")
+    ap.add_argument("--resume", type=Path, default=None,
+                    help="a CSV (e.g. the .partial.csv of a stopped run) whose rows are kept as "
+                         "they are: its mutants are not run again (killed stays killed, the "
+                         "tests only grow; rerun its survivors with --survivors-of)")
     args = ap.parse_args()
     names = list(ALL) if args.modules == "all" else args.modules.split(",")
     unknown = [n for n in names if n not in TARGETS]
@@ -302,6 +307,10 @@ def main() -> None:
     if args.quick:
         per = {n: 8 for n in names}
     only = _previous_survivors(args.survivors_of) if args.survivors_of else None
+    kept: dict[tuple[str, int, str], dict] = {}
+    if args.resume is not None:
+        with args.resume.open() as fh:
+            kept = {(r["module"], int(r["index"]), r["after"]): r for r in csv.DictReader(fh)}
     jobs = max(1, args.jobs)
     rows: list[dict] = []
     started = time.time()
@@ -336,7 +345,10 @@ def main() -> None:
             elif 0 < per.get(name, 0) < len(found):
                 chosen = sorted(random.Random(args.seed).sample(found, per[name]),
                                 key=lambda m: m.index)
-            print(f"\n{name}: {len(found)} mutants, running {len(chosen)} ({jobs} at a time); "
+            resumed = [kept[k] for m in chosen if (k := (name, m.index, m.after)) in kept]
+            chosen = [m for m in chosen if (name, m.index, m.after) not in kept]
+            print(f"\n{name}: {len(found)} mutants, {len(resumed)} kept from {args.resume}, "
+                  f"running {len(chosen)} ({jobs} at a time); "
                   f"tests {' '.join((*KILLERS, *tests))} take {base:.1f} s unmutated",
                   flush=True)
             limit = args.timeout_factor * base + 30
@@ -371,9 +383,11 @@ def main() -> None:
 
             with ThreadPoolExecutor(max_workers=jobs) as pool:
                 mine = list(pool.map(one, chosen))
+            mine = sorted([*resumed, *mine], key=lambda r: int(r["index"]))
             rows.extend(mine)
-            score = 100 * done[1] / max(len(chosen), 1)
-            print(f"{name}: {done[1]}/{len(chosen)} killed = {score:.1f} %", flush=True)
+            k = sum(r["outcome"].startswith("killed") for r in mine)
+            print(f"{name}: {k}/{len(mine)} killed = {100 * k / max(len(mine), 1):.1f} %",
+                  flush=True)
     if args.update and args.survivors_of:
         new = {(r["module"], str(r["index"]), r["after"]): r for r in rows}
         with args.survivors_of.open() as fh:
