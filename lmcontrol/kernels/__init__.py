@@ -6,11 +6,12 @@ spectral iterations) and :mod:`lmcontrol.simulate` (the closed-loop step); it im
 of lmcontrol but its own modules.
 
 A system whose map is the RK4 flow of a vector field (:class:`~lmcontrol.model.systems.RK4Flow`,
-e.g. ``ControlledSystem.from_vector_field``) runs through one compiled kernel: map evaluation,
-box indexing and the per-box assembly of the sparse rows in one pass, parallel over boxes
-(``numba.prange``), with memory proportional to a range of boxes plus the nonzeros. Without
-numba, or for a system with its own ``step``, everything runs through the pure-numpy path,
-which is also the reference the compiled path is tested against.
+e.g. ``ControlledSystem.from_vector_field``) runs through compiled kernels: one point kernel
+per field (the flow of every point; the Ulam build and the simulation share it), then the
+field-free box index and per-box assembly of the sparse rows, with memory proportional to a
+range of boxes plus the nonzeros. Without numba, or for a system with its own ``step``,
+everything runs through the pure-numpy path, which is also the reference the compiled path is
+tested against.
 
 The vector field is written once, in *coordinate-major* style, and serves both paths::
 
@@ -34,12 +35,20 @@ Its images differ from numpy's by a few ulp, so a sample whose image lies within
 box face may land in the neighbouring box: the build's tests bound the number of such samples
 (:data:`BOX_CHANGE_BOUND`) and the paper's models show none.
 
-Threads: the kernels run on numba's threads (``NUMBA_NUM_THREADS``, default all cores). Unless
-``OMP_WAIT_POLICY`` is set, lmcontrol sets it to ``PASSIVE`` before numba starts them: waiting
-threads then sleep instead of spinning, which pays on a machine shared with other work
-(``benchmarks/README.md``). Kernels are compiled on first use and cached on disk by numba
-(next to this module, or under ``NUMBA_CACHE_DIR``), under names that carry a digest of the
-vector field (:func:`field_digest`).
+Threads: every kernel is compiled serially and without the GIL, and runs on disjoint spans of
+rows in a pool of ``NUMBA_NUM_THREADS`` threads (numba's setting, default all cores): the
+same bits as one call on all rows, at half the compilation of numba's ``parallel=True``.
+Unless ``OMP_WAIT_POLICY`` is set, lmcontrol sets it to ``PASSIVE`` before importing numba
+(should numba start OpenMP threads of its own, waiting ones sleep instead of spinning).
+
+Compilation: each kernel is compiled on its first use, for one type per argument (inputs are
+passed read-only and C-contiguous, :func:`_ro`), and cached on disk by numba (next to this
+module, or under ``NUMBA_CACHE_DIR``), under names that carry a digest of the vector field
+(:func:`field_digest`). The first compilation in a process prints :data:`COMPILE_NOTICE`
+once on stderr (not a load from the cache; silenced by ``quiet``), progress bars leave
+compilation out of their estimates (:mod:`lmcontrol.progress`), :data:`COMPILATIONS` lists
+what was compiled, and :func:`warmup` (``lmcontrol warmup``) compiles the default job's
+kernels ahead.
 """
 
 from __future__ import annotations
@@ -74,6 +83,9 @@ __all__ = [
     "COMPILED_INDEX_MIN",
     "warmup",
     "warmup_field",
+    "WARMUP_FIELDS",
+    "COMPILE_NOTICE",
+    "COMPILATIONS",
 ]
 
 #: Whether numba can be imported (checked without importing it; tests monkeypatch this flag).
@@ -247,37 +259,77 @@ def _kernels(field: Callable[..., Any], dims: tuple[int, int, int] | None
         return hit
 
 
-def _run(field: Callable[..., Any], dims: tuple[int, int, int], which: int, *args: Any) -> bool:
-    """Call kernel ``which`` (1: flow_points) of ``field``; where its point flow
-    does not compile (a field written for arrays only), the array flow's kernel instead.
+_POOL: list[Any] = [None]
+#: The least rows a thread gets: points of the box index and the wrap, boxes of the assembly
+#: and the Bellman sweep (fewer are not worth a thread).
+_SPAN_POINTS = 4096
+_SPAN_BOXES = 64
+
+
+def _threads() -> int:
+    """Threads the kernels run on: numba's ``NUMBA_NUM_THREADS`` (default: every core)."""
+    from numba.core import config
+
+    return max(1, int(getattr(config, "NUMBA_NUM_THREADS", 1)))  # set at run time: no stub
+
+
+def _rows_in_threads(kernel: Any, rows: Callable[[int, int], tuple[Any, ...]], n: int,
+                     step: int) -> None:
+    """``kernel(*rows(r0, r1))`` over ``0..n-1`` cut into one span per thread (each a multiple
+    of ``step`` rows but the last), the spans run at once in a pool of threads (the kernels
+    release the GIL). The kernel is compiled first, here; the spans are disjoint, so the
+    result is that of one call on all rows, bit for bit."""
+    if n <= 0:
+        return
+    _numba().ensure_compiled(kernel, rows(0, n))
+    share = -(n // -_threads())  # ceil(n / threads)
+    per = -(share // -step) * step  # rounded up to a multiple of step
+    spans = [(r, min(r + per, n)) for r in range(0, n, per)]
+    if len(spans) <= 1:
+        kernel(*rows(0, n))
+        return
+    with _LOCK:
+        if _POOL[0] is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL[0] = ThreadPoolExecutor(_threads(), thread_name_prefix="lmcontrol-kernels")
+    for _ in _POOL[0].map(lambda span: kernel(*rows(*span)), spans):
+        pass
+
+
+def _run(field: Callable[..., Any], dims: tuple[int, int, int],
+         rows: Callable[[int, int], tuple[Any, ...]], n: int) -> bool:
+    """The point kernel of ``field`` (:func:`flow_points`) on rows ``0..n-1``; where its point
+    flow does not compile (a field written for arrays only), the array flow's kernel instead.
     Returns whether the point kernel ran (a block it could not integrate comes back NaN, for
     :func:`_again` to integrate on the array flow)."""
     from numba.core.errors import NumbaError
 
     nk = _numba()
     try:
-        kernel = _kernels(field, dims)[which]
-        nk.compile_interleaved(kernel, args)
+        kernel = _kernels(field, dims)[1]
+        nk.compile_interleaved(kernel, rows(0, n))
     except NumbaError:
         with _LOCK:
             if (field_digest(field), dims) in _NO_POINTS:
                 raise
             _NO_POINTS.add((field_digest(field), dims))
-        kernel = _kernels(field, None)[which]
-        nk.compile_interleaved(kernel, args)
-    kernel(*args)
+        kernel = _kernels(field, None)[1]
+        nk.compile_interleaved(kernel, rows(0, n))
+    _rows_in_threads(kernel, rows, n, BLOCK_POINTS)
     return (field_digest(field), dims) not in _NO_POINTS
 
 
-def _again(field: Callable[..., Any], which: int, bad: np.ndarray, block: int,
-           call: Callable[[int, int], tuple[Any, ...]]) -> None:
-    """Integrate again, on the array flow, every block of ``block`` rows with a row in ``bad``
-    (bool per row): ``call(r0, r1)`` gives the kernel's arguments for rows ``r0..r1-1``. The
-    blocks are those of the point kernel, so the images are those of one array-flow pass."""
+def _again(field: Callable[..., Any], bad: np.ndarray,
+           rows: Callable[[int, int], tuple[Any, ...]]) -> None:
+    """Integrate again, on the array flow, every block of :data:`BLOCK_POINTS` rows with a row
+    in ``bad`` (bool per row): ``rows(r0, r1)`` gives the kernel's arguments for rows
+    ``r0..r1-1``. The blocks are those of the point kernel, so the images are those of one
+    array-flow pass."""
     nk = _numba()
-    for b in np.unique(np.flatnonzero(bad) // block):
-        args = call(int(b * block), int(min((b + 1) * block, bad.size)))
-        kernel = _kernels(field, None)[which]
+    kernel = _kernels(field, None)[1]
+    for b in np.unique(np.flatnonzero(bad) // BLOCK_POINTS):
+        args = rows(int(b * BLOCK_POINTS), int(min((b + 1) * BLOCK_POINTS, bad.size)))
         nk.compile_interleaved(kernel, args)
         kernel(*args)
 
@@ -321,8 +373,7 @@ def image_boxes(field: Callable[..., Any], points: np.ndarray, lo: int, hi: int,
     xi = np.broadcast_to(np.asarray(xis, dtype=float)[:, None, :], (L, n * S, xis.shape[1]))
     y = flow_points(field, x, np.asarray(u, dtype=float)[None, :], xi.reshape(L * n * S, -1),
                     dt, substeps)
-    idx = np.empty(y.shape[0], dtype=np.int64)
-    _numba().box_index_points(_ro(y), *_geometry(grid), exit == "saturate", -2, idx)
+    idx = _index_points(y, grid, exit, -2)
     out[...] = idx.reshape(L, n, S).transpose(1, 0, 2)
     return out
 
@@ -342,8 +393,8 @@ def flow_points(field: Callable[..., Any], x: np.ndarray, u: np.ndarray, xi: np.
             return (x[r0:r1], u[r0:r1], xi[r0:r1], float(dt / substeps), int(substeps),
                     BLOCK_POINTS, out[r0:r1])
 
-        if _run(field, dims, 1, *rows(0, x.shape[0])):
-            _again(field, 1, ~np.isfinite(out).all(axis=1), BLOCK_POINTS, rows)
+        if _run(field, dims, rows, x.shape[0]):
+            _again(field, ~np.isfinite(out).all(axis=1), rows)
     return out
 
 
@@ -352,9 +403,15 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
     ``idx[i, l, s]`` is the box of sample s of row i under noise value l (negative: dropped);
     entry ``(i, j)`` is the sum of ``probs[l]`` over the images in box j, added in ``(l, s)``
-    order, divided by S (compiled, parallel over rows).
+    order, divided by S (compiled, rows in parallel).
     """
-    counts, cols, vals = _numba().assemble_rows(_ro(idx, np.int64), _ro(probs))
+    idx, probs = _ro(idx, np.int64), _ro(probs)
+    n, L, S = idx.shape
+    counts = np.zeros(n, dtype=np.int64)
+    cols = np.empty((n, L * S), dtype=np.int64)
+    vals = np.empty((n, L * S))
+    _rows_in_threads(_numba().assemble_rows, lambda r0, r1: (
+        idx[r0:r1], probs, counts[r0:r1], cols[r0:r1], vals[r0:r1]), n, _SPAN_BOXES)
     indptr = np.zeros(counts.size + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
     keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
@@ -383,8 +440,9 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
             or not _pays(points.shape[0])):
         return None
     code = np.empty(points.shape[0], dtype=np.int8)
-    _numba().settle_points(points, _ro(domain.lower), _ro(domain.upper), _ro(domain.span),
-                           _ro(domain.periodic, bool), bool(saturate), code)
+    box = (_ro(domain.lower), _ro(domain.upper), _ro(domain.span), _ro(domain.periodic, bool))
+    _rows_in_threads(_numba().settle_points, lambda r0, r1: (
+        points[r0:r1], *box, bool(saturate), code[r0:r1]), points.shape[0], _SPAN_POINTS)
     return code
 
 
@@ -393,8 +451,16 @@ def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
     when the compiled path is not worth it or not available (the caller uses numpy)."""
     if not _pays(points.shape[0]):
         return None
+    return _index_points(points, grid, exit, -1)
+
+
+def _index_points(points: np.ndarray, grid: Any, exit: str, nonfinite: int) -> np.ndarray:
+    """The box index of every row of ``points``, ``nonfinite`` for a non-finite point."""
+    points, geometry = _ro(points), _geometry(grid)
     out = np.empty(points.shape[0], dtype=np.int64)
-    _numba().box_index_points(_ro(points), *_geometry(grid), exit == "saturate", -1, out)
+    _rows_in_threads(_numba().box_index_points, lambda r0, r1: (
+        points[r0:r1], *geometry, exit == "saturate", nonfinite, out[r0:r1]),
+        points.shape[0], _SPAN_POINTS)
     return out
 
 
@@ -412,8 +478,10 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     TV = np.empty(n)
     u = np.empty(n, dtype=np.int64)
     indptr, indices, data = box_major
-    _numba().bellman_sweep(_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data),
-                           _ro(G1), _ro(V), float(gamma), TV, u)
+    args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), _ro(G1), _ro(V),
+            float(gamma))
+    _rows_in_threads(_numba().bellman_sweep, lambda j0, j1: (*args, j0, j1, TV, u), n,
+                     _SPAN_BOXES)
     return TV, u
 
 

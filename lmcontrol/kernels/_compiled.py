@@ -3,7 +3,7 @@
 Two kinds of function live here:
 
 * module-level compiled helpers (``njit(cache=True)``): the polynomial ``sincos``, the box index
-  of one point, the per-box assembly of Ulam rows;
+  of points, the domain's wrap and clip, the per-box assembly of Ulam rows, the Bellman sweep;
 * *templates*: plain functions that call a global ``FIELD`` (the user's vector field) or
   ``FLOW`` (its RK4 flow). :func:`specialize` copies a template's code into a new function whose
   globals hold the field, so numba inlines the field into the kernel and caches the result on
@@ -20,8 +20,14 @@ order, so their images are bit for bit the same. The point flow is used where th
 compiles for scalars (arithmetic, ``np.*`` and ``math.*`` functions, :func:`sincos`); its
 ``sincos`` is the polynomial without the branch to the C library (which would stop the
 vectorization): an argument beyond the polynomial's range gives NaN, and a block with a
-non-finite image is integrated again by the array flow, which handles such arguments. A field
-that does not compile for scalars runs on the array flow alone.
+non-finite image is integrated again by the array flow (compiled then, and only then), which
+handles such arguments. A field that does not compile for scalars runs on the array flow alone.
+
+Compiling less: every kernel is compiled serially and without the GIL, and
+:mod:`lmcontrol.kernels` runs it on disjoint rows in several threads (``parallel=True`` would
+double each kernel's compilation); each takes read-only C-contiguous inputs of one dtype, so
+it has one specialization; one point kernel per field serves the Ulam build (followed by the
+field-free box index) and the simulation alike.
 
 Nothing here is fast-math: without ``fastmath`` LLVM neither reassociates nor contracts to FMA,
 so the compiled RK4 performs the numpy path's operations in the numpy path's order, and the only
@@ -42,7 +48,6 @@ import llvmlite.binding as llvm  # noqa: E402
 import numba as nb  # noqa: E402
 import numpy as np  # noqa: E402
 from llvmlite import ir as llvm_ir  # noqa: E402
-from numba import prange  # noqa: E402
 from numba.core import cgutils  # noqa: E402
 from numba.core import event as nb_event  # noqa: E402
 from numba.core import types as nbtypes  # noqa: E402
@@ -53,7 +58,7 @@ from numba.np.arrayobj import make_array, populate_array  # noqa: E402
 from .elementary import sincos  # noqa: E402
 
 __all__ = ["CompileWatch", "specialize", "assemble_rows", "FIELD_OPTIONS", "stack_vector",
-           "point_field", "compile_interleaved", "INTERLEAVE"]
+           "point_field", "compile_interleaved", "ensure_compiled", "INTERLEAVE"]
 
 
 
@@ -66,12 +71,16 @@ class FieldOptions(TypedDict):
 
 class _KernelOptions(FieldOptions):
     cache: bool
+    nogil: bool
 
 
 #: Options every compiled vector field gets: numpy's error model (x / 0 is inf, as in numpy,
 #: not ZeroDivisionError), which also lets LLVM vectorize loops that divide.
 FIELD_OPTIONS: FieldOptions = {"error_model": "numpy"}
-_KERNEL: _KernelOptions = {"error_model": "numpy", "cache": True}
+#: Options of every kernel: cached on disk, and without the GIL, so that
+#: :mod:`lmcontrol.kernels` runs it on several threads at once over disjoint rows (a kernel
+#: compiled serially costs about half the compilation of one with ``parallel=True``).
+_KERNEL: _KernelOptions = {"error_model": "numpy", "cache": True, "nogil": True}
 
 # ---------------------------------------------------------------------------- compile events
 class CompileWatch(nb_event.Listener):
@@ -329,37 +338,30 @@ def _box_index(x: np.ndarray, c: int, lower: np.ndarray, widths: np.ndarray,
     return flat
 
 
-#: Points per chunk of :func:`box_index_points` (one thread each).
-INDEX_CHUNK = 4096
-
-
-@nb.njit(parallel=True, **_KERNEL)
+@nb.njit(**_KERNEL)
 def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
                      span: np.ndarray, shape: np.ndarray, periodic: np.ndarray,
                      saturate: bool, nonfinite: int,
                      out: np.ndarray) -> None:  # pragma: no cover - compiled
     """:meth:`BoxGrid.index` of the rows of ``points`` (n, q) into ``out`` (``nonfinite`` for
-    a non-finite point: -1 in :meth:`BoxGrid.index`, -2 in the Ulam build, which reports it),
-    parallel over chunks of :data:`INDEX_CHUNK` points."""
+    a non-finite point: -1 in :meth:`BoxGrid.index`, -2 in the Ulam build, which reports it)."""
     n, q = points.shape
-    chunks = (n + INDEX_CHUNK - 1) // INDEX_CHUNK
-    for c in prange(chunks):
-        col = np.empty((q, 1))
-        for k in range(c * INDEX_CHUNK, min((c + 1) * INDEX_CHUNK, n)):
-            for j in range(q):
-                col[j, 0] = points[k, j]
-            r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
-            out[k] = nonfinite if r == -2 else r
+    col = np.empty((q, 1))
+    for k in range(n):
+        for j in range(q):
+            col[j, 0] = points[k, j]
+        r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
+        out[k] = nonfinite if r == -2 else r
 
 
-@nb.njit(parallel=True, **_KERNEL)
+@nb.njit(**_KERNEL)
 def settle_points(points: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
                   periodic: np.ndarray, saturate: bool,
                   code: np.ndarray) -> None:  # pragma: no cover - compiled
     """:meth:`Domain.settle` of the rows of ``points`` (in place) into ``code``: numpy's wrap
     ``lower + mod(v - lower, span)`` (:func:`_pymod`), its clip, and the same tests."""
     n, q = points.shape
-    for k in prange(n):
+    for k in range(n):
         finite = True
         inside = True
         for j in range(q):
@@ -493,12 +495,12 @@ def _nan_flow(x: np.ndarray, u: np.ndarray, xi: np.ndarray, h: float,
 
 
 def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cover - compiled
-    """``out[k] = FLOW(x[k], u[k], xi[k])`` for every point (rows), parallel over blocks."""
+    """``out[k] = FLOW(x[k], u[k], xi[k])`` for every point (rows), block by block."""
     n, q = x.shape
     d = u.shape[1]
     p = xi.shape[1]
     nblocks = (n + block - 1) // block
-    for b in prange(nblocks):
+    for b in range(nblocks):
         k0 = b * block
         k1_ = min(k0 + block, n)
         B = k1_ - k0
@@ -523,8 +525,7 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
                 out[k0 + c, j] = xs[j, c]
 
 
-def specialize(template: Callable[..., object], suffix: str, parallel: bool, **inject: object
-               ) -> object:
+def specialize(template: Callable[..., object], suffix: str, **inject: object) -> object:
     """A compiled copy of ``template`` whose globals also hold ``inject`` (e.g. ``FIELD``).
 
     The copy's qualified name carries ``suffix`` (the field's digest), so numba's on-disk cache
@@ -538,7 +539,7 @@ def specialize(template: Callable[..., object], suffix: str, parallel: bool, **i
     fn.__qualname__ = fn.__name__
     fn.__module__ = template.__module__
     fn.__doc__ = template.__doc__
-    return nb.njit(parallel=parallel, **_KERNEL)(fn)
+    return nb.njit(**_KERNEL)(fn)
 
 
 #: Vector iterations that LLVM's loop vectorizer interleaves in the flow kernels' loops. The
@@ -566,6 +567,14 @@ def compile_interleaved(kernel: Any, args: tuple[object, ...]) -> None:
             llvm.set_option("lmcontrol", f"{_INTERLEAVE_OPTION}=0")
 
 
+def ensure_compiled(kernel: Any, args: tuple[object, ...]) -> None:
+    """Compile ``kernel`` for ``args`` (or load it from numba's disk cache) unless it is, in
+    the calling thread: before :mod:`lmcontrol.kernels` runs it in several threads."""
+    sig = tuple(nb.typeof(a) for a in args)
+    if sig not in kernel.overloads:
+        kernel.compile(sig)
+
+
 def flow_kernels(field: Callable[..., object], suffix: str,
                  dims: tuple[int, int, int] | None = None) -> tuple[object, object]:
     """``(flow, flow_points)`` compiled for one vector field: on the point flow
@@ -576,35 +585,32 @@ def flow_kernels(field: Callable[..., object], suffix: str,
     flow: object  # the array flow, compiled
     if dims is None:
         block = _no_points
-        flow = specialize(_rk4_template, suffix, False, FIELD=field)
+        flow = specialize(_rk4_template, suffix, FIELD=field)
     else:
         flow = _nan_flow
         q, d, p = dims
         pfield = point_field(getattr(field, "py_func", field))
         suffix = f"{suffix}_p{q}_{d}_{p}"
         consts = {"PFIELD": pfield, "Q": q, "D": d, "P": p}
-        block = specialize(_rk4_points_template, suffix, False, **consts)
-    points = specialize(_flow_points_template, suffix, True, FLOW=flow, POINTS=block)
+        block = specialize(_rk4_points_template, suffix, **consts)
+    points = specialize(_flow_points_template, suffix, FLOW=flow, POINTS=block)
     return flow, points
 
 
 # ---------------------------------------------------------------------------- assembly
-@nb.njit(parallel=True, **_KERNEL)
-def assemble_rows(idx: np.ndarray, probs: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+@nb.njit(**_KERNEL)
+def assemble_rows(idx: np.ndarray, probs: np.ndarray, counts: np.ndarray, cols: np.ndarray,
+                  vals: np.ndarray) -> None:  # pragma: no cover - compiled
     """Ulam rows of a box range from the box of every image, ``idx[i, l, s]`` (< 0: dropped).
 
     Row i gets, for every distinct column j among its images, ``(sum of probs[l] over its
-    images in box j, added in (l, s) order) / S``. Returns ``(counts, cols, vals)``: row i's
-    entries are ``cols[i, :counts[i]]`` (sorted) and ``vals[i, :counts[i]]``. Memory: the box
-    range times the ``L * S`` images of a box, never the whole grid.
+    images in box j, added in (l, s) order) / S``, into ``counts, cols, vals``: row i's
+    entries are ``cols[i, :counts[i]]`` (sorted) and ``vals[i, :counts[i]]`` (``cols`` and
+    ``vals`` have ``L * S`` columns). Memory: the box range times the ``L * S`` images of a
+    box, never the whole grid.
     """
     n, L, S = idx.shape
-    cap = L * S
-    cols = np.empty((n, cap), dtype=np.int64)
-    vals = np.empty((n, cap))
-    counts = np.zeros(n, dtype=np.int64)
-    for i in prange(n):
+    for i in range(n):
         k = 0
         for l in range(L):
             w = probs[l]
@@ -637,20 +643,19 @@ def assemble_rows(idx: np.ndarray, probs: np.ndarray
         for a in range(k):
             vals[i, a] = vals[i, a] / S
         counts[i] = k
-    return counts, cols, vals
 
 
 # ---------------------------------------------------------------------------- Bellman sweep
-@nb.njit(parallel=True, **_KERNEL)
+@nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,
-                  V: np.ndarray, gamma: float, TV: np.ndarray,
+                  V: np.ndarray, gamma: float, j0: int, j1: int, TV: np.ndarray,
                   u: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``TV[j] = min_a G1[a, j] + gamma (P_a V)_j`` and ``u[j]`` its first argmin, for the
-    box-major CSR (row ``j M + a`` is row j of ``P_a``: a box's rows are adjacent in memory),
-    parallel over boxes; each product is summed in the row's stored order from 0, as scipy's
-    CSR product does."""
-    M, n = G1.shape
-    for j in prange(n):
+    """``TV[j] = min_a G1[a, j] + gamma (P_a V)_j`` and ``u[j]`` its first argmin for the
+    boxes ``j0 <= j < j1``, for the box-major CSR (row ``j M + a`` is row j of ``P_a``: a box's
+    rows are adjacent in memory); each product is summed in the row's stored order from 0, as
+    scipy's CSR product does."""
+    M = G1.shape[0]
+    for j in range(j0, j1):
         best = np.inf
         arg = 0
         for a in range(M):
