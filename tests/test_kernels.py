@@ -551,3 +551,42 @@ def test_default_substeps_reproduce_the_system():
     assert_same_model(lmc.discretize(sys_, **kw),
                       lmc.discretize(lmc.systems.cart_pendulum(noise="erasure", substeps=7),
                                      substeps=2, **kw))
+
+
+#: In a fresh numba cache: warmup, then the paper's main job at a small size with a
+#: simulation large enough for the compiled box index and wrap; prints what warmup compiled
+#: and what the job compiled after it.
+AFTER_WARMUP = """
+import json
+import lmcontrol as lmc
+import lmcontrol.kernels as k
+k.warmup(quiet=True)
+warm = sorted({c[0].split("__")[0] for c in k.COMPILATIONS})
+n = len(k.COMPILATIONS)
+for noise in ("damping", "erasure"):
+    system = lmc.systems.cart_pendulum(noise=noise, substeps=2)
+    model = lmc.discretize(system, boxes=(24, 24), samples_per_box=2, seed=0, quiet=True)
+    sol = lmc.solve(model, gamma=1.05, solver="pi")
+    lmc.simulate(system, model, sol.policy, samples_per_box=8, steps=3, seed=1, exit="both",
+                 quiet=True)
+    lmc.trajectory(system, [2.0, 0.0], steps=3, policy=sol.policy, model=model, seed=1)
+print(json.dumps([warm, [c[:2] for c in k.COMPILATIONS[n:]]]))
+"""
+
+
+@needs_numba
+def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
+    """After :func:`warmup`, the paper's steps (build, solve, simulate, trajectory, for both
+    of its fields) compile nothing: one specialization per kernel, all made ahead."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    run = subprocess.run([sys.executable, "-c", AFTER_WARMUP], capture_output=True, text=True,
+                         env=env, timeout=900, check=True)
+    warm, after = json.loads(run.stdout.strip().splitlines()[-1])
+    assert after == []
+    assert {"assemble_rows", "bellman_sweep", "box_index_points", "settle_points",
+            "_flow_points_template"} <= set(warm)
