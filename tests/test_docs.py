@@ -16,6 +16,8 @@ import re
 import shlex
 import subprocess
 import sys
+import textwrap
+import types
 from pathlib import Path
 
 import pytest
@@ -151,6 +153,140 @@ def test_the_name_list_covers_api_md() -> None:
     assert written - set(API_NAMES) == set(), "add these API.md names to API_NAMES"
 
 
+def _longest_module(name: str) -> tuple[object, list[str]] | None:
+    """``(module, rest)``: the longest prefix of ``name`` that ``import_module`` imports and
+    the parts after it (None when not even the first part imports)."""
+    parts = name.split(".")
+    for k in range(len(parts), 0, -1):
+        try:
+            return importlib.import_module(".".join(parts[:k])), parts[k:]
+        except ImportError:
+            continue
+    return None
+
+
+def unimportable(entries: list[tuple[str, str]]) -> list[str]:
+    """The Python objects of an inventory ``[(name, role)]`` that do not import by the path
+    their page gives: ``from M import A`` (then ``A.b``, ...) with M the longest prefix that
+    imports as a module. A module reached only as an attribute (``lmcontrol.systems`` when it
+    was ``lmcontrol.model.systems`` re-exported: ``from lmcontrol.systems import ...`` then
+    fails) is refused; a dataclass field or an annotated attribute counts, as in
+    :func:`_exists`."""
+    bad = []
+    for name, role in sorted(entries):
+        if not role.startswith("py:"):
+            continue
+        found = _longest_module(name)
+        if found is None:
+            bad.append(f"{name} ({role}): `import {name.split('.')[0]}` fails")
+            continue
+        obj, rest = found
+        parts = name.split(".")
+        for k, part in enumerate(rest, len(parts) - len(rest) + 1):
+            if hasattr(obj, part):
+                obj = getattr(obj, part)
+                if isinstance(obj, types.ModuleType):
+                    bad.append(f"{name} ({role}): {'.'.join(parts[:k])} is a module only as "
+                               "an attribute (`import` of it fails)")
+                    break
+            elif not (k == len(parts) and isinstance(obj, type) and any(
+                    part in getattr(c, "__annotations__", {}) for c in obj.__mro__)):
+                bad.append(f"{name} ({role}): `{part}` is not in {getattr(obj, '__name__', obj)}")
+                break
+    return bad
+
+
+def test_every_name_on_an_api_page_imports_by_its_documented_path(built: dict) -> None:
+    """Walks the built inventory (every object of every API page): ``lmcontrol.systems`` is
+    a module, so ``from lmcontrol.systems import cart_pendulum`` works as its page says."""
+    entries = list(_inventory(built))
+    python = [e for e in entries if e[1].startswith("py:")]
+    assert len(python) > 100 and ("lmcontrol.systems", "py:module") in python
+    assert unimportable(python) == []
+
+
+def test_the_api_page_walk_catches_a_wrong_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    import lmcontrol
+    from lmcontrol.model import grid
+
+    # a module re-exported as an attribute only: what `lmcontrol.systems` once was
+    monkeypatch.setattr(lmcontrol, "aliased", grid, raising=False)
+    got = unimportable([("lmcontrol.systems", "py:module"), ("lmcontrol.nowhere", "py:module"),
+                        ("lmcontrol.systems.cart_pendulum", "py:function"),
+                        ("lmcontrol.systems.no_such", "py:function"),
+                        ("lmcontrol.systems.ControlledSystem.domain", "py:attribute"),
+                        ("lmcontrol.systems.ControlledSystem.no_field", "py:attribute"),
+                        ("lmcontrol.aliased.Domain", "py:class"),
+                        ("lmcontrol.simulate.SimulationResult", "py:class"),
+                        ("elsewhere.thing", "py:function")])
+    assert [g.split(" ")[0] for g in got] == [
+        "elsewhere.thing", "lmcontrol.aliased.Domain", "lmcontrol.nowhere",
+        "lmcontrol.systems.ControlledSystem.no_field", "lmcontrol.systems.no_such"], got
+    assert "lmcontrol.aliased is a module only as an attribute" in got[1]
+
+
+def _distributions(modules: set[str]) -> dict[str, set[str]]:
+    """``{module: {distribution names, normalized}}`` of installed top-level modules."""
+    import importlib.metadata as md
+
+    owners = md.packages_distributions()
+    return {m: {re.sub(r"[-_.]+", "-", d).lower() for d in owners.get(m, [])} for m in modules}
+
+
+def _requirement_names(requirements: list[str]) -> set[str]:
+    return {re.sub(r"[-_.]+", "-", re.match(r"[A-Za-z0-9_.\-]+", r).group(0)).lower()
+            for r in requirements}
+
+
+def _third_party(source: str) -> set[str]:
+    """Top-level modules a piece of Python imports, less the standard library and lmcontrol."""
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            found.add(node.module.split(".")[0])
+    return {m for m in found if m not in sys.stdlib_module_names and m != "lmcontrol"}
+
+
+def _testcode_blocks() -> list[str]:
+    blocks = []
+    for page in _guide_sources():
+        lines = page.read_text().splitlines()
+        for k, line in enumerate(lines):
+            if re.match(r"\s*\.\. testcode::", line):
+                body = []
+                for text in lines[k + 1:]:
+                    if text.strip() and not text.startswith(" "):
+                        break
+                    body.append(text)
+                blocks.append(textwrap.dedent("\n".join(body)))
+    return blocks
+
+
+def test_the_docs_extra_holds_what_the_build_and_its_examples_import() -> None:
+    """``pip install -e '.[docs]'`` then the README's sphinx commands: every package the
+    build (conf.py and its extensions) and the guide's examples import is a core dependency
+    or in the docs extra (beyond.rst's Dask build once needed the distributed extra too)."""
+    import tomllib
+
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    allowed = _requirement_names(meta["dependencies"]) | _requirement_names(
+        meta["optional-dependencies"]["docs"])
+    conf = (DOCS / "conf.py").read_text()
+    extensions = re.search(r"^extensions = \[(.*?)\]", conf, re.S | re.M)
+    assert extensions is not None
+    modules = _third_party(conf) - {"apigen", "inventories"}
+    modules |= {e.split(".")[0] for e in re.findall(r"\"([\w.]+)\"", extensions.group(1))}
+    for block in _testcode_blocks():
+        modules |= _third_party(block)
+    assert {"sphinx", "distributed", "numpy"} <= modules
+    missing = {m: sorted(d) for m, d in _distributions(modules).items() if not d & allowed}
+    assert not missing, f"the docs build imports these without the docs extra: {missing}"
+
+
 def test_every_public_name_has_an_api_page(built: dict) -> None:
     """``lmcontrol.__all__`` and each public module's ``__all__``: a page at that path or, for
     an object re-exported at the top level, at ``lmcontrol.<name>``."""
@@ -210,8 +346,35 @@ def _console_commands() -> list[tuple[str, str]]:
     return commands
 
 
+def _run_papermill(command: str, where: Path) -> None:
+    """Run a ``papermill notebooks/...`` line exactly as written, from a folder where
+    ``notebooks`` is the repository's (so its outputs land in ``where``), and check that the
+    parameters arrived with their types (``-p`` would have passed a list as a string)."""
+    if importlib.util.find_spec("papermill") is None:
+        pytest.fail(f"`{command}` needs papermill: python -m pip install -e '.[notebooks]'")
+    if not (where / "notebooks").exists():
+        (where / "notebooks").symlink_to(ROOT / "notebooks")
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    proc = subprocess.run(command, shell=True, cwd=where, env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, f"`{command}` failed:\n{proc.stdout}\n{proc.stderr[-3000:]}"
+    import nbformat
+
+    out = nbformat.read(where / shlex.split(command)[2], as_version=4)
+    injected = [c for c in out.cells if "injected-parameters" in c.metadata.get("tags", [])]
+    assert len(injected) == 1, "papermill injected no parameters cell"
+    names: dict = {}
+    exec(injected[0].source, names)
+    for value in names.values():
+        assert not (isinstance(value, str) and value.startswith("[")), \
+            f"`{command}` passed a list as the string {value!r} (use -y)"
+
+
 def test_every_console_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """``lmcontrol`` lines run in this process, ``papermill`` lines in a shell, each exactly
+    as written (only installs and the docs build itself are left out: NOT_RUN)."""
     from lmcontrol.apps.cli import main
 
     monkeypatch.chdir(tmp_path)
@@ -220,13 +383,18 @@ def test_every_console_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPa
         if command.startswith(NOT_RUN):
             continue
         argv = shlex.split(command)
+        if argv[0] == "papermill":
+            _run_papermill(command, tmp_path)
+            ran += 1
+            continue
         assert argv[0] == "lmcontrol" or argv[:3] == ["python", "-m", "lmcontrol"], \
             f"{page}: unknown console example {command!r}"
         argv = argv[1:] if argv[0] == "lmcontrol" else argv[3:]
         assert main(argv) == 0, f"{page}: `{command}` failed:\n{capsys.readouterr().out}"
         ran += 1
-    assert ran >= 5, f"only {ran} console examples found"
+    assert ran >= 6, f"only {ran} console examples found"
     assert (tmp_path / "sol.json").is_file() and (tmp_path / "cmp" / "compare.csv").is_file()
+    assert (tmp_path / "grid_study_output" / "conclusion.md").is_file()
 
 
 def test_the_local_inventories_are_exactly_what_the_docs_link(built: dict) -> None:
