@@ -466,3 +466,182 @@ def test_a_two_step_chain_at_a_huge_gamma_is_transient_though_its_ratio_rounds_t
     ev = evaluate(mdp, np.zeros(2, dtype=int), gamma)
     assert ev.transient and ev.rho_bound == 0.0
     np.testing.assert_array_equal(ev.V, [1.0, 1.0 + gamma])
+
+
+@pytest.mark.parametrize(("gamma", "what"), [(2.0, "cost"), (2.0, "measure"), (1e78, "both")])
+def test_a_nilpotent_loop_whose_values_overflow_says_so(gamma, what):
+    """Box 1 -> target; box 2 -> target; box 3 -> box 2 (nilpotent: rho(gamma P_u) = 0), at
+    cost 1 and measure 1 but for one entry of 1e308. At gamma 2 with cost 1e308 on box 2,
+    V_3 = 1 + 2e308 overflows while V_1 = 1 and mu = (1, 1 + gamma, 1) stay finite; with
+    measure 1e308 on box 3, mu_2 = 1 + 2e308 overflows while V = (1, 1, 3) stays finite; at
+    gamma 1e78 the deep chain of overflowing_chain overflows in both. Each evaluation is
+    transient with bound 0 and its message names the overflow (an evaluation with a
+    non-finite part never passes as a plain one)."""
+    P = np.array([[1.0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0]])
+    if what == "cost":
+        model = lmc.TransferModel.from_matrices([P], np.array([[0.0, 1.0, 1e308, 1.0]]), [0])
+    elif what == "measure":
+        model = lmc.TransferModel.from_matrices([P], np.ones((1, 4)), [0],
+                                                m=[1.0, 1.0, 1.0, 1e308])
+    else:
+        model = overflowing_chain()
+    mdp = restrict(model)
+    ev = evaluate(mdp, np.zeros(mdp.n, dtype=int), gamma)
+    if what == "cost":
+        assert ev.V[0] == 1.0 and not np.all(np.isfinite(ev.V))
+        np.testing.assert_array_equal(ev.mu, [1.0, 3.0, 1.0])
+    elif what == "measure":
+        np.testing.assert_array_equal(ev.V, [1.0, 1.0, 3.0])
+        assert ev.mu[0] == 1.0 and not np.all(np.isfinite(ev.mu))
+    assert ev.transient and ev.rho_bound == 0.0
+    assert "overflow double precision" in ev.message
+
+
+def test_a_guess_from_another_chain_is_ignored():
+    """BiCGSTAB (method "krylov") started from a guess of the wrong size (another model's
+    evaluation) ignores it, and from a good guess agrees: both equal the LU evaluation."""
+    from problems import leak_chain
+
+    model = three_box_model()
+    mdp = restrict(model)
+    u = np.array([1, 0, 1])
+    ref = evaluate(mdp, u, 1.0, method="lu")
+    other = evaluate(restrict(leak_chain((0.5,))), np.array([0]), 1.0)
+    for guess in (other, ref):
+        mdp.forget_evaluations()
+        ev = evaluate(mdp, u, 1.0, guess=guess, method="krylov")
+        np.testing.assert_allclose(ev.V, ref.V, rtol=1e-12)
+        np.testing.assert_allclose(ev.mu, ref.mu, rtol=1e-12)
+        assert ev.transient
+
+
+# ----------------------------------------------------------------------------- linsolve.py
+def _random_system(n, seed=0):
+    rng = np.random.default_rng(seed)
+    A = np.eye(n) * 3 + rng.uniform(-1, 1, (n, n)) * (rng.random((n, n)) < 0.2)
+    return A, rng.uniform(-1, 1, n)
+
+
+@pytest.mark.parametrize("n", [30, 60])
+def test_bicgstab_meets_its_stopping_rule_in_few_iterations(n):
+    """BiCGSTAB on a well-conditioned nonsymmetric system (diagonal 3, 20 % entries in
+    [-1, 1]): it stops with ||b - A x||_2 <= rtol ||b||_2 (its documented rule; residual
+    recomputed here) after far fewer than n iterations (17 and 29 for n = 30, 60: a slack of
+    a third), agrees with numpy.linalg.solve, honours maxiter, and restarts from a start
+    vector (the exact solution: done in one step)."""
+    import scipy.sparse as sp
+
+    from lmcontrol.mdp.linsolve import bicgstab
+
+    A, b = _random_system(n)
+    As = sp.csr_matrix(A)
+    x, it = bicgstab(As, b, None, 1e-13, 500)
+    assert np.linalg.norm(b - A @ x) <= 1e-13 * np.linalg.norm(b)
+    assert 0 < it <= {30: 23, 60: 39}[n]
+    ref = np.linalg.solve(A, b)
+    np.testing.assert_allclose(x, ref, rtol=0, atol=1e-11 * np.max(np.abs(ref)))
+    _, capped = bicgstab(As, b, None, 1e-13, 5)
+    assert capped == 5
+    x1, one = bicgstab(As, b, ref, 1e-10, 500)
+    assert one == 1 and np.linalg.norm(b - A @ x1) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_the_closed_loop_solves_and_their_transposes_agree_with_numpy():
+    """ClosedLoopSystem of three_box_model at gamma 1.08 (ill-conditioned, rho 0.995): the LU
+    with 0, 1, 2 refinement steps and BiCGSTAB, for A and A', against dense numpy; BiCGSTAB's
+    answer passes the documented acceptance max |b - A x| <= 1e-14 (max |b| + max |x|)."""
+    from lmcontrol.mdp.linsolve import RESIDUAL_TOL, ClosedLoopSystem
+
+    model = three_box_model()
+    mdp = restrict(model)
+    u = np.array([0, 0, 0])
+    gamma = 1.08
+    P1 = [Pa.toarray()[1:, 1:] for Pa in model.P]
+    A = np.eye(3) - gamma * np.stack([P1[a][j] for j, a in enumerate(u)])
+    b = np.array([0.3, 0.7, 1.1])
+    for trans, M in ((False, A), (True, A.T)):
+        ref = np.linalg.solve(M, b)
+        system = ClosedLoopSystem(mdp, u, gamma, method="krylov")
+        x = system.krylov(b, trans=trans)
+        assert x is not None
+        assert np.max(np.abs(b - M @ x)) <= RESIDUAL_TOL * (np.max(np.abs(b)) + np.max(np.abs(x)))
+        np.testing.assert_allclose(x, ref, rtol=1e-12)
+        for refine in (0, 1, 2):
+            np.testing.assert_allclose(system.lu(b, refine, trans=trans), ref, rtol=1e-12)
+        np.testing.assert_allclose(system.solve(b, trans=trans), ref, rtol=1e-12)
+
+
+def test_a_singular_closed_loop_fails_both_ways():
+    """Two boxes that pass their mass between them with dyadic probabilities at gamma 1: I -
+    gamma P_u is exactly singular and (I - P_u) x = 1 has no solution. BiCGSTAB's answer is
+    not accepted (None) and the LU raises, as documented."""
+    from lmcontrol.mdp.linsolve import ClosedLoopSystem
+
+    P = np.array([[1.0, 0, 0], [0, 0.5, 0.5], [0, 0.25, 0.75]])
+    mdp = restrict(lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0]))
+    u = np.zeros(2, dtype=int)
+    assert ClosedLoopSystem(mdp, u, 1.0, method="krylov").krylov(np.ones(2)) is None
+    with pytest.raises(RuntimeError):
+        ClosedLoopSystem(mdp, u, 1.0, method="lu").solve(np.ones(2), trans=True)
+
+
+def test_a_system_belongs_only_to_its_own_chain_policy_and_gamma():
+    from lmcontrol.mdp.linsolve import ClosedLoopSystem
+
+    model = three_box_model()
+    mdp = restrict(model)
+    u = np.array([0, 1, 0])
+    system = ClosedLoopSystem(mdp, u, 1.0)
+    assert system.belongs_to(mdp, u.copy(), 1.0)
+    assert not system.belongs_to(mdp, np.array([0, 1, 1]), 1.0)
+    assert not system.belongs_to(mdp, u, 1.0 + 2 ** -52)
+    other = restrict(lmc.TransferModel.from_matrices(list(model.P), model.G, [0],
+                                                     m=model.m))
+    assert other is not mdp and not system.belongs_to(other, u, 1.0)
+
+
+def test_the_method_thresholds_are_where_documented():
+    """BiCGSTAB first from ITERATIVE_MIN boxes on (the resolvent) and from
+    SHIFTED_ITERATIVE_MIN on (the shifted system) while the relative shift is at least
+    KRYLOV_SHIFT (or unknown); a nearly singular resolvent uses the LU wherever the shifted
+    solves would."""
+    from lmcontrol.mdp import linsolve as ls
+
+    assert ls.use_krylov(ls.ITERATIVE_MIN) and not ls.use_krylov(ls.ITERATIVE_MIN - 1)
+    big = ls.SHIFTED_ITERATIVE_MIN
+    assert ls.use_krylov(big, shifted=True) and not ls.use_krylov(big - 1, shifted=True)
+    assert ls.use_krylov(big, shifted=True, rel_shift=ls.KRYLOV_SHIFT)
+    assert not ls.use_krylov(big, shifted=True, rel_shift=ls.KRYLOV_SHIFT / 2)
+    assert not ls.use_krylov(ls.ITERATIVE_MIN, shifted=True)
+    assert ls.near_singular_method(big - 1) == "lu" and ls.near_singular_method(big) == "auto"
+
+
+@pytest.mark.parametrize("rel", [1e-2, 1e-4, 1e-12])
+def test_the_shifted_solves_are_positive_and_right_with_either_method(rel):
+    """(s I - P) z = b with s = rho(P) (1 + rel) (P random, substochastic, 40 boxes; rho by
+    dense eigenvalues): BiCGSTAB (forced on, as on large models) or, where it cannot meet
+    the check (rel 1e-12), the LU: z > 0 for b > 0 (an M-matrix) and the residual below
+    1e-10 max b (BiCGSTAB's acceptance; for the LU a backward-stable residual), for a first
+    solve and a warm-started second one."""
+    import scipy.sparse as sp
+
+    from lmcontrol.mdp.linsolve import ShiftedSystem
+
+    rng = np.random.default_rng(0)
+    n = 40
+    P = rng.random((n, n)) * (rng.random((n, n)) < 0.3)
+    P = 0.95 * P / P.sum(axis=1, keepdims=True)
+    s = float(np.max(np.abs(np.linalg.eigvals(P)))) * (1 + rel)
+    system = ShiftedSystem(sp.csr_matrix(P), s, rel)
+    assert not system.krylov  # 40 boxes: the LU; forced on below
+    system.krylov = True
+    M = s * np.eye(n) - P
+    for scale in (1.0, 3.0):
+        b = scale * (rng.random(n) + 0.1)
+        z = system.solve(b)
+        assert np.all(z > 0)
+        # BiCGSTAB's own acceptance; the LU: a backward-stable residual (z ~ 1e12 at rel 1e-12)
+        slack = 1e-10 * np.max(b) if rel >= 1e-4 else 1e-13 * np.max(np.abs(M) @ z)
+        assert np.max(np.abs(b - M @ z)) <= slack
+    assert system.uses == 2
+    assert system.krylov == (rel >= 1e-4)
