@@ -24,6 +24,7 @@ SCRIPTS = {
     "bench_build.py": ("bench_build_damping_20.csv",),
     "cartpole4d.py": ("cartpole4d_damping.csv",),
     "bench_dask.py": ("bench_dask.csv",),
+    "bench_gamma.py": ("bench_gamma.csv",),
 }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -256,19 +257,48 @@ def test_gamma_max_results_are_frozen() -> None:
 
 
 def test_a_failed_lower_re_check_is_reported_as_such(monkeypatch) -> None:
-    """When the closed loop cannot be re-proved transient at the lower end, lower_verified is
+    """When the closed loop cannot be proved transient at the lower end, lower_verified is
     False (never assumed)."""
     from lmcontrol.mdp import gamma as gamma_module
 
-    real = gamma_module.evaluate
-
-    def never_transient(mdp, u, g, *args, **kwargs):
-        ev = real(mdp, u, g, *args, **kwargs)
-        return type(ev)(ev.policy, ev.gamma, ev.V, ev.mu, False, float("inf"), "refused")
-
-    monkeypatch.setattr(gamma_module, "evaluate", never_transient)
+    monkeypatch.setattr(gamma_module, "collatz_wielandt_upper", lambda A, x: float("inf"))
     gm = gamma_max(random_model(1, 8, 3))
     assert gm.method == "spectral policy iteration" and not gm.lower_verified
+
+
+def _known_model(q: np.ndarray, cycle: bool) -> lmc.TransferModel:
+    """Box 0 is the target; under control a, box j >= 1 moves on with probability q[a, j - 1]
+    (to itself, or along the cycle 1 -> 2 -> ... -> n -> 1) and to the target otherwise."""
+    M, n = q.shape
+    P = []
+    for a in range(M):
+        A = sp.lil_matrix((n + 1, n + 1))
+        A[0, 0] = 1.0
+        for j in range(1, n + 1):
+            nxt = (j % n) + 1 if cycle else j
+            A[j, nxt] = q[a, j - 1]
+            A[j, 0] = 1.0 - q[a, j - 1]
+        P.append(A.tocsr())
+    return lmc.TransferModel.from_matrices(P, np.ones((M, n + 1)), np.array([0]))
+
+
+@pytest.mark.parametrize("n", [7, 900])  # dense eigenvalues, and the sparse (ARPACK) path
+@pytest.mark.parametrize("cycle", [False, True])
+def test_gamma_max_of_chains_with_known_gamma_max_to_1e9(n: int, cycle: bool) -> None:
+    """Closed loops ``diag(q_u)`` (rho = max_j q[u_j, j]) and ``diag(q_u) C`` with C a cyclic
+    permutation (rho = (prod_j q[u_j, j])^(1/n), eigenvalues spread over a circle): the
+    smallest spectral radius is attained row by row, so gamma_max = 1 / max_j min_a q[a, j]
+    and 1 / (prod_j min_a q[a, j])^(1/n), known in closed form."""
+    rng = np.random.default_rng(n + cycle)
+    q = rng.uniform(0.2, 0.9, size=(3, n))
+    best = q.min(axis=0)
+    exact = 1.0 / (np.exp(np.mean(np.log(best))) if cycle else best.max())
+    gm = gamma_max(_known_model(q, cycle), tol=1e-9)
+    assert gm.converged and gm.lower_verified and gm.upper_verified
+    assert gm.lower <= exact <= gm.upper
+    assert gm.upper - gm.lower <= 1e-9 * gm.lower
+    if cycle:  # the policy attains it: every row at its smallest q
+        assert np.array_equal(gm.policy[1:], q.argmin(axis=0))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -3,12 +3,15 @@
 The primal (Lyapunov-measure) LP is feasible at gamma exactly when some policy u makes
 ``gamma P^1_u`` transient, i.e. ``gamma < gamma_max = 1 / rho*`` with
 ``rho* = min_u rho(P^1_u)`` (rows chosen independently, so the minimum is attained by one
-policy). :func:`gamma_max` computes ``rho*`` by spectral policy iteration
+policy). :func:`gamma_max` computes ``rho*`` by the selective greedy spectral method
 (:func:`lmcontrol.mdp.spectral.min_spectral_radius`) and returns a *certified* bracket:
 
-* ``lower``: the returned policy u has a positive vector x with ``lower * P^1_u x < x``; at
-  ``gamma = lower`` its closed-loop Lyapunov measure ``mu = (I - lower P^1_u')^{-1} m`` is
-  re-solved and checked positive with Collatz-Wielandt bound below one (``lower_verified``);
+* ``lower``: the returned policy u has a positive vector x with ``lower * P^1_u x < x``,
+  proved with rounding-error bounds (``lower_verified``;
+  :func:`lmcontrol.mdp.rounding.collatz_wielandt_upper`): ``lower P^1_u`` is transient, so
+  its closed-loop Lyapunov measure ``mu = sum_k (lower P^1_u')^k m`` is a feasible point of the
+  LP at every ``gamma <= lower``. (Re-solving for mu there is no check at all: at a hair below
+  gamma_max the system is too ill-conditioned for any float solve to decide its sign.)
 * ``upper``: a vector ``w >= 0``, ``w != 0`` with ``upper * P^1_a w >= w`` for every control
   a, a Farkas certificate that the primal LP is infeasible at ``upper`` and beyond
   (``upper_verified``: proved with rounding-error bounds by
@@ -30,12 +33,11 @@ import numpy as np
 from ..errors import InputError
 from ..model.transfer import TransferModel
 from ..validation import check_float, check_max_iter, check_time_limit
-from .evaluate import evaluate
 from .farkas import check_farkas, farkas_lower_bound
 from .graph import nilpotent_policy, unreachable_boxes, unreachable_message
-from .linsolve import near_singular_method
 from .restricted import restrict
-from .spectral import min_spectral_radius
+from .rounding import collatz_wielandt_upper, down
+from .spectral import METHODS, min_spectral_radius
 
 __all__ = ["GammaMax", "gamma_max"]
 
@@ -77,7 +79,8 @@ class GammaMax:
     certificate
         ``(N,)`` the Farkas vector w behind ``upper`` (0 on target boxes), or None.
     iterations, time
-        Inverse-iteration steps and seconds.
+        Perron-vector computations (inverse-iteration steps for ``method="howard"``) and
+        seconds.
     message
         What the numbers mean.
     """
@@ -130,6 +133,7 @@ def gamma_max(
     max_iter: int = 2000,
     time_limit: float | None = None,
     verify: bool = True,
+    method: str = "greedy",
 ) -> GammaMax:
     """The largest gamma at which the paper's LP is feasible (the paper's gamma_bar_N).
 
@@ -140,11 +144,15 @@ def gamma_max(
     tol
         Relative width of the certified bracket: ``upper - lower <= tol * lower``.
     max_iter
-        Inverse-iteration steps of spectral policy iteration.
+        Iterations of the spectral method at most (policies, for the greedy method).
     time_limit
         Seconds (the bracket reached so far is returned, with ``converged=False``).
     verify
-        Re-check the lower end by solving the closed-loop Lyapunov-measure equation there.
+        Prove the lower end with rounding-error bounds (else ``lower_verified`` is False).
+    method
+        ``"greedy"`` (default) or ``"howard"``: the spectral method of
+        :func:`~lmcontrol.mdp.spectral.min_spectral_radius` (``benchmarks/bench_gamma.py``
+        compares them).
 
     Returns
     -------
@@ -166,12 +174,15 @@ def gamma_max(
     time_limit = check_time_limit(time_limit)
     if not isinstance(verify, bool):
         raise InputError("verify", verify, "Give True or False.")
+    if method not in METHODS:
+        raise InputError("method", method, f"Give one of {', '.join(map(repr, METHODS))}.")
     mdp = restrict(model)
     found = _by_reachability(model, mdp, tol, t0)
     if found is None:
         found = _by_nilpotent_policy(model, mdp, tol, t0)
     if found is None:
-        found = _by_spectral_iteration(model, mdp, tol, max_iter, time_limit, verify, t0)
+        found = _by_spectral_iteration(model, mdp, tol, (max_iter, time_limit, method),
+                                       verify, t0)
     return found
 
 
@@ -210,14 +221,23 @@ def _by_nilpotent_policy(model: TransferModel, mdp: Any, tol: float,
                 "(its closed loop P^1_u is nilpotent, rho = 0): every gamma is stabilizable")
 
 
-def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float, max_iter: int,
-                           time_limit: float | None, verify: bool, t0: float) -> GammaMax:
-    """Spectral policy iteration's bracket on rho*, both ends proved again here."""
-    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=time_limit)
+def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float,
+                           limits: tuple[int, float | None, str], verify: bool,
+                           t0: float) -> GammaMax:
+    """The spectral method's bracket on rho*, both ends proved again here (``limits``:
+    ``max_iter``, ``time_limit`` and ``method``)."""
+    max_iter, time_limit, method = limits
+    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=time_limit,
+                             method=method)
     rho_lo, rho_hi = sr.lower, sr.upper
-    # lower end: slightly inside the proven region, then re-verified by the Lyapunov measure
-    lower = (1.0 / rho_hi) / (1.0 + 0.1 * tol)
-    lower, lower_ok = _verified_lower(mdp, sr.policy, lower, tol) if verify else (lower, False)
+    lower = (1.0 / rho_hi) / (1.0 + 0.1 * tol)  # slightly inside the region sr found
+    lower_ok = False
+    if verify:  # proved again from the policy's vector, with rounding-error bounds
+        proved = collatz_wielandt_upper(mdp.closed_loop(sr.policy), sr.x)
+        if np.isfinite(proved) and proved > 0:
+            rho_hi = max(rho_hi, proved)
+            lower = float(down(down(1.0 / rho_hi) / (1.0 + 0.1 * tol)))
+            lower_ok = True
     # upper end: the Farkas vector, re-checked (bumped by a few ulps where rounding needs it)
     if rho_lo > 0:
         upper, upper_ok = _verified_upper(mdp, sr.w, 1.0 / rho_lo, UPPER_ULPS)
@@ -237,19 +257,6 @@ def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float, max_iter:
         lower_verified=lower_ok, upper_verified=upper_ok, converged=converged,
         certificate=model.expand(sr.w), iterations=sr.iterations,
         time=time.perf_counter() - t0, message=msg)
-
-
-def _verified_lower(mdp: Any, policy: np.ndarray, lower: float, tol: float
-                    ) -> tuple[float, bool]:
-    """The first of ``lower / (1 + 0.1 tol)^k`` (k = 0..4) at which the policy's evaluation
-    proves its closed loop transient, and whether one did."""
-    # at gamma_max I - lower P_u is nearly singular (see linsolve.near_singular_method)
-    method = near_singular_method(mdp.n)
-    for _ in range(5):
-        if evaluate(mdp, policy, lower, method=method).transient:
-            return lower, True
-        lower /= 1.0 + 0.1 * tol
-    return lower, False
 
 
 def _verified_upper(mdp: Any, w: np.ndarray, upper: float, ulps: int = 0

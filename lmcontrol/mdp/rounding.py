@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["UNIT_ROUNDOFF", "ETA", "gamma_k", "down", "up", "matvec_enclosure",
-           "dot_enclosure", "max_row_nnz"]
+           "dot_enclosure", "max_row_nnz", "collatz_wielandt_upper"]
 
 UNIT_ROUNDOFF = 2.0**-53
 ETA = 2.0**-1074
@@ -76,6 +76,23 @@ def matvec_enclosure(A: sp.csr_matrix, x: np.ndarray) -> tuple[np.ndarray, np.nd
     # exact |A||x| <= mag (1 + g) + k eta; then the error of y is at most g times that
     err = up(up(g * up(mag * (1.0 + g) + k * ETA)) + k * ETA)
     return y, err
+
+
+def collatz_wielandt_upper(A: sp.csr_matrix, x: np.ndarray) -> float:
+    """A proved upper bound on ``rho(A)`` for a nonnegative A: ``max_j (A x)_j / x_j`` for a
+    positive x, every rounding bounded upward (``inf`` where x is not finite and positive).
+
+    For ``A >= 0`` and ``x > 0``, ``A x <= c x`` gives ``rho(A) <= c`` (Collatz-Wielandt); the
+    exact ``(A x)_j`` lies below ``up(y_j + err_j)`` (:func:`matvec_enclosure`) and each
+    quotient is rounded up.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return 0.0
+    if not (np.all(np.isfinite(x)) and x.min() > 0):
+        return float("inf")
+    y, err = matvec_enclosure(A, x)
+    return float(up(np.max(up(up(y + err) / x))))
 
 
 def dot_enclosure(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:

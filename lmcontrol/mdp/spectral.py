@@ -69,7 +69,11 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
     return u, x, y, float(np.max(Tx / x))
 
 __all__ = ["Decision", "SpectralResult", "SpectralOptions", "min_spectral_radius",
-           "best_lower_bound", "polished_lower_bound"]
+           "best_lower_bound", "polished_lower_bound", "pruned_lower_bound", "perron_bound",
+           "METHODS"]
+
+#: The methods of :func:`min_spectral_radius`.
+METHODS = ("greedy", "howard")
 
 
 class Decision(StrEnum):
@@ -216,8 +220,24 @@ def min_spectral_radius(
     decide_gamma: float | None = None,
     time_limit: float | None = None,
     options: SpectralOptions | None = None,
+    method: str = "greedy",
 ) -> SpectralResult:
     """Minimize the spectral radius of ``P^1_u`` over policies (rows chosen independently).
+
+    ``method="greedy"`` (the default) is the greedy method for the Perron eigenvalue over a
+    product family (Cvetkovic and Protasov, "The greedy strategy for optimizing the Perron
+    eigenvalue", Math. Programming 2020), in its *selective* form: for the current policy u an
+    accurate positive vector x with ``P_u x <= U x`` (U within a hair of ``rho(P_u)``, see
+    :func:`perron_bound`), then every box switches to the control minimizing ``(P^1_a x)_j``
+    where that is smaller *by a relative margin*, and only there (the plain greedy method cycles
+    on sparse families). ``P_u' x <= P_u x <= U x`` proves ``rho(P_u') <= U``: the upper bound
+    never increases, and at a fixed point x is (up to the floor) the Perron vector of
+    ``T x = min_a P^1_a x``; the lower bound then comes from one pure inverse-iteration step on
+    x and :func:`pruned_lower_bound`. It converges in a handful of Perron computations where
+    the Howard-type iteration below needs hundreds of policy changes (``gamma_max`` at the
+    150 x 150 pendulum; ``benchmarks/bench_gamma.py``).
+
+    ``method="howard"`` is the earlier Howard-type iteration, kept for comparison:
 
     Howard-type spectral policy iteration. For the current policy u, shifted inverse iteration
     ``y <- (s I - P_u)^{-1} (y + eps)`` (``s`` above ``rho(P_u)``, ``max y = 1``) keeps
@@ -257,10 +277,37 @@ def min_spectral_radius(
     opts = SpectralOptions() if options is None else options
     if not isinstance(opts, SpectralOptions):
         raise InputError("options", opts, "Pass an lmcontrol.mdp.spectral.SpectralOptions.")
-    run = _start(mdp, opts, start, None if time_limit is None else t0 + 0.5 * time_limit)
+    if method not in METHODS:
+        raise InputError("method", method, f"Give one of {', '.join(map(repr, METHODS))}.")
+    if method == "greedy":
+        return _greedy(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
+    return _howard(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
+
+
+@dataclass(frozen=True)
+class _Limits:
+    """What one run of :func:`min_spectral_radius` is asked for."""
+
+    tol: float
+    max_iter: int
+    decide_gamma: float | None
+    time_limit: float | None
+    t0: float
+
+    def out_of_time(self) -> bool:
+        return (self.time_limit is not None
+                and time.perf_counter() - self.t0 > self.time_limit)
+
+
+def _howard(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
+            opts: SpectralOptions) -> SpectralResult:
+    """The Howard-type spectral policy iteration (``method="howard"``)."""
+    tol, max_iter, decide_gamma = lim.tol, lim.max_iter, lim.decide_gamma
+    run = _start(mdp, opts, start,
+                 None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit)
     decided, message, converged, hit_limit = Decision.UNKNOWN, "", False, False
     while run.it < max_iter:
-        if time_limit is not None and time.perf_counter() - t0 > time_limit:
+        if lim.out_of_time():
             message, hit_limit = "time limit reached", True
             break
         if not _inverse_step(run, opts):
@@ -396,3 +443,253 @@ def _sharpen(run: _Run) -> bool:
     run.s = run.upper * (1.0 + run.shift)
     run.system = None
     return run.stalls <= 8
+
+
+# --- the selective greedy method (method="greedy") ---------------------------------------
+
+#: Relative margin by which a control must beat the current one on a box before the greedy
+#: method switches there (the *selective* rule; products carry relative errors ~1e-15).
+GREEDY_SWITCH = 1e-12
+#: Relative accuracy of U against ``rho(P_u)`` while the policy still changes (an improvement
+#: step needs only a positive x with a good bound, not the Perron vector to the last digit).
+GREEDY_COARSE = 1e-6
+#: Policies the greedy method evaluates at most (it converges in a handful: each step is a
+#: Newton-type step on the Perron eigenvalue).
+GREEDY_POLICIES = 100
+#: Restarts of the Arnoldi estimate at most: where it needs more (eigenvalues crowding
+#: around the Perron one), the bisection of :func:`perron_bound` is cheaper.
+ARNOLDI_RESTARTS = 30
+#: Dimension up to which the Perron eigenvalue estimate is computed densely.
+DENSE_MAX = 400
+#: The floor of the greedy inverse iteration, relative to ``max x``: keeps x positive on boxes
+#: outside the Perron support, whose ratios then stay below the shift.
+GREEDY_FLOOR = 1e-12
+
+
+def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
+                     ) -> float | None:
+    """An estimate of ``rho(P_u)`` from shift-invert Arnoldi at ``sigma > rho(P_u)`` (dense
+    eigenvalues for small n); None where it fails. Only an estimate: ARPACK's residuals say
+    little for these non-normal matrices, so :func:`perron_bound` proves what it uses."""
+    import scipy.sparse.linalg as spla
+
+    n = Pu.shape[0]
+    if n <= DENSE_MAX:
+        return float(np.max(np.abs(np.linalg.eigvals(Pu.toarray())))) if n else 0.0
+    try:
+        system = ShiftedSystem(Pu, sigma, 0.0)  # rel_shift 0: the LU, exact solves for ARPACK
+        op = spla.LinearOperator((n, n), matvec=lambda b: -system.solve(b), dtype=float)
+        vals = spla.eigs(Pu, k=2, sigma=sigma, OPinv=op, v0=v0, tol=max(rel, 1e-14),
+                         ncv=min(n - 1, 20), maxiter=ARNOLDI_RESTARTS,
+                         return_eigenvectors=False)
+    except spla.ArpackNoConvergence as e:
+        vals = e.eigenvalues
+    except (RuntimeError, ValueError):  # sigma hit an eigenvalue; a failed factorization
+        return None
+    real = np.real(vals[np.abs(np.imag(vals)) <= 1e-9 * np.abs(vals)])
+    return float(real.max()) if real.size and real.max() > 0 else None
+
+
+def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
+                 confirm: bool = True) -> tuple[float, np.ndarray, ShiftedSystem] | None:
+    """A positive x with ``P_u x <= U x`` and U within about ``rel`` of ``rho(P_u)``.
+
+    ``sigma`` is a known upper bound on ``rho(P_u)`` (a Collatz-Wielandt bound). Each try
+    solves ``z = (s I - P_u)^{-1} (x + floor)`` (three inverse-iteration steps, by a sparse LU:
+    no Krylov, since the LU of this M-matrix gives the small entries of x with small
+    *relative* errors, which both bounds need). A positive z proves ``s > rho(P_u)``, a
+    nonpositive one ``s <= rho(P_u)`` (for ``b > 0``, ``(s I - P) z = b`` has a positive
+    solution exactly when ``s > rho(P)``), so the shifts bisect a bracket on ``rho(P_u)``; the
+    first shift is just above the Arnoldi estimate (:func:`_perron_estimate`), the second just
+    below it, and two tries suffice where the estimate is good. The bound returned is
+    ``U = max_j (P_u x)_j / x_j`` of the positive x of the lowest shift, a Collatz-Wielandt
+    bound whatever the tries decided. ``confirm=False`` stops at the first positive x (its
+    U is as tight as the estimate; the greedy method's improvement steps need no more).
+    Returns ``(U, x, system)`` or None.
+    """
+    est = _perron_estimate(Pu, sigma, y0, 0.1 * rel)
+    est = sigma if est is None or not est <= sigma else est
+    lo, hi, down = 0.0, float("inf"), 0
+    s = est * (1.0 + rel)
+    best: tuple[float, np.ndarray, ShiftedSystem] | None = None
+    for _ in range(PERRON_TRIES):
+        got = _inverse_steps(Pu, s, best[1] if best is not None else y0)
+        if got is not None:
+            system, x = got
+            with np.errstate(all="ignore"):
+                U = float(np.max((Pu @ x) / x))
+            if best is None or U <= best[0]:
+                best = (U, x, system)
+            hi = min(s, U)
+        else:
+            lo = s
+        if best is not None and (not confirm or hi <= lo * (1.0 + 3.0 * rel)):
+            break
+        if hi == float("inf"):  # not above rho yet: sigma (1 + rel) is, up to rounding
+            s = max(sigma, lo) * (1.0 + rel) * (1.0 + 1e-15)
+        elif lo == 0.0:  # just below the estimate first, then in growing steps
+            s, down = hi * (1.0 - (2.0 * rel if down == 0 else 0.1)), down + 1
+        else:
+            s = float(np.sqrt(lo * hi))
+    return best
+
+
+#: Shifts :func:`perron_bound` tries at most (a bisection to 1e-9 from a 10 % bracket takes
+#: ~25; a good Arnoldi estimate two).
+PERRON_TRIES = 60
+
+
+def _inverse_steps(Pu: sp.csr_matrix, s: float, x: np.ndarray
+                   ) -> tuple[ShiftedSystem, np.ndarray] | None:
+    """Three steps ``x <- (s I - P_u)^{-1} (x + floor)`` (normalized); None where one is not
+    finite and positive (then ``s <= rho(P_u)``, up to rounding) or s is an eigenvalue."""
+    x = np.asarray(x, dtype=float)
+    try:
+        system = ShiftedSystem(Pu, s, 0.0)
+        with np.errstate(all="ignore"):
+            for _ in range(3):
+                z = system.solve(x + GREEDY_FLOOR * x.max())
+                if not (np.all(np.isfinite(z)) and z.min() > 0):
+                    return None
+                x = z / z.max()
+    except RuntimeError:  # s is an eigenvalue of P_u
+        return None
+    return system, x
+
+
+def pruned_lower_bound(mdp: RestrictedMDP, v: np.ndarray, target: float,
+                       rounds: int = 500) -> tuple[float, np.ndarray]:
+    """A Farkas lower bound from v by pruning: the boxes whose ratio ``(T w)_j / w_j`` (with
+    ``T w = min_a P^1_a w``) lies below ``target`` are set to zero, until none does.
+
+    Dropping a box only lowers the others' ratios, so the loop ends at the largest support on
+    which v proves ``target`` (or at an empty one). Boxes that cannot reach the Perron support
+    of the optimal closed loop carry ratios of smaller classes; a vector close to the Perron
+    vector of T, accurate in its small entries, loses nothing else. Returns
+    ``(farkas_lower_bound(w), w)``; ``(0, v)`` where nothing is left.
+    """
+    w = np.where(v > 0, v, 0.0)
+    for _ in range(rounds):
+        _, Tw = mdp.min_products(w)
+        low = (w > 0) & (Tw < target * w)
+        if not low.any():
+            break
+        w = np.where(low, 0.0, w)
+    if not w.any():
+        return 0.0, v
+    return farkas_lower_bound(mdp, w), w
+
+
+@dataclass
+class _Greedy:
+    """The state of one greedy run (mutable, private to this module)."""
+
+    u: np.ndarray
+    x: np.ndarray
+    sigma: float  # a Collatz-Wielandt upper bound on rho(P_u) of the current u
+    best_upper: float = float("inf")
+    best_u: np.ndarray | None = None
+    best_x: np.ndarray | None = None
+    system: ShiftedSystem | None = None
+    solves: int = 0
+    changes: int = 0
+
+
+def _greedy_start(mdp: RestrictedMDP, start: np.ndarray | None, opts: SpectralOptions,
+                  deadline: float | None) -> _Greedy:
+    """The first policy: the policy search's (or ``start``, or the reach policy)."""
+    reach = reach_policy(mdp)
+    if reach is None:
+        raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
+                         "minimal spectral radius is one (see unreachable_boxes).")
+    found = _search(mdp, opts.floor, deadline) if start is None else None
+    if found is not None:
+        u, x, _, upper = found
+        return _Greedy(u=u, x=x / x.max(), sigma=min(upper, 1.0) * (1.0 + 1e-6))
+    u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
+    return _Greedy(u=u, x=np.ones(mdp.n), sigma=1.0 + opts.shift)
+
+
+def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float) -> bool | None:
+    """Bound the current policy (:func:`perron_bound`) and switch where it pays; True when
+    the policy changed, False at a fixed point, None when no bound could be computed."""
+    Pu = mdp.closed_loop(g.u)
+    got = perron_bound(Pu, g.sigma, g.x, rel, confirm=rel < GREEDY_COARSE)
+    if got is None:
+        return None
+    U, x, g.system = got
+    g.solves += 1
+    g.x = x
+    if U < g.best_upper:
+        g.best_upper, g.best_u, g.best_x = U, g.u.copy(), x.copy()
+    Q = mdp.products(x)
+    cols = np.arange(mdp.n)
+    best = np.argmin(Q, axis=0)
+    switch = Q[best, cols] < Q[g.u, cols] * (1.0 - GREEDY_SWITCH)
+    if not switch.any():
+        g.sigma = U  # rho(P_u) <= U (perron_bound tries just above it)
+        return False
+    g.changes += 1
+    g.u = np.where(switch, best, g.u).astype(np.int64)
+    with np.errstate(all="ignore"):  # P_u' x <= P_u x <= U x: a bound for the new policy
+        g.sigma = min(U, float(np.max((mdp.closed_loop(g.u) @ x) / x))) * (1.0 + 1e-12)
+    return True
+
+
+def _greedy(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
+            opts: SpectralOptions) -> SpectralResult:
+    """The selective greedy method (``method="greedy"``; see :func:`min_spectral_radius`)."""
+    g = _greedy_start(mdp, start, opts,
+                      None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit)
+    fine = min(1e-9, 0.1 * lim.tol)
+    rel, message, hit_limit, stable = GREEDY_COARSE, "", False, False
+    decided = Decision.UNKNOWN
+    for _ in range(min(GREEDY_POLICIES, lim.max_iter)):
+        if lim.out_of_time():
+            message, hit_limit = "time limit reached", True
+            break
+        changed = _greedy_step(mdp, g, rel)
+        if changed is None:
+            message = "no Perron bound for the current policy (rounding)"
+            break
+        if lim.decide_gamma is not None and lim.decide_gamma * g.best_upper < 1.0:
+            decided = Decision.FEASIBLE
+            break
+        if changed is False:
+            if rel <= fine:
+                stable = True
+                break
+            rel = fine  # stable at the coarse accuracy: once more, accurately
+    else:
+        message = f"policy limit ({min(GREEDY_POLICIES, lim.max_iter)}) reached"
+    lower, w = 0.0, np.zeros(mdp.n)
+    if stable and g.system is not None:
+        lower, w = _greedy_lower(mdp, g.system, g, lim.tol)
+        if lim.decide_gamma is not None and lim.decide_gamma * lower >= 1.0:
+            decided = Decision.INFEASIBLE
+    converged = bool(stable and g.best_upper <= (1.0 + lim.tol) * lower)
+    if stable and not converged:
+        message = "the lower bound stays short of the upper one (rounding)"
+    best_u = g.u if g.best_u is None else g.best_u
+    best_x = g.x if g.best_x is None else g.best_x
+    return SpectralResult(lower, g.best_upper, best_u, best_x, w, g.solves, g.changes,
+                          converged, decided, message, hit_limit)
+
+
+def _greedy_lower(mdp: RestrictedMDP, system: ShiftedSystem, g: _Greedy, tol: float
+                  ) -> tuple[float, np.ndarray]:
+    """The lower bound at the greedy fixed point: one pure inverse-iteration step on x (no
+    floor: the floor's bias leaves the boxes outside the Perron support), then pruning to
+    ``upper / (1 + tol / 2)``; the polished bound where pruning falls short."""
+    with np.errstate(all="ignore"):
+        v = np.clip(system.solve(g.x), 0.0, None)
+    if not (np.all(np.isfinite(v)) and v.max() > 0):
+        v = g.x
+    v = v / v.max()
+    target = g.best_upper / (1.0 + 0.5 * tol)
+    lower, w = pruned_lower_bound(mdp, v, target)
+    if lower < target:
+        polished, pw = polished_lower_bound(mdp, v, goal=target)
+        if polished > lower:
+            lower, w = polished, pw
+    return lower, w
