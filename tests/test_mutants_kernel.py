@@ -421,12 +421,13 @@ def test_a_loop_that_never_leaks_is_not_transient_where_its_ratio_rounds_to_one(
     and (1 - b, b), which sum to 1 exactly in the stored floats (checked in rationals), so
     gamma P_u = P_u is stochastic and rho = 1 at gamma 1: not transient. Rounding leaves the LU
     nonsingular and the Collatz-Wielandt ratio of the positive mu exactly 1.0: a bound of 1
-    proves nothing, and it is reported as computed (mu > 0: not a nonpositive entry)."""
-    P = np.array([[1.0, 0, 0], [0, a, 1 - a], [0, 1 - b, b]])
+    proves nothing, and it is reported as computed (mu > 0: not a nonpositive entry). Box 3
+    feeds box 1 and receives nothing: its mu is its measure 0.5 exactly."""
+    P = np.array([[1.0, 0, 0, 0], [0, a, 1 - a, 0], [0, 1 - b, b, 0], [0, 1, 0, 0]])
     assert all(sum(Fraction(float(v)) for v in row) == 1 for row in P)
-    mdp = restrict(lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0]))
-    ev = evaluate(mdp, np.zeros(2, dtype=int), 1.0)
-    assert np.all(ev.mu > 0)
+    model = lmc.TransferModel.from_matrices([P], np.ones((1, 4)), [0], m=[1, 1, 1, 0.5])
+    ev = evaluate(restrict(model), np.zeros(3, dtype=int), 1.0)
+    assert np.all(ev.mu > 0) and ev.mu[2] == 0.5
     assert not ev.transient and ev.rho_bound == 1.0
     assert "Collatz-Wielandt bound 1 >= 1" in ev.message
 
@@ -468,7 +469,8 @@ def test_a_two_step_chain_at_a_huge_gamma_is_transient_though_its_ratio_rounds_t
     np.testing.assert_array_equal(ev.V, [1.0, 1.0 + gamma])
 
 
-@pytest.mark.parametrize(("gamma", "what"), [(2.0, "cost"), (2.0, "measure"), (1e78, "both")])
+@pytest.mark.parametrize(("gamma", "what"), [(2.0, "cost"), (2.0, "measure"), (1e78, "both"),
+                                             (1e300, "both")])
 def test_a_nilpotent_loop_whose_values_overflow_says_so(gamma, what):
     """Box 1 -> target; box 2 -> target; box 3 -> box 2 (nilpotent: rho(gamma P_u) = 0), at
     cost 1 and measure 1 but for one entry of 1e308. At gamma 2 with cost 1e308 on box 2,
@@ -574,7 +576,7 @@ def test_the_closed_loop_solves_and_their_transposes_agree_with_numpy():
 def test_a_singular_closed_loop_fails_both_ways():
     """Two boxes that pass their mass between them with dyadic probabilities at gamma 1: I -
     gamma P_u is exactly singular and (I - P_u) x = 1 has no solution. BiCGSTAB's answer is
-    not accepted (None) and the LU raises, as documented."""
+    not accepted (None), the LU raises, as documented, and the evaluation is not transient."""
     from lmcontrol.mdp.linsolve import ClosedLoopSystem
 
     P = np.array([[1.0, 0, 0], [0, 0.5, 0.5], [0, 0.25, 0.75]])
@@ -583,6 +585,9 @@ def test_a_singular_closed_loop_fails_both_ways():
     assert ClosedLoopSystem(mdp, u, 1.0, method="krylov").krylov(np.ones(2)) is None
     with pytest.raises(RuntimeError):
         ClosedLoopSystem(mdp, u, 1.0, method="lu").solve(np.ones(2), trans=True)
+    # and the evaluation: not transient (rho = 1), said to be singular
+    ev = evaluate(mdp, u, 1.0)
+    assert not ev.transient and ev.rho_bound == float("inf") and "singular" in ev.message
 
 
 def test_a_system_belongs_only_to_its_own_chain_policy_and_gamma():
@@ -645,3 +650,33 @@ def test_the_shifted_solves_are_positive_and_right_with_either_method(rel):
         assert np.max(np.abs(b - M @ z)) <= slack
     assert system.uses == 2
     assert system.krylov == (rel >= 1e-4)
+
+
+def test_a_boolean_policy_of_one_box_is_refused():
+    """A policy is control indices: ``[True]`` (or ``[False]``) on a one-box chain is refused
+    by name, as on larger chains, not read as control 1 (or 0)."""
+    from problems import leak_chain
+
+    from lmcontrol.errors import InputError
+
+    mdp = restrict(leak_chain((0.5, 0.25)))
+    for bad in (np.array([True]), np.array([False])):
+        with pytest.raises(InputError, match="policy"):
+            evaluate(mdp, bad, 1.5)
+    assert evaluate(mdp, np.array([1]), 1.5).V[0] == pytest.approx(1 / (1 - 0.375))
+
+
+@pytest.mark.parametrize("m2", [1e-300, 1e-20])
+def test_a_tiny_measure_entry_does_not_hide_transience_of_a_lopsided_loop(m2):
+    """Box 1 -> box 2 with probability 0.99, box 2 -> box 1 with probability 0.001 (the rest
+    to the target): rho(P_u) = sqrt(0.99 * 0.001) ~ 0.031 at gamma 1 (dense eigenvalues).
+    With m_2 = 1e-300 (or 1e-20) box 2's Collatz-Wielandt ratio of mu, 1 - m_2 / mu_2, rounds
+    to 1.0; the proof is then made with x = (I - gamma P_u')^-1 1 (the transposed system:
+    ratios 1 - 1 / x_j, here at most 0.498), not with (I - gamma P_u)^-1 1, whose ratio on
+    box 2 is 0.99 x_1 / x_2 ~ 1.98 for this lopsided loop."""
+    P = np.array([[1.0, 0, 0], [0.01, 0, 0.99], [0.999, 0.001, 0]])
+    assert np.max(np.abs(np.linalg.eigvals(P[1:, 1:]))) == pytest.approx(np.sqrt(0.99e-3))
+    model = lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0], m=[1.0, 1.0, m2])
+    ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.0)
+    x = np.linalg.solve(np.eye(2) - P[1:, 1:].T, np.ones(2))
+    assert ev.transient and ev.rho_bound == pytest.approx(float(np.max(1 - 1 / x)), rel=1e-12)
