@@ -264,6 +264,9 @@ _POOL: list[Any] = [None]
 #: and the Bellman sweep (fewer are not worth a thread).
 _SPAN_POINTS = 4096
 _SPAN_BOXES = 64
+#: Spans of rows per thread of the pool (a few: a thread slowed down by other work hands the
+#: rest to the others).
+_SPANS_PER_THREAD = 4
 
 
 def _threads() -> int:
@@ -274,35 +277,36 @@ def _threads() -> int:
 
 
 def _rows_in_threads(kernel: Any, rows: Callable[[int, int], tuple[Any, ...]], n: int,
-                     step: int) -> None:
-    """``kernel(*rows(r0, r1))`` over ``0..n-1`` cut into one span per thread (each a multiple
-    of ``step`` rows but the last), the spans run at once in a pool of threads (the kernels
-    release the GIL). The kernel is compiled first, here; the spans are disjoint, so the
-    result is that of one call on all rows, bit for bit."""
+                     step: int) -> list[Any]:
+    """``kernel(*rows(r0, r1))`` over ``0..n-1`` cut into spans of a multiple of ``step`` rows
+    (:data:`_SPANS_PER_THREAD` per thread, or fewer where ``step`` is large), run at once by a
+    pool of threads (the kernels release the GIL; a thread that finishes early takes the next
+    span, so one slowed down by other work on the machine delays no one). The kernel is
+    compiled first, here; the spans are disjoint, so the result is that of one call on all
+    rows, bit for bit. Returns what each span's call returned, in order."""
     if n <= 0:
-        return
+        return []
     _numba().ensure_compiled(kernel, rows(0, n))
-    share = -(n // -_threads())  # ceil(n / threads)
+    threads = _threads()
+    share = -(n // -(threads * _SPANS_PER_THREAD))  # ceil(n / spans)
     per = -(share // -step) * step  # rounded up to a multiple of step
     spans = [(r, min(r + per, n)) for r in range(0, n, per)]
-    if len(spans) <= 1:
-        kernel(*rows(0, n))
-        return
+    if len(spans) <= 1 or threads == 1:
+        return [kernel(*rows(0, n))]
     with _LOCK:
         if _POOL[0] is None:
             from concurrent.futures import ThreadPoolExecutor
 
-            _POOL[0] = ThreadPoolExecutor(_threads(), thread_name_prefix="lmcontrol-kernels")
-    for _ in _POOL[0].map(lambda span: kernel(*rows(*span)), spans):
-        pass
+            _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="lmcontrol-kernels")
+    return list(_POOL[0].map(lambda span: kernel(*rows(*span)), spans))
 
 
 def _run(field: Callable[..., Any], dims: tuple[int, int, int],
          rows: Callable[[int, int], tuple[Any, ...]], n: int) -> bool:
     """The point kernel of ``field`` (:func:`flow_points`) on rows ``0..n-1``; where its point
     flow does not compile (a field written for arrays only), the array flow's kernel instead.
-    Returns whether the point kernel ran (a block it could not integrate comes back NaN, for
-    :func:`_again` to integrate on the array flow)."""
+    Returns whether the point kernel ran and a block came back NaN (one it could not
+    integrate, for :func:`_again` to integrate on the array flow)."""
     from numba.core.errors import NumbaError
 
     nk = _numba()
@@ -316,8 +320,8 @@ def _run(field: Callable[..., Any], dims: tuple[int, int, int],
             _NO_POINTS.add((field_digest(field), dims))
         kernel = _kernels(field, None)[1]
         nk.compile_interleaved(kernel, rows(0, n))
-    _rows_in_threads(kernel, rows, n, BLOCK_POINTS)
-    return (field_digest(field), dims) not in _NO_POINTS
+    failed = sum(_rows_in_threads(kernel, rows, n, BLOCK_POINTS))
+    return bool(failed) and (field_digest(field), dims) not in _NO_POINTS
 
 
 def _again(field: Callable[..., Any], bad: np.ndarray,

@@ -495,11 +495,13 @@ def _nan_flow(x: np.ndarray, u: np.ndarray, xi: np.ndarray, h: float,
 
 
 def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cover - compiled
-    """``out[k] = FLOW(x[k], u[k], xi[k])`` for every point (rows), block by block."""
+    """``out[k] = FLOW(x[k], u[k], xi[k])`` for every point (rows), block by block; returns
+    the number of blocks the point flow could not integrate (``FLOW`` did them)."""
     n, q = x.shape
     d = u.shape[1]
     p = xi.shape[1]
     nblocks = (n + block - 1) // block
+    failed = 0
     for b in range(nblocks):
         k0 = b * block
         k1_ = min(k0 + block, n)
@@ -516,6 +518,7 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
             for j in range(q):
                 xs[j, c] = x[k0 + c, j]
         if not POINTS(xs, us, xis, h, substeps):
+            failed += 1
             for c in range(B):
                 for j in range(q):
                     xs[j, c] = x[k0 + c, j]
@@ -523,6 +526,7 @@ def _flow_points_template(x, u, xi, h, substeps, block, out):  # pragma: no cove
         for c in range(B):
             for j in range(q):
                 out[k0 + c, j] = xs[j, c]
+    return failed
 
 
 def specialize(template: Callable[..., object], suffix: str, **inject: object) -> object:
@@ -556,9 +560,9 @@ def compile_interleaved(kernel: Any, args: tuple[object, ...]) -> None:
     """Compile ``kernel`` for ``args`` (or load it from numba's disk cache) with
     :data:`INTERLEAVE`: LLVM's option is global, so it is set under numba's compiler lock for
     this compilation alone and reset to LLVM's default (0: its own cost model) after it."""
-    sig = tuple(nb.typeof(a) for a in args)
-    if sig in kernel.overloads:
+    if kernel.overloads:  # its one specialization (see ensure_compiled)
         return
+    sig = tuple(nb.typeof(a) for a in args)
     with global_compiler_lock:
         llvm.set_option("lmcontrol", f"{_INTERLEAVE_OPTION}={INTERLEAVE}")
         try:
@@ -568,11 +572,13 @@ def compile_interleaved(kernel: Any, args: tuple[object, ...]) -> None:
 
 
 def ensure_compiled(kernel: Any, args: tuple[object, ...]) -> None:
-    """Compile ``kernel`` for ``args`` (or load it from numba's disk cache) unless it is, in
-    the calling thread: before :mod:`lmcontrol.kernels` runs it in several threads."""
-    sig = tuple(nb.typeof(a) for a in args)
-    if sig not in kernel.overloads:
-        kernel.compile(sig)
+    """Compile ``kernel`` for ``args`` (or load it from numba's disk cache) in the calling
+    thread, before :mod:`lmcontrol.kernels` runs it in several threads, unless it has its
+    specialization already: its inputs come with one type each (:func:`lmcontrol.kernels._ro`),
+    and typing the arguments of every call costs more than a small kernel (should other types
+    come, the call compiles them)."""
+    if not kernel.overloads:
+        kernel.compile(tuple(nb.typeof(a) for a in args))
 
 
 def flow_kernels(field: Callable[..., object], suffix: str,
