@@ -37,7 +37,7 @@ from .farkas import check_farkas, farkas_lower_bound
 from .graph import nilpotent_policy, unreachable_boxes, unreachable_message
 from .restricted import restrict
 from .rounding import collatz_wielandt_upper, down
-from .spectral import METHODS, min_spectral_radius
+from .spectral import min_spectral_radius
 
 __all__ = ["GammaMax", "gamma_max"]
 
@@ -79,8 +79,7 @@ class GammaMax:
     certificate
         ``(N,)`` the Farkas vector w behind ``upper`` (0 on target boxes), or None.
     iterations, time
-        Perron-vector computations (inverse-iteration steps for ``method="howard"``) and
-        seconds.
+        Perron-vector computations (policies bounded) and seconds.
     message
         What the numbers mean.
     """
@@ -133,7 +132,6 @@ def gamma_max(
     max_iter: int = 2000,
     time_limit: float | None = None,
     verify: bool = True,
-    method: str = "greedy",
 ) -> GammaMax:
     """The largest gamma at which the paper's LP is feasible (the paper's gamma_bar_N).
 
@@ -149,10 +147,6 @@ def gamma_max(
         Seconds (the bracket reached so far is returned, with ``converged=False``).
     verify
         Prove the lower end with rounding-error bounds (else ``lower_verified`` is False).
-    method
-        ``"greedy"`` (default) or ``"howard"``: the spectral method of
-        :func:`~lmcontrol.mdp.spectral.min_spectral_radius` (``benchmarks/bench_gamma.py``
-        compares them).
 
     Returns
     -------
@@ -174,15 +168,12 @@ def gamma_max(
     time_limit = check_time_limit(time_limit)
     if not isinstance(verify, bool):
         raise InputError("verify", verify, "Give True or False.")
-    if method not in METHODS:
-        raise InputError("method", method, f"Give one of {', '.join(map(repr, METHODS))}.")
     mdp = restrict(model)
     found = _by_reachability(model, mdp, tol, t0)
     if found is None:
         found = _by_nilpotent_policy(model, mdp, tol, t0)
     if found is None:
-        found = _by_spectral_iteration(model, mdp, tol, (max_iter, time_limit, method),
-                                       verify, t0)
+        found = _by_spectral_iteration(model, mdp, tol, max_iter, time_limit, verify, t0)
     return found
 
 
@@ -221,14 +212,10 @@ def _by_nilpotent_policy(model: TransferModel, mdp: Any, tol: float,
                 "(its closed loop P^1_u is nilpotent, rho = 0): every gamma is stabilizable")
 
 
-def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float,
-                           limits: tuple[int, float | None, str], verify: bool,
-                           t0: float) -> GammaMax:
-    """The spectral method's bracket on rho*, both ends proved again here (``limits``:
-    ``max_iter``, ``time_limit`` and ``method``)."""
-    max_iter, time_limit, method = limits
-    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=time_limit,
-                             method=method)
+def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float, max_iter: int,
+                           time_limit: float | None, verify: bool, t0: float) -> GammaMax:
+    """The greedy spectral method's bracket on rho*, both ends proved again here."""
+    sr = min_spectral_radius(mdp, tol=0.5 * tol, max_iter=max_iter, time_limit=time_limit)
     rho_lo, rho_hi = sr.lower, sr.upper
     lower = (1.0 / rho_hi) / (1.0 + 0.1 * tol)  # slightly inside the region sr found
     lower_ok = False

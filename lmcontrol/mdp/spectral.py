@@ -2,19 +2,18 @@
 
 The measure LP is feasible at gamma exactly when some policy makes ``gamma P^1_u`` transient,
 i.e. ``gamma < 1 / rho*`` (rows are chosen independently, so one policy attains the minimum).
-:func:`min_spectral_radius` brackets ``rho*`` by Howard-type spectral policy iteration: the
-upper end is proved by a policy and a positive vector (Collatz-Wielandt), the lower end by a
-nonnegative vector w with ``P^1_a w >= lower w`` for every control (the Farkas vector of
-:mod:`lmcontrol.mdp.farkas`).
+:func:`min_spectral_radius` brackets ``rho*`` by the selective greedy method for the Perron
+eigenvalue over a product family: the upper end is proved by a policy and a positive vector
+(Collatz-Wielandt), the lower end by a nonnegative vector w with ``P^1_a w >= lower w`` for
+every control (the Farkas vector of :mod:`lmcontrol.mdp.farkas`).
 
-Cost: the sparse LU factorizations of ``s I - P_u`` dominate on small and medium grids, so the
-iteration is arranged to need few. The first policy comes from a cheap *policy search*, the
-nonlinear power method ``y <- min_a P^1_a (y + eps)`` (one compiled Bellman sweep each, no
-solve); policy iteration then starts from its greedy policy and vector, at a shift just above
-their Collatz-Wielandt bound. A factorization serves at least :data:`MIN_SOLVES_PER_SHIFT`
-solves before the shift is moved closer, and ``s I - P_u`` is factorized without pivoting: for
-``s > rho(P_u)`` it is a nonsingular M-matrix, whose LU exists with positive pivots in every
-symmetric ordering (and is stable), so the fill-reducing ordering is kept as it is.
+The first policy comes from a cheap *policy search*, the nonlinear power method ``y <- min_a
+P^1_a (y + eps)`` (one compiled Bellman sweep each, no solve). Each greedy step then costs an
+Arnoldi estimate and one or two sparse LU factorizations of ``s I - P_u``, which for ``s >
+rho(P_u)`` is a nonsingular M-matrix: its LU exists with positive pivots in every symmetric
+ordering (and is stable), so it is factorized without pivoting and the fill-reducing ordering
+is kept. ``benchmarks/bench_gamma.py`` measures it; ``benchmarks/README.md`` compares it with
+the Howard-type iteration it replaced, which did not converge at 150 x 150.
 """
 
 from __future__ import annotations
@@ -34,12 +33,9 @@ from .linsolve import ShiftedSystem
 from .restricted import RestrictedMDP
 
 #: Sweeps of the policy search at most, and how many consecutive sweeps its greedy policy must
-#: stay unchanged before policy iteration takes it over.
+#: stay unchanged before the greedy method takes it over.
 SEARCH_SWEEPS = 400
 SEARCH_STABLE = 40
-#: Solves one factorization serves before the shift may move closer to the bound (one LU costs
-#: as much as dozens of its solves).
-MIN_SOLVES_PER_SHIFT = 5
 
 
 def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
@@ -69,11 +65,8 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
     return u, x, y, float(np.max(Tx / x))
 
 __all__ = ["Decision", "SpectralResult", "SpectralOptions", "min_spectral_radius",
-           "best_lower_bound", "polished_lower_bound", "pruned_lower_bound", "perron_bound",
-           "METHODS"]
+           "best_lower_bound", "polished_lower_bound", "pruned_lower_bound", "perron_bound"]
 
-#: The methods of :func:`min_spectral_radius`.
-METHODS = ("greedy", "howard")
 
 
 class Decision(StrEnum):
@@ -153,62 +146,30 @@ class SpectralResult:
 
 @dataclass(frozen=True)
 class SpectralOptions:
-    """The knobs of spectral policy iteration (:func:`min_spectral_radius`).
+    """The knobs of the greedy method (:func:`min_spectral_radius`).
 
     Attributes
     ----------
-    shift
-        Relative gap of the shift ``s`` above the current upper bound (refined when stalling).
-    switch_tol
-        Relative gain a switch needs.
-    settle_tol
-        y has settled when ``max |y_new - y| <= settle_tol``.
-    search_tol
-        The same while the policy still changes: a rough Perron vector is enough to improve
-        the policy, so the solves of a full settling (and of the lower bound) are spent only
-        once it is stable.
-    inner_max
-        Inverse-iteration steps per policy before an improvement step regardless.
     floor
-        ``eps`` of the inverse iteration: keeps the ratios of boxes outside the Perron support
-        meaningful.
-    pure_steps
-        Inverse-iteration steps without the floor before each lower bound (they wash the
-        floor's bias out of the boxes where the Perron vector is small).
+        ``eps`` of the policy search ``y <- min_a P^1_a (y + eps)``: keeps the ratios of boxes
+        outside the Perron support meaningful.
+    switch_tol
+        Relative margin by which a control must beat the current one on a box before the
+        greedy method switches there (the *selective* rule; products carry relative errors
+        ~1e-15).
+    coarse
+        Relative accuracy of the bound U against ``rho(P_u)`` while the policy still changes
+        (an improvement step needs only a positive x with a good bound, not the Perron vector
+        to the last digit); once the policy is stable at it, the accuracy is ``min(1e-9, tol
+        / 10)``.
+    shift
+        Relative gap above one of the first shift where the search's products vanish.
     """
 
-    shift: float = 1e-3
-    switch_tol: float = 1e-9
-    settle_tol: float = 1e-9
-    search_tol: float = 1e-5
-    inner_max: int = 40
     floor: float = 1e-10
-    pure_steps: int = 12
-
-
-@dataclass
-class _Run:
-    """The state of one spectral policy iteration (mutable, private to this module)."""
-
-    u: np.ndarray
-    Pu: sp.csr_matrix
-    y: np.ndarray
-    s: float
-    shift: float
-    settle_tol: float
-    best_upper: float
-    best_u: np.ndarray
-    best_x: np.ndarray
-    best_lower: float = 0.0
-    best_w: np.ndarray | None = None
-    system: ShiftedSystem | None = None
-    it: int = 0
-    changes: int = 0
-    inner: int = 0
-    stalls: int = 0
-    searched: bool = False  # the policy is stable at the search tolerance
-    upper: float = float("inf")  # the bound of the current iterate
-    change: float = float("inf")  # max |y_new - y| of the last step
+    switch_tol: float = 1e-12
+    coarse: float = 1e-6
+    shift: float = 1e-3
 
 
 def min_spectral_radius(
@@ -220,35 +181,20 @@ def min_spectral_radius(
     decide_gamma: float | None = None,
     time_limit: float | None = None,
     options: SpectralOptions | None = None,
-    method: str = "greedy",
 ) -> SpectralResult:
     """Minimize the spectral radius of ``P^1_u`` over policies (rows chosen independently).
 
-    ``method="greedy"`` (the default) is the greedy method for the Perron eigenvalue over a
-    product family (Cvetkovic and Protasov, "The greedy strategy for optimizing the Perron
-    eigenvalue", Math. Programming 2020), in its *selective* form: for the current policy u an
-    accurate positive vector x with ``P_u x <= U x`` (U within a hair of ``rho(P_u)``, see
-    :func:`perron_bound`), then every box switches to the control minimizing ``(P^1_a x)_j``
-    where that is smaller *by a relative margin*, and only there (the plain greedy method cycles
+    The greedy method for the Perron eigenvalue over a product family (Cvetkovic and
+    Protasov, "The greedy strategy for optimizing the Perron eigenvalue", Math. Programming
+    2020), in its *selective* form: for the current policy u an accurate positive vector x with
+    ``P_u x <= U x`` (U within a hair of ``rho(P_u)``, see :func:`perron_bound`), then every
+    box switches to the control minimizing ``(P^1_a x)_j`` where that is smaller *by a
+    relative margin* (``options.switch_tol``), and only there (the plain greedy method cycles
     on sparse families). ``P_u' x <= P_u x <= U x`` proves ``rho(P_u') <= U``: the upper bound
-    never increases, and at a fixed point x is (up to the floor) the Perron vector of
-    ``T x = min_a P^1_a x``; the lower bound then comes from one pure inverse-iteration step on
-    x and :func:`pruned_lower_bound`. It converges in a handful of Perron computations where
-    the Howard-type iteration below needs hundreds of policy changes (``gamma_max`` at the
-    150 x 150 pendulum; ``benchmarks/bench_gamma.py``).
-
-    ``method="howard"`` is the earlier Howard-type iteration, kept for comparison:
-
-    Howard-type spectral policy iteration. For the current policy u, shifted inverse iteration
-    ``y <- (s I - P_u)^{-1} (y + eps)`` (``s`` above ``rho(P_u)``, ``max y = 1``) keeps
-    ``y > 0`` and gives the Collatz-Wielandt upper bound ``U = max_j (P_u y)_j / y_j >=
-    rho(P_u)``. Once y has settled, every box switches to the control minimizing
-    ``(P^1_a y)_j`` where that is smaller by more than ``switch_tol U max(y_j, 1e-3)``; the new
-    policy still has ``P_u' y <= U y``, so the upper bound never increases (it is proved for the
-    policy it belongs to). For the lower bound ``pure_steps`` inverse-iteration steps without
-    the floor from y give a vector whose thresholded copies are tested with
-    :func:`farkas_lower_bound`.
-    At a fixed point, y is the Perron vector of an optimal policy and the bounds meet.
+    never increases, and at a fixed point x is (up to the floor) the Perron vector of ``T x =
+    min_a P^1_a x``; the lower bound then comes from one pure inverse-iteration step on x and
+    :func:`pruned_lower_bound` (:func:`polished_lower_bound` where pruning falls short). It
+    converges in a handful of Perron computations.
 
     Parameters
     ----------
@@ -258,7 +204,7 @@ def min_spectral_radius(
     tol
         Stop when ``upper <= (1 + tol) lower``.
     max_iter
-        Inverse-iteration steps in total.
+        Policies evaluated at most (also at most :data:`GREEDY_POLICIES`).
     start
         First policy (default: the policy search of the module docstring, its vector and its
         Collatz-Wielandt bound; :func:`reach_policy` where the search's products vanish).
@@ -277,11 +223,7 @@ def min_spectral_radius(
     opts = SpectralOptions() if options is None else options
     if not isinstance(opts, SpectralOptions):
         raise InputError("options", opts, "Pass an lmcontrol.mdp.spectral.SpectralOptions.")
-    if method not in METHODS:
-        raise InputError("method", method, f"Give one of {', '.join(map(repr, METHODS))}.")
-    if method == "greedy":
-        return _greedy(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
-    return _howard(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
+    return _greedy(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
 
 
 @dataclass(frozen=True)
@@ -299,160 +241,6 @@ class _Limits:
                 and time.perf_counter() - self.t0 > self.time_limit)
 
 
-def _howard(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
-            opts: SpectralOptions) -> SpectralResult:
-    """The Howard-type spectral policy iteration (``method="howard"``)."""
-    tol, max_iter, decide_gamma = lim.tol, lim.max_iter, lim.decide_gamma
-    run = _start(mdp, opts, start,
-                 None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit)
-    decided, message, converged, hit_limit = Decision.UNKNOWN, "", False, False
-    while run.it < max_iter:
-        if lim.out_of_time():
-            message, hit_limit = "time limit reached", True
-            break
-        if not _inverse_step(run, opts):
-            continue  # the shift moved: a new system, the same iterate count
-        if decide_gamma is not None and decide_gamma * run.best_upper < 1.0:
-            decided = Decision.FEASIBLE
-            break
-        if _unsettled(run, opts) or _improved(mdp, run, opts):
-            continue
-        if not run.searched:  # the policy is stable at the search tolerance: settle y fully
-            run.searched = True
-            continue
-        _lower_bound(mdp, run, opts, tol)
-        if decide_gamma is not None and decide_gamma * run.best_lower >= 1.0:
-            decided = Decision.INFEASIBLE
-            break
-        if run.best_upper <= (1.0 + tol) * run.best_lower:
-            converged = True
-            break
-        if not _sharpen(run):
-            message = "no further improvement: the bounds are limited by rounding"
-            break
-    if not converged and decided is Decision.UNKNOWN and not message:
-        message = f"iteration limit ({max_iter}) reached"
-    w = run.best_w if run.best_w is not None else np.zeros(mdp.n)
-    return SpectralResult(run.best_lower, run.best_upper, run.best_u, run.best_x, w, run.it,
-                          run.changes, converged, decided, message, hit_limit)
-
-
-def _start(mdp: RestrictedMDP, opts: SpectralOptions, start: np.ndarray | None,
-           deadline: float | None) -> _Run:
-    """The first policy, vector and shift: the policy search's (or ``start``, or the reach
-    policy where the search's products vanish)."""
-    reach = reach_policy(mdp)
-    if reach is None:
-        raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
-                         "minimal spectral radius is one (see unreachable_boxes).")
-    found = _search(mdp, opts.floor, deadline) if start is None else None
-    if found is not None:
-        u, x, y, upper = found
-        s = min(upper, 1.0) * (1.0 + opts.shift)  # above rho(P_u): a Collatz-Wielandt bound
-    else:
-        u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
-        y, upper = np.ones(mdp.n), float("inf")
-        x = y.copy()
-        s = 1.0 + opts.shift  # rho(P_u) <= 1 for every substochastic P_u
-    return _Run(u=u, Pu=mdp.closed_loop(u), y=y, s=s, shift=opts.shift,
-                settle_tol=opts.settle_tol, best_upper=upper, best_u=u.copy(), best_x=x)
-
-
-def _inverse_step(run: _Run, opts: SpectralOptions) -> bool:
-    """One step ``y <- (s I - P_u)^{-1} (y + eps)`` and its Collatz-Wielandt bound; False when
-    the shift had to move instead (an eigenvalue hit, or s not above rho(P_u) numerically)."""
-    if run.system is None:
-        try:
-            run.system = ShiftedSystem(run.Pu, run.s, run.s / min(run.best_upper, 1.0) - 1.0)
-            if not run.system.krylov:
-                run.system.solve(run.y + opts.floor)  # factorize now: a singular s shows here
-        except RuntimeError:  # s hit an eigenvalue exactly
-            run.system = None
-            run.s = run.s * (1.0 + 10 * run.shift)
-            return False
-    with np.errstate(all="ignore"):
-        z = run.system.solve(run.y + opts.floor)
-    run.it += 1
-    run.inner += 1
-    if not (np.all(np.isfinite(z)) and z.min() > 0):
-        # s is not above rho(P_u) numerically: move it up, restart from a positive vector
-        run.s = (run.s * (1.0 + 10 * run.shift) if run.s >= 1.0
-                 else min(1.0 + run.shift, run.s * (1.0 + 100 * run.shift)))
-        run.system = None
-        run.y = np.ones(run.y.size)
-        return False
-    z = z / z.max()
-    run.change = float(np.max(np.abs(z - run.y)))
-    run.y = z
-    run.upper = float(np.max((run.Pu @ z) / z))
-    if run.upper < run.best_upper:
-        run.best_upper, run.best_u, run.best_x = run.upper, run.u.copy(), z.copy()
-    if run.s > run.upper * (1.0 + 10 * run.shift) and run.system.uses >= MIN_SOLVES_PER_SHIFT:
-        run.s = run.upper * (1.0 + run.shift)  # the shift lags behind the bound: move it closer
-        run.system = None
-    return True
-
-
-def _unsettled(run: _Run, opts: SpectralOptions) -> bool:
-    """Whether y still moves (at the settling tolerance of the phase) within the inner budget."""
-    tol = run.settle_tol if run.searched else opts.search_tol
-    return run.change > tol and run.inner < opts.inner_max
-
-
-def _improved(mdp: RestrictedMDP, run: _Run, opts: SpectralOptions) -> bool:
-    """Policy improvement on the settled y (a rough Perron vector is enough to improve the
-    policy; the lower bound is only worth its solves at a stable policy)."""
-    Q = mdp.products(run.y)
-    cols = np.arange(mdp.n)
-    best = np.argmin(Q, axis=0)
-    gain = Q[run.u, cols] - Q[best, cols]
-    switch = gain > opts.switch_tol * run.upper * np.maximum(run.y, 1e-3)
-    run.inner = 0
-    if not switch.any():
-        return False
-    run.changes += 1
-    run.u = np.where(switch, best, run.u).astype(np.int64)
-    run.Pu = mdp.closed_loop(run.u)
-    run.s = run.upper * (1.0 + run.shift)  # rho(P_u_new) <= upper (Collatz-Wielandt with y)
-    run.system = None
-    return True
-
-
-def _lower_bound(mdp: RestrictedMDP, run: _Run, opts: SpectralOptions, tol: float) -> None:
-    """A Farkas lower bound from a few pure inverse-iteration steps from y, polished."""
-    if run.system is None:
-        run.system = ShiftedSystem(run.Pu, run.s, run.s / run.upper - 1.0)
-    v = run.y
-    with np.errstate(all="ignore"):
-        for _ in range(opts.pure_steps):
-            # entries below rounding (~1e-16 max) may come out negative: clip them
-            v2 = np.clip(run.system.solve(v), 0.0, None)
-            if not (np.all(np.isfinite(v2)) and v2.max() > 0):
-                break
-            v = v2 / v2.max()
-    lower, w = polished_lower_bound(mdp, v, goal=run.best_upper / (1.0 + tol))
-    if lower > run.best_lower:
-        run.best_lower, run.best_w = lower, w
-
-
-def _sharpen(run: _Run) -> bool:
-    """No improvement: a closer shift and a tighter settling; False after too many stalls."""
-    run.stalls += 1
-    run.shift = max(run.shift / 10.0, 1e-10)
-    run.settle_tol = max(run.settle_tol / 100.0, 1e-15)
-    run.s = run.upper * (1.0 + run.shift)
-    run.system = None
-    return run.stalls <= 8
-
-
-# --- the selective greedy method (method="greedy") ---------------------------------------
-
-#: Relative margin by which a control must beat the current one on a box before the greedy
-#: method switches there (the *selective* rule; products carry relative errors ~1e-15).
-GREEDY_SWITCH = 1e-12
-#: Relative accuracy of U against ``rho(P_u)`` while the policy still changes (an improvement
-#: step needs only a positive x with a good bound, not the Perron vector to the last digit).
-GREEDY_COARSE = 1e-6
 #: Policies the greedy method evaluates at most (it converges in a handful: each step is a
 #: Newton-type step on the Perron eigenvalue).
 GREEDY_POLICIES = 100
@@ -610,11 +398,12 @@ def _greedy_start(mdp: RestrictedMDP, start: np.ndarray | None, opts: SpectralOp
     return _Greedy(u=u, x=np.ones(mdp.n), sigma=1.0 + opts.shift)
 
 
-def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float) -> bool | None:
+def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptions
+                 ) -> bool | None:
     """Bound the current policy (:func:`perron_bound`) and switch where it pays; True when
     the policy changed, False at a fixed point, None when no bound could be computed."""
     Pu = mdp.closed_loop(g.u)
-    got = perron_bound(Pu, g.sigma, g.x, rel, confirm=rel < GREEDY_COARSE)
+    got = perron_bound(Pu, g.sigma, g.x, rel, confirm=rel < opts.coarse)
     if got is None:
         return None
     U, x, g.system = got
@@ -625,7 +414,7 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float) -> bool | None:
     Q = mdp.products(x)
     cols = np.arange(mdp.n)
     best = np.argmin(Q, axis=0)
-    switch = Q[best, cols] < Q[g.u, cols] * (1.0 - GREEDY_SWITCH)
+    switch = Q[best, cols] < Q[g.u, cols] * (1.0 - opts.switch_tol)
     if not switch.any():
         g.sigma = U  # rho(P_u) <= U (perron_bound tries just above it)
         return False
@@ -638,17 +427,17 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float) -> bool | None:
 
 def _greedy(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
             opts: SpectralOptions) -> SpectralResult:
-    """The selective greedy method (``method="greedy"``; see :func:`min_spectral_radius`)."""
+    """The selective greedy method (see :func:`min_spectral_radius`)."""
     g = _greedy_start(mdp, start, opts,
                       None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit)
     fine = min(1e-9, 0.1 * lim.tol)
-    rel, message, hit_limit, stable = GREEDY_COARSE, "", False, False
+    rel, message, hit_limit, stable = opts.coarse, "", False, False
     decided = Decision.UNKNOWN
     for _ in range(min(GREEDY_POLICIES, lim.max_iter)):
         if lim.out_of_time():
             message, hit_limit = "time limit reached", True
             break
-        changed = _greedy_step(mdp, g, rel)
+        changed = _greedy_step(mdp, g, rel, opts)
         if changed is None:
             message = "no Perron bound for the current policy (rounding)"
             break
