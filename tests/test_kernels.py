@@ -588,5 +588,6 @@ def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
                          env=env, timeout=900, check=True)
     warm, after = json.loads(run.stdout.strip().splitlines()[-1])
     assert after == []
+    assert kernels.COMPILE_NOTICE not in run.stderr  # warmup(quiet=True) compiled silently
     assert {"assemble_rows", "bellman_sweep", "box_index_points", "settle_points",
             "_flow_points_template"} <= set(warm)

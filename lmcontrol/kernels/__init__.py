@@ -144,7 +144,7 @@ def _numba() -> Any:
 
 #: The notice printed (once per process, on stderr) when a kernel starts compiling, that is when
 #: numba finds it neither in memory nor in its disk cache.
-COMPILE_NOTICE = ("lmcontrol: compiling numerical kernels (first run only, about a minute; "
+COMPILE_NOTICE = ("lmcontrol: compiling numerical kernels (first run only, under a minute; "
                   "`lmcontrol warmup` does it ahead) ...")
 
 _WATCH: list[Any] = [None]
@@ -536,16 +536,19 @@ def warmup(*, quiet: bool = False) -> float:
     float
         Seconds spent (compiling, or loading from the cache).
     """
+    from ..progress import quiet as hush
+
     t0 = time.perf_counter()
     if not numba_available():
         if not quiet:
             print("lmcontrol warmup: numba is not installed; nothing to compile",
                   file=sys.stderr)
         return time.perf_counter() - t0
-    _numba()
-    for field, (q, d, p) in list(WARMUP_FIELDS.values()):
-        _warm_field(field, q, d, p)
-    _warm_shared(2)
+    with hush(quiet):
+        _numba()
+        for field, (q, d, p) in list(WARMUP_FIELDS.values()):
+            _warm_field(field, q, d, p)
+        _warm_shared(2)
     return time.perf_counter() - t0
 
 
