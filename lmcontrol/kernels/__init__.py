@@ -260,6 +260,8 @@ def _kernels(field: Callable[..., Any], dims: tuple[int, int, int] | None
 
 
 _POOL: list[Any] = [None]
+# a forked child has none of its parent's threads: it starts a pool of its own
+os.register_at_fork(after_in_child=lambda: _POOL.__setitem__(0, None))
 #: The least rows a thread gets: points of the box index and the wrap, boxes of the assembly
 #: and the Bellman sweep (fewer are not worth a thread).
 _SPAN_POINTS = 4096
