@@ -310,7 +310,9 @@ def test_bounds_and_proofs_compare_equal_and_print_without_their_arrays():
     assert a.V_lower is not b.V_lower and a == b
     assert "V_lower=" not in repr(a) and "V_upper=" not in repr(a)
     p = prove_transient(mdp, u, 1.0)
-    assert " policy=" not in repr(p) and " x=" not in repr(p) and "delta=" in repr(p)
+    text = repr(p)
+    assert not any(f"{c}{name}=" in text for c in "( " for name in ("policy", "x")), text
+    assert "delta=" in text
 
 
 def test_the_bound_reuses_the_chains_kept_factorization(monkeypatch):
@@ -666,17 +668,48 @@ def test_a_boolean_policy_of_one_box_is_refused():
     assert evaluate(mdp, np.array([1]), 1.5).V[0] == pytest.approx(1 / (1 - 0.375))
 
 
+@pytest.mark.parametrize("method", ["auto", "krylov"])
 @pytest.mark.parametrize("m2", [1e-300, 1e-20])
-def test_a_tiny_measure_entry_does_not_hide_transience_of_a_lopsided_loop(m2):
+def test_a_tiny_measure_entry_does_not_hide_transience_of_a_lopsided_loop(m2, method):
     """Box 1 -> box 2 with probability 0.99, box 2 -> box 1 with probability 0.001 (the rest
     to the target): rho(P_u) = sqrt(0.99 * 0.001) ~ 0.031 at gamma 1 (dense eigenvalues).
     With m_2 = 1e-300 (or 1e-20) box 2's Collatz-Wielandt ratio of mu, 1 - m_2 / mu_2, rounds
     to 1.0; the proof is then made with x = (I - gamma P_u')^-1 1 (the transposed system:
     ratios 1 - 1 / x_j, here at most 0.498), not with (I - gamma P_u)^-1 1, whose ratio on
-    box 2 is 0.99 x_1 / x_2 ~ 1.98 for this lopsided loop."""
+    box 2 is 0.99 x_1 / x_2 ~ 1.98 for this lopsided loop. With the LU (small models) and
+    with BiCGSTAB (as on large ones)."""
     P = np.array([[1.0, 0, 0], [0.01, 0, 0.99], [0.999, 0.001, 0]])
     assert np.max(np.abs(np.linalg.eigvals(P[1:, 1:]))) == pytest.approx(np.sqrt(0.99e-3))
     model = lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0], m=[1.0, 1.0, m2])
-    ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.0)
+    ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.0, method=method)
+    assert ev.solver == ("lu" if method == "auto" else "krylov")
     x = np.linalg.solve(np.eye(2) - P[1:, 1:].T, np.ones(2))
     assert ev.transient and ev.rho_bound == pytest.approx(float(np.max(1 - 1 / x)), rel=1e-12)
+
+
+@pytest.mark.parametrize("k", [1e-12, 1e-14, 3e-15])
+@pytest.mark.parametrize("rel", [0.0, 1e-6])
+def test_the_bound_stays_sound_where_the_solve_is_far_from_exact(k, rel):
+    """Box 1 stays with probability 1/2 (cost 0.3), box 2 moves to box 1 (cost 0.7), at gamma
+    = 2 (1 - k): I - B is nearly singular, x of (I - B) x = 1 is ~1 / k, and the float solve
+    leaves rows of (I - B) x as far as 1/2 from 1 (delta ~ 0.5 at k = 3e-15), so the
+    corrections of the enclosure (tau x, 1 / delta) are large, not rounding-level. Exactly
+    (one control: V* = V_u = (0.3 / (1 - g/2), 0.7 + g V_1)): the proved error covers
+    |V_u - Vp|, the enclosure contains V_u, and delta is below every row of (I - B) x."""
+    P = np.array([[1.0, 0, 0], [0.5, 0.5, 0], [0, 1, 0]])
+    mdp = restrict(lmc.TransferModel.from_matrices([P], np.array([[0.0, 0.3, 0.7]]), [0]))
+    u = np.zeros(2, dtype=int)
+    gamma = 2.0 * (1 - k)
+    proof = prove_transient(mdp, u, gamma)
+    assert proof.verified
+    g = Fraction(gamma)
+    x = [_exact(v) for v in proof.x]
+    assert _exact(proof.delta) <= min(x[0] - g / 2 * x[0], x[1] - g * x[0])
+    V1 = _exact(0.3) / (1 - g / 2)
+    Vu = [V1, _exact(0.7) + g * V1]
+    Vp = evaluate(mdp, u, gamma).V * (1 + rel)
+    b = verify_bound(mdp, gamma, u, Vp)
+    assert b.verified
+    assert _exact(b.policy_error) >= max(abs(a - _exact(c)) for a, c in zip(Vu, Vp, strict=True))
+    for j in range(2):
+        assert _exact(b.V_lower[j]) <= Vu[j] <= _exact(b.V_upper[j])
