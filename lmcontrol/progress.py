@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from types import TracebackType
+from typing import Any, TextIO
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # TqdmWarning "IProgress not found", TqdmExperimentalWarning
@@ -130,3 +132,89 @@ def progress(total: int | None = None, desc: str = "", unit: str = "it", *,
     """
     return _Bar(total=total, desc=desc, unit=unit, disable=True if disable else None,
                  delay=delay, leave=leave, dynamic_ncols=True, **kwargs)
+
+
+def format_seconds(seconds: float) -> str:
+    """A wall time as printed by lmcontrol: fixed three decimals (``0.091``, ``38.204``), so
+    that a column of times aligns on its decimal point."""
+    return f"{float(seconds):.3f}"
+
+
+class Heartbeat:
+    """Say on ``stream`` (stderr) that ``label`` runs and, when it ends, how long it took.
+
+    ``with Heartbeat("highs (primal)") as beat: ...; beat.outcome = "optimal"`` prints
+    ``highs (primal) ...`` when the block starts (where no bar can be drawn) and
+    ``highs (primal): optimal, 12.345 s`` when it ends (``interrupted`` or the exception's
+    name when it raised). On a terminal, a bar ``highs (primal): 00:12 elapsed`` (from
+    :func:`progress`) counts the seconds in between, refreshed every ``every`` seconds by a
+    background thread and removed at the end.
+
+    Parameters
+    ----------
+    label
+        What runs, e.g. ``"highs (primal)"``.
+    quiet
+        Print nothing.
+    bar
+        Draw the bar where ``stream`` is a terminal (off while a backend prints itself).
+    stream
+        Where to write (default :data:`sys.stderr`, looked up when the block starts).
+    lines
+        Print the start and end lines where no bar is drawn (the command line's heartbeat);
+        False: the bar only (a library call's, silent in logs and pipes).
+    every
+        Seconds between two refreshes of the bar, and before it first appears.
+    """
+
+    def __init__(self, label: str, *, quiet: bool = False, bar: bool = True,
+                 stream: TextIO | None = None, every: float = 1.0, lines: bool = True) -> None:
+        self.label, self.quiet, self.every = label, bool(quiet), float(every)
+        self.lines = bool(lines)
+        self._want_bar, self._stream = bool(bar), stream
+        self.outcome = ""
+        self.elapsed = 0.0
+        self._t0 = 0.0
+        self._bar: Any = None
+        self._stop = threading.Event()
+        self._ticker: threading.Thread | None = None
+
+    def __enter__(self) -> Heartbeat:
+        self._t0 = time.perf_counter()
+        if self.quiet:
+            return self
+        out = self._out()
+        self._bar = progress(total=None, desc=self.label, unit="s", file=out,
+                             disable=not self._want_bar, delay=self.every,
+                             bar_format="{desc}: {elapsed} elapsed")
+        if self._bar.disable:
+            if self.lines:
+                print(f"{self.label} ...", file=out, flush=True)
+        else:
+            self._ticker = threading.Thread(target=self._tick, daemon=True)
+            self._ticker.start()
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.elapsed = time.perf_counter() - self._t0
+        if self.quiet:
+            return
+        self._stop.set()
+        if self._ticker is not None:
+            self._ticker.join()
+        self._bar.close()
+        if kind is not None:
+            self.outcome = "interrupted" if issubclass(kind, KeyboardInterrupt) else kind.__name__
+        if not self.lines and self._ticker is None:
+            return
+        what = f"{self.outcome}, " if self.outcome else ""
+        print(f"{self.label}: {what}{format_seconds(self.elapsed)} s", file=self._out(),
+              flush=True)
+
+    def _out(self) -> TextIO:
+        return sys.stderr if self._stream is None else self._stream
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.every):
+            self._bar.update(0)  # redraws the elapsed time (and lets close clear it)

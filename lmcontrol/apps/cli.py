@@ -30,8 +30,8 @@ from ..errors import (
     SolverNotAvailableError,
 )
 from ..io.container import atomic_write_text
+from ..progress import Heartbeat, format_seconds
 from ..solvers import DEFAULT_GAMMA, DEFAULT_SOLVER, FORMS, registered_solvers
-from ..solvers.compare import Heartbeat, format_seconds
 
 __all__ = ["main", "build_parser", "COMPARE_COLUMNS", "EXIT_CODES"]
 

@@ -7,18 +7,14 @@ time, and on a terminal a bar between the two that counts the seconds.
 
 from __future__ import annotations
 
-import sys
-import threading
-import time
 from collections.abc import Sequence
-from types import TracebackType
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError
 from ..model.transfer import TransferModel
-from ..progress import progress
+from ..progress import Heartbeat, format_seconds
 from ..solution import Solution
 from ..status import Status
 from ..validation import check_bool, check_choice, check_time_limit
@@ -147,85 +143,6 @@ def _solve_all(model: TransferModel, gamma: float, runs: list[tuple[str, str]],
     return sols
 
 
-def format_seconds(seconds: float) -> str:
-    """A wall time as printed by lmcontrol: fixed three decimals (``0.091``, ``38.204``), so
-    that a column of times aligns on its decimal point."""
-    return f"{float(seconds):.3f}"
-
-
-class Heartbeat:
-    """Say on ``stream`` (stderr) that ``label`` runs and, when it ends, how long it took.
-
-    ``with Heartbeat("highs (primal)") as beat: ...; beat.outcome = "optimal"`` prints
-    ``highs (primal) ...`` when the block starts (where no bar can be drawn) and
-    ``highs (primal): optimal, 12.345 s`` when it ends (``interrupted`` or the exception's
-    name when it raised). On a terminal, a bar ``highs (primal): 00:12 elapsed`` (from
-    ``lmcontrol.progress.progress``) counts the seconds in between, refreshed every
-    ``every`` seconds by a background thread and removed at the end.
-
-    Parameters
-    ----------
-    label
-        What runs, e.g. ``"highs (primal)"``.
-    quiet
-        Print nothing.
-    bar
-        Draw the bar where ``stream`` is a terminal (off while a backend prints itself).
-    stream
-        Where to write (default :data:`sys.stderr`, looked up when the block starts).
-    every
-        Seconds between two refreshes of the bar, and before it first appears.
-    """
-
-    def __init__(self, label: str, *, quiet: bool = False, bar: bool = True,
-                 stream: TextIO | None = None, every: float = 1.0) -> None:
-        self.label, self.quiet, self.every = label, bool(quiet), float(every)
-        self._want_bar, self._stream = bool(bar), stream
-        self.outcome = ""
-        self.elapsed = 0.0
-        self._t0 = 0.0
-        self._bar: Any = None
-        self._stop = threading.Event()
-        self._ticker: threading.Thread | None = None
-
-    def __enter__(self) -> Heartbeat:
-        self._t0 = time.perf_counter()
-        if self.quiet:
-            return self
-        out = self._out()
-        self._bar = progress(total=None, desc=self.label, unit="s", file=out,
-                             disable=not self._want_bar, delay=self.every,
-                             bar_format="{desc}: {elapsed} elapsed")
-        if self._bar.disable:
-            print(f"{self.label} ...", file=out, flush=True)
-        else:
-            self._ticker = threading.Thread(target=self._tick, daemon=True)
-            self._ticker.start()
-        return self
-
-    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
-                 trace: TracebackType | None) -> None:
-        self.elapsed = time.perf_counter() - self._t0
-        if self.quiet:
-            return
-        self._stop.set()
-        if self._ticker is not None:
-            self._ticker.join()
-        self._bar.close()
-        if kind is not None:
-            self.outcome = "interrupted" if issubclass(kind, KeyboardInterrupt) else kind.__name__
-        what = f"{self.outcome}, " if self.outcome else ""
-        print(f"{self.label}: {what}{format_seconds(self.elapsed)} s", file=self._out(),
-              flush=True)
-
-    def _out(self) -> TextIO:
-        return sys.stderr if self._stream is None else self._stream
-
-    def _tick(self) -> None:
-        while not self._stop.wait(self.every):
-            self._bar.update(0)  # redraws the elapsed time (and lets close clear it)
-
-
 def _row(s: Solution, ref: Solution | None, keep: np.ndarray) -> dict[str, Any]:
     """One table row: the answer, its certificate's numbers and its agreement with ``ref``."""
     c = s.certificate
@@ -247,12 +164,20 @@ def _row(s: Solution, ref: Solution | None, keep: np.ndarray) -> dict[str, Any]:
     # solve() gives V and the policy together (from the certificate), a reference too
     if (ref is not None and ref.V is not None and ref.policy is not None
             and s.V is not None and s.policy is not None):
-        row["rel_objective_error"] = abs(s.objective - ref.objective) / max(
-            1.0, abs(ref.objective))
-        row["V_agreement"] = float(np.max(np.abs(s.V[keep] - ref.V[keep]))
-                                   / (1 + np.max(np.abs(ref.V[keep]))))
+        # relative to the reference's own scale (never 1 + |x|: small-cost models would agree)
+        row["rel_objective_error"] = _relative(abs(s.objective - ref.objective),
+                                               abs(ref.objective))
+        row["V_agreement"] = _relative(float(np.max(np.abs(s.V[keep] - ref.V[keep]), initial=0.0)),
+                                       float(np.max(np.abs(ref.V[keep]), initial=0.0)))
         row["policy_agreement"] = float(np.mean(s.policy[keep] == ref.policy[keep]))
     return row
+
+
+def _relative(diff: float, scale: float) -> float:
+    """``diff / scale``; 0 for an exact match on a zero scale, inf for any other."""
+    if scale > 0:
+        return diff / scale
+    return 0.0 if diff == 0 else float("inf")
 
 
 def _reference(sols: list[Solution]) -> Solution | None:

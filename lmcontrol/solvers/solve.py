@@ -24,7 +24,11 @@ the words of the form that was solved.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +43,7 @@ from ..mdp.spectral import Decision
 from ..mdp.verified import prove_transient
 from ..model.policy import restricted_policy
 from ..model.transfer import TransferModel
+from ..progress import Heartbeat
 from ..solution import Solution, certificate_status
 from ..status import Status
 from ..validation import check_bool, check_choice, check_gamma, check_time_limit
@@ -115,7 +120,7 @@ def solve(
                    verify_claims=verify_claims, bound=bound)
     t0 = time.perf_counter()
     try:
-        with captured(not req.verbose) as cap:
+        with _heartbeat(req.backend, req.form, req.verbose), captured(not req.verbose) as cap:
             raw = _run(req.backend, req.mdp, req.gamma, req.form, req.options, req.time_limit)
     except SolverError as e:
         if req.raise_on_error:
@@ -183,6 +188,25 @@ def _solution(req: _Request, **fields: Any) -> Solution:
         grid=req.model.grid, model_digest=req.model.digest)
     base.update(fields)
     return Solution(**base)
+
+
+@contextlib.contextmanager
+def _heartbeat(backend: Backend, form: str, verbose: bool) -> Iterator[None]:
+    """An LP backend's elapsed-time bar on the terminal while it solves (silent in logs, pipes
+    and for the DP backends, which take well under a second; off with ``verbose``, where the
+    backend prints its own log). It writes to a duplicate of the terminal's descriptor, taken
+    before :func:`captured` redirects descriptor 2 into the solution's log."""
+    if verbose or not backend.normalize:
+        yield
+        return
+    try:
+        sys.stderr.flush()
+        out = os.fdopen(os.dup(2), "w")
+    except (OSError, ValueError, AttributeError):  # no descriptor 2 (embedded use)
+        yield
+        return
+    with out, Heartbeat(f"{backend.name} ({form})", stream=out, lines=False):
+        yield
 
 
 def _run(backend: Backend, mdp: RestrictedMDP, gamma: float, form: str,
