@@ -292,18 +292,16 @@ def main() -> None:
                          "rows replaced (the others were killed there and stay so: the tests "
                          "only grew)")
     ap.add_argument("--killers-only", action="store_true",
-                    help="with --survivors-of: run only KILLERS on the earlier survivors. They "
-                         "passed the module's whole selection then, and KILLERS run first in "
-                         "it, so a mutant that fails KILLERS now is killed and one that passes "
-                         "them is a survivor of the whole selection again")
+                    help="run only KILLERS. With --survivors-of (the earlier survivors passed "
+                         "the module's whole selection then, and KILLERS run first in it) a "
+                         "mutant that fails KILLERS now is killed and one that passes them is "
+                         "a survivor of the whole selection again; without it the score is a "
+                         "lower bound (a mutant passing KILLERS may fail the selection)")
     ap.add_argument("--resume", type=Path, default=None,
                     help="a CSV (e.g. the .partial.csv of a stopped run) whose rows are kept as "
                          "they are: its mutants are not run again (killed stays killed, the "
                          "tests only grow; rerun its survivors with --survivors-of)")
     args = ap.parse_args()
-    if args.killers_only and args.survivors_of is None:
-        raise SystemExit("--killers-only needs --survivors-of (the mutants must have passed the "
-                         "whole selection before)")
     names = list(ALL) if args.modules == "all" else args.modules.split(",")
     unknown = [n for n in names if n not in TARGETS]
     if unknown:

@@ -713,3 +713,21 @@ def test_the_bound_stays_sound_where_the_solve_is_far_from_exact(k, rel):
     assert _exact(b.policy_error) >= max(abs(a - _exact(c)) for a, c in zip(Vu, Vp, strict=True))
     for j in range(2):
         assert _exact(b.V_lower[j]) <= Vu[j] <= _exact(b.V_upper[j])
+
+
+def test_a_model_without_costs_has_every_gap_exactly_zero():
+    """G = 0: V* = 0 exactly (V = 0 is dual feasible and every feasible V is <= V_u = 0), so a
+    transient policy is exactly optimal: every gap and the residual of V_u = 0 are exactly 0,
+    lambda 1, the interval of m'V* is [0, 0], and the errors are those of the floats given
+    (max |Vp|, max |V|)."""
+    from problems import chain_model
+
+    mdp = restrict(chain_model().replace(G=np.zeros((2, 3))))
+    u = np.array([0, 0])
+    b = verify_bound(mdp, 1.5, u, np.array([0.0, 2.0 ** -40]), np.array([3e-9, 0.0]))
+    assert b.verified and b.lam == 1.0
+    assert (b.policy_gap, b.objective_gap, b.relative_gap, b.residual) == (0.0,) * 4
+    assert b.objective_bounds == (0.0, 0.0)
+    assert b.policy_error == 2.0 ** -40 and b.value_error == 3e-9
+    np.testing.assert_array_equal(b.V_lower, [0.0, 0.0])
+    np.testing.assert_array_equal(b.V_upper, [0.0, 0.0])
