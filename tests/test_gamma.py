@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 import pytest
+import scipy.sparse as sp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from problems import brute_force_rho, restricted_dense
@@ -330,3 +330,43 @@ def test_polishing_recovers_the_lower_bound_of_a_vector_with_garbage_in_its_smal
     # and w is what it claims: min_a (P^1_a w)_j >= polished w_j where w_j > 0
     low = mdp.products(w).min(axis=0)
     assert np.all(low[w > 0] >= polished * w[w > 0] * (1 - 1e-12))
+
+
+def test_the_polish_of_a_zero_vector_is_no_bound() -> None:
+    """A vector without a positive entry proves nothing: 0, not NaN from dividing by its max."""
+    from lmcontrol.mdp import restrict
+    from lmcontrol.mdp.spectral import polished_lower_bound
+
+    mdp = restrict(random_model(0, 9, 2))
+    lower, w = polished_lower_bound(mdp, np.zeros(mdp.n))
+    assert lower == 0.0 and not np.any(w)
+
+
+@pytest.mark.parametrize("cycle", [False, True])
+def test_a_perron_bound_is_tight_and_cheap_where_the_estimate_is_good(monkeypatch,
+                                                                      cycle: bool) -> None:
+    """perron_bound at n = 900 (the Arnoldi path) lies within 3 rel of the exact rho. Where the
+    estimate is good (a diagonal closed loop) one factorization serves the estimate, one just
+    above it (a positive solve) and one just below (a nonpositive one) confirm the bound: no
+    bisection. On the cycle, whose eigenvalues crowd a circle, Arnoldi gives up within its
+    restarts and the bisection finds the bound alone."""
+    from lmcontrol.mdp import restrict, spectral
+
+    rng = np.random.default_rng(5)
+    q = rng.uniform(0.2, 0.9, size=(2, 900))
+    mdp = restrict(_known_model(q, cycle))
+    u = np.zeros(mdp.n, dtype=np.int64)
+    rho = np.exp(np.mean(np.log(q[0]))) if cycle else q[0].max()
+    made = []
+    real = spectral.ShiftedSystem
+
+    def counted(*args, **kwargs):
+        made.append(args[1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(spectral, "ShiftedSystem", counted)
+    got = spectral.perron_bound(mdp.closed_loop(u), 1.0, np.ones(mdp.n), 1e-9)
+    assert got is not None
+    U, x, _ = got
+    assert rho <= U * (1 + 1e-12) and U <= rho * (1 + 3e-9) and x.min() > 0
+    assert len(made) <= (spectral.PERRON_TRIES + 1 if cycle else 3), made
