@@ -168,6 +168,7 @@ COMMANDS: dict[str, str] = {
     'pip install -e ".[distributed]"': INSTALL,
     'pip install -e ".[plots]"': INSTALL,
     "python -m pip install -e .": INSTALL,
+    "pip install -e .": INSTALL,
     'python -m pip install -e ".[notebooks]"': INSTALL,
     "pip install jupyterlab": "installs a package that is not lmcontrol's (JupyterLab, to open "
                               "the notebooks): not run",
