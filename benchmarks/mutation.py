@@ -11,8 +11,8 @@ makes every single-site mutant of these kinds, one at a time,
   (``0.0`` -> ``1.0``),
 
 writes it into a scratch copy of the repository (the working tree is never touched; one copy per
-``--jobs``) and runs the module's tests there (``tests/test_mutants.py`` first, then the
-module's selection in ``TARGETS``; ``nice -n 10 pytest -x``, with a time limit of
+``--jobs``) and runs the module's tests there (``KILLERS`` first, then the module's selection
+in ``TARGETS``; ``nice -n 10 pytest -x``, with a time limit of
 ``--timeout-factor`` times the unmutated run plus 30 s). A mutant is *killed* when the tests
 fail or time out, *survived* otherwise.
 Docstrings, ``__all__``, signature defaults and message-building code (f-strings, ``raise``
@@ -29,6 +29,9 @@ Usage::
     python benchmarks/mutation.py --quick                 # 8 mutants per module
     python benchmarks/mutation.py --survivors-of benchmarks/results/mutation.csv \\
         --csv /tmp/recheck.csv                            # only an earlier run's survivors
+    python benchmarks/mutation.py --modules evaluate --survivors-of FULL.csv --update \\
+        --killers-only --csv PASS2.csv                    # ... against KILLERS alone
+    python benchmarks/mutation.py --modules evaluate --resume X.partial.csv  # go on
 
 Results go to ``benchmarks/results/mutation.csv`` (one row per mutant) and the score per module
 is printed. Not run in CI (a full run takes tens of minutes).

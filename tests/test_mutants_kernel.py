@@ -731,3 +731,28 @@ def test_a_model_without_costs_has_every_gap_exactly_zero():
     assert b.policy_error == 2.0 ** -40 and b.value_error == 3e-9
     np.testing.assert_array_equal(b.V_lower, [0.0, 0.0])
     np.testing.assert_array_equal(b.V_upper, [0.0, 0.0])
+
+
+# ----------------------------------------------------------------------------- farkas.py
+def test_repair_keeps_a_verified_candidate_and_never_flips_a_negative_one():
+    """Box 1 stays under both controls (trapped), box 2 goes to the target: at gamma 1.5,
+    w = (1, -1/2) is a Farkas vector (1.5 w_1 >= w_1, 0 >= w_2, m'w = 1/2 > 0; exact), and so
+    is its thresholded copy (1, 0). repair_farkas returns the verified candidate itself (scaled
+    by a power of two), not a copy; a candidate without positive entries, (-1, -1/2) (m'w < 0:
+    no proof), is returned as checked, not divided by its negative maximum into (2, 1)."""
+    from lmcontrol.mdp import repair_farkas
+    from lmcontrol.mdp.farkas import check_farkas
+
+    P = np.array([[1.0, 0, 0], [0, 1, 0], [1, 0, 0]])
+    mdp = restrict(lmc.TransferModel.from_matrices([P, P], np.ones((2, 3)), [0]))
+    w = np.array([1.0, -0.5])
+    assert check_farkas(mdp, 1.5, w).verified
+    assert check_farkas(mdp, 1.5, np.array([1.0, 0.0])).verified
+    fixed = repair_farkas(mdp, 1.5, w)
+    assert fixed.verified
+    np.testing.assert_array_equal(fixed.w, [0.5, -0.25])
+    negative = np.array([-1.0, -0.5])
+    first = check_farkas(mdp, 1.5, negative)
+    back = repair_farkas(mdp, 1.5, negative)
+    assert not back.verified and back.violation == first.violation == float("inf")
+    np.testing.assert_array_equal(back.w, first.w)
