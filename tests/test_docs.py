@@ -21,6 +21,7 @@ import types
 from pathlib import Path
 
 import pytest
+from docs_text import console_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -335,14 +336,7 @@ def test_the_guide_holds_no_unrun_code() -> None:
 def _console_commands() -> list[tuple[str, str]]:
     commands = []
     for page in _guide_sources():
-        lines = page.read_text().splitlines()
-        for k, line in enumerate(lines):
-            if re.match(r"\s*\.\. code-block:: console\s*$", line):
-                for body in lines[k + 1:]:
-                    if body.strip() and not body.startswith(" "):
-                        break
-                    if body.strip().startswith("$ "):
-                        commands.append((page.name, body.strip()[2:]))
+        commands += [(page.name, line) for line in console_lines(page.read_text())]
     return commands
 
 

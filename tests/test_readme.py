@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from docs_text import console_lines
 
 README = Path(__file__).parent.parent / "README.md"
 
@@ -80,17 +81,6 @@ def _fenced(text: str) -> list[str]:
     return out
 
 
-def _console(text: str) -> list[str]:
-    """``$ `` lines of the reST ``code-block:: console`` blocks."""
-    out, lines = [], text.splitlines()
-    for k, line in enumerate(lines):
-        if re.match(r"\s*\.\. code-block:: console\s*$", line):
-            for body in lines[k + 1:]:
-                if body.strip() and not body.startswith(" "):
-                    break
-                if body.strip().startswith("$ "):
-                    out.append(body.strip()[2:])
-    return out
 
 
 def _inline(page: Path, text: str) -> list[str]:
@@ -111,7 +101,7 @@ def documented_commands() -> dict[str, list[str]]:
     for page in _pages():
         text = page.read_text()
         name = str(page.relative_to(ROOT))
-        console = _console(text) if page.suffix != ".md" else []
+        console = console_lines(text) if page.suffix != ".md" else []
         for command in _fenced(text) if page.suffix == ".md" else []:
             found.setdefault(command, []).append(name)
         for command in console:
@@ -197,7 +187,7 @@ def test_the_command_finder_sees_every_kind_of_command():
     assert _fenced(md) == ["lmcontrol solvers"]
     assert _inline(Path("x.md"), md) == ["pip install x"]
     rst = ".. code-block:: console\n\n   $ papermill a b -y \"X: 1\"\n\nsee ``lmcontrol\n   paper``"
-    assert _console(rst) == ['papermill a b -y "X: 1"']
+    assert console_lines(rst) == ['papermill a b -y "X: 1"']
     assert _inline(Path("x.rst"), rst) == ["lmcontrol paper"]
 
 
