@@ -29,7 +29,8 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")  # TqdmWarning "IProgress not found", TqdmExperimentalWarning
     from tqdm.auto import tqdm as _tqdm
 
-__all__ = ["progress", "quiet", "notice", "add_compile_seconds", "compile_seconds"]
+__all__ = ["progress", "quiet", "notice", "add_compile_seconds", "compile_seconds", "Heartbeat",
+           "format_seconds"]
 
 _LOCK = threading.Lock()
 _STATE = {"quiet": 0, "compile_seconds": 0.0}

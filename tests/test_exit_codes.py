@@ -15,7 +15,7 @@ import pytest
 
 import lmcontrol as lmc
 from lmcontrol.apps.cli import EXIT_CODES, main
-from lmcontrol.solvers.compare import Heartbeat, format_seconds
+from lmcontrol.progress import Heartbeat, format_seconds
 
 TINY = ["--boxes", "6", "--samples", "2"]
 

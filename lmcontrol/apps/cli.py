@@ -5,7 +5,7 @@ Tables are aligned and fit a terminal by default; ``--wide`` shows every column.
 and third-party warnings never reach the terminal: they are captured into each solution's log
 (``--verbose`` lets the solvers print). Long phases show tqdm progress bars on a terminal, and
 every backend run says on stderr when it starts and ends, with its wall time
-(``lmcontrol.solvers.compare.Heartbeat``; ``--quiet`` silences both).
+(``lmcontrol.progress.Heartbeat``; ``--quiet`` silences both).
 
 Exit status (``EXIT_CODES``): 0 success (every answer certified ``optimal``), 1 the command
 ran but an answer is not certified optimal (any other status, a proved infeasibility included)

@@ -24,6 +24,7 @@ from enum import StrEnum
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..errors import InputError
 from ..validation import check_gamma, check_max_iter
@@ -259,8 +260,6 @@ def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
     """An estimate of ``rho(P_u)`` from shift-invert Arnoldi at ``sigma > rho(P_u)`` (dense
     eigenvalues for small n); None where it fails. Only an estimate: ARPACK's residuals say
     little for these non-normal matrices, so :func:`perron_bound` proves what it uses."""
-    import scipy.sparse.linalg as spla
-
     n = Pu.shape[0]
     if n <= DENSE_MAX:
         return float(np.max(np.abs(np.linalg.eigvals(Pu.toarray())))) if n else 0.0
@@ -379,6 +378,7 @@ class _Greedy:
     best_u: np.ndarray | None = None
     best_x: np.ndarray | None = None
     system: ShiftedSystem | None = None
+    Pu: sp.csr_matrix | None = None  # the closed loop of u, built once per policy
     solves: int = 0
     changes: int = 0
 
@@ -402,8 +402,9 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptio
                  ) -> bool | None:
     """Bound the current policy (:func:`perron_bound`) and switch where it pays; True when
     the policy changed, False at a fixed point, None when no bound could be computed."""
-    Pu = mdp.closed_loop(g.u)
-    got = perron_bound(Pu, g.sigma, g.x, rel, confirm=rel < opts.coarse)
+    if g.Pu is None:
+        g.Pu = mdp.closed_loop(g.u)
+    got = perron_bound(g.Pu, g.sigma, g.x, rel, confirm=rel < opts.coarse)
     if got is None:
         return None
     U, x, g.system = got
@@ -420,8 +421,9 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptio
         return False
     g.changes += 1
     g.u = np.where(switch, best, g.u).astype(np.int64)
+    g.Pu = mdp.closed_loop(g.u)
     with np.errstate(all="ignore"):  # P_u' x <= P_u x <= U x: a bound for the new policy
-        g.sigma = min(U, float(np.max((mdp.closed_loop(g.u) @ x) / x))) * (1.0 + 1e-12)
+        g.sigma = min(U, float(np.max((g.Pu @ x) / x))) * (1.0 + 1e-12)
     return True
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model.transfer import TransferModel
-from ..progress import Heartbeat, format_seconds
+from ..progress import Heartbeat
 from ..solution import Solution
 from ..status import Status
 from ..validation import check_bool, check_choice, check_time_limit
@@ -22,7 +22,7 @@ from .base import FORMS
 from .registry import available_solvers, get_backend
 from .solve import DEFAULT_GAMMA, solve
 
-__all__ = ["compare", "COLUMNS", "Heartbeat", "format_seconds"]
+__all__ = ["compare", "COLUMNS"]
 
 COLUMNS = [
     "solver", "form", "status", "objective", "rel_objective_error", "duality_gap",
@@ -65,7 +65,7 @@ def compare(
         Also return the list of :class:`~lmcontrol.Solution` objects.
     quiet
         Nothing on stderr. Otherwise each run reports itself there
-        (``lmcontrol.solvers.compare.Heartbeat``): a line ``[k/n] solver (form): status,
+        (``lmcontrol.progress.Heartbeat``): a line ``[k/n] solver (form): status,
         seconds s`` when it ends, a line when it starts where stderr is no terminal, and on a
         terminal a bar counting its elapsed seconds.
     verbose
