@@ -86,3 +86,340 @@ def test_grid_validation():
         lmc.BoxGrid([0.0], [1.0], (0,))
     with pytest.raises(InputError, match="exit"):
         lmc.BoxGrid([0.0], [1.0], (3,)).index(np.zeros((1, 1)), exit="wrap")
+
+
+# ---------------------------------------------------------------------- tree partitions
+from lmcontrol.model.partition import MAX_DEPTH, Partition, TreePartition  # noqa: E402
+
+
+def random_tree(seed=0, rounds=5, base=(6, 5), periodic=(True, False)):
+    """A tree over [-pi, pi) x [-10, 10] refined at random leaves along random dimensions."""
+    rng = np.random.default_rng(seed)
+    t = TreePartition(lmc.BoxGrid([-np.pi, -10.0], [np.pi, 10.0], base, periodic))
+    for _ in range(rounds):
+        pick = rng.choice(t.n_boxes, size=max(1, t.n_boxes // 3), replace=False)
+        t = t.refine(pick, rng.integers(0, 2, pick.size)).partition
+    return t
+
+
+def brute_force_index(t, pts, exit):
+    """The box of each point by testing every box's bounds (independent of the descent):
+    periodic coordinates wrapped, the others clipped ("saturate") or refused ("exit"); boxes
+    are half-open [lo, hi) except at a non-periodic upper bound of the domain."""
+    lo, hi = t.bounds()
+    dom = t.domain
+    p = pts.copy()
+    per = dom.periodic
+    p[:, per] = dom.lower[per] + np.mod(p[:, per] - dom.lower[per], dom.span[per])
+    out_of = np.any(((p < dom.lower) | (p > dom.upper)) & ~per, axis=1)
+    if exit == "saturate":
+        p = np.clip(p, dom.lower, dom.upper)
+    top = (hi >= dom.upper) & ~per  # closed at the domain's non-periodic top
+    inside = (p[:, None, :] >= lo[None]) & ((p[:, None, :] < hi[None])
+                                            | (top[None] & (p[:, None, :] <= hi[None])))
+    hit = np.all(inside, axis=2)
+    count = hit.sum(axis=1)
+    idx = np.where(count == 1, np.argmax(hit, axis=1), -2)
+    bad = ~np.all(np.isfinite(pts), axis=1) | (out_of if exit == "exit" else False)
+    return np.where(bad, -1, idx)
+
+
+def near_a_cell_face(t, pts, rel=1e-9):
+    """Points within ``rel`` cell widths of a face of the base grid (where the grid's floor
+    arithmetic, not the bounds, decides the cell)."""
+    g = t.base
+    with np.errstate(invalid="ignore"):
+        u = (t.wrap(pts) - g.lower) / g.widths
+        return np.any(np.abs(u - np.round(u)) < rel, axis=1)
+
+
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_tree_index_matches_brute_force_over_the_leaf_bounds(exit):
+    t = random_tree(1)
+    assert t.leaf_depth.max() >= 3 and not t.is_uniform
+    rng = np.random.default_rng(7)
+    n = 4000
+    # inside, beyond the periodic seam (wraps) and beyond the non-periodic bounds
+    pts = np.column_stack([rng.uniform(-3 * np.pi, 3 * np.pi, n), rng.uniform(-13, 13, n)])
+    # points on the split faces inside base cells: a deep leaf's lower corner in the split dim
+    lo, hi = t.bounds()
+    cell_lo = t.base.bounds()[0][t.leaf_cell]
+    deep = np.flatnonzero(np.any(lo != cell_lo, axis=1))
+    k = np.argmax(lo[deep] != cell_lo[deep], axis=1)
+    face = t.centers(deep)
+    face[np.arange(deep.size), k] = lo[deep, k]
+    pts = np.vstack([pts, face, [[np.nan, 0.0], [0.0, np.inf]]])
+    keep = ~near_a_cell_face(t, pts)
+    got = t.index(pts, exit=exit)
+    want = brute_force_index(t, pts, exit)
+    assert np.all(want[keep] >= -1), "a point in no leaf or in two"
+    np.testing.assert_array_equal(got[keep], want[keep])
+    assert face.shape[0] > 50 and keep[n:n + face.shape[0]].mean() > 0.9
+    assert np.all(got[-2:] == -1)
+    if exit == "exit":
+        assert np.sum(got == -1) > 500  # the points beyond xdot = +-10 left
+    # points on the faces of the base grid: the grid's cell, and a leaf whose closed box
+    # holds the point
+    on = ~keep[:n]
+    cells = t.base.index(pts[:n][on], exit=exit)
+    g = got[:n][on]
+    np.testing.assert_array_equal(np.where(g >= 0, t.leaf_cell[g], -1), cells)
+
+
+def test_a_point_that_wraps_onto_the_seam_lies_in_the_first_half():
+    """Just below -pi an angle wraps to -pi + 2 pi, which rounds to pi: the grid puts it in the
+    first cell (the seam), and the descent in that cell's lower half."""
+    t = TreePartition.uniform(lmc.Domain([-np.pi, -1.0], [np.pi, 1.0], [True, False]), (4, 1))
+    t = t.refine([0], 0).partition.refine([0], 0).partition
+    x = np.nextafter(-np.pi, -np.inf)
+    assert t.wrap(np.array([[x, 0.0]]))[0, 0] == np.pi
+    assert t.index(np.array([[x, 0.0], [-np.pi, 0.0], [np.pi, 0.0]])).tolist() == [0, 0, 0]
+
+
+def test_tree_index_in_chunks_equals_it_at_once():
+    t = random_tree(2, rounds=7, base=(10, 10))
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-np.pi, np.pi, 200_000), rng.uniform(-10, 10, 200_000)])
+    whole = t.index(pts)
+    parts = np.concatenate([t.index(pts[i:i + 7_000]) for i in range(0, pts.shape[0], 7_000)])
+    np.testing.assert_array_equal(whole, parts)
+    # every point lands in a box holding it
+    lo, hi = t.bounds()
+    assert np.all((pts >= lo[whole]) & (pts <= hi[whole]))
+
+
+def test_a_tree_never_split_is_its_base_grid_bit_for_bit():
+    g = lmc.BoxGrid([-np.pi, -10.0], [np.pi, 10.0], (9, 7), (True, False), names=("x", "v"))
+    t = TreePartition.uniform(g.domain, (9, 7))
+    assert t.is_uniform and t.base == g and t.n_boxes == g.n_boxes == len(t)
+    assert isinstance(t, Partition) and isinstance(g, Partition)
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(-7, 7, 5000), rng.uniform(-12, 12, 5000)])
+    pts = np.vstack([pts, g.centers(), g.bounds()[0], [[np.nan, 1.0]]])
+    for exit in ("saturate", "exit"):
+        np.testing.assert_array_equal(t.index(pts, exit=exit), g.index(pts, exit=exit))
+    for a, b in zip(t.bounds(), g.bounds(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(t.centers(), g.centers())
+    np.testing.assert_array_equal(t.volumes(), g.volumes())
+    for method, S in (("random", 4), ("grid", 9)):
+        np.testing.assert_array_equal(t.sample_points(S, method, 11),
+                                      g.sample_points(S, method, 11))
+        np.testing.assert_array_equal(t.sample_points(S, method, 11, boxes=(5, 20)),
+                                      g.sample_points(S, method, 11, boxes=(5, 20)))
+    for radius in (None, 0.3, [1.0, 2.0]):
+        np.testing.assert_array_equal(t.target_boxes([0.0, 0.0], radius),
+                                      g.target_boxes([0.0, 0.0], radius))
+    np.testing.assert_array_equal(t.target_boxes([np.pi, 0.5]), g.target_boxes([np.pi, 0.5]))
+    lo, hi = g.box_bounds(17)
+    np.testing.assert_array_equal(t.box_bounds(17)[0], lo)
+    np.testing.assert_array_equal(g.bounds()[1][17], hi)
+
+
+def test_target_boxes_of_a_tree_are_the_boxes_meeting_the_neighbourhood():
+    t = TreePartition.uniform(lmc.Domain([-np.pi, -10.0], [np.pi, 10.0], [True, False]), (6, 6))
+    for k in range(4):  # bisect around the origin and the seam, so splits pass through both
+        c = t.centers()
+        near = (np.abs(c[:, 0]) < 2.0) | (np.abs(c[:, 0]) > 2.5)
+        t = t.refine(np.flatnonzero(near & (np.abs(c[:, 1]) < 6.0)), k % 2).partition
+    lo, hi = t.bounds()
+    assert np.any(lo[:, 0] == 0.0) and np.any(lo[:, 1] == 0.0)  # faces through the origin
+
+    tol = 1e-9 * (hi - lo)  # the grid's rule: closures meet within 1e-9 box widths
+
+    def brute(x0, r):
+        a, b = np.asarray(x0) - r, np.asarray(x0) + r
+        ok = np.ones(t.n_boxes, dtype=bool)
+        for k in range(2):
+            shifts = (-2 * np.pi, 0.0, 2 * np.pi) if k == 0 else (0.0,)  # k = 0 wraps
+            hit = np.zeros(t.n_boxes, dtype=bool)
+            for s in shifts:
+                hit |= (hi[:, k] + tol[:, k] >= a[k] + s) & (lo[:, k] - tol[:, k] <= b[k] + s)
+            ok &= hit
+        return np.flatnonzero(ok)
+
+    for x0, r in (([0.0, 0.0], None), ([0.0, 0.0], 0.7), ([np.pi, 0.3], 0.2),
+                  ([-np.pi + 0.5, 0.0], 0.5), ([-3.0, 1.0], [0.5, 2.0]), ([0.1, 9.9], 0.05)):
+        got = t.target_boxes(x0, r)
+        np.testing.assert_array_equal(got, brute(x0, 0.0 if r is None else np.asarray(r)))
+    assert t.target_boxes([0.0, 0.0]).size == 4
+
+
+def test_refine_maps_old_leaves_to_new_ones_and_keeps_their_points():
+    t = random_tree(3, rounds=3)
+    split = np.array([0, 5, t.n_boxes - 1, 17])
+    r = t.refine(split, [1, 0, 1, 0])
+    new = r.partition
+    assert new.n_boxes == t.n_boxes + split.size
+    kept = np.setdiff1d(np.arange(t.n_boxes), split)
+    assert np.all(r.old_to_new[split] == -1)
+    moved = r.old_to_new[kept]
+    assert np.all(np.diff(moved) > 0)  # the numbering keeps its order
+    np.testing.assert_array_equal(r.parent[moved], kept)
+    for a, b in zip(t.bounds(), new.bounds(), strict=True):
+        np.testing.assert_array_equal(a[kept], b[moved])
+    # the points of an unsplit leaf do not depend on the numbering of the others
+    np.testing.assert_array_equal(t.sample_points(6, seed=4)[kept],
+                                  new.sample_points(6, seed=4)[moved])
+    # each split leaf has two halves, holding it exactly
+    lo, hi = t.bounds()
+    nlo, nhi = new.bounds()
+    vol, nvol = t.volumes(), new.volumes()
+    for i, d in zip(split, [1, 0, 1, 0], strict=True):
+        kids = np.flatnonzero(r.parent == i)
+        assert kids.size == 2 and kids[1] == kids[0] + 1  # lower half first
+        np.testing.assert_array_equal(nlo[kids[0]], lo[i])
+        np.testing.assert_array_equal(nhi[kids[1]], hi[i])
+        assert nhi[kids[0], d] == nlo[kids[1], d] == lo[i, d] + 0.5 * (hi[i, d] - lo[i, d])
+        assert nvol[kids].sum() == vol[i]
+    with pytest.raises(InputError, match="repeated leaf"):
+        t.refine([1, 1], 0)
+    with pytest.raises(InputError, match="dims"):
+        t.refine([1], 2)
+    with pytest.raises(InputError, match="leaves"):
+        t.refine([t.n_boxes], 0)
+
+
+def test_volumes_sum_to_the_domain_and_match_the_bounds():
+    t = random_tree(4, rounds=6)
+    lo, hi = t.bounds()
+    assert np.all(lo < hi)
+    total = 2 * np.pi * 20
+    assert abs(t.volumes().sum() - total) <= 1e-12 * total
+    np.testing.assert_allclose(t.volumes(), np.prod(hi - lo, axis=1), rtol=1e-12)
+    # the boxes tile the domain: the volumes of the boxes holding random points agree with
+    # their frequencies
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-np.pi, np.pi, 200_000), rng.uniform(-10, 10, 200_000)])
+    freq = np.bincount(t.index(pts), minlength=t.n_boxes) / pts.shape[0]
+    big = t.volumes() / total > 0.01
+    np.testing.assert_allclose(freq[big], t.volumes()[big] / total, rtol=0.15)
+
+
+def test_sample_points_lie_in_their_boxes_and_follow_the_seed():
+    t = random_tree(5, rounds=4)
+    pts = t.sample_points(7, seed=2)
+    assert pts.shape == (t.n_boxes, 7, 2)
+    np.testing.assert_array_equal(t.index(pts.reshape(-1, 2)), np.repeat(np.arange(t.n_boxes), 7))
+    np.testing.assert_array_equal(t.sample_points(7, seed=2, boxes=(3, 40)), pts[3:40])
+    assert not np.array_equal(t.sample_points(7, seed=3), pts)
+    # uniform within a deep box: the mean of many points is its centre
+    deep = int(np.argmax(t.leaf_depth))
+    many = t.sample_points(4000, seed=0, boxes=(deep, deep + 1))[0]
+    lo, hi = t.box_bounds(deep)
+    np.testing.assert_allclose((many.mean(axis=0) - lo) / (hi - lo), 0.5, atol=0.02)
+    grid = t.sample_points(4, "grid")
+    np.testing.assert_allclose((grid[deep] - lo) / (hi - lo), [[0.25, 0.25], [0.25, 0.75],
+                                                               [0.75, 0.25], [0.75, 0.75]])
+
+
+def test_arrays_round_trip_and_equal_trees_give_equal_arrays():
+    t = random_tree(6, rounds=5)
+    d = t.to_arrays()
+    assert all(k.startswith("tree1_") for k in d)
+    back = TreePartition.from_arrays(d)
+    assert back == t and back.n_boxes == t.n_boxes
+    for a, b in zip(back.bounds(), t.bounds(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(back.sample_points(3, seed=1), t.sample_points(3, seed=1))
+    # the same bisections in another order: the same partition and the same arrays
+    base = TreePartition.uniform(lmc.Domain([0.0, 0.0], [1.0, 1.0]), 3)
+    a = base.refine([0, 4], [0, 1]).partition.refine([0], 1).partition
+    b = base.refine([0], 0).partition.refine([0, 5], 1).partition
+    assert a == b and a != base
+    for k, v in a.to_arrays().items():
+        np.testing.assert_array_equal(v, b.to_arrays()[k])
+    # a bisection of a leaf that does not exist, and one out of order, are refused
+    bad = dict(d)
+    bad["tree1_split_key"] = d["tree1_split_key"].copy()
+    bad["tree1_split_key"][-1] ^= np.uint64(1)
+    with pytest.raises(InputError, match="bisection"):
+        TreePartition.from_arrays(bad)
+    bad = {k: (v[::-1].copy() if "split" in k else v) for k, v in d.items()}
+    with pytest.raises(InputError):
+        TreePartition.from_arrays(bad)
+    bad = dict(d, tree1_split_dim=np.full_like(d["tree1_split_dim"], 5))
+    with pytest.raises(InputError, match="dims"):
+        TreePartition.from_arrays(bad)
+
+
+def test_depth_limit():
+    t = TreePartition.uniform(lmc.Domain([0.0], [1.0]), 1)
+    for _ in range(MAX_DEPTH):
+        t = t.refine([0], 0).partition
+    assert t.n_boxes == MAX_DEPTH + 1 and t.leaf_depth[0] == MAX_DEPTH
+    assert t.index(np.array([[0.0], [2.0**-MAX_DEPTH], [1.0]])).tolist() == [0, 1, MAX_DEPTH]
+    with pytest.raises(InputError, match="too deep"):
+        t.refine([0], 0)
+
+
+# ---------------------------------------------------------------------- the build on a tree
+from lmcontrol.model.tree_build import discretize_partition  # noqa: E402
+
+ENGINES = ["numpy"] + (["compiled"] if lmc.kernels.numba_available() else [])
+
+
+def case2(p=0.5):
+    return lmc.systems.cart_pendulum(noise="erasure", p=p, substeps=2)
+
+
+def assert_same_model(a, b):
+    for Pa, Pb in zip(a.P, b.P, strict=True):
+        np.testing.assert_array_equal(Pa.indptr, Pb.indptr)
+        np.testing.assert_array_equal(Pa.indices, Pb.indices)
+        np.testing.assert_array_equal(Pa.data, Pb.data)
+    for name in ("G", "target", "m", "controls"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_build_on_an_unsplit_tree_is_the_uniform_build(engine):
+    s = case2()
+    ref = lmc.discretize(s, boxes=(12, 11), samples_per_box=5, seed=3, quiet=True, engine=engine)
+    tree = TreePartition.uniform(s.domain, (12, 11))
+    got = discretize_partition(s, tree, 5, 3, quiet=True, engine=engine, chunk_samples=4000)
+    assert_same_model(got, ref)
+    assert got.params["engine"] == engine and got.grid is None
+    # and on the grid itself (the other Partition)
+    assert_same_model(discretize_partition(s, ref.grid, 5, 3, quiet=True, engine=engine), ref)
+
+
+def refined_case2_tree(s):
+    t = TreePartition.uniform(s.domain, (12, 12))
+    for k in range(3):
+        pick = np.flatnonzero(np.abs(t.centers()[:, 0]) < 1.5 / (k + 1))
+        t = t.refine(pick, k % 2).partition
+    return t
+
+
+def test_unsplit_rows_of_a_refined_build_are_the_old_rows_renumbered():
+    s = case2()
+    t = refined_case2_tree(s)
+    old = discretize_partition(s, t, 5, 1, quiet=True)
+    r = t.refine(np.flatnonzero(t.leaf_depth == 3)[::4], 0)
+    new = discretize_partition(s, r.partition, 5, 1, quiet=True)
+    reused = 0
+    for Po, Pn in zip(old.P, new.P, strict=True):
+        for i in np.flatnonzero(r.old_to_new >= 0)[::7]:
+            cols = Po.indices[Po.indptr[i]:Po.indptr[i + 1]]
+            if np.all(r.old_to_new[cols] >= 0):  # no column box was split
+                row = Pn[r.old_to_new[i]]
+                np.testing.assert_array_equal(row.indices, r.old_to_new[cols])
+                np.testing.assert_array_equal(row.data, Po.data[Po.indptr[i]:Po.indptr[i + 1]])
+                reused += 1
+    assert reused > 100
+    np.testing.assert_array_equal(new.G[:, r.old_to_new[r.old_to_new >= 0]],
+                                  old.G[:, r.old_to_new >= 0])
+
+
+def test_policy_iteration_certifies_a_refined_tree_model():
+    s = case2(0.85)
+    t = refined_case2_tree(s)
+    assert t.n_boxes > 2 * 144 and t.leaf_depth.max() == 3
+    model = discretize_partition(s, t, 5, 3, quiet=True)
+    assert model.n_boxes == t.n_boxes
+    np.testing.assert_array_equal(model.target, t.target_boxes([0.0, 0.0]))
+    np.testing.assert_allclose(np.asarray(model.P[0].sum(axis=1)).ravel(), 1.0, rtol=1e-12)
+    sol = lmc.solve(model, 1.05, solver="pi")
+    assert sol.status == "optimal" and sol.certificate.ok, sol.summary()
+    assert sol.certificate.bound.verified

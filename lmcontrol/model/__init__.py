@@ -9,17 +9,23 @@ systems (``lmcontrol.model.systems``) are documented, and imported by users, as
 from . import distributed
 from . import systems as systems  # the subpackage; its documented path is lmcontrol.systems
 from .grid import EXIT_RULES, BoxGrid, Domain, check_exit
+from .partition import Partition, Refinement, TreePartition
 from .policy import full_policy, restricted_policy
 from .transfer import TransferModel
+from .tree_build import discretize_partition
 from .ulam import discretize
 
 __all__ = [
     "EXIT_RULES",
     "BoxGrid",
     "Domain",
+    "Partition",
+    "Refinement",
     "TransferModel",
+    "TreePartition",
     "check_exit",
     "discretize",
+    "discretize_partition",
     "distributed",
     "full_policy",
     "restricted_policy",

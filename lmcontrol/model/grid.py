@@ -307,6 +307,12 @@ class BoxGrid:
         lo = self.lower + self.multi_index(np.asarray([box]))[0] * self.widths
         return lo, lo + self.widths
 
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corners of every box, two ``(N, q)`` arrays (as :meth:`box_bounds`
+        gives them one by one; the :class:`~lmcontrol.model.partition.Partition` interface)."""
+        lo = self.lower + self.multi_index(np.arange(self.n_boxes)) * self.widths
+        return lo, lo + self.widths
+
     def wrap(self, points: np.ndarray) -> np.ndarray:
         """Map periodic coordinates back into ``[lower, upper)`` (see :meth:`Domain.wrap`)."""
         return self.domain.wrap(points)

@@ -1,0 +1,336 @@
+"""The Ulam build on any :class:`~lmcontrol.model.partition.Partition` (issue 23, item 1).
+
+:func:`discretize_partition` is :func:`lmcontrol.discretize` with the boxes given as a
+partition instead of a box count per dimension: every box's ``S`` sample points
+(:meth:`Partition.sample_points`) are mapped under every control and noise value,
+``P_{a,l}[i, j]`` is the fraction of box i's points that land in box j (row-stochastic, row i =
+from box i, the paper's orientation), ``P[a] = sum_l v^l P_{a,l}``, and ``G[a, i]`` is the
+stage cost averaged over box i's samples and the noise.
+
+It reuses the uniform build's pieces, so a :class:`~lmcontrol.model.partition.TreePartition`
+that was never refined gives the matrices, costs, target and measure of
+``discretize(system, boxes=shape)`` bit for bit, on either engine: the sample points are the
+grid's, the images are located by the grid's arithmetic, the rows are assembled by the same
+assembly (:func:`lmcontrol.kernels.assemble` compiled, the reference one in numpy) and the
+costs by the one definition of the cost (``ulam_block``'s). The compiled engine integrates with
+:func:`lmcontrol.kernels.flow_points`, the point kernel the uniform build's
+:func:`lmcontrol.kernels.image_boxes` runs, and locates the images with
+:meth:`Partition.index` instead of the grid's compiled index.
+
+Not yet here (the integration of issue 23): the per-noise matrices, substeps other than the
+system's own, the memory estimate, the Dask build, and a ``partition`` field of
+:class:`~lmcontrol.model.transfer.TransferModel` (which takes a ``BoxGrid`` or None: a model
+built here on a tree has ``grid=None`` and records the tree in ``params["partition"]``).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import kernels
+from ..errors import InputError
+from ..progress import progress
+from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
+from .grid import BoxGrid, check_exit
+from .partition import Partition, TreePartition
+from .systems.base import ControlledSystem
+from .transfer import TransferModel
+from .ulam_block import (
+    CHUNK_SAMPLES,
+    NotCompilable,
+    UlamBlock,
+    _assemble,
+    _check_control_free,
+    _costs,
+    _merged,
+    _nonfinite,
+    _not_compilable,
+    _numpy_images,
+    resolve_engine,
+)
+
+__all__ = ["discretize_partition", "partition_block"]
+
+Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def discretize_partition(
+    system: ControlledSystem,
+    partition: Partition,
+    samples_per_box: int = 10,
+    seed: int | None = 0,
+    *,
+    sampling: str = "random",
+    exit: str = "saturate",
+    target: np.ndarray | None = None,
+    target_radius: float | np.ndarray | None = None,
+    measure: str | np.ndarray = "lebesgue",
+    engine: str = "auto",
+    chunk_samples: int = CHUNK_SAMPLES,
+    quiet: bool = False,
+) -> TransferModel:
+    """Ulam discretization of ``system`` on the boxes of ``partition``.
+
+    Parameters
+    ----------
+    system
+        The :class:`~lmcontrol.model.systems.ControlledSystem`; its domain must be the
+        partition's.
+    partition
+        The boxes: a :class:`~lmcontrol.model.partition.TreePartition` or a
+        :class:`~lmcontrol.model.grid.BoxGrid`.
+    samples_per_box, seed, sampling, exit, target, target_radius, measure, engine,
+    chunk_samples, quiet
+        As for :func:`lmcontrol.discretize` (``measure="lebesgue"``: the boxes' volumes).
+
+    Returns
+    -------
+    TransferModel
+        With ``grid`` the partition where it is a ``BoxGrid``, None otherwise (the partition is
+        then recorded in ``params["partition"]``; keep the partition beside the model until
+        the model has a ``partition`` field).
+    """
+    plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
+                                             chunk_samples, check_bool("quiet", quiet)), engine)
+    first = partition.sample_points(plan.options.samples, sampling, plan.options.seed,
+                                    boxes=(0, min(partition.n_boxes, 64)))
+    _check_control_free(plan.system, _as_grid(partition), first, exit)
+    target_idx = _target(plan, target, target_radius)
+    m = _measure(partition, measure)
+    t0 = time.perf_counter()
+    rows, G, used = _run(plan)
+    N = partition.n_boxes
+    P = tuple(_concat(r, N) for r in rows)
+    elapsed = time.perf_counter() - t0
+    return TransferModel(P, G, target_idx, m, system.controls,
+                         partition if isinstance(partition, BoxGrid) else None,
+                         _params(plan, used), build_seconds=elapsed, system=system)
+
+
+@dataclass(frozen=True)
+class _Options:
+    samples: int
+    seed: int | None
+    sampling: str
+    exit: str
+    chunk_samples: int
+    quiet: bool
+
+
+@dataclass(frozen=True)
+class _Plan:
+    system: ControlledSystem
+    partition: Partition
+    options: _Options
+    engine: str
+    auto: bool
+
+
+def _plan(system: ControlledSystem, partition: Partition, o: _Options, engine: str) -> _Plan:
+    """The checked options, the engine, and a seed drawn once where none was given (every
+    block must draw from the same streams)."""
+    if not isinstance(system, ControlledSystem):
+        raise InputError("system", type(system).__name__, "Pass an lmcontrol ControlledSystem.")
+    if not isinstance(partition, Partition):
+        raise InputError("partition", type(partition).__name__,
+                         "Pass a TreePartition or a BoxGrid.")
+    if partition.domain != system.domain:
+        raise InputError("partition", partition.domain.lower.tolist() + partition.domain.upper
+                         .tolist(), "Partition the system's own domain (TreePartition.uniform("
+                         "system.domain, shape)).", problem="another domain")
+    check_exit(o.exit)
+    check_choice("sampling", o.sampling, ("random", "grid"))
+    seed = check_seed(o.seed)
+    if seed is None:
+        seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
+    S = int(partition.sample_points(o.samples, o.sampling, seed, boxes=(0, 1)).shape[1])
+    o = _Options(S, seed, o.sampling, o.exit, check_int("chunk_samples", o.chunk_samples,
+                                                         minimum=1), o.quiet)
+    return _Plan(system, partition, o, resolve_engine(engine, system), engine == "auto")
+
+
+def _measure(partition: Partition, measure: str | np.ndarray) -> np.ndarray:
+    """The measure m: the boxes' volumes for ``"lebesgue"``, else the array given (checked by
+    the model)."""
+    if not isinstance(measure, str):
+        return measure
+    if measure != "lebesgue":
+        raise InputError("measure", measure, "Use 'lebesgue' or pass an (N,) array.")
+    return partition.volumes()
+
+
+def _target(plan: _Plan, target: object, radius: object) -> np.ndarray:
+    """The target boxes: given, or those meeting ``equilibrium +- radius``."""
+    if target is not None:
+        return TransferModel._check_target(target, plan.partition.n_boxes)
+    r = check_radius(radius, plan.partition.dim)
+    return plan.partition.target_boxes(plan.system.equilibrium, r)
+
+
+def _run(plan: _Plan) -> tuple[list[list[Rows]], np.ndarray, str]:
+    """Every block, in order, behind one progress bar; the engine the blocks ran on (``"auto"``
+    falls back to numpy where the field does not compile, with a warning)."""
+    system, o, N = plan.system, plan.options, plan.partition.n_boxes
+    per_block = max(1, o.chunk_samples // (system.noise.n_values * o.samples))
+    rows: list[list[Rows]] = [[] for _ in range(system.n_controls)]
+    G = np.empty((system.n_controls, N))
+    engine = plan.engine
+    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
+    try:
+        for lo in range(0, N, per_block):
+            hi = min(lo + per_block, N)
+            pts = plan.partition.sample_points(o.samples, o.sampling, o.seed, boxes=(lo, hi))
+            try:
+                blk = partition_block(system, plan.partition, pts, lo, engine=engine,
+                                      exit=o.exit)
+            except NotCompilable as e:
+                if not plan.auto or lo:
+                    raise
+                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=4)
+                engine = "numpy"
+                blk = partition_block(system, plan.partition, pts, lo, engine=engine,
+                                      exit=o.exit)
+            for a in range(system.n_controls):
+                rows[a].append(blk.rows[a])
+            G[:, lo:hi] = blk.G
+            bar.update(hi - lo)
+    finally:
+        bar.close()
+    return rows, G, engine
+
+
+def partition_block(system: ControlledSystem, partition: Partition, points: np.ndarray,
+                    first: int, *, engine: str = "auto", exit: str = "saturate") -> UlamBlock:
+    """The Ulam rows and costs of boxes ``first .. first + len(points) - 1`` of ``partition``
+    for every control (the unit of :func:`discretize_partition`).
+
+    Parameters
+    ----------
+    system
+        The system.
+    partition
+        The boxes.
+    points
+        ``(n, S, q)``: ``points[k]`` are the samples of box ``first + k``
+        (``partition.sample_points(..., boxes=(first, first + n))``).
+    first
+        The first box.
+    engine, exit
+        As for :func:`lmcontrol.discretize`.
+
+    Returns
+    -------
+    UlamBlock
+        Rows ``first .. first + n - 1`` of every ``P[a]`` (global column indices) and their
+        costs.
+    """
+    eng = resolve_engine(engine, system)
+    n, N = points.shape[0], partition.n_boxes
+    if points.ndim != 3 or points.shape[2] != partition.dim or not 0 <= first <= N - n:
+        raise InputError("points", points.shape, f"Give the (n, S, {partition.dim}) sample "
+                         f"points of boxes first..first+n-1 of the {N} boxes.")
+    grid = _as_grid(partition)
+    images = _compiled_images if eng == "compiled" else _numpy_images
+    noise = system.noise
+    L = noise.n_values
+    free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
+    dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
+
+    def images_of(a: int, which: np.ndarray) -> np.ndarray:
+        return images(system, grid, points, (0, n, first), a, which, exit)
+
+    ctrl = tuple(range(system.n_controls))
+    shared = images_of(0, free) if free.size and ctrl else None
+    rows = []
+    for a in ctrl:
+        idx = _merged(shared, free, images_of(a, dep) if dep.size else None, dep,
+                      (n, L, points.shape[1]))
+        rows.append(_assemble(idx, noise.probs, N, eng))
+    G = _costs(system, grid, points, 0, n, ctrl, first)
+    return UlamBlock(first, first + n, ctrl, tuple(rows), G)
+
+
+def _as_grid(partition: Partition) -> Any:
+    """The partition where ``ulam_block``'s helpers take "the grid": they read only
+    ``n_boxes``, ``dim``, ``index`` and ``centers`` (the last in error messages), which every
+    :class:`Partition` has; their annotations say ``BoxGrid`` until they are widened."""
+    return partition
+
+
+def _compiled_images(system: ControlledSystem, partition: Any, points: np.ndarray,
+                     rows: tuple[int, int, int], a: int, noise_idx: np.ndarray, exit: str
+                     ) -> np.ndarray:
+    """The ``(hi - lo, L', S)`` boxes of the images of ``points[lo:hi]``: the flow of
+    :func:`lmcontrol.kernels.flow_points` on the points laid out as
+    :func:`lmcontrol.kernels.image_boxes` lays them out (noise value, box, sample), located
+    by :meth:`Partition.index`."""
+    lo, hi, first = rows
+    flow = system.flow
+    assert flow is not None
+    n, S, q = hi - lo, points.shape[1], points.shape[2]
+    xis = np.asarray(system.noise.values[noise_idx], dtype=float)
+    Lc = xis.shape[0]
+    x = np.broadcast_to(points[lo:hi][None], (Lc, n, S, q)).reshape(Lc * n * S, q)
+    xi = np.broadcast_to(xis[:, None, :], (Lc, n * S, xis.shape[1])).reshape(Lc * n * S, -1)
+    try:
+        y = kernels.flow_points(flow.vector_field, x, np.asarray(system.controls[a],
+                                                                 dtype=float)[None, :],
+                                xi, flow.dt, flow.substeps)
+    except Exception as e:
+        from numba.core.errors import NumbaError
+
+        if isinstance(e, NumbaError):
+            raise _not_compilable(system, e) from e
+        raise
+    ok = np.all(np.isfinite(y), axis=1)
+    if not ok.all():
+        k = int(np.argmin(ok))
+        l, box = divmod(k, n * S)
+        raise _nonfinite("image", y[k], a, int(noise_idx[l]), first + lo + box // S, xis[l],
+                         partition)
+    idx = partition.index(y, exit=exit)
+    return np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2))
+
+
+def _concat(parts: list[Rows], N: int) -> sp.csr_matrix:
+    """One ``N x N`` CSR matrix from the blocks' rows, in order (the model's constructor
+    checks and freezes it, dropping explicit zeros)."""
+    indptr = np.zeros(N + 1, dtype=np.int64)
+    counts = np.concatenate([np.diff(p[0]) for p in parts]) if parts else np.zeros(0)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
+    data = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
+    A = sp.csr_matrix((data, indices.astype(np.int64), indptr), shape=(N, N))
+    A.has_canonical_format = True
+    return A
+
+
+def _params(plan: _Plan, engine: str) -> dict[str, Any]:
+    """``model.params``: what the model was built from and how."""
+    system, o, p = plan.system, plan.options, plan.partition
+    M, L, N = system.n_controls, system.noise.n_values, p.n_boxes
+    if isinstance(p, TreePartition):
+        kind = {"kind": "tree", "format": 1, "base": list(p.base.shape), "boxes": N,
+                "max_depth": int(p.leaf_depth.max())}
+    else:
+        kind = {"kind": type(p).__name__, "boxes": N}
+    return {
+        "system": system.name,
+        "system_params": system.params,
+        "partition": kind,
+        "samples_per_box": int(o.samples),
+        "sampling": o.sampling,
+        "seed": o.seed,
+        "exit": o.exit,
+        "noise": system.noise.name,
+        "equilibrium": system.equilibrium,
+        "map_evaluations": int(M * L * N * o.samples),
+        "dt": system.dt,
+        "engine": engine,
+    }
