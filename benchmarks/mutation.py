@@ -60,8 +60,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 #: Tests every module's selection starts with: the killing tests written for the survivors
 #: of earlier runs (fast, each checked against an independent computation): the full runs of
-#: the merged kernel's (``test_mutants_kernel.py``) first, then the earlier ones.
-KILLERS = ("tests/test_mutants_kernel.py", "tests/test_mutants.py")
+#: the merged kernel's (``test_mutants_kernel.py``) and of the gamma_max bounds'
+#: (``test_mutants_bounds.py``: farkas, gamma, spectral) first, then the earlier ones.
+KILLERS = ("tests/test_mutants_kernel.py", "tests/test_mutants_bounds.py", "tests/test_mutants.py")
 _SF = "tests/test_scale_free.py::"
 #: The scale-free tests (issue 19), trimmed: the reproducers for policy iteration and HiGHS at
 #: the two smallest scales, the property test for pi only (the other backends repeat the same

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..validation import as_real_vector, check_gamma
 from .restricted import RestrictedMDP
-from .rounding import ETA, dot_enclosure, down, matvec_enclosure
+from .rounding import ETA, dot_enclosure, down, matvec_enclosure, up
 
 __all__ = ["FarkasCertificate", "check_farkas", "farkas_lower_bound", "repair_farkas",
            "thresholded", "THRESHOLDS"]
@@ -117,9 +117,9 @@ def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
     _, e = np.frexp(float(np.max(np.abs(w))))
     w = np.ldexp(w, -int(e))  # scale by a power of two: exact, so tight rows stay tight
     nonneg = bool(np.all(w >= 0))
-    # m'w > 0, rigorously
+    # m'w > 0, rigorously (for w >= 0, w != 0 it holds exactly, since m > 0)
     s, s_err = dot_enclosure(mdp.m1, w)
-    m_positive = bool(down(s - s_err) > 0) if not nonneg else bool(np.any(w > 0))
+    m_positive = True if nonneg else bool(down(s - s_err) > 0)
     # gamma (P^1_a w)_j >= w_j for all a, j, rigorously: a lower bound of the left side
     y, err = matvec_enclosure(mdp.stacked, w)
     low = down(gamma * down(y - err))
@@ -130,10 +130,11 @@ def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
     holds = undecided.size == 0
     if not holds:
         # rows the error bound cannot decide (tight rows: gamma (P w)_j = w_j, e.g. exact
-        # integers) are decided in exact rational arithmetic, as long as there are few
+        # integers) are decided in exact rational arithmetic, as long as there are few; a row
+        # whose upper bound is below w_j is violated, and then no exact arithmetic is needed
         with np.errstate(all="ignore"):
-            near = gamma * y[undecided] >= wt[undecided] * (1 - 1e-9) - 1e-300
-        if np.all(near) and _exact_terms(mdp.stacked, undecided) <= EXACT_TERMS:
+            high = up(gamma * up(y[undecided] + err[undecided]))
+        if np.all(high >= wt[undecided]) and _exact_terms(mdp.stacked, undecided) <= EXACT_TERMS:
             holds = _exact_rows_hold(mdp.stacked, undecided, w, gamma)
     with np.errstate(all="ignore"):
         md = max(s, ETA) / float(np.sum(mdp.m1))
@@ -174,15 +175,18 @@ def repair_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
     outside the infeasible set whose ratios spoil the check; dropping entries below a threshold
     (relative to ``max w``) keeps the set that actually proves infeasibility. Negative entries
     of a nonnegative-looking candidate below rounding level are clipped to zero in the copies.
-    Returns the best attempt (verified, or the smallest violation).
+    Returns the best attempt: the first that verifies, else the one with the smallest
+    violation (the earliest of equal ones: the candidate's own check unless a copy does
+    strictly better). A candidate that is not a finite vector on the boxes is not repaired.
     """
     first = check_farkas(mdp, gamma, w, source)
     if first.verified or w is None:
         return first
     base = np.asarray(w, dtype=float).ravel()
-    if base.shape != (mdp.n,) or not np.all(np.isfinite(base)) or base.max() <= 0:
+    if base.shape != (mdp.n,) or not np.all(np.isfinite(base)):
         return first
-    base = base / base.max()
+    # scaled by a power of two (exact: a tight row of the candidate stays tight in its copies)
+    base = np.ldexp(base, -int(np.frexp(base.max())[1]))
     best = first
     for cand in thresholded(base):
         res = check_farkas(mdp, gamma, cand, source)
