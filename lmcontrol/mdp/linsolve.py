@@ -163,6 +163,11 @@ class ClosedLoopSystem:
         The closed loop ``P^1_u`` (CSR), as stored.
     A
         ``I - gamma P^1_u`` (CSR).
+
+    Memory: the system holds the closed loop's rows twice (``Pu`` and ``A``, 12 bytes an entry
+    each); ``B = gamma P_u`` is made on demand (sharing ``Pu``'s index arrays) and the
+    transposed solves read ``A`` through its transpose view (a CSC product, the same floats
+    as a CSR copy of ``A'``: each entry summed in the same order from zero).
     """
 
     def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float, method: str = "auto"):
@@ -175,11 +180,16 @@ class ClosedLoopSystem:
         self.method = method
         self.u = np.asarray(u, dtype=np.int64)
         self.Pu = mdp.closed_loop(u)
-        self.B = gamma * self.Pu
         self.A = (sp.identity(self.n, format="csr") - self.B).tocsr()
-        self._At: sp.csr_matrix | None = None
         self._factor: tuple[sp.csc_matrix, spla.SuperLU] | None = None
         self.iterations = 0
+
+    @property
+    def B(self) -> sp.csr_matrix:
+        """``gamma P^1_u`` (CSR, made on each use: ``gamma`` times ``Pu``'s entries on its index
+        arrays, the floats of ``gamma * Pu``)."""
+        Pu = self.Pu
+        return sp.csr_matrix((self.gamma * Pu.data, Pu.indices, Pu.indptr), shape=Pu.shape)
 
     @property
     def factored(self) -> bool:
@@ -195,9 +205,7 @@ class ClosedLoopSystem:
                ) -> np.ndarray | None:
         """BiCGSTAB for ``A x = b`` (``A' x = b`` with ``trans``) from ``x0`` (ignored unless
         finite); None when the answer does not pass the residual check."""
-        if trans and self._At is None:
-            self._At = self.A.T.tocsr()
-        A = self._At if trans else self.A
+        A = self.A.T if trans else self.A
         start = x0 if x0 is not None and np.all(np.isfinite(x0)) else None
         x, it = _krylov(A, b, start)
         self.iterations += it

@@ -39,16 +39,83 @@ def restrict(model: TransferModel) -> RestrictedMDP:
     mdp = _CACHE.get(model)
     if mdp is None:
         keep = model.nontarget
-        rows = [Pa[keep] for Pa in model.P]
-        P1 = tuple(R[:, keep].tocsr() for R in rows)
-        # structural: a row leaks when it has a positive entry in a target column (however
-        # small), or loses mass out of the domain beyond the rounding of its row sum
-        into_target = np.stack([np.asarray((R[:, np.asarray(model.target)] > 0).sum(axis=1))
-                                .ravel() > 0 for R in rows])
-        mdp = RestrictedMDP._trusted(P1, np.asarray(model.G)[:, keep], np.asarray(model.m)[keep],
-                                     into_target)
+        stacked, into_target = _restricted_stack(model)
+        mdp = RestrictedMDP._from_stacked(stacked, model.n_controls, np.asarray(model.G)[:, keep],
+                                          np.asarray(model.m)[keep], into_target)
         _CACHE[model] = mdp
     return mdp
+
+
+#: Entries of the model handled at once by :func:`_restricted_stack` (its temporaries are a few
+#: arrays of this length, whatever the model's size).
+RESTRICT_CHUNK = 2**22
+
+
+def _restricted_stack(model: TransferModel) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The ``(M n, n)`` stacked P^1 of ``model`` and its ``(M n,)`` rows with an entry into the
+    target, in one pass over the model's rows: target rows skipped, entries in target columns
+    dropped (and noted), the other columns renumbered ``0..n-1`` (monotone, so each row stays
+    sorted). The nonzeros are written once, into arrays of their final size; 32-bit indices
+    where ``n`` and the entries fit."""
+    N, M = model.n_boxes, model.n_controls
+    keep = model.nontarget
+    n = keep.size
+    target_row = np.zeros(N, dtype=bool)
+    target_row[model.target] = True
+    bound = sum(int(Pa.nnz) for Pa in model.P)  # an upper bound of the kept entries
+    idx = np.int32 if n < 2**31 - 1 and bound < 2**31 - 1 else np.int64
+    col = np.full(N, -1, dtype=idx)
+    col[keep] = np.arange(n, dtype=idx)
+    data = np.empty(bound)
+    indices = np.empty(bound, dtype=idx)
+    counts = np.zeros(M * n, dtype=idx)
+    into = np.zeros(M * n, dtype=bool)
+    rank = np.cumsum(~target_row) - 1  # the restricted row of each non-target box
+    pos = 0
+    for a, Pa in enumerate(model.P):
+        for r0, r1 in _row_chunks(Pa.indptr, RESTRICT_CHUNK):
+            pos = _restrict_rows(Pa, (r0, r1), col, target_row, (data, indices, pos),
+                                 (counts, into, a * n + rank[r0:r1]))
+    indptr = np.zeros(M * n + 1, dtype=idx)
+    np.cumsum(counts, out=indptr[1:])
+    stacked = sp.csr_matrix((M * n, n), dtype=float)
+    stacked.indptr, stacked.indices, stacked.data = indptr, indices[:pos], data[:pos]
+    stacked.has_canonical_format = True
+    return stacked, into
+
+
+def _row_chunks(indptr: np.ndarray, size: int) -> list[tuple[int, int]]:
+    """Consecutive row ranges ``(r0, r1)`` of a CSR matrix holding about ``size`` entries each
+    (at least one row)."""
+    rows = indptr.size - 1
+    cuts = np.searchsorted(indptr, np.arange(size, int(indptr[-1]), size), side="left")
+    edges = np.unique(np.concatenate(([0], cuts, [rows]))).tolist()
+    return list(zip(edges[:-1], edges[1:], strict=False))
+
+
+def _restrict_rows(Pa: sp.csr_matrix, span: tuple[int, int], col: np.ndarray,
+                   target_row: np.ndarray, out: tuple[np.ndarray, np.ndarray, int],
+                   per_row: tuple[np.ndarray, np.ndarray, np.ndarray]) -> int:
+    """Rows ``r0..r1-1`` of one ``P[a]`` into the stacked arrays from ``out = (data, indices,
+    pos)``; ``per_row = (counts, into, where)``: their kept entries and target entries are
+    recorded at the stacked rows ``where`` (those of the non-target rows among them). Returns
+    the next free position."""
+    r0, r1 = span
+    data, indices, pos = out
+    counts, into, where = per_row
+    lo, hi = int(Pa.indptr[r0]), int(Pa.indptr[r1])
+    c = col[Pa.indices[lo:hi]]
+    row = np.repeat(np.arange(r1 - r0), np.diff(Pa.indptr[r0:r1 + 1]))
+    live = ~target_row[r0:r1]
+    inside = c >= 0
+    kept = inside & live[row]
+    k = int(np.count_nonzero(kept))
+    indices[pos:pos + k] = c[kept]
+    data[pos:pos + k] = Pa.data[lo:hi][kept]
+    rows = np.flatnonzero(live)
+    counts[where[rows]] = np.bincount(row[kept], minlength=r1 - r0)[rows]
+    into[where[rows]] = np.bincount(row[~inside], minlength=r1 - r0)[rows] > 0
+    return pos + k
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,10 +147,17 @@ class RestrictedMDP:
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
                  m1: np.ndarray, into_target: np.ndarray | None = None) -> RestrictedMDP:
-        M = len(P1)
-        n = P1[0].shape[0]
         stacked = sp.vstack(tuple(P1), format="csr")
         stacked.sort_indices()
+        return cls._from_stacked(stacked, len(P1), G1, m1, into_target)
+
+    @classmethod
+    def _from_stacked(cls, stacked: sp.csr_matrix, M: int, G1: np.ndarray, m1: np.ndarray,
+                      into_target: np.ndarray | None = None) -> RestrictedMDP:
+        """The chain of a canonical ``(M n, n)`` stacked CSR (kept, not copied: its arrays
+        become read-only) and its costs and measure."""
+        n = stacked.shape[1]
+        stacked = _Nonnegative.adopt(stacked)
         G1 = np.array(G1, dtype=float, order="C")
         m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
@@ -94,7 +168,7 @@ class RestrictedMDP:
         views = []
         for a in range(M):
             lo, hi = int(stacked.indptr[a * n]), int(stacked.indptr[(a + 1) * n])
-            indptr = stacked.indptr[a * n:(a + 1) * n + 1] - lo
+            indptr = stacked.indptr[a * n:(a + 1) * n + 1] - stacked.indptr.dtype.type(lo)
             indptr.setflags(write=False)
             view = sp.csr_matrix((n, n), dtype=float)
             view.indptr, view.indices, view.data = (indptr, stacked.indices[lo:hi],
@@ -172,24 +246,45 @@ class RestrictedMDP:
     def min_products(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(u, Tx)``: ``Tx = min_a P^1_a x`` and its first argmin u, the min-operator of the
         spectral iterations (:meth:`bellman` without costs, gamma 1: compiled where it is)."""
-        return self._min_q(self._no_costs, x, 1.0)
+        return self._min_q(None, x, 1.0)
 
-    @cached_property
-    def _no_costs(self) -> np.ndarray:
-        return np.zeros((self.M, self.n))
-
-    def _min_q(self, G: np.ndarray, V: np.ndarray, gamma: float
+    def _min_q(self, G: np.ndarray | None, V: np.ndarray, gamma: float
                ) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, min_a G[a] + gamma P^1_a V)`` (``G`` None: no costs), ties to the smallest
+        index: compiled where numba is, control by control on :attr:`stacked`'s rows (no copy of
+        the nonzeros), else numpy on the ``(M, n)`` Q-values."""
         from .. import kernels
 
-        fast = (kernels.bellman_sweep(self.box_major, G, V, gamma)
-                if kernels.numba_available() else None)
-        if fast is not None:
-            TV, u = fast
-            return u, TV
-        Q = G + gamma * self.products(V)
-        u = np.argmin(Q, axis=0).astype(np.int64)
-        return u, Q[u, np.arange(self.n)]
+        if not kernels.numba_available():
+            Q = gamma * self.products(V) if G is None else G + gamma * self.products(V)
+            u = np.argmin(Q, axis=0).astype(np.int64)
+            return u, Q[u, np.arange(self.n)]
+        best = np.full(self.n, np.inf)
+        u = np.zeros(self.n, dtype=np.int64)
+        zero = np.zeros((1, self.n))
+        for a, rows in enumerate(self._sweep_rows):
+            fast = kernels.bellman_sweep(rows, zero if G is None else G[a:a + 1], V, gamma)
+            assert fast is not None
+            better = fast[0] < best  # strict: the first minimizer, as the compiled sweep
+            best[better] = fast[0][better]
+            u[better] = a
+        return u, best
+
+    @cached_property
+    def _sweep_rows(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+        """Per control the CSR arrays ``(indptr, indices, data)`` of :func:`kernels.bellman_sweep
+        <lmcontrol.kernels.bellman_sweep>` with one control: ``indptr`` the control's row
+        pointers into the whole stacked arrays (unsigned, 8 bytes a row), ``indices`` and
+        ``data`` the stacked arrays themselves (the indices seen as unsigned: the same bytes)."""
+        ip = self.stacked.indptr
+        unsigned = np.uint32 if self.stacked.indices.dtype == np.int32 else np.uint64
+        indices = self.stacked.indices.view(unsigned)
+        out = []
+        for a in range(self.M):
+            ptr = ip[a * self.n:(a + 1) * self.n + 1].astype(np.uint64)
+            ptr.setflags(write=False)
+            out.append((ptr, indices, self.stacked.data))
+        return tuple(out)
 
     def reduced_costs(self, V: np.ndarray, gamma: float) -> np.ndarray:
         """``(M, n)`` slacks ``s^a = G^a + gamma P^1_a V - V`` (``>= 0``: V is dual feasible)."""
@@ -199,20 +294,6 @@ class RestrictedMDP:
         """``(n,)`` ``sum_a (theta^a - gamma P^1_a' theta^a)``: equals m at primal feasibility."""
         theta = np.asarray(theta, dtype=float).reshape(self.M, self.n)
         return theta.sum(axis=0) - gamma * (self.stacked.T @ theta.ravel())
-
-    @cached_property
-    def box_major(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """CSR arrays ``(indptr, indices, data)`` of the ``(n M, n)`` matrix whose row ``j M +
-        a`` is row j of ``P1[a]`` (a box's M rows adjacent in memory), with unsigned indices:
-        the layout of the compiled Bellman sweep (built on first use)."""
-        perm = (np.arange(self.M)[None, :] * self.n + np.arange(self.n)[:, None]).ravel()
-        out = self.stacked[perm]
-        arrays = (out.indptr.astype(np.uint64), out.indices.astype(np.uint32 if self.n < 2**32
-                                                                     else np.uint64),
-                  out.data)
-        for arr in arrays:
-            arr.setflags(write=False)
-        return arrays
 
     @cached_property
     def row_deficit(self) -> np.ndarray:
@@ -299,3 +380,25 @@ class RestrictedMDP:
     def __repr__(self) -> str:
         nnz = self.stacked.nnz
         return f"RestrictedMDP(n={self.n} boxes, M={self.M} controls, nnz={nnz})"
+
+
+class _Nonnegative(sp.csr_matrix):
+    """The stacked CSR of a chain: an ordinary ``csr_matrix`` whose ``abs()`` is itself where
+    its entries are all nonnegative (as transition probabilities are) and read-only, so that a
+    rounding bound's ``|A| |x|`` (:func:`lmcontrol.mdp.rounding.matvec_enclosure`) reads the
+    same nonzeros instead of copying them. Anything derived from it is checked again: ``abs``
+    of a matrix with a negative entry (``I - gamma P_u``, say) or with writable arrays (a
+    closed loop) is computed as usual, a new matrix."""
+
+    @classmethod
+    def adopt(cls, A: sp.csr_matrix) -> _Nonnegative:
+        out = cls(A.shape, dtype=float)
+        out.indptr, out.indices, out.data = A.indptr, A.indices, A.data
+        out.has_canonical_format = A.has_canonical_format
+        return out
+
+    def __abs__(self) -> sp.csr_matrix:
+        if not self.data.flags.writeable and (self.data.size == 0
+                                              or float(self.data.min()) >= 0.0):
+            return self
+        return super().__abs__()

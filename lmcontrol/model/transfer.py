@@ -104,6 +104,27 @@ class FrozenCSR(sp.csr_matrix):
         object.__setattr__(out, "_frozen", True)
         return out
 
+    @classmethod
+    def adopt(cls, data: np.ndarray, indices: np.ndarray, indptr: np.ndarray,
+              shape: tuple[int, int]) -> FrozenCSR:
+        """A frozen matrix *on* the given canonical CSR arrays, without copying them (they
+        become read-only; views of one larger array stay views of it).
+
+        The arrays must already be canonical (sorted indices, no duplicates) with ``indices``
+        and ``indptr`` of one integer dtype: the build (:func:`lmcontrol.discretize`) hands
+        over the arrays it filled, so the model holds the one copy of its nonzeros.
+        """
+        out = cls(shape, dtype=float)
+        if indices.dtype != indptr.dtype:
+            raise InputError("indices/indptr", (indices.dtype, indptr.dtype),
+                             "Give index arrays of one dtype.", problem="malformed CSR structure")
+        for arr in (data, indices, indptr):
+            arr.setflags(write=False)
+        out.indptr, out.indices, out.data = indptr, indices, data
+        out.has_canonical_format = True
+        object.__setattr__(out, "_frozen", True)
+        return out
+
     def __reduce__(self) -> tuple:
         return (_rebuild_frozen, (np.asarray(self.data), np.asarray(self.indices),
                                   np.asarray(self.indptr), self.shape))

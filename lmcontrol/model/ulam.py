@@ -33,7 +33,6 @@ from dataclasses import dataclass, replace
 from typing import Any, TypeVar
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 from ..progress import progress
@@ -142,7 +141,7 @@ def discretize(
     target_idx, m = _target_and_measure(plan)
     t0 = time.perf_counter()
     blocks = _run_blocks(plan, pts)
-    P, P_noise = blocks.matrices(plan.grid.n_boxes)
+    P, P_noise = blocks.matrices()
     elapsed = time.perf_counter() - t0
     return TransferModel(P, blocks.G, target_idx, m, plan.system.controls, plan.grid,
                          _params(plan, pts.shape[1], blocks.engine), P_noise,
@@ -151,6 +150,7 @@ def discretize(
 
 # ====================================================================== the build's steps
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]  # (indptr, indices, data) of a box range
+_EMPTY_ROWS: Rows = (np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
 _T = TypeVar("_T")
 
 
@@ -268,40 +268,95 @@ def _target_and_measure(plan: _BuildPlan) -> tuple[np.ndarray, np.ndarray]:
     return target_idx, grid.volumes()
 
 
+class _Rows:
+    """One ``N x N`` matrix filled box range by box range, in order: the rows go straight into
+    arrays of about their final size (the first ranges' entries per row, extrapolated to N rows,
+    with 5 % to spare), grown and at the end shrunk in place (``ndarray.resize``: ``realloc``,
+    which moves a large array's pages without copying them), so the build holds the model's
+    nonzeros once, at 12 bytes an entry with 32-bit indices, and no list of blocks."""
+
+    def __init__(self, N: int):
+        self.N = N
+        self.idx = _index_dtype(N, 0)
+        self.indptr = np.empty(N + 1, dtype=np.int64)
+        self.indptr[0] = 0
+        self.rows = 0
+        self.data = np.empty(0)
+        self.indices: np.ndarray = np.empty(0, dtype=self.idx)
+
+    def add(self, rows: Rows) -> None:
+        """Append the next box range's CSR rows (explicit zeros dropped)."""
+        indptr, indices, data = _drop_zeros(rows)
+        nb, k = indptr.size - 1, int(indices.size)
+        pos = int(self.indptr[self.rows])
+        if pos + k > self.data.size:
+            done = self.rows + nb
+            want = max(pos + k, int((pos + k) * 1.05 * self.N / max(done, 1)) + 16)
+            self.data.resize(want, refcheck=False)  # only this object refers to them
+            self.indices.resize(want, refcheck=False)
+        self.indptr[self.rows + 1:self.rows + nb + 1] = indptr[1:] + pos
+        self.indices[pos:pos + k] = indices
+        self.data[pos:pos + k] = data
+        self.rows += nb
+
+    def matrix(self) -> FrozenCSR:
+        """The frozen matrix, its arrays shrunk to the entries (and the indices to 32 bits
+        where the row pointers fit)."""
+        if self.rows != self.N:  # pragma: no cover - the blocks cover the grid
+            raise AssertionError(f"{self.rows} of {self.N} rows built")
+        nnz = int(self.indptr[-1])
+        self.data.resize(nnz, refcheck=False)
+        self.indices.resize(nnz, refcheck=False)
+        idx = _index_dtype(self.N, nnz)
+        data, indices = self.data, self.indices
+        indptr: np.ndarray = self.indptr.astype(idx)
+        self.data, self.indices = np.empty(0), np.empty(0, dtype=self.idx)
+        return FrozenCSR.adopt(data, indices.astype(idx, copy=False), indptr, (self.N, self.N))
+
+
 @dataclass
 class _Blocks:
     """What the blocks of a build return, collected: per control the rows of every box range
-    in order (and per noise value with ``keep_noise_matrices``), ``G``, and the engine that
-    computed them."""
+    in order (and per noise value with ``keep_noise_matrices``), filled into their matrices as
+    they come (:class:`_Rows`), ``G``, and the engine that computed them."""
 
-    parts: list[list[Rows]]
-    noise_parts: list[list[list[Rows]]]
+    rows: list[_Rows]
+    noise_rows: list[list[_Rows]]
     G: np.ndarray
     engine: str
     keep_noise: bool
 
     def add(self, blk: UlamBlock) -> None:
-        for a in range(len(self.parts)):
-            self.parts[a].append(blk.rows[a])
-            if blk.noise_rows is not None:
-                for l in range(len(self.noise_parts[a])):
-                    self.noise_parts[a][l].append(blk.noise_rows[a][l])
+        """Copy a block's rows into their matrices, and its costs."""
+        self.add_rows(blk.rows, blk.noise_rows)
         self.G[:, blk.lo:blk.hi] = blk.G
 
-    def matrices(self, N: int) -> tuple[tuple[FrozenCSR, ...],
-                                        tuple[tuple[FrozenCSR, ...], ...] | None]:
-        """``P[a]`` and, where kept, ``P_{a,l}``, each one frozen ``N x N`` CSR."""
-        P = tuple(_concat(p, N) for p in self.parts)
+    def add_rows(self, rows: Sequence[Rows], noise_rows: Sequence[Sequence[Rows]] | None
+                 ) -> None:
+        """The next box range's rows of every control (and noise value)."""
+        for a, r in enumerate(rows):
+            self.rows[a].add(r)
+            if noise_rows is not None and self.keep_noise:
+                for l, rl in enumerate(noise_rows[a]):
+                    self.noise_rows[a][l].add(rl)
+
+    def matrices(self) -> tuple[tuple[FrozenCSR, ...],
+                                tuple[tuple[FrozenCSR, ...], ...] | None]:
+        """``P[a]`` and, where kept, ``P_{a,l}``, each one frozen ``N x N`` CSR on the arrays
+        the blocks were copied into."""
+        P = tuple(r.matrix() for r in self.rows)
         if not self.keep_noise:
             return P, None
-        return P, tuple(tuple(_concat(rows, N) for rows in per) for per in self.noise_parts)
+        return P, tuple(tuple(r.matrix() for r in per) for per in self.noise_rows)
 
 
 def _run_blocks(plan: _BuildPlan, pts: np.ndarray) -> _Blocks:
     """Every block of the build, on the client or here, behind one progress bar."""
     M, L, N = plan.system.n_controls, plan.system.noise.n_values, plan.grid.n_boxes
-    blocks = _Blocks([[] for _ in range(M)], [[[] for _ in range(L)] for _ in range(M)],
-                     np.empty((M, N)), plan.engine, plan.options.keep_noise_matrices)
+    keep = plan.options.keep_noise_matrices
+    blocks = _Blocks([_Rows(N) for _ in range(M)],
+                     [[_Rows(N) for _ in range(L if keep else 0)] for _ in range(M)],
+                     np.empty((M, N)), plan.engine, keep)
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=plan.options.quiet)
     try:
         if plan.options.client is not None:
@@ -350,9 +405,16 @@ def _distributed_blocks(plan: _BuildPlan, S: int, bar: Any, blocks: _Blocks) -> 
                                  o.chunks, o.chunk_samples, S, bar)
 
     (parts, noise_parts, G, _), blocks.engine = _falling_back(plan, build)
-    blocks.parts, blocks.G = parts, G
-    if noise_parts is not None:
-        blocks.noise_parts = noise_parts
+    blocks.G = G
+    for k in range(len(parts[0]) if parts else 0):  # the tasks' box ranges, in order
+        blocks.add_rows([p[k] for p in parts],
+                        None if noise_parts is None else [[q[k] for q in per]
+                                                          for per in noise_parts])
+        for p in parts:  # each range's arrays released once copied
+            p[k] = _EMPTY_ROWS
+        for per in noise_parts or ():
+            for q in per:
+                q[k] = _EMPTY_ROWS
 
 
 def _falling_back(plan: _BuildPlan, run: Callable[[str], _T]) -> tuple[_T, str]:
@@ -401,27 +463,10 @@ def _params(plan: _BuildPlan, S: int, engine: str) -> dict[str, Any]:
     return params
 
 
-def _concat(parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]], N: int) -> FrozenCSR:
-    """One frozen ``N x N`` CSR from the blocks' rows (sorted and summed already; explicit
-    zeros, from a noise value of probability zero, are removed as the model's validation
-    would)."""
-    parts = [_drop_zeros(p) for p in parts]
-    nnz = [p[1].size for p in parts]
-    indptr = np.empty(N + 1, dtype=np.int64)
-    indptr[0] = 0
-    pos, off = 1, 0
-    for (ip, _, _), k in zip(parts, nnz, strict=True):
-        n = ip.size - 1
-        indptr[pos:pos + n] = ip[1:] + off
-        pos += n
-        off += k
-    idx_dtype = np.int32 if N < 2**31 - 1 and off < 2**31 - 1 else np.int64
-    indices = np.concatenate([p[1] for p in parts]).astype(idx_dtype, copy=False) if parts \
-        else np.zeros(0, dtype=idx_dtype)
-    data = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
-    A = sp.csr_matrix((data, indices, indptr.astype(idx_dtype)), shape=(N, N))
-    A.has_canonical_format = True
-    return FrozenCSR.freeze(A)
+def _index_dtype(N: int, nnz: int) -> type:
+    """The index dtype of an ``N``-column CSR matrix of ``nnz`` entries: 32-bit where both fit
+    (``indices`` and ``indptr`` share it, as scipy wants)."""
+    return np.int32 if N < 2**31 - 1 and nnz < 2**31 - 1 else np.int64
 
 
 def _drop_zeros(rows: tuple[np.ndarray, np.ndarray, np.ndarray]
