@@ -372,16 +372,26 @@ def assert_same_model(a, b):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
+def case1():
+    return lmc.systems.cart_pendulum(noise="damping", n_noise=3, substeps=2)
+
+
 @pytest.mark.parametrize("engine", ENGINES)
-def test_the_build_on_an_unsplit_tree_is_the_uniform_build(engine):
-    s = case2()
-    ref = lmc.discretize(s, boxes=(12, 11), samples_per_box=5, seed=3, quiet=True, engine=engine)
+@pytest.mark.parametrize("system, sampling, S, exit", [
+    (case2, "random", 5, "saturate"), (case2, "grid", 4, "exit"), (case1, "random", 3, "exit")])
+def test_the_build_on_an_unsplit_tree_is_the_uniform_build(engine, system, sampling, S, exit):
+    s = system()
+    kw = {"sampling": sampling, "exit": exit, "quiet": True, "engine": engine}
+    ref = lmc.discretize(s, boxes=(12, 11), samples_per_box=S, seed=3, **kw)
     tree = TreePartition.uniform(s.domain, (12, 11))
-    got = discretize_partition(s, tree, 5, 3, quiet=True, engine=engine, chunk_samples=4000)
+    # blocks of 7 boxes: the blocks' points, rows and costs must join up
+    got = discretize_partition(s, tree, S, 3, chunk_samples=7 * S * s.noise.n_values, **kw)
     assert_same_model(got, ref)
     assert got.params["engine"] == engine and got.grid is None
+    if exit == "exit":
+        assert np.asarray(got.P[0].sum(axis=1)).min() < 1  # mass left the domain
     # and on the grid itself (the other Partition)
-    assert_same_model(discretize_partition(s, ref.grid, 5, 3, quiet=True, engine=engine), ref)
+    assert_same_model(discretize_partition(s, ref.grid, S, 3, **kw), ref)
 
 
 def refined_case2_tree(s):
@@ -423,3 +433,31 @@ def test_policy_iteration_certifies_a_refined_tree_model():
     sol = lmc.solve(model, 1.05, solver="pi")
     assert sol.status == "optimal" and sol.certificate.ok, sol.summary()
     assert sol.certificate.bound.verified
+
+
+@pytest.mark.skipif(len(ENGINES) < 2, reason="numba is not installed")
+def test_the_engines_agree_on_a_refined_tree():
+    s = case2()
+    t = refined_case2_tree(s)
+    a = discretize_partition(s, t, 5, 2, quiet=True, engine="numpy")
+    b = discretize_partition(s, t, 5, 2, quiet=True, engine="compiled")
+    np.testing.assert_array_equal(a.G, b.G)
+    moved = sum(0.5 * abs(Pa - Pb).sum() for Pa, Pb in zip(a.P, b.P, strict=True))
+    images = t.n_boxes * s.noise.n_values * s.n_controls  # mass of all images, per sample
+    assert moved <= lmc.kernels.BOX_CHANGE_BOUND * images
+
+
+def test_a_tree_pickles_and_a_foreign_partition_is_refused():
+    import pickle
+
+    t = random_tree(8, rounds=3)
+    back = pickle.loads(pickle.dumps(t))
+    assert back == t
+    pts = np.random.default_rng(0).uniform(-3, 3, (500, 2))
+    np.testing.assert_array_equal(back.index(pts), t.index(pts))
+    s = case2()
+    other = TreePartition.uniform(lmc.Domain([-1.0, -1.0], [1.0, 1.0], [True, False]), 4)
+    with pytest.raises(InputError, match="another domain"):
+        discretize_partition(s, other, 3, quiet=True)
+    with pytest.raises(InputError, match="partition"):
+        discretize_partition(s, "70x70", 3, quiet=True)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -65,6 +65,31 @@ class Partition(Protocol):
     @property
     def domain(self) -> Domain:
         """The domain the boxes cover (bounds, periodic dimensions, names and units)."""
+        ...
+
+    @property
+    def lower(self) -> np.ndarray:
+        """Lower bounds of the domain, ``(q,)``."""
+        ...
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Upper bounds of the domain, ``(q,)``."""
+        ...
+
+    @property
+    def periodic(self) -> np.ndarray:
+        """Which dimensions wrap, ``(q,)`` booleans."""
+        ...
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Coordinate names (plots and reports)."""
+        ...
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        """Coordinate units."""
         ...
 
     def index(self, points: np.ndarray, exit: str = "saturate") -> np.ndarray:
@@ -746,3 +771,8 @@ def _meets(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray, dom: Do
             hit = (right >= a[k] - t) & (left <= b[k] + t)
         ok &= hit
     return ok
+
+
+if TYPE_CHECKING:  # pragma: no cover - mypy proves that both kinds of boxes are Partitions
+    def _both_are_partitions(grid: BoxGrid, tree: TreePartition) -> tuple[Partition, Partition]:
+        return grid, tree
