@@ -93,30 +93,35 @@ from lmcontrol.model.partition import MAX_DEPTH, Partition, TreePartition  # noq
 
 
 def random_tree(seed=0, rounds=5, base=(6, 5), periodic=(True, False)):
-    """A tree over [-pi, pi) x [-10, 10] refined at random leaves along random dimensions."""
+    """A tree over [-pi, pi) x [-10, 10] (or, for a 3-d base, [-1, 1] x [-pi, pi) x [-2, 3])
+    refined at random leaves along random dimensions."""
     rng = np.random.default_rng(seed)
-    t = TreePartition(lmc.BoxGrid([-np.pi, -10.0], [np.pi, 10.0], base, periodic))
+    if len(base) == 3:
+        grid = lmc.BoxGrid([-1.0, -np.pi, -2.0], [1.0, np.pi, 3.0], base, periodic)
+    else:
+        grid = lmc.BoxGrid([-np.pi, -10.0], [np.pi, 10.0], base, periodic)
+    t = TreePartition(grid)
     for _ in range(rounds):
         pick = rng.choice(t.n_boxes, size=max(1, t.n_boxes // 3), replace=False)
-        t = t.refine(pick, rng.integers(0, 2, pick.size)).partition
+        t = t.refine(pick, rng.integers(0, t.dim, pick.size)).partition
     return t
 
 
 def brute_force_index(t, pts, exit):
     """The box of each point by testing every box's bounds (independent of the descent):
-    periodic coordinates wrapped, the others clipped ("saturate") or refused ("exit"); boxes
-    are half-open [lo, hi) except at a non-periodic upper bound of the domain."""
+    periodic coordinates wrapped; boxes are half-open [lo, hi), and under "saturate" a box on
+    a non-periodic bound of the domain reaches beyond it to infinity (the boundary box takes
+    what lies beyond), while "exit" refuses points beyond."""
     lo, hi = t.bounds()
     dom = t.domain
     p = pts.copy()
     per = dom.periodic
     p[:, per] = dom.lower[per] + np.mod(p[:, per] - dom.lower[per], dom.span[per])
     out_of = np.any(((p < dom.lower) | (p > dom.upper)) & ~per, axis=1)
-    if exit == "saturate":
-        p = np.clip(p, dom.lower, dom.upper)
-    top = (hi >= dom.upper) & ~per  # closed at the domain's non-periodic top
-    inside = (p[:, None, :] >= lo[None]) & ((p[:, None, :] < hi[None])
-                                            | (top[None] & (p[:, None, :] <= hi[None])))
+    tol = 1e-9 * dom.span
+    lo = np.where(~per & (lo <= dom.lower + tol), -np.inf, lo)
+    hi = np.where(~per & (hi >= dom.upper - tol), np.inf, hi)
+    inside = (p[:, None, :] >= lo[None]) & (p[:, None, :] < hi[None])
     hit = np.all(inside, axis=2)
     count = hit.sum(axis=1)
     idx = np.where(count == 1, np.argmax(hit, axis=1), -2)
@@ -164,6 +169,19 @@ def test_tree_index_matches_brute_force_over_the_leaf_bounds(exit):
     cells = t.base.index(pts[:n][on], exit=exit)
     g = got[:n][on]
     np.testing.assert_array_equal(np.where(g >= 0, t.leaf_cell[g], -1), cells)
+
+
+def test_tree_index_matches_brute_force_in_three_dimensions():
+    t = random_tree(9, rounds=6, base=(3, 4, 2), periodic=(False, True, False))
+    assert set(t.split_dim[t.split_dim >= 0]) == {0, 1, 2}
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([-1.5, -7.0, -3.0], [1.5, 7.0, 4.0], (5000, 3))
+    keep = ~near_a_cell_face(t, pts)
+    for exit in ("saturate", "exit"):
+        want = brute_force_index(t, pts, exit)
+        assert np.all(want[keep] >= -1)
+        np.testing.assert_array_equal(t.index(pts, exit=exit)[keep], want[keep])
+    np.testing.assert_array_equal(t.index(t.centers()), np.arange(t.n_boxes))
 
 
 def test_a_point_that_wraps_onto_the_seam_lies_in_the_first_half():
