@@ -156,3 +156,141 @@ def test_the_exact_budget_is_the_documented_500000_products():
     mdp = restrict(lmc.TransferModel.from_matrices([P0, P1], np.ones((2, n + 1)), [0]))
     cert = check_farkas(mdp, 2.0, np.ones(n))
     assert not cert.verified and cert.violation == 0.0
+
+
+# ----------------------------------------------------------------------------- spectral.py
+#: Small random models (problems.random_model) whose every box reaches the target: brute
+#: force over their 3^7, 2^8, 2^6 policies is cheap.
+SMALL = ((1, 8, 3), (3, 9, 2), (5, 7, 2))
+
+
+def _small(seed: int, N: int, M: int):
+    """The model, its restricted data, and (rho*, the worst policy) by brute force over every
+    policy (dense eigenvalues, computed here)."""
+    import itertools
+
+    from problems import random_model, restricted_dense
+
+    model = random_model(seed, N, M, g_high=5.0, random_m=False)
+    dense, _, _ = restricted_dense(model)
+    n = dense[0].shape[0]
+    radii = {u: float(np.max(np.abs(np.linalg.eigvals(
+        np.stack([dense[a][j] for j, a in enumerate(u)])))))
+        for u in itertools.product(range(M), repeat=n)}
+    worst = max(radii, key=radii.__getitem__)
+    return model, restrict(model), min(radii.values()), np.array(worst, dtype=np.int64)
+
+
+def _count_factorizations(monkeypatch) -> list[float]:
+    from lmcontrol.mdp import spectral
+
+    made: list[float] = []
+    real = spectral.ShiftedSystem
+
+    def counted(*args, **kwargs):
+        made.append(args[1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(spectral, "ShiftedSystem", counted)
+    return made
+
+
+@pytest.mark.parametrize("case", SMALL)
+@pytest.mark.parametrize("bad_start", [False, True])
+def test_the_greedy_method_brackets_rho_star_at_the_documented_cost(monkeypatch, case,
+                                                                    bad_start):
+    """rho* by brute force over every policy lies in [lower, upper], of relative width at most
+    tol. The cost is the documented one where the Perron estimate is exact (dense eigenvalues,
+    n <= DENSE_MAX): each improvement step one factorization (the first shift just above the
+    estimate is positive, and an improvement step needs no more), the final step at the fine
+    accuracy two (just above and just below), so ``factorizations = iterations + 1`` and
+    ``iterations = policy changes + 2``. The policy search finds an optimal policy on these
+    models (no change); from the worst policy (rho = 1) a few switches reach one."""
+    from lmcontrol.mdp.spectral import min_spectral_radius
+
+    _, mdp, rho, worst = _small(*case)
+    made = _count_factorizations(monkeypatch)
+    sr = min_spectral_radius(mdp, tol=1e-9, start=worst if bad_start else None)
+    assert sr.converged and sr.message == ""
+    assert sr.lower <= rho * (1 + 1e-12) and rho <= sr.upper * (1 + 1e-12)
+    assert sr.upper <= (1 + 1e-9) * sr.lower
+    Pu = mdp.closed_loop(sr.policy).toarray()
+    assert float(np.max(np.abs(np.linalg.eigvals(Pu)))) == pytest.approx(rho, rel=1e-12)
+    assert len(made) == sr.iterations + 1 and sr.iterations == sr.policy_changes + 2
+    assert (sr.policy_changes >= 1) if bad_start else (sr.policy_changes == 0)
+    # both ends are what they claim: P_u x <= upper x, and min_a P^1_a w >= lower w
+    assert np.all(mdp.closed_loop(sr.policy) @ sr.x <= sr.upper * sr.x * (1 + 1e-12))
+    low = mdp.products(sr.w).min(axis=0)
+    pos = sr.w > 0
+    assert pos.any() and np.all(low[pos] >= sr.lower * sr.w[pos] * (1 - 1e-12))
+
+
+@pytest.mark.parametrize("k", [-900, 900])
+def test_the_lower_bounds_and_the_perron_bound_are_scale_free(k):
+    """Multiplying the vector by 2^k (exact) changes no bound and no normalized vector: the
+    thresholded, pruned and polished lower bounds and the Perron bound of the optimal closed
+    loop are bit for bit those of the unscaled vector (their vectors are scaled by 2^k or
+    normalized to max 1)."""
+    from lmcontrol.mdp import spectral
+
+    _, mdp, rho, _ = _small(*SMALL[0])
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9)
+    rng = np.random.default_rng(0)
+    v = sr.x * rng.uniform(0.9, 1.1, sr.x.size)  # not the Perron vector: the bounds differ
+    v /= v.max()
+    c = 2.0**k
+    lb, w = spectral.best_lower_bound(mdp, v)
+    lb_c, w_c = spectral.best_lower_bound(mdp, c * v)
+    assert 0 < lb <= rho and lb_c == lb
+    np.testing.assert_array_equal(w_c, c * w)
+    target = rho * 0.8
+    pr, pw = spectral.pruned_lower_bound(mdp, v, target)
+    pr_c, pw_c = spectral.pruned_lower_bound(mdp, c * v, target)
+    assert pr_c == pr and pr > 0
+    np.testing.assert_array_equal(pw_c, c * pw)
+    po, qw = spectral.polished_lower_bound(mdp, v, goal=rho * (1 - 1e-9))
+    po_c, qw_c = spectral.polished_lower_bound(mdp, c * v, goal=rho * (1 - 1e-9))
+    assert po_c == po and lb <= po <= rho * (1 + 1e-12)
+    assert qw_c.max() in (1.0, c) and np.array_equal(qw_c / qw_c.max(), qw / qw.max())
+    Pu = mdp.closed_loop(sr.policy)
+    U, x, _ = spectral.perron_bound(Pu, 1.0, v, 1e-9)
+    U_c, x_c, _ = spectral.perron_bound(Pu, 1.0, c * v, 1e-9)
+    assert U_c == U and x.max() == x_c.max() == 1.0
+    np.testing.assert_array_equal(x_c, x)
+    assert rho <= U * (1 + 1e-12) and U <= rho * (1 + 3e-9)
+
+
+def _exactly_one_over(x: float) -> float | None:
+    """A float g with ``g * x == 1.0`` exactly in floating point (None if the neighbours of
+    1/x miss)."""
+    g = 1.0 / x
+    for _ in range(4):
+        for cand in (g, float(np.nextafter(g, np.inf)), float(np.nextafter(g, 0.0))):
+            if cand * x == 1.0:
+                return cand
+        g = float(np.nextafter(g, np.inf))
+    return None
+
+
+@pytest.mark.parametrize("case", SMALL[1:])  # both ends have an exact reciprocal there
+def test_decide_gamma_at_the_ends_of_the_bracket(case):
+    """``decide_gamma * lower >= 1`` is infeasible (gamma P^1_a w >= gamma lower w = w: a Farkas
+    vector, the boundary included), ``decide_gamma * upper < 1`` feasible and only then (at
+    ``gamma upper = 1`` the closed loop ``gamma P_u`` may have spectral radius one: no
+    proof). At a gamma with ``gamma * lower == 1.0`` exactly the run says infeasible; at one
+    with ``gamma * upper == 1.0`` exactly it does not say feasible. Both ends are those of the
+    same run without decide_gamma (the run is deterministic)."""
+    from lmcontrol.mdp.spectral import Decision, min_spectral_radius
+
+    _, mdp, rho, _ = _small(*case)
+    sr = min_spectral_radius(mdp, tol=1e-9)
+    assert sr.decided == Decision.UNKNOWN and sr.lower <= rho * (1 + 1e-12)
+    at_lower = _exactly_one_over(sr.lower)
+    at_upper = _exactly_one_over(sr.upper)
+    assert at_lower is not None and at_upper is not None
+    low = min_spectral_radius(mdp, tol=1e-9, decide_gamma=at_lower)
+    assert low.lower == sr.lower and low.decided == Decision.INFEASIBLE
+    high = min_spectral_radius(mdp, tol=1e-9, decide_gamma=at_upper)
+    assert high.upper == sr.upper and high.decided != Decision.FEASIBLE
+    below = min_spectral_radius(mdp, tol=1e-9, decide_gamma=float(np.nextafter(at_upper, 0)))
+    assert below.decided == Decision.FEASIBLE

@@ -106,7 +106,7 @@ def polished_lower_bound(mdp: RestrictedMDP, v: np.ndarray, goal: float = np.inf
     bound at all without the polish). Stops at ``goal``.
     """
     best, best_w = best_lower_bound(mdp, v)
-    top = float(v.max()) if v.size else 0.0
+    top = float(v.max())  # n >= 1: a target never covers the domain
     if best >= goal or not top > 0:
         return best, best_w
     w = v / top
@@ -262,7 +262,7 @@ def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
     little for these non-normal matrices, so :func:`perron_bound` proves what it uses."""
     n = Pu.shape[0]
     if n <= DENSE_MAX:
-        return float(np.max(np.abs(np.linalg.eigvals(Pu.toarray())))) if n else 0.0
+        return float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))  # n >= 1
     try:
         system = ShiftedSystem(Pu, sigma, 0.0)  # rel_shift 0: the LU, exact solves for ARPACK
         op = spla.LinearOperator((n, n), matvec=lambda b: -system.solve(b), dtype=float)
