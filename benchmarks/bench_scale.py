@@ -4,19 +4,28 @@ For each grid size (the paper's pendulum, Case 1 by default: 17 controls, 10 noi
 ``--samples`` points per box, seed 0) one fresh process runs the stages
 
 * ``build``: :func:`lmcontrol.discretize` (compiled engine when numba is installed);
-* ``solve``: :func:`lmcontrol.solve` with certified policy iteration (``"pi"``) at gamma 1.05;
-  its ``solve`` time is policy iteration, ``certify`` the registry's certificate (which reuses
-  the solve's evaluation);
-* ``certificate``: :func:`lmcontrol.mdp.certify_policy` of the policy from scratch (restricted
-  data already built, a fresh evaluation and every check): what an independent check costs;
+* ``restrict``: :func:`lmcontrol.mdp.restrict`, the restricted stacked matrix the solve reads;
+* ``solve``: :func:`lmcontrol.solve` with certified policy iteration (``"pi"``) at gamma 1.05
+  and the verified bound (its default); its ``solve`` time is policy iteration, ``certify`` the
+  registry's certificate (which reuses the solve's evaluation);
+* ``certificate``: :func:`lmcontrol.mdp.certify_policy` of the policy from scratch with the
+  verified bound (``bound=True``; restricted data already built, a fresh evaluation and every
+  check): what an independent check costs;
 * ``simulation``: :func:`lmcontrol.simulate` of the policy, ``--sim-samples`` states per box,
   100 steps;
 
 and records each stage's wall time and peak resident memory (the kernel's high-water mark,
 reset before each stage through ``/proc/self/clear_refs``; without it, the process's peak so
-far). The results are printed, saved as CSV, and plotted (log-log, one line per stage against
-the number of boxes N, with the fitted slope ``d log t / d log N`` over the sizes from 10^4
-boxes on, or all sizes when fewer).
+far), and the memory per nonzero of the model: ``B/nnz`` is the stage's peak RSS less the
+process's RSS before the build, over the model's nonzeros (the memory model of
+``docs/beyond.rst``). Each size also prints the memory guard's predictions against the
+measured peaks (the build's :func:`~lmcontrol.model.budget.project_build` of the whole grid
+against the build's peak above the start, :func:`~lmcontrol.model.budget.estimate_solve`
+against the highest of restrict, solve and certificate above the model) and, for 1000 x 1000,
+issue 21's target (built, solved and certified in < 10 min and < 12 GiB) as met or missed.
+The results are printed, saved as CSV, and plotted (log-log, one line per stage against the
+number of boxes N, with the fitted slope ``d log t / d log N`` over the sizes from 10^4 boxes
+on, or all sizes when fewer).
 
 Usage::
 
@@ -40,8 +49,25 @@ from pathlib import Path
 
 from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
 
-STAGES = ("build", "solve", "certificate", "simulation")
-FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "detail")
+STAGES = ("build", "restrict", "solve", "certificate", "simulation")
+FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "bytes_per_nnz", "predicted_MiB",
+          "detail")
+#: Issue 21's target for the pendulum: 1000 x 1000 built, solved and certified within these.
+TARGET = {"boxes": 1000, "seconds": 600.0, "peak_GiB": 12.0}
+#: The memory guard's predictions must lie within this share of the measured peaks.
+GUARD_TOL = 0.25
+
+
+def rss_mib() -> float:
+    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
 
 
 def child(n: int, args: argparse.Namespace) -> list[dict]:
@@ -49,7 +75,9 @@ def child(n: int, args: argparse.Namespace) -> list[dict]:
     import numpy as np
 
     import lmcontrol as lmc
-    from lmcontrol.mdp import certify_policy
+    from lmcontrol.mdp import certify_policy, restrict
+    from lmcontrol.model import budget
+    from lmcontrol.model.ulam import CHUNK_SAMPLES
 
     kw = {"noise": "damping", "sigma": 0.1} if args.case == "damping" else {
         "noise": "erasure", "p": 0.85}
@@ -59,17 +87,21 @@ def child(n: int, args: argparse.Namespace) -> list[dict]:
         substeps = args.substeps if args.substeps == "auto" else int(args.substeps)
     # compile (or load from numba's cache) on a tiny grid first, so no stage times a compile
     tiny = lmc.discretize(system, boxes=(6, 6), samples_per_box=2, quiet=True)
+    lmc.solve(tiny, gamma=args.gamma, solver="pi")
     lmc.simulate(system, tiny, np.zeros(tiny.n_boxes, dtype=np.int64), samples_per_box=1,
                  steps=1, quiet=True)
     rows = []
+    start = rss_mib()
+    nnz = [1]
 
     def stage(name: str, fn, detail) -> object:  # type: ignore[no-untyped-def]
         reset_peak_rss()
         t0 = time.perf_counter()
         out = fn()
+        peak = peak_rss_mib()
         rows.append({"boxes": f"{n}x{n}", "N": n * n, "stage": name,
-                     "seconds": time.perf_counter() - t0, "peak_rss_MiB": peak_rss_mib(),
-                     "detail": detail(out)})
+                     "seconds": time.perf_counter() - t0, "peak_rss_MiB": peak,
+                     "bytes_per_nnz": (peak - start) * 2**20 / nnz[0], "detail": detail(out)})
         return out
 
     model = stage("build", lambda: lmc.discretize(system, boxes=(n, n),
@@ -77,19 +109,59 @@ def child(n: int, args: argparse.Namespace) -> list[dict]:
                                                   quiet=True, substeps=substeps),
                   lambda m: f"nnz {sum(P.nnz for P in m.P)}, substeps {m.params.get('substeps')}"
                   f", engine {m.params.get('engine')}")
+    nnz[0] = sum(P.nnz for P in model.P)
+    rows[0]["bytes_per_nnz"] = (rows[0]["peak_rss_MiB"] - start) * 2**20 / nnz[0]
+    est = budget.estimate_build(n * n, args.samples, 2, system.n_controls,
+                                system.noise.n_values, system.noise.dim,
+                                chunk_samples=CHUNK_SAMPLES)
+    rows[0]["predicted_MiB"] = budget.project_build(est, n * n, nnz[0]).peak_bytes / 2**20
+    after_build = rss_mib()
+    mdp = stage("restrict", lambda: restrict(model), lambda r: f"{r!r}")
     sol = stage("solve", lambda: lmc.solve(model, gamma=args.gamma, solver="pi"),
                 lambda s: f"{s.status}, pi {s.times['solve']:.3f} s + registry certificate "
                 f"{s.times['certify']:.3f} s, {s.iterations} improvements, start "
                 f"{s.info.get('start')} ({s.info.get('vi_iterations')} VI sweeps)")
-    stage("certificate", lambda: certify_policy(model, sol.policy, args.gamma),
-          lambda c: f"ok={c.ok}, rho <= {c.spectral_radius_bound:.4f}")
+    stage("certificate", lambda: certify_policy(model, sol.policy, args.gamma, bound=True),
+          lambda c: f"ok={c.ok}, rho <= {c.spectral_radius_bound:.4f}, verified "
+          f"{getattr(c.bound, 'verified', None)}")
+    solve_need = budget.estimate_solve(nnz[0], mdp.M * mdp.n, mdp.n, mdp.M) / 2**20
+    for r in rows[1:]:
+        r["predicted_MiB"] = solve_need + after_build
     if args.sim_samples > 0:
         stage("simulation", lambda: lmc.simulate(system, model, sol.policy,
                                                  samples_per_box=args.sim_samples, steps=100,
                                                  seed=1, quiet=True),
               lambda r: f"{r.n_states} states x 100 steps, attracted "
               f"{100 * r.attracted_fraction:.2f}%")
+    for r in rows:
+        r["start_MiB"], r["after_build_MiB"] = start, after_build
     return rows
+
+
+def verdicts(got: list[dict]) -> list[str]:
+    """The memory guard's predictions against the measured peaks, and the 1000^2 target."""
+    by = {r["stage"]: r for r in got}
+    start, after = got[0]["start_MiB"], got[0]["after_build_MiB"]
+    build = by["build"]["peak_rss_MiB"] - start
+    pred_b = by["build"]["predicted_MiB"]
+    solve = max(by[s]["peak_rss_MiB"] for s in ("restrict", "solve", "certificate")) - after
+    pred_s = by["solve"]["predicted_MiB"] - after
+    out = []
+    for what, pred, meas in (("build", pred_b, build), ("solve", pred_s, solve)):
+        ok = abs(pred - meas) <= GUARD_TOL * meas
+        out.append(f"guard {what}: predicted {pred:.0f} MiB, measured {meas:.0f} MiB above "
+                   f"{'the start' if what == 'build' else 'the model'} "
+                   f"({100 * (pred / meas - 1):+.0f} %): {'met' if ok else 'missed'} "
+                   f"(within {GUARD_TOL:.0%})")
+    if got[0]["boxes"] == f"{TARGET['boxes']}x{TARGET['boxes']}":
+        secs = sum(by[s]["seconds"] for s in ("build", "restrict", "solve", "certificate"))
+        peak = max(by[s]["peak_rss_MiB"] for s in ("build", "restrict", "solve",
+                                                   "certificate")) / 1024
+        ok = secs < TARGET["seconds"] and peak < TARGET["peak_GiB"]
+        out.append(f"target {TARGET['boxes']}^2 built, solved with 'pi' and certified in "
+                   f"< {TARGET['seconds'] / 60:.0f} min and < {TARGET['peak_GiB']:.0f} GiB: "
+                   f"{secs:.0f} s, {peak:.2f} GiB peak RSS: {'met' if ok else 'missed'}")
+    return out
 
 
 def fit_slopes(rows: list[dict]) -> dict[str, float]:
@@ -174,15 +246,17 @@ def main(argv: list[str] | None = None) -> int:
             continue
         got = json.loads(proc.stdout.strip().splitlines()[-1])
         rows += got
-        total = sum(r["seconds"] for r in got if r["stage"] in ("build", "solve",
+        total = sum(r["seconds"] for r in got if r["stage"] in ("build", "restrict", "solve",
                                                                   "certificate"))
         peak = max(r["peak_rss_MiB"] for r in got)
         print(f"{n}x{n} ({n * n} boxes, {time.perf_counter() - t0:.0f} s with start-up; "
-              f"load {os.getloadavg()[0]:.2f}): build + solve + certificate {total:.1f} s, "
-              f"peak RSS {peak:.0f} MiB", flush=True)
+              f"load {os.getloadavg()[0]:.2f}): build + restrict + solve + certificate "
+              f"{total:.1f} s, peak RSS {peak:.0f} MiB", flush=True)
         for r in got:
             print(f"   {r['stage']:>11}: {r['seconds']:8.2f} s  {r['peak_rss_MiB']:7.0f} MiB  "
-                  f"{r['detail']}", flush=True)
+                  f"{r['bytes_per_nnz']:5.1f} B/nnz  {r['detail']}", flush=True)
+        for line in verdicts(got):
+            print(f"   {line}", flush=True)
     slopes = fit_slopes(rows)
     print("log-log slopes (d log t / d log N): "
           + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()))

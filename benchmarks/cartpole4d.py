@@ -46,8 +46,37 @@ from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
 
 FIELDS = ("grid", "N", "noise", "substeps", "nnz", "target_boxes", "build_s", "solve_s",
           "solve_detail", "certified", "sim_s", "sim_states", "attracted_10s", "attracted_20s",
-          "attracted_30s", "attracted_end", "at_origin", "lqr_from_target", "peak_rss_MiB")
+          "attracted_30s", "attracted_end", "at_origin", "lqr_from_target", "peak_rss_MiB",
+          "build_peak_MiB", "solve_peak_MiB", "sim_peak_MiB", "build_B_per_nnz",
+          "solve_B_per_nnz", "sim_B_per_nnz")
 ORIGIN = (0.1, 0.1, 0.05, 0.1)
+#: Issue 21's target: a grid of at least this many boxes built, solved (certified) and
+#: simulated within these.
+TARGET = {"boxes": 1_000_000, "seconds": 900.0, "peak_GiB": 12.0}
+
+
+def rss_mib() -> float:
+    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def verdict(row: dict) -> str:
+    """Issue 21's target for a grid of at least :data:`TARGET` boxes, met or missed."""
+    secs = sum(row.get(k, float("nan")) for k in ("build_s", "solve_s", "sim_s"))
+    peak = row["peak_rss_MiB"] / 1024
+    ok = (row["N"] >= TARGET["boxes"] and row.get("certified") and secs < TARGET["seconds"]
+          and peak < TARGET["peak_GiB"])
+    return (f"target >= {TARGET['boxes']:,} boxes built, solved, certified and simulated in "
+            f"< {TARGET['seconds'] / 60:.0f} min and < {TARGET['peak_GiB']:.0f} GiB: "
+            f"{secs:.0f} s, {peak:.2f} GiB, attracted {100 * row.get('attracted_end', 0):.1f}%"
+            f": {'met' if ok else 'missed'}")
 
 
 def _grid(text: str) -> tuple[int, ...]:
@@ -88,22 +117,29 @@ def child(shape: tuple[int, ...], args: argparse.Namespace) -> dict:
     lmc.simulate(system, tiny, np.zeros(tiny.n_boxes, dtype=np.int64), samples_per_box=1,
                  steps=1, quiet=True)
     row: dict = {"grid": _name(shape), "N": int(np.prod(shape)), "noise": args.noise}
+    start = rss_mib()
     t0 = time.perf_counter()
     reset_peak_rss()
     model = lmc.discretize(system, boxes=shape, samples_per_box=args.samples, seed=0,
                            quiet=True, substeps="auto", target_radius=radius)
     row.update(build_s=time.perf_counter() - t0, substeps=model.params["substeps"],
                nnz=sum(P.nnz for P in model.P), target_boxes=int(model.target.size))
+    row["build_peak_MiB"] = peak_rss_mib()
+    row["build_B_per_nnz"] = (row["build_peak_MiB"] - start) * 2**20 / row["nnz"]
     t0 = time.perf_counter()
+    reset_peak_rss()
     res = lmc.solve(model, gamma=args.gamma)
     row.update(solve_s=time.perf_counter() - t0, certified=bool(res.certificate is not None
                                                                 and res.certificate.ok))
+    row["solve_peak_MiB"] = peak_rss_mib()
+    row["solve_B_per_nnz"] = (row["solve_peak_MiB"] - start) * 2**20 / row["nnz"]
     row["solve_detail"] = (f"policy iteration {res.times.get('solve', float('nan')):.1f} s "
                            f"({res.iterations} improvements, {res.info.get('vi_iterations')} VI "
                            f"sweeps), certificate {res.times.get('certify', float('nan')):.1f} s")
     if res.policy is None:
-        row.update(peak_rss_MiB=peak_rss_mib())
+        row.update(peak_rss_MiB=max(row["build_peak_MiB"], row["solve_peak_MiB"]))
         return row
+    reset_peak_rss()
     t0 = time.perf_counter()
     sim = lmc.simulate(system, model, res, samples_per_box=args.sim_samples, steps=args.steps,
                        seed=1, quiet=True, store_trajectories=24)
@@ -117,7 +153,9 @@ def child(shape: tuple[int, ...], args: argparse.Namespace) -> dict:
     row["at_origin"] = float(np.all(np.abs(sim.final_states) <= ORIGIN, axis=1).mean())
     law = lmc.controller(model, res, system=system)
     row["lqr_from_target"] = lqr_from_target(system, model, law)
-    row["peak_rss_MiB"] = peak_rss_mib()
+    row["sim_peak_MiB"] = peak_rss_mib()
+    row["sim_B_per_nnz"] = (row["sim_peak_MiB"] - start) * 2**20 / row["nnz"]
+    row["peak_rss_MiB"] = max(row["build_peak_MiB"], row["solve_peak_MiB"], row["sim_peak_MiB"])
     if args.figures_for == row["grid"]:
         figures(system, model, res, sim, Path(args.figures), args)
     return row
@@ -222,7 +260,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * row.get('at_origin', float('nan')):5.1f}%, LQR from target "
               f"{100 * row.get('lqr_from_target', float('nan')):5.1f}% | peak "
               f"{row['peak_rss_MiB']:.0f} MiB | {machine().split('; ')[0].split(', ')[-1]}\n"
-              f"{'':>15}solve: {row.get('solve_detail', '')}", flush=True)
+              f"{'':>15}solve: {row.get('solve_detail', '')}\n"
+              f"{'':>15}bytes per nonzero at the peak of build / solve / simulation: "
+              f"{row.get('build_B_per_nnz', float('nan')):.1f} / "
+              f"{row.get('solve_B_per_nnz', float('nan')):.1f} / "
+              f"{row.get('sim_B_per_nnz', float('nan')):.1f}", flush=True)
+        if row["N"] >= TARGET["boxes"]:
+            print(f"{'':>15}{verdict(row)}", flush=True)
     if rows:
         path = write_csv(rows, out / f"cartpole4d_{args.noise}.csv", FIELDS)
         print(f"wrote {path}" + (f" and figures of {main_name} in {figs}"

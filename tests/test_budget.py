@@ -77,8 +77,40 @@ def test_estimate_brackets_the_measured_peak(noise, boxes, samples, keep, chunk)
     assert peak <= est.peak_bound, (peak, est.peak_bound)
 
 
-def test_a_build_that_may_not_fit_is_warned_about(monkeypatch):
-    est = budget.estimate_build(400, 10, 2, 17, 10)
-    monkeypatch.setenv(budget.ENV_VAR, str((est.peak_bytes + est.peak_bound) // 2))
-    with pytest.warns(UserWarning, match="up to"):
-        budget.check_build(est)
+def test_a_wide_estimate_is_narrowed_by_the_first_blocks(monkeypatch):
+    """A limit above the smallest estimate but below the real model: the build starts, and its
+    first blocks' entries per row, extrapolated, stop it with MemoryBudgetError before it has
+    allocated the limit (tracemalloc's peak stays below it)."""
+    boxes, S, chunk = (60, 60), 10, 2**14
+    est = budget.estimate_build(boxes[0] * boxes[1], S, 2, SYSTEM.n_controls,
+                                SYSTEM.noise.n_values, SYSTEM.noise.dim, False, chunk)
+    model = lmc.discretize(SYSTEM, boxes=boxes, samples_per_box=S, quiet=True,
+                           chunk_samples=chunk)
+    real = sum(P.data.nbytes + P.indices.nbytes for P in model.P)
+    limit = est.peak_bytes + real // 2
+    assert est.peak_bytes < limit < est.peak_bytes + real
+    monkeypatch.setenv(budget.ENV_VAR, str(limit))
+    tracemalloc.start()
+    try:
+        with pytest.raises(MemoryBudgetError, match="projected from the entries per row") as info:
+            lmc.discretize(SYSTEM, boxes=boxes, samples_per_box=S, quiet=True,
+                           chunk_samples=chunk)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < limit, (peak, limit)
+    assert info.value.argument == "boxes" and "fewer boxes" in str(info.value)
+    # the projection of the whole grid is the model the build would have made, within 25 %
+    full = budget.project_build(est, model.n_boxes, sum(P.nnz for P in model.P))
+    assert abs(full.model_bytes - real) <= 0.25 * real
+
+
+def test_the_solve_is_refused_before_restrict_allocates(monkeypatch):
+    model = lmc.discretize(SYSTEM, boxes=(30, 30), samples_per_box=4, quiet=True)
+    nnz = sum(P.nnz for P in model.P)
+    need = budget.estimate_solve(nnz, model.n_controls * model.nontarget.size,
+                                 model.nontarget.size, model.n_controls)
+    assert need >= (budget.ENTRY_BYTES + budget.SOLVE_WORKING_BYTES) * nnz * 0.99
+    monkeypatch.setenv(budget.ENV_VAR, str(need // 2))
+    with pytest.raises(MemoryBudgetError, match="the solve"):
+        lmc.solve(model, gamma=1.05, solver="pi")

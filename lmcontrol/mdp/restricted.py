@@ -19,7 +19,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import InputError
-from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays
+from ..model.budget import check_memory, estimate_solve
+from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays, index_dtype
 
 if TYPE_CHECKING:
     from .evaluate import Evaluation
@@ -63,12 +64,15 @@ def _restricted_stack(model: TransferModel) -> tuple[sp.csr_matrix, np.ndarray]:
     target_row = np.zeros(N, dtype=bool)
     target_row[model.target] = True
     bound = sum(int(Pa.nnz) for Pa in model.P)  # an upper bound of the kept entries
-    idx = np.int32 if n < 2**31 - 1 and bound < 2**31 - 1 else np.int64
-    col = np.full(N, -1, dtype=idx)
+    check_memory(estimate_solve(bound, M * n, n, M), "the solve", "model", repr(model),
+                 f"the restricted matrix of {bound} entries and the solve's working set",
+                 "Use a model with fewer boxes or samples_per_box")
+    idx = index_dtype(n, bound, M * n)
+    col: np.ndarray = np.full(N, -1, dtype=idx)
     col[keep] = np.arange(n, dtype=idx)
     data = np.empty(bound)
-    indices = np.empty(bound, dtype=idx)
-    counts = np.zeros(M * n, dtype=idx)
+    indices: np.ndarray = np.empty(bound, dtype=idx)
+    counts: np.ndarray = np.zeros(M * n, dtype=idx)
     into = np.zeros(M * n, dtype=bool)
     rank = np.cumsum(~target_row) - 1  # the restricted row of each non-target box
     pos = 0
@@ -76,7 +80,7 @@ def _restricted_stack(model: TransferModel) -> tuple[sp.csr_matrix, np.ndarray]:
         for r0, r1 in _row_chunks(Pa.indptr, RESTRICT_CHUNK):
             pos = _restrict_rows(Pa, (r0, r1), col, target_row, (data, indices, pos),
                                  (counts, into, a * n + rank[r0:r1]))
-    indptr = np.zeros(M * n + 1, dtype=idx)
+    indptr: np.ndarray = np.zeros(M * n + 1, dtype=idx)
     np.cumsum(counts, out=indptr[1:])
     stacked = sp.csr_matrix((M * n, n), dtype=float)
     stacked.indptr, stacked.indices, stacked.data = indptr, indices[:pos], data[:pos]

@@ -1,4 +1,4 @@
-"""How much memory an Ulam build needs, estimated before :func:`~lmcontrol.discretize` allocates.
+"""How much memory an Ulam build and a solve need, estimated before they allocate.
 
 A build maps the ``L S`` images of every box (N boxes, S samples per box, L noise values) block
 by block, ``B`` images at a time (``discretize(chunk_samples=B)``). The estimate counts, in
@@ -8,24 +8,33 @@ bytes:
 * one block's working arrays: the ``(B, q)`` points and images with the integrator's stages
   (:data:`STEP_TEMPORARIES` arrays of that size), the noise values ``(B, p)``, and
   :data:`INDEX_ARRAYS` integer arrays of ``B`` entries (box indices, rows, weights, sort keys);
-* the model: M matrices of at most ``min(L S, N)`` entries per row (12 bytes an entry, plus
-  ``indptr``), the optional per-noise matrices, and a second copy while the blocks' rows are
-  concatenated and frozen.
+* the model, filled in place as the blocks come (one copy): M matrices of ``k`` entries per row
+  (:data:`ENTRY_BYTES` an entry: float64 data and 32-bit column indices), their 64-bit row
+  pointers while they are filled, and :data:`GROWTH` to spare, plus the optional per-noise
+  matrices.
 
-Two figures come out: ``peak_bytes`` with the smallest model (one matrix entry per row) and
-``peak_bound`` with the largest (every image in a box of its own); the real peak lies between
-(``tests/test_budget.py`` checks both against the peak measured with :mod:`tracemalloc` on the
-numpy engine; the compiled engine's block arrays are of the same size). :func:`check_build`
-refuses a build whose ``peak_bytes`` exceeds :func:`memory_limit` and warns when only
-``peak_bound`` does. The limit is :data:`MEMORY_FRACTION` of the memory available now, or the
-environment variable ``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``,
-``T``).
+Before the first block ``k`` is unknown: ``peak_bytes`` takes one entry per row (the smallest
+model), ``peak_bound`` every image in a box of its own (the largest); the real peak lies between
+(``tests/test_budget.py`` checks both against :mod:`tracemalloc`). :func:`check_build` refuses
+a build whose ``peak_bytes`` exceeds :func:`memory_limit`; the build then narrows the estimate
+by measuring its blocks: after each block :func:`project_build` extrapolates the entries per
+row seen so far to the whole grid, and :func:`check_projection` stops the build with
+:class:`~lmcontrol.errors.MemoryBudgetError` as soon as the projection passes the limit, before
+the memory is used.
+
+A solve (:func:`~lmcontrol.mdp.restrict`, then policy iteration and the certificate) holds the
+restricted stacked matrix (:data:`ENTRY_BYTES` an entry) and, at its peak, a working set of
+about :data:`SOLVE_WORKING_BYTES` an entry (the union graph of the reachability search, the
+closed loops ``P_u`` and ``I - gamma P_u`` of the kept evaluations, the Krylov vectors):
+:func:`estimate_solve`, checked by :func:`lmcontrol.mdp.restrict` before it allocates.
+
+The limit is :data:`MEMORY_FRACTION` of the memory available now, or the environment variable
+``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``, ``T``).
 """
 
 from __future__ import annotations
 
 import os
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -34,9 +43,10 @@ import numpy as np
 from ..errors import MemoryBudgetError
 from ..validation import check_int
 
-__all__ = ["BuildEstimate", "estimate_build", "estimate_simulation", "available_memory",
-           "memory_limit", "check_build", "check_memory", "samples_count", "MEMORY_FRACTION",
-           "STEP_TEMPORARIES", "ENV_VAR"]
+__all__ = ["BuildEstimate", "estimate_build", "project_build", "check_projection",
+           "estimate_solve", "estimate_simulation", "available_memory", "memory_limit",
+           "check_build", "check_memory", "samples_count", "MEMORY_FRACTION",
+           "STEP_TEMPORARIES", "ENTRY_BYTES", "GROWTH", "SOLVE_WORKING_BYTES", "ENV_VAR"]
 
 #: A build may use at most this share of the memory available when it starts.
 MEMORY_FRACTION = 0.8
@@ -45,6 +55,13 @@ STEP_TEMPORARIES = 8
 #: Integer arrays of one entry per image while a block is assembled (box indices, rows,
 #: weights, sort keys and order).
 INDEX_ARRAYS = 8
+#: Bytes a matrix entry takes: float64 data and a 32-bit column index (64-bit past 2**31 boxes).
+ENTRY_BYTES = 12
+#: Share of the model's entries the build's arrays may hold beyond them while they grow.
+GROWTH = 0.05
+#: Bytes per restricted entry that a solve's working set takes at its peak, beyond the stacked
+#: matrix (measured: ``benchmarks/bench_scale.py`` prints the figure of every grid).
+SOLVE_WORKING_BYTES = 13
 #: Environment variable overriding :func:`memory_limit`.
 ENV_VAR = "LMCONTROL_MAX_MEMORY"
 _SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -111,15 +128,66 @@ def estimate_build(n_boxes: int, samples: int, dim: int, controls: int, noise_va
     block = 8 * B * q * (1 + STEP_TEMPORARIES) + 8 * B * p + 8 * B * INDEX_ARRAYS + B
 
     def model(per_row: int, per_row_noise: int) -> int:
-        out = M * (12 * N * per_row + 8 * (N + 1))
         if keep_noise_matrices:
-            out += M * L * (12 * N * per_row_noise + 8 * (N + 1))
-        return out
+            return _model_bytes(N, M, M * N * per_row, M * L * N * per_row_noise, M * L)
+        return _model_bytes(N, M, M * N * per_row)
 
     low = model(1, 1)  # one entry per row: the images of a box land in one box
     high = model(min(L * S, N), min(S, N))  # every sample point lands in a box of its own
-    return BuildEstimate(N, S, L, M, q, held + block + 2 * low, low,
-                         held + block + 2 * high, high)
+    return BuildEstimate(N, S, L, M, q, held + block + low, low, held + block + high, high)
+
+
+def _model_bytes(N: int, M: int, entries: float, noise_entries: float = 0.0,
+                 noise_matrices: int = 0) -> int:
+    """Bytes of ``M`` (plus ``noise_matrices``) N x N matrices holding ``entries`` (and
+    ``noise_entries``) in all, as the build fills them: :data:`ENTRY_BYTES` an entry with
+    :data:`GROWTH` to spare, 8-byte row pointers and their 4-byte final copy."""
+    stored = int(entries + noise_entries) * ENTRY_BYTES
+    return stored + int(stored * GROWTH) + (M + noise_matrices) * 12 * (N + 1)
+
+
+def project_build(estimate: BuildEstimate, rows_done: int, entries: int,
+                  noise_entries: int = 0) -> BuildEstimate:
+    """``estimate`` narrowed by what the build has measured: after ``rows_done`` of the N boxes,
+    the matrices hold ``entries`` (and the per-noise matrices ``noise_entries``); the entries
+    per row seen so far are extrapolated to every box. ``peak_bytes`` and ``peak_bound`` of the
+    result are both the projection."""
+    e = estimate
+    rows = max(int(rows_done), 1)
+    scale = e.n_boxes / rows
+    L = e.noise_values if noise_entries else 0
+    model = _model_bytes(e.n_boxes, e.controls, entries * scale, noise_entries * scale,
+                         e.controls * L)
+    other = e.peak_bytes - e.model_bytes
+    return BuildEstimate(e.n_boxes, e.samples, e.noise_values, e.controls, e.dim,
+                         other + model, model, other + model, model)
+
+
+def check_projection(projected: BuildEstimate, rows_done: int, limit: int | None) -> None:
+    """Stop a build whose :func:`project_build` passes ``limit`` (None: no check).
+
+    Raises
+    ------
+    MemoryBudgetError
+        With the projection, the boxes measured and what to do.
+    """
+    if limit is None or projected.peak_bytes <= limit:
+        return
+    scale = (limit / projected.peak_bytes) ** (1.0 / max(projected.dim, 1))
+    check_memory(projected.peak_bytes, "the build", "boxes", f"{projected.n_boxes} boxes",
+                 f"projected from the entries per row of the first {rows_done} boxes: "
+                 f"{projected.summary()}", f"Use fewer boxes (about {scale:.2g} times as many "
+                 "per dimension fit) or fewer samples_per_box", limit)
+
+
+def estimate_solve(entries: int, rows: int, n: int, controls: int) -> int:
+    """Bytes a solve needs beyond the model: the restricted stacked matrix of ``entries``
+    entries and ``rows`` (= M n) rows, its per-control row views, the working set of
+    :data:`SOLVE_WORKING_BYTES` an entry, and about ``6 M + 40`` vectors of n floats (costs,
+    the sweep's rows, reduced costs, the evaluations' vectors)."""
+    entries, rows, n, M = int(entries), int(rows), int(n), int(controls)
+    matrix = ENTRY_BYTES * entries + 4 * (rows + 1) + 8 * (rows + M)
+    return matrix + SOLVE_WORKING_BYTES * entries + 8 * n * (6 * M + 40)
 
 
 def available_memory() -> int | None:
@@ -158,7 +226,9 @@ def memory_limit() -> int | None:
 
 
 def check_build(estimate: BuildEstimate, limit: int | None = None) -> BuildEstimate:
-    """Refuse a build whose estimated peak exceeds ``limit`` (default :func:`memory_limit`).
+    """Refuse a build whose smallest estimated peak exceeds ``limit`` (default
+    :func:`memory_limit`); a wide estimate (``peak_bound`` above the limit) is narrowed while
+    the build runs (:func:`project_build`, :func:`check_projection`).
 
     Raises
     ------
@@ -171,10 +241,6 @@ def check_build(estimate: BuildEstimate, limit: int | None = None) -> BuildEstim
         check_memory(estimate.peak_bytes, "the build", "boxes", f"{estimate.n_boxes} boxes",
                      f"{estimate.summary()}", f"Use fewer boxes (about {scale:.2g} times as "
                      "many per dimension fit) or fewer samples_per_box", limit)
-    elif limit is not None and estimate.peak_bound > limit:
-        warnings.warn(f"the build needs at least {_gib(estimate.peak_bytes)} and, if the images "
-                      f"of a box spread over many boxes, up to {_gib(estimate.peak_bound)}, "
-                      f"more than the limit of {_gib(limit)} ({ENV_VAR})", stacklevel=3)
     return estimate
 
 

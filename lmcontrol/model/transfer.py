@@ -32,10 +32,13 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .systems.base import ControlledSystem
 
-__all__ = ["TransferModel", "FrozenCSR", "csr_from_arrays", "ROW_SUM_TOL"]
+__all__ = ["TransferModel", "FrozenCSR", "csr_from_arrays", "index_dtype", "ROW_SUM_TOL",
+           "INDEX32_MAX"]
 
 #: Rows of P may sum above one by at most this much (rounding of sample fractions).
 ROW_SUM_TOL = 1e-9
+#: Sizes (columns, entries) up to which the matrices in memory keep 32-bit indices.
+INDEX32_MAX = 2**31 - 2
 _FROZEN_ATTRS = frozenset({"data", "indices", "indptr", "_shape"})
 
 
@@ -142,6 +145,14 @@ def _read_only() -> InputError:
                       problem="the model is read-only")
 
 
+def index_dtype(*sizes: int) -> type:
+    """The index dtype of a CSR matrix in memory whose column count and entries are ``sizes``:
+    ``int32`` while every one is at most :data:`INDEX32_MAX` (4 bytes an entry, not 8), else
+    ``int64``; ``indices`` and ``indptr`` share it, as scipy wants. (A model file chooses its
+    own, :meth:`TransferModel.to_arrays`.)"""
+    return np.int32 if all(int(k) <= INDEX32_MAX for k in sizes) else np.int64
+
+
 def csr_from_arrays(data: Any, indices: Any, indptr: Any, n: int, name: str) -> sp.csr_matrix:
     """An ``n x n`` CSR matrix from raw arrays, checked before scipy ever reads them.
 
@@ -181,7 +192,8 @@ def csr_from_arrays(data: Any, indices: Any, indptr: Any, n: int, name: str) -> 
         k = int(np.argmin(np.isfinite(data)))
         raise InputError(name, float(data[k]), "Matrix entries must be finite.",
                          problem="non-finite entry")
-    A = sp.csr_matrix((data.astype(float), indices.astype(np.int64), indptr.astype(np.int64)),
+    idx = index_dtype(n, indices.size)
+    A = sp.csr_matrix((data.astype(float), indices.astype(idx), indptr.astype(idx)),
                       shape=(n, n))
     A.sum_duplicates()
     A.eliminate_zeros()
@@ -572,9 +584,10 @@ class TransferModel:
             if L < 1:
                 raise InputError("L", L, "expected L >= 1 noise values")
 
-        def mat(key: str) -> FrozenCSR:
-            return FrozenCSR.freeze(csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"],
-                                                    d[f"{key}_indptr"], N, key))
+        def mat(key: str) -> FrozenCSR:  # csr_from_arrays made new canonical arrays: kept
+            A = csr_from_arrays(d[f"{key}_data"], d[f"{key}_indices"], d[f"{key}_indptr"], N,
+                                key)
+            return FrozenCSR.adopt(A.data, A.indices, A.indptr, A.shape)
 
         P, P_noise = [], []
         for a in range(M):

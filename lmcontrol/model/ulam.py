@@ -37,11 +37,19 @@ import numpy as np
 from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
-from .budget import check_build, estimate_build, samples_count
+from .budget import (
+    BuildEstimate,
+    check_build,
+    check_projection,
+    estimate_build,
+    memory_limit,
+    project_build,
+    samples_count,
+)
 from .grid import BoxGrid, check_exit
 from .substeps import SUBSTEP_TOL, choose_substeps
 from .systems.base import ControlledSystem
-from .transfer import FrozenCSR, TransferModel
+from .transfer import FrozenCSR, TransferModel, index_dtype
 from .ulam_block import (
     CHUNK_SAMPLES,
     ENGINES,
@@ -189,6 +197,8 @@ class _BuildPlan:
     options: _BuildOptions
     engine: str
     substep_choice: Any = None
+    estimate: BuildEstimate | None = None
+    limit: int | None = None
 
 
 def _plan(system: ControlledSystem, options: _BuildOptions) -> _BuildPlan:
@@ -207,9 +217,10 @@ def _plan(system: ControlledSystem, options: _BuildOptions) -> _BuildPlan:
     shape = _box_shape(o.boxes, dom.dim)
     check_radius(o.target_radius, dom.dim)
     grid = BoxGrid.from_domain(dom, shape)
-    check_build(estimate_build(grid.n_boxes, samples_count(o.samples_per_box, o.sampling),
-                               dom.dim, system.n_controls, system.noise.n_values,
-                               system.noise.dim, o.keep_noise_matrices, o.chunk_samples))
+    limit = memory_limit()
+    estimate = check_build(estimate_build(
+        grid.n_boxes, samples_count(o.samples_per_box, o.sampling), dom.dim, system.n_controls,
+        system.noise.n_values, system.noise.dim, o.keep_noise_matrices, o.chunk_samples), limit)
     system, choice = _with_substeps(system, grid, o)
     engine = resolve_engine(o.engine, system)
     if o.client is None and o.chunks is not None:
@@ -217,7 +228,7 @@ def _plan(system: ControlledSystem, options: _BuildOptions) -> _BuildPlan:
                          "pass client= too (or chunk_samples= for the serial blocks).")
     if o.client is not None and o.seed is None:  # every worker must draw the same points
         o = replace(o, seed=int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1))
-    return _BuildPlan(system, grid, shape, o, engine, choice)
+    return _BuildPlan(system, grid, shape, o, engine, choice, estimate, limit)
 
 
 def _box_shape(boxes: object, dim: int) -> tuple:
@@ -270,28 +281,35 @@ def _target_and_measure(plan: _BuildPlan) -> tuple[np.ndarray, np.ndarray]:
 
 class _Rows:
     """One ``N x N`` matrix filled box range by box range, in order: the rows go straight into
-    arrays of about their final size (the first ranges' entries per row, extrapolated to N rows,
-    with 5 % to spare), grown and at the end shrunk in place (``ndarray.resize``: ``realloc``,
-    which moves a large array's pages without copying them), so the build holds the model's
-    nonzeros once, at 12 bytes an entry with 32-bit indices, and no list of blocks."""
+    arrays grown as they fill (at most doubled, and at most to the entries per row so far
+    extrapolated to N rows with 5 % to spare) and at the end shrunk to the entries, in place
+    (``ndarray.resize``: ``realloc``, which moves a large array's pages without copying them),
+    so the build holds the model's nonzeros once, at 12 bytes an entry with 32-bit indices,
+    and no list of blocks."""
 
     def __init__(self, N: int):
         self.N = N
-        self.idx = _index_dtype(N, 0)
+        self.idx = index_dtype(N)
         self.indptr = np.empty(N + 1, dtype=np.int64)
         self.indptr[0] = 0
         self.rows = 0
         self.data = np.empty(0)
         self.indices: np.ndarray = np.empty(0, dtype=self.idx)
 
+    @property
+    def entries(self) -> int:
+        """The entries of the rows filled so far."""
+        return int(self.indptr[self.rows])
+
     def add(self, rows: Rows) -> None:
         """Append the next box range's CSR rows (explicit zeros dropped)."""
         indptr, indices, data = _drop_zeros(rows)
         nb, k = indptr.size - 1, int(indices.size)
         pos = int(self.indptr[self.rows])
-        if pos + k > self.data.size:
+        if pos + k > self.data.size:  # at most doubled, at most the projection + 5 %
             done = self.rows + nb
-            want = max(pos + k, int((pos + k) * 1.05 * self.N / max(done, 1)) + 16)
+            projected = int((pos + k) * 1.05 * self.N / max(done, 1)) + 16
+            want = max(pos + k, min(projected, 2 * (pos + k)))
             self.data.resize(want, refcheck=False)  # only this object refers to them
             self.indices.resize(want, refcheck=False)
         self.indptr[self.rows + 1:self.rows + nb + 1] = indptr[1:] + pos
@@ -307,7 +325,7 @@ class _Rows:
         nnz = int(self.indptr[-1])
         self.data.resize(nnz, refcheck=False)
         self.indices.resize(nnz, refcheck=False)
-        idx = _index_dtype(self.N, nnz)
+        idx = index_dtype(self.N, nnz)
         data, indices = self.data, self.indices
         indptr: np.ndarray = self.indptr.astype(idx)
         self.data, self.indices = np.empty(0), np.empty(0, dtype=self.idx)
@@ -325,6 +343,8 @@ class _Blocks:
     G: np.ndarray
     engine: str
     keep_noise: bool
+    estimate: BuildEstimate | None = None
+    limit: int | None = None
 
     def add(self, blk: UlamBlock) -> None:
         """Copy a block's rows into their matrices, and its costs."""
@@ -333,7 +353,17 @@ class _Blocks:
 
     def add_rows(self, rows: Sequence[Rows], noise_rows: Sequence[Sequence[Rows]] | None
                  ) -> None:
-        """The next box range's rows of every control (and noise value)."""
+        """The next box range's rows of every control (and noise value), copied once the
+        estimate narrowed by them (:func:`~lmcontrol.model.budget.project_build`: the entries
+        per row so far, these included, extrapolated to the grid) is within the limit."""
+        if self.estimate is not None:
+            done = (self.rows[0].rows if self.rows else 0) + (rows[0][0].size - 1 if rows else 0)
+            noise = sum(int(rl[1].size) for per in noise_rows or () for rl in per
+                        ) if self.keep_noise else 0
+            check_projection(project_build(
+                self.estimate, done, sum(r.entries for r in self.rows)
+                + sum(int(r[1].size) for r in rows),
+                sum(r.entries for per in self.noise_rows for r in per) + noise), done, self.limit)
         for a, r in enumerate(rows):
             self.rows[a].add(r)
             if noise_rows is not None and self.keep_noise:
@@ -356,7 +386,7 @@ def _run_blocks(plan: _BuildPlan, pts: np.ndarray) -> _Blocks:
     keep = plan.options.keep_noise_matrices
     blocks = _Blocks([_Rows(N) for _ in range(M)],
                      [[_Rows(N) for _ in range(L if keep else 0)] for _ in range(M)],
-                     np.empty((M, N)), plan.engine, keep)
+                     np.empty((M, N)), plan.engine, keep, plan.estimate, plan.limit)
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=plan.options.quiet)
     try:
         if plan.options.client is not None:
@@ -461,12 +491,6 @@ def _params(plan: _BuildPlan, S: int, engine: str) -> dict[str, Any]:
         params["substep_choice"] = {"tol": c.tol, "errors": c.errors, "met": c.met}
     params["engine"] = engine
     return params
-
-
-def _index_dtype(N: int, nnz: int) -> type:
-    """The index dtype of an ``N``-column CSR matrix of ``nnz`` entries: 32-bit where both fit
-    (``indices`` and ``indptr`` share it, as scipy wants)."""
-    return np.int32 if N < 2**31 - 1 and nnz < 2**31 - 1 else np.int64
 
 
 def _drop_zeros(rows: tuple[np.ndarray, np.ndarray, np.ndarray]

@@ -1,0 +1,150 @@
+"""One copy of the nonzeros from the build to the certificate (issue 21): 32-bit and 64-bit
+index paths give the same model and the same answers, and no stage after the build copies the
+restricted stacked matrix (tracemalloc's peak of each stage against bounds computed from its
+size)."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import lmcontrol as lmc
+from lmcontrol.mdp import certify_policy, restrict
+from lmcontrol.model import transfer
+
+SYSTEM = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
+
+
+def _build(boxes: tuple[int, int], samples: int) -> lmc.TransferModel:
+    return lmc.discretize(SYSTEM, boxes=boxes, samples_per_box=samples, seed=0, quiet=True,
+                          substeps=3)
+
+
+def _matrix_bytes(A: sp.csr_matrix) -> int:
+    return A.data.nbytes + A.indices.nbytes + A.indptr.nbytes
+
+
+def test_32_and_64_bit_indices_give_the_same_model_and_answers(monkeypatch, tmp_path):
+    small = _build((24, 24), 4)
+    assert all(P.indices.dtype == np.int32 == P.indptr.dtype for P in small.P)
+    mdp32 = restrict(small)
+    assert mdp32.stacked.indices.dtype == np.int32
+    sol32 = lmc.solve(small, gamma=1.05, solver="pi")
+    monkeypatch.setattr(transfer, "INDEX32_MAX", 0)  # every index array in 64 bits
+    wide = _build((24, 24), 4)
+    assert all(P.indices.dtype == np.int64 == P.indptr.dtype for P in wide.P)
+    mdp64 = restrict(wide)
+    assert mdp64.stacked.indices.dtype == np.int64
+    loaded = lmc.TransferModel.load(small.save(tmp_path / "m.npz"))  # read back: checked
+    for other in (wide, loaded):
+        assert other.digest == small.digest  # the saved bytes do not depend on the layout
+        for A, B in zip(small.P, other.P, strict=True):
+            np.testing.assert_array_equal(A.indptr, B.indptr)
+            np.testing.assert_array_equal(A.indices, B.indices)
+            np.testing.assert_array_equal(A.data, B.data)
+        sol = lmc.solve(other, gamma=1.05, solver="pi")
+        assert sol.status == sol32.status == "optimal"
+        np.testing.assert_array_equal(sol.policy, sol32.policy)
+        np.testing.assert_array_equal(sol.V, sol32.V)  # bit for bit
+        np.testing.assert_array_equal(sol.mu, sol32.mu)
+    for name in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(mdp32.stacked, name), getattr(mdp64.stacked, name))
+    V = np.linspace(0.0, 1.0, mdp32.n)
+    for f in (lambda m: m.bellman(V, 1.05), lambda m: m.min_products(V)):
+        for x, y in zip(f(mdp32), f(mdp64), strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_restrict_matches_slicing_the_model_and_shares_its_views():
+    """The one-pass restriction against scipy's row and column slicing of each P[a]; P1[a]
+    are views of the stacked arrays, the model's P[a] own exactly their entries."""
+    model = _build((30, 30), 6)
+    mdp = restrict(model)
+    keep = model.nontarget
+    for a, Pa in enumerate(model.P):
+        assert Pa.data.size == Pa.nnz  # no spare capacity left in the model
+        ref = Pa[keep][:, keep].tocsr()
+        ref.sort_indices()
+        P1 = mdp.P1[a]
+        assert np.shares_memory(P1.data, mdp.stacked.data)
+        np.testing.assert_array_equal(P1.indptr, ref.indptr)
+        np.testing.assert_array_equal(P1.indices, ref.indices)
+        np.testing.assert_array_equal(P1.data, ref.data)
+        into = np.asarray(Pa[keep][:, model.target].sum(axis=1)).ravel() > 0
+        np.testing.assert_array_equal(mdp.into_target[a], into)
+    # |A| of the nonnegative, read-only stacked matrix reads the same nonzeros; a derived
+    # matrix with negative entries gets its true absolute value
+    assert abs(mdp.stacked) is mdp.stacked
+    neg = mdp.stacked * -1.0
+    assert type(neg) is type(mdp.stacked)  # scipy keeps the class of derived matrices
+    neg.data.setflags(write=False)
+    assert abs(neg) is not neg
+    np.testing.assert_array_equal(abs(neg).data, mdp.stacked.data)
+    loop = mdp.closed_loop(np.zeros(mdp.n, np.int64))  # writable: a new matrix, as usual
+    assert abs(loop) is not loop and (abs(loop) != loop).nnz == 0
+
+
+def _traced_peak(fn) -> int:  # noqa: ANN001
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+@pytest.fixture(scope="module")
+def mid() -> lmc.TransferModel:
+    return _build((120, 120), 10)
+
+
+def test_no_stage_copies_the_stacked_matrix(mid):
+    """Restrict allocates the stacked matrix once (plus bounded chunk temporaries and a few
+    ``(M, n)`` arrays); the solve and the certificate with the verified bound allocate less
+    than one more copy of it at their peaks (the old layout made a box-major copy for the
+    sweeps, a second copy for ``|A|`` in the verified bound and two for each closed loop)."""
+    model = mid
+    from lmcontrol.mdp import restricted
+
+    holder = {}
+    peak = _traced_peak(lambda: holder.setdefault("mdp", restrict(model)))
+    mdp = holder["mdp"]
+    stacked = _matrix_bytes(mdp.stacked)
+    vectors = 8 * mdp.M * mdp.n
+    # a few arrays of one chunk's entries (its column numbers, rows, masks and kept entries)
+    chunk = 32 * min(restricted.RESTRICT_CHUNK, max(P.nnz for P in model.P))
+    print(f"restrict: traced peak {peak / 2**20:.1f} MiB, stacked {stacked / 2**20:.1f} MiB, "
+          f"chunk allowance {chunk / 2**20:.1f} MiB")
+    assert stacked <= peak <= stacked + chunk + 4 * vectors, (peak, stacked)
+    assert mdp.stacked.indices.dtype == np.int32
+    sol = {}
+    peak = _traced_peak(lambda: sol.setdefault("s", lmc.solve(model, gamma=1.05, solver="pi")))
+    assert sol["s"].status == "optimal"
+    print(f"solve: traced peak {peak / 2**20:.1f} MiB")
+    assert peak < stacked, (peak, stacked)
+    mdp.forget_evaluations()
+    cert = {}
+    peak = _traced_peak(lambda: cert.setdefault("c", certify_policy(model, sol["s"].policy,
+                                                                    1.05, bound=True)))
+    assert cert["c"].ok and cert["c"].bound is not None and cert["c"].bound.verified
+    print(f"certificate: traced peak {peak / 2**20:.1f} MiB")
+    assert peak < stacked, (peak, stacked)
+
+
+def test_the_build_holds_one_copy_of_the_nonzeros():
+    """The build's traced peak: the model once (12 bytes an entry), its growth margin and one
+    block's arrays, not the blocks' rows and a concatenated copy beside them."""
+    _build((6, 6), 2)  # compiled (or loaded) before anything is traced
+    model = {}
+    peak = _traced_peak(lambda: model.setdefault("m", lmc.discretize(
+        SYSTEM, boxes=(80, 80), samples_per_box=10, seed=0, quiet=True, substeps=3,
+        chunk_samples=2**16)))
+    m = model["m"]
+    size = sum(_matrix_bytes(P) for P in m.P)
+    assert size <= 12.5 * sum(P.nnz for P in m.P) + 8 * m.n_controls * (m.n_boxes + 1)
+    block = 2**16 * 8 * 20  # one block's images, points and index arrays (generous)
+    print(f"build: traced peak {peak / 2**20:.1f} MiB, model {size / 2**20:.1f} MiB")
+    assert peak <= 1.3 * size + block + 8 * (m.G.size + 20 * m.n_boxes), (peak, size)
