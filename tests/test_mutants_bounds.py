@@ -294,3 +294,48 @@ def test_decide_gamma_at_the_ends_of_the_bracket(case):
     assert high.upper == sr.upper and high.decided != Decision.FEASIBLE
     below = min_spectral_radius(mdp, tol=1e-9, decide_gamma=float(np.nextafter(at_upper, 0)))
     assert below.decided == Decision.FEASIBLE
+
+
+# ----------------------------------------------------------------------------- gamma.py
+def test_a_gamma_max_prints_its_bracket_not_its_certificate():
+    """repr and str of a GammaMax name the bracket; the Farkas vector (one entry per box, the
+    grid's size) stays out of the repr (``field(repr=False)``)."""
+    from problems import leak_chain
+
+    from lmcontrol.mdp import gamma_max
+
+    gm = gamma_max(leak_chain((0.8, 0.5, 0.9)), tol=1e-9)
+    assert gm.certificate is not None and gm.upper_verified
+    text = repr(gm)
+    assert "certificate=" not in text and f"lower={gm.lower!r}" in text
+    assert "gamma_max = " in str(gm)
+
+
+@pytest.mark.parametrize("row", [(0.33, 0.56, 0.11), (1 / 3, 1 / 3, 1 / 3)])
+def test_the_reachability_bracket_where_row_sums_round(row):
+    """Three boxes that never reach the target, each row ``row`` over the three: gamma_max =
+    1 by reachability. The stored rows sum, in exact rationals, to a hair above one (0.33 +
+    0.56 + 0.11: floating point says 1 + 2^-52) or below it (3 x fl(1/3): floating point says
+    1). Where the exact sums are at least one, w = 1 is a Farkas vector at gamma = 1 itself:
+    upper = 1 exactly (accuracy 0). Where they are below one, gamma = 1 is no proof (exact
+    rationals) and the upper end is the first bump that is, (1 + 8 eps), with accuracy upper
+    - 1 > 0. Either way rho_lower <= 1 = rho_upper: a lower end above the upper one would be
+    no bracket."""
+    from lmcontrol.mdp import gamma_max
+
+    P = np.zeros((4, 4))
+    P[0, 0] = 1.0
+    P[1:, 1:] = row
+    model = lmc.TransferModel.from_matrices([P], np.ones((1, 4)), [0])
+    exact = sum(Fraction(x) for x in row)
+    gm = gamma_max(model)
+    assert gm.method == "reachability" and gm.upper_verified and gm.converged
+    assert gm.lower == gm.value == 1.0 and gm.rho_upper == 1.0 and gm.rho_lower <= 1.0
+    assert gm.accuracy == gm.upper - 1.0
+    if exact >= 1:
+        assert float(P[1, 1:].sum()) > 1.0 and gm.upper == 1.0
+    else:
+        assert exact_farkas([P[1:, 1:]], np.ones(3), 1.0, np.ones(3)) is False
+        eps = np.finfo(float).eps
+        assert gm.upper == 1.0 + 8 * eps and exact_farkas([P[1:, 1:]], np.ones(3), gm.upper,
+                                                           np.ones(3))
