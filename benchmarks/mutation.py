@@ -32,6 +32,7 @@ Usage::
     python benchmarks/mutation.py --modules evaluate --survivors-of FULL.csv --update \\
         --killers-only --csv PASS2.csv                    # ... against KILLERS alone
     python benchmarks/mutation.py --modules evaluate --resume X.partial.csv  # go on
+    python benchmarks/mutation.py --modules farkas --head   # the last commit, not the tree
 
 Results go to ``benchmarks/results/mutation.csv`` (one row per mutant) and the score per module
 is printed. Not run in CI (a full run takes tens of minutes).
@@ -259,7 +260,15 @@ def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float,
 NICE = 10
 
 
-def _copy_repo(dest: Path) -> Path:
+def _copy_repo(dest: Path, head: bool = False) -> Path:
+    """A scratch copy of the working tree, or (``head``) of the last commit: the files as
+    committed, so that others' uncommitted edits in a shared working tree do not reach it."""
+    if head:
+        dest.mkdir(parents=True)
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", "HEAD"], check=True,
+                                 capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+        return dest
     shutil.copytree(ROOT, dest, ignore=shutil.ignore_patterns(
         ".git", "__pycache__", "*.npz", ".hypothesis", "results", "notebooks", ".venv",
         "*.egg-info", "build", "dist"))
@@ -301,6 +310,9 @@ def main() -> None:
                          "mutant that fails KILLERS now is killed and one that passes them is "
                          "a survivor of the whole selection again; without it the score is a "
                          "lower bound (a mutant passing KILLERS may fail the selection)")
+    ap.add_argument("--head", action="store_true",
+                    help="mutate the last commit (git archive HEAD), not the working tree: "
+                         "others' uncommitted edits stay out of the scratch copies")
     ap.add_argument("--resume", type=Path, default=None,
                     help="a CSV (e.g. the .partial.csv of a stopped run) whose rows are kept as "
                          "they are: its mutants are not run again (killed stays killed, the "
@@ -334,7 +346,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="lmcontrol-mutation-") as tmp:
         copies: queue.Queue[Path] = queue.Queue()
         for w in range(jobs):
-            copies.put(_copy_repo(Path(tmp) / f"repo{w}"))
+            copies.put(_copy_repo(Path(tmp) / f"repo{w}", args.head))
         print(f"{jobs} scratch copies in {tmp}; load average "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores",
               flush=True)
@@ -342,7 +354,9 @@ def main() -> None:
             rel, tests = TARGETS[name]
             if args.killers_only:
                 tests = ()
-            original = (ROOT / rel).read_text()
+            original = (subprocess.run(["git", "-C", str(ROOT), "show", f"HEAD:{rel}"],
+                                       check=True, capture_output=True, text=True).stdout
+                        if args.head else (ROOT / rel).read_text())
             probe = copies.get()
             try:
                 status, base = _run_tests(probe, tests, timeout=3600, show=True)
