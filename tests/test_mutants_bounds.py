@@ -181,18 +181,28 @@ def _small(seed: int, N: int, M: int):
     return model, restrict(model), min(radii.values()), np.array(worst, dtype=np.int64)
 
 
-def _count_factorizations(monkeypatch) -> list[float]:
+def _count_factorizations(monkeypatch) -> tuple[list[float], list[int]]:
+    """Record the shift of every ShiftedSystem spectral.py factorizes, and every solve."""
     from lmcontrol.mdp import spectral
 
     made: list[float] = []
+    solves: list[int] = []
     real = spectral.ShiftedSystem
 
-    def counted(*args, **kwargs):
-        made.append(args[1])
-        return real(*args, **kwargs)
+    class Counted:
+        def __init__(self, *args, **kwargs):
+            self._system = real(*args, **kwargs)
+            made.append(args[1])
 
-    monkeypatch.setattr(spectral, "ShiftedSystem", counted)
-    return made
+        def solve(self, b, *args, **kwargs):
+            solves.append(len(made))
+            return self._system.solve(b, *args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self._system, name)
+
+    monkeypatch.setattr(spectral, "ShiftedSystem", Counted)
+    return made, solves
 
 
 @pytest.mark.parametrize("case", SMALL)
@@ -204,12 +214,14 @@ def test_the_greedy_method_brackets_rho_star_at_the_documented_cost(monkeypatch,
     n <= DENSE_MAX): each improvement step one factorization (the first shift just above the
     estimate is positive, and an improvement step needs no more), the final step at the fine
     accuracy two (just above and just below), so ``factorizations = iterations + 1`` and
-    ``iterations = policy changes + 2``. The policy search finds an optimal policy on these
-    models (no change); from the worst policy (rho = 1) a few switches reach one."""
+    ``iterations = policy changes + 2``; each positive try three inverse steps, the failed
+    one (just below) one solve, and the lower bound one more: ``solves = 3 iterations + 2``.
+    The policy search finds an optimal policy on these models (no change); from the worst
+    policy (rho = 1) a few switches reach one."""
     from lmcontrol.mdp.spectral import min_spectral_radius
 
     _, mdp, rho, worst = _small(*case)
-    made = _count_factorizations(monkeypatch)
+    made, solves = _count_factorizations(monkeypatch)
     sr = min_spectral_radius(mdp, tol=1e-9, start=worst if bad_start else None)
     assert sr.converged and sr.message == ""
     assert sr.lower <= rho * (1 + 1e-12) and rho <= sr.upper * (1 + 1e-12)
@@ -217,6 +229,7 @@ def test_the_greedy_method_brackets_rho_star_at_the_documented_cost(monkeypatch,
     Pu = mdp.closed_loop(sr.policy).toarray()
     assert float(np.max(np.abs(np.linalg.eigvals(Pu)))) == pytest.approx(rho, rel=1e-12)
     assert len(made) == sr.iterations + 1 and sr.iterations == sr.policy_changes + 2
+    assert len(solves) == 3 * sr.iterations + 2
     assert (sr.policy_changes >= 1) if bad_start else (sr.policy_changes == 0)
     # both ends are what they claim: P_u x <= upper x, and min_a P^1_a w >= lower w
     assert np.all(mdp.closed_loop(sr.policy) @ sr.x <= sr.upper * sr.x * (1 + 1e-12))
