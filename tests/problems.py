@@ -79,6 +79,19 @@ def leak_chain(q: tuple[float, ...], G: tuple[float, ...] | None = None) -> lmc.
     return lmc.TransferModel.from_matrices(P, Gm, [0])
 
 
+def leak_cycle(n: int, q: float) -> lmc.TransferModel:
+    """Box 0 target; boxes 1..n a cycle (box i to box i+1, box n back to box 1 with
+    probability q, else to the target), one control, cost 1: ``rho(P^1) = q^(1/n)``. A hair
+    below ``gamma_max = q^(-1/n)`` its value and measure span ``1/q`` (twenty orders for q =
+    1e-20)."""
+    P = np.zeros((n + 1, n + 1))
+    P[0, 0] = 1.0
+    for i in range(1, n):
+        P[i, i + 1] = 1.0
+    P[n, 1], P[n, 0] = q, 1.0 - q
+    return lmc.TransferModel.from_matrices([P], np.ones((1, n + 1)), [0])
+
+
 # ----------------------------------------------------------------------------- random MDPs
 def random_model(seed: int, N: int, M: int, n_target: int = 1, g_high: float = 10.0,
                  random_m: bool = True) -> lmc.TransferModel:

@@ -299,10 +299,11 @@ def test_policy_iteration_keeps_a_start_that_is_optimal_within_its_tolerance() -
     assert res.evaluation.policy.tolist() == [0]
 
 
-def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_lu(monkeypatch):
-    """Near gamma_max BiCGSTAB's mu can miss the Collatz-Wielandt proof of a policy that is
-    transient; the evaluation of such a policy (the spectral decision's, or an improved one)
-    is then redone with the LU, not reported as a breakdown."""
+def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_the_m_matrix_lu(
+        monkeypatch):
+    """Near gamma_max BiCGSTAB's (or a pivoted LU's) mu can miss the Collatz-Wielandt proof of
+    a policy that is transient; the evaluation of such a policy (the spectral decision's, or an
+    improved one) is then redone with the M-matrix LU, not reported as a breakdown."""
     from dataclasses import replace
 
     import lmcontrol.mdp.iteration as it
@@ -325,5 +326,5 @@ def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_lu(monkeyp
     monkeypatch.setattr(it, "evaluate", rough)
     sr = lmc.mdp.spectral.min_spectral_radius(mdp)
     ev = it._evaluate_transient(mdp, sr.policy, gamma)
-    assert ev.transient and calls == ["auto", "lu"]
-    assert ev.solver == "lu"
+    assert ev.transient and calls == ["auto", "mlu"]
+    assert ev.solver == "mlu"

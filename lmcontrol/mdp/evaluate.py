@@ -60,7 +60,7 @@ class Evaluation:
     message
         Why the closed loop is not proved transient, when it is not.
     solver
-        How the systems were solved: ``"lu"`` or ``"krylov"``.
+        How the systems were solved: ``"lu"``, ``"mlu"`` (the M-matrix LU) or ``"krylov"``.
     iterations
         BiCGSTAB iterations of both solves (0 for LU).
     system
@@ -105,7 +105,9 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
         One of :data:`~lmcontrol.mdp.linsolve.METHODS`. ``"auto"``: BiCGSTAB from
         :data:`~lmcontrol.mdp.linsolve.ITERATIVE_MIN` boxes on, a
         sparse LU (one factorization for both systems) below that and whenever BiCGSTAB's
-        answer does not pass the residual check.
+        answer does not pass the residual check. ``"mlu"``: the M-matrix LU without pivoting,
+        accurate entry by entry for a transient closed loop (for policies known to be
+        transient, a hair below gamma_max).
 
     Notes
     -----
@@ -145,11 +147,10 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
               guess: Evaluation | None, method: str, V0: np.ndarray | None) -> Evaluation:
     n = mdp.n
     system = ClosedLoopSystem(mdp, u, gamma, method)
-    B = system.B
     nan = np.full(n, np.nan)
     g = mdp.cost(u)
     V = mu = None
-    solver = "lu"
+    solver = "mlu" if method == "mlu" else "lu"
     if system.iterative:
         start = guess if guess is not None and guess.V.shape == (n,) else None
         V = system.krylov(g, start.V if start is not None and np.all(np.isfinite(start.V))
@@ -167,10 +168,10 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
             mu = system.lu(mdp.m1, refine, trans=True)
         except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
             if is_nilpotent(system.Pu):  # never singular (det = 1): the factorization overflowed
-                return Evaluation(u, gamma, nan, nan.copy(), True, 0.0, _overflow(gamma), "lu",
+                return Evaluation(u, gamma, nan, nan.copy(), True, 0.0, _overflow(gamma), solver,
                                   iterations, system)
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
-                              f"I - gamma P_u is singular ({e})", "lu", iterations, system)
+                              f"I - gamma P_u is singular ({e})", solver, iterations, system)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
         if is_nilpotent(system.Pu):
             return Evaluation(u, gamma, V, mu, True, 0.0, _overflow(gamma), solver, iterations,
@@ -178,23 +179,7 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
         return Evaluation(u, gamma, V, mu, False, float("inf"),
                           "the closed-loop solve is not finite (gamma P_u is not transient)",
                           solver, iterations, system)
-    bound = _collatz_wielandt(B, mu)
-    if not bound < 1.0 and n:
-        # transience is a fact of P_u alone: where m's entries span many orders of magnitude
-        # (or one is subnormal) mu's small entries can be lost in rounding, so the proof is
-        # tried once more with x = (I - gamma P_u')^-1 1, whose entries are all >= 1
-        ones = np.ones(n)
-        try:
-            x = (system.krylov(ones, trans=True) if system.iterative and not system.factored
-                 else system.lu(ones, refine, trans=True))
-        except RuntimeError:
-            x = None
-        if x is not None and np.all(np.isfinite(x)):
-            bound = min(bound, _collatz_wielandt(B, x))
-    if not bound < 1.0 and is_nilpotent(system.Pu):
-        # a closed loop without cycles reaches the target within n steps: rho = 0 exactly, at
-        # every gamma, even where the Collatz-Wielandt ratio rounds to one (large gamma)
-        bound = 0.0
+    bound = _transience_bound(system, mu, refine)
     if not bound < 1.0:
         why = (f"the closed-loop Lyapunov measure has a nonpositive entry (min mu = "
                f"{mu.min():.3g}): gamma P_u is not transient" if n and mu.min() <= 0
@@ -202,6 +187,48 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
         return Evaluation(u, gamma, V, mu, False, float("inf") if n and mu.min() <= 0
                           else bound, why, solver, system.iterations, system)
     return Evaluation(u, gamma, V, mu, True, bound, "", solver, system.iterations, system)
+
+
+#: Inverse-iteration steps :func:`_transience_bound` takes at most after mu's own bound.
+PROOF_STEPS = 8
+
+
+def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> float:
+    """The best Collatz-Wielandt bound on ``rho(gamma P_u)`` from mu and, where mu's does not
+    prove transience, from inverse-iteration vectors ``x_k = (I - gamma P_u')^{-k} 1``.
+
+    Transience is a fact of P_u alone, and mu's bound ``max_j 1 - m_j / mu_j`` rounds to one
+    wherever mu_j exceeds m_j by sixteen orders of magnitude (a hair below gamma_max mu spans
+    twenty), or where m's entries span many orders (one subnormal). The vectors x_k tend to the
+    left Perron vector of ``P_u`` (``(I - gamma P_u')^{-1}`` has the dominant eigenvalue
+    ``1 / (1 - gamma rho)``, its others are smaller in modulus by the factor
+    ``|1 - gamma rho| / |1 - gamma lambda_2|``), whose bound is ``gamma rho`` itself. Each
+    vector is checked as it stands: any positive x with a bound below one is a proof, whatever
+    solver made it. A closed loop without cycles has ``rho = 0`` exactly (bound 0), even where
+    the ratios round to one: that structural check comes after ``x_1``, before the further
+    steps."""
+    B = system.B
+    bound = _collatz_wielandt(B, mu)
+    b = np.ones(system.n)
+    krylov = system.iterative and not system.factored
+    # one step by BiCGSTAB (each costs hundreds of products), up to PROOF_STEPS by the LU
+    # (a triangular solve each, once factored)
+    for k in range((1 if krylov else PROOF_STEPS) if system.n else 0):
+        if bound < 1.0:
+            break
+        if k == 1 and is_nilpotent(system.Pu):
+            return 0.0
+        try:
+            x = system.krylov(b, trans=True) if krylov else system.lu(b, refine, trans=True)
+        except RuntimeError:
+            break
+        if x is None or not (np.all(np.isfinite(x)) and x.min() > 0):
+            break
+        bound = min(bound, _collatz_wielandt(B, x))
+        b = x / x.max()
+    if not bound < 1.0 and is_nilpotent(system.Pu):
+        bound = 0.0
+    return bound
 
 
 def _overflow(gamma: float) -> str:

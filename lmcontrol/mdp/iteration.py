@@ -353,12 +353,13 @@ def _by_spectral_decision(mdp: RestrictedMDP, gamma: float, spectral_iters: int,
 def _evaluate_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float,
                         guess: Evaluation | None = None) -> Evaluation:
     """:func:`evaluate` of a policy that is transient in exact arithmetic (proved by spectral
-    policy iteration, or improved from a transient one). A hair below gamma_max BiCGSTAB's
-    mu can be too rough in its small entries for the Collatz-Wielandt proof; then the LU's,
-    accurate entry by entry for this M-matrix, is tried (at the LU's cost, only there)."""
+    policy iteration, or improved from a transient one). A hair below gamma_max BiCGSTAB's or
+    a pivoted LU's mu can be too rough in its small entries (negative ones, even) for the
+    Collatz-Wielandt proof; then the M-matrix LU (``method="mlu"``), accurate entry by entry
+    for a transient closed loop, is tried (at its cost, only there)."""
     ev = evaluate(mdp, u, gamma, guess=guess)
-    if not ev.transient and ev.solver != "lu":
-        ev = evaluate(mdp, u, gamma, method="lu")
+    if not ev.transient and ev.solver != "mlu":
+        ev = evaluate(mdp, u, gamma, method="mlu")
     return ev
 
 

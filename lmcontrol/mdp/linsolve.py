@@ -44,9 +44,14 @@ KRYLOV_SHIFT = 1e-5
 RESIDUAL_TOL = 1e-14
 #: BiCGSTAB iterations per solve, at most.
 KRYLOV_MAXITER = 3000
-#: Ways to solve the resolvent: ``"auto"`` (:func:`use_krylov`), ``"lu"`` or ``"krylov"``
-#: (BiCGSTAB, LU only on failure).
-METHODS = ("auto", "lu", "krylov")
+#: Ways to solve the resolvent: ``"auto"`` (:func:`use_krylov`), ``"lu"``, ``"krylov"``
+#: (BiCGSTAB, LU only on failure) or ``"mlu"``: the LU of the M-matrix ``I - gamma P_u``
+#: without pivoting, in a symmetric fill-reducing ordering. For a transient closed loop its
+#: pivots are all positive and its triangular solves of a positive right-hand side add
+#: positive terms only, so every entry of V and mu keeps a small *relative* error where a
+#: pivoted LU's error is relative to the largest entry (a hair below gamma_max the entries span
+#: twenty orders of magnitude and a pivoted LU returns negative ones).
+METHODS = ("auto", "lu", "krylov", "mlu")
 
 
 def use_krylov(n: int, *, shifted: bool = False, rel_shift: float | None = None) -> bool:
@@ -213,11 +218,14 @@ class ClosedLoopSystem:
 
     def lu(self, b: np.ndarray, refine: int = 1, trans: bool = False) -> np.ndarray:
         """``A^{-1} b`` (``A'^{-1} b`` with ``trans``) by a sparse LU plus ``refine``
-        refinement steps. Raises ``RuntimeError`` when ``A`` is exactly singular."""
+        refinement steps (the M-matrix LU without pivoting where :attr:`method` is ``"mlu"``,
+        a pivoted one otherwise). Raises ``RuntimeError`` when ``A`` is exactly singular."""
         with np.errstate(all="ignore"):
             if self._factor is None:
                 Ac = self.A.tocsc()
-                self._factor = (Ac, spla.splu(Ac))
+                self._factor = (Ac, spla.splu(Ac, diag_pivot_thresh=0.0,
+                                              options={"SymmetricMode": True})
+                                if self.method == "mlu" else spla.splu(Ac))
             Ac, lu = self._factor
             t = "T" if trans else "N"
             x = lu.solve(b, trans=t)

@@ -13,6 +13,12 @@ For a policy u with closed loop ``B = gamma P^1_u`` and its float evaluation ``V
    = 1`` in floats. If ``x >= 0`` and, rigorously, ``(I - B) x >= delta > 0`` componentwise,
    then ``x > 0`` (a zero ``x_j`` would give ``(B x)_j < 0``), ``B x < x`` so ``rho(B) < 1``
    (Collatz-Wielandt), ``(I - B)^{-1} = sum_k B^k >= 0`` and ``(I - B)^{-1} 1 <= x / delta``.
+   Where x's entries span more than sixteen orders (a hair below gamma_max) the rounding of
+   ``(I - B) x`` in its large entries exceeds 1 and nothing is proved; then inverse-iteration
+   vectors ``x_k = (I - B)^{-1} x_{k-1}`` are tried, with the proved slack ``d = (I - B) x_k
+   >= d_low > 0`` box by box (``(I - B)^{-1} d_low <= x_k``); they tend to the Perron vector,
+   whose slack ``(1 - rho(B)) x`` keeps each entry's own size, and step 2 divides by d box by
+   box.
 2. **The exact policy value.** With a rigorous bound ``|r| <= R`` on the residual ``r = G_u + B
    Vp - Vp``, the exact ``V_u = (I - B)^{-1} G_u`` satisfies ``|V_u - Vp| = |(I - B)^{-1} r| <=
    max R * x / delta =: e``. Also ``V_u >= 0`` (``G >= 0``).
@@ -65,9 +71,17 @@ class TransienceProof:
     delta
         The proved lower bound of ``min_j ((I - gamma P^1_u) x)_j`` (<= 0: no proof).
     x
-        ``(n,)`` the float solution of ``(I - gamma P^1_u) x = 1``.
+        ``(n,)`` the float solution of ``(I - gamma P^1_u) x = 1``, or where that one proves
+        nothing, an inverse-iteration vector ``x_k = (I - gamma P^1_u)^{-1} x_{k-1}`` (``x_1``
+        as above): it tends to the Perron vector of ``P^1_u``, whose proved slack
+        ``(I - gamma P^1_u) x = (1 - gamma rho) x`` keeps its size entry by entry where the
+        entries span twenty orders of magnitude (a hair below gamma_max).
     message
         What was proved, or why not.
+    d
+        ``(n,)`` proved lower bounds of ``(I - gamma P^1_u) x`` box by box, all positive,
+        so ``(I - gamma P^1_u)^{-1} d <= x``; None for the first x, whose bound is stated
+        uniformly (``d = delta``, every entry).
     """
 
     policy: np.ndarray = field(repr=False)
@@ -76,6 +90,11 @@ class TransienceProof:
     delta: float
     x: np.ndarray = field(repr=False)
     message: str = ""
+    d: np.ndarray | None = field(default=None, repr=False)
+
+    def slack(self) -> np.ndarray:
+        """:attr:`d`, with the uniform ``delta`` where :attr:`d` is None."""
+        return self.d if self.d is not None else np.full(self.x.shape, self.delta)
 
 
 @dataclass(frozen=True)
@@ -250,13 +269,30 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
                                "nonnegative: gamma P_u is not transient (or too ill-conditioned)"
                                ), res
     delta = float(np.min(res.lower(x)))
-    if not delta > 0:
-        return TransienceProof(u, gamma, False, delta, x,
-                               f"(I - gamma P_u) x >= delta not proved (delta <= {delta:.3g})"
-                               ), res
-    return TransienceProof(u, gamma, True, delta, x,
-                           f"proved rho(gamma P_u) < 1 and (I - gamma P_u)^-1 1 <= x / "
-                           f"{delta:.6g} (max x = {float(np.max(x)):.6g})"), res
+    if delta > 0:
+        return TransienceProof(u, gamma, True, delta, x,
+                               f"proved rho(gamma P_u) < 1 and (I - gamma P_u)^-1 1 <= x / "
+                               f"{delta:.6g} (max x = {float(np.max(x)):.6g})"), res
+    first = TransienceProof(u, gamma, False, delta, x,
+                            f"(I - gamma P_u) x >= delta not proved (delta <= {delta:.3g})")
+    for k in range(2, PROOF_STEPS + 1):
+        with np.errstate(all="ignore"):
+            x = res.solve(x / np.max(x))
+        if not (np.all(np.isfinite(x)) and x.min() >= 0 and x.max() > 0):
+            break
+        d = res.lower(x)
+        if d.min() > 0:
+            dmin = float(d.min())
+            return TransienceProof(u, gamma, True, dmin, x,
+                                   f"proved rho(gamma P_u) < 1 and (I - gamma P_u)^-1 d <= x "
+                                   f"for a proved d >= {dmin:.6g} (x: {k} inverse-iteration "
+                                   f"steps, max x = {float(np.max(x)):.6g})", d), res
+    return first, res
+
+
+#: Inverse-iteration vectors :func:`prove_transient` tries, the first ``(I - gamma P_u)^-1 1``
+#: included, before it gives up.
+PROOF_STEPS = 8
 
 
 def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarray,
@@ -264,7 +300,8 @@ def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarra
     """Step 2: ``(e, R)`` with ``|V_u - Vp| <= e`` box by box and ``R = max |r|`` for the
     residual ``r = G_u + gamma P_u Vp - Vp``: ``|V_u - Vp| <= (I - B)^-1 R <= z0 + tau x``,
     with z0 a float solve of ``(I - B) z = R`` and tau >= 0 making ``(I - B)(z0 + tau x) >= R``
-    proved (so ``e <= max R x / delta``, and tighter box by box)."""
+    proved (so ``e <= max R x / delta``, and tighter box by box; with a box-by-box slack d,
+    ``tau = max_j short_j / d_j`` and ``e <= max_j (R_j / d_j) x``)."""
     Gu = mdp.cost(u)
     y, err = matvec_enclosure(res.Pu, Vp)
     r_up = up(up(Gu + up(gamma * up(y + err))) - Vp)
@@ -273,10 +310,28 @@ def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarra
     R = float(np.max(Rv))
     z0 = res.solve(Rv)
     short = up(Rv - res.lower(z0))  # >= R - (I - B) z0
-    tau = float(up(max(float(np.max(short)), 0.0) / transience.delta))
+    if transience.d is None:  # (I - B) x >= delta, every entry
+        tau = float(up(max(float(np.max(short)), 0.0) / transience.delta))
+        crude = up(up(R * transience.x) / transience.delta)
+    else:  # (I - B) x >= d box by box: tau d >= short and (R_j / d_j) d >= Rv
+        d = transience.d
+        tau = float(np.max(up(np.maximum(short, 0.0) / d)))
+        crude = np.minimum(up(float(np.max(up(Rv / d))) * transience.x), _scaled(res, z0, Rv))
     e = up(z0 + up(tau * transience.x))
-    crude = up(up(R * transience.x) / transience.delta)
     return np.where(np.isfinite(e), np.minimum(e, crude), crude), R
+
+
+def _scaled(res: _Resolvent, z0: np.ndarray, Rv: np.ndarray) -> np.ndarray:
+    """``c z0`` with ``(I - B)(c z0) >= Rv`` proved, so ``(I - B)^-1 Rv <= c z0`` (B is
+    transient: its resolvent is nonnegative); inf where no such c >= 0 is proved. Where the
+    entries span many orders (a hair below gamma_max) this keeps each box's bound the size of
+    its own ``z0_j``, which no single vector x does."""
+    low = res.lower(z0)
+    pos = Rv > 0
+    if not (np.all(low[pos] > 0) and np.all(low[~pos] >= 0) and np.all(z0 >= 0)):
+        return np.full(z0.shape, np.inf)
+    c = float(np.max(up(Rv[pos] / low[pos]))) if pos.any() else 0.0
+    return up(c * z0)
 
 
 def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
