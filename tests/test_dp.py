@@ -288,15 +288,28 @@ def test_greedy_keeps_the_current_control_on_a_near_tie() -> None:
 
 
 def test_policy_iteration_keeps_a_start_that_is_optimal_within_its_tolerance() -> None:
-    # box 1: control 1 reaches the target at cost 1 + 1e-13, control 0 at cost 1
-    P = np.array([[1.0, 0], [1.0, 0]])
-    model = lmc.TransferModel.from_matrices([P, P], np.array([[0.0, 1.0], [0.0, 1 + 1e-13]]),
-                                            [0])
+    # box 1: control 0 reaches the target at cost 1; control 1 stays with probability 1e-14
+    # (Q = 1 + 1.5e-14 V, a different row), cost 1
+    P0 = np.array([[1.0, 0], [1.0, 0]])
+    P1 = np.array([[1.0, 0], [1 - 1e-14, 1e-14]])
+    model = lmc.TransferModel.from_matrices([P0, P1], np.array([[0.0, 1.0], [0.0, 1.0]]), [0])
     mdp = restrict(model)
     res = policy_iteration(mdp, 1.5, start=np.array([1]), tol=1e-11)
     assert res.evaluation.policy.tolist() == [1] and not res.policy_changes
     res = policy_iteration(mdp, 1.5, start=np.array([1]), tol=1e-15)
     assert res.evaluation.policy.tolist() == [0]
+
+
+@pytest.mark.parametrize("tol", [1e-11, 1e-3])
+def test_policy_iteration_never_keeps_a_control_whose_twin_row_costs_less(tol) -> None:
+    # box 1: both controls reach the target (the same row, bit for bit), at costs 1 and
+    # 1 + 1e-13: control 1's Q-value is higher by exactly 1e-13 for every V, whatever the tie
+    # tolerance says
+    P = np.array([[1.0, 0], [1.0, 0]])
+    model = lmc.TransferModel.from_matrices([P, P], np.array([[0.0, 1.0], [0.0, 1 + 1e-13]]),
+                                            [0])
+    res = policy_iteration(restrict(model), 1.5, start=np.array([1]), tol=tol)
+    assert res.evaluation.policy.tolist() == [0] and res.policy_changes == (1,)
 
 
 def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_the_m_matrix_lu(

@@ -221,7 +221,8 @@ def test_optimal_needs_the_proved_gap_within_the_tolerance():
     system = lmc.systems.cart_pendulum(noise="damping", sigma=0.1)
     model = lmc.discretize(system, boxes=(40, 40), samples_per_box=10, seed=0, quiet=True)
     lower = lmc.gamma_max(model).lower
-    near = lmc.solve(model, gamma=0.999999 * lower, solver="pi")
+    # (at 0.999999 lower the bound is now tight: exact reduced costs of twin rows, issue 21)
+    near = lmc.solve(model, gamma=(1 - 1e-7) * lower, solver="pi")
     b = near.certificate.bound
     assert b.verified and b.relative_gap > near.certificate.tolerances.gap
     assert near.status == "optimal_inaccurate"
@@ -230,7 +231,7 @@ def test_optimal_needs_the_proved_gap_within_the_tolerance():
     inside = lmc.solve(model, gamma=0.99 * lower, solver="pi")
     assert inside.status == "optimal" and inside.certificate.bound.relative_gap <= 1e-6
     # the same answer, certified without the proof, passes every float check
-    loose = lmc.solve(model, gamma=0.999999 * lower, solver="pi", bound=False)
+    loose = lmc.solve(model, gamma=(1 - 1e-7) * lower, solver="pi", bound=False)
     assert loose.status == "optimal"
 
 

@@ -33,6 +33,7 @@ from .farkas import FarkasCertificate, check_farkas, repair_farkas
 from .graph import nilpotent_policy, reach_policy, unreachable_boxes, unreachable_message
 from .restricted import RestrictedMDP
 from .spectral import Decision, best_lower_bound, min_spectral_radius
+from .twins import dominated
 
 __all__ = [
     "STARTS",
@@ -468,8 +469,12 @@ def policy_iteration(
     u = ev.policy
     changes: list[int] = []
     status, message = Status.OPTIMAL, ""
+    # a control whose twin row costs less is never kept: its Q-value is higher by exactly the
+    # cost difference, which the relative tie rule cannot see where V_j is huge
+    beaten = dominated(mdp)
     for _ in range(max_iter):
         Q = mdp.q_values(ev.V, gamma)
+        Q[beaten] = np.inf
         u_new = greedy(Q, current=u, rel_eps=tol)
         k = int(np.count_nonzero(u_new != u))
         if k == 0:

@@ -55,6 +55,7 @@ from ..validation import as_real_vector, check_gamma
 from .linsolve import ClosedLoopSystem
 from .restricted import RestrictedMDP
 from .rounding import dot_enclosure, down, matvec_enclosure, up
+from .twins import twin_of
 
 __all__ = ["TransienceProof", "VerifiedBound", "prove_transient", "verify_bound"]
 
@@ -342,8 +343,15 @@ def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
     yL, errL = matvec_enclosure(mdp.stacked, L)
     s_low = down(down(mdp.G1.ravel() + down(gamma * down(yL - errL)))
                  - np.tile(U, mdp.M)).reshape(mdp.M, n)
+    # a twin of the policy's control (the same row, bit for bit) has the reduced cost
+    # G^a_j - G^{u(j)}_j exactly: no rounding of gamma P^1_a V_u, which is huge a hair below
+    # gamma_max while the cost difference is not
+    twin = twin_of(mdp)
+    cols = np.arange(n)
+    same = twin == twin[u, cols][None, :]
+    s_low = np.where(same, down(mdp.G1 - mdp.G1[u, cols][None, :]), s_low)
     eta = np.maximum(-s_low, 0.0)
-    eta[u, np.arange(n)] = 0.0  # s^{u(j)}_j(V_u) = 0 exactly
+    eta[u, cols] = 0.0  # s^{u(j)}_j(V_u) = 0 exactly
     pos = eta > 0
     if not pos.any():
         return 1.0
