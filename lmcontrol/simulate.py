@@ -27,7 +27,8 @@ Conventions
   first leaves the domain, and a state is attracted under the exit rule exactly when it is
   attracted under saturation and never left (the result's :attr:`SimulationResult.exit_rule`
   is what a separate ``exit="exit"`` run gives, bit for bit, at the cost of one run).
-* Random streams: the initial states are ``model.grid.sample_points(S, "random", seed)``; the
+* Random streams: the initial states are ``partition.sample_points(S, "random", seed)`` on the
+  model's partition (its grid, or the tree of :mod:`lmcontrol.model.tree_build`), unless given; the
   true noise and the choice of stored trajectories use independent streams spawned from
   ``numpy.random.SeedSequence(seed)``, so the same seed reproduces a run exactly.
 * Engines: for a system built from a vector field (an
@@ -52,6 +53,7 @@ from .control.lqr import check_system, format_vector
 from .errors import InputError
 from .model.budget import check_memory, estimate_simulation
 from .model.grid import BoxGrid, check_exit
+from .model.partition import Partition, model_partition
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
 from .progress import progress
@@ -185,6 +187,7 @@ def simulate(
     *,
     engine: str = "auto",
     quiet: bool = False,
+    initial_states: np.ndarray | None = None,
 ) -> SimulationResult:
     """Simulate the closed loop from ``samples_per_box`` random initial states in every box.
 
@@ -193,7 +196,8 @@ def simulate(
     system
         The true system (its map and its true noise sampler are used).
     model
-        The :class:`~lmcontrol.TransferModel` the policy was computed on; it must have a grid.
+        The :class:`~lmcontrol.TransferModel` the policy was computed on; it must have a
+        partition (a grid, or a tree: :func:`lmcontrol.model.partition.model_partition`).
     policy
         ``(N,)`` integer control indices into ``model.controls``, ``-1`` on target boxes (an
         object with a ``policy`` attribute, such as :class:`lmcontrol.solution.Solution`, is
@@ -203,7 +207,7 @@ def simulate(
         the local controller everywhere.
     samples_per_box
         Initial states per box ``S`` (8 in the paper), drawn by
-        ``model.grid.sample_points(S, "random", seed)``; target boxes are included.
+        ``partition.sample_points(S, "random", seed)``; target boxes are included.
     steps
         Number of time steps (100 in the paper); 0 gives the initial statistics only.
     seed
@@ -230,6 +234,11 @@ def simulate(
         ``"compiled"`` or ``"numpy"``.
     quiet
         Turn the progress bar (shown on runs longer than a second) off.
+    initial_states
+        ``(n, q)`` finite states to start from instead of ``samples_per_box`` per box (a fixed
+        set, comparable across partitions); ``samples_per_box`` is then unused, and
+        :attr:`SimulationResult.attracted_by_box` is over the states starting in each box
+        (NaN for a box none starts in).
 
     Returns
     -------
@@ -237,28 +246,51 @@ def simulate(
     """
     check_system(system)
     grid = _model_grid(model, system)
-    S = check_int("samples_per_box", samples_per_box, minimum=1)
+    given = _given_states(initial_states, grid.dim)
+    S = check_int("samples_per_box", samples_per_box, minimum=1) if given is None else 1
+    n_states = grid.n_boxes * S if given is None else given.shape[0]
     T = check_int("steps", steps, minimum=0)
     n_keep = check_int("store_trajectories", store_trajectories, minimum=0)
-    check_memory(estimate_simulation(grid.n_boxes, S, T, min(n_keep, grid.n_boxes * S), grid.dim),
-                 "the simulation", "samples_per_box/steps", (S, T), f"{grid.n_boxes} boxes x "
-                 f"{S} states, {T} steps", "Use fewer samples_per_box or steps")
+    check_memory(estimate_simulation(n_states, 1, T, min(n_keep, n_states), grid.dim),
+                 "the simulation", "samples_per_box/steps", (S, T), f"{n_states} states, "
+                 f"{T} steps", "Use fewer samples_per_box or steps")
     _check_simulation_exit(exit)
     seed = check_seed(seed)
     radius = check_radius(target_radius, grid.dim)
     law = _law(model, policy, system, local_controller, target_radius)
-    x0, rng, keep = _initial_states(grid, S, seed, n_keep)
+    x0, rng, keep = _initial_states(grid, S, seed, n_keep, given)
     spec = _RolloutSpec(system, grid.domain, T, law, _stepper(system, engine), keep, exit,
                         law.in_target, check_bool("quiet", quiet))
     run = _rollout(spec, x0, rng)
-    return _Readout(law, x0, keep, S, T, seed, _target_text(model, radius)).result(run, exit)
+    start = None if given is None else grid.index(x0)
+    return _Readout(law, x0, keep, S, T, seed, _target_text(model, radius),
+                    start).result(run, exit)
 
 
-def _initial_states(grid: BoxGrid, S: int, seed: int | None, n_keep: int
+def _given_states(states: object, q: int) -> np.ndarray | None:
+    """The ``(n, q)`` finite initial states given to :func:`simulate` (a copy), or None."""
+    if states is None:
+        return None
+    try:
+        x = np.array(states, dtype=float)
+    except (TypeError, ValueError):
+        x = np.zeros((0, 0))
+    if x.ndim != 2 or x.shape[1] != q or x.shape[0] == 0 or not np.all(np.isfinite(x)):
+        raise InputError("initial_states", getattr(x, "shape", states),
+                         f"Give a non-empty (n, {q}) array of finite states.")
+    return x
+
+
+def _initial_states(grid: Partition, S: int, seed: int | None, n_keep: int,
+                    given: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.random.Generator, np.ndarray]:
-    """The ``(N * S, q)`` initial states (box-major), the true noise's stream and the sorted
-    rows of the stored trajectories (independent streams spawned from ``SeedSequence(seed)``)."""
-    x0 = grid.sample_points(S, "random", seed).reshape(grid.n_boxes * S, grid.dim)
+    """The ``(N * S, q)`` initial states (box-major; or the ``given`` ones, wrapped into the
+    domain), the true noise's stream and the sorted rows of the stored trajectories
+    (independent streams spawned from ``SeedSequence(seed)``)."""
+    if given is None:
+        x0 = grid.sample_points(S, "random", seed).reshape(grid.n_boxes * S, grid.dim)
+    else:
+        x0 = grid.wrap(given)
     noise_seq, pick_seq = np.random.SeedSequence(seed).spawn(2)
     rng = np.random.default_rng(noise_seq)
     n = x0.shape[0]
@@ -285,6 +317,7 @@ class _Readout:
     steps: int
     seed: int | None
     target: str
+    start_box: np.ndarray | None = None
 
     def result(self, run: _Run, exit: str) -> SimulationResult:
         """The result of ``run`` under ``exit`` (with ``"both"``: the saturated reading, the
@@ -301,11 +334,12 @@ class _Readout:
         return SimulationResult(
             attracted_fraction=float(attracted.mean()),
             attracted_over_time=run.counts / n,
-            attracted_by_box=attracted.reshape(n // S, S).mean(axis=1),
+            attracted_by_box=self._by_box(attracted),
             initial_states=self.x0,
             final_states=run.final,
             trajectories=run.traj,
-            trajectory_boxes=self.keep // S,
+            trajectory_boxes=self.keep // S if self.start_box is None
+            else self.start_box[self.keep],
             steps=self.steps,
             samples_per_box=S,
             seed=self.seed,
@@ -317,6 +351,18 @@ class _Readout:
             exit=rule,
             exit_rule=exit_rule,
         )
+
+
+    def _by_box(self, attracted: np.ndarray) -> np.ndarray:
+        """The fraction attracted of the states starting in each box (box-major per-box
+        samples, or the given states' boxes; NaN where none starts)."""
+        if self.start_box is None:
+            return attracted.reshape(-1, self.samples_per_box).mean(axis=1)
+        N = self.law.grid.n_boxes
+        count = np.bincount(self.start_box, minlength=N).astype(float)
+        hits = np.bincount(self.start_box, weights=attracted.astype(float), minlength=N)
+        with np.errstate(invalid="ignore"):
+            return hits / count
 
 
 def _check_simulation_exit(exit: object) -> str:
@@ -411,7 +457,7 @@ def _one_state(system: ControlledSystem, x0: Any) -> np.ndarray:
 def _trajectory_law(system: ControlledSystem, policy: Any, model: TransferModel | None,
                     local_controller: str | LocalController | None,
                     target_radius: float | Sequence[float] | None
-                    ) -> tuple[BoxGrid, Callable[[np.ndarray], np.ndarray]]:
+                    ) -> tuple[Partition, Callable[[np.ndarray], np.ndarray]]:
     """The grid and the law of :func:`trajectory`: u = 0 without a policy (on the model's grid,
     else one box of the domain), else the law of :func:`simulate`."""
     if policy is not None:
@@ -419,8 +465,9 @@ def _trajectory_law(system: ControlledSystem, policy: Any, model: TransferModel 
             raise InputError("model", None, "Pass the TransferModel the policy was computed on.")
         grid = _model_grid(model, system)
         return grid, _law(model, policy, system, local_controller, target_radius)
-    if model is not None and model.grid is not None:
-        grid = model.grid
+    own = None if model is None else model_partition(model)
+    if own is not None:
+        grid = own
     else:
         grid = BoxGrid.from_domain(system.domain, (1,) * system.state_dim)
     zeros = np.zeros((1, system.control_dim))
@@ -614,26 +661,29 @@ def _law(model: TransferModel, policy: Any, system: ControlledSystem,
                       allow_unproved=True, local_name="local_controller")
 
 
-def _model_grid(model: Any, system: ControlledSystem) -> BoxGrid:
+def _model_grid(model: Any, system: ControlledSystem) -> Partition:
+    """The model's partition (:func:`~lmcontrol.model.partition.model_partition`), checked
+    against the system."""
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__,
                          "Pass the lmcontrol.TransferModel the policy was computed on.")
-    if model.grid is None:
+    grid = model_partition(model)
+    if grid is None:
         raise InputError("model", "model without a grid",
                          "Simulation needs the box grid to read the policy; build the model "
                          "with lmcontrol.discretize (TransferModel.from_matrices has no grid).",
                          problem="the model has no grid")
-    if model.grid.dim != system.state_dim:
-        raise InputError("model", model.grid.dim,
-                         f"The model's grid has dimension {model.grid.dim} but the system's "
+    if grid.dim != system.state_dim:
+        raise InputError("model", grid.dim,
+                         f"The model's grid has dimension {grid.dim} but the system's "
                          f"state has {system.state_dim}; pass the matching model.")
     if model.controls.shape[1] != system.control_dim:
         raise InputError("model", model.controls.shape,
                          f"The model's controls have dimension {model.controls.shape[1]}, the "
                          f"system's {system.control_dim}; pass the matching model.")
-    if model.grid.domain != system.domain:
+    if grid.domain != system.domain:
         raise InputError("system", system.name,
                          "The system's domain differs from the domain the model's grid covers; "
                          "simulate the system the model was discretized from.",
                          problem="domain mismatch")
-    return model.grid
+    return grid

@@ -479,3 +479,55 @@ def test_a_tree_pickles_and_a_foreign_partition_is_refused():
         discretize_partition(s, other, 3, quiet=True)
     with pytest.raises(InputError, match="partition"):
         discretize_partition(s, "70x70", 3, quiet=True)
+
+
+from lmcontrol.model.partition import model_partition, tree_from_json, tree_to_json  # noqa: E402
+from lmcontrol.model.tree_build import refine_model  # noqa: E402
+
+
+def test_points_of_are_the_rows_of_sample_points_in_any_order():
+    t = random_tree(4, rounds=4)
+    boxes = np.random.default_rng(1).permutation(t.n_boxes)[:40]
+    boxes = np.r_[boxes, boxes[:3]]  # repeats too
+    for method, S in (("random", 6), ("grid", 4)):
+        full = t.sample_points(S, method, 9)
+        np.testing.assert_array_equal(t.points_of(boxes, S, method, 9), full[boxes])
+    with pytest.raises(InputError, match="boxes"):
+        t.points_of([t.n_boxes], 3)
+
+
+def test_a_models_tree_is_in_its_params_and_survives_save_and_load(tmp_path):
+    s = case2()
+    t = refined_case2_tree(s)
+    model = discretize_partition(s, t, 3, 1, quiet=True)
+    assert model.grid is None and model_partition(model) == t
+    assert model_partition(model) is model_partition(model)  # rebuilt once per model
+    back = lmc.TransferModel.load(model.save(tmp_path / "tree.lmc"))
+    assert model_partition(back) == t and back.digest == model.digest
+    assert tree_from_json(tree_to_json(t)) == t
+    grid = lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True)
+    assert model_partition(grid) is grid.grid
+    assert model_partition(lmc.TransferModel.from_matrices([np.eye(2)], [[0.0, 1.0]], [0])) \
+        is None
+    with pytest.raises(InputError, match="expected"):
+        tree_from_json({"lower": [0.0]})
+
+
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_a_refined_model_equals_a_fresh_build_of_its_partition(exit):
+    s = case2()
+    t = refined_case2_tree(s)
+    model = discretize_partition(s, t, 4, 2, exit=exit, quiet=True)
+    rng = np.random.default_rng(5)
+    for _ in range(2):
+        r = t.refine(np.sort(rng.choice(t.n_boxes, 25, replace=False)), rng.integers(0, 2, 25))
+        got = refine_model(model, s, r, quiet=True)
+        fresh = discretize_partition(s, r.partition, 4, 2, exit=exit, quiet=True)
+        assert_same_model(got.model, fresh)
+        assert got.model.digest == fresh.digest
+        assert got.reused > 0 and got.reused + got.rebuilt.size == r.partition.n_boxes
+        born = np.flatnonzero(r.old_to_new[r.parent] < 0)  # halves of split boxes
+        assert np.isin(born, got.rebuilt).all()
+        t, model = r.partition, got.model
+    with pytest.raises(InputError, match="another partition"):
+        refine_model(lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True), s, r)

@@ -375,3 +375,34 @@ def test_trajectory_rejects_bad_input(stable2d):
         trajectory(system, [0.1, 0.2], steps=-1)
     with pytest.raises(InputError):
         trajectory(system, [0.1, 0.2], policy=_zero_policy(model))  # no model
+
+
+def test_simulate_and_controller_read_the_policy_through_a_tree_partition():
+    from lmcontrol.model.partition import TreePartition
+    from lmcontrol.model.tree_build import discretize_partition
+
+    s = lmc.systems.cart_pendulum(noise="erasure", p=0.85, substeps=2)
+    t = TreePartition.uniform(s.domain, 8)
+    t = t.refine(np.flatnonzero(np.abs(t.centers()[:, 0]) < 1.0), 1).partition
+    model = discretize_partition(s, t, 3, 0, quiet=True)
+    sol = lmc.solve(model, 1.05, solver="pi")
+    assert sol.ok, sol.summary()
+    law = lmc.controller(model, sol)
+    x = t.sample_points(2, seed=4).reshape(-1, 2)
+    box = t.index(x)
+    off = sol.policy[box] >= 0
+    np.testing.assert_array_equal(law(x)[off], model.controls[sol.policy[box[off]]])
+    res = simulate(s, model, sol, samples_per_box=2, steps=20, seed=3, quiet=True)
+    assert res.attracted_by_box.shape == (t.n_boxes,) and res.n_states == 2 * t.n_boxes
+    np.testing.assert_array_equal(res.initial_states, t.sample_points(2, "random", 3)
+                                  .reshape(-1, 2))
+    # the same states given explicitly: the same run, bit for bit
+    again = simulate(s, model, sol, steps=20, seed=3, quiet=True,
+                     initial_states=res.initial_states)
+    np.testing.assert_array_equal(again.final_states, res.final_states)
+    np.testing.assert_array_equal(again.attracted_by_box, res.attracted_by_box)
+    np.testing.assert_array_equal(again.trajectory_boxes, res.trajectory_boxes)
+    one = simulate(s, model, sol, steps=5, quiet=True, initial_states=res.initial_states[:3])
+    assert one.n_states == 3 and np.isnan(one.attracted_by_box).sum() >= t.n_boxes - 3
+    with pytest.raises(InputError, match="initial_states"):
+        simulate(s, model, sol, steps=5, quiet=True, initial_states=np.zeros((2, 3)))

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..model.grid import BoxGrid
+from ..model.partition import Partition, model_partition
 from ..model.policy import full_policy
 from ..model.systems.base import ControlledSystem
 from ..model.transfer import TransferModel
@@ -102,7 +102,8 @@ class FeedbackLaw:
     Attributes
     ----------
     grid
-        The partition the policy lives on.
+        The partition the policy lives on (a :class:`~lmcontrol.model.grid.BoxGrid` or a
+        :class:`~lmcontrol.model.partition.TreePartition`).
     controls
         ``(M, d)`` control values.
     policy
@@ -120,7 +121,7 @@ class FeedbackLaw:
         The local law in words.
     """
 
-    grid: BoxGrid
+    grid: Partition
     controls: np.ndarray
     policy: np.ndarray
     target: np.ndarray
@@ -224,7 +225,9 @@ def controller(
     Parameters
     ----------
     model
-        The :class:`~lmcontrol.TransferModel` the policy was computed on (it needs a grid).
+        The :class:`~lmcontrol.TransferModel` the policy was computed on (it needs a
+        partition: a grid, or the tree of :func:`lmcontrol.model.tree_build.discretize_partition`,
+        :func:`lmcontrol.model.partition.model_partition`).
     solution
         A :class:`~lmcontrol.Solution` of ``model`` (one whose ``model_digest`` is another
         model's, or empty, is refused: :func:`lmcontrol.solution.check_same_model`) or an
@@ -255,7 +258,8 @@ def controller(
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass the lmcontrol.TransferModel the "
                          "policy was computed on.")
-    if model.grid is None:
+    boxes = model_partition(model)
+    if boxes is None:
         raise InputError("model", "model without a grid",
                          "A feedback law needs the box grid to read the policy; build the model "
                          "with lmcontrol.discretize (TransferModel.from_matrices has no grid).",
@@ -274,12 +278,12 @@ def controller(
     sys_ = system if system is not None else model.system
     if sys_ is not None:
         check_system(sys_)
-        if sys_.state_dim != model.grid.dim or sys_.control_dim != model.controls.shape[1]:
+        if sys_.state_dim != boxes.dim or sys_.control_dim != model.controls.shape[1]:
             raise InputError("system", sys_.name, f"The system has state dimension "
                              f"{sys_.state_dim} and control dimension {sys_.control_dim}; the "
-                             f"model {model.grid.dim} and {model.controls.shape[1]}.")
+                             f"model {boxes.dim} and {model.controls.shape[1]}.")
     law, text = local_controller(local, sys_, np.asarray(model.controls), local_name)
-    radius = check_radius(target_radius, model.grid.dim)
+    radius = check_radius(target_radius, boxes.dim)
     eq = None
     if radius is not None:
         if sys_ is None:
@@ -289,5 +293,5 @@ def controller(
         text += f"; target: |x - x_eq| <= {format_vector(radius)}"
     target = np.zeros(model.n_boxes, dtype=bool)
     target[model.target] = True
-    return FeedbackLaw(model.grid, np.asarray(model.controls), policy, target, law, radius, eq,
+    return FeedbackLaw(boxes, np.asarray(model.controls), policy, target, law, radius, eq,
                        text)

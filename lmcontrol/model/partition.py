@@ -25,18 +25,20 @@ others: refining some leaves leaves every other leaf's points, and so its Ulam r
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import weakref
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..errors import InputError
-from ..io.container import array_text
+from ..io.container import array_text, text_array
 from ..validation import check_int, check_radius, check_seed
 from .grid import BoxGrid, Domain, check_exit
 
-__all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "MAX_DEPTH"]
+__all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "MAX_DEPTH",
+           "model_partition", "tree_to_json", "tree_from_json"]
 
 #: Version of the tree's entries in a file (their keys start ``tree1_``); a later layout gets
 #: new keys, so a reader never mistakes one for the other.
@@ -529,12 +531,30 @@ class TreePartition:
             array.
         """
         lo, hi = _box_range(boxes, self.n_boxes)
+        return self.points_of(np.arange(lo, hi), samples_per_box, method, seed)
+
+    def points_of(self, boxes: np.ndarray | Sequence[int], samples_per_box: int | Sequence[int],
+                  method: str = "random", seed: int | None = 0) -> np.ndarray:
+        """The sample points of the listed boxes, ``(len(boxes), S, q)``: row k is row
+        ``boxes[k]`` of :meth:`sample_points` with the same arguments, bit for bit (what a
+        rebuild of some rows of a model draws, :func:`lmcontrol.model.tree_build.refine_model`).
+
+        Parameters
+        ----------
+        boxes
+            Box indices, any order, repeats allowed.
+        samples_per_box, method, seed
+            As for :meth:`sample_points`.
+        """
         if method not in ("random", "grid"):
             raise InputError("sampling", method, "Use 'random' or 'grid'.")
+        idx = _int_array("boxes", boxes).ravel()
+        if idx.size and (idx.min() < 0 or idx.max() >= self.n_boxes):
+            raise InputError("boxes", idx, f"Give box indices in 0..{self.n_boxes - 1}.")
         seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
-        nodes = self.leaf_node[lo:hi]
+        nodes = self.leaf_node[idx]
         out = np.empty((nodes.size, _count(samples_per_box, method, self.dim), self.dim))
         deep = np.flatnonzero(self.depth[nodes] > 0)
         if deep.size:
@@ -771,6 +791,71 @@ def _meets(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray, dom: Do
             hit = (right >= a[k] - t) & (left <= b[k] + t)
         ok &= hit
     return ok
+
+
+# ---------------------------------------------------------------------- a model's partition
+_TREE_KEYS = {"lower": float, "upper": float, "shape": np.int64, "periodic": bool,
+              "split_cell": np.int64, "split_depth": np.int64, "split_key": np.uint64,
+              "split_dim": np.int64}
+_MODEL_TREES: weakref.WeakKeyDictionary[Any, TreePartition] = weakref.WeakKeyDictionary()
+
+
+def tree_to_json(tree: TreePartition) -> dict[str, Any]:
+    """The entries of :meth:`TreePartition.to_arrays` as plain JSON data (lists, and the
+    labels as text), the form a model's ``params["partition"]["tree"]`` keeps them in until
+    :class:`~lmcontrol.model.transfer.TransferModel` has a ``partition`` field. Floats are
+    written by :func:`repr` (exact), the uint64 keys as Python ints (exact)."""
+    arrays = tree.to_arrays()
+    out: dict[str, Any] = {k: arrays[_P + k].tolist() for k in _TREE_KEYS}
+    out["labels"] = array_text(arrays[_P + "labels"])
+    return out
+
+
+def tree_from_json(entry: Mapping[str, Any]) -> TreePartition:
+    """The tree of :func:`tree_to_json`'s data, checked as :meth:`TreePartition.from_arrays`
+    checks a file's entries.
+
+    Raises
+    ------
+    InputError
+        For data that describe no tree (a missing entry included).
+    """
+    if not isinstance(entry, Mapping) or not set(_TREE_KEYS) <= set(entry):
+        raise InputError("params['partition']['tree']", type(entry).__name__,
+                         f"expected the entries {sorted(_TREE_KEYS)} and 'labels'")
+    try:
+        arrays = {_P + k: np.asarray(entry[k], dtype=t) for k, t in _TREE_KEYS.items()}
+    except (TypeError, ValueError, OverflowError) as e:
+        raise InputError("params['partition']['tree']", str(e), "expected numbers") from None
+    arrays[_P + "labels"] = text_array(str(entry.get("labels", "{}")))
+    return TreePartition.from_arrays(arrays)
+
+
+def model_partition(model: Any) -> Partition | None:
+    """The boxes a model was built on: its ``partition`` (once models have that field), its
+    ``grid``, or the :class:`TreePartition` recorded in ``params["partition"]["tree"]`` by
+    :func:`lmcontrol.model.tree_build.discretize_partition` (rebuilt once per model and kept
+    while the model lives); None for a model of user data. The one place downstream code
+    (the feedback law, the simulation, :func:`lmcontrol.adapt`) asks where a state lies."""
+    own = getattr(model, "partition", None)
+    if isinstance(own, Partition):
+        return own
+    grid = getattr(model, "grid", None)
+    if grid is not None:
+        return grid
+    params = getattr(model, "params", None)
+    entry = params.get("partition") if isinstance(params, Mapping) else None
+    if not isinstance(entry, Mapping) or entry.get("kind") != "tree" or "tree" not in entry:
+        return None
+    tree = _MODEL_TREES.get(model)
+    if tree is None:
+        tree = tree_from_json(entry["tree"])
+        if tree.n_boxes != getattr(model, "n_boxes", tree.n_boxes):
+            raise InputError("model", tree.n_boxes, f"The model's recorded tree has "
+                             f"{tree.n_boxes} boxes, the model {model.n_boxes}.",
+                             problem="mismatched shapes")
+        _MODEL_TREES[model] = tree
+    return tree
 
 
 if TYPE_CHECKING:  # pragma: no cover - mypy proves that both kinds of boxes are Partitions

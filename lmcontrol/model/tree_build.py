@@ -20,7 +20,8 @@ costs by the one definition of the cost (``ulam_block``'s). The compiled engine 
 Not yet here (the integration of issue 23): the per-noise matrices, substeps other than the
 system's own, the memory estimate, the Dask build, and a ``partition`` field of
 :class:`~lmcontrol.model.transfer.TransferModel` (which takes a ``BoxGrid`` or None: a model
-built here on a tree has ``grid=None`` and records the tree in ``params["partition"]``).
+built here on a tree has ``grid=None`` and records the tree in ``params["partition"]["tree"]``,
+which :func:`lmcontrol.model.partition.model_partition` reads).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -38,7 +39,7 @@ from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from .grid import BoxGrid, check_exit
-from .partition import Partition, TreePartition
+from .partition import Partition, Refinement, TreePartition, tree_to_json
 from .systems.base import ControlledSystem
 from .transfer import TransferModel
 from .ulam_block import (
@@ -55,7 +56,7 @@ from .ulam_block import (
     resolve_engine,
 )
 
-__all__ = ["discretize_partition", "partition_block"]
+__all__ = ["discretize_partition", "partition_block", "refine_model", "Rebuild", "point_boxes"]
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -92,9 +93,10 @@ def discretize_partition(
     Returns
     -------
     TransferModel
-        With ``grid`` the partition where it is a ``BoxGrid``, None otherwise (the partition is
-        then recorded in ``params["partition"]``; keep the partition beside the model until
-        the model has a ``partition`` field).
+        With ``grid`` the partition where it is a ``BoxGrid``, None otherwise (the tree is
+        then recorded in ``params["partition"]["tree"]``, saved with the model, and
+        :func:`lmcontrol.model.partition.model_partition` returns it, until the model has a
+        ``partition`` field).
     """
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              chunk_samples, check_bool("quiet", quiet)), engine)
@@ -173,10 +175,13 @@ def _target(plan: _Plan, target: object, radius: object) -> np.ndarray:
     return plan.partition.target_boxes(plan.system.equilibrium, r)
 
 
-def _run(plan: _Plan) -> tuple[list[list[Rows]], np.ndarray, str]:
+def _run(plan: _Plan, boxes: np.ndarray | None = None
+         ) -> tuple[list[list[Rows]], np.ndarray, str]:
     """Every block, in order, behind one progress bar; the engine the blocks ran on (``"auto"``
-    falls back to numpy where the field does not compile, with a warning)."""
-    system, o, N = plan.system, plan.options, plan.partition.n_boxes
+    falls back to numpy where the field does not compile, with a warning). With ``boxes``
+    (a tree's box indices) only their rows, in that order (``G`` then has one column each)."""
+    system, o = plan.system, plan.options
+    N = plan.partition.n_boxes if boxes is None else boxes.size
     per_block = max(1, o.chunk_samples // (system.noise.n_values * o.samples))
     rows: list[list[Rows]] = [[] for _ in range(system.n_controls)]
     G = np.empty((system.n_controls, N))
@@ -185,7 +190,7 @@ def _run(plan: _Plan) -> tuple[list[list[Rows]], np.ndarray, str]:
     try:
         for lo in range(0, N, per_block):
             hi = min(lo + per_block, N)
-            pts = plan.partition.sample_points(o.samples, o.sampling, o.seed, boxes=(lo, hi))
+            pts = _points(plan, lo, hi, boxes)
             try:
                 blk = partition_block(system, plan.partition, pts, lo, engine=engine,
                                       exit=o.exit)
@@ -203,6 +208,115 @@ def _run(plan: _Plan) -> tuple[list[list[Rows]], np.ndarray, str]:
     finally:
         bar.close()
     return rows, G, engine
+
+
+def _points(plan: _Plan, lo: int, hi: int, boxes: np.ndarray | None) -> np.ndarray:
+    """The sample points of boxes ``lo..hi-1`` (or of ``boxes[lo:hi]``)."""
+    o = plan.options
+    if boxes is None:
+        return plan.partition.sample_points(o.samples, o.sampling, o.seed, boxes=(lo, hi))
+    assert isinstance(plan.partition, TreePartition)
+    return plan.partition.points_of(boxes[lo:hi], o.samples, o.sampling, o.seed)
+
+
+class Rebuild(NamedTuple):
+    """What :func:`refine_model` returns: the model of the refined partition, the boxes whose
+    rows were computed from their sample points, and the number of rows reused."""
+
+    model: TransferModel
+    rebuilt: np.ndarray
+    reused: int
+
+
+def refine_model(model: TransferModel, system: ControlledSystem, refinement: Refinement, *,
+                 target_radius: float | np.ndarray | None = None, engine: str | None = None,
+                 quiet: bool = False) -> Rebuild:
+    """The model of ``refinement.partition`` from the model of the partition it refined,
+    equal to ``discretize_partition`` of the new partition with the model's own options (its
+    ``params``: samples, seed, sampling, exit; the Lebesgue measure), bit for bit.
+
+    A row is reused when its box was not split and none of its images lands in a split box:
+    its entries are the old ones, the columns renumbered by ``refinement.old_to_new`` (which
+    keeps their order). Every other row (the halves of split boxes, and the unsplit boxes with
+    mass in a split box, whose images must be located again) is built from its sample points,
+    which a refinement leaves unchanged (:meth:`TreePartition.points_of`).
+
+    Parameters
+    ----------
+    model
+        A model built by :func:`discretize_partition` (or this function) on the refined
+        partition's parent.
+    system
+        The system it was built from.
+    refinement
+        :meth:`TreePartition.refine`'s result.
+    target_radius
+        As for :func:`discretize_partition` (the target is located again on the new boxes).
+    engine
+        As for :func:`discretize_partition`; default the engine the model was built with.
+    quiet
+        Turn the progress bar off.
+    """
+    new = refinement.partition
+    prm = model.params
+    if model.n_boxes != refinement.old_to_new.size or prm.get("partition", {}).get(
+            "kind") != "tree":
+        raise InputError("model", model.n_boxes, "Pass the model discretize_partition built "
+                         "on the partition that was refined.", problem="another partition")
+    plan = _plan(system, new, _Options(prm["samples_per_box"], prm["seed"], prm["sampling"],
+                                       prm["exit"], CHUNK_SAMPLES, check_bool("quiet", quiet)),
+                 engine or str(prm["engine"]))
+    o2n = refinement.old_to_new
+    split = o2n < 0
+    keep = ~split
+    for A in model.P:  # unsplit rows with an image in a split box
+        keep[np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))[split[A.indices]]] = False
+    reuse_old = np.flatnonzero(keep)
+    fresh = np.setdiff1d(np.arange(new.n_boxes), o2n[reuse_old])
+    t0 = time.perf_counter()
+    rows, G_new, used = _run(plan, fresh)
+    G = np.empty((system.n_controls, new.n_boxes))
+    G[:, o2n[reuse_old]] = model.G[:, reuse_old]
+    G[:, fresh] = G_new
+    P = tuple(_merge(A, o2n, reuse_old, fresh, _concat(r, fresh.size, new.n_boxes))
+              for A, r in zip(model.P, rows, strict=True))
+    target = _target(plan, None, target_radius)
+    out = TransferModel(P, G, target, new.volumes(), system.controls, None, _params(plan, used),
+                        build_seconds=time.perf_counter() - t0, system=system)
+    return Rebuild(out, fresh, int(reuse_old.size))
+
+
+def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
+           B: sp.csr_matrix) -> sp.csr_matrix:
+    """The new ``N x N`` matrix: the old rows ``reuse_old`` of ``A`` at rows
+    ``o2n[reuse_old]`` with their columns renumbered, the rows of ``B`` at rows ``fresh``."""
+    N = B.shape[1]
+    dest = np.concatenate([o2n[reuse_old], fresh])
+    src_ptr = np.concatenate([A.indptr[reuse_old], B.indptr[:-1] + A.nnz])
+    counts = np.concatenate([np.diff(A.indptr)[reuse_old], np.diff(B.indptr)])
+    cols = np.concatenate([o2n[A.indices], B.indices])
+    data = np.concatenate([A.data, B.data])
+    indptr = np.zeros(N + 1, dtype=np.int64)
+    indptr[dest + 1] = counts
+    np.cumsum(indptr, out=indptr)
+    order = np.argsort(dest, kind="stable")
+    starts, lens = src_ptr[order], counts[order]
+    take = np.repeat(starts - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))
+    M = sp.csr_matrix((data[take], cols[take].astype(np.int64), indptr), shape=(N, N))
+    M.has_canonical_format = True
+    return M
+
+
+def point_boxes(system: ControlledSystem, partition: Partition, points: np.ndarray, a: int, *,
+                engine: str = "auto", exit: str = "saturate") -> np.ndarray:
+    """``(n, L, S)``: the box of the image of every sample point ``points[k, s]`` under
+    control ``a`` and every noise value (the build's own images, on either engine; -1 where
+    ``exit="exit"`` loses it). What the adaptive indicators read point by point."""
+    eng = resolve_engine(engine, system)
+    images = _compiled_images if eng == "compiled" else _numpy_images
+    n = points.shape[0]
+    every = np.arange(system.noise.n_values, dtype=np.int64)
+    return np.asarray(images(system, _as_grid(partition), points, (0, n, 0), a, every, exit))
 
 
 def partition_block(system: ControlledSystem, partition: Partition, points: np.ndarray,
@@ -298,15 +412,15 @@ def _compiled_images(system: ControlledSystem, partition: Any, points: np.ndarra
     return np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2))
 
 
-def _concat(parts: list[Rows], N: int) -> sp.csr_matrix:
-    """One ``N x N`` CSR matrix from the blocks' rows, in order (the model's constructor
-    checks and freezes it, dropping explicit zeros)."""
+def _concat(parts: list[Rows], N: int, n_cols: int | None = None) -> sp.csr_matrix:
+    """One ``N x N`` (or ``N x n_cols``) CSR matrix from the blocks' rows, in order (the
+    model's constructor checks and freezes it, dropping explicit zeros)."""
     indptr = np.zeros(N + 1, dtype=np.int64)
     counts = np.concatenate([np.diff(p[0]) for p in parts]) if parts else np.zeros(0)
     np.cumsum(counts, out=indptr[1:])
     indices = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
     data = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
-    A = sp.csr_matrix((data, indices.astype(np.int64), indptr), shape=(N, N))
+    A = sp.csr_matrix((data, indices.astype(np.int64), indptr), shape=(N, n_cols or N))
     A.has_canonical_format = True
     return A
 
@@ -317,7 +431,7 @@ def _params(plan: _Plan, engine: str) -> dict[str, Any]:
     M, L, N = system.n_controls, system.noise.n_values, p.n_boxes
     if isinstance(p, TreePartition):
         kind = {"kind": "tree", "format": 1, "base": list(p.base.shape), "boxes": N,
-                "max_depth": int(p.leaf_depth.max())}
+                "max_depth": int(p.leaf_depth.max()), "tree": tree_to_json(p)}
     else:
         kind = {"kind": type(p).__name__, "boxes": N}
     return {
