@@ -12,7 +12,11 @@ For each grid (``--grids``, each in a fresh process) the stages are
 * ``simulation``: :func:`lmcontrol.simulate` on the *true* system (10 RK4 substeps, the
   continuous damping law), ``--sim-samples`` initial states per box, ``--steps`` steps of 0.1 s;
 
-and records wall time and the process's peak RSS after each stage. "attracted" is the fraction
+and records each stage's wall time, its peak RSS (the high-water mark reset before each
+stage) and bytes per nonzero of the model (that peak less the RSS before the build, over the
+model's nonzeros: the memory model of ``docs/beyond.rst``); a grid of at least 1,000,000 boxes
+(``--grids 16x16x64x64``) also prints issue 21's target (built, solved and certified, and
+simulated in < 15 min and < 12 GiB) as met or missed. "attracted" is the fraction
 of initial states in the target set at 10, 20 and 30 s; "at the origin" the fraction within
 (0.1 m, 0.1 m/s, 0.05 rad, 0.1 rad/s) of the upright equilibrium at the end; "LQR from target"
 the fraction of 4 sample states per target box that the saturated LQR law alone brings there

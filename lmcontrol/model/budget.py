@@ -60,8 +60,12 @@ ENTRY_BYTES = 12
 #: Share of the model's entries the build's arrays may hold beyond them while they grow.
 GROWTH = 0.05
 #: Bytes per restricted entry that a solve's working set takes at its peak, beyond the stacked
-#: matrix (measured: ``benchmarks/bench_scale.py`` prints the figure of every grid).
-SOLVE_WORKING_BYTES = 13
+#: matrix. Not a constant: the reachability search's union graph (:mod:`lmcontrol.mdp.graph`)
+#: grows faster than the entries (measured: 12 at 300 x 300, more than 20 at 1000 x 1000, where
+#: the run was stopped still rising; ``benchmarks/bench_scale.py`` prints the figure of every
+#: grid), so the guard takes the large grids' figure with a margin: it refuses rather than
+#: lets a solve pass the limit, and over-predicts small grids' solves.
+SOLVE_WORKING_BYTES = 24
 #: Environment variable overriding :func:`memory_limit`.
 ENV_VAR = "LMCONTROL_MAX_MEMORY"
 _SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}

@@ -38,6 +38,7 @@ from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from .budget import (
+    GROWTH,
     BuildEstimate,
     check_build,
     check_projection,
@@ -281,11 +282,12 @@ def _target_and_measure(plan: _BuildPlan) -> tuple[np.ndarray, np.ndarray]:
 
 class _Rows:
     """One ``N x N`` matrix filled box range by box range, in order: the rows go straight into
-    arrays grown as they fill (at most doubled, and at most to the entries per row so far
-    extrapolated to N rows with 5 % to spare) and at the end shrunk to the entries, in place
-    (``ndarray.resize``: ``realloc``, which moves a large array's pages without copying them),
-    so the build holds the model's nonzeros once, at 12 bytes an entry with 32-bit indices,
-    and no list of blocks."""
+    arrays grown as they fill (by at most a quarter, and at most to the entries per row so far
+    extrapolated to N rows with :data:`~lmcontrol.model.budget.GROWTH` to spare) and at the end
+    shrunk to the entries, in place (``ndarray.resize``: ``realloc``, which moves a large
+    array's pages without copying them; it zero-fills what it adds, so the spare capacity is
+    resident and kept small), so the build holds the model's nonzeros once, at 12 bytes an
+    entry with 32-bit indices, and no list of blocks."""
 
     def __init__(self, N: int):
         self.N = N
@@ -306,10 +308,10 @@ class _Rows:
         indptr, indices, data = _drop_zeros(rows)
         nb, k = indptr.size - 1, int(indices.size)
         pos = int(self.indptr[self.rows])
-        if pos + k > self.data.size:  # at most doubled, at most the projection + 5 %
+        if pos + k > self.data.size:  # by at most a quarter, at most to the projection + 5 %
             done = self.rows + nb
-            projected = int((pos + k) * 1.05 * self.N / max(done, 1)) + 16
-            want = max(pos + k, min(projected, 2 * (pos + k)))
+            projected = int((pos + k) * (1.0 + GROWTH) * self.N / max(done, 1)) + 16
+            want = max(pos + k, min(projected, int(1.25 * (pos + k)) + 1024))
             self.data.resize(want, refcheck=False)  # only this object refers to them
             self.indices.resize(want, refcheck=False)
         self.indptr[self.rows + 1:self.rows + nb + 1] = indptr[1:] + pos
