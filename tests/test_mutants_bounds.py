@@ -352,3 +352,60 @@ def test_the_reachability_bracket_where_row_sums_round(row):
         eps = np.finfo(float).eps
         assert gm.upper == 1.0 + 8 * eps and exact_farkas([P[1:, 1:]], np.ones(3), gm.upper,
                                                            np.ones(3))
+
+
+def _spoiled_perron_vector(seed: int):
+    """Model (seed, 9, 2), rho* by brute force, and the Perron vector of its optimal closed
+    loop (dense numpy) with its small entries spoiled by up to 80 % (as a Krylov solve leaves
+    them): its thresholded copies bound rho* poorly."""
+    from lmcontrol.mdp.spectral import min_spectral_radius
+
+    _, mdp, rho, _ = _small(seed, 9, 2)
+    sr = min_spectral_radius(mdp, tol=1e-12)
+    vals, vecs = np.linalg.eig(mdp.closed_loop(sr.policy).toarray())
+    v = np.abs(np.real(vecs[:, np.argmax(np.abs(vals))]))
+    v /= v.max()
+    noise = np.random.default_rng(seed).uniform(0.2, 1.8, v.size)
+    return mdp, rho, np.where(v > 0.5, v, v * noise)
+
+
+@pytest.mark.parametrize("k", [-900, 900])
+def test_the_polish_is_scale_free_and_stops_at_its_goal(monkeypatch, k):
+    """The min-power polish of a spoiled Perron vector reaches rho* (brute force) from below;
+    scaled by 2^k (exact) the vector gives the same bound and the same normalized w bit for
+    bit. Where the thresholded copies already reach the goal, no sweep is made (counted)."""
+    from lmcontrol.mdp.spectral import best_lower_bound, polished_lower_bound
+
+    mdp, rho, v = _spoiled_perron_vector(0)
+    goal = rho * (1 - 1e-9)
+    plain, plain_w = best_lower_bound(mdp, v)
+    assert plain < 0.99 * rho
+    po, w = polished_lower_bound(mdp, v, goal=goal)
+    po_c, w_c = polished_lower_bound(mdp, 2.0**k * v, goal=goal)
+    assert goal <= po <= rho * (1 + 1e-12) and po_c == po and w.max() == 1.0
+    np.testing.assert_array_equal(w_c, w)
+    sweeps = []
+    real = type(mdp).min_products
+
+    def counted(self, x):
+        sweeps.append(1)
+        return real(self, x)
+
+    monkeypatch.setattr(type(mdp), "min_products", counted)
+    got, got_w = polished_lower_bound(mdp, v, goal=plain)
+    assert got == plain and sweeps == []
+    np.testing.assert_array_equal(got_w, plain_w)
+
+
+def test_the_polish_of_a_zero_vector_divides_by_nothing():
+    """A vector without a positive entry proves nothing: (0, the vector), and no 0 / 0 on the
+    way (numpy would warn the user; here the warning is an error)."""
+    import warnings
+
+    from lmcontrol.mdp.spectral import polished_lower_bound
+
+    mdp, _, _ = _spoiled_perron_vector(0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lower, w = polished_lower_bound(mdp, np.zeros(mdp.n))
+    assert lower == 0.0 and not np.any(w)
