@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -70,7 +71,7 @@ def discretize_partition(
     sampling: str = "random",
     exit: str = "saturate",
     target: np.ndarray | None = None,
-    target_radius: float | np.ndarray | None = None,
+    target_radius: float | Sequence[float] | np.ndarray | None = None,
     measure: str | np.ndarray = "lebesgue",
     engine: str = "auto",
     chunk_samples: int = CHUNK_SAMPLES,
@@ -229,8 +230,8 @@ class Rebuild(NamedTuple):
 
 
 def refine_model(model: TransferModel, system: ControlledSystem, refinement: Refinement, *,
-                 target_radius: float | np.ndarray | None = None, engine: str | None = None,
-                 quiet: bool = False) -> Rebuild:
+                 target_radius: float | Sequence[float] | np.ndarray | None = None,
+                 engine: str | None = None, quiet: bool = False) -> Rebuild:
     """The model of ``refinement.partition`` from the model of the partition it refined,
     equal to ``discretize_partition`` of the new partition with the model's own options (its
     ``params``: samples, seed, sampling, exit; the Lebesgue measure), bit for bit.

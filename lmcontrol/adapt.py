@@ -1,0 +1,459 @@
+"""Adaptive partitions (issue 23): solve, estimate where the boxes are too coarse, refine there,
+rebuild only the rows that changed, and solve again.
+
+:func:`adapt` starts from a uniform tree (:class:`~lmcontrol.model.partition.TreePartition`)
+and repeats, until ``max_boxes``:
+
+1. solve at ``gamma`` (certified policy iteration by default);
+2. estimate a nonnegative indicator per box from the certified solution (:data:`INDICATORS`),
+   or, where the partition is infeasible at ``gamma``, take the verified Farkas vector
+   (:attr:`lmcontrol.Solution.farkas_vector`: its weight lies on the boxes that cannot yet be
+   stabilized);
+3. bisect the worst ``fraction`` of the boxes, each along its longest dimension relative to the
+   domain's span (ties to the lower dimension), and the target boxes that are wider than the
+   target neighbourhood where one is given;
+4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
+   boxes and of boxes with an image in a split box are built from their (unchanged) sample
+   points, every other row is the old one renumbered; the result equals a fresh build of the
+   new partition bit for bit.
+
+The indicators, all computed from a certified solution (V, policy, mu) and the true map at
+sample points; on target boxes every indicator is 0 (the local law acts there):
+
+``"residual"``
+    Grune's a-posteriori estimator (Numer. Math. 99, 2004) for the value equation
+    ``V = min_a (G^a + gamma P^a V)``: at ``test_points`` fresh points x of box i (a stream
+    independent of the build's),
+    ``eta_i = max_x | min_a Q(x, a) - V_i |`` with
+    ``Q(x, a) = E_xi[c(x, u^a, xi)] + gamma E_xi[V(box of f(x, u^a, xi))]``.
+``"spread"``
+    The spread of the greedy control ``argmin_a Q(x, a)`` over box i's own sample points: the
+    largest, over the control's coordinates, of ``(max - min) / (range of the control set)``.
+``"measure"``
+    The Lyapunov measure's mass mu_i (where the closed loop spends its time).
+``"failures"``
+    ``m_i`` times the fraction of ``sim_samples`` states per box that the closed loop of the
+    true system (:func:`lmcontrol.simulate`, ``sim_steps`` steps) does not bring into the target.
+
+Ties are broken by the larger box, then the lower index, so a run is a function of its
+arguments (and the seed) alone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .model.partition import MAX_DEPTH, TreePartition
+from .model.systems.base import ControlledSystem
+from .model.transfer import TransferModel
+from .model.tree_build import discretize_partition, point_boxes, refine_model
+from .progress import progress
+from .simulate import simulate
+from .solution import Solution
+from .solvers import solve
+from .validation import (
+    check_bool,
+    check_choice,
+    check_float,
+    check_gamma,
+    check_int,
+    check_radius,
+    check_seed,
+)
+
+__all__ = ["adapt", "AdaptOptions", "AdaptRound", "AdaptResult", "INDICATORS",
+           "DEFAULT_INDICATOR", "indicator"]
+
+#: The a-posteriori indicators :func:`adapt` can refine by.
+INDICATORS = ("residual", "spread", "measure", "failures")
+#: The default, chosen by measurement (benchmarks/bench_adaptive.py, benchmarks/README.md).
+DEFAULT_INDICATOR = "residual"
+#: Points x (times noise values) evaluated at once by the point-wise indicators.
+_CHUNK_POINTS = 1 << 18
+
+
+@dataclass(frozen=True)
+class AdaptOptions:
+    """The settings of :func:`adapt` beyond its keywords (one frozen object, passed down).
+
+    Attributes
+    ----------
+    solver
+        The backend of every solve (:func:`lmcontrol.solve`), default certified policy
+        iteration ``"pi"``.
+    target_radius
+        Target neighbourhood half-widths (as for :func:`lmcontrol.discretize`); target boxes
+        wider than ``2 * target_radius`` in some dimension are bisected too, so that the target
+        shrinks to the neighbourhood. None: the boxes containing the equilibrium.
+    test_points
+        Fresh points per box of the ``"residual"`` indicator.
+    sim_samples, sim_steps
+        States per box and steps of the ``"failures"`` indicator.
+    sampling, exit, engine
+        As for :func:`lmcontrol.discretize`.
+    """
+
+    solver: str = "pi"
+    target_radius: float | Sequence[float] | None = None
+    test_points: int = 4
+    sim_samples: int = 2
+    sim_steps: int = 100
+    sampling: str = "random"
+    exit: str = "saturate"
+    engine: str = "auto"
+
+
+@dataclass(frozen=True)
+class AdaptRound:
+    """One round of :func:`adapt`: the model it solved and what it refined.
+
+    Attributes
+    ----------
+    round
+        0 for the base partition.
+    boxes
+        Boxes N of the model solved.
+    status, objective
+        The solution's status and ``m' V`` (NaN when not solved).
+    indicator
+        The indicator this round refined by (``"farkas"`` where the model was infeasible,
+        ``""`` in the last round).
+    indicator_max, indicator_mean, indicator_total
+        Its summary over the non-target boxes (NaN in the last round).
+    refined
+        Boxes bisected after this round.
+    rebuilt, reused
+        Rows of this round's model built from sample points and rows reused from the previous
+        model (all rows are built in round 0).
+    seconds
+        ``build``, ``solve``, ``indicator`` and ``total`` wall seconds of the round.
+    """
+
+    round: int
+    boxes: int
+    status: str
+    objective: float
+    indicator: str
+    indicator_max: float
+    indicator_mean: float
+    indicator_total: float
+    refined: int
+    rebuilt: int
+    reused: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class AdaptResult:
+    """What :func:`adapt` returns.
+
+    Attributes
+    ----------
+    model
+        The final model (on :attr:`partition`).
+    solution
+        Its solution at ``gamma`` (certified where :attr:`ok`).
+    partition
+        The final :class:`~lmcontrol.model.partition.TreePartition`.
+    history
+        One :class:`AdaptRound` per solve.
+    seconds
+        Wall seconds of the whole run.
+    """
+
+    model: TransferModel
+    solution: Solution
+    partition: TreePartition
+    history: tuple[AdaptRound, ...]
+    seconds: float
+
+    @property
+    def ok(self) -> bool:
+        """Whether the final solution is certified."""
+        return bool(self.solution.ok)
+
+    def summary(self) -> str:
+        """A line per round."""
+        lines = [f"adaptive partition: {self.partition!r}, {len(self.history)} rounds, "
+                 f"{self.seconds:.3f} s; final status {self.solution.status}"]
+        for r in self.history:
+            lines.append(f"  round {r.round:2d}: {r.boxes:6d} boxes, {r.status:<12s} "
+                         f"objective {r.objective:.6g}, refine {r.refined:5d} by "
+                         f"{r.indicator or '-'} (rows rebuilt {r.rebuilt}, reused {r.reused}); "
+                         f"{r.seconds.get('total', 0.0):.3f} s")
+        return "\n".join(lines)
+
+
+def adapt(
+    system: ControlledSystem,
+    boxes: int | Sequence[int] = 10,
+    max_boxes: int = 1000,
+    samples_per_box: int = 10,
+    gamma: float = 1.05,
+    seed: int = 0,
+    fraction: float = 0.25,
+    indicator: str = DEFAULT_INDICATOR,
+    quiet: bool = False,
+    *,
+    options: AdaptOptions | None = None,
+) -> AdaptResult:
+    """Refine a tree of boxes where the control problem needs them, until ``max_boxes``.
+
+    Parameters
+    ----------
+    system
+        The :class:`~lmcontrol.model.systems.ControlledSystem`.
+    boxes
+        Base cells per dimension (an int for all, or one per dimension).
+    max_boxes
+        Stop once the partition has this many boxes (the last refinement is cut to fit).
+    samples_per_box
+        Ulam sample points S per box (every box, however small).
+    gamma
+        The paper's gamma.
+    seed
+        Seed of the sample points (and of every indicator's points): the run is a function of
+        its arguments.
+    fraction
+        Share of the boxes bisected per round, in (0, 1].
+    indicator
+        One of :data:`INDICATORS` (module docstring).
+    quiet
+        Turn the progress bar off.
+    options
+        :class:`AdaptOptions` (solver, target radius, indicator points, build options).
+
+    Returns
+    -------
+    AdaptResult
+        The final model, its solution, the partition and the history of rounds.
+    """
+    t_start = time.perf_counter()
+    o = options if options is not None else AdaptOptions()
+    run = _Run(system, check_gamma(gamma), _seed(seed),
+               check_int("samples_per_box", samples_per_box, minimum=1),
+               check_choice("indicator", indicator, INDICATORS), o)
+    frac = check_float("fraction", fraction, positive=True)
+    if frac > 1:
+        raise InputError("fraction", fraction, "Give a share of the boxes in (0, 1].")
+    t0 = time.perf_counter()
+    tree = TreePartition.uniform(system.domain, boxes)
+    limit = check_int("max_boxes", max_boxes, minimum=2)
+    model = discretize_partition(system, tree, run.samples, run.seed, sampling=o.sampling,
+                                 exit=o.exit, target_radius=o.target_radius, engine=o.engine,
+                                 quiet=True)
+    built = (time.perf_counter() - t0, tree.n_boxes, 0)
+    history: list[AdaptRound] = []
+    bar = progress(total=limit, desc="adaptive partition", unit="box", disable=check_bool(
+        "quiet", quiet))
+    bar.update(min(tree.n_boxes, limit))
+    try:
+        while True:
+            sol, step = _round(run, model, tree, limit, frac, built, len(history))
+            history.append(step.record)
+            if step.leaves.size == 0:
+                break
+            t0 = time.perf_counter()
+            ref = tree.refine(step.leaves, step.dims)
+            rb = refine_model(model, system, ref, target_radius=o.target_radius,
+                              engine=o.engine, quiet=True)
+            bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
+            tree, model = ref.partition, rb.model
+            built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)
+    finally:
+        bar.close()
+    return AdaptResult(model, sol, tree, tuple(history), time.perf_counter() - t_start)
+
+
+@dataclass(frozen=True)
+class _Run:
+    system: ControlledSystem
+    gamma: float
+    seed: int
+    samples: int
+    indicator: str
+    options: AdaptOptions
+
+
+@dataclass(frozen=True)
+class _Step:
+    record: AdaptRound
+    leaves: np.ndarray
+    dims: np.ndarray
+
+
+def _seed(seed: object) -> int:
+    s = check_seed(seed)
+    if s is None:
+        raise InputError("seed", seed, "Give an integer seed: an adaptive run is reproducible.")
+    return s
+
+
+def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
+           built: tuple[float, int, int], k: int) -> tuple[Solution, _Step]:
+    """Solve ``model``, estimate, and choose the leaves to bisect (none at ``limit``)."""
+    t0 = time.perf_counter()
+    sol = solve(model, run.gamma, run.options.solver)
+    t1 = time.perf_counter()
+    eta, name = None, ""
+    if tree.n_boxes < limit:
+        eta, name = _estimate(run, model, tree, sol)
+    leaves = dims = np.zeros(0, dtype=np.int64)
+    if eta is not None:
+        leaves, dims = _choose(run, model, tree, eta, fraction, limit)
+    t2 = time.perf_counter()
+    on = np.ones(model.n_boxes, dtype=bool)
+    on[model.target] = False
+    summary = (float("nan"),) * 3 if eta is None else (
+        float(eta[on].max()), float(eta[on].mean()), float(eta[on].sum()))
+    rec = AdaptRound(k, tree.n_boxes, str(sol.status), float(sol.objective), name, *summary,
+                     int(leaves.size), built[1], built[2],
+                     {"build": built[0], "solve": t1 - t0, "indicator": t2 - t1,
+                      "total": built[0] + t2 - t0})
+    return sol, _Step(rec, leaves, dims)
+
+
+def _estimate(run: _Run, model: TransferModel, tree: TreePartition, sol: Solution
+              ) -> tuple[np.ndarray | None, str]:
+    """The indicator of a certified solution, the Farkas vector of a proved infeasibility, or
+    nothing (a solve that neither solved nor proved anything: the run stops there)."""
+    if sol.ok:
+        return indicator(run.indicator, run.system, model, sol, tree, seed=run.seed,
+                         options=run.options), run.indicator
+    w = sol.farkas_vector
+    if w is not None and str(sol.status).startswith("infeasible"):
+        return np.maximum(np.asarray(w, dtype=float), 0.0), "farkas"
+    return None, ""
+
+
+def indicator(name: str, system: ControlledSystem, model: TransferModel, solution: Solution,
+              partition: TreePartition, *, seed: int = 0,
+              options: AdaptOptions | None = None) -> np.ndarray:
+    """``(N,)`` nonnegative indicator ``name`` (:data:`INDICATORS`) of a certified solution on
+    ``model`` (built on ``partition``), 0 on the target boxes; see the module docstring."""
+    o = options if options is not None else AdaptOptions()
+    check_choice("indicator", name, INDICATORS)
+    if not solution.ok or solution.V is None:
+        raise InputError("solution", str(solution.status), "Pass a certified solution (the "
+                         "indicators read its value function and policy).",
+                         problem="no certified solution")
+    if name == "measure":
+        eta = np.asarray(solution.mu, dtype=float).copy()
+    elif name == "failures":
+        res = simulate(system, model, solution, samples_per_box=o.sim_samples,
+                       steps=o.sim_steps, seed=seed, target_radius=o.target_radius,
+                       exit="exit" if o.exit == "exit" else "saturate", engine=o.engine,
+                       quiet=True)
+        eta = (1.0 - res.attracted_by_box) * model.m
+    else:
+        eta = _pointwise(name, system, model, solution, partition, seed, o)
+    eta[model.target] = 0.0
+    return eta
+
+
+def _pointwise(name: str, system: ControlledSystem, model: TransferModel, sol: Solution,
+               tree: TreePartition, seed: int, o: AdaptOptions) -> np.ndarray:
+    """The ``"residual"`` (fresh points) and ``"spread"`` (the build's own points)
+    indicators, over chunks of boxes."""
+    N, L = tree.n_boxes, system.noise.n_values
+    S = o.test_points if name == "residual" else int(model.params["samples_per_box"])
+    pts_seed = _fresh_seed(seed) if name == "residual" else seed
+    V = np.asarray(sol.V, dtype=float)
+    u = np.asarray(system.controls, dtype=float)
+    span = u.max(axis=0) - u.min(axis=0)
+    span[span == 0] = 1.0
+    eta = np.zeros(N)
+    per = max(1, _CHUNK_POINTS // (S * L))
+    for lo in range(0, N, per):
+        idx = np.arange(lo, min(lo + per, N))
+        pts = tree.points_of(idx, S, o.sampling, pts_seed)
+        Q = _q_values(system, tree, V, pts, sol.gamma, o)
+        if name == "residual":
+            eta[idx] = np.max(np.abs(Q.min(axis=2) - V[idx][:, None]), axis=1)
+        else:
+            best = u[np.argmin(Q, axis=2)]  # (n, S, d); ties to the smallest index
+            eta[idx] = np.max((best.max(axis=1) - best.min(axis=1)) / span, axis=1)
+    return eta
+
+
+def _fresh_seed(seed: int) -> int:
+    """The seed of the test points: a stream independent of the build's ``seed``."""
+    return int(np.random.SeedSequence([seed, 23]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def _q_values(system: ControlledSystem, tree: TreePartition, V: np.ndarray, pts: np.ndarray,
+              gamma: float, o: AdaptOptions) -> np.ndarray:
+    """``(n, S, M)``: ``Q(x, a) = E_xi c(x, u^a, xi) + gamma E_xi V(box of f(x, u^a, xi))`` at
+    the points ``pts[k, s]`` (an image lost under ``exit="exit"`` adds no value, as the
+    model's rows lose its mass)."""
+    n, S, q = pts.shape
+    noise = system.noise
+    L = noise.n_values
+    X = np.tile(pts.reshape(n * S, q), (L, 1))
+    XI = np.repeat(noise.values, n * S, axis=0)
+    probs = np.asarray(noise.probs, dtype=float)
+    Q = np.empty((n, S, system.n_controls))
+    for a in range(system.n_controls):
+        idx = point_boxes(system, tree, pts, a, engine=o.engine, exit=o.exit)  # (n, L, S)
+        Vn = np.where(idx >= 0, V[np.maximum(idx, 0)], 0.0)
+        ua = np.broadcast_to(system.controls[a], (X.shape[0], system.control_dim))
+        c = np.asarray(system.cost(X, ua, XI), dtype=float).reshape(L, n, S)
+        Q[:, :, a] = np.einsum("l,lns->ns", probs, c) + gamma * np.einsum("l,nls->ns", probs,
+                                                                         Vn)
+    return Q
+
+
+def _choose(run: _Run, model: TransferModel, tree: TreePartition, eta: np.ndarray,
+            fraction: float, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """The leaves to bisect and their dimensions: the target boxes wider than the
+    neighbourhood (along the dimension they exceed it most), then the worst ``fraction`` of
+    the others by ``eta`` (ties: the larger box, then the lower index; along the longest
+    dimension), at most ``limit - N`` in all (each bisection adds one box)."""
+    N = tree.n_boxes
+    budget = limit - N
+    can = tree.leaf_depth < MAX_DEPTH
+    forced, fdims = _oversized_target(run, model, tree)
+    keep = can[forced]
+    forced, fdims = forced[keep][:budget], fdims[keep][:budget]
+    score = np.where(can, eta, 0.0)
+    score[model.target] = 0.0
+    cand = np.flatnonzero(score > 0)
+    k = max(0, min(math.ceil(fraction * N), budget - forced.size, cand.size))
+    vol = tree.volumes()
+    order = np.lexsort((cand, -vol[cand], -score[cand]))
+    picked = cand[order[:k]]
+    leaves = np.concatenate([forced, picked]).astype(np.int64)
+    dims = np.concatenate([fdims, _longest(tree, picked)]).astype(np.int64)
+    order = np.argsort(leaves, kind="stable")
+    return leaves[order], dims[order]
+
+
+def _oversized_target(run: _Run, model: TransferModel, tree: TreePartition
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Target boxes wider than ``2 * target_radius`` in some dimension, and the dimension of
+    each that exceeds it most (none without a radius)."""
+    r = check_radius(run.options.target_radius, tree.dim)
+    if r is None:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    lo, hi = tree.bounds()
+    t = model.target
+    with np.errstate(divide="ignore"):
+        over = (hi[t] - lo[t]) / (2 * r)
+    wide = np.any(over > 1, axis=1)
+    return t[wide].astype(np.int64), np.argmax(over[wide], axis=1).astype(np.int64)
+
+
+def _longest(tree: TreePartition, leaves: np.ndarray) -> np.ndarray:
+    """The dimension of each leaf that is longest relative to the domain's span (ties to the
+    lower dimension)."""
+    if leaves.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo, hi = tree.bounds()
+    rel = (hi[leaves] - lo[leaves]) / (tree.upper - tree.lower)
+    return np.argmax(rel, axis=1).astype(np.int64)
