@@ -409,3 +409,31 @@ def test_the_polish_of_a_zero_vector_divides_by_nothing():
         warnings.simplefilter("error")
         lower, w = polished_lower_bound(mdp, np.zeros(mdp.n))
     assert lower == 0.0 and not np.any(w)
+
+
+def test_where_pruning_falls_short_the_polish_gives_the_lower_bound(monkeypatch):
+    """With the pruned bound forced to nothing (as where the vector's small entries are too
+    inaccurate to prune), the greedy method's lower end comes from the polish: still a proved
+    bound within tol of rho* (brute force), and a Farkas vector that says so."""
+    from lmcontrol.mdp import spectral
+
+    _, mdp, rho, _ = _small(*SMALL[0])
+    monkeypatch.setattr(spectral, "pruned_lower_bound", lambda mdp, v, target: (0.0, v))
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9)
+    assert sr.converged and sr.lower <= rho * (1 + 1e-12) <= sr.upper * (1 + 2e-12)
+    low = mdp.products(sr.w).min(axis=0)
+    pos = sr.w > 0
+    assert np.all(low[pos] >= sr.lower * sr.w[pos] * (1 - 1e-12))
+
+
+def test_spectral_results_and_options_are_frozen():
+    import dataclasses
+
+    from lmcontrol.mdp.spectral import SpectralOptions, min_spectral_radius
+
+    _, mdp, _, _ = _small(*SMALL[2])
+    sr = min_spectral_radius(mdp, tol=1e-9)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sr.lower = 0.0  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        SpectralOptions().coarse = 1.0  # type: ignore[misc]
