@@ -255,40 +255,38 @@ class RestrictedMDP:
     def _min_q(self, G: np.ndarray | None, V: np.ndarray, gamma: float
                ) -> tuple[np.ndarray, np.ndarray]:
         """``(u, min_a G[a] + gamma P^1_a V)`` (``G`` None: no costs), ties to the smallest
-        index: compiled where numba is, control by control on :attr:`stacked`'s rows (no copy of
-        the nonzeros), else numpy on the ``(M, n)`` Q-values."""
+        index: where numba is, one compiled parallel pass over :attr:`stacked`'s rows (as one
+        "control" of ``M n`` rows: no copy of the nonzeros) gives every Q-value, then the first
+        minimizer per box as the compiled sweep takes it; else numpy on the Q-values."""
         from .. import kernels
 
         if not kernels.numba_available():
             Q = gamma * self.products(V) if G is None else G + gamma * self.products(V)
             u = np.argmin(Q, axis=0).astype(np.int64)
             return u, Q[u, np.arange(self.n)]
+        costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
+        fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
+        assert fast is not None
+        Q = fast[0].reshape(self.M, self.n)
         best = np.full(self.n, np.inf)
         u = np.zeros(self.n, dtype=np.int64)
-        zero = np.zeros((1, self.n))
-        for a, rows in enumerate(self._sweep_rows):
-            fast = kernels.bellman_sweep(rows, zero if G is None else G[a:a + 1], V, gamma)
-            assert fast is not None
-            better = fast[0] < best  # strict: the first minimizer, as the compiled sweep
-            best[better] = fast[0][better]
-            u[better] = a
+        for a in range(self.M):
+            better = Q[a] < best  # strict: the first minimizer, as the compiled sweep
+            np.copyto(best, Q[a], where=better)
+            np.copyto(u, a, where=better)
         return u, best
 
     @cached_property
-    def _sweep_rows(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
-        """Per control the CSR arrays ``(indptr, indices, data)`` of :func:`kernels.bellman_sweep
-        <lmcontrol.kernels.bellman_sweep>` with one control: ``indptr`` the control's row
-        pointers into the whole stacked arrays (unsigned, 8 bytes a row), ``indices`` and
-        ``data`` the stacked arrays themselves (the indices seen as unsigned: the same bytes)."""
+    def _sweep_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The CSR arrays ``(indptr, indices, data)`` of :attr:`stacked` as
+        :func:`kernels.bellman_sweep <lmcontrol.kernels.bellman_sweep>` reads them: ``indptr``
+        unsigned 64-bit (8 bytes a row; a copy where it is 32-bit), ``indices`` seen as
+        unsigned (the same bytes), ``data`` itself."""
         ip = self.stacked.indptr
         unsigned = np.uint32 if self.stacked.indices.dtype == np.int32 else np.uint64
-        indices = self.stacked.indices.view(unsigned)
-        out = []
-        for a in range(self.M):
-            ptr = ip[a * self.n:(a + 1) * self.n + 1].astype(np.uint64)
-            ptr.setflags(write=False)
-            out.append((ptr, indices, self.stacked.data))
-        return tuple(out)
+        ptr = ip.view(np.uint64) if ip.dtype == np.int64 else ip.astype(np.uint64)
+        ptr.setflags(write=False)
+        return ptr, self.stacked.indices.view(unsigned), self.stacked.data
 
     def reduced_costs(self, V: np.ndarray, gamma: float) -> np.ndarray:
         """``(M, n)`` slacks ``s^a = G^a + gamma P^1_a V - V`` (``>= 0``: V is dual feasible)."""
