@@ -6,16 +6,19 @@ and repeats, until ``max_boxes``:
 
 1. solve at ``gamma`` (certified policy iteration by default);
 2. estimate a nonnegative indicator per box from the certified solution (:data:`INDICATORS`),
-   or, where the partition is infeasible at ``gamma``, take the verified Farkas vector
-   (:attr:`lmcontrol.Solution.farkas_vector`: its weight lies on the boxes that cannot yet be
-   stabilized);
+   or, where the partition is infeasible at ``gamma``, the verified Farkas vector times the
+   box measure, ``w_i m_i`` (:attr:`lmcontrol.Solution.farkas_vector`: its weight lies on the
+   boxes that cannot yet be stabilized; times m_i, so that of two boxes of equal weight the
+   coarser is split first);
 3. bisect the worst ``fraction`` of the boxes, each along its longest dimension relative to the
    domain's span (ties to the lower dimension), and the target boxes that are wider than the
    target neighbourhood where one is given;
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
    boxes and of boxes with an image in a split box are built from their (unchanged) sample
    points, every other row is the old one renumbered; the result equals a fresh build of the
-   new partition bit for bit.
+   new partition bit for bit;
+5. solve the next round by policy iteration from the last policy (each box starting with the
+   control of the box it was cut from).
 
 The indicators, all computed from a certified solution (V, policy, mu) and the true map at
 sample points; on target boxes every indicator is 0 (the local law acts there):
@@ -45,6 +48,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -72,8 +76,9 @@ __all__ = ["adapt", "AdaptOptions", "AdaptRound", "AdaptResult", "INDICATORS",
 
 #: The a-posteriori indicators :func:`adapt` can refine by.
 INDICATORS = ("residual", "spread", "measure", "failures")
-#: The default, chosen by measurement (benchmarks/bench_adaptive.py, benchmarks/README.md).
-DEFAULT_INDICATOR = "residual"
+#: The default, chosen by measurement (benchmarks/bench_adaptive.py, benchmarks/README.md): on
+#: Case 2 at p = 0.5 it attracted the most states at the lowest closed-loop cost of the four.
+DEFAULT_INDICATOR = "measure"
 #: Points x (times noise values) evaluated at once by the point-wise indicators.
 _CHUNK_POINTS = 1 << 18
 
@@ -156,11 +161,17 @@ class AdaptResult:
     Attributes
     ----------
     model
-        The final model (on :attr:`partition`).
+        The model of the last round whose solution is certified (the last round where none
+        is).
     solution
         Its solution at ``gamma`` (certified where :attr:`ok`).
     partition
-        The final :class:`~lmcontrol.model.partition.TreePartition`.
+        Its :class:`~lmcontrol.model.partition.TreePartition`.
+    chosen
+        The round of :attr:`history` they are from (the last one unless a later refinement
+        was infeasible at ``gamma`` until ``max_boxes``).
+    final_partition
+        The partition of the last round (the same as :attr:`partition` where it is certified).
     history
         One :class:`AdaptRound` per solve.
     seconds
@@ -172,6 +183,8 @@ class AdaptResult:
     partition: TreePartition
     history: tuple[AdaptRound, ...]
     seconds: float
+    chosen: int = -1
+    final_partition: TreePartition | None = None
 
     @property
     def ok(self) -> bool:
@@ -181,7 +194,8 @@ class AdaptResult:
     def summary(self) -> str:
         """A line per round."""
         lines = [f"adaptive partition: {self.partition!r}, {len(self.history)} rounds, "
-                 f"{self.seconds:.3f} s; final status {self.solution.status}"]
+                 f"{self.seconds:.3f} s; status {self.solution.status} (round "
+                 f"{self.chosen % max(len(self.history), 1)})"]
         for r in self.history:
             lines.append(f"  round {r.round:2d}: {r.boxes:6d} boxes, {r.status:<12s} "
                          f"objective {r.objective:.6g}, refine {r.refined:5d} by "
@@ -232,7 +246,8 @@ def adapt(
     Returns
     -------
     AdaptResult
-        The final model, its solution, the partition and the history of rounds.
+        The last certified round's model, solution and partition (the last round's where no
+        round is certified), and the history of rounds.
     """
     t_start = time.perf_counter()
     o = options if options is not None else AdaptOptions()
@@ -249,14 +264,18 @@ def adapt(
                                  exit=o.exit, target_radius=o.target_radius, engine=o.engine,
                                  quiet=True)
     built = (time.perf_counter() - t0, tree.n_boxes, 0)
+    start: np.ndarray | None = None
     history: list[AdaptRound] = []
+    best: tuple[int, TransferModel, Solution, TreePartition] | None = None
     bar = progress(total=limit, desc="adaptive partition", unit="box", disable=check_bool(
         "quiet", quiet))
     bar.update(min(tree.n_boxes, limit))
     try:
         while True:
-            sol, step = _round(run, model, tree, limit, frac, built, len(history))
+            sol, step = _round(run, model, tree, limit, frac, built, len(history), start)
             history.append(step.record)
+            if sol.ok or best is None or not best[2].ok:
+                best = (len(history) - 1, model, sol, tree)
             if step.leaves.size == 0:
                 break
             t0 = time.perf_counter()
@@ -264,11 +283,16 @@ def adapt(
             rb = refine_model(model, system, ref, target_radius=o.target_radius,
                               engine=o.engine, quiet=True)
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
+            start = _warm_start(sol, ref.parent) if o.solver == "pi" else None
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)
     finally:
         bar.close()
-    return AdaptResult(model, sol, tree, tuple(history), time.perf_counter() - t_start)
+    assert best is not None  # the loop ran at least one round
+    last = tree
+    k, model, sol, tree = best
+    return AdaptResult(model, sol, tree, tuple(history), time.perf_counter() - t_start, k,
+                       last)
 
 
 @dataclass(frozen=True)
@@ -295,11 +319,23 @@ def _seed(seed: object) -> int:
     return s
 
 
+def _warm_start(sol: Solution, parent: np.ndarray) -> np.ndarray | None:
+    """Policy iteration's start on the refined model: every box takes the control of the box
+    it was cut from (control 0 where that was a target box); None after an unsolved round."""
+    if not sol.ok or sol.policy is None:
+        return None
+    p = np.asarray(sol.policy)[parent]
+    return np.where(p >= 0, p, 0).astype(np.int64)
+
+
 def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
-           built: tuple[float, int, int], k: int) -> tuple[Solution, _Step]:
-    """Solve ``model``, estimate, and choose the leaves to bisect (none at ``limit``)."""
+           built: tuple[float, int, int], k: int, start: np.ndarray | None = None
+           ) -> tuple[Solution, _Step]:
+    """Solve ``model`` (policy iteration from ``start`` where given), estimate, and choose
+    the leaves to bisect (none at ``limit``)."""
     t0 = time.perf_counter()
-    sol = solve(model, run.gamma, run.options.solver)
+    warm: dict[str, Any] = {} if start is None else {"start": start}
+    sol = solve(model, run.gamma, run.options.solver, **warm)
     t1 = time.perf_counter()
     eta, name = None, ""
     if tree.n_boxes < limit:
@@ -328,7 +364,7 @@ def _estimate(run: _Run, model: TransferModel, tree: TreePartition, sol: Solutio
                          options=run.options), run.indicator
     w = sol.farkas_vector
     if w is not None and str(sol.status).startswith("infeasible"):
-        return np.maximum(np.asarray(w, dtype=float), 0.0), "farkas"
+        return np.maximum(np.asarray(w, dtype=float), 0.0) * model.m, "farkas"
     return None, ""
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import lmcontrol as lmc
-from lmcontrol.adapt import INDICATORS, AdaptOptions, adapt, indicator
+from lmcontrol.adapt import DEFAULT_INDICATOR, INDICATORS, AdaptOptions, adapt, indicator
 from lmcontrol.errors import InputError
 from lmcontrol.model.partition import TreePartition, model_partition
 from lmcontrol.model.tree_build import discretize_partition
@@ -65,11 +65,12 @@ def test_every_round_is_certified_and_the_history_says_what_happened(run):
         assert r.status == "optimal" and np.isfinite(r.objective)
         assert set(r.seconds) == {"build", "solve", "indicator", "total"}
         assert r.seconds["total"] >= r.seconds["solve"] >= 0
-    assert [r.indicator for r in h[:-1]] == ["residual"] * (len(h) - 1)
+    assert [r.indicator for r in h[:-1]] == [DEFAULT_INDICATOR] * (len(h) - 1)
     assert h[0].indicator_max >= h[0].indicator_mean > 0
     sol = run.solution
     assert sol.ok and sol.certificate.ok and sol.certificate.bound.verified
-    assert sol.objective == h[-1].objective and run.ok
+    assert sol.options["start"] == "policy array"  # warm-started from the last round's policy
+    assert sol.objective == h[-1].objective and run.ok and run.chosen == len(h) - 1
     assert str(run.partition.n_boxes) in run.summary()
     # the final policy drives the true system through the tree's boxes
     res = lmc.simulate(case2(), run.model, sol, samples_per_box=1, steps=10, quiet=True)
@@ -87,7 +88,9 @@ def test_an_infeasible_start_is_refined_where_the_farkas_vector_lies():
     # the boxes split first are those where the verified Farkas vector weighs most
     base = discretize_partition(s, TreePartition.uniform(s.domain, 6), 5, 0, quiet=True)
     w = lmc.solve(base, 1.03, "pi").farkas_vector
-    assert w is not None and first.indicator_max == pytest.approx(w.max(), rel=1e-12)
+    eta = w * base.m  # the weight times the measure (equal boxes: the weight's order)
+    assert w is not None and first.indicator_max == pytest.approx(eta.max(), rel=1e-12)
+    assert r.chosen == len(r.history) - 1 and r.final_partition == r.partition
     one = adapt(s, max_boxes=36 + first.refined, **kw).partition
     split = np.unique(one.leaf_cell[one.leaf_depth > 0])
     assert split.size == first.refined and np.all(w[split] > 0)

@@ -1,0 +1,186 @@
+"""Adaptive partitions against uniform grids (issue 23's targets, the paper's Case 2 at p = 0.5
+and Case 1).
+
+For each case the script builds and solves uniform grids (70 x 70, 40 x 40 and the square grid
+with about as many boxes as the adaptive run ends with) and one :func:`lmcontrol.adapt.adapt`
+run per indicator from a 20 x 20 base (``--base``) to at most a third of 70 x 70's boxes, its
+target refined down to the 70 x 70 target's size (``--no-shrink-target``: the base's target).
+Every policy is simulated on the true system from one FIXED set of random initial states
+(uniform on the domain, ``--states`` of them, seeded by ``--state-seed``) for 100 steps; a
+state counts as attracted when it ends within one 70 x 70 box width of the equilibrium in every
+coordinate (periodic coordinates wrapped) and was never lost: the same set and the same rule
+for every partition, so the fractions are comparable. The closed-loop cost is the mean over the
+states of ``sum_t c(x_t, u(x_t))`` along the simulated trajectories (the commanded control).
+
+Targets (printed as met or missed): the adaptive partition with at most a third of 70 x 70's
+boxes attracts at least as many states as 70 x 70 (within 0.5 points) at no higher closed-loop
+cost; at equal boxes it attracts more than the uniform grid; the whole adaptive run takes at
+most twice the uniform build and solve of its final number of boxes.
+
+    python benchmarks/bench_adaptive.py                      # both cases, every indicator
+    python benchmarks/bench_adaptive.py --cases case2 --indicators residual
+    python benchmarks/bench_adaptive.py --quick              # a small smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+from common import RESULTS, machine, write_csv
+
+import lmcontrol as lmc
+from lmcontrol.adapt import INDICATORS, AdaptOptions, adapt
+
+CASES = {
+    "case2": ("Case 2, erasure p = 0.5", {"noise": "erasure", "p": 0.5}),
+    "case1": ("Case 1, damping sigma = 0.1", {"noise": "damping", "sigma": 0.1}),
+}
+#: The issue's reference grid and the tolerance of "as many states".
+REFERENCE, POINTS = 70, 0.5
+
+
+def attracted_and_cost(system, model, sol, x0, radius, steps):
+    """Fraction of the fixed states ``x0`` ending within ``radius`` of the equilibrium (never
+    lost), and the mean closed-loop cost along their trajectories."""
+    if not sol.ok:
+        return float("nan"), float("nan")
+    res = lmc.simulate(system, model, sol, steps=steps, seed=1, target_radius=radius,
+                       store_trajectories=x0.shape[0], initial_states=x0, quiet=True)
+    e = system.domain.difference(res.final_states, np.asarray(system.equilibrium))
+    ok = np.all(np.abs(e) <= radius, axis=1) & ~res.lost
+    law = lmc.controller(model, sol, system=system, target_radius=radius,
+                         allow_unproved=True)
+    traj = res.trajectories[np.argsort(res.trajectory_indices)]  # every state, in order
+    x = traj[:, :-1].reshape(-1, system.state_dim)
+    u = law(x)
+    c = system.cost(x, u, np.zeros((x.shape[0], system.noise.dim)))
+    return float(ok.mean()), float(np.asarray(c).reshape(traj.shape[0], -1).sum(axis=1).mean())
+
+
+def uniform(system, side, samples, gamma, seed):
+    """Build and solve the uniform ``side x side`` grid: model, solution, seconds."""
+    t0 = time.perf_counter()
+    model = lmc.discretize(system, boxes=(side, side), samples_per_box=samples, seed=seed,
+                           quiet=True)
+    sol = lmc.solve(model, gamma, "pi")
+    return model, sol, time.perf_counter() - t0
+
+
+def row(case, kind, boxes, sol, seconds, frac, cost, **extra):
+    return {"case": case, "kind": kind, "boxes": boxes, "status": str(sol.status),
+            "objective": float(sol.objective), "attracted_pct": 100 * frac,
+            "closed_loop_cost": cost, "seconds": seconds, **extra}
+
+
+def run_case(name, args, x0_seed):
+    title, kw = CASES[name]
+    s = lmc.systems.cart_pendulum(**kw)
+    dom = s.domain
+    radius = dom.span / REFERENCE
+    x0 = dom.lower + np.random.default_rng(x0_seed).random((args.states, s.state_dim)) * dom.span
+    cap = args.reference**2 // 3
+    print(f"\n{title}: {args.states} fixed initial states, {args.steps} steps; attracted = "
+          f"within {np.round(radius, 4).tolist()} of the equilibrium")
+    rows, ref = [], {}
+    for side in sorted({args.reference, args.small}):
+        m, sol, sec = uniform(s, side, args.samples, args.gamma, args.seed)
+        frac, cost = attracted_and_cost(s, m, sol, x0, radius, args.steps)
+        ref[side] = rows_append(rows, row(name, f"uniform {side}x{side}", m.n_boxes, sol, sec,
+                                          frac, cost))
+    for ind in args.indicators:
+        t0 = time.perf_counter()
+        r = adapt(s, boxes=args.base, max_boxes=cap, samples_per_box=args.samples,
+                  gamma=args.gamma, seed=args.seed, fraction=args.fraction, indicator=ind,
+                  quiet=True, options=AdaptOptions(
+                      target_radius=0.999 * radius if args.shrink_target else None))
+        sec = time.perf_counter() - t0
+        frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, args.steps)
+        side = max(2, round(math.sqrt(r.partition.n_boxes)))
+        um, usol, usec = uniform(s, side, args.samples, args.gamma, args.seed)
+        ufrac, ucost = attracted_and_cost(s, um, usol, x0, radius, args.steps)
+        rows_append(rows, row(name, f"uniform {side}x{side}", um.n_boxes, usol, usec, ufrac,
+                              ucost))
+        a = rows_append(rows, row(name, f"adaptive {ind}", r.partition.n_boxes, r.solution, sec,
+                                  frac, cost, rounds=len(r.history),
+                                  rebuilt=sum(h.rebuilt for h in r.history[1:]),
+                                  reused=sum(h.reused for h in r.history),
+                                  **{f"{k}_s": sum(h.seconds[k] for h in r.history)
+                                     for k in ("build", "solve", "indicator")}))
+        targets(a, ref[args.reference], ufrac, usec, side, cap)
+    return rows
+
+
+def rows_append(rows, r):
+    rows.append(r)
+    print(f"  {r['kind']:<22s} {r['boxes']:6d} boxes  {r['status']:<11s} attracted "
+          f"{r['attracted_pct']:6.2f} %  cost {r['closed_loop_cost']:10.4g}  "
+          f"{r['seconds']:8.2f} s" + (f"  ({r['rounds']} rounds, rows rebuilt {r['rebuilt']}, "
+                                      f"reused {r['reused']}; build {r['build_s']:.2f} s, "
+                                      f"solve {r['solve_s']:.2f} s, indicator "
+                                      f"{r['indicator_s']:.2f} s)" if "rounds" in r else ""))
+    return r
+
+
+def targets(a, ref, ufrac, usec, side, cap):
+    """Print the issue's three targets for one adaptive run as met or missed."""
+    def say(ok, text):
+        a.setdefault("targets", []).append("met" if ok else "missed")
+        print(f"    target {'MET' if ok else 'MISSED'}: {text}")
+
+    say(a["boxes"] <= cap and a["attracted_pct"] >= ref["attracted_pct"] - POINTS
+        and a["closed_loop_cost"] <= ref["closed_loop_cost"],
+        f"<= {cap} boxes ({a['boxes']}) attract >= {ref['attracted_pct']:.2f} - {POINTS} % "
+        f"({a['attracted_pct']:.2f} %) at cost <= {ref['closed_loop_cost']:.4g} "
+        f"({a['closed_loop_cost']:.4g})")
+    say(a["attracted_pct"] > 100 * ufrac,
+        f"more attracted than uniform {side}x{side} ({a['attracted_pct']:.2f} % vs "
+        f"{100 * ufrac:.2f} %)")
+    say(a["seconds"] <= 2 * usec, f"whole run {a['seconds']:.2f} s <= 2 x uniform build and "
+        f"solve {usec:.2f} s")
+    a["targets"] = " ".join(a["targets"])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=["case2", "case1"])
+    ap.add_argument("--indicators", nargs="+", choices=INDICATORS, default=list(INDICATORS))
+    ap.add_argument("--reference", type=int, default=REFERENCE)
+    ap.add_argument("--small", type=int, default=40)
+    ap.add_argument("--base", type=int, default=20)
+    ap.add_argument("--fraction", type=float, default=0.25)
+    ap.add_argument("--samples", type=int, default=10)
+    ap.add_argument("--gamma", type=float, default=1.05)
+    ap.add_argument("--states", type=int, default=3000)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--state-seed", type=int, default=2026)
+    ap.add_argument("--shrink-target", action=argparse.BooleanOptionalAction, default=True,
+                    help="refine the target down to one 70 x 70 box width "
+                    "(AdaptOptions.target_radius; default on)")
+    ap.add_argument("--quick", action="store_true", help="a small smoke run")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="folder for bench_adaptive.csv")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.cases, args.indicators, args.reference, args.small = ["case2"], ["residual"], 18, 10
+        args.base, args.samples, args.states, args.steps = 6, 4, 300, 40
+    print(machine())
+    rows = [r for name in args.cases for r in run_case(name, args, args.state_seed)]
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    print(f"wrote {write_csv(rows, args.out / 'bench_adaptive.csv', list(_fields(rows)))}")
+    return 0
+
+
+def _fields(rows):
+    seen = {}
+    for r in rows:
+        seen.update(dict.fromkeys(r))
+    return seen
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
