@@ -8,8 +8,8 @@ rule and an outward-rounded enclosure of ``G^a + gamma P^1_a V - V`` lose it. Me
 pendulum's Case 1 at 150 x 150 and 0.99 gamma_max: 104 boxes kept a control whose twin costs
 less, and the verified bound's lambda fell to 4e-4.
 
-This module finds the twins once per chain (a hash of each row, then an exact comparison of
-the candidate pairs: a twin is never claimed that is not one), so that
+This module finds the twins once per chain (a 64-bit hash of each row, then an exact
+comparison of the candidate pairs, so a twin is never claimed that is not one), so that
 
 * policy iteration never keeps a control whose twin is cheaper (:func:`dominated`), and
 * the verified bound takes a twin's reduced cost as the exact cost difference
@@ -17,6 +17,9 @@ the candidate pairs: a twin is never claimed that is not one), so that
 """
 
 from __future__ import annotations
+
+from collections.abc import Iterator
+from weakref import WeakKeyDictionary
 
 import numpy as np
 import scipy.sparse as sp
@@ -35,55 +38,101 @@ def twin_of(mdp: RestrictedMDP) -> np.ndarray:
 
     Two controls are twins at box j exactly when their entries agree: ``twin_of[a, j] ==
     twin_of[b, j]``. Only verified pairs are reported (rows that hash alike but differ, or
-    that agree up to stored zeros, are left apart, which is always safe)."""
+    that agree up to stored zeros, are left apart, which is always safe). Made once per
+    chain (read-only)."""
+    kept = _KEPT.get(mdp)
+    if kept is not None:
+        return kept
+    twin = _twins(mdp)
+    twin.setflags(write=False)
+    _KEPT[mdp] = twin
+    return twin
+
+
+#: Each chain's twins, made once (policy iteration and the verified bound both ask), kept as
+#: long as the chain lives.
+_KEPT: WeakKeyDictionary[RestrictedMDP, np.ndarray] = WeakKeyDictionary()
+
+
+def _twins(mdp: RestrictedMDP) -> np.ndarray:
+    """Control by control, against every smaller control: boxes whose rows have equal length
+    and hash are compared entry by entry; the first (smallest) match is the twin. Memory: the
+    ``(M, n)`` hashes and the result, and vectors of n."""
     M, n = mdp.M, mdp.n
     S = mdp.stacked
-    rows = M * n
     twin = np.tile(np.arange(M, dtype=np.int64)[:, None], (1, n))
-    if rows == 0 or M == 1:
+    if M * n == 0 or M == 1:
         return twin
-    indptr = np.asarray(S.indptr, dtype=np.int64)
-    box, ctrl = np.arange(rows) % n, np.arange(rows) // n
-    keys = (np.diff(indptr), _row_hash(S, indptr), box)
-    pending = np.arange(rows)
-    while pending.size > 1:
-        # group the unresolved rows by (box, length, hash); each group's first (smallest
-        # control) is compared with the others, entry by entry
-        order = pending[np.lexsort(tuple(k[pending] for k in (ctrl, *keys)))]
-        k = np.stack([key[order] for key in keys])
-        new = np.ones(order.size, dtype=bool)
-        new[1:] = np.any(k[:, 1:] != k[:, :-1], axis=0)
-        first = order[np.maximum.accumulate(np.where(new, np.arange(order.size), 0))]
-        r, f = order[~new], first[~new]
-        same = _rows_equal(S, indptr, r, f)
-        twin[ctrl[r[same]], box[r[same]]] = ctrl[f[same]]
-        pending = r[~same]  # equal hashes, different rows: grouped again among themselves
+    indptr = S.indptr
+    h = _row_hash(S, indptr).reshape(M, n)
+    boxes = np.arange(n)
+
+    def length(a: int) -> np.ndarray:
+        return np.diff(indptr[a * n:(a + 1) * n + 1])
+
+    for a in range(1, M):
+        open_ = np.ones(n, dtype=bool)
+        la = length(a)
+        for b in range(a):
+            j = boxes[open_ & (h[a] == h[b]) & (la == length(b))]
+            if j.size:
+                j = j[_rows_equal(S, indptr, a * n + j, b * n + j)]
+                twin[a, j] = b
+                open_[j] = False
     return twin
+
+
+#: Stored entries hashed or compared at a time: the temporaries stay a few MiB, never a copy
+#: of the stacked matrix's nonzeros.
+CHUNK = 2**16
+
+
+def _spans(ends: np.ndarray) -> Iterator[tuple[int, int]]:
+    """Consecutive item spans ``[i0, i1)`` of about :data:`CHUNK` entries each (at least one
+    item), for items whose entries end at the cumulative counts ``ends``."""
+    i0, size = 0, ends.size
+    while i0 < size:
+        start = int(ends[i0 - 1]) if i0 else 0
+        i1 = min(size, max(i0 + 1, int(np.searchsorted(ends, start + CHUNK, side="right"))))
+        yield i0, i1
+        i0 = i1
 
 
 def _row_hash(S: sp.csr_matrix, indptr: np.ndarray) -> np.ndarray:
     """A 64-bit hash of each stacked row's entries (every bit of every value and column
-    counts; integer arithmetic wraps): equal rows hash equal."""
+    counts; integer arithmetic wraps): equal rows hash equal. Row spans of about
+    :data:`CHUNK` entries at a time."""
     rng = np.random.default_rng(_HASH_SEED)
     mix = rng.integers(1, 2**63, size=2, dtype=np.uint64) | np.uint64(1)
-    bits = np.ascontiguousarray(S.data, dtype=np.float64).view(np.uint64)
-    with np.errstate(over="ignore"):
-        term = bits * mix[0] + (S.indices.astype(np.uint64) + np.uint64(1)) * mix[1]
-        term ^= term >> np.uint64(29)
-        csum = np.concatenate(([np.uint64(0)], np.cumsum(term, dtype=np.uint64)))
-        return csum[indptr[1:]] - csum[indptr[:-1]]
+    out = np.empty(indptr.size - 1, dtype=np.uint64)
+    for r0, r1 in _spans(indptr[1:]):
+        lo, hi = int(indptr[r0]), int(indptr[r1])
+        bits = np.ascontiguousarray(S.data[lo:hi], dtype=np.float64).view(np.uint64)
+        with np.errstate(over="ignore"):
+            term = bits * mix[0] + (S.indices[lo:hi].astype(np.uint64) + np.uint64(1)) * mix[1]
+            term ^= term >> np.uint64(29)
+            csum = np.concatenate(([np.uint64(0)], np.cumsum(term, dtype=np.uint64)))
+        at = indptr[r0:r1 + 1] - lo
+        out[r0:r1] = csum[at[1:]] - csum[at[:-1]]
+    return out
 
 
-def _rows_equal(S: sp.csr_matrix, indptr: np.ndarray, r: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """Whether stacked rows ``r[i]`` and ``f[i]`` (of equal length) store the same entries."""
+def _rows_equal(S: sp.csr_matrix, indptr: np.ndarray, r: np.ndarray, f: np.ndarray
+                ) -> np.ndarray:
+    """Whether stacked rows ``r[i]`` and ``f[i]`` (of equal length) store the same entries
+    (pairs compared in batches of about :data:`CHUNK` entries)."""
     k = indptr[r + 1] - indptr[r]
-    if not k.sum():
-        return np.ones(r.size, dtype=bool)
-    pair = np.repeat(np.arange(r.size), k)
-    step = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
-    a, b = indptr[r][pair] + step, indptr[f][pair] + step
-    bad = (S.indices[a] != S.indices[b]) | (S.data[a] != S.data[b])
-    return np.bincount(pair[bad], minlength=r.size) == 0
+    out = np.ones(r.size, dtype=bool)
+    for i0, i1 in _spans(np.cumsum(k)):
+        kk = k[i0:i1]
+        if not kk.sum():
+            continue
+        pair = np.repeat(np.arange(i1 - i0), kk)
+        step = np.arange(int(kk.sum())) - np.repeat(np.cumsum(kk) - kk, kk)
+        ia, ib = indptr[r[i0:i1]][pair] + step, indptr[f[i0:i1]][pair] + step
+        bad = (S.indices[ia] != S.indices[ib]) | (S.data[ia] != S.data[ib])
+        out[i0:i1] = np.bincount(pair[bad], minlength=i1 - i0) == 0
+    return out
 
 
 def dominated(mdp: RestrictedMDP, twin: np.ndarray | None = None) -> np.ndarray:
