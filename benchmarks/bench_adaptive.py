@@ -2,7 +2,7 @@
 and Case 1).
 
 For each case the script builds and solves uniform grids (70 x 70, 40 x 40 and the square grid
-with about as many boxes as the adaptive run ends with) and one :func:`lmcontrol.adapt.adapt`
+with about as many boxes as the adaptive run ends with) and one :func:`lmcontrol.adaptive.adapt`
 run per indicator from a 20 x 20 base (``--base``) to at most a third of 70 x 70's boxes, its
 target refined down to the 70 x 70 target's size (``--no-shrink-target``: the base's target).
 Every policy is simulated on the true system from one FIXED set of random initial states
@@ -34,7 +34,7 @@ import numpy as np
 from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
-from lmcontrol.adapt import INDICATORS, AdaptOptions, adapt
+from lmcontrol.adaptive import INDICATORS, AdaptOptions, adapt
 
 CASES = {
     "case2": ("Case 2, erasure p = 0.5", {"noise": "erasure", "p": 0.5}),

@@ -21,6 +21,7 @@ from typing import Any
 
 # .progress imports tqdm.auto once, without its notebook warning "IProgress not found"
 from . import errors, mdp, progress, systems  # noqa: F401
+from .adaptive import adapt
 from .control import controller, lqr_gain
 from .mdp import Certificate, GammaMax, certify, certify_policy, gamma_max
 from .model import BoxGrid, Domain, TransferModel, discretize
@@ -45,6 +46,7 @@ __all__ = [
     "Status",
     "TransferModel",
     "__version__",
+    "adapt",
     "available_solvers",
     "certify",
     "certify_policy",

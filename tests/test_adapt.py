@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import lmcontrol as lmc
-from lmcontrol.adapt import DEFAULT_INDICATOR, INDICATORS, AdaptOptions, adapt, indicator
+from lmcontrol.adaptive import DEFAULT_INDICATOR, INDICATORS, AdaptOptions, adapt, indicator
 from lmcontrol.errors import InputError
 from lmcontrol.model.partition import TreePartition, model_partition
 from lmcontrol.model.tree_build import discretize_partition
@@ -114,7 +114,7 @@ def test_the_residual_vanishes_on_average_over_the_builds_own_points(run):
     """At the build's sample points, the box average of Q(x, a) is G^a + gamma P^a V: for the
     policy's control it is V (the value equation), so the Bellman residual has its meaning
     only on fresh points: there it is not zero."""
-    from lmcontrol.adapt import _q_values
+    from lmcontrol.adaptive import _q_values
 
     s, m, sol, t = case2(), run.model, run.solution, run.partition
     boxes = np.setdiff1d(np.arange(t.n_boxes), m.target)[:30]

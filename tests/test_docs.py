@@ -61,7 +61,7 @@ API_NAMES = [
 #: API.md names that the package does not have yet (other issues add them). Each gets its page
 #: automatically once it exists (the API pages are generated from ``__all__``); until then it
 #: must be absent from the package, not merely undocumented.
-PENDING = {"lmcontrol.adapt"}  # issue 23
+PENDING: set[str] = set()  # every API.md name exists (lmcontrol.adapt: issue 23)
 #: Console lines of the guide that are not examples: installing and building the docs.
 NOT_RUN = ("python -m pip install", "python -m sphinx")
 

@@ -31,7 +31,7 @@ LAYERS = [
     ("lmcontrol.solution", "lmcontrol.lp", "lmcontrol.solvers"),
     ("lmcontrol.io",),
     ("lmcontrol.control", "lmcontrol.simulate", "lmcontrol.plotting"),
-    ("lmcontrol.adapt",),  # solves, simulates and rebuilds: above all it drives
+    ("lmcontrol.adaptive",),  # solves, simulates and rebuilds: above all it drives
     ("lmcontrol.apps",),
 ]
 HEAVY = ("cvxpy", "highspy", "pandas", "matplotlib", "ortools", "clarabel", "osqp", "scs")

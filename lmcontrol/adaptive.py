@@ -60,7 +60,7 @@ from .model.tree_build import discretize_partition, point_boxes, refine_model
 from .progress import progress
 from .simulate import simulate
 from .solution import Solution
-from .solvers import solve
+from .solvers.solve import solve
 from .validation import (
     check_bool,
     check_choice,
