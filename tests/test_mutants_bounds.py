@@ -437,3 +437,31 @@ def test_spectral_results_and_options_are_frozen():
         sr.lower = 0.0  # type: ignore[misc]
     with pytest.raises(dataclasses.FrozenInstanceError):
         SpectralOptions().coarse = 1.0  # type: ignore[misc]
+
+
+def test_pruning_proves_its_target_or_returns_nothing():
+    """The Perron vector of an optimal closed loop (dense numpy) with junk (0.05) on the box
+    outside its support: that box's ratio is low, and pruning to 0.99 rho* drops it and only
+    it, leaving w with min_a P^1_a w >= target w on its support: a bound of at least the
+    target and at most rho* (brute force). Above rho* no nonnegative vector proves the target
+    (Collatz-Wielandt), and pruning returns nothing: (0, v)."""
+    from lmcontrol.mdp.spectral import min_spectral_radius, pruned_lower_bound
+
+    _, mdp, rho, _ = _small(0, 9, 2)
+    sr = min_spectral_radius(mdp, tol=1e-12)
+    vals, vecs = np.linalg.eig(mdp.closed_loop(sr.policy).toarray())
+    v = np.abs(np.real(vecs[:, np.argmax(np.abs(vals))]))
+    v /= v.max()
+    junk = v <= 1e-12
+    assert junk.sum() == 1
+    u = np.where(junk, 0.05, v)
+    assert farkas.farkas_lower_bound(mdp, u) < 0.9 * rho  # the junk spoils the plain bound
+    target = 0.99 * rho
+    lower, w = pruned_lower_bound(mdp, u, target)
+    assert target <= lower <= rho * (1 + 1e-12)
+    np.testing.assert_array_equal(w, np.where(junk, 0.0, u))
+    low = mdp.products(w).min(axis=0)
+    pos = w > 0
+    assert np.all(low[pos] >= target * w[pos])
+    lower, back = pruned_lower_bound(mdp, u, 1.01 * rho)
+    assert lower == 0.0 and back is u
