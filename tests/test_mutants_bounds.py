@@ -305,8 +305,35 @@ def test_decide_gamma_at_the_ends_of_the_bracket(case):
     assert low.lower == sr.lower and low.decided == Decision.INFEASIBLE
     high = min_spectral_radius(mdp, tol=1e-9, decide_gamma=at_upper)
     assert high.upper == sr.upper and high.decided != Decision.FEASIBLE
+    if at_upper * sr.lower < 1.0:  # inside the bracket's gap: neither end is proved
+        assert high.decided == Decision.UNKNOWN
     below = min_spectral_radius(mdp, tol=1e-9, decide_gamma=float(np.nextafter(at_upper, 0)))
     assert below.decided == Decision.FEASIBLE
+
+
+@pytest.mark.parametrize("case", SMALL)
+def test_a_bracket_wider_than_its_tolerance_is_not_called_converged(case):
+    """At tol = 1e-16 the proved bracket (a relative 2e-16 to 4e-16 wide here, the lower
+    bound at its rounding floor) is wider than asked: not converged, and said so; every
+    converged bracket is within ``(1 + tol) lower``. Both ends still hold rho* (brute force)."""
+    from lmcontrol.mdp.spectral import min_spectral_radius
+
+    _, mdp, rho, _ = _small(*case)
+    for tol in (1e-16, 1e-9):
+        sr = min_spectral_radius(mdp, tol=tol)
+        assert sr.lower <= rho * (1 + 1e-12) and sr.upper >= rho * (1 - 1e-12)
+        assert sr.converged == (sr.upper <= (1 + tol) * sr.lower)
+        assert sr.converged or "short of the upper" in sr.message
+
+
+def test_a_run_stopped_by_its_time_limit_says_so():
+    from lmcontrol.mdp.spectral import Decision, min_spectral_radius
+
+    _, mdp, _, _ = _small(*SMALL[0])
+    sr = min_spectral_radius(mdp, tol=1e-9, time_limit=1e-9, decide_gamma=1.5)
+    assert sr.hit_time_limit and sr.message == "time limit reached"
+    assert not sr.converged and sr.decided == Decision.UNKNOWN
+    assert not min_spectral_radius(mdp, tol=1e-9).hit_time_limit
 
 
 # ----------------------------------------------------------------------------- gamma.py
