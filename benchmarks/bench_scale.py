@@ -47,7 +47,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
+from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, rss_mib, write_csv
 
 STAGES = ("build", "restrict", "solve", "certificate", "simulation")
 FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "bytes_per_nnz", "predicted_MiB",
@@ -56,18 +56,6 @@ FIELDS = ("boxes", "N", "stage", "seconds", "peak_rss_MiB", "bytes_per_nnz", "pr
 TARGET = {"boxes": 1000, "seconds": 600.0, "peak_GiB": 12.0}
 #: The memory guard's predictions must lie within this share of the measured peaks.
 GUARD_TOL = 0.25
-
-
-def rss_mib() -> float:
-    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return 0.0
 
 
 def child(n: int, args: argparse.Namespace) -> list[dict]:

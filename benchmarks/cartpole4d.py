@@ -46,7 +46,7 @@ import sys
 import time
 from pathlib import Path
 
-from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, write_csv
+from common import RESULTS, machine, peak_rss_mib, reset_peak_rss, rss_mib, write_csv
 
 FIELDS = ("grid", "N", "noise", "substeps", "nnz", "target_boxes", "build_s", "solve_s",
           "solve_detail", "certified", "sim_s", "sim_states", "attracted_10s", "attracted_20s",
@@ -57,18 +57,6 @@ ORIGIN = (0.1, 0.1, 0.05, 0.1)
 #: Issue 21's target: a grid of at least this many boxes built, solved (certified) and
 #: simulated within these.
 TARGET = {"boxes": 1_000_000, "seconds": 900.0, "peak_GiB": 12.0}
-
-
-def rss_mib() -> float:
-    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return 0.0
 
 
 def verdict(row: dict) -> str:

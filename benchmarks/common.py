@@ -40,6 +40,18 @@ def reset_peak_rss() -> bool:
         return False
 
 
+def rss_mib() -> float:
+    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
 def peak_rss_mib() -> float:
     """This process's peak resident memory in MiB since start (or since :func:`reset_peak_rss`)."""
     try:

@@ -190,6 +190,20 @@ class Domain:
         return np.all(inside | self.periodic, axis=-1)
 
 
+def neighbourhood(equilibrium: np.ndarray | Sequence[float],
+                  radius: float | Sequence[float] | np.ndarray | None, dim: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(x0 - r, x0 + r)``: the target neighbourhood of a partition of ``dim`` dimensions
+    (``radius=None``: the point itself), validated (the one rule for every partition)."""
+    x0 = np.atleast_1d(np.asarray(equilibrium, dtype=float))
+    if x0.shape != (dim,):
+        raise InputError("equilibrium", x0, f"Give {dim} coordinates.")
+    r = check_radius(radius, dim)
+    if r is None:
+        r = np.zeros(dim)
+    return x0 - r, x0 + r
+
+
 @dataclass(frozen=True, eq=False, init=False)
 class BoxGrid:
     """A regular grid of boxes over ``[lower, upper]`` with ``shape[k]`` boxes along dimension k.
@@ -412,13 +426,7 @@ class BoxGrid:
 
         With ``radius=None`` these are the boxes whose closure contains the equilibrium.
         """
-        x0 = np.atleast_1d(np.asarray(equilibrium, dtype=float))
-        if x0.shape != (self.dim,):
-            raise InputError("equilibrium", x0, f"Give {self.dim} coordinates.")
-        r = check_radius(radius, self.dim)
-        if r is None:
-            r = np.zeros(self.dim)
-        return self.boxes_meeting(x0 - r, x0 + r)
+        return self.boxes_meeting(*neighbourhood(equilibrium, radius, self.dim))
 
     # ------------------------------------------------------------------ sample points
     def sample_points(

@@ -34,8 +34,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..io.container import array_text, text_array
-from ..validation import check_int, check_radius, check_seed
-from .grid import BoxGrid, Domain, check_exit
+from ..validation import check_int, check_seed
+from .grid import BoxGrid, Domain, check_exit, neighbourhood
 
 __all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "MAX_DEPTH",
            "model_partition", "tree_to_json", "tree_from_json"]
@@ -500,13 +500,7 @@ class TreePartition:
                      radius: float | Sequence[float] | np.ndarray | None = None) -> np.ndarray:
         """The target D_N: boxes meeting ``equilibrium +- radius`` (see
         :meth:`BoxGrid.target_boxes`)."""
-        x0 = np.atleast_1d(np.asarray(equilibrium, dtype=float))
-        if x0.shape != (self.dim,):
-            raise InputError("equilibrium", x0, f"Give {self.dim} coordinates.")
-        r = check_radius(radius, self.dim)
-        if r is None:
-            r = np.zeros(self.dim)
-        return self.boxes_meeting(x0 - r, x0 + r)
+        return self.boxes_meeting(*neighbourhood(equilibrium, radius, self.dim))
 
     # ------------------------------------------------------------------ sample points
     def sample_points(self, samples_per_box: int | Sequence[int], method: str = "random",
