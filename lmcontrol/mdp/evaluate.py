@@ -34,7 +34,7 @@ from ..model.policy import full_policy
 from ..model.transfer import TransferModel
 from ..validation import check_gamma
 from .graph import is_nilpotent
-from .linsolve import METHODS, ClosedLoopSystem
+from .linsolve import METHODS, PROOF_STEPS, ClosedLoopSystem
 from .restricted import RestrictedMDP, restrict
 
 __all__ = ["Evaluation", "evaluate", "PolicyEvaluation", "evaluate_policy"]
@@ -189,10 +189,6 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
     return Evaluation(u, gamma, V, mu, True, bound, "", solver, system.iterations, system)
 
 
-#: Inverse-iteration steps :func:`_transience_bound` takes at most after mu's own bound.
-PROOF_STEPS = 8
-
-
 def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> float:
     """The best Collatz-Wielandt bound on ``rho(gamma P_u)`` from mu and, where mu's does not
     prove transience, from inverse-iteration vectors ``x_k = (I - gamma P_u')^{-k} 1``.
@@ -213,11 +209,14 @@ def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> 
     krylov = system.iterative and not system.factored
     # one step by BiCGSTAB (each costs hundreds of products), up to PROOF_STEPS by the LU
     # (a triangular solve each, once factored)
+    nilpotent: bool | None = None  # decided once, where needed
     for k in range((1 if krylov else PROOF_STEPS) if system.n else 0):
         if bound < 1.0:
             break
-        if k == 1 and is_nilpotent(system.Pu):
-            return 0.0
+        if k == 1:
+            nilpotent = is_nilpotent(system.Pu)
+            if nilpotent:
+                return 0.0
         try:
             x = system.krylov(b, trans=True) if krylov else system.lu(b, refine, trans=True)
         except RuntimeError:
@@ -226,7 +225,7 @@ def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> 
             break
         bound = min(bound, _collatz_wielandt(B, x))
         b = x / x.max()
-    if not bound < 1.0 and is_nilpotent(system.Pu):
+    if not bound < 1.0 and (is_nilpotent(system.Pu) if nilpotent is None else nilpotent):
         bound = 0.0
     return bound
 

@@ -27,7 +27,7 @@ from .restricted import RestrictedMDP
 
 __all__ = ["ClosedLoopSystem", "ShiftedSystem", "use_krylov", "near_singular_method",
            "bicgstab", "ITERATIVE_MIN", "SHIFTED_ITERATIVE_MIN", "KRYLOV_SHIFT", "RESIDUAL_TOL",
-           "KRYLOV_MAXITER", "METHODS"]
+           "KRYLOV_MAXITER", "METHODS", "PROOF_STEPS"]
 
 #: Restricted boxes from which the resolvent ``I - gamma P_u`` is solved with BiCGSTAB first.
 ITERATIVE_MIN = 2500
@@ -52,6 +52,11 @@ KRYLOV_MAXITER = 3000
 #: pivoted LU's error is relative to the largest entry (a hair below gamma_max the entries span
 #: twenty orders of magnitude and a pivoted LU returns negative ones).
 METHODS = ("auto", "lu", "krylov", "mlu")
+#: Inverse-iteration vectors ``(I - gamma P_u)^{-k} 1`` (or its transpose's) a transience proof
+#: tries at most, the first included, where the first vector's proof rounds away (a hair below
+#: gamma_max): :func:`~lmcontrol.mdp.evaluate.evaluate` and
+#: :func:`~lmcontrol.mdp.verified.prove_transient`.
+PROOF_STEPS = 8
 
 
 def use_krylov(n: int, *, shifted: bool = False, rel_shift: float | None = None) -> bool:

@@ -52,7 +52,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..validation import as_real_vector, check_gamma
-from .linsolve import ClosedLoopSystem
+from .linsolve import PROOF_STEPS, ClosedLoopSystem
 from .restricted import RestrictedMDP
 from .rounding import dot_enclosure, down, matvec_enclosure, up
 from .twins import twin_of
@@ -92,10 +92,6 @@ class TransienceProof:
     x: np.ndarray = field(repr=False)
     message: str = ""
     d: np.ndarray | None = field(default=None, repr=False)
-
-    def slack(self) -> np.ndarray:
-        """:attr:`d`, with the uniform ``delta`` where :attr:`d` is None."""
-        return self.d if self.d is not None else np.full(self.x.shape, self.delta)
 
 
 @dataclass(frozen=True)
@@ -289,11 +285,6 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
                                    f"for a proved d >= {dmin:.6g} (x: {k} inverse-iteration "
                                    f"steps, max x = {float(np.max(x)):.6g})", d), res
     return first, res
-
-
-#: Inverse-iteration vectors :func:`prove_transient` tries, the first ``(I - gamma P_u)^-1 1``
-#: included, before it gives up.
-PROOF_STEPS = 8
 
 
 def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarray,
