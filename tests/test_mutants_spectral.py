@@ -1,0 +1,338 @@
+"""Tests written for the survivors of ``mdp/spectral.py``'s full mutation run (issue 19).
+
+spectral.py brackets ``rho* = min_u rho(P^1_u)``; both ends are proved whatever its heuristics
+do, so most of its survivors changed *how much work* a bracket takes, or which of equally good
+vectors is kept, not the bracket. These tests pin that work where the module documents it (the
+search's and the polish's sweep budgets, the greedy method's cost where the Perron estimate is
+good, the bisection's tries), its tie rules (the earliest of equal bounds, the largest support),
+and the guards that keep a 0 / 0 away from the user. Every count is derived here from the
+documented rule, on models whose spectra are known in closed form (diagonal closed loops with
+dyadic entries) or by dense numpy.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import lmcontrol as lmc
+from lmcontrol.mdp import restrict, spectral
+
+
+def _model(rows: list[list[list[float]]]):
+    """A model from closed-loop rows on boxes 1.. (box 0 is the target, which absorbs); each
+    control's restricted matrix is given, and the rest of each row leaks to the target."""
+    mats = []
+    for P1 in rows:
+        P1 = np.asarray(P1, dtype=float)
+        n = P1.shape[0]
+        P = np.zeros((n + 1, n + 1))
+        P[0, 0] = 1.0
+        P[1:, 1:] = P1
+        P[1:, 0] = 1.0 - P1.sum(axis=1)
+        mats.append(P)
+    G = np.ones((len(mats), mats[0].shape[0]))
+    return restrict(lmc.TransferModel.from_matrices(mats, G, [0]))
+
+
+def _counting(monkeypatch, mdp, script=None) -> list[int]:
+    """Count ``mdp.min_products`` calls; with ``script`` (sweep -> policy), return that policy
+    instead of the computed one (the products are the real ones)."""
+    calls: list[int] = []
+    real = type(mdp).min_products
+
+    def counted(self, x):
+        u, Tx = real(self, x)
+        calls.append(1)
+        return (u if script is None else script(len(calls))), Tx
+
+    monkeypatch.setattr(type(mdp), "min_products", counted)
+    return calls
+
+
+#: A two-box closed loop with the spectrum {1/4, 1/2}: every product below is exact.
+DIAG = [[[0.25, 0.0], [0.0, 0.5]]]
+
+
+# ----------------------------------------------------------------------------- the search
+def test_the_search_stops_after_forty_unchanged_sweeps(monkeypatch):
+    """One control: the greedy policy never changes, so the search stops once it has stayed
+    the same for SEARCH_STABLE = 40 sweeps after the first: 41 sweeps."""
+    mdp = _model(DIAG)
+    calls = _counting(monkeypatch, mdp)
+    u, x, y, upper = spectral._search(mdp, 1e-10, None)
+    assert len(calls) == 41 and not u.any()
+    assert upper >= 0.5  # Collatz-Wielandt: rho(P_u) = 1/2 <= upper
+
+
+@pytest.mark.parametrize("change_at", [2, 5, 17])
+def test_the_search_counts_unchanged_sweeps_from_the_last_change(monkeypatch, change_at):
+    """A policy that alternates until sweep ``change_at`` and then stays: the count restarts
+    at every change, so the search stops 40 sweeps after the last one."""
+    mdp = _model(DIAG)
+    calls = _counting(monkeypatch, mdp, lambda t: np.full(2, min(t, change_at) % 2))
+    spectral._search(mdp, 1e-10, None)
+    assert len(calls) == change_at + 40
+
+
+def test_a_search_whose_policy_never_settles_stops_at_400_sweeps(monkeypatch):
+    """SEARCH_SWEEPS = 400 sweeps at most; what it returns is still a Collatz-Wielandt bound."""
+    mdp = _model(DIAG)
+    calls = _counting(monkeypatch, mdp, lambda t: np.full(2, t % 2))
+    u, x, y, upper = spectral._search(mdp, 1e-10, None)
+    assert len(calls) == 400 and upper >= 0.5 and np.all(x > 0)
+
+
+def test_a_search_whose_products_vanish_gives_up_at_once(monkeypatch):
+    """Every box goes straight to the target: the first products are 0 and the search returns
+    None after one sweep, without a 0 / 0 (a warning here is an error)."""
+    mdp = _model([[[0.0, 0.0], [0.0, 0.0]]])
+    calls = _counting(monkeypatch, mdp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert spectral._search(mdp, 1e-10, None) is None
+    assert len(calls) == 1
+
+
+# ----------------------------------------------------------------------------- lower bounds
+def test_of_equal_thresholded_bounds_the_largest_support_is_kept():
+    """v = (1, 1e-13) on the spectrum {1/4, 1/2}: every thresholded copy proves exactly 1/4
+    (box 1 decides), and the first (v itself, the largest support) is the one returned."""
+    mdp = _model(DIAG)
+    v = np.array([1.0, 1e-13])
+    lb, w = spectral.best_lower_bound(mdp, v)
+    assert lb == 0.25
+    np.testing.assert_array_equal(w, v)
+
+
+def test_the_polish_keeps_the_first_of_equal_bounds_and_sweeps_300_times(monkeypatch):
+    """From (1, 1) every iterate proves exactly 1/4, so the polish never improves: it makes
+    its POLISH_SWEEPS = 300 sweeps (the products never vanish) and returns v itself."""
+    mdp = _model(DIAG)
+    calls = _counting(monkeypatch, mdp)
+    v = np.ones(2)
+    lb, w = spectral.polished_lower_bound(mdp, v)
+    assert lb == 0.25 and len(calls) == 300
+    np.testing.assert_array_equal(w, v)
+
+
+def test_the_polish_stops_at_the_sweep_that_reaches_its_goal_exactly(monkeypatch):
+    """The goal set to the bound the polish reaches at its k-th sweep (taken from runs with
+    k - 1 and k sweeps): it stops at that sweep, not later."""
+    import test_mutants_bounds as tb
+
+    mdp, _, v = tb._spoiled_perron_vector(0)
+    bests = [spectral.polished_lower_bound(mdp, v, sweeps=k)[0] for k in range(8)]
+    k = next(k for k in range(1, 8) if bests[k] > bests[k - 1])
+    calls = _counting(monkeypatch, mdp)
+    lb, _ = spectral.polished_lower_bound(mdp, v, goal=bests[k])
+    assert lb == bests[k] and len(calls) == k
+
+
+def test_a_polish_whose_products_vanish_stops_without_a_division_by_zero(monkeypatch):
+    mdp = _model([[[0.0, 0.0], [0.0, 0.0]]])
+    calls = _counting(monkeypatch, mdp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lb, w = spectral.polished_lower_bound(mdp, np.ones(2))
+    assert lb == 0.0 and len(calls) == 1
+
+
+def test_pruning_drops_negative_entries_and_keeps_a_ratio_exactly_at_its_target():
+    """On {1/4, 1/2}: a target of exactly 1/4 keeps box 1 (its ratio is not *below* it) and the
+    bound is 1/4; a negative entry is a zero of w (never a positive weight)."""
+    mdp = _model(DIAG)
+    lb, w = spectral.pruned_lower_bound(mdp, np.ones(2), 0.25)
+    assert lb == 0.25
+    np.testing.assert_array_equal(w, np.ones(2))
+    lb, w = spectral.pruned_lower_bound(mdp, np.array([-0.5, 1.0]), 0.5)
+    assert lb == 0.5
+    np.testing.assert_array_equal(w, [0.0, 1.0])
+    lb, w = spectral.pruned_lower_bound(mdp, np.ones(2), 0.3)  # box 1 (1/4) is dropped
+    assert lb == 0.5
+    np.testing.assert_array_equal(w, [0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- budgets
+def test_the_documented_defaults_of_the_greedy_method():
+    """The defaults benchmarks/README's gamma_max figures were measured with (a change must be
+    deliberate and change this test)."""
+    assert spectral.SpectralOptions() == spectral.SpectralOptions(
+        floor=1e-10, switch_tol=1e-12, coarse=1e-6, shift=1e-3)
+
+
+@pytest.mark.parametrize("max_iter, limit", [(2000, 100), (7, 7)])
+def test_the_greedy_method_evaluates_at_most_100_policies(monkeypatch, max_iter, limit):
+    """A step that always changes the policy: the run stops at GREEDY_POLICIES = 100 (or
+    ``max_iter``) policies and says so, with no lower bound claimed."""
+    mdp = _model(DIAG)
+    steps: list[int] = []
+
+    def always_changes(mdp, g, rel, opts):
+        steps.append(1)
+        g.best_upper = min(g.best_upper, 0.75)
+        return True
+
+    monkeypatch.setattr(spectral, "_greedy_step", always_changes)
+    sr = spectral.min_spectral_radius(mdp, max_iter=max_iter)
+    assert len(steps) == limit and sr.message == f"policy limit ({limit}) reached"
+    assert sr.lower == 0.0 and not sr.converged
+
+
+def test_the_perron_bound_tries_60_shifts_at_most(monkeypatch):
+    mdp = _model(DIAG)
+    tries: list[float] = []
+    monkeypatch.setattr(spectral, "_inverse_steps", lambda Pu, s, x: tries.append(s))
+    assert spectral.perron_bound(mdp.closed_loop(np.zeros(2, dtype=np.int64)), 0.6,
+                                 np.ones(2), 1e-9) is None
+    assert len(tries) == 60
+
+
+def _banded(n: int, seed: int = 0) -> sp.csr_matrix:
+    """A substochastic closed loop on a ring (each box to itself and its two neighbours, rows
+    summing to 0.9-0.99): sparse LU without fill beyond the band's corners."""
+    rng = np.random.default_rng(seed)
+    W = rng.uniform(0.1, 1.0, (n, 3))
+    W *= (rng.uniform(0.9, 0.99, n) / W.sum(axis=1))[:, None]
+    i = np.arange(n)
+    rows = np.repeat(i, 3)
+    cols = np.stack([(i - 1) % n, i, (i + 1) % n], axis=1).ravel()
+    return sp.csr_matrix((W.ravel(), (rows, cols)), shape=(n, n))
+
+
+@pytest.mark.parametrize("n", [400, 401])
+def test_the_perron_estimate_is_dense_up_to_400_boxes_and_arnoldi_above(monkeypatch, n):
+    """DENSE_MAX = 400: up to it the estimate is the dense spectral radius exactly; above it
+    shift-invert Arnoldi, with the documented knobs (two eigenvalues, 20 Lanczos vectors at
+    most, ARNOLDI_RESTARTS = 30, the requested tolerance), agreeing with the dense radius."""
+    Pu = _banded(n)
+    dense = float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))
+    calls: list[dict] = []
+    real = spectral.spla.eigs
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(spectral.spla, "eigs", spy)
+    est = spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-10)
+    if n <= 400:
+        assert calls == [] and est == dense
+    else:
+        assert len(calls) == 1 and est == pytest.approx(dense, rel=1e-9)
+        kw = calls[0]
+        assert (kw["k"], kw["ncv"], kw["maxiter"], kw["tol"]) == (2, 20, 30, 1e-10)
+        spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-16)
+        assert calls[1]["tol"] == 1e-14  # ARPACK's tolerance no finer than 1e-14
+
+
+def test_the_perron_bound_asks_arnoldi_for_a_tenth_of_its_accuracy(monkeypatch):
+    Pu = _banded(401)
+    asked: list[float] = []
+    real = spectral._perron_estimate
+
+    def spy(Pu, sigma, v0, rel):
+        asked.append(rel)
+        return real(Pu, sigma, v0, rel)
+
+    monkeypatch.setattr(spectral, "_perron_estimate", spy)
+    assert spectral.perron_bound(Pu, 1.0, np.ones(401), 1e-6) is not None
+    assert asked == [pytest.approx(1e-7, rel=1e-15)]
+
+
+def test_the_shifted_solves_are_lu_solves_at_every_size(monkeypatch):
+    """The inverse steps and the Arnoldi estimate factorize ``s I - P_u`` (no BiCGSTAB, whose
+    small entries have only absolute accuracy), also from SHIFTED_ITERATIVE_MIN boxes on."""
+    from lmcontrol.mdp import linsolve
+
+    n = linsolve.SHIFTED_ITERATIVE_MIN
+    Pu = _banded(n)
+    made: list = []
+    real = spectral.ShiftedSystem
+
+    def spy(*args):
+        made.append(real(*args))
+        return made[-1]
+
+    monkeypatch.setattr(spectral, "ShiftedSystem", spy)
+    got = spectral._inverse_steps(Pu, 1.0, np.ones(n))
+    assert got is not None and got[0] is made[0] and not made[0].krylov
+    spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-8)
+    assert len(made) == 2 and not made[1].krylov
+
+
+# ----------------------------------------------------------------------------- the bisection
+@pytest.mark.parametrize("sigma_rel", [1e-12, 1e-3])
+def test_a_low_estimate_is_recovered_from_above_sigma(monkeypatch, sigma_rel):
+    """An Arnoldi estimate 0.1 % below rho(P_u) (dense): the first shift fails, the next is
+    just above the known bound sigma (tight or loose), and the bisection then closes on rho:
+    a Collatz-Wielandt bound within 4 rel of rho, in far fewer than 60 tries."""
+    Pu = _banded(450, seed=3)
+    rho = float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))
+    monkeypatch.setattr(spectral, "_perron_estimate", lambda *a: rho * (1 - 1e-3))
+    tries: list[float] = []
+    real = spectral._inverse_steps
+
+    def spy(Pu, s, x):
+        tries.append(s)
+        return real(Pu, s, x)
+
+    monkeypatch.setattr(spectral, "_inverse_steps", spy)
+    rel = 1e-8
+    got = spectral.perron_bound(Pu, rho * (1 + sigma_rel), np.ones(450), rel)
+    assert got is not None
+    U, x, _ = got
+    assert rho * (1 - 1e-13) <= U <= rho * (1 + 4 * rel) and np.all(Pu @ x <= U * x)
+    assert tries[0] < rho < tries[1] <= rho * (1 + sigma_rel) * (1 + 2 * rel)
+    assert len(tries) <= 30
+
+
+# ------------------------------------------------------------ the cost above DENSE_MAX
+@pytest.mark.parametrize("bad_start", [False, True])
+def test_the_greedy_cost_where_arnoldi_estimates(monkeypatch, bad_start):
+    """459 boxes (Arnoldi estimates rho(P_u)): where the estimate is good the cost is the
+    documented one: per evaluated policy one Arnoldi factorization and one inverse-step
+    factorization, the last step one more (just below rho), three solves each and one for the
+    lower bound: ``inverse factorizations = iterations + 1 = Arnoldi ones + 1``, ``solves =
+    3 iterations + 2``, ``iterations = policy changes + 2``; and the bracket is proved and
+    contains the dense radius of its policy."""
+    from problems import random_model
+
+    mdp = restrict(random_model(0, 460, 2, g_high=5.0, random_m=False))
+    made: list[bool] = []  # per factorization: made by the inverse steps (not by Arnoldi)
+    solves: list[int] = []
+    real, estimate = spectral.ShiftedSystem, spectral._perron_estimate
+    arnoldi = [False]
+
+    def flagged(*args):
+        arnoldi[0] = True
+        try:
+            return estimate(*args)
+        finally:
+            arnoldi[0] = False
+
+    class Counted:
+        def __init__(self, Pu, s, rel_shift):
+            self._system = real(Pu, s, rel_shift)
+            self.inverse = not arnoldi[0]
+            made.append(self.inverse)
+
+        def solve(self, b):
+            solves.extend([1] if self.inverse else [])
+            return self._system.solve(b)
+
+    monkeypatch.setattr(spectral, "_perron_estimate", flagged)
+    monkeypatch.setattr(spectral, "ShiftedSystem", Counted)
+    start = np.ones(mdp.n, dtype=np.int64) if bad_start else None
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9, start=start)
+    inverse = sum(made)
+    assert sr.converged and sr.message == ""
+    assert inverse == sr.iterations + 1 and len(made) - inverse == sr.iterations
+    assert sr.iterations == sr.policy_changes + 2 and len(solves) == 3 * sr.iterations + 2
+    rho = float(np.max(np.abs(np.linalg.eigvals(mdp.closed_loop(sr.policy).toarray()))))
+    assert sr.lower <= rho * (1 + 1e-12) and rho <= sr.upper * (1 + 1e-12)
+    assert sr.upper <= (1 + 1e-9) * sr.lower
+    assert (sr.policy_changes >= 1) if bad_start else (sr.policy_changes == 0)
