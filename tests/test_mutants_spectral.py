@@ -336,3 +336,45 @@ def test_the_greedy_cost_where_arnoldi_estimates(monkeypatch, bad_start):
     assert sr.lower <= rho * (1 + 1e-12) and rho <= sr.upper * (1 + 1e-12)
     assert sr.upper <= (1 + 1e-9) * sr.lower
     assert (sr.policy_changes >= 1) if bad_start else (sr.policy_changes == 0)
+
+
+@pytest.mark.parametrize("tol, fine", [(1e-7, 1e-9), (1e-12, 1e-13)])
+def test_the_final_step_brackets_rho_to_the_documented_accuracy(monkeypatch, tol, fine):
+    """Once the policy is stable the Perron bound is confirmed at ``min(1e-9, tol / 10)``
+    (SpectralOptions.coarse): where the estimate is exact (dense, n <= DENSE_MAX) its last two
+    shifts are ``rho (1 + fine)`` (positive: above rho) and ``U (1 - 2 fine)`` with U = rho up
+    to rounding (negative: below), rho by dense numpy."""
+    import test_mutants_bounds as tb
+
+    _, mdp, rho, _ = tb._small(*tb.SMALL[0])
+    tries: list[tuple[float, bool]] = []
+    real = spectral._inverse_steps
+
+    def spy(Pu, s, x):
+        got = real(Pu, s, x)
+        tries.append((s, got is not None))
+        return got
+
+    monkeypatch.setattr(spectral, "_inverse_steps", spy)
+    sr = spectral.min_spectral_radius(mdp, tol=tol)
+    (above, ok_above), (below, ok_below) = tries[-2:]
+    assert sr.converged and ok_above and not ok_below
+    assert above == pytest.approx(rho * (1 + fine), rel=1e-14)
+    assert below == pytest.approx(rho * (1 - 2 * fine), rel=1e-14)
+
+
+def test_the_inverse_steps_add_a_floor_of_1e_12_of_the_largest_entry():
+    """On the diagonal loop {1/4, 1/2} the three steps ``x <- (s I - P_u)^{-1} (x + 1e-12
+    max x)`` (normalized) are computed here box by box: box 1, outside the Perron support,
+    keeps a weight set by the floor (GREEDY_FLOOR = 1e-12), not by its own start."""
+    mdp = _model(DIAG)
+    Pu = mdp.closed_loop(np.zeros(2, dtype=np.int64))
+    s = 0.5 * (1 + 1e-6)
+    x = np.array([1.0, 1.0])
+    for _ in range(3):
+        z = (x + 1e-12 * x.max()) / (s - np.array([0.25, 0.5]))
+        x = z / z.max()
+    got = spectral._inverse_steps(Pu, s, np.ones(2))
+    assert got is not None
+    np.testing.assert_allclose(got[1], x, rtol=1e-12, atol=0)
+    assert x[0] == pytest.approx(1e-12 * 2e-6 * 4 * (1 + 4e-6), rel=1e-3)  # the floor's share
