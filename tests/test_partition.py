@@ -496,12 +496,11 @@ def test_points_of_are_the_rows_of_sample_points_in_any_order():
         t.points_of([t.n_boxes], 3)
 
 
-def test_a_models_tree_is_in_its_params_and_survives_save_and_load(tmp_path):
+def test_a_models_tree_is_its_partition_and_survives_save_and_load(tmp_path):
     s = case2()
     t = refined_case2_tree(s)
     model = discretize_partition(s, t, 3, 1, quiet=True)
-    assert model.grid is None and model_partition(model) == t
-    assert model_partition(model) is model_partition(model)  # rebuilt once per model
+    assert model.grid is None and model.partition is t and model_partition(model) is t
     back = lmc.TransferModel.load(model.save(tmp_path / "tree.lmc"))
     assert model_partition(back) == t and back.digest == model.digest
     assert tree_from_json(tree_to_json(t)) == t

@@ -8,7 +8,9 @@ writes one through :func:`write`:
 
 =====================  ========================================================================
 ``format``             the bytes ``lmcontrol.TransferModel``
-``version``            format version (2; version-1 files are still read)
+``version``            format version: 3 for a model on a tree of boxes, 2 otherwise (a file
+                       is stamped with the oldest version that holds it, so a uniform model's
+                       file is the same bytes as before version 3); versions 1 to 3 are read
 ``N``, ``M``           numbers of boxes and controls
 ``G``, ``target``,     the model's arrays (see :class:`~lmcontrol.model.transfer.TransferModel`)
 ``m``, ``controls``
@@ -19,6 +21,11 @@ writes one through :func:`write`:
 ``Pn{a}_{l}_*``
 ``grid_*``             optional grid: ``lower``, ``upper``, ``shape``, ``periodic``, and
                        ``labels`` (JSON: names and units)
+``tree1_*``            optional tree of boxes (version 3; instead of ``grid_*``): the base
+                       grid's entries (``lower``, ``upper``, ``shape``, ``periodic``,
+                       ``labels``) and every bisection ``split_cell``, ``split_depth``,
+                       ``split_key``, ``split_dim``
+                       (:meth:`~lmcontrol.model.partition.TreePartition.to_arrays`)
 ``params``             JSON (sorted keys) of how the model was built
 ``checksum``           SHA-256 (hex) over every other entry's key, dtype, shape and bytes
                        (:func:`lmcontrol.io.container.content_digest`)
@@ -27,6 +34,12 @@ writes one through :func:`write`:
 The bytes are a pure function of the model: entries are written in sorted order with a fixed
 zip timestamp, and nothing time-dependent (the build time) is stored, so a model file can be
 content-addressed and diffed.
+
+Versions: 1 stored the build time in ``params`` (dropped on reading); 2 did not; 3 adds the
+``tree1_*`` entries of a model on a :class:`~lmcontrol.model.partition.TreePartition`, which a
+version-2 file could only keep inside ``params["partition"]["tree"]`` (JSON lists; such a file
+is still read, into the same model). A file of version 1 or 2 holding ``tree1_*`` entries is
+refused.
 
 This module knows the file, not the class: it works on a plain dict of arrays and imports only
 :mod:`lmcontrol.io.container`, :mod:`lmcontrol.errors` and numpy, so the model imports it (and
@@ -44,6 +57,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TypeVar
@@ -53,19 +67,30 @@ import numpy as np
 from ..errors import ModelFileError
 from .container import content_digest, read_npz, text_array, write_npz
 
-__all__ = ["write", "read", "digest", "file_entries", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["write", "read", "digest", "file_entries", "version_of", "FORMAT", "FORMAT_VERSION",
+           "TREE_VERSION"]
 
 FORMAT = "lmcontrol.TransferModel"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+#: The first version with a tree of boxes, and the keys of its entries (``tree1_*``, ...).
+TREE_VERSION = 3
+_TREE_KEY = re.compile(r"^tree\d+_")
 
 T = TypeVar("T")
 
 
+def version_of(arrays: Mapping[str, np.ndarray]) -> int:
+    """The version a file of the model's ``arrays`` is stamped with: the oldest that holds
+    them (:data:`TREE_VERSION` where they hold a tree of boxes, 2 otherwise)."""
+    return TREE_VERSION if any(_TREE_KEY.match(k) for k in arrays) else 2
+
+
 def file_entries(arrays: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """What a model file holds but its checksum: the model's ``arrays`` (those of
-    :meth:`~lmcontrol.TransferModel.to_arrays`) with the ``format`` and ``version`` entries."""
+    :meth:`~lmcontrol.TransferModel.to_arrays`) with the ``format`` and ``version``
+    (:func:`version_of`) entries."""
     return {**arrays, "format": text_array(FORMAT),
-            "version": np.asarray(FORMAT_VERSION, dtype=np.int64)}
+            "version": np.asarray(version_of(arrays), dtype=np.int64)}
 
 
 def digest(arrays: Mapping[str, np.ndarray]) -> str:
@@ -113,6 +138,9 @@ def read(path: str | os.PathLike[str], build: Callable[[dict[str, np.ndarray]], 
         raise ModelFileError(f"{str(path)!r} has format version {version}; this lmcontrol "
                              f"reads versions 1 to {FORMAT_VERSION}: upgrade lmcontrol")
     del arrays["format"], arrays["version"]
+    if version < TREE_VERSION and version_of(arrays) >= TREE_VERSION:
+        raise ModelFileError(f"{str(path)!r} has format version {version} but holds a tree of "
+                             f"boxes, which only version {TREE_VERSION} files hold")
     try:
         return build(_without_build_time(arrays))
     except Exception as e:  # InputError from validation, KeyError, JSON, ...

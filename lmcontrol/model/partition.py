@@ -25,7 +25,6 @@ others: refining some leaves leaves every other leaf's points, and so its Ulam r
 from __future__ import annotations
 
 import json
-import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, runtime_checkable
@@ -37,13 +36,15 @@ from ..io.container import array_text, text_array
 from ..validation import check_int, check_seed
 from .grid import BoxGrid, Domain, check_exit, neighbourhood
 
-__all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "MAX_DEPTH",
-           "model_partition", "tree_to_json", "tree_from_json"]
+__all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "TREE_PREFIX",
+           "MAX_DEPTH", "model_partition", "tree_to_json", "tree_from_json"]
 
 #: Version of the tree's entries in a file (their keys start ``tree1_``); a later layout gets
 #: new keys, so a reader never mistakes one for the other.
 TREE_FORMAT = 1
-_P = f"tree{TREE_FORMAT}_"
+#: The prefix of the tree's entries in a file (:meth:`TreePartition.to_arrays`).
+TREE_PREFIX = f"tree{TREE_FORMAT}_"
+_P = TREE_PREFIX
 #: Most bisections below a base cell (a leaf's path is kept in the bits of one uint64).
 MAX_DEPTH = 62
 
@@ -791,14 +792,13 @@ def _meets(lo: np.ndarray, hi: np.ndarray, a: np.ndarray, b: np.ndarray, dom: Do
 _TREE_KEYS = {"lower": float, "upper": float, "shape": np.int64, "periodic": bool,
               "split_cell": np.int64, "split_depth": np.int64, "split_key": np.uint64,
               "split_dim": np.int64}
-_MODEL_TREES: weakref.WeakKeyDictionary[Any, TreePartition] = weakref.WeakKeyDictionary()
 
 
 def tree_to_json(tree: TreePartition) -> dict[str, Any]:
     """The entries of :meth:`TreePartition.to_arrays` as plain JSON data (lists, and the
-    labels as text), the form a model's ``params["partition"]["tree"]`` keeps them in until
-    :class:`~lmcontrol.model.transfer.TransferModel` has a ``partition`` field. Floats are
-    written by :func:`repr` (exact), the uint64 keys as Python ints (exact)."""
+    labels as text): the form version-2 model files kept a tree in, in
+    ``params["partition"]["tree"]`` (a version-3 file stores the entries themselves). Floats
+    are written by :func:`repr` (exact), the uint64 keys as Python ints (exact)."""
     arrays = tree.to_arrays()
     out: dict[str, Any] = {k: arrays[_P + k].tolist() for k in _TREE_KEYS}
     out["labels"] = array_text(arrays[_P + "labels"])
@@ -807,7 +807,7 @@ def tree_to_json(tree: TreePartition) -> dict[str, Any]:
 
 def tree_from_json(entry: Mapping[str, Any]) -> TreePartition:
     """The tree of :func:`tree_to_json`'s data, checked as :meth:`TreePartition.from_arrays`
-    checks a file's entries.
+    checks a file's entries (what reads the tree of a version-2 model file).
 
     Raises
     ------
@@ -826,30 +826,15 @@ def tree_from_json(entry: Mapping[str, Any]) -> TreePartition:
 
 
 def model_partition(model: Any) -> Partition | None:
-    """The boxes a model was built on: its ``partition`` (once models have that field), its
-    ``grid``, or the :class:`TreePartition` recorded in ``params["partition"]["tree"]`` by
-    :func:`lmcontrol.model.tree_build.discretize_partition` (rebuilt once per model and kept
-    while the model lives); None for a model of user data. The one place downstream code
-    (the feedback law, the simulation, :func:`lmcontrol.adapt`) asks where a state lies."""
+    """The boxes a model was built on: its :attr:`~lmcontrol.TransferModel.partition` (a
+    :class:`~lmcontrol.model.grid.BoxGrid` or a :class:`TreePartition`, decided by the model
+    itself), or, for an object without one, its ``grid``; None for a model of user data. What
+    downstream code (the feedback law, the simulation) asks where a state lies."""
     own = getattr(model, "partition", None)
     if isinstance(own, Partition):
         return own
     grid = getattr(model, "grid", None)
-    if grid is not None:
-        return grid
-    params = getattr(model, "params", None)
-    entry = params.get("partition") if isinstance(params, Mapping) else None
-    if not isinstance(entry, Mapping) or entry.get("kind") != "tree" or "tree" not in entry:
-        return None
-    tree = _MODEL_TREES.get(model)
-    if tree is None:
-        tree = tree_from_json(entry["tree"])
-        if tree.n_boxes != getattr(model, "n_boxes", tree.n_boxes):
-            raise InputError("model", tree.n_boxes, f"The model's recorded tree has "
-                             f"{tree.n_boxes} boxes, the model {model.n_boxes}.",
-                             problem="mismatched shapes")
-        _MODEL_TREES[model] = tree
-    return tree
+    return grid if isinstance(grid, Partition) else None
 
 
 if TYPE_CHECKING:  # pragma: no cover - mypy proves that both kinds of boxes are Partitions

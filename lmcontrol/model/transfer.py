@@ -26,6 +26,7 @@ from ..errors import InputError
 from ..io import model_file
 from ..io.container import int_scalar, text_array, to_jsonable
 from .grid import BoxGrid
+from .partition import TREE_PREFIX, Partition, TreePartition, tree_from_json
 
 if TYPE_CHECKING:  # pragma: no cover
     import os
@@ -279,7 +280,8 @@ class TransferModel:
     controls
         ``(M, d)`` control values u^a.
     grid
-        The :class:`~lmcontrol.model.grid.BoxGrid` the model was built on, or None for user data.
+        The :class:`~lmcontrol.model.grid.BoxGrid` the model was built on where its boxes are a
+        uniform grid; None for a tree of boxes and for user data.
     params
         How the model was built (system, boxes, samples, seed, ...): plain JSON data, saved
         with the model.
@@ -290,6 +292,13 @@ class TransferModel:
     system
         The system the model was discretized from (not saved; None for user data or a loaded
         model). :func:`lmcontrol.controller` uses it for the local LQR law.
+    partition
+        The boxes D_1, ..., D_N (a :class:`~lmcontrol.model.partition.Partition`: ``index``,
+        ``centers``, ``volumes``, ``bounds``): the :class:`~lmcontrol.model.grid.BoxGrid` of a
+        uniform model (the same object as ``grid``), the
+        :class:`~lmcontrol.model.partition.TreePartition` of an adaptive one (``grid`` is then
+        None), None for user data. The constructor takes either ``grid`` or ``partition`` (or
+        both, naming the same grid) and decides the other; saved with the model.
     """
 
     # the constructor takes lists, dense or sparse matrices and None defaults; the fields hold
@@ -304,6 +313,7 @@ class TransferModel:
     P_noise: tuple[tuple[sp.csr_matrix, ...], ...] | None
     build_seconds: float | None = field(compare=False)
     system: ControlledSystem | None = field(compare=False, repr=False)
+    partition: BoxGrid | TreePartition | None = None
 
     # ------------------------------------------------------------------ validation
     def __init__(
@@ -318,6 +328,8 @@ class TransferModel:
         P_noise: Sequence[Sequence[Any]] | None = None,
         build_seconds: float | None = None,
         system: ControlledSystem | None = None,
+        *,
+        partition: Partition | None = None,
     ) -> None:
         if params is None:
             params = {}
@@ -377,11 +389,7 @@ class TransferModel:
             raise InputError("controls", controls.shape,
                              f"Give one finite control value per matrix: {M} rows.",
                              problem="mismatched shapes")
-        if grid is not None:
-            if not isinstance(grid, BoxGrid):
-                raise InputError("grid", type(grid).__name__, "Pass a BoxGrid or None.")
-            if grid.n_boxes != N:
-                raise InputError("grid", grid.n_boxes, f"The grid must have N = {N} boxes.")
+        boxes = _check_boxes(grid, partition, N)
         if not isinstance(params, Mapping):
             raise InputError("params", type(params).__name__, "Give a dict or None.")
         frozen_noise = None
@@ -399,7 +407,8 @@ class TransferModel:
         object.__setattr__(self, "target", _frozen(target))
         object.__setattr__(self, "m", _frozen(m))
         object.__setattr__(self, "controls", _frozen(controls))
-        object.__setattr__(self, "grid", grid)
+        object.__setattr__(self, "grid", boxes if isinstance(boxes, BoxGrid) else None)
+        object.__setattr__(self, "partition", boxes)
         object.__setattr__(self, "params", MappingProxyType(to_jsonable(dict(params))))
         object.__setattr__(self, "P_noise", frozen_noise)
         object.__setattr__(self, "build_seconds", build_seconds)
@@ -474,9 +483,13 @@ class TransferModel:
         if unknown:
             name = sorted(unknown)[0]
             raise InputError(name, changes[name], "Change one of the fields P, G, target, m, "
-                             "controls, grid, params, P_noise.", problem="unknown field")
+                             "controls, grid, partition, params, P_noise.",
+                             problem="unknown field")
         if "P" in changes and "P_noise" not in changes:
             changes["P_noise"] = None  # the per-noise matrices no longer add up to P
+        if ("grid" in changes) != ("partition" in changes):  # the one given decides both
+            changes.setdefault("grid", None)
+            changes.setdefault("partition", None)
         return replace(self, **changes)
 
     # ------------------------------------------------------------------ derived data
@@ -520,7 +533,10 @@ class TransferModel:
 
     def __repr__(self) -> str:
         nnz = sum(Pa.nnz for Pa in self.P)
-        shape = "x".join(map(str, self.grid.shape)) if self.grid is not None else "user data"
+        boxes = self.partition
+        shape = ("x".join(map(str, boxes.shape)) if isinstance(boxes, BoxGrid) else
+                 "tree over " + "x".join(map(str, boxes.base.shape)) if boxes is not None
+                 else "user data")
         return (f"TransferModel(N={self.n_boxes} boxes [{shape}], M={self.n_controls} controls, "
                 f"target={self.target.size} boxes, nnz(P)={nnz})")
 
@@ -529,7 +545,8 @@ class TransferModel:
         """The model as named arrays, as a model file stores them (read back by
         :meth:`from_arrays`): ``N``, ``M``, ``G``, ``target``, ``m``, ``controls``, ``params``
         (JSON, sorted keys), the CSR arrays ``P{a}_data``, ``_indices``, ``_indptr`` of each
-        ``P[a]`` (and ``L`` and ``Pn{a}_{l}_*`` for ``P_noise``) and the ``grid_*`` entries.
+        ``P[a]`` (and ``L`` and ``Pn{a}_{l}_*`` for ``P_noise``) and the partition's entries:
+        ``grid_*`` for a grid, ``tree1_*`` for a tree (:meth:`TreePartition.to_arrays`).
         The file's own entries (format, version, checksum) are :mod:`lmcontrol.io.model_file`'s.
         """
         N, M = self.n_boxes, self.n_controls
@@ -557,15 +574,22 @@ class TransferModel:
             for a, row in enumerate(self.P_noise):
                 for l, Pal in enumerate(row):
                     put(f"Pn{a}_{l}", Pal)
-        if self.grid is not None:
-            out.update(self.grid.to_arrays())
+        if self.partition is not None:
+            out.update(self.partition.to_arrays())
         return out
 
     @classmethod
     def from_arrays(cls, d: Mapping[str, np.ndarray]) -> TransferModel:
         """The model of the arrays :meth:`to_arrays` gives, trusting none of them: each matrix
         is checked by :func:`csr_from_arrays` before scipy reads it, the grid by
-        :class:`~lmcontrol.model.grid.BoxGrid` and the whole by the constructor.
+        :class:`~lmcontrol.model.grid.BoxGrid`, a tree by
+        :meth:`TreePartition.from_arrays <lmcontrol.model.partition.TreePartition.from_arrays>`
+        and the whole by the constructor.
+
+        The arrays of a version-2 model file kept a tree in ``params["partition"]["tree"]``
+        (:func:`~lmcontrol.model.partition.tree_to_json`); it is read from there into
+        :attr:`partition` and dropped from ``params``, so such a file reads to the model that a
+        build today makes (and saves as version 3).
 
         The matrices are read control by control (``P{a}``, then its ``Pn{a}_{l}``), so a
         mapping that loads one control's arrays at a time (a chunked model's) holds no more.
@@ -594,10 +618,9 @@ class TransferModel:
             P.append(mat(f"P{a}"))
             if L is not None:
                 P_noise.append(tuple(mat(f"Pn{a}_{l}") for l in range(L)))
-        grid = _grid_from_arrays(d)
-        params = _params_from_arrays(d)
-        return cls(tuple(P), d["G"], d["target"], d["m"], d["controls"], grid, params,
-                   None if L is None else tuple(P_noise))
+        boxes, params = _boxes_from_arrays(d, _params_from_arrays(d))
+        return cls(tuple(P), d["G"], d["target"], d["m"], d["controls"], None, params,
+                   None if L is None else tuple(P_noise), partition=boxes)
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the model to ``path`` (a ``.npz`` file) atomically, with a checksum.
@@ -616,6 +639,45 @@ class TransferModel:
 
 def _index_dtype(n: int) -> type:
     return np.int32 if n < 2**31 - 1 else np.int64
+
+
+def _check_boxes(grid: object, partition: object, N: int) -> BoxGrid | TreePartition | None:
+    """The model's boxes from the constructor's ``grid`` and ``partition``: either one, or both
+    naming the same grid; a grid or a tree of ``N`` boxes (the kinds a model file holds)."""
+    if grid is not None and not isinstance(grid, BoxGrid):
+        raise InputError("grid", type(grid).__name__, "Pass a BoxGrid or None (a tree of boxes "
+                         "goes to partition=).")
+    if partition is not None and not isinstance(partition, BoxGrid | TreePartition):
+        raise InputError("partition", type(partition).__name__,
+                         "Pass a BoxGrid, a TreePartition or None.")
+    if grid is not None and partition is not None and partition != grid:
+        raise InputError("partition", partition, "Give grid= or partition=, or both naming the "
+                         "same grid.", problem="two different partitions")
+    boxes = partition if partition is not None else grid
+    if boxes is not None and boxes.n_boxes != N:
+        name = "grid" if partition is None else "partition"
+        raise InputError(name, boxes.n_boxes, f"The {name} must have N = {N} boxes.")
+    return boxes
+
+
+def _boxes_from_arrays(d: Mapping[str, np.ndarray], params: dict[str, Any]
+                       ) -> tuple[BoxGrid | TreePartition | None, dict[str, Any]]:
+    """The stored boxes (the ``grid_*`` or the tree's entries, or a version-2 file's tree in
+    ``params``) and the params without that tree; more than one of them is refused."""
+    grid = _grid_from_arrays(d)
+    tree_keys = [k for k in d if k.startswith(TREE_PREFIX)]
+    tree = TreePartition.from_arrays({k: d[k] for k in tree_keys}) if tree_keys else None
+    entry = params.get("partition")
+    if isinstance(entry, Mapping) and "tree" in entry:  # a version-2 file's tree
+        if grid is not None or tree is not None:
+            raise InputError("params['partition']['tree']", "a second partition",
+                             "expected one partition: the grid or the tree entries")
+        tree = tree_from_json(entry["tree"])
+        params = {**params, "partition": {k: v for k, v in entry.items() if k != "tree"}}
+    if grid is not None and tree is not None:
+        raise InputError(TREE_PREFIX + "*", "a tree beside grid_* entries",
+                         "expected one partition: the grid or the tree entries")
+    return (grid if tree is None else tree), params
 
 
 def _grid_from_arrays(d: Mapping[str, np.ndarray]) -> BoxGrid | None:

@@ -17,11 +17,12 @@ costs by the one definition of the cost (``ulam_block``'s). The compiled engine 
 :func:`lmcontrol.kernels.image_boxes` runs, and locates the images with
 :meth:`Partition.index` instead of the grid's compiled index.
 
+A model built here keeps its boxes in :attr:`TransferModel.partition
+<lmcontrol.model.transfer.TransferModel.partition>` (a tree's model has ``grid=None``) and saves
+them with it (the ``tree1_*`` entries of a version-3 model file).
+
 Not yet here (the integration of issue 23): the per-noise matrices, substeps other than the
-system's own, the memory estimate, the Dask build, and a ``partition`` field of
-:class:`~lmcontrol.model.transfer.TransferModel` (which takes a ``BoxGrid`` or None: a model
-built here on a tree has ``grid=None`` and records the tree in ``params["partition"]["tree"]``,
-which :func:`lmcontrol.model.partition.model_partition` reads).
+system's own, the memory estimate and the Dask build.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from .. import kernels
 from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
-from .grid import BoxGrid, check_exit
-from .partition import Partition, Refinement, TreePartition, tree_to_json
+from .grid import check_exit
+from .partition import Partition, Refinement, TreePartition
 from .systems.base import ControlledSystem
 from .transfer import TransferModel
 from .ulam_block import (
@@ -94,10 +95,8 @@ def discretize_partition(
     Returns
     -------
     TransferModel
-        With ``grid`` the partition where it is a ``BoxGrid``, None otherwise (the tree is
-        then recorded in ``params["partition"]["tree"]``, saved with the model, and
-        :func:`lmcontrol.model.partition.model_partition` returns it, until the model has a
-        ``partition`` field).
+        With ``partition`` the partition (and ``grid`` it where it is a ``BoxGrid``, None
+        for a tree).
     """
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              chunk_samples, check_bool("quiet", quiet)), engine)
@@ -111,9 +110,8 @@ def discretize_partition(
     N = partition.n_boxes
     P = tuple(_concat(r, N) for r in rows)
     elapsed = time.perf_counter() - t0
-    return TransferModel(P, G, target_idx, m, system.controls,
-                         partition if isinstance(partition, BoxGrid) else None,
-                         _params(plan, used), build_seconds=elapsed, system=system)
+    return TransferModel(P, G, target_idx, m, system.controls, None, _params(plan, used),
+                         build_seconds=elapsed, system=system, partition=partition)
 
 
 @dataclass(frozen=True)
@@ -260,8 +258,8 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
     """
     new = refinement.partition
     prm = model.params
-    if model.n_boxes != refinement.old_to_new.size or prm.get("partition", {}).get(
-            "kind") != "tree":
+    if not isinstance(model.partition, TreePartition) or (
+            model.n_boxes != refinement.old_to_new.size):
         raise InputError("model", model.n_boxes, "Pass the model discretize_partition built "
                          "on the partition that was refined.", problem="another partition")
     plan = _plan(system, new, _Options(prm["samples_per_box"], prm["seed"], prm["sampling"],
@@ -283,7 +281,7 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
               for A, r in zip(model.P, rows, strict=True))
     target = _target(plan, None, target_radius)
     out = TransferModel(P, G, target, new.volumes(), system.controls, None, _params(plan, used),
-                        build_seconds=time.perf_counter() - t0, system=system)
+                        build_seconds=time.perf_counter() - t0, system=system, partition=new)
     return Rebuild(out, fresh, int(reuse_old.size))
 
 
@@ -432,7 +430,7 @@ def _params(plan: _Plan, engine: str) -> dict[str, Any]:
     M, L, N = system.n_controls, system.noise.n_values, p.n_boxes
     if isinstance(p, TreePartition):
         kind = {"kind": "tree", "format": 1, "base": list(p.base.shape), "boxes": N,
-                "max_depth": int(p.leaf_depth.max()), "tree": tree_to_json(p)}
+                "max_depth": int(p.leaf_depth.max())}
     else:
         kind = {"kind": type(p).__name__, "boxes": N}
     return {
