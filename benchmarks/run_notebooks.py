@@ -10,8 +10,9 @@ The small values the test suite runs them at are in ``tests/test_notebooks.py``.
 
 Usage::
 
-    python benchmarks/run_notebooks.py                         # all three, full parameters
+    python benchmarks/run_notebooks.py                         # all four, full parameters
     python benchmarks/run_notebooks.py grid_study --set "GRIDS=[20, 50, 100]"
+    python benchmarks/run_notebooks.py adaptive_study --set CARTPOLE_BASE=0   # 2-d cases only
 
 Default output: ``benchmarks/results/notebooks`` (ignored by git). Needs the ``notebooks``
 extra (``pip install -e .[notebooks]``).

@@ -25,14 +25,22 @@ import pytest
 NOTEBOOKS = {p.stem: p for p in sorted((Path(__file__).parent.parent / "notebooks")
                                         .glob("*.ipynb"))}
 CI_PARAMETERS = {
+    "adaptive_study": {"REFERENCE": 12, "BASE": 5, "MAX_BOXES": 48, "SAMPLES": 4, "STATES": 200,
+                       "STEPS": 40, "CARTPOLE_BASE": 3, "CARTPOLE_MAX_BOXES": 700,
+                       "CARTPOLE_REFERENCE": [4, 4, 8, 8], "CARTPOLE_SAMPLES": 2,
+                       "CARTPOLE_STATES": 150, "CARTPOLE_STEPS": 80},
     "gamma_study": {"BOXES": 12, "SAMPLES": 3, "SIM_SAMPLES": 1, "STEPS": 40, "FINE": 3,
                     "COARSE": 2},
     "grid_study": {"GRIDS": [10, 14, 18], "SAMPLES": 3, "SIM_SAMPLES": 1, "STEPS": 40},
     "solver_comparison": {"GRIDS": [8, 10], "SAMPLES": 3, "TIME_LIMIT": 30.0,
                           "SOLVERS": ["pi", "highs", "highspy", "clarabel"]},
 }
-#: A second set: other sizes, a grid infeasible first (grid study), a single grid (solvers).
+#: A second set: other sizes, a grid infeasible first (grid study), a single grid (solvers),
+#: one paper case by another indicator and no cart-pole (adaptive study).
 SECOND_PARAMETERS = {
+    "adaptive_study": {"CASES": ["case1_damping_sigma0.1"], "REFERENCE": 14, "BASE": 5,
+                       "MAX_BOXES": 70, "INDICATOR": "residual", "SAMPLES": 3, "STATES": 150,
+                       "STEPS": 30, "CARTPOLE_BASE": 0},
     "gamma_study": {"BOXES": 10, "SAMPLES": 2, "SIM_SAMPLES": 2, "STEPS": 30, "FINE": 4,
                     "COARSE": 1},
     "grid_study": {"GRIDS": [9, 12, 16], "SAMPLES": 2, "SIM_SAMPLES": 2, "STEPS": 30,
@@ -42,7 +50,8 @@ SECOND_PARAMETERS = {
 }
 SETS = {"ci": CI_PARAMETERS, "second": SECOND_PARAMETERS}
 RUNS = [(name, s) for name in sorted(CI_PARAMETERS) for s in SETS]
-FIGURES = {"gamma_study": ["gamma_sweep.png", "lyapunov_measure_vs_gamma.png"],
+FIGURES = {"adaptive_study": ["adaptive_partitions.png", "adaptive_vs_uniform.png"],
+           "gamma_study": ["gamma_sweep.png", "lyapunov_measure_vs_gamma.png"],
            "grid_study": ["grid_convergence.png"],
            "solver_comparison": ["solver_comparison.png"]}
 
@@ -326,5 +335,97 @@ def check_gamma_study(conclusion, table, probe, values) -> None:
     assert len(clims) == 3 and len(set(clims)) == 1, clims
 
 
+# -------------------------------------------------------------------------- adaptive study
+def _adaptive_measured(line, r, gamma) -> None:
+    if r.status != "optimal":
+        assert f"{r.partition} ({r.boxes} boxes) is {r.status} at gamma = {gamma}" in line, line
+        return
+    assert (f"{r.partition} ({r.boxes} boxes) attracts {pct(r.attracted)} "
+            f"({pct(r.attracted_exit)} under the exit rule) at closed-loop cost {r.cost:.4g} "
+            f"in {r.seconds:.2f} s") in line, line
+    # one rollout read under both rules: a state kept (never lost) ends where it ends when
+    # saturated, so the exit rule attracts no state the saturated run does not
+    assert r.attracted_exit <= r.attracted
+
+
+def _adaptive_verdict(line, a, u) -> int:
+    """The comparison of the adaptive row with one uniform row; -1, 0, 1: fewer, as many,
+    more states (None where either is unsolved)."""
+    named = f"states than {u.partition} (" in line or f"states as {u.partition} (" in line
+    if a.status != "optimal" or u.status != "optimal":
+        assert not named, line
+        return None
+    d = 100 * (a.attracted - u.attracted)
+    cost = "lower" if a.cost < u.cost else "higher" if a.cost > u.cost else "the same"
+    if abs(d) <= 0.5:
+        text = f"as many states as {u.partition} (within 0.5 points: {d:+.2f} points)"
+    else:
+        text = f"{'more' if d > 0 else 'fewer'} states than {u.partition} ({d:+.2f} points)"
+    assert f"{text} at {cost} closed-loop cost ({a.cost / u.cost:.2f} x its)" in line, line
+    return 0 if abs(d) <= 0.5 else int(np.sign(d))
+
+
+def check_adaptive_study(conclusion, table, probe, values) -> None:
+    """Per problem: every partition's measurements, the adaptive run's verdicts against the
+    uniform grid of equal boxes and the reference grid, its rounds; the counts of the closing
+    line; the uniform grids' sizes; the hollow markers at the unsolved partitions."""
+    gamma = values.get("GAMMA", 1.05)
+    cases = values.get("CASES", ["case1_damping_sigma0.1", "case2_erasure0.15",
+                                 "case2_erasure0.5"])
+    names = list(dict.fromkeys(table["case"]))
+    assert sorted(names) == sorted(cases + (["cartpole4d_damping_sigma0.1"]
+                                            if values.get("CARTPOLE_BASE", 4) else []))
+    counts, cheaper, solved = [], 0, 0
+    for name in names:
+        line = _line(conclusion, name)
+        rs = {r.kind: r for r in table[table["case"] == name].itertuples()}
+        a, eq, ref = rs["adaptive"], rs["equal"], rs["reference"]
+        cart = name.startswith("cartpole")
+        q = 4 if cart else 2
+        limit = values["CARTPOLE_MAX_BOXES"] if cart else values["MAX_BOXES"]
+        assert a.boxes <= a.last_boxes <= limit
+        assert eq.boxes == max(2, round(a.boxes ** (1 / q))) ** q
+        assert ref.boxes == (np.prod(values["CARTPOLE_REFERENCE"]) if cart
+                             else values["REFERENCE"] ** 2)
+        for r in (a, eq, ref):
+            _adaptive_measured(line, r, gamma)
+        assert f"(round {a.chosen_round:.0f} of {a.rounds:.0f}" in line, line
+        assert ("are not certified" in line) == (a.last_boxes != a.boxes), line
+        for u in (eq, ref):
+            v = _adaptive_verdict(line, a, u)
+            if u is eq and v is not None:
+                counts.append(v)
+                cheaper += a.cost < eq.cost
+        solved += a.status == "optimal"
+        levels = [c for c in table.columns if c.startswith("level_")]
+        if cart:
+            for c in levels:
+                assert f"{c[6:]} {getattr(a, c):.2f}" in line, line
+    closing = [ln for ln in conclusion.splitlines() if ln.startswith("At equal numbers")]
+    assert len(closing) == 1, closing
+    assert (f"in the {len(counts)} of {len(names)} problems where both are solved, the adaptive "
+            f"partition attracts more states in {counts.count(1)}, as many (within 0.5 points) in "
+            f"{counts.count(0)} and fewer in {counts.count(-1)}; its closed-loop cost is lower "
+            f"in {cheaper} of {len(counts)}") in closing[0], closing[0]
+    titles = [p["title"] for p in probe["fig_partition"]["panels"]]
+    for name in names:
+        a = table[(table["case"] == name) & (table["kind"] == "adaptive")].iloc[0]
+        assert any(t.startswith(f"{name}\n{a.boxes} boxes") for t in titles), titles
+    for k, kind in enumerate(("adaptive", "equal", "reference")):
+        rs = table[table["kind"] == kind].set_index("case").reindex(names)
+        hollow = [i + 0.2 * (k - 1) for i, st in enumerate(rs["status"]) if st != "optimal"]
+        for panel in probe["fig_compare"]["panels"][:3]:
+            drawn = [x for x in panel["hollow_x"] if abs(x - round(x) - 0.2 * (k - 1)) < 1e-9]
+            assert np.allclose(drawn, hollow), (kind, panel["hollow_x"], hollow)
+
+
+def test_an_adaptive_study_run_meets_an_unsolved_partition(executed):
+    """The hollow-marker checks above are not vacuous: one of the runs has one."""
+    pd = pytest.importorskip("pandas")
+    statuses = [pd.read_csv(executed("adaptive_study", which)[2] / "results.csv")["status"]
+                for which in SETS]
+    assert any((s != "optimal").any() for s in statuses)
+
+
 CHECKS = {"solver_comparison": check_solver_comparison, "grid_study": check_grid_study,
-          "gamma_study": check_gamma_study}
+          "gamma_study": check_gamma_study, "adaptive_study": check_adaptive_study}
