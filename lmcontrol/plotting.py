@@ -18,6 +18,15 @@ A field on a grid of more dimensions is drawn as a projection onto two of them
 boxes that share a cell of the two dimensions are aggregated over the others (mean, sum,
 min or max, NaN boxes left out).
 
+The boxes of a tree (:class:`~lmcontrol.model.partition.TreePartition`, a model of
+:func:`lmcontrol.adapt`) are drawn as their rectangles, one filled polygon per box coloured by
+its value (with the colour scale of the grid's drawing: a tree that was never split is coloured
+box for box as its grid). A tree of more than two dimensions is drawn as a slice, not a
+projection (its boxes share no cells): the boxes that contain the point ``at`` in the
+dimensions not shown (:func:`slice_boxes`; the model's maps take ``at=``, by default the
+model's equilibrium, else the domain's centre), drawn over the two dimensions ``dims``. A grid
+is drawn so too when ``at=`` is given. :func:`plot_partition` draws the boxes' edges alone.
+
 Every mark and line has a key: the maps of a model outline its target set ("target set" in the
 legend below the axes), the control bounds, the equilibrium, the orbits and the phase
 portrait's speed shading (a colour bar) are named. One quantity has one colour scale across
@@ -28,13 +37,14 @@ unwrapped (``np.unwrap`` with the domain's period), so an angle never jumps by a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any, TypedDict
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple, TypedDict
 
 import numpy as np
 
 from .errors import InputError, MissingExtraError
 from .model.grid import BoxGrid, Domain
+from .model.partition import Partition, TreePartition, model_partition
 from .model.policy import full_policy
 from .model.systems.base import ControlledSystem
 from .solution import Solution, check_same_model
@@ -52,6 +62,7 @@ __all__ = [
     "plot_control_map",
     "plot_controls",
     "plot_lyapunov_measure",
+    "plot_partition",
     "plot_phase_portrait",
     "plot_projection",
     "plot_simulated_trajectories",
@@ -62,6 +73,7 @@ __all__ = [
     "lyapunov_density",
     "measure_unit",
     "project",
+    "slice_boxes",
     "PROJECTIONS",
 ]
 
@@ -112,7 +124,7 @@ def density_unit(domain: Domain, dims: Sequence[int] | None = None) -> str:
 
 
 def lyapunov_density(model: TransferModel, mu: Any, dims: Sequence[int] | None = None
-                     ) -> tuple[BoxGrid, np.ndarray]:
+                     ) -> tuple[BoxGrid | TreePartition, np.ndarray]:
     """The Lyapunov measure as a density per unit volume, for initial mass one.
 
     ``mu`` solves ``mu = m + gamma P_u' mu`` on the non-target boxes (``m`` the model's box
@@ -121,17 +133,32 @@ def lyapunov_density(model: TransferModel, mu: Any, dims: Sequence[int] | None =
     the box's volume ``|D_i|`` it becomes a density, in one over the unit of volume
     (:func:`density_unit`), that does not depend on the box size. On a grid of more than two
     dimensions (or with ``dims``) the marginal measure of each cell of the two dimensions
-    ``dims`` is divided by that cell's area. Target boxes are NaN.
+    ``dims`` is divided by that cell's area. Target boxes are NaN. On a tree of boxes the
+    density of every box is its measure over its own volume (in one over the unit of the whole
+    state space's volume, whatever ``dims``: a slice shows the density at the slice).
 
     Returns
     -------
     tuple
-        ``(grid2, density)``: the 2-d :class:`~lmcontrol.BoxGrid` and one value per cell.
+        ``(grid2, density)``: the 2-d :class:`~lmcontrol.BoxGrid` and one value per cell; for a
+        tree, the tree and one value per box.
     """
     grid, vals = _model_field(model, mu, "mu")
-    mass = float(np.sum(np.asarray(model.m, dtype=float)[model.nontarget]))
+    if not isinstance(grid, BoxGrid):
+        return grid, _box_density(model, mu)
     sub, marginal = project(grid, vals, dims, "sum")
-    return sub, marginal / (sub.volumes() * mass)
+    return sub, marginal / (sub.volumes() * _mass(model))
+
+
+def _mass(model: TransferModel) -> float:
+    """``m(X \\ target)``, the initial mass the density is normalized by."""
+    return float(np.sum(np.asarray(model.m, dtype=float)[model.nontarget]))
+
+
+def _box_density(model: TransferModel, mu: Any) -> np.ndarray:
+    """The density of every box, ``mu(D_i) / (|D_i| m(X \\ target))`` (NaN on the target)."""
+    boxes, vals = _model_field(model, mu, "mu")
+    return vals / (boxes.volumes() * _mass(model))
 
 
 def control_label(model: TransferModel, k: int = 0) -> str:
@@ -164,7 +191,7 @@ def _dt(value: Any) -> float | None:
 
 # ====================================================================== box fields
 def plot_box_field(
-    grid: BoxGrid,
+    grid: BoxGrid | TreePartition,
     values: np.ndarray | Sequence[float],
     title: str = "",
     cmap: str = "viridis",
@@ -176,13 +203,18 @@ def plot_box_field(
     vmax: float | None = None,
     xlabel: str | None = None,
     ylabel: str | None = None,
+    dims: Sequence[int] | None = None,
+    at: np.ndarray | Sequence[float] | None = None,
 ) -> Axes:
-    """Draw one value per box of a 2-d :class:`~lmcontrol.BoxGrid`; return the Axes.
+    """Draw one value per box of a 2-d :class:`~lmcontrol.BoxGrid` (or of a tree of boxes, or
+    a slice of either); return the Axes.
 
     Parameters
     ----------
     grid
         A 2-d box grid; box ``i`` has multi-index ``np.unravel_index(i, grid.shape)`` (C order).
+        Or a :class:`~lmcontrol.model.partition.TreePartition` (any dimension), drawn box by
+        box as rectangles.
     values
         ``(N,)`` values; NaN boxes are left blank.
     title
@@ -199,9 +231,20 @@ def plot_box_field(
         Colour limits (default: the finite data range).
     xlabel, ylabel
         Axis labels (default: the grid's coordinate names and units, ``"name [unit]"``).
+    dims, at
+        The slice drawn (:func:`slice_boxes`): the two dimensions shown (default the first
+        two) and a point whose other coordinates the drawn boxes contain (default the domain's
+        centre). Given for a grid, the grid is drawn as rectangles too.
     """
+    if isinstance(grid, TreePartition) or (isinstance(grid, BoxGrid) and (
+            dims is not None or at is not None)):
+        style = {"title": title, "cmap": cmap, "scale": "log" if log else "linear",
+                 "label": label, "vmin": vmin, "vmax": vmax, "xlabel": xlabel,
+                 "ylabel": ylabel}
+        return _draw_boxes(grid, values, slice_boxes(grid, dims, at), ax, style)
     if not isinstance(grid, BoxGrid):
-        raise InputError("grid", type(grid).__name__, "Pass an lmcontrol BoxGrid.")
+        raise InputError("grid", type(grid).__name__, "Pass an lmcontrol BoxGrid or "
+                         "TreePartition.")
     if grid.dim != 2:
         raise InputError("grid", grid.shape, "Box fields are drawn for 2-d grids only.")
     vals = np.asarray(values, dtype=float).ravel()
@@ -220,21 +263,13 @@ def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, t
     """``Z[i, j]`` on the cell ``[xe[i], xe[i+1]] x [ye[j], ye[j+1]]``, with a colour bar;
     ``scale`` is the colour scale: ``"linear"``, ``"log"`` or ``"sqrt"`` (a power norm with
     exponent 1/2, which spreads the small values of a fixed 0-100 % scale)."""
-    from matplotlib.colors import LogNorm, Normalize, PowerNorm
-
     ax = _axes(ax)
     Z = Z.T  # rows: second dimension, columns: first dimension
     log = scale == "log"
     if log:
         Z = np.where(Z > 0, Z, np.nan)
     Zm = np.ma.masked_invalid(Z)
-    finite = Zm.compressed()
-    lo = vmin if vmin is not None else (float(finite.min()) if finite.size else None)
-    hi = vmax if vmax is not None else (float(finite.max()) if finite.size else None)
-    if lo is not None and hi is not None and lo == hi:
-        lo, hi = (lo / 2, hi * 2) if log else (lo - 0.5, hi + 0.5)
-    norm = (LogNorm(vmin=lo, vmax=hi) if log else PowerNorm(0.5, vmin=lo, vmax=hi)
-            if scale == "sqrt" else Normalize(vmin=lo, vmax=hi))
+    norm = _color_norm(Zm.compressed(), scale, vmin, vmax)
     mesh = ax.pcolormesh(xe, ye, Zm, cmap=cmap, norm=norm, shading="flat")
     cbar = ax.figure.colorbar(mesh, ax=ax)
     if label:
@@ -246,6 +281,164 @@ def _draw_field(domain: Domain, xe: np.ndarray, ye: np.ndarray, Z: np.ndarray, t
     if title:
         ax.set_title(title)
     return ax
+
+
+def _color_norm(finite: np.ndarray, scale: str, vmin: float | None, vmax: float | None
+                ) -> Any:
+    """The colour norm of the finite values drawn (``scale`` as for :func:`_draw_field`):
+    ``vmin``, ``vmax`` or the data range, widened where it is a single value."""
+    from matplotlib.colors import LogNorm, Normalize, PowerNorm
+
+    log = scale == "log"
+    lo = vmin if vmin is not None else (float(finite.min()) if finite.size else None)
+    hi = vmax if vmax is not None else (float(finite.max()) if finite.size else None)
+    if lo is not None and hi is not None and lo == hi:
+        lo, hi = (lo / 2, hi * 2) if log else (lo - 0.5, hi + 0.5)
+    return (LogNorm(vmin=lo, vmax=hi) if log else PowerNorm(0.5, vmin=lo, vmax=hi)
+            if scale == "sqrt" else Normalize(vmin=lo, vmax=hi))
+
+
+# ====================================================================== boxes as rectangles
+class Slice(NamedTuple):
+    """What :func:`slice_boxes` returns: the dimensions drawn, the point the slice passes
+    through, and the boxes it cuts (sorted)."""
+
+    dims: tuple[int, int]
+    at: np.ndarray
+    boxes: np.ndarray
+
+
+def slice_boxes(partition: Partition, dims: Sequence[int] | None = None,
+                at: np.ndarray | Sequence[float] | None = None) -> Slice:
+    """The boxes a plane through ``at`` parallel to the dimensions ``dims`` cuts.
+
+    Box ``i`` is in the slice when it contains ``at``'s coordinates in every dimension other
+    than ``dims``, that is when the point with ``at``'s other coordinates and box ``i``'s centre
+    in ``dims`` lies in box ``i`` (:meth:`Partition.index` decides, so the half-open faces, the
+    wrap of periodic coordinates and the upper bound go as for any point). The rectangles of
+    these boxes over ``dims`` tile the plane.
+
+    Parameters
+    ----------
+    partition
+        A :class:`~lmcontrol.BoxGrid` or :class:`~lmcontrol.model.partition.TreePartition`
+        (at least two dimensions).
+    dims
+        ``(i, j)``, the horizontal and vertical dimension (default ``(0, 1)``).
+    at
+        ``(q,)`` a point of the domain (its coordinates in ``dims`` are not used); default the
+        domain's centre.
+    """
+    if not isinstance(partition, Partition):
+        raise InputError("partition", type(partition).__name__, "Pass a BoxGrid or a "
+                         "TreePartition.")
+    if partition.dim < 2:
+        raise InputError("partition", partition.dim, "A slice needs at least two dimensions.")
+    i, j = _dims(partition, dims)
+    dom = partition.domain
+    point = 0.5 * (dom.lower + dom.upper) if at is None else np.array(at, dtype=float).ravel()
+    if point.shape != (partition.dim,) or not np.all(np.isfinite(point)) or not bool(
+            dom.contains(point[None, :])[0]):
+        raise InputError("at", at, f"Give a point of the domain, {partition.dim} finite "
+                         "coordinates (those of the dimensions drawn are not used).")
+    probe = np.repeat(point[None, :], partition.n_boxes, axis=0)
+    probe[:, [i, j]] = partition.centers()[:, [i, j]]
+    boxes = np.flatnonzero(partition.index(probe) == np.arange(partition.n_boxes))
+    return Slice((i, j), point, boxes)
+
+
+def _rectangles(partition: Partition, cut: Slice, boxes: np.ndarray) -> np.ndarray:
+    """``(n, 4, 2)`` corners of the rectangles of ``boxes`` over the slice's dimensions."""
+    lo, hi = partition.bounds()
+    i, j = cut.dims
+    x0, x1, y0, y1 = lo[boxes, i], hi[boxes, i], lo[boxes, j], hi[boxes, j]
+    return np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1), np.stack([x1, y1], 1),
+                     np.stack([x0, y1], 1)], 1)
+
+
+def _slice_title(partition: Partition, cut: Slice, title: str) -> str:
+    """``title``, with where the slice lies when there are dimensions not drawn."""
+    others = [k for k in range(partition.dim) if k not in cut.dims]
+    if not others:
+        return title
+    note = "(slice at " + ", ".join(f"{partition.names[k]} = {cut.at[k]:.3g}"
+                                    + (f" {partition.units[k]}" if partition.units[k] else "")
+                                    for k in others) + ")"
+    return f"{title}\n{note}" if title else note
+
+
+def _draw_boxes(partition: Partition, values: Any, cut: Slice, ax: Axes | None,
+                style: dict[str, Any]) -> Axes:
+    """One filled rectangle per box of the slice, coloured by its value (NaN boxes, and
+    nonpositive ones on a log scale, left blank), with a colour bar, as :func:`_draw_field`
+    draws a grid."""
+    from matplotlib.collections import PolyCollection
+
+    vals = np.asarray(values, dtype=float).ravel()
+    if vals.shape != (partition.n_boxes,):
+        raise InputError("values", vals, f"Give one value per box: shape "
+                         f"({partition.n_boxes},).")
+    v = vals[cut.boxes]
+    shown = np.isfinite(v) & ((v > 0) if style["scale"] == "log" else True)
+    norm = _color_norm(v[shown], style["scale"], style["vmin"], style["vmax"])
+    ax = _axes(ax)
+    coll = PolyCollection(list(_rectangles(partition, cut, cut.boxes[shown])),
+                          array=v[shown], cmap=style["cmap"], norm=norm, edgecolors="none",
+                          linewidths=0.0)
+    ax.add_collection(coll, autolim=False)
+    cbar = ax.figure.colorbar(coll, ax=ax)
+    if style["label"]:
+        cbar.set_label(style["label"])
+    return _plane_axes(ax, partition, cut, style)
+
+
+def _plane_axes(ax: Axes, partition: Partition, cut: Slice, style: dict[str, Any]) -> Axes:
+    """Labels, limits and title of a drawn slice."""
+    i, j = cut.dims
+    dom = partition.domain
+    ax.set_xlabel(dom.label(i) if style.get("xlabel") is None else style["xlabel"])
+    ax.set_ylabel(dom.label(j) if style.get("ylabel") is None else style["ylabel"])
+    ax.set_xlim(dom.lower[i], dom.upper[i])
+    ax.set_ylim(dom.lower[j], dom.upper[j])
+    title = _slice_title(partition, cut, style.get("title") or "")
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def plot_partition(model_or_partition: Any, ax: Axes | None = None, title: str = "", *,
+                   dims: Sequence[int] | None = None,
+                   at: np.ndarray | Sequence[float] | None = None, color: str = "k",
+                   linewidth: float = 0.5) -> Axes:
+    """Draw the boxes of a partition (or of a model's :attr:`~lmcontrol.TransferModel.partition`)
+    as the edges of their rectangles; return the Axes.
+
+    Parameters
+    ----------
+    model_or_partition
+        A :class:`~lmcontrol.TransferModel` with boxes, a
+        :class:`~lmcontrol.model.partition.TreePartition` or a :class:`~lmcontrol.BoxGrid`.
+    ax, title
+        Axes to draw into (default: a new figure) and its title.
+    dims, at
+        The slice drawn (:func:`slice_boxes`) where there are more than two dimensions; a
+        model's default ``at`` is its equilibrium.
+    color, linewidth
+        Of the edges.
+    """
+    from matplotlib.collections import PolyCollection
+
+    if isinstance(model_or_partition, Partition):
+        partition, point = model_or_partition, at
+    else:
+        partition, point = _partition_of(model_or_partition), _slice_point(
+            model_or_partition, at)
+    cut = slice_boxes(partition, dims, point)
+    ax = _axes(ax)
+    ax.add_collection(PolyCollection(list(_rectangles(partition, cut, cut.boxes)),
+                                     facecolors="none", edgecolors=color,
+                                     linewidths=linewidth), autolim=False)
+    return _plane_axes(ax, partition, cut, {"title": title})
 
 
 def _of_solution(model: TransferModel, values: Any, name: str) -> Any:
@@ -262,10 +455,11 @@ def _of_solution(model: TransferModel, values: Any, name: str) -> Any:
     return field
 
 
-def _model_field(model: TransferModel, values: Any, name: str) -> tuple[BoxGrid, np.ndarray]:
+def _model_field(model: TransferModel, values: Any, name: str
+                 ) -> tuple[BoxGrid | TreePartition, np.ndarray]:
     """Values on all N boxes (or on the non-target boxes), with the target set to NaN."""
     values = _of_solution(model, values, name)
-    grid = _grid_of(model)
+    grid = _partition_of(model)
     vals = np.asarray(values, dtype=float).ravel()
     N = model.n_boxes
     keep = model.nontarget
@@ -286,7 +480,8 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
                           title: str = "Lyapunov measure", *,
                           dims: Sequence[int] | None = None, how: str = "sum",
                           density: bool = False, vmin: float | None = None,
-                          vmax: float | None = None) -> Axes:
+                          vmax: float | None = None,
+                          at: np.ndarray | Sequence[float] | None = None) -> Axes:
     """The Lyapunov measure per box, or its density, on a log colour scale (it spans decades).
 
     ``mu`` is given on all N boxes (or on the non-target boxes), or as a
@@ -301,7 +496,13 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
     is projected onto ``dims`` (default the first two); ``how="sum"`` (default, the only
     aggregation of a density) gives the marginal measure of each cell of those two
     dimensions. ``vmin``, ``vmax`` fix the colour limits (one scale across several panels).
+    On a tree of boxes (or a grid with ``at``) the boxes are drawn as rectangles, a slice
+    through ``at`` where there are more than two dimensions (see the module docstring).
     """
+    if _as_slice(model, at):
+        return _lyapunov_slice(model, mu, dims, at, {"ax": ax, "title": title,
+                                                    "density": density, "vmin": vmin,
+                                                    "vmax": vmax})
     grid = _grid_of(model)
     if density:
         if how != "sum":
@@ -313,7 +514,7 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
         ax = plot_box_field(sub, vals, _projected_title(grid, dims, how, title), "viridis",
                             ax=ax, log=True, label=label, vmin=vmin, vmax=vmax)
         return _model_key(ax, model, dims)
-    grid, vals = _model_field(model, mu, "mu")
+    vals = _model_field(model, mu, "mu")[1]
     label = _label("Lyapunov measure μ", measure_unit(grid.domain))
     label += (" of each box" if grid.dim == 2 and dims is None else " of each cell")
     label += " (log scale)"
@@ -321,9 +522,23 @@ def plot_lyapunov_measure(model: TransferModel, mu: np.ndarray, ax: Axes | None 
                              log=True, label=label, vmin=vmin, vmax=vmax)
 
 
+def _lyapunov_slice(model: TransferModel, mu: Any, dims: Sequence[int] | None, at: Any,
+                    style: dict[str, Any]) -> Axes:
+    """:func:`plot_lyapunov_measure` of a model drawn box by box (a tree, or ``at`` given)."""
+    boxes = _partition_of(model)
+    if style.pop("density"):
+        vals = _box_density(model, mu)
+        label = _label("Lyapunov measure density", density_unit(boxes.domain))
+    else:
+        vals = _model_field(model, mu, "mu")[1]
+        label = _label("Lyapunov measure μ", measure_unit(boxes.domain)) + " of each box"
+    return _draw_model_field(model, vals, dims, "sum", at=at, cmap="viridis", log=True,
+                             label=label + " (log scale)", **style)
+
+
 def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None = None,
                      title: str = "Optimal control", *, dims: Sequence[int] | None = None,
-                     how: str = "mean") -> Axes:
+                     how: str = "mean", at: np.ndarray | Sequence[float] | None = None) -> Axes:
     """The control value ``model.controls[policy, 0]`` per box; target and ``-1`` boxes blank.
 
     ``policy`` is an ``(N,)`` (or ``(n,)``) policy array or a :class:`~lmcontrol.Solution` of
@@ -333,21 +548,23 @@ def plot_control_map(model: TransferModel, policy: np.ndarray, ax: Axes | None =
     equal controls across figures of the same model (and of models with the same control
     set). The target set is outlined. On a grid of more than two dimensions the map is
     projected onto ``dims`` (default the first two): ``how="mean"`` (default) shows the mean
-    control over the boxes of each cell.
+    control over the boxes of each cell. On a tree of boxes (or a grid with ``at``) the boxes
+    are drawn as rectangles, a slice through ``at`` where there are more dimensions.
     """
     pol = full_policy(model, _of_solution(model, policy, "policy"), allow_unset=True)
     u = np.where(pol >= 0, model.controls[np.clip(pol, 0, None), 0], np.nan)
     _, vals = _model_field(model, u, "policy")
     span = float(np.nanmax(np.abs(model.controls[:, 0]))) or 1.0
     return _draw_model_field(model, vals, dims, how, ax=ax, title=title, cmap="coolwarm",
-                             label=control_label(model), vmin=-span, vmax=span)
+                             label=control_label(model), vmin=-span, vmax=span, at=at)
 
 
 def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = None,
                         title: str = "Optimal cost", log: bool = False, *,
                         dims: Sequence[int] | None = None, how: str = "mean",
                         unit: str | None = None, vmin: float | None = None,
-                        vmax: float | None = None) -> Axes:
+                        vmax: float | None = None,
+                        at: np.ndarray | Sequence[float] | None = None) -> Axes:
     """The optimal cost (value function) V per box; target boxes blank and outlined.
 
     ``V`` is an ``(N,)`` (or ``(n,)``) array or a :class:`~lmcontrol.Solution` of ``model``
@@ -357,12 +574,14 @@ def plot_value_function(model: TransferModel, V: np.ndarray, ax: Axes | None = N
     cost has one (e.g. ``"J"``); by default the colour bar says it is dimensionless
     (``"[–]"``), as a stage cost such as ``x^2 + xdot^2 + u^2`` that adds rad², (rad/s)² and
     N² with unit weights is. On a grid of more than two dimensions it is projected onto
-    ``dims`` (``how="mean"`` by default). ``vmin``, ``vmax`` fix the colour limits.
+    ``dims`` (``how="mean"`` by default). ``vmin``, ``vmax`` fix the colour limits. On a tree
+    of boxes (or a grid with ``at``) the boxes are drawn as rectangles, a slice through ``at``
+    where there are more dimensions.
     """
     _, vals = _model_field(model, V, "V")
     label = f"optimal cost V [{unit}]" if unit else "optimal cost V [–] (dimensionless)"
     return _draw_model_field(model, vals, dims, how, ax=ax, title=title, cmap="magma",
-                             log=log, label=label, vmin=vmin, vmax=vmax)
+                             log=log, label=label, vmin=vmin, vmax=vmax, at=at)
 
 
 def _grid_of(model: TransferModel) -> BoxGrid:
@@ -371,6 +590,31 @@ def _grid_of(model: TransferModel) -> BoxGrid:
         raise InputError("model", "model without a grid",
                          "Plots need the box grid; build the model with lmcontrol.discretize.")
     return grid
+
+
+def _partition_of(model: TransferModel) -> BoxGrid | TreePartition:
+    """The model's boxes (:func:`~lmcontrol.model.partition.model_partition`)."""
+    boxes = model_partition(model)
+    if not isinstance(boxes, BoxGrid | TreePartition):
+        raise InputError("model", "model without boxes", "Plots need the model's boxes; build "
+                         "the model with lmcontrol.discretize or lmcontrol.adapt.")
+    return boxes
+
+
+def _as_slice(model: TransferModel, at: Any) -> bool:
+    """Whether a model's field is drawn box by box: on a tree, or with ``at`` given."""
+    return at is not None or isinstance(_partition_of(model), TreePartition)
+
+
+def _slice_point(model: TransferModel, at: Any) -> Any:
+    """``at``, or by default the model's equilibrium (its ``params``) where it has one."""
+    if at is not None:
+        return at
+    eq = model.params.get("equilibrium") if isinstance(model.params, Mapping) else None
+    boxes = _partition_of(model)
+    ok = isinstance(eq, Sequence) and len(eq) == boxes.dim and all(
+        isinstance(v, int | float) for v in eq)
+    return np.asarray(eq, dtype=float) if ok else None
 
 
 def _projected_title(grid: BoxGrid, dims: Sequence[int] | None, how: str, title: str) -> str:
@@ -384,9 +628,18 @@ def _projected_title(grid: BoxGrid, dims: Sequence[int] | None, how: str, title:
 
 
 def _draw_model_field(model: TransferModel, vals: np.ndarray, dims: Sequence[int] | None,
-                      how: str, **style: Any) -> Axes:
+                      how: str, at: Any = None, **style: Any) -> Axes:
     """A model's box field (projected onto ``dims`` where the grid has more than two
-    dimensions or ``dims`` is given), with its target set outlined and keyed."""
+    dimensions or ``dims`` is given; on a tree, or with ``at``, the slice through ``at``), with
+    its target set outlined and keyed."""
+    if _as_slice(model, at):
+        boxes = _partition_of(model)
+        cut = slice_boxes(boxes, dims, _slice_point(model, at))
+        log = bool(style.pop("log", False))
+        ax = _draw_boxes(boxes, vals, cut, style.pop("ax", None),
+                         {"scale": "log" if log else "linear", "xlabel": None,
+                          "ylabel": None, **style})
+        return _slice_key(ax, model, boxes, cut)
     grid = _grid_of(model)
     if grid.dim != 2 or dims is not None:
         ax = plot_projection(grid, vals, dims, how, **style)
@@ -407,6 +660,19 @@ def _model_key(ax: Axes, model: TransferModel, dims: Sequence[int] | None,
     sub, cells = project(grid, mask, dims, "max")
     _outline(ax, sub, cells.reshape(sub.shape) > 0, "target set")
     _key(ax, [*ax.get_legend_handles_labels()[0], *extra])
+    return ax
+
+
+def _slice_key(ax: Axes, model: TransferModel, boxes: Partition, cut: Slice) -> Axes:
+    """Outline the target boxes of a drawn slice (each its rectangle) and draw the legend."""
+    from matplotlib.collections import PolyCollection
+
+    target = np.intersect1d(cut.boxes, model.target)
+    if target.size:
+        ax.add_collection(PolyCollection(list(_rectangles(boxes, cut, target)),
+                                         facecolors="none", edgecolors="k", linewidths=1.2,
+                                         label="target set"), autolim=False)
+    _key(ax, ax.get_legend_handles_labels()[0])
     return ax
 
 
@@ -445,7 +711,7 @@ def _key(ax: Axes, handles: list[Any] | None = None) -> None:
 
 
 # ====================================================================== projections
-def _dims(grid: BoxGrid, dims: Sequence[int] | None) -> tuple[int, int]:
+def _dims(grid: Partition, dims: Sequence[int] | None) -> tuple[int, int]:
     if dims is None:
         return (0, 1)
     try:
