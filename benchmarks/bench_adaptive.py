@@ -34,7 +34,7 @@ import numpy as np
 from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
-from lmcontrol.adaptive import INDICATORS, AdaptOptions, adapt
+from lmcontrol.adaptive import INDICATORS, SPLITS, AdaptOptions, adapt
 
 CASES = {
     "case2": ("Case 2, erasure p = 0.5", {"noise": "erasure", "p": 0.5}),
@@ -92,12 +92,13 @@ def run_case(name, args, x0_seed):
         frac, cost = attracted_and_cost(s, m, sol, x0, radius, args.steps)
         ref[side] = rows_append(rows, row(name, f"uniform {side}x{side}", m.n_boxes, sol, sec,
                                           frac, cost))
-    for ind in args.indicators:
+    for ind, split in [(i, sp) for i in args.indicators for sp in args.splits]:
         t0 = time.perf_counter()
         r = adapt(s, boxes=args.base, max_boxes=cap, samples_per_box=args.samples,
                   gamma=args.gamma, seed=args.seed, fraction=args.fraction, indicator=ind,
                   quiet=True, options=AdaptOptions(
-                      target_radius=0.999 * radius if args.shrink_target else None))
+                      target_radius=0.999 * radius if args.shrink_target else None,
+                      split=split))
         sec = time.perf_counter() - t0
         frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, args.steps)
         side = max(2, round(math.sqrt(r.partition.n_boxes)))
@@ -105,7 +106,8 @@ def run_case(name, args, x0_seed):
         ufrac, ucost = attracted_and_cost(s, um, usol, x0, radius, args.steps)
         rows_append(rows, row(name, f"uniform {side}x{side}", um.n_boxes, usol, usec, ufrac,
                               ucost))
-        a = rows_append(rows, row(name, f"adaptive {ind}", r.partition.n_boxes, r.solution, sec,
+        a = rows_append(rows, row(name, f"adaptive {ind}, {split}", r.partition.n_boxes,
+                                  r.solution, sec,
                                   frac, cost, rounds=len(r.history),
                                   rebuilt=sum(h.rebuilt for h in r.history[1:]),
                                   reused=sum(h.reused for h in r.history),
@@ -117,7 +119,7 @@ def run_case(name, args, x0_seed):
 
 def rows_append(rows, r):
     rows.append(r)
-    print(f"  {r['kind']:<22s} {r['boxes']:6d} boxes  {r['status']:<11s} attracted "
+    print(f"  {r['kind']:<28s} {r['boxes']:6d} boxes  {r['status']:<11s} attracted "
           f"{r['attracted_pct']:6.2f} %  cost {r['closed_loop_cost']:10.4g}  "
           f"{r['seconds']:8.2f} s" + (f"  ({r['rounds']} rounds, rows rebuilt {r['rebuilt']}, "
                                       f"reused {r['reused']}; build {r['build_s']:.2f} s, "
@@ -149,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=["case2", "case1"])
     ap.add_argument("--indicators", nargs="+", choices=INDICATORS, default=list(INDICATORS))
+    ap.add_argument("--splits", nargs="+", choices=SPLITS, default=["longest"],
+                    help="how refined boxes choose their dimension (AdaptOptions.split)")
     ap.add_argument("--reference", type=int, default=REFERENCE)
     ap.add_argument("--small", type=int, default=40)
     ap.add_argument("--base", type=int, default=20)

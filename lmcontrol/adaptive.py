@@ -11,8 +11,9 @@ and repeats, until ``max_boxes``:
    boxes that cannot yet be stabilized; times m_i, so that of two boxes of equal weight the
    coarser is split first);
 3. bisect the worst ``fraction`` of the boxes, each along its longest dimension relative to the
-   domain's span (ties to the lower dimension), and the target boxes that are wider than the
-   target neighbourhood where one is given;
+   domain's span (ties to the lower dimension) or, with ``AdaptOptions(split="value")``, along
+   the dimension in which the pointwise Bellman value varies most (:func:`split_dims`), and the
+   target boxes that are wider than the target neighbourhood where one is given;
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
    boxes and of boxes with an image in a split box are built from their (unchanged) sample
    points, every other row is the old one renumbered; the result equals a fresh build of the
@@ -72,13 +73,15 @@ from .validation import (
 )
 
 __all__ = ["adapt", "AdaptOptions", "AdaptRound", "AdaptResult", "INDICATORS",
-           "DEFAULT_INDICATOR", "indicator"]
+           "DEFAULT_INDICATOR", "indicator", "SPLITS", "split_dims"]
 
 #: The a-posteriori indicators :func:`adapt` can refine by.
 INDICATORS = ("residual", "spread", "measure", "failures")
 #: The default, chosen by measurement (benchmarks/bench_adaptive.py, benchmarks/README.md): on
 #: Case 2 at p = 0.5 it attracted the most states at the lowest closed-loop cost of the four.
 DEFAULT_INDICATOR = "measure"
+#: How a refined box picks its dimension (:attr:`AdaptOptions.split`, :func:`split_dims`).
+SPLITS = ("longest", "value")
 #: Points x (times noise values) evaluated at once by the point-wise indicators.
 _CHUNK_POINTS = 1 << 18
 
@@ -102,6 +105,12 @@ class AdaptOptions:
         States per box and steps of the ``"failures"`` indicator.
     sampling, exit, engine
         As for :func:`lmcontrol.discretize`.
+    split
+        How a box chosen for refinement picks the dimension it is bisected along (see
+        :data:`SPLITS`): ``"longest"`` its longest side relative to the domain's span;
+        ``"value"`` the side along which the pointwise Bellman value varies most.
+    split_points
+        Fresh points per box of ``split="value"`` (at least the state dimension plus two).
     """
 
     solver: str = "pi"
@@ -112,6 +121,8 @@ class AdaptOptions:
     sampling: str = "random"
     exit: str = "saturate"
     engine: str = "auto"
+    split: str = "longest"
+    split_points: int = 12
 
 
 @dataclass(frozen=True)
@@ -253,7 +264,7 @@ def adapt(
     o = options if options is not None else AdaptOptions()
     run = _Run(system, check_gamma(gamma), _seed(seed),
                check_int("samples_per_box", samples_per_box, minimum=1),
-               check_choice("indicator", indicator, INDICATORS), o)
+               check_choice("indicator", indicator, INDICATORS), _checked(o, system))
     frac = check_float("fraction", fraction, positive=True)
     if frac > 1:
         raise InputError("fraction", fraction, "Give a share of the boxes in (0, 1].")
@@ -312,6 +323,14 @@ class _Step:
     dims: np.ndarray
 
 
+def _checked(o: AdaptOptions, system: ControlledSystem) -> AdaptOptions:
+    if not isinstance(o, AdaptOptions):
+        raise InputError("options", o, "Pass an lmcontrol.adaptive.AdaptOptions.")
+    check_choice("options.split", o.split, SPLITS)
+    check_int("options.split_points", o.split_points, minimum=system.state_dim + 2)
+    return o
+
+
 def _seed(seed: object) -> int:
     s = check_seed(seed)
     if s is None:
@@ -343,6 +362,10 @@ def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fra
     leaves = dims = np.zeros(0, dtype=np.int64)
     if eta is not None:
         leaves, dims = _choose(run, model, tree, eta, fraction, limit)
+        if run.options.split == "value" and sol.ok:
+            free = ~np.isin(leaves, model.target)  # a target box keeps its forced dimension
+            dims[free] = split_dims(run.system, tree, sol, leaves[free], method="value",
+                                    seed=run.seed, options=run.options)
     t2 = time.perf_counter()
     on = np.ones(model.n_boxes, dtype=bool)
     on[model.target] = False
@@ -418,9 +441,45 @@ def _pointwise(name: str, system: ControlledSystem, model: TransferModel, sol: S
     return eta
 
 
-def _fresh_seed(seed: int) -> int:
+def _fresh_seed(seed: int, stream: int = 23) -> int:
     """The seed of the test points: a stream independent of the build's ``seed``."""
-    return int(np.random.SeedSequence([seed, 23]).generate_state(1, np.uint64)[0] >> 1)
+    return int(np.random.SeedSequence([seed, stream]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def split_dims(system: ControlledSystem, partition: TreePartition, solution: Solution,
+               leaves: np.ndarray, *, method: str = "value", seed: int = 0,
+               options: AdaptOptions | None = None) -> np.ndarray:
+    """For each leaf, the dimension it is bisected along by ``method`` (:data:`SPLITS`):
+    ``"longest"`` its longest side relative to the domain's span (ties to the lower
+    dimension); ``"value"`` the dimension along which the pointwise Bellman value ``v(x) =
+    min_a Q(x, a)`` (module docstring, ``"residual"``) varies most across the box.
+
+    ``v`` is evaluated at ``options.split_points`` fresh points of each box (a stream of its
+    own) and fitted by least squares with an affine function of the box's own coordinates
+    ``t = (x - lower) / (upper - lower)``: its coefficient of ``t_d`` is the change of v over
+    the box's width along d, and the largest in absolute value decides. A box on which v is
+    fitted constant (no coefficient above 1e-12 of ``max |v|``) is split along its longest
+    side, as ``split="longest"`` does. Returns ``(len(leaves),)`` dimensions.
+    """
+    o = options if options is not None else AdaptOptions()
+    leaves = np.asarray(leaves, dtype=np.int64)
+    dims = _longest(partition, leaves)
+    if check_choice("method", method, SPLITS) == "longest" or leaves.size == 0:
+        return dims
+    S = o.split_points
+    V = np.asarray(solution.V, dtype=float)
+    lo, hi = partition.bounds()
+    per = max(1, _CHUNK_POINTS // (S * system.noise.n_values))
+    for k in range(0, leaves.size, per):
+        idx = leaves[k:k + per]
+        pts = partition.points_of(idx, S, "random", _fresh_seed(seed, 31))
+        v = _q_values(system, partition, V, pts, solution.gamma, o).min(axis=2)  # (n, S)
+        t = (pts - lo[idx][:, None, :]) / (hi[idx] - lo[idx])[:, None, :] - 0.5
+        A = np.concatenate([np.ones((*t.shape[:2], 1)), t], axis=2)  # (n, S, q + 1)
+        coef = np.abs((np.linalg.pinv(A) @ v[:, :, None])[:, 1:, 0])  # (n, q)
+        flat = coef.max(axis=1) <= 1e-12 * np.max(np.abs(v), axis=1)
+        dims[k:k + per] = np.where(flat, dims[k:k + per], np.argmax(coef, axis=1))
+    return dims
 
 
 def _q_values(system: ControlledSystem, tree: TreePartition, V: np.ndarray, pts: np.ndarray,
