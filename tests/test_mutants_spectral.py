@@ -151,6 +151,9 @@ def test_pruning_drops_negative_entries_and_keeps_a_ratio_exactly_at_its_target(
     lb, w = spectral.pruned_lower_bound(mdp, np.array([-0.5, 1.0]), 0.5)
     assert lb == 0.5
     np.testing.assert_array_equal(w, [0.0, 1.0])
+    lb, w = spectral.pruned_lower_bound(mdp, np.array([1.0, -0.5]), 0.25)  # kept at zero
+    assert lb == 0.25
+    np.testing.assert_array_equal(w, [1.0, 0.0])
     lb, w = spectral.pruned_lower_bound(mdp, np.ones(2), 0.3)  # box 1 (1/4) is dropped
     assert lb == 0.5
     np.testing.assert_array_equal(w, [0.0, 1.0])
