@@ -18,8 +18,9 @@ and repeats, until ``max_boxes``:
    boxes and of boxes with an image in a split box are built from their (unchanged) sample
    points, every other row is the old one renumbered; the result equals a fresh build of the
    new partition bit for bit;
-5. solve the next round by policy iteration from the last policy (each box starting with the
-   control of the box it was cut from).
+5. solve the next round afresh: the solver's own start (for ``"pi"`` value sweeps to a
+   proved transient policy) was measured faster than the last round's policy carried over
+   to the halves of each split box (benchmarks/README.md, "Adaptive partitions").
 
 The indicators, all computed from a certified solution (V, policy, mu) and the true map at
 sample points; on target boxes every indicator is 0 (the local law acts there):
@@ -49,7 +50,6 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -275,7 +275,6 @@ def adapt(
                                  exit=o.exit, target_radius=o.target_radius, engine=o.engine,
                                  quiet=True)
     built = (time.perf_counter() - t0, tree.n_boxes, 0)
-    start: np.ndarray | None = None
     history: list[AdaptRound] = []
     best: tuple[int, TransferModel, Solution, TreePartition] | None = None
     bar = progress(total=limit, desc="adaptive partition", unit="box", disable=check_bool(
@@ -283,7 +282,7 @@ def adapt(
     bar.update(min(tree.n_boxes, limit))
     try:
         while True:
-            sol, step = _round(run, model, tree, limit, frac, built, len(history), start)
+            sol, step = _round(run, model, tree, limit, frac, built, len(history))
             history.append(step.record)
             if sol.ok or best is None or not best[2].ok:
                 best = (len(history) - 1, model, sol, tree)
@@ -294,7 +293,6 @@ def adapt(
             rb = refine_model(model, system, ref, target_radius=o.target_radius,
                               engine=o.engine, quiet=True)
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
-            start = _warm_start(sol, ref.parent) if o.solver == "pi" else None
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)
     finally:
@@ -338,23 +336,11 @@ def _seed(seed: object) -> int:
     return s
 
 
-def _warm_start(sol: Solution, parent: np.ndarray) -> np.ndarray | None:
-    """Policy iteration's start on the refined model: every box takes the control of the box
-    it was cut from (control 0 where that was a target box); None after an unsolved round."""
-    if not sol.ok or sol.policy is None:
-        return None
-    p = np.asarray(sol.policy)[parent]
-    return np.where(p >= 0, p, 0).astype(np.int64)
-
-
 def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
-           built: tuple[float, int, int], k: int, start: np.ndarray | None = None
-           ) -> tuple[Solution, _Step]:
-    """Solve ``model`` (policy iteration from ``start`` where given), estimate, and choose
-    the leaves to bisect (none at ``limit``)."""
+           built: tuple[float, int, int], k: int) -> tuple[Solution, _Step]:
+    """Solve ``model``, estimate, and choose the leaves to bisect (none at ``limit``)."""
     t0 = time.perf_counter()
-    warm: dict[str, Any] = {} if start is None else {"start": start}
-    sol = solve(model, run.gamma, run.options.solver, **warm)
+    sol = solve(model, run.gamma, run.options.solver)
     t1 = time.perf_counter()
     eta, name = None, ""
     if tree.n_boxes < limit:

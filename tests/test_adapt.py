@@ -69,7 +69,7 @@ def test_every_round_is_certified_and_the_history_says_what_happened(run):
     assert h[0].indicator_max >= h[0].indicator_mean > 0
     sol = run.solution
     assert sol.ok and sol.certificate.ok and sol.certificate.bound.verified
-    assert sol.options["start"] == "policy array"  # warm-started from the last round's policy
+    assert sol.options["start"] == "auto"  # each round solved afresh (measured faster)
     assert sol.objective == h[-1].objective and run.ok and run.chosen == len(h) - 1
     assert str(run.partition.n_boxes) in run.summary()
     # the final policy drives the true system through the tree's boxes
