@@ -50,6 +50,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -227,6 +228,7 @@ def adapt(
     quiet: bool = False,
     *,
     options: AdaptOptions | None = None,
+    client: Any = None,
 ) -> AdaptResult:
     """Refine a tree of boxes where the control problem needs them, until ``max_boxes``.
 
@@ -253,6 +255,10 @@ def adapt(
         Turn the progress bar off.
     options
         :class:`AdaptOptions` (solver, target radius, indicator points, build options).
+    client
+        A ``dask.distributed.Client``: every build and rebuild of the rows runs on its workers
+        (:func:`~lmcontrol.model.tree_build.discretize_partition`), the result the same as
+        without one; None (default): here.
 
     Returns
     -------
@@ -273,7 +279,7 @@ def adapt(
     limit = check_int("max_boxes", max_boxes, minimum=2)
     model = discretize_partition(system, tree, run.samples, run.seed, sampling=o.sampling,
                                  exit=o.exit, target_radius=o.target_radius, engine=o.engine,
-                                 quiet=True)
+                                 quiet=True, client=client)
     built = (time.perf_counter() - t0, tree.n_boxes, 0)
     history: list[AdaptRound] = []
     best: tuple[int, TransferModel, Solution, TreePartition] | None = None
@@ -291,7 +297,7 @@ def adapt(
             t0 = time.perf_counter()
             ref = tree.refine(step.leaves, step.dims)
             rb = refine_model(model, system, ref, target_radius=o.target_radius,
-                              engine=o.engine, quiet=True)
+                              engine=o.engine, quiet=True, client=client)
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)

@@ -37,7 +37,7 @@ import contextlib
 import itertools
 import time
 import uuid
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,7 +50,7 @@ from .systems.base import ControlledSystem
 from .ulam_block import _compiled_images, _costs, _numpy_images, _sorted_entries, ulam_block
 
 __all__ = ["BuildSpec", "Chunk", "chunk_sizes", "plan", "build", "rows_task", "counts_task",
-           "combine_task", "CHUNK_KEYS"]
+           "combine_task", "CHUNK_KEYS", "farm", "map_blocks", "n_workers", "check_client"]
 
 #: Keys of the ``chunks=`` argument of :func:`lmcontrol.discretize`.
 CHUNK_KEYS = ("boxes", "controls", "noise")
@@ -251,7 +251,9 @@ def _distributed() -> Any:
     return distributed
 
 
-def _check_client(client: Any) -> Any:
+def check_client(client: Any) -> Any:
+    """The ``distributed`` module, once ``client`` is a running ``dask.distributed.Client``
+    (else an :class:`~lmcontrol.errors.InputError` naming ``client``)."""
     distributed = _distributed()
     if not isinstance(client, distributed.Client):
         raise InputError("client", type(client).__name__, "Pass a dask.distributed.Client "
@@ -278,7 +280,7 @@ def _cluster_error(what: str, error: BaseException | None = None) -> ClusterErro
                         f"{_CLUSTER_FIX}")
 
 
-def _check_picklable(spec: BuildSpec) -> None:
+def _check_picklable(spec: Any) -> None:
     import cloudpickle
 
     try:
@@ -312,29 +314,20 @@ def build(
     """Run the build's tasks on ``client``; return, per control, the rows of every box range in
     order (as the serial build collects them), the per-noise rows, ``G`` and a description of
     the chunking (workers, tasks and their sizes, seconds)."""
-    distributed = _check_client(client)
+    workers = n_workers(client)
     N, M, L = grid.n_boxes, system.n_controls, system.noise.n_values
-    try:
-        workers = len(client.scheduler_info().get("workers", {})) or 1
-    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:  # no scheduler
-        raise _cluster_error("the client cannot reach its scheduler", e) from e
     nb, nc, nl = chunk_sizes(chunks, N, M, L, S, chunk_samples, workers)
     tasks = plan(N, M, L, nb, nc, nl)
     spec = BuildSpec(system, grid, samples_per_box, sampling, seed, exit, engine,
                      keep_noise_matrices)
-    _check_picklable(spec)
-    t0 = time.perf_counter()
-    try:
-        remote = client.scatter(spec, broadcast=True, hash=False)
-    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:
-        raise _cluster_error("the build's settings could not be sent to the workers", e) from e
-    token = uuid.uuid4().hex[:12]
-    finals = []
-    if nl >= L:
-        for k, t in enumerate(tasks):
-            finals.append(client.submit(rows_task, remote, t.lo, t.hi, t.controls,
-                                        key=f"lmc-ulam-rows-{token}-{k}", pure=False))
-    else:
+
+    def submit(remote: Any, token: str) -> list[Any]:
+        finals = []
+        if nl >= L:
+            for k, t in enumerate(tasks):
+                finals.append(client.submit(rows_task, remote, t.lo, t.hi, t.controls,
+                                            key=f"lmc-ulam-rows-{token}-{k}", pure=False))
+            return finals
         groups = itertools.groupby(tasks, key=lambda t: (t.lo, t.hi, t.controls))
         for k, ((lo, hi, ctrl), group) in enumerate(groups):
             counts = [client.submit(counts_task, remote, lo, hi, ctrl, t.noise,
@@ -343,6 +336,8 @@ def build(
             finals.append(client.submit(combine_task, remote, lo, hi, ctrl, *counts,
                                         key=f"lmc-ulam-combine-{token}-{k}", pure=False))
             del counts  # the combine task holds them; released once it has run
+        return finals
+
     starts = sorted({t.lo for t in tasks})
     slot = {lo: k for k, lo in enumerate(starts)}
     parts: list[list[Rows | None]] = [[None] * len(starts) for _ in range(M)]
@@ -350,9 +345,61 @@ def build(
         [[[None] * len(starts) for _ in range(L)] for _ in range(M)]
         if keep_noise_matrices else None)
     G = np.empty((M, N))
+    seconds = farm(client, spec, submit,
+                   lambda res: _collect(res, parts, noise_parts, G, slot, L, bar))
+    info = {"workers": workers, "tasks": len(tasks), "boxes_per_task": nb,
+            "controls_per_task": nc, "noise_per_task": nl, "seconds": seconds}
+    noise = (None if noise_parts is None
+             else [[_filled(slots) for slots in row] for row in noise_parts])
+    return [_filled(slots) for slots in parts], noise, G, info
+
+
+def n_workers(client: Any) -> int:
+    """The number of workers of ``client`` (checked: a running ``dask.distributed.Client``;
+    at least 1 where the scheduler does not say)."""
+    check_client(client)
+    try:
+        return len(client.scheduler_info().get("workers", {})) or 1
+    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:  # no scheduler
+        raise _cluster_error("the client cannot reach its scheduler", e) from e
+
+
+def map_blocks(client: Any, spec: Any, task: Callable[[Any, int, int], Any],
+               ranges: Sequence[tuple[int, int]], collect: Callable[[Any], None],
+               name: str) -> float:
+    """``task(spec, lo, hi)`` for every ``(lo, hi)`` of ``ranges`` on ``client``'s workers
+    (:func:`farm`), each result passed to ``collect`` as it arrives; the seconds it took.
+    ``task`` must be a function of an importable module (it travels by name)."""
+
+    def submit(remote: Any, token: str) -> list[Any]:
+        return [client.submit(task, remote, lo, hi, key=f"lmc-{name}-{token}-{k}", pure=False)
+                for k, (lo, hi) in enumerate(ranges)]
+
+    return farm(client, spec, submit, collect)
+
+
+def farm(client: Any, spec: Any, submit: Callable[[Any, str], list[Any]],
+         collect: Callable[[Any], None]) -> float:
+    """The one place where a build's tasks run on a Dask cluster: check ``client``, check that
+    ``spec`` (anything with a ``system``) pickles, scatter it once to every worker,
+    ``submit(remote_spec, token)`` the tasks (their final futures; keys made unique by the
+    token), and pass each finished result to ``collect`` in the order they finish. A failure
+    of the cluster (a worker that dies on every try of Dask's retries, tasks cancelled or lost,
+    no scheduler) is a :class:`~lmcontrol.errors.ClusterError` naming ``client``, and the
+    remaining tasks are cancelled; an exception raised by a task itself propagates as raised.
+    Returns the seconds from the scatter to the last result."""
+    distributed = check_client(client)
+    _check_picklable(spec)
+    t0 = time.perf_counter()
+    try:
+        remote = client.scatter(spec, broadcast=True, hash=False)
+    except (OSError, RuntimeError, AttributeError, TimeoutError) as e:
+        raise _cluster_error("the build's settings could not be sent to the workers", e) from e
+    finals: list[Any] = []
     killed = getattr(distributed, "KilledWorker", ())
     done = False
     try:
+        finals = submit(remote, uuid.uuid4().hex[:12])
         try:
             for fut, res in distributed.as_completed(finals, with_results=True):
                 if isinstance(res, BaseException) or fut.status != "finished":
@@ -361,7 +408,7 @@ def build(
                     raise _cluster_error(f"task {fut.key!r} came back {fut.status!r} (a "
                                          "worker died, or the data it needed died with one)",
                                          error) from error
-                _collect(res, parts, noise_parts, G, slot, L, bar)
+                collect(res)
                 fut.release()
         except killed as e:  # a worker died on every try of a task
             raise _cluster_error("a worker died running a task on every try", e) from e
@@ -372,12 +419,7 @@ def build(
                 client.cancel(finals)
         with contextlib.suppress(Exception):
             remote.release()
-    info = {"workers": workers, "tasks": len(tasks), "boxes_per_task": nb,
-            "controls_per_task": nc, "noise_per_task": nl,
-            "seconds": time.perf_counter() - t0}
-    noise = (None if noise_parts is None
-             else [[_filled(slots) for slots in row] for row in noise_parts])
-    return [_filled(slots) for slots in parts], noise, G, info
+    return time.perf_counter() - t0
 
 
 def _collect(res: dict, parts: list[list[Rows | None]],

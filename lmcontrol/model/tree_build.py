@@ -21,16 +21,22 @@ A model built here keeps its boxes in :attr:`TransferModel.partition
 <lmcontrol.model.transfer.TransferModel.partition>` (a tree's model has ``grid=None``) and saves
 them with it (the ``tree1_*`` entries of a version-3 model file).
 
+With ``client=`` (a ``dask.distributed.Client``) both build their blocks of rows on the
+cluster: the same blocks as here, each computed on a worker by the same code from the boxes'
+own sample points (drawn there), farmed out by :func:`lmcontrol.model.distributed.map_blocks`
+(Dask's retries; a closed client or a worker that always dies is an error naming ``client``),
+so the model is the local build's bit for bit.
+
 Not yet here (the integration of issue 23): the per-noise matrices, substeps other than the
-system's own, the memory estimate and the Dask build.
+system's own and the memory estimate.
 """
 
 from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -77,6 +83,7 @@ def discretize_partition(
     engine: str = "auto",
     chunk_samples: int = CHUNK_SAMPLES,
     quiet: bool = False,
+    client: Any = None,
 ) -> TransferModel:
     """Ulam discretization of ``system`` on the boxes of ``partition``.
 
@@ -91,6 +98,9 @@ def discretize_partition(
     samples_per_box, seed, sampling, exit, target, target_radius, measure, engine,
     chunk_samples, quiet
         As for :func:`lmcontrol.discretize` (``measure="lebesgue"``: the boxes' volumes).
+    client
+        A ``dask.distributed.Client``: the blocks of ``chunk_samples`` images are built on its
+        workers (module docstring), the model bit for bit the local one; None: here.
 
     Returns
     -------
@@ -106,7 +116,7 @@ def discretize_partition(
     target_idx = _target(plan, target, target_radius)
     m = _measure(partition, measure)
     t0 = time.perf_counter()
-    rows, G, used = _run(plan)
+    rows, G, used = _run(plan, None, client)
     N = partition.n_boxes
     P = tuple(_concat(r, N) for r in rows)
     elapsed = time.perf_counter() - t0
@@ -174,48 +184,76 @@ def _target(plan: _Plan, target: object, radius: object) -> np.ndarray:
     return plan.partition.target_boxes(plan.system.equilibrium, r)
 
 
-def _run(plan: _Plan, boxes: np.ndarray | None = None
+def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None
          ) -> tuple[list[list[Rows]], np.ndarray, str]:
-    """Every block, in order, behind one progress bar; the engine the blocks ran on (``"auto"``
-    falls back to numpy where the field does not compile, with a warning). With ``boxes``
-    (a tree's box indices) only their rows, in that order (``G`` then has one column each)."""
+    """Every block, in order, behind one progress bar, here or on ``client``; the engine the
+    blocks ran on (``"auto"`` falls back to numpy where the field does not compile, with a
+    warning). With ``boxes`` (a tree's box indices) only their rows, in that order (``G`` then
+    has one column each)."""
     system, o = plan.system, plan.options
     N = plan.partition.n_boxes if boxes is None else boxes.size
     per_block = max(1, o.chunk_samples // (system.noise.n_values * o.samples))
-    rows: list[list[Rows]] = [[] for _ in range(system.n_controls)]
+    ranges = [(lo, min(lo + per_block, N)) for lo in range(0, N, per_block)]
+    spec = _BlockSpec(system, plan.partition, o, plan.engine, boxes)
+    done: dict[int, UlamBlock] = {}
     G = np.empty((system.n_controls, N))
-    engine = plan.engine
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
+
+    def collect(blk: UlamBlock) -> None:
+        done[blk.lo] = blk
+        G[:, blk.lo:blk.hi] = blk.G
+        bar.update(blk.hi - blk.lo)
+
     try:
-        for lo in range(0, N, per_block):
-            hi = min(lo + per_block, N)
-            pts = _points(plan, lo, hi, boxes)
-            try:
-                blk = partition_block(system, plan.partition, pts, lo, engine=engine,
-                                      exit=o.exit)
-            except NotCompilable as e:
-                if not plan.auto or lo:
-                    raise
-                warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=4)
-                engine = "numpy"
-                blk = partition_block(system, plan.partition, pts, lo, engine=engine,
-                                      exit=o.exit)
-            for a in range(system.n_controls):
-                rows[a].append(blk.rows[a])
-            G[:, lo:hi] = blk.G
-            bar.update(hi - lo)
+        try:
+            _farm(spec, ranges, collect, client)
+        except NotCompilable as e:
+            if not plan.auto or (client is None and done):
+                raise
+            warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=4)
+            spec = replace(spec, engine="numpy")
+            _farm(spec, ranges, collect, client)  # every block again
     finally:
         bar.close()
-    return rows, G, engine
+    rows = [[done[lo].rows[a] for lo, _ in ranges] for a in range(system.n_controls)]
+    return rows, G, spec.engine
 
 
-def _points(plan: _Plan, lo: int, hi: int, boxes: np.ndarray | None) -> np.ndarray:
-    """The sample points of boxes ``lo..hi-1`` (or of ``boxes[lo:hi]``)."""
-    o = plan.options
+@dataclass(frozen=True)
+class _BlockSpec:
+    """What a block of rows needs besides its range (sent once to every Dask worker)."""
+
+    system: ControlledSystem
+    partition: Partition
+    options: _Options
+    engine: str
+    boxes: np.ndarray | None
+
+
+def _block_task(spec: _BlockSpec, lo: int, hi: int) -> UlamBlock:
+    """The rows and costs of boxes ``lo..hi-1`` (or of ``spec.boxes[lo:hi]``, numbered
+    ``lo..hi-1``), from their own sample points: one block, here or on a worker."""
+    o, boxes = spec.options, spec.boxes
     if boxes is None:
-        return plan.partition.sample_points(o.samples, o.sampling, o.seed, boxes=(lo, hi))
-    assert isinstance(plan.partition, TreePartition)
-    return plan.partition.points_of(boxes[lo:hi], o.samples, o.sampling, o.seed)
+        pts = spec.partition.sample_points(o.samples, o.sampling, o.seed, boxes=(lo, hi))
+    else:
+        assert isinstance(spec.partition, TreePartition)
+        pts = spec.partition.points_of(boxes[lo:hi], o.samples, o.sampling, o.seed)
+    return partition_block(spec.system, spec.partition, pts, lo, engine=spec.engine,
+                           exit=o.exit)
+
+
+def _farm(spec: _BlockSpec, ranges: Sequence[tuple[int, int]],
+          collect: Callable[[UlamBlock], None], client: Any) -> None:
+    """Every block of ``ranges``, in order here or on ``client``'s workers
+    (:func:`lmcontrol.model.distributed.map_blocks`), each passed to ``collect``."""
+    if client is None:
+        for lo, hi in ranges:
+            collect(_block_task(spec, lo, hi))
+        return
+    from . import distributed
+
+    distributed.map_blocks(client, spec, _block_task, ranges, collect, "tree-rows")
 
 
 class Rebuild(NamedTuple):
@@ -229,7 +267,8 @@ class Rebuild(NamedTuple):
 
 def refine_model(model: TransferModel, system: ControlledSystem, refinement: Refinement, *,
                  target_radius: float | Sequence[float] | np.ndarray | None = None,
-                 engine: str | None = None, quiet: bool = False) -> Rebuild:
+                 engine: str | None = None, quiet: bool = False, client: Any = None
+                 ) -> Rebuild:
     """The model of ``refinement.partition`` from the model of the partition it refined,
     equal to ``discretize_partition`` of the new partition with the model's own options (its
     ``params``: samples, seed, sampling, exit; the Lebesgue measure), bit for bit.
@@ -255,6 +294,9 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
         As for :func:`discretize_partition`; default the engine the model was built with.
     quiet
         Turn the progress bar off.
+    client
+        A ``dask.distributed.Client``: the rebuilt rows' blocks are built on its workers, as
+        by :func:`discretize_partition`; None: here.
     """
     new = refinement.partition
     prm = model.params
@@ -273,7 +315,7 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
     reuse_old = np.flatnonzero(keep)
     fresh = np.setdiff1d(np.arange(new.n_boxes), o2n[reuse_old])
     t0 = time.perf_counter()
-    rows, G_new, used = _run(plan, fresh)
+    rows, G_new, used = _run(plan, fresh, client)
     G = np.empty((system.n_controls, new.n_boxes))
     G[:, o2n[reuse_old]] = model.G[:, reuse_old]
     G[:, fresh] = G_new
