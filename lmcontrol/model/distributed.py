@@ -26,6 +26,12 @@ importable module *by reference* (the module must be installed on the workers, e
 ``lmcontrol`` itself, or sent with ``client.upload_file``). :func:`build` checks this before
 submitting anything.
 
+Tree partitions (:func:`~lmcontrol.model.tree_build.discretize_partition`,
+:func:`~lmcontrol.model.tree_build.refine_model`, ``lmc.adapt``) send their own blocks of rows
+through :func:`map_blocks`; both builds run on :func:`farm`, the one place that scatters the
+settings, submits the tasks, collects their results and turns a failing cluster into a
+:class:`~lmcontrol.errors.ClusterError`.
+
 Threads: each task's compiled kernel runs on numba's threads. Give each worker process one
 Dask thread and let numba use the cores (``NUMBA_NUM_THREADS``), or run one process per core
 with ``NUMBA_NUM_THREADS=1``; more Dask threads per process than that oversubscribe the cores.
