@@ -20,6 +20,15 @@ most twice the uniform build and solve of its final number of boxes.
     python benchmarks/bench_adaptive.py                      # both cases, every indicator
     python benchmarks/bench_adaptive.py --cases case2 --indicators residual
     python benchmarks/bench_adaptive.py --quick              # a small smoke run
+    python benchmarks/bench_adaptive.py --cases cartpole4d --indicators measure
+
+``cartpole4d`` is the 4-d cart-pole (Case 1, damping sigma = 0.1; issue 23's target: >= 99.5 %
+attracted with at most 80,000 boxes, found without being told which dimensions matter): one
+adaptive run per indicator and split rule from a 6^4 base to 80,000 boxes (4 samples a box,
+the target refined to the boxes within (1 m, 1 m/s, 0.3 rad, 1 rad/s), where the LQR law acts),
+against uniform 17^4 (83,521 boxes, the square grid closest to 80,000) and the hand-tuned
+10 x 10 x 40 x 40 (160,000); attracted = within that neighbourhood after 300 steps (30 s) and
+never lost, from one fixed set of uniform random states (``--states-4d``).
 """
 
 from __future__ import annotations
@@ -117,6 +126,64 @@ def run_case(name, args, x0_seed):
     return rows
 
 
+#: The 4-d cart-pole's target neighbourhood and the issue's target.
+CP_RADIUS, CP_TARGET, CP_BOXES = (1.0, 1.0, 0.3, 1.0), 99.5, 80_000
+
+
+def run_cartpole(args, x0_seed):
+    """The 4-d case (module docstring): uniform grids, then adaptive runs."""
+    s = lmc.systems.cart_pole_4d(noise="damping", sigma=0.1)
+    dom, radius = s.domain, np.asarray(CP_RADIUS)
+    x0 = dom.lower + np.random.default_rng(x0_seed).random((args.states_4d, 4)) * dom.span
+    print(f"\n4-d cart-pole: {args.states_4d} fixed initial states, 300 steps; attracted = "
+          f"within {CP_RADIUS} of the equilibrium")
+    rows, usec = [], {}
+    for shape in ((17, 17, 17, 17), (10, 10, 40, 40)):
+        t0 = time.perf_counter()
+        m = lmc.discretize(s, boxes=shape, samples_per_box=4, seed=args.seed, quiet=True,
+                           target_radius=CP_RADIUS)
+        sol = lmc.solve(m, args.gamma, "pi")
+        usec[shape] = time.perf_counter() - t0
+        frac, cost = attracted_and_cost(s, m, sol, x0, radius, 300)
+        rows_append(rows, row("cartpole4d", "uniform " + "x".join(map(str, shape)),
+                              m.n_boxes, sol, usec[shape], frac, cost))
+    equal = rows[0]
+    for ind, split in [(i, sp) for i in args.indicators for sp in args.splits]:
+        t0 = time.perf_counter()
+        r = adapt(s, boxes=6, max_boxes=CP_BOXES, samples_per_box=4, gamma=args.gamma,
+                  seed=args.seed, fraction=args.fraction, indicator=ind, quiet=True,
+                  options=AdaptOptions(target_radius=CP_RADIUS, split=split))
+        sec = time.perf_counter() - t0
+        frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, 300)
+        lo, hi = r.partition.bounds()
+        cells = np.round(np.log2(dom.span / (hi - lo)).mean(axis=0), 2).tolist()
+        a = rows_append(rows, row("cartpole4d", f"adaptive {ind}, {split}", r.partition.n_boxes,
+                                  r.solution, sec, frac, cost, rounds=len(r.history),
+                                  rebuilt=sum(h.rebuilt for h in r.history[1:]),
+                                  reused=sum(h.reused for h in r.history),
+                                  mean_bisections_per_dim=" ".join(map(str, cells)),
+                                  **{f"{k}_s": sum(h.seconds[k] for h in r.history)
+                                     for k in ("build", "solve", "indicator")}))
+        print(f"    mean bisections per dimension (x, xdot, theta, thetadot): {cells}")
+        targets_4d(a, equal, usec[(17, 17, 17, 17)])
+    return rows
+
+
+def targets_4d(a, equal, usec):
+    """Print the 4-d targets for one adaptive run as met or missed."""
+    checks = [(a["boxes"] <= CP_BOXES and a["attracted_pct"] >= CP_TARGET,
+               f">= {CP_TARGET} % attracted with <= {CP_BOXES} boxes ({a['attracted_pct']:.2f} "
+               f"% with {a['boxes']})"),
+              (a["attracted_pct"] > equal["attracted_pct"],
+               f"more attracted than {equal['kind']} ({a['attracted_pct']:.2f} % vs "
+               f"{equal['attracted_pct']:.2f} %)"),
+              (a["seconds"] <= 2 * usec, f"whole run {a['seconds']:.1f} s <= 2 x uniform "
+               f"build and solve {usec:.1f} s")]
+    for ok, text in checks:
+        print(f"    target {'MET' if ok else 'MISSED'}: {text}")
+    a["targets"] = " ".join("met" if ok else "missed" for ok, _ in checks)
+
+
 def rows_append(rows, r):
     rows.append(r)
     print(f"  {r['kind']:<28s} {r['boxes']:6d} boxes  {r['status']:<11s} attracted "
@@ -149,7 +216,8 @@ def targets(a, ref, ufrac, usec, side, cap):
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", nargs="+", choices=sorted(CASES), default=["case2", "case1"])
+    ap.add_argument("--cases", nargs="+", choices=[*sorted(CASES), "cartpole4d"],
+                    default=["case2", "case1"])
     ap.add_argument("--indicators", nargs="+", choices=INDICATORS, default=list(INDICATORS))
     ap.add_argument("--splits", nargs="+", choices=SPLITS, default=["longest"],
                     help="how refined boxes choose their dimension (AdaptOptions.split)")
@@ -161,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gamma", type=float, default=1.05)
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--states-4d", type=int, default=2000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--state-seed", type=int, default=2026)
     ap.add_argument("--shrink-target", action=argparse.BooleanOptionalAction, default=True,
@@ -173,7 +242,9 @@ def main(argv: list[str] | None = None) -> int:
         args.cases, args.indicators, args.reference, args.small = ["case2"], ["residual"], 18, 10
         args.base, args.samples, args.states, args.steps = 6, 4, 300, 40
     print(machine())
-    rows = [r for name in args.cases for r in run_case(name, args, args.state_seed)]
+    rows = [r for name in args.cases for r in (
+        run_cartpole(args, args.state_seed) if name == "cartpole4d"
+        else run_case(name, args, args.state_seed))]
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     print(f"wrote {write_csv(rows, args.out / 'bench_adaptive.csv', list(_fields(rows)))}")
     return 0
