@@ -247,24 +247,27 @@ def test_the_perron_bound_asks_arnoldi_for_a_tenth_of_its_accuracy(monkeypatch):
 
 
 def test_the_shifted_solves_are_lu_solves_at_every_size(monkeypatch):
-    """The inverse steps and the Arnoldi estimate factorize ``s I - P_u`` (no BiCGSTAB, whose
-    small entries have only absolute accuracy), also from SHIFTED_ITERATIVE_MIN boxes on."""
+    """The inverse steps and the Arnoldi estimate factorize ``s I - P_u`` and never call
+    BiCGSTAB (whose small entries have only absolute accuracy), also from
+    SHIFTED_ITERATIVE_MIN boxes on, where other shifted systems would try it first."""
     from lmcontrol.mdp import linsolve
 
     n = linsolve.SHIFTED_ITERATIVE_MIN
     Pu = _banded(n)
-    made: list = []
-    real = spectral.ShiftedSystem
+    krylov: list[int] = []
+    real = linsolve.bicgstab
 
-    def spy(*args):
-        made.append(real(*args))
-        return made[-1]
+    def spy(*args, **kwargs):
+        krylov.append(1)
+        return real(*args, **kwargs)
 
-    monkeypatch.setattr(spectral, "ShiftedSystem", spy)
+    monkeypatch.setattr(linsolve, "bicgstab", spy)
+    assert linsolve.ShiftedSystem(Pu, 1.0, 1.0).solve(np.ones(n)).min() > 0
+    assert krylov  # the spy sees BiCGSTAB where a shifted system does use it
+    krylov.clear()
     got = spectral._inverse_steps(Pu, 1.0, np.ones(n))
-    assert got is not None and got[0] is made[0] and not made[0].krylov
-    spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-8)
-    assert len(made) == 2 and not made[1].krylov
+    assert got is not None and got[0].factor is not None and krylov == []
+    assert spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-8) is not None and krylov == []
 
 
 # ----------------------------------------------------------------------------- the bisection
