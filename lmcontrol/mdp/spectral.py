@@ -8,7 +8,10 @@ eigenvalue over a product family: the upper end is proved by a policy and a posi
 every control (the Farkas vector of :mod:`lmcontrol.mdp.farkas`).
 
 The first policy comes from a cheap *policy search*, the nonlinear power method ``y <- min_a
-P^1_a (y + eps)`` (one compiled Bellman sweep each, no solve). Each greedy step then costs an
+P^1_a (y + eps)`` (one compiled Bellman sweep each, no solve). On large models (from
+:data:`POWER_MIN` boxes) the same iteration without the floor goes on while its own bracket
+closes (:func:`_power_phase`): where the optimal closed loop has a spectral gap (the paper's
+Case 2) that bracket is the answer, with no factorization. Each greedy step then costs an
 Arnoldi estimate and one or two sparse LU factorizations of ``s I - P_u``, which for ``s >
 rho(P_u)`` is a nonsingular M-matrix: its LU exists with positive pivots in every symmetric
 ordering (and is stable), so it is factorized without pivoting and the fill-reducing ordering
@@ -64,6 +67,72 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
         if same >= SEARCH_STABLE or (deadline is not None and time.perf_counter() > deadline):
             break
     return u, x, y, float(np.max(Tx / x))
+
+
+#: Restricted boxes from which the min-power iteration goes on after the policy search, before
+#: any factorization, while its bracket closes (:func:`_power_phase`). The LU of ``s I - P_u``
+#: fills in much faster than n grows where the closed loop is one big strongly connected class
+#: (Case 2's erasure: 84 % of the boxes at 150 x 150; 11 M nonzeros in the LU at 150 x 150, 26 M
+#: at 200 x 200, 3 s and 30 s a factorization), while a sweep costs the stacked nonzeros; below
+#: this size an LU is cheap and the greedy method's documented cost stands.
+POWER_MIN = 10_000
+#: Sweeps of the power phase at most, sweeps between two checks of its bracket, and the factor
+#: by which the bracket's relative width must shrink from one check to the next for it to go on.
+POWER_SWEEPS = 3000
+POWER_CHECK = 50
+POWER_SHRINK = 0.5
+#: Relative width of the bracket the power phase aims at (at most a tenth of the tolerance):
+#: far below any tolerance, so that its bracket matches the greedy method's, whose Perron
+#: bound is exact to rounding, and the remaining sweeps cost little (the width shrinks by a
+#: factor of at least 1 / POWER_SHRINK every POWER_CHECK sweeps).
+POWER_WIDTH = 1e-12
+
+
+@dataclass(frozen=True)
+class _PowerBracket:
+    """The power phase's bracket: ``P_u x <= upper x`` (x > 0), ``T w >= lower w`` (w >= 0)."""
+
+    upper: float
+    u: np.ndarray
+    x: np.ndarray
+    lower: float
+    w: np.ndarray
+    sweeps: int
+
+
+def _power_phase(mdp: RestrictedMDP, y: np.ndarray, tol: float, deadline: float | None
+                 ) -> _PowerBracket | None:
+    """The min-power iteration ``y <- T y / max(T y)`` (``T y = min_a P^1_a y``, no floor)
+    from the search's last iterate, checked every :data:`POWER_CHECK` sweeps: with u the greedy
+    policy of y, ``P_u y = T y``, so ``upper = max_j (T y)_j / y_j`` bounds ``rho(P_u)`` from
+    above where ``y > 0`` (Collatz-Wielandt) and ``lower = min_{y_j > 0} (T y)_j / y_j`` bounds
+    rho* from below (:func:`farkas_lower_bound`). Where the optimal closed loop has a spectral
+    gap the bracket closes like ``(|lambda_2| / rho)^k`` (Case 2 at 150 x 150 and 200 x 200:
+    0.94 to 0.97 a sweep; from ``y = 1`` a width of 1e-7 after ~400 sweeps, 1e-13 after ~800)
+    with no factorization. Stops at
+    ``upper <= (1 + tol) lower``, when the width shrank by less than :data:`POWER_SHRINK`
+    since the last check (a small gap, or zeros in y: the greedy method's case), after
+    :data:`POWER_SWEEPS` sweeps or at the deadline. Returns the last checked bracket (None
+    before the first check)."""
+    got: _PowerBracket | None = None
+    width_prev = np.inf
+    for k in range(1, POWER_SWEEPS + 1):
+        u, Ty = mdp.min_products(y)
+        top = float(Ty.max())
+        if not (np.isfinite(top) and top > 0):
+            break
+        if k % POWER_CHECK == 0:
+            with np.errstate(all="ignore"):
+                upper = float(np.max(Ty / y)) if y.min() > 0 else np.inf
+            lower = farkas_lower_bound(mdp, y, Ty)
+            got = _PowerBracket(upper, u, y, lower, y, k)
+            width = upper / lower - 1.0 if lower > 0 and np.isfinite(upper) else np.inf
+            if (width <= tol or not width < POWER_SHRINK * width_prev
+                    or (deadline is not None and time.perf_counter() > deadline)):
+                break
+            width_prev = width
+        y = Ty / top
+    return got
 
 __all__ = ["Decision", "SpectralResult", "SpectralOptions", "min_spectral_radius",
            "best_lower_bound", "polished_lower_bound", "pruned_lower_bound", "perron_bound"]
@@ -195,7 +264,10 @@ def min_spectral_radius(
     never increases, and at a fixed point x is (up to the floor) the Perron vector of ``T x =
     min_a P^1_a x``; the lower bound then comes from one pure inverse-iteration step on x and
     :func:`pruned_lower_bound` (:func:`polished_lower_bound` where pruning falls short). It
-    converges in a handful of Perron computations.
+    converges in a handful of Perron computations. From :data:`POWER_MIN` boxes on, outside
+    decision mode and without ``start``, the power phase (:func:`_power_phase`) runs first and
+    its bracket is returned where it reaches ``tol`` (``iterations == 0``: no Perron
+    computation, no factorization).
 
     Parameters
     ----------
@@ -384,18 +456,19 @@ class _Greedy:
 
 
 def _greedy_start(mdp: RestrictedMDP, start: np.ndarray | None, opts: SpectralOptions,
-                  deadline: float | None) -> _Greedy:
-    """The first policy: the policy search's (or ``start``, or the reach policy)."""
+                  deadline: float | None) -> tuple[_Greedy, np.ndarray | None]:
+    """The first policy: the policy search's (or ``start``, or the reach policy), and the
+    search's last iterate y (None where there was no search)."""
     reach = reach_policy(mdp)
     if reach is None:
         raise InputError("mdp", "unreachable boxes", "Some box cannot reach the target: the "
                          "minimal spectral radius is one (see unreachable_boxes).")
     found = _search(mdp, opts.floor, deadline) if start is None else None
     if found is not None:
-        u, x, _, upper = found
-        return _Greedy(u=u, x=x / x.max(), sigma=min(upper, 1.0) * (1.0 + 1e-6))
+        u, x, y, upper = found
+        return _Greedy(u=u, x=x / x.max(), sigma=min(upper, 1.0) * (1.0 + 1e-6)), y
     u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
-    return _Greedy(u=u, x=np.ones(mdp.n), sigma=1.0 + opts.shift)
+    return _Greedy(u=u, x=np.ones(mdp.n), sigma=1.0 + opts.shift), None
 
 
 def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptions
@@ -429,9 +502,16 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptio
 
 def _greedy(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
             opts: SpectralOptions) -> SpectralResult:
-    """The selective greedy method (see :func:`min_spectral_radius`)."""
-    g = _greedy_start(mdp, start, opts,
-                      None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit)
+    """The selective greedy method (see :func:`min_spectral_radius`), after the power phase
+    (:func:`_power_phase`) on large models outside decision mode."""
+    deadline = None if lim.time_limit is None else lim.t0 + 0.5 * lim.time_limit
+    g, y = _greedy_start(mdp, start, opts, deadline)
+    if y is not None and mdp.n >= POWER_MIN and lim.decide_gamma is None:
+        pb = _power_phase(mdp, y, min(POWER_WIDTH, 0.1 * lim.tol), deadline)
+        if pb is not None and pb.upper <= (1.0 + lim.tol) * pb.lower:
+            return SpectralResult(pb.lower, pb.upper, pb.u, pb.x, pb.w, 0, 0, True,
+                                  message=f"closed by {pb.sweeps} min-power sweeps after the "
+                                          "search (no factorization)")
     fine = min(1e-9, 0.1 * lim.tol)
     rel, message, hit_limit, stable = opts.coarse, "", False, False
     decided = Decision.UNKNOWN

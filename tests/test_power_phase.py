@@ -1,0 +1,138 @@
+"""The power phase of ``min_spectral_radius`` (issue 21: gamma_max on Case 2 at 300 x 300).
+
+From :data:`~lmcontrol.mdp.spectral.POWER_MIN` boxes on, the min-power iteration ``y <- T y``
+goes on after the policy search while its bracket closes; where the optimal closed loop has a
+spectral gap it closes the bracket with no factorization, elsewhere it hands over to the greedy
+method. Checked against the greedy method itself (power phase off) and against ARPACK's radius
+of the returned policy; both ends are checked as the inequalities they claim. The chains are
+random expanders (a large spectral gap, and no small separators: their LU fills in almost
+densely), so the tests lower POWER_MIN to a size whose LU is cheap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from lmcontrol.mdp import spectral
+from lmcontrol.mdp.restricted import RestrictedMDP
+
+
+def _expander(n: int, seed: int, dead: int = 0) -> RestrictedMDP:
+    """Two controls, each box to 4 random boxes with rows summing to 0.5-0.95 (a large
+    spectral gap); the first ``dead`` boxes go to the target under every control (their rows
+    are zero, so ``T y`` vanishes there)."""
+    rng = np.random.default_rng(seed)
+    mats = []
+    for _ in range(2):
+        rows = np.repeat(np.arange(n), 4)
+        cols = rng.integers(0, n, 4 * n)
+        W = rng.uniform(0.1, 1.0, (n, 4))
+        W *= (rng.uniform(0.5, 0.95, n) / W.sum(axis=1))[:, None]
+        W[:dead] = 0.0
+        mats.append(sp.csr_matrix((W.ravel(), (rows, cols)), shape=(n, n)))
+    return RestrictedMDP.from_arrays(mats, np.ones((2, n)), np.ones(n))
+
+
+#: The boxes of the test chains, and POWER_MIN while they run.
+N = 600
+
+
+@pytest.fixture(autouse=True)
+def _small_power_min(monkeypatch):
+    monkeypatch.setattr(spectral, "POWER_MIN", N)
+
+
+def test_the_documented_defaults_of_the_power_phase():
+    assert (spectral.POWER_SWEEPS, spectral.POWER_CHECK, spectral.POWER_SHRINK,
+            spectral.POWER_WIDTH) == (3000, 50, 0.5, 1e-12)
+
+
+def _count_factorizations(monkeypatch) -> list[int]:
+    made: list[int] = []
+    real = spectral.ShiftedSystem
+
+    def counted(*args):
+        made.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(spectral, "ShiftedSystem", counted)
+    return made
+
+
+def _check_ends(mdp: RestrictedMDP, sr) -> None:
+    """``P_u x <= upper x`` with x > 0, ``min_a P^1_a w >= lower w`` on w's support, and
+    ARPACK's radius of the policy inside the bracket."""
+    Pu = mdp.closed_loop(sr.policy)
+    assert np.all(sr.x > 0) and np.all(Pu @ sr.x <= sr.upper * sr.x * (1 + 1e-12))
+    low = mdp.products(sr.w).min(axis=0)
+    pos = sr.w > 0
+    assert pos.any() and np.all(low[pos] >= sr.lower * sr.w[pos] * (1 - 1e-12))
+    vals = spla.eigs(Pu, k=1, which="LM", return_eigenvectors=False, tol=1e-12)
+    rho = float(np.abs(vals).max())
+    assert sr.lower <= rho * (1 + 1e-10) and rho <= sr.upper * (1 + 1e-10)
+
+
+@pytest.mark.parametrize("tol", [1e-7, 1e-11])
+def test_a_gapped_chain_is_bracketed_by_the_power_phase_alone(monkeypatch, tol):
+    """No factorization, no greedy step; the bracket within ``1 + tol`` (the power phase aims
+    at ``min(POWER_WIDTH, tol / 10)``, where rounding allows) and overlapping the greedy
+    method's own bracket (power phase off)."""
+    mdp = _expander(N, seed=1)
+    made = _count_factorizations(monkeypatch)
+    sr = spectral.min_spectral_radius(mdp, tol=tol)
+    assert made == [] and sr.iterations == 0 and sr.policy_changes == 0
+    assert sr.converged and sr.upper <= (1 + tol) * sr.lower and "min-power" in sr.message
+    _check_ends(mdp, sr)
+    monkeypatch.setattr(spectral, "POWER_MIN", N + 1)
+    ref = spectral.min_spectral_radius(mdp, tol=tol)
+    assert ref.converged and ref.iterations > 0 and len(made) > 0
+    assert max(sr.lower, ref.lower) <= min(sr.upper, ref.upper)
+
+
+def test_below_power_min_and_in_decision_mode_the_greedy_method_runs(monkeypatch):
+    """One box fewer than POWER_MIN, or a decide_gamma: the greedy method as documented."""
+    made = _count_factorizations(monkeypatch)
+    sr = spectral.min_spectral_radius(_expander(N - 1, seed=1), tol=1e-7)
+    assert sr.converged and sr.iterations > 0 and len(made) > 0
+    made.clear()
+    mdp = _expander(N, seed=1)
+    dec = spectral.min_spectral_radius(mdp, tol=1e-7, decide_gamma=1.01)
+    assert dec.iterations > 0 and len(made) > 0
+
+
+def test_zeros_in_the_iterate_hand_over_to_the_greedy_method(monkeypatch):
+    """Boxes whose every row is zero leave zeros in ``y``: no Collatz-Wielandt bound from it,
+    so the power phase stops at its first check (POWER_CHECK sweeps) and the greedy method
+    (with its floor) brackets rho*."""
+    mdp = _expander(N, seed=2, dead=20)
+    sweeps: list[int] = []
+    real = type(mdp).min_products
+
+    def counted(self, x):
+        sweeps.append(1)
+        return real(self, x)
+
+    searched: list[int] = []
+    search = spectral._search
+
+    def spy(*args):
+        got = search(*args)
+        searched.append(len(sweeps))
+        return got
+
+    monkeypatch.setattr(spectral, "_search", spy)
+    monkeypatch.setattr(type(mdp), "min_products", counted)
+    made = _count_factorizations(monkeypatch)
+    power = spectral._power_phase
+    ran: list[object] = []
+    monkeypatch.setattr(spectral, "_power_phase",
+                        lambda *a: ran.append(power(*a)) or ran[-1])
+    sr = spectral.min_spectral_radius(mdp, tol=1e-7)
+    assert len(ran) == 1 and ran[0] is not None and ran[0].sweeps == spectral.POWER_CHECK
+    assert not np.isfinite(ran[0].upper)
+    assert sr.converged and sr.iterations > 0 and len(made) > 0
+    assert len(sweeps) > searched[0] + spectral.POWER_CHECK
+    _check_ends(mdp, sr)
