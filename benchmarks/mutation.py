@@ -111,7 +111,7 @@ TARGETS: dict[str, tuple[str, tuple[str, ...]]] = {
                   f"{_V}test_transience_proofs_agree_with_exact_arithmetic",
                   f"{_V}test_the_bound_solves_with_the_chains_kept_system_and_proves_the_same")),
     "spectral": ("lmcontrol/mdp/spectral.py",
-                 ("tests/test_gamma.py",
+                 ("tests/test_gamma.py", "tests/test_power_phase.py",
                   "tests/test_certificate.py::test_spectral_estimate_is_the_dense_spectral_radius",
                   f"{_D}test_above_gamma_max_is_infeasible_with_a_farkas_certificate",
                   f"{_D}test_pi_never_returns_garbage_near_gamma_max")),
@@ -314,6 +314,9 @@ def main() -> None:
     ap.add_argument("--head", action="store_true",
                     help="mutate the last commit (git archive HEAD), not the working tree: "
                          "others' uncommitted edits stay out of the scratch copies")
+    ap.add_argument("--lines", default=None,
+                    help="only the mutants on these source lines, 'FIRST-LAST[,FIRST-LAST...]' "
+                         "(new code in a module whose other mutants were run before)")
     ap.add_argument("--resume", type=Path, default=None,
                     help="a CSV (e.g. the .partial.csv of a stopped run) whose rows are kept as "
                          "they are: its mutants are not run again (killed stays killed, the "
@@ -367,6 +370,10 @@ def main() -> None:
                 raise SystemExit(f"the unmutated tests of {name} fail: fix them first")
             found = mutants(original)
             chosen = found
+            if args.lines:
+                spans = [tuple(int(v) for v in r.split("-")) for r in args.lines.split(",")]
+                found = [m for m in found if any(a <= m.line <= b for a, b in spans)]
+                chosen = found
             if only is not None:
                 chosen = [m for m in found if (name, m.index, m.after) in only]
             elif 0 < per.get(name, 0) < len(found):
