@@ -384,3 +384,27 @@ def test_the_inverse_steps_add_a_floor_of_1e_12_of_the_largest_entry():
     assert got is not None
     np.testing.assert_allclose(got[1], x, rtol=1e-12, atol=0)
     assert x[0] == pytest.approx(1e-12 * 2e-6 * 4 * (1 + 4e-6), rel=1e-3)  # the floor's share
+
+
+def test_a_distant_deadline_does_not_cut_the_search_short(monkeypatch):
+    """With a time limit of 1000 s the search gets half of it: on the one-control loop it
+    still stops by its own rule (41 sweeps), not at the deadline; called directly with a
+    deadline 1000 s away, the same."""
+    import time
+
+    mdp = _model(DIAG)
+    calls = _counting(monkeypatch, mdp)
+    spectral._search(mdp, 1e-10, time.perf_counter() + 1000.0)
+    assert len(calls) == 41
+    searched: list[int] = []
+    search = spectral._search
+
+    def spy(*args):
+        calls.clear()
+        got = search(*args)
+        searched.append(len(calls))
+        return got
+
+    monkeypatch.setattr(spectral, "_search", spy)
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9, time_limit=1000.0)
+    assert searched == [41] and sr.converged
