@@ -225,7 +225,7 @@ def test_the_perron_estimate_is_dense_up_to_400_boxes_and_arnoldi_above(monkeypa
     if n <= 400:
         assert calls == [] and est == dense
     else:
-        assert len(calls) == 1 and est == pytest.approx(dense, rel=1e-9)
+        assert len(calls) == 1 and est == pytest.approx(dense, rel=1e-9, abs=0)
         kw = calls[0]
         assert (kw["k"], kw["ncv"], kw["maxiter"], kw["tol"]) == (2, 20, 30, 1e-10)
         spectral._perron_estimate(Pu, 1.0, np.ones(n), 1e-16)
@@ -243,7 +243,7 @@ def test_the_perron_bound_asks_arnoldi_for_a_tenth_of_its_accuracy(monkeypatch):
 
     monkeypatch.setattr(spectral, "_perron_estimate", spy)
     assert spectral.perron_bound(Pu, 1.0, np.ones(401), 1e-6) is not None
-    assert asked == [pytest.approx(1e-7, rel=1e-15)]
+    assert asked == [pytest.approx(1e-7, rel=1e-15, abs=0)]
 
 
 def test_the_shifted_solves_are_lu_solves_at_every_size(monkeypatch):
@@ -365,14 +365,14 @@ def test_the_final_step_brackets_rho_to_the_documented_accuracy(monkeypatch, tol
     sr = spectral.min_spectral_radius(mdp, tol=tol)
     (above, ok_above), (below, ok_below) = tries[-2:]
     assert sr.converged and ok_above and not ok_below
-    assert above == pytest.approx(rho * (1 + fine), rel=1e-14)
-    assert below == pytest.approx(rho * (1 - 2 * fine), rel=1e-14)
+    assert above == pytest.approx(rho * (1 + fine), rel=1e-14, abs=0)
+    assert below == pytest.approx(rho * (1 - 2 * fine), rel=1e-14, abs=0)
 
 
 def test_the_inverse_steps_add_a_floor_of_1e_12_of_the_largest_entry():
     """On the diagonal loop {1/4, 1/2} the three steps ``x <- (s I - P_u)^{-1} (x + 1e-12
     max x)`` (normalized) are computed here box by box: box 1, outside the Perron support,
-    keeps a weight set by the floor (GREEDY_FLOOR = 1e-12), not by its own start."""
+    keeps a weight that the floor (GREEDY_FLOOR = 1e-12) raises measurably above its start's."""
     mdp = _model(DIAG)
     Pu = mdp.closed_loop(np.zeros(2, dtype=np.int64))
     s = 0.5 * (1 + 1e-6)
@@ -383,7 +383,8 @@ def test_the_inverse_steps_add_a_floor_of_1e_12_of_the_largest_entry():
     got = spectral._inverse_steps(Pu, s, np.ones(2))
     assert got is not None
     np.testing.assert_allclose(got[1], x, rtol=1e-12, atol=0)
-    assert x[0] == pytest.approx(1e-12 * 2e-6 * 4 * (1 + 4e-6), rel=1e-3)  # the floor's share
+    r = (s - 0.5) / (s - 0.25)  # box 1's share per step without the floor: r^3 after three
+    assert x[0] > 1.2 * r**3  # the floor is a fifth of box 1's weight here
 
 
 def test_a_distant_deadline_does_not_cut_the_search_short(monkeypatch):
