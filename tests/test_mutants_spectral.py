@@ -409,3 +409,35 @@ def test_a_distant_deadline_does_not_cut_the_search_short(monkeypatch):
     monkeypatch.setattr(spectral, "_search", spy)
     sr = spectral.min_spectral_radius(mdp, tol=1e-9, time_limit=1000.0)
     assert searched == [41] and sr.converged
+
+
+def test_where_the_search_is_exact_its_bound_starts_the_greedy_method_above_rho(monkeypatch):
+    """On {1/4, 1/2} the search's Collatz-Wielandt bound is exactly rho = 1/2; the greedy
+    method starts a hair above it (1 + 1e-6), so its first shift is above rho and the run has
+    the documented cost (factorizations = iterations + 1 = 3), not one more."""
+    import test_mutants_bounds as tb
+
+    mdp = _model(DIAG)
+    made, _ = tb._count_factorizations(monkeypatch)
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9)
+    assert sr.converged and sr.lower <= 0.5 <= sr.upper
+    assert len(made) == sr.iterations + 1 == 3 and min(made) > 0.5 * (1 - 1e-8)
+
+
+@pytest.mark.parametrize("case", [0, 1, 2])
+def test_where_pruning_reaches_its_target_no_polish_is_needed(monkeypatch, case):
+    """At the greedy fixed point of the small models the pruned inverse-iteration vector
+    proves ``upper / (1 + tol / 2)`` at once: the polish is never called, and the lower end is
+    at least that target (rho* by brute force inside the bracket)."""
+    import test_mutants_bounds as tb
+
+    _, mdp, rho, _ = tb._small(*tb.SMALL[case])
+    polished: list[int] = []
+    real = spectral.polished_lower_bound
+    monkeypatch.setattr(spectral, "polished_lower_bound",
+                        lambda *a, **k: polished.append(1) or real(*a, **k))
+    tol = 1e-9
+    sr = spectral.min_spectral_radius(mdp, tol=tol)
+    assert polished == [] and sr.converged
+    assert sr.lower >= sr.upper / (1 + 0.5 * tol)
+    assert sr.lower <= rho * (1 + 1e-12) <= sr.upper * (1 + 2e-12)
