@@ -36,6 +36,8 @@ def _expander(n: int, seed: int, dead: int = 0) -> RestrictedMDP:
     return RestrictedMDP.from_arrays(mats, np.ones((2, n)), np.ones(n))
 
 
+#: POWER_MIN as the module sets it (read before any fixture lowers it).
+POWER_MIN_AT_IMPORT = spectral.POWER_MIN
 #: The boxes of the test chains, and POWER_MIN while they run.
 N = 600
 
@@ -136,3 +138,52 @@ def test_zeros_in_the_iterate_hand_over_to_the_greedy_method(monkeypatch):
     assert sr.converged and sr.iterations > 0 and len(made) > 0
     assert len(sweeps) > searched[0] + spectral.POWER_CHECK
     _check_ends(mdp, sr)
+
+
+def _lazy(n: int, seed: int, stay: float = 0.8) -> RestrictedMDP:
+    """A lazy expander: each control keeps ``stay`` of a box's mass on it (times 0.99) and
+    spreads the rest as :func:`_expander` does. Its second eigenvalue is about ``stay / rho``
+    of the first, so the power phase needs several checks: at its first, the bracket is wide."""
+    base = _expander(n, seed)
+    mats = [0.99 * (stay * sp.identity(n, format="csr") + (1 - stay) * P)
+            for P in base.P1]
+    return RestrictedMDP.from_arrays(mats, np.ones((2, n)), np.ones(n))
+
+
+def test_a_slowly_closing_bracket_is_proved_at_every_check(monkeypatch):
+    """On the lazy chain the power phase closes its bracket after several checks (not at the
+    first), alone, and what it returns is what it claims: ``P_u x <= upper x`` and ARPACK's
+    radius inside."""
+    mdp = _lazy(N, seed=1)
+    first = spectral._power_phase(mdp, np.ones(N), np.inf, None)  # stop at the first check
+    assert first is not None and first.sweeps == spectral.POWER_CHECK
+    assert first.upper > (1 + 1e-6) * first.lower  # wide there: the claim below is tested
+    made = _count_factorizations(monkeypatch)
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9)
+    assert made == [] and sr.converged and "min-power" in sr.message
+    _check_ends(mdp, sr)
+
+
+def test_a_power_phase_cut_short_hands_its_open_bracket_to_the_greedy_method(monkeypatch):
+    """With its sweeps capped below what the lazy chain needs, the power phase ends with a wide
+    bracket; it is not returned as converged, and the greedy method closes it."""
+    mdp = _lazy(N, seed=1)
+    monkeypatch.setattr(spectral, "POWER_SWEEPS", 2 * spectral.POWER_CHECK)
+    made = _count_factorizations(monkeypatch)
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9)
+    assert sr.converged and sr.iterations > 0 and len(made) > 0
+    assert sr.upper <= (1 + 1e-9) * sr.lower
+    _check_ends(mdp, sr)
+
+
+def test_a_power_phase_whose_products_vanish_returns_nothing_without_a_warning():
+    import warnings
+
+    mdp = _expander(N, seed=3, dead=N)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert spectral._power_phase(mdp, np.ones(N), 1e-12, None) is None
+
+
+def test_power_min_is_10000_boxes():
+    assert POWER_MIN_AT_IMPORT == 10_000  # (the fixture lowers it for the other tests)
