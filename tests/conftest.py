@@ -75,3 +75,15 @@ def no_work(monkeypatch):
     for name in ("discretize", "solve", "compare", "gamma_max"):
         monkeypatch.setattr(lmc, name, refuse)
     monkeypatch.setattr(lmc.TransferModel, "load", refuse)
+
+
+@pytest.fixture(scope="module")
+def client():
+    """A two-worker in-process Dask cluster (one per test module that asks for it)."""
+    distributed = pytest.importorskip("distributed", reason="pip install 'lmcontrol[distributed]'")
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                       dashboard_address=":0")
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()

@@ -23,16 +23,6 @@ distributed = pytest.importorskip("distributed", reason="pip install 'lmcontrol[
 ENGINES = ["numpy", "compiled"] if kernels.NUMBA_AVAILABLE else ["numpy"]
 
 
-@pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                       dashboard_address=":0")
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
 def twist_field(x, u, xi, out):
     """3-d, arithmetic only; xi[0] = 0 erases the input."""
     out[0] = 1.0 + 0.3 * x[1] + 0.1 * xi[0] * u[0]

@@ -27,16 +27,6 @@ ENGINES = ["numpy", "compiled"] if kernels.NUMBA_AVAILABLE else ["numpy"]
 CHUNK = 56
 
 
-@pytest.fixture(scope="module")
-def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                                       dashboard_address=":0")
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()
-
-
 def case2() -> lmc.systems.ControlledSystem:
     return lmc.systems.cart_pendulum(noise="erasure", p=0.5, substeps=2)
 
