@@ -44,6 +44,7 @@ from common import RESULTS, machine, write_csv
 
 import lmcontrol as lmc
 from lmcontrol.adaptive import INDICATORS, SPLITS, AdaptOptions, adapt
+from lmcontrol.simulate import trajectory_costs
 
 CASES = {
     "case2": ("Case 2, erasure p = 0.5", {"noise": "erasure", "p": 0.5}),
@@ -64,11 +65,7 @@ def attracted_and_cost(system, model, sol, x0, radius, steps):
     ok = np.all(np.abs(e) <= radius, axis=1) & ~res.lost
     law = lmc.controller(model, sol, system=system, target_radius=radius,
                          allow_unproved=True)
-    traj = res.trajectories[np.argsort(res.trajectory_indices)]  # every state, in order
-    x = traj[:, :-1].reshape(-1, system.state_dim)
-    u = law(x)
-    c = system.cost(x, u, np.zeros((x.shape[0], system.noise.dim)))
-    return float(ok.mean()), float(np.asarray(c).reshape(traj.shape[0], -1).sum(axis=1).mean())
+    return float(ok.mean()), float(trajectory_costs(system, res, law).mean())
 
 
 def uniform(system, side, samples, gamma, seed):

@@ -65,7 +65,8 @@ ENGINES = ("auto", "compiled", "numpy")
 #: Exit rules of :func:`simulate`: the discretization's two, and both read from one rollout.
 SIMULATION_EXIT_RULES = ("saturate", "exit", "both")
 
-__all__ = ["SimulationResult", "simulate", "trajectory", "open_loop_trajectories",
+__all__ = ["SimulationResult", "simulate", "trajectory", "trajectory_costs",
+           "open_loop_trajectories",
            "LocalController"]
 
 
@@ -423,6 +424,34 @@ def trajectory(
     spec = _RolloutSpec(system, grid.domain, T, control, _stepper(system, engine),
                         np.zeros(1, dtype=np.int64), exit)
     return _rollout(spec, x[None, :], rng).traj[0]
+
+
+def trajectory_costs(system: ControlledSystem, result: SimulationResult,
+                     law: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """The closed-loop cost of each stored trajectory: ``sum_{t < T} c(x_t, law(x_t), xi)``
+    with the commanded control ``law(x_t)`` and the nominal noise (the cost of the true
+    system's path, comparable across partitions: it does not depend on the boxes).
+
+    Parameters
+    ----------
+    system
+        The system simulated.
+    result
+        A :class:`SimulationResult` (its stored trajectories; store every state with
+        ``store_trajectories`` at least the number of initial states).
+    law
+        The feedback that drove it, e.g. ``lmc.controller(model, solution, system=system)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_stored,)``, in the order of the initial states (sorted
+        :attr:`SimulationResult.trajectory_indices`).
+    """
+    traj = result.trajectories[np.argsort(result.trajectory_indices)]
+    x = traj[:, :-1].reshape(-1, system.state_dim)
+    c = system.stage_cost(x, law(x), system.nominal_noise)
+    return np.asarray(c, dtype=float).reshape(traj.shape[0], -1).sum(axis=1)
 
 
 def open_loop_trajectories(system: ControlledSystem, n_trajectories: int = 8, steps: int = 100,
