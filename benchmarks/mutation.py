@@ -92,7 +92,7 @@ TARGETS: dict[str, tuple[str, tuple[str, ...]]] = {
                      f"{_V}test_the_certificate_carries_the_bound_and_checks_it",
                      f"{_D}test_certificate_accepts_optimum_and_rejects_perturbed_policy")),
     "verified": ("lmcontrol/mdp/verified.py",
-                 ("tests/test_verified.py",
+                 ("tests/test_verified.py", "tests/test_near_gamma_max.py",
                   f"{_SF}test_an_objective_outside_the_proved_interval_is_not_optimal",
                   f"{_SF}test_a_nilpotent_closed_loop_is_transient_at_any_gamma")),
     "farkas": ("lmcontrol/mdp/farkas.py",
