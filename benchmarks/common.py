@@ -40,25 +40,27 @@ def reset_peak_rss() -> bool:
         return False
 
 
-def rss_mib() -> float:
-    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
+def _status_mib(key: str) -> float | None:
+    """The ``key`` line of ``/proc/self/status`` in MiB (None off Linux or without it)."""
     try:
         with open("/proc/self/status") as fh:
             for line in fh:
-                if line.startswith("VmRSS:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) / 1024
     except OSError:
         pass
-    return 0.0
+    return None
+
+
+def rss_mib() -> float:
+    """This process's resident memory now, in MiB (Linux; 0 elsewhere)."""
+    now = _status_mib("VmRSS")
+    return 0.0 if now is None else now
 
 
 def peak_rss_mib() -> float:
     """This process's peak resident memory in MiB since start (or since :func:`reset_peak_rss`)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
+    peak = _status_mib("VmHWM")
+    if peak is not None:
+        return peak
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
