@@ -62,9 +62,11 @@ RESULTS = ROOT / "benchmarks" / "results"
 #: Tests every module's selection starts with: the killing tests written for the survivors
 #: of earlier runs (fast, each checked against an independent computation): the full runs of
 #: the merged kernel's (``test_mutants_kernel.py``) and of the gamma_max bounds'
-#: (``test_mutants_bounds.py``: farkas, gamma, spectral) first, then the earlier ones.
+#: (``test_mutants_bounds.py``: farkas, gamma, spectral), spectral's and the verified bound's
+#: against a lying float solver (``test_mutants_verified.py``) first, then the earlier ones.
 KILLERS = ("tests/test_mutants_kernel.py", "tests/test_mutants_bounds.py",
-           "tests/test_mutants_spectral.py", "tests/test_mutants.py")
+           "tests/test_mutants_spectral.py", "tests/test_mutants_verified.py",
+           "tests/test_mutants.py")
 _SF = "tests/test_scale_free.py::"
 #: The scale-free tests (issue 19), trimmed: the reproducers for policy iteration and HiGHS at
 #: the two smallest scales, the property test for pi only (the other backends repeat the same
@@ -238,14 +240,14 @@ def mutate(source: str, m: Mutant) -> str:
     return ast.unparse(tree) + "\n"
 
 
-def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float,
-               show: bool = False) -> tuple[str, float]:
+def _run_tests(copy: Path, tests: tuple[str, ...], timeout: float, show: bool = False,
+               killers: tuple[str, ...] = KILLERS) -> tuple[str, float]:
     env = {**os.environ, "PYTHONPATH": str(copy), "MPLBACKEND": "Agg",
            "PYTHONDONTWRITEBYTECODE": "1"}
     # niced (the machine is shared); a fixed hypothesis seed: every mutant meets the same
     # examples; -x: the first failure kills the mutant
     cmd = ["nice", "-n", str(NICE), sys.executable, "-m", "pytest", "-x", "-q", "--no-header",
-           "-p", "no:cacheprovider", "--hypothesis-seed=0", *KILLERS, *tests]
+           "-p", "no:cacheprovider", "--hypothesis-seed=0", *killers, *tests]
     t0 = time.perf_counter()
     try:
         res = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, timeout=timeout,
@@ -311,6 +313,10 @@ def main() -> None:
                          "mutant that fails KILLERS now is killed and one that passes them is "
                          "a survivor of the whole selection again; without it the score is a "
                          "lower bound (a mutant passing KILLERS may fail the selection)")
+    ap.add_argument("--killers", default=None,
+                    help="with --killers-only: run only these of KILLERS (comma-separated; "
+                         "KILLERS run first in every selection, so a mutant they kill is "
+                         "killed by it): a quick pass of one new killer file")
     ap.add_argument("--head", action="store_true",
                     help="mutate the last commit (git archive HEAD), not the working tree: "
                          "others' uncommitted edits stay out of the scratch copies")
@@ -322,6 +328,11 @@ def main() -> None:
                          "they are: its mutants are not run again (killed stays killed, the "
                          "tests only grow; rerun its survivors with --survivors-of)")
     args = ap.parse_args()
+    killers = KILLERS
+    if args.killers is not None:
+        killers = tuple(k for k in args.killers.split(",") if k)
+        if not args.killers_only or not killers or not set(killers) <= set(KILLERS):
+            ap.error(f"--killers needs --killers-only and names among {', '.join(KILLERS)}")
     names = list(ALL) if args.modules == "all" else args.modules.split(",")
     unknown = [n for n in names if n not in TARGETS]
     if unknown:
@@ -363,7 +374,8 @@ def main() -> None:
                         if args.head else (ROOT / rel).read_text())
             probe = copies.get()
             try:
-                status, base = _run_tests(probe, tests, timeout=3600, show=True)
+                status, base = _run_tests(probe, tests, timeout=3600, show=True,
+                                          killers=killers)
             finally:
                 copies.put(probe)
             if status != "survived":
@@ -383,7 +395,7 @@ def main() -> None:
             chosen = [m for m in chosen if (name, m.index, m.after) not in kept]
             print(f"\n{name}: {len(found)} mutants, {len(resumed)} kept from {args.resume}, "
                   f"running {len(chosen)} ({jobs} at a time); "
-                  f"tests {' '.join((*KILLERS, *tests))} take {base:.1f} s unmutated",
+                  f"tests {' '.join((*killers, *tests))} take {base:.1f} s unmutated",
                   flush=True)
             limit = args.timeout_factor * base + 30
             lock = threading.Lock()
@@ -397,7 +409,7 @@ def main() -> None:
                 path = copy / rel
                 try:
                     path.write_text(mutate(original, m))
-                    outcome, secs = _run_tests(copy, tests, limit)
+                    outcome, secs = _run_tests(copy, tests, limit, killers=killers)
                 finally:
                     path.write_text(original)
                     copies.put(copy)
