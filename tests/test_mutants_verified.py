@@ -353,11 +353,14 @@ def test_a_negative_iterate_never_proves_an_expanding_loop(monkeypatch):
     def minus_ones(x: np.ndarray, rng: np.random.Generator, Pu: sp.csr_matrix) -> np.ndarray:
         return -np.ones_like(x)
 
-    for first in (a_zero, halved, accurate):
-        Adversary([first, minus_ones], 0).install(monkeypatch)
+    def ones(x: np.ndarray, rng: np.random.Generator, Pu: sp.csr_matrix) -> np.ndarray:
+        return np.ones_like(x)  # nonnegative, its slack -0.5: on to inverse iteration
+
+    for later in (minus_ones, accurate):  # the true solve from (1, 1) is -2 (1, 1)
+        adv = Adversary([ones, later], 0).install(monkeypatch)
         proof = ver.prove_transient(mdp, np.zeros(2, dtype=np.int64), 1.5)
         monkeypatch.undo()
-        assert not proof.verified
+        assert adv.calls >= 2 and not proof.verified
 
 
 def test_a_zero_slack_is_not_a_proof(monkeypatch):

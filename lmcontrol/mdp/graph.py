@@ -19,7 +19,7 @@ from typing import TypeVar
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.sparse.csgraph import connected_components
 
 from .restricted import RestrictedMDP
 
@@ -42,14 +42,9 @@ def _once(mdp: RestrictedMDP, name: str, compute: Callable[[], _T]) -> _T:
     return facts[name]
 
 
-def _union_graph(mdp: RestrictedMDP) -> sp.csr_matrix:
-    S = abs(mdp.P1[0])
-    for Pa in mdp.P1[1:]:
-        S = S + abs(Pa)
-    S = S.tocsr()
-    S.eliminate_zeros()
-    S.data[:] = 1.0
-    return S
+#: Stored entries of the stacked matrix read at a time by :func:`_reversed_union`: its
+#: temporaries are a few arrays of this length, whatever the chain's size.
+CHUNK = 2**19
 
 
 def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -60,18 +55,95 @@ def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return _once(mdp, "reverse_bfs", lambda: _bfs(mdp))
 
 
+def _box_chunks(mdp: RestrictedMDP) -> list[tuple[int, int]]:
+    """Consecutive box ranges ``[j0, j1)`` whose rows (every control's) hold about
+    :data:`CHUNK` stored entries together (at least one box)."""
+    n, M = mdp.n, mdp.M
+    ip = mdp.stacked.indptr
+    per_box = np.zeros(n + 1, dtype=np.int64)
+    for a in range(M):
+        per_box[1:] += np.diff(ip[a * n:(a + 1) * n + 1])
+    ends = np.cumsum(per_box)
+    cuts = np.searchsorted(ends, np.arange(CHUNK, int(ends[-1]), CHUNK), side="left")
+    edges = np.unique(np.concatenate(([0], cuts, [n]))).tolist()
+    return list(zip(edges[:-1], edges[1:], strict=False))
+
+
+def _union_edges(mdp: RestrictedMDP, j0: int, j1: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(j, k)``: the edges ``j -> k`` of the union of the supports (some control's row j
+    has a positive entry in column k) for the boxes ``j0 <= j < j1``, each once, sorted by
+    ``(j, k)``."""
+    n, S = mdp.n, mdp.stacked
+    keys = []
+    for a in range(mdp.M):
+        lo, hi = int(S.indptr[a * n + j0]), int(S.indptr[a * n + j1])
+        rows = np.repeat(np.arange(j1 - j0, dtype=np.int64),
+                         np.diff(S.indptr[a * n + j0:a * n + j1 + 1]))
+        live = S.data[lo:hi] > 0
+        keys.append(rows[live] * n + S.indices[lo:hi][live])
+    key = np.concatenate(keys)
+    key.sort()
+    key = key[np.concatenate(([True], key[1:] != key[:-1]))] if key.size else key
+    return key // n + j0, key % n
+
+
+def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
+    """``(indptr, indices)`` of the reversed union graph in CSR: row k lists, ascending and
+    once each, the boxes j with an edge ``j -> k``. Two passes over the stacked rows in box
+    chunks (count, then fill): memory the result and one chunk's arrays, no float data and
+    no COO copy."""
+    n = mdp.n
+    chunks = _box_chunks(mdp)
+    counts = np.zeros(n, dtype=np.int64)
+    for j0, j1 in chunks:
+        counts += np.bincount(_union_edges(mdp, j0, j1)[1], minlength=n)
+    total = int(counts.sum())
+    idx = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(total, dtype=idx)
+    nxt = indptr[:-1].copy()
+    for j0, j1 in chunks:  # ascending j: each row k fills in ascending j
+        j, k = _union_edges(mdp, j0, j1)
+        by_k = np.argsort(k, kind="stable")
+        k, j = k[by_k], j[by_k]
+        start = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1])))
+        rank = np.arange(k.size) - np.repeat(start, np.diff(np.append(start, k.size)))
+        indices[nxt[k] + rank] = j
+        nxt += np.bincount(k, minlength=n)
+    return indptr, indices
+
+
 def _bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Breadth-first search level by level: each level's unvisited neighbours in the order
+    of their first appearance (neighbours of the level's boxes in order, each box's
+    ascending), with the box that found them as predecessor; the order and predecessors of
+    :func:`scipy.sparse.csgraph.breadth_first_order` on the same graph (-9999 where none)."""
     n = mdp.n
     leaks = mdp.leaks
     absorbing = np.any(leaks, axis=0)  # (n,): some control leaks mass
-    S = _union_graph(mdp)
-    src = np.nonzero(absorbing)[0]
-    R = sp.csr_matrix((np.ones(S.nnz + src.size),
-                       (np.concatenate([S.indices, np.full(src.size, n)]),
-                        np.concatenate([np.repeat(np.arange(n), np.diff(S.indptr)), src]))),
-                      shape=(n + 1, n + 1))
-    order, pred = breadth_first_order(R, n, directed=True, return_predecessors=True)
-    return order, pred, absorbing, leaks
+    indptr, indices = _reversed_union(mdp)
+    pred = np.full(n + 1, -9999, dtype=np.int32 if n < 2**31 - 1 else np.int64)
+    visited = np.zeros(n + 1, dtype=bool)
+    visited[n] = True
+    level = np.flatnonzero(absorbing)
+    visited[level] = True
+    pred[level] = n
+    found = [np.array([n]), level]
+    while level.size:
+        starts, lengths = indptr[level], indptr[level + 1] - indptr[level]
+        offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths)
+        nb = indices[np.arange(int(lengths.sum())) + offsets]
+        src = np.repeat(level, lengths)
+        fresh = ~visited[nb]
+        nb, src = nb[fresh], src[fresh]
+        _, first = np.unique(nb, return_index=True)
+        first.sort()
+        level = nb[first].astype(np.int64)
+        visited[level] = True
+        pred[level] = src[first]
+        found.append(level)
+    return np.concatenate(found).astype(np.int32), pred, absorbing, leaks
 
 
 def unreachable_boxes(mdp: RestrictedMDP) -> np.ndarray:
@@ -131,10 +203,7 @@ def nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
 
 def _nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     n, M = mdp.n, mdp.M
-    pattern = mdp.stacked.copy()
-    pattern.eliminate_zeros()
-    pattern.data[:] = 1.0
-    remaining = np.diff(pattern.indptr).astype(np.int64).reshape(M, n)  # successors left
+    remaining = _positive_counts(mdp, None).reshape(M, n)  # successors left
     layered = np.zeros(n, dtype=bool)
     u = np.zeros(n, dtype=np.int64)
     new = (remaining == 0).any(axis=0)
@@ -143,10 +212,29 @@ def _nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
             break
         u[new] = np.argmax(remaining[:, new] == 0, axis=0)
         layered |= new
-        remaining -= np.rint(pattern @ new.astype(float)).astype(np.int64).reshape(M, n)
+        remaining -= _positive_counts(mdp, new).reshape(M, n)
         new = (remaining == 0).any(axis=0) & ~layered
     return u if layered.all() else None
 
+
+def _positive_counts(mdp: RestrictedMDP, columns: np.ndarray | None) -> np.ndarray:
+    """``(M n,)``: each stacked row's positive entries (in the ``columns`` marked, or all),
+    read in row spans of about :data:`CHUNK` entries (no copy of the pattern)."""
+    S = mdp.stacked
+    out = np.zeros(S.shape[0], dtype=np.int64)
+    ends = S.indptr[1:]
+    r0 = 0
+    while r0 < out.size:
+        start = int(S.indptr[r0])
+        r1 = min(out.size, max(r0 + 1, int(np.searchsorted(ends, start + CHUNK, side="right"))))
+        lo, hi = start, int(S.indptr[r1])
+        hit = S.data[lo:hi] > 0
+        if columns is not None:
+            hit &= columns[S.indices[lo:hi]]
+        rows = np.repeat(np.arange(r1 - r0), np.diff(S.indptr[r0:r1 + 1]))
+        out[r0:r1] = np.bincount(rows[hit], minlength=r1 - r0)
+        r0 = r1
+    return out
 
 
 def is_nilpotent(P: sp.csr_matrix) -> bool:
