@@ -384,3 +384,38 @@ def test_a_zero_slack_is_not_a_proof(monkeypatch):
         _check_proof(proof, B)
         seen_zero |= not proof.verified
     assert seen_zero
+
+
+def test_the_box_by_box_scaling_is_proved_or_refused():
+    """``_scaled(res, z0, Rv)``: ``c z0`` with ``(I - B)(c z0) >= Rv`` proved, so that
+    ``(I - B)^-1 Rv <= c z0`` exactly, or inf. Fed float solves gone wrong (entries too
+    small, too large, negative; residuals with zeros), every finite answer is checked against
+    the exact resolvent; accurate solves give a finite one."""
+    finite = refused = 0
+    for seed in range(30):
+        mdp, B, _, _, _ = _problem(seed)
+        rng = np.random.default_rng(500 + seed)
+        u = rng.integers(N_CONTROLS, size=N_BOXES)
+        Bu = _loop(B, u)
+        res = ver._Resolvent(mdp, u, GAMMA)
+        for trial in range(8):
+            Rv = rng.uniform(0.1, 1.0, N_BOXES)
+            if trial >= 5:  # boxes without residual: their slack must be proved >= 0 too
+                Rv *= rng.random(N_BOXES) < 0.7
+            z0 = res.solve(Rv)
+            if trial:  # distorted: some entries far too small or large, sometimes negative
+                z0 = z0 * rng.choice([0.2, 0.7, 1.0, 1.0, 1.6], N_BOXES)
+                if trial % 3 == 0:
+                    z0[int(rng.integers(N_BOXES))] *= -1.0
+            out = ver._scaled(res, z0, Rv)
+            if not np.all(np.isfinite(out)):
+                assert np.all(out == np.inf)
+                refused += 1
+                continue
+            finite += 1
+            exact = _value(Bu, [Fraction(float(v)) for v in Rv])
+            assert all(e <= Fraction(float(o)) for e, o in zip(exact, out, strict=True))
+            if trial == 0:
+                # accurate: c is about 1 (the scaling keeps each box's size)
+                assert np.all(out <= z0 * (1.0 + 1e-9))
+    assert finite >= 30 and refused >= 30
