@@ -101,37 +101,44 @@ def mid() -> lmc.TransferModel:
     return _build((120, 120), 10)
 
 
-def test_no_stage_copies_the_stacked_matrix(mid):
-    """Restrict allocates the stacked matrix once (plus bounded chunk temporaries and a few
-    ``(M, n)`` arrays); the solve and the certificate with the verified bound allocate less
-    than one more copy of it at their peaks (the old layout made a box-major copy for the
-    sweeps, a second copy for ``|A|`` in the verified bound and two for each closed loop)."""
+def test_no_stage_copies_the_nonzeros(mid, monkeypatch):
+    """The chain reads the model's matrices in place: restrict allocates a few ``(M, N)``
+    count arrays and one chunk's temporaries, not the stacked matrix; the solve and the
+    certificate with the verified bound never make it and stay below one more copy of the
+    model's nonzeros at their peaks (the old layout copied them into a stacked matrix, made a
+    box-major copy for the sweeps, a second copy for ``|A|`` in the verified bound and two
+    for each closed loop)."""
     model = mid
-    from lmcontrol.mdp import restricted
+    from lmcontrol.mdp import graph, restricted
 
+    # the pieces read at a time, small against this grid's 2.7 M entries (their temporaries
+    # are fixed: a few MiB at the defaults, whatever the model's size)
+    monkeypatch.setattr(restricted, "RESTRICT_CHUNK", 2**17)
+    monkeypatch.setattr(graph, "CHUNK", 2**17)
     holder = {}
     peak = _traced_peak(lambda: holder.setdefault("mdp", restrict(model)))
     mdp = holder["mdp"]
-    stacked = _matrix_bytes(mdp.stacked)
-    vectors = 8 * mdp.M * mdp.n
-    # a few arrays of one chunk's entries (its column numbers, rows, masks and kept entries)
+    size = sum(_matrix_bytes(P) for P in model.P)
+    vectors = 8 * mdp.M * model.n_boxes
     chunk = 32 * min(restricted.RESTRICT_CHUNK, max(P.nnz for P in model.P))
-    print(f"restrict: traced peak {peak / 2**20:.1f} MiB, stacked {stacked / 2**20:.1f} MiB, "
-          f"chunk allowance {chunk / 2**20:.1f} MiB")
-    assert stacked <= peak <= stacked + chunk + 4 * vectors, (peak, stacked)
-    assert mdp.stacked.indices.dtype == np.int32
+    print(f"restrict: traced peak {peak / 2**20:.1f} MiB, model {size / 2**20:.1f} MiB")
+    assert peak <= chunk + 4 * vectors < size / 2, (peak, size)
+    for B, P in zip(mdp.blocks, model.P, strict=True):
+        assert np.shares_memory(B.data, P.data) and np.shares_memory(B.indices, P.indices)
     sol = {}
     peak = _traced_peak(lambda: sol.setdefault("s", lmc.solve(model, gamma=1.05, solver="pi")))
     assert sol["s"].status == "optimal"
     print(f"solve: traced peak {peak / 2**20:.1f} MiB")
-    assert peak < stacked, (peak, stacked)
+    assert peak < size, (peak, size)
     mdp.forget_evaluations()
     cert = {}
     peak = _traced_peak(lambda: cert.setdefault("c", certify_policy(model, sol["s"].policy,
                                                                     1.05, bound=True)))
     assert cert["c"].ok and cert["c"].bound is not None and cert["c"].bound.verified
     print(f"certificate: traced peak {peak / 2**20:.1f} MiB")
-    assert peak < stacked, (peak, stacked)
+    assert peak < size, (peak, size)
+    assert "stacked" not in mdp.__dict__  # never made: no stage read it
+    assert mdp.stacked.nnz == mdp.nnz  # made on request (the LP backends)
 
 
 def test_the_build_holds_one_copy_of_the_nonzeros():

@@ -79,6 +79,7 @@ __all__ = [
     "box_index",
     "settle",
     "bellman_sweep",
+    "add_transposed",
     "numba_available",
     "COMPILED_INDEX_MIN",
     "warmup",
@@ -491,6 +492,23 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     return TV, u
 
 
+def add_transposed(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray,
+                   out: np.ndarray) -> bool:
+    """``out += A' x`` for the CSR arrays ``(indptr, indices, data)`` of ``A`` (unsigned
+    indices, as :func:`bellman_sweep` takes them), compiled: the same floats, in the same
+    order, as scipy's ``A.T @ x`` added into ``out`` entry by entry, so that calls on the
+    blocks of a stacked matrix, one after the other into one ``out``, give ``stacked.T @ x``
+    bit for bit. False without numba (``out`` untouched: the caller uses scipy)."""
+    if not numba_available():
+        return False
+    indptr, indices, data = csr
+    kernel = _numba().add_transposed
+    args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), _ro(x), out)
+    _numba().ensure_compiled(kernel, args)
+    kernel(*args)
+    return True
+
+
 #: The vector fields whose kernels :func:`warmup` compiles, with their ``(q, d, p)`` state,
 #: control and noise dimensions: those of the default job (``lmcontrol paper``), registered by
 #: the modules that define them (:func:`warmup_field`).
@@ -574,3 +592,4 @@ def _warm_shared(q: int) -> None:
     cols = np.zeros(n * M, dtype=np.uint32)
     vals = np.full(n * M, 0.5)
     bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)
+    add_transposed((ptr, cols, vals), np.ones(n * M), np.zeros(n))

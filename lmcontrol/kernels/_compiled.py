@@ -675,3 +675,16 @@ def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1:
                 arg = a
         TV[j] = best
         u[j] = arg
+
+
+# ------------------------------------------------------------------- transposed product
+@nb.njit(**_KERNEL)
+def add_transposed(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,
+                   out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out += A' x`` for the CSR ``A``: row r's entries, rows in order, each added into
+    ``out`` as ``out[c] += A[r, c] x[r]``, the order of scipy's CSC product (``A.T @ x``)
+    from ``out``'s values. Serial (each entry of ``out`` gathers from many rows)."""
+    for r in range(indptr.size - 1):
+        xr = x[r]
+        for k in range(indptr[r], indptr[r + 1]):
+            out[indices[k]] += data[k] * xr

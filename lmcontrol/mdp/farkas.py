@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..validation import as_real_vector, check_gamma
 from .restricted import RestrictedMDP
-from .rounding import ETA, dot_enclosure, down, matvec_enclosure, up
+from .rounding import ETA, dot_enclosure, down, up
 
 __all__ = ["FarkasCertificate", "check_farkas", "farkas_lower_bound", "repair_farkas",
            "thresholded", "THRESHOLDS"]
@@ -121,7 +121,7 @@ def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
     s, s_err = dot_enclosure(mdp.m1, w)
     m_positive = True if nonneg else bool(down(s - s_err) > 0)
     # gamma (P^1_a w)_j >= w_j for all a, j, rigorously: a lower bound of the left side
-    y, err = matvec_enclosure(mdp.stacked, w)
+    y, err = mdp.enclosure(w)
     low = down(gamma * down(y - err))
     wt = np.tile(w, mdp.M)
     if nonneg:  # P^1_a >= 0 and w >= 0: (P^1_a w)_j >= 0 >= w_j where w_j = 0, exactly
@@ -134,8 +134,9 @@ def check_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
         # whose upper bound is below w_j is violated, and then no exact arithmetic is needed
         with np.errstate(all="ignore"):
             high = up(gamma * up(y[undecided] + err[undecided]))
-        if np.all(high >= wt[undecided]) and _exact_terms(mdp.stacked, undecided) <= EXACT_TERMS:
-            holds = _exact_rows_hold(mdp.stacked, undecided, w, gamma)
+        if (np.all(high >= wt[undecided])
+                and int(mdp.row_nnz.ravel()[undecided].sum()) <= EXACT_TERMS):
+            holds = _exact_rows_hold(mdp.stacked_rows(undecided), undecided % n, w, gamma)
     with np.errstate(all="ignore"):
         md = max(s, ETA) / float(np.sum(mdp.m1))
         violation = float(max(np.max(wt - gamma * y), 0.0) / md) if s > 0 else float("inf")
@@ -198,16 +199,12 @@ def repair_farkas(mdp: RestrictedMDP, gamma: float, w: np.ndarray | None,
 
 
 
-def _exact_terms(A: sp.csr_matrix, rows: np.ndarray) -> int:
-    return int(np.sum(A.indptr[rows + 1] - A.indptr[rows]))
-
-
-def _exact_rows_hold(A: sp.csr_matrix, rows: np.ndarray, w: np.ndarray, gamma: float) -> bool:
-    """``gamma (A w)_r >= w_{r mod n}`` for every listed row r, in exact rational arithmetic."""
-    n = w.size
+def _exact_rows_hold(A: sp.csr_matrix, boxes: np.ndarray, w: np.ndarray, gamma: float) -> bool:
+    """``gamma (A w)_i >= w_{boxes[i]}`` for every row i of ``A``, in exact rational
+    arithmetic."""
     g = Fraction(gamma)
     wf = {}
-    for r in rows:
+    for r, box in enumerate(boxes):
         lo, hi = A.indptr[r], A.indptr[r + 1]
         total = Fraction(0)
         for k in range(lo, hi):
@@ -215,6 +212,6 @@ def _exact_rows_hold(A: sp.csr_matrix, rows: np.ndarray, w: np.ndarray, gamma: f
             if c not in wf:
                 wf[c] = Fraction(float(w[c]))
             total += Fraction(float(A.data[k])) * wf[c]
-        if g * total < Fraction(float(w[r % n])):
+        if g * total < Fraction(float(w[box])):
             return False
     return True

@@ -55,33 +55,15 @@ def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return _once(mdp, "reverse_bfs", lambda: _bfs(mdp))
 
 
-def _box_chunks(mdp: RestrictedMDP) -> list[tuple[int, int]]:
-    """Consecutive box ranges ``[j0, j1)`` whose rows (every control's) hold about
-    :data:`CHUNK` stored entries together (at least one box)."""
-    n, M = mdp.n, mdp.M
-    ip = mdp.stacked.indptr
-    per_box = np.zeros(n + 1, dtype=np.int64)
-    for a in range(M):
-        per_box[1:] += np.diff(ip[a * n:(a + 1) * n + 1])
-    ends = np.cumsum(per_box)
-    cuts = np.searchsorted(ends, np.arange(CHUNK, int(ends[-1]), CHUNK), side="left")
-    edges = np.unique(np.concatenate(([0], cuts, [n]))).tolist()
-    return list(zip(edges[:-1], edges[1:], strict=False))
-
-
-def _union_edges(mdp: RestrictedMDP, j0: int, j1: int) -> tuple[np.ndarray, np.ndarray]:
+def _union_edges(S: sp.csr_matrix, M: int, j0: int, j1: int, n: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """``(j, k)``: the edges ``j -> k`` of the union of the supports (some control's row j
     has a positive entry in column k) for the boxes ``j0 <= j < j1``, each once, sorted by
-    ``(j, k)``."""
-    n, S = mdp.n, mdp.stacked
-    keys = []
-    for a in range(mdp.M):
-        lo, hi = int(S.indptr[a * n + j0]), int(S.indptr[a * n + j1])
-        rows = np.repeat(np.arange(j1 - j0, dtype=np.int64),
-                         np.diff(S.indptr[a * n + j0:a * n + j1 + 1]))
-        live = S.data[lo:hi] > 0
-        keys.append(rows[live] * n + S.indices[lo:hi][live])
-    key = np.concatenate(keys)
+    ``(j, k)``, from those boxes' rows ``S`` (:meth:`RestrictedMDP.box_rows`)."""
+    w = j1 - j0
+    rows = np.repeat(np.arange(M * w, dtype=np.int64) % w, np.diff(S.indptr))
+    live = S.data > 0
+    key = rows[live] * n + S.indices[live]
     key.sort()
     key = key[np.concatenate(([True], key[1:] != key[:-1]))] if key.size else key
     return key // n + j0, key % n
@@ -92,11 +74,12 @@ def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
     once each, the boxes j with an edge ``j -> k``. Two passes over the stacked rows in box
     chunks (count, then fill): memory the result and one chunk's arrays, no float data and
     no COO copy."""
-    n = mdp.n
-    chunks = _box_chunks(mdp)
+    n, M = mdp.n, mdp.M
+    chunks = mdp.box_chunks(CHUNK)
     counts = np.zeros(n, dtype=np.int64)
     for j0, j1 in chunks:
-        counts += np.bincount(_union_edges(mdp, j0, j1)[1], minlength=n)
+        counts += np.bincount(_union_edges(mdp.box_rows(j0, j1), M, j0, j1, n)[1],
+                              minlength=n)
     total = int(counts.sum())
     idx = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -104,7 +87,7 @@ def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
     indices = np.empty(total, dtype=idx)
     nxt = indptr[:-1].copy()
     for j0, j1 in chunks:  # ascending j: each row k fills in ascending j
-        j, k = _union_edges(mdp, j0, j1)
+        j, k = _union_edges(mdp.box_rows(j0, j1), M, j0, j1, n)
         by_k = np.argsort(k, kind="stable")
         k, j = k[by_k], j[by_k]
         start = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1])))
@@ -183,7 +166,8 @@ def _reach_policy(mdp: RestrictedMDP) -> np.ndarray | None:
     j = np.nonzero(~absorbing)[0]
     if j.size:
         k = pred[j]
-        vals = np.stack([np.asarray(Pa[j, k]).ravel() for Pa in mdp.P1])  # (M, |j|)
+        rows, cols = mdp.keep[j], mdp.keep[k]  # P^1_a[j, k], read in the blocks
+        vals = np.stack([np.asarray(B[rows, cols]).ravel() for B in mdp.blocks])  # (M, |j|)
         u[j] = np.argmax(vals > 0, axis=0)
     return u
 
@@ -219,22 +203,17 @@ def _nilpotent_policy(mdp: RestrictedMDP) -> np.ndarray | None:
 
 def _positive_counts(mdp: RestrictedMDP, columns: np.ndarray | None) -> np.ndarray:
     """``(M n,)``: each stacked row's positive entries (in the ``columns`` marked, or all),
-    read in row spans of about :data:`CHUNK` entries (no copy of the pattern)."""
-    S = mdp.stacked
-    out = np.zeros(S.shape[0], dtype=np.int64)
-    ends = S.indptr[1:]
-    r0 = 0
-    while r0 < out.size:
-        start = int(S.indptr[r0])
-        r1 = min(out.size, max(r0 + 1, int(np.searchsorted(ends, start + CHUNK, side="right"))))
-        lo, hi = start, int(S.indptr[r1])
-        hit = S.data[lo:hi] > 0
+    read in box chunks of about :data:`CHUNK` entries (no copy of the pattern)."""
+    M, n = mdp.M, mdp.n
+    out = np.zeros((M, n), dtype=np.int64)
+    for j0, j1 in mdp.box_chunks(CHUNK):
+        S = mdp.box_rows(j0, j1)
+        hit = S.data > 0
         if columns is not None:
-            hit &= columns[S.indices[lo:hi]]
-        rows = np.repeat(np.arange(r1 - r0), np.diff(S.indptr[r0:r1 + 1]))
-        out[r0:r1] = np.bincount(rows[hit], minlength=r1 - r0)
-        r0 = r1
-    return out
+            hit &= columns[S.indices]
+        rows = np.repeat(np.arange(S.shape[0]), np.diff(S.indptr))
+        out[:, j0:j1] = np.bincount(rows[hit], minlength=S.shape[0]).reshape(M, j1 - j0)
+    return out.ravel()
 
 
 def is_nilpotent(P: sp.csr_matrix) -> bool:

@@ -21,6 +21,7 @@ import scipy.sparse as sp
 from ..errors import InputError
 from ..model.budget import check_memory, estimate_solve
 from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays, index_dtype
+from .rounding import enclosure_error
 
 if TYPE_CHECKING:
     from .evaluate import Evaluation
@@ -34,58 +35,32 @@ _CACHE: weakref.WeakKeyDictionary[TransferModel, RestrictedMDP] = weakref.WeakKe
 
 
 def restrict(model: TransferModel) -> RestrictedMDP:
-    """The :class:`RestrictedMDP` of ``model`` (computed once per model: models are immutable)."""
+    """The :class:`RestrictedMDP` of ``model`` (computed once per model: models are immutable).
+
+    The chain reads the model's own matrices (no copy of their nonzeros): its boxes are rows
+    and columns ``model.nontarget`` of each ``P[a]``, the target's rows and columns skipped as
+    they are read. One pass over the entries finds the rows with an entry in the target.
+    """
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
     mdp = _CACHE.get(model)
     if mdp is None:
         keep = model.nontarget
-        stacked, into_target = _restricted_stack(model)
-        mdp = RestrictedMDP._from_stacked(stacked, model.n_controls, np.asarray(model.G)[:, keep],
-                                          np.asarray(model.m)[keep], into_target)
+        n, M = keep.size, model.n_controls
+        check_memory(estimate_solve(sum(int(Pa.nnz) for Pa in model.P), M * n, n, M),
+                     "the solve", "model", repr(model),
+                     "the solve's working set on the model's matrices",
+                     "Use a model with fewer boxes or samples_per_box")
+        mdp = RestrictedMDP._on_blocks(tuple(model.P), keep, np.asarray(model.G)[:, keep],
+                                       np.asarray(model.m)[keep])
         _CACHE[model] = mdp
     return mdp
 
 
-#: Entries of the model handled at once by :func:`_restricted_stack` (its temporaries are a few
-#: arrays of this length, whatever the model's size).
-RESTRICT_CHUNK = 2**22
-
-
-def _restricted_stack(model: TransferModel) -> tuple[sp.csr_matrix, np.ndarray]:
-    """The ``(M n, n)`` stacked P^1 of ``model`` and its ``(M n,)`` rows with an entry into the
-    target, in one pass over the model's rows: target rows skipped, entries in target columns
-    dropped (and noted), the other columns renumbered ``0..n-1`` (monotone, so each row stays
-    sorted). The nonzeros are written once, into arrays of their final size; 32-bit indices
-    where ``n`` and the entries fit."""
-    N, M = model.n_boxes, model.n_controls
-    keep = model.nontarget
-    n = keep.size
-    target_row = np.zeros(N, dtype=bool)
-    target_row[model.target] = True
-    bound = sum(int(Pa.nnz) for Pa in model.P)  # an upper bound of the kept entries
-    check_memory(estimate_solve(bound, M * n, n, M), "the solve", "model", repr(model),
-                 f"the restricted matrix of {bound} entries and the solve's working set",
-                 "Use a model with fewer boxes or samples_per_box")
-    idx = index_dtype(n, bound, M * n)
-    col: np.ndarray = np.full(N, -1, dtype=idx)
-    col[keep] = np.arange(n, dtype=idx)
-    data = np.empty(bound)
-    indices: np.ndarray = np.empty(bound, dtype=idx)
-    counts: np.ndarray = np.zeros(M * n, dtype=idx)
-    into = np.zeros(M * n, dtype=bool)
-    rank = np.cumsum(~target_row) - 1  # the restricted row of each non-target box
-    pos = 0
-    for a, Pa in enumerate(model.P):
-        for r0, r1 in _row_chunks(Pa.indptr, RESTRICT_CHUNK):
-            pos = _restrict_rows(Pa, (r0, r1), col, target_row, (data, indices, pos),
-                                 (counts, into, a * n + rank[r0:r1]))
-    indptr: np.ndarray = np.zeros(M * n + 1, dtype=idx)
-    np.cumsum(counts, out=indptr[1:])
-    stacked = sp.csr_matrix((M * n, n), dtype=float)
-    stacked.indptr, stacked.indices, stacked.data = indptr, indices[:pos], data[:pos]
-    stacked.has_canonical_format = True
-    return stacked, into
+#: Entries of a chain read at once where it is read in pieces (the target entries counted at
+#: :func:`restrict`, the stacked matrix gathered, the reachability search's union graph): the
+#: temporaries are a few arrays of this length, whatever the chain's size.
+RESTRICT_CHUNK = 2**20
 
 
 def _row_chunks(indptr: np.ndarray, size: int) -> list[tuple[int, int]]:
@@ -97,56 +72,81 @@ def _row_chunks(indptr: np.ndarray, size: int) -> list[tuple[int, int]]:
     return list(zip(edges[:-1], edges[1:], strict=False))
 
 
-def _restrict_rows(Pa: sp.csr_matrix, span: tuple[int, int], col: np.ndarray,
-                   target_row: np.ndarray, out: tuple[np.ndarray, np.ndarray, int],
-                   per_row: tuple[np.ndarray, np.ndarray, np.ndarray]) -> int:
-    """Rows ``r0..r1-1`` of one ``P[a]`` into the stacked arrays from ``out = (data, indices,
-    pos)``; ``per_row = (counts, into, where)``: their kept entries and target entries are
-    recorded at the stacked rows ``where`` (those of the non-target rows among them). Returns
-    the next free position."""
-    r0, r1 = span
-    data, indices, pos = out
-    counts, into, where = per_row
-    lo, hi = int(Pa.indptr[r0]), int(Pa.indptr[r1])
-    c = col[Pa.indices[lo:hi]]
-    row = np.repeat(np.arange(r1 - r0), np.diff(Pa.indptr[r0:r1 + 1]))
-    live = ~target_row[r0:r1]
-    inside = c >= 0
-    kept = inside & live[row]
-    k = int(np.count_nonzero(kept))
-    indices[pos:pos + k] = c[kept]
-    data[pos:pos + k] = Pa.data[lo:hi][kept]
-    rows = np.flatnonzero(live)
-    counts[where[rows]] = np.bincount(row[kept], minlength=r1 - r0)[rows]
-    into[where[rows]] = np.bincount(row[~inside], minlength=r1 - r0)[rows] > 0
-    return pos + k
+def _outside_counts(block: sp.csr_matrix, colmap: np.ndarray) -> np.ndarray:
+    """``(N,)``: each row's stored entries in the columns ``colmap`` marks -1 (the target),
+    read in row chunks of about :data:`RESTRICT_CHUNK` entries."""
+    out = np.zeros(block.shape[0], dtype=np.int64)
+    for r0, r1 in _row_chunks(block.indptr, RESTRICT_CHUNK):
+        lo, hi = int(block.indptr[r0]), int(block.indptr[r1])
+        rows = np.repeat(np.arange(r1 - r0), np.diff(block.indptr[r0:r1 + 1]))
+        out[r0:r1] = np.bincount(rows[colmap[block.indices[lo:hi]] < 0], minlength=r1 - r0)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
 class RestrictedMDP:
     """Restricted data ``(P1, G1, m1)`` in the layout the kernel needs (immutable).
 
+    The chain's rows live in :attr:`blocks`: M square CSR matrices whose rows and columns
+    :attr:`keep` are its boxes (the model's own ``P[a]``, read in place: row j of ``P^1_a`` is
+    row ``keep[j]`` of ``blocks[a]`` without its entries in the other columns, which are the
+    target's), or the chain's own matrices where it was given as such (:meth:`from_arrays`,
+    ``keep`` then every row). Products embed a vector on the boxes into the blocks' columns
+    (zeros on the target), so every sum adds the same terms, in the same order, as a product
+    with ``P^1_a`` itself, plus exact zeros.
+
     Attributes
     ----------
-    P1
-        Tuple of M ``(n, n)`` CSR matrices, the paper's P^1_a: rows and columns of the
-        non-target boxes; mass entering the target leaves the restricted chain.
     G1
         ``(M, n)`` costs G^a on the non-target boxes.
     m1
         ``(n,)`` positive measure m on the non-target boxes.
+    blocks
+        The M matrices the chain's rows are read from.
+    keep
+        ``(n,)`` the rows and columns of :attr:`blocks` that are the chain's boxes, ascending.
+    into_target
+        ``(M, n)`` rows with a stored entry in a column outside :attr:`keep` (an entry into
+        the target), or None where there is none by construction.
+    P1
+        Tuple of M ``(n, n)`` CSR matrices, the paper's P^1_a (made on first use where the
+        chain reads a model's matrices: a copy of the nonzeros, for the LP backends).
     stacked
-        ``(M n, n)`` CSR: row ``a n + j`` is row j of ``P1[a]``. One product gives every
-        ``P^1_a x``, and row indexing gives any closed loop.
+        ``(M n, n)`` CSR: row ``a n + j`` is row j of ``P1[a]`` (likewise made on first use).
     """
 
-    P1: tuple[sp.csr_matrix, ...]
     G1: np.ndarray
     m1: np.ndarray
-    stacked: sp.csr_matrix = field(repr=False)
-    #: ``(M, n)`` rows known to have an entry into the target (from the model), or None
+    blocks: tuple[sp.csr_matrix, ...] = field(repr=False)
+    keep: np.ndarray = field(repr=False)
     into_target: np.ndarray | None = field(default=None, repr=False)
     _evaluations: OrderedDict = field(default_factory=OrderedDict, repr=False)
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def _on_blocks(cls, blocks: tuple[sp.csr_matrix, ...], keep: np.ndarray, G1: np.ndarray,
+                   m1: np.ndarray) -> RestrictedMDP:
+        """The chain on rows and columns ``keep`` of the canonical square CSR ``blocks``
+        (read in place, not copied)."""
+        M, n = len(blocks), keep.size
+        keep = np.array(keep, dtype=np.int64)
+        G1 = np.array(G1, dtype=float, order="C")
+        m1 = np.array(m1, dtype=float, order="C")
+        for arr in (G1, m1, keep):
+            arr.setflags(write=False)
+        colmap = np.full(blocks[0].shape[0], -1, dtype=np.int64)
+        colmap[keep] = np.arange(n)
+        outside = np.stack([_outside_counts(B, colmap)[keep] for B in blocks]) if M else \
+            np.zeros((0, n), dtype=np.int64)
+        into = outside > 0
+        into.setflags(write=False)
+        mdp = cls(G1, m1, tuple(_Nonnegative.adopt(B) for B in blocks), keep, into)
+        nnz = np.stack([np.diff(B.indptr)[keep] for B in blocks]) - outside if M else outside
+        colmap.setflags(write=False)
+        nnz.setflags(write=False)
+        mdp.__dict__["colmap"] = colmap
+        mdp.__dict__["row_nnz"] = nnz
+        return mdp
 
     @classmethod
     def _trusted(cls, P1: Sequence[sp.csr_matrix], G1: np.ndarray,
@@ -159,30 +159,23 @@ class RestrictedMDP:
     def _from_stacked(cls, stacked: sp.csr_matrix, M: int, G1: np.ndarray, m1: np.ndarray,
                       into_target: np.ndarray | None = None) -> RestrictedMDP:
         """The chain of a canonical ``(M n, n)`` stacked CSR (kept, not copied: its arrays
-        become read-only) and its costs and measure."""
+        become read-only) and its costs and measure: the blocks are its row views."""
         n = stacked.shape[1]
         stacked = _Nonnegative.adopt(stacked)
         G1 = np.array(G1, dtype=float, order="C")
         m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, stacked.data, stacked.indices, stacked.indptr):
             arr.setflags(write=False)
-        # P1[a] are views of the stacked arrays: one copy of the nonzeros, not two. The arrays
-        # are set after construction because scipy's constructor copies a view of a much
-        # larger array (sparse ``prune``).
-        views = []
-        for a in range(M):
-            lo, hi = int(stacked.indptr[a * n]), int(stacked.indptr[(a + 1) * n])
-            indptr = stacked.indptr[a * n:(a + 1) * n + 1] - stacked.indptr.dtype.type(lo)
-            indptr.setflags(write=False)
-            view = sp.csr_matrix((n, n), dtype=float)
-            view.indptr, view.indices, view.data = (indptr, stacked.indices[lo:hi],
-                                                    stacked.data[lo:hi])
-            view.has_sorted_indices = True
-            views.append(view)
+        views = tuple(_row_view(stacked, a * n, (a + 1) * n, n) for a in range(M))
         if into_target is not None:
             into_target = np.array(into_target, dtype=bool).reshape(M, n)
             into_target.setflags(write=False)
-        return cls(tuple(views), G1, m1, stacked, into_target)
+        keep = np.arange(n, dtype=np.int64)
+        keep.setflags(write=False)
+        mdp = cls(G1, m1, views, keep, into_target)
+        mdp.__dict__["stacked"] = stacked
+        mdp.__dict__["P1"] = views
+        return mdp
 
     @classmethod
     def from_arrays(cls, P1: Sequence[Any], G1: Any, m1: Any) -> RestrictedMDP:
@@ -211,23 +204,144 @@ class RestrictedMDP:
             raise InputError("m1", m1.shape, f"Give a finite positive measure of shape ({n},).")
         return cls._trusted(mats, G1, m1)
 
+    # ---------------------------------------------------------------- the layout
     @property
     def n(self) -> int:
         """Number of restricted (non-target) boxes."""
-        return self.P1[0].shape[0]
+        return int(self.keep.size)
 
     @property
     def M(self) -> int:
         """Number of controls."""
-        return len(self.P1)
+        return len(self.blocks)
 
+    @property
+    def _in_place(self) -> bool:
+        """Whether the products read :attr:`blocks` (a model's matrices) rather than a
+        :attr:`stacked` matrix already made."""
+        return "stacked" not in self.__dict__
+
+    @cached_property
+    def colmap(self) -> np.ndarray:
+        """``(N,)`` the box of each row and column of :attr:`blocks`, -1 outside the chain."""
+        out = np.full(self.blocks[0].shape[0] if self.blocks else 0, -1, dtype=np.int64)
+        out[self.keep] = np.arange(self.n)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def row_nnz(self) -> np.ndarray:
+        """``(M, n)`` stored entries of each row of each ``P^1_a``."""
+        out = np.diff(self.stacked.indptr).astype(np.int64).reshape(self.M, self.n)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def max_row_nnz(self) -> int:
+        """The most stored entries of a row of any ``P^1_a`` (the k of the rounding bounds)."""
+        return int(self.row_nnz.max(initial=0))
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries of all ``P^1_a`` together."""
+        return int(self.row_nnz.sum())
+
+    def _embed(self, x: np.ndarray) -> np.ndarray:
+        """``x`` on the boxes as a vector on the blocks' columns, zero outside the chain."""
+        if self.keep.size == self.blocks[0].shape[0]:
+            return x
+        out = np.zeros(self.blocks[0].shape[0], dtype=x.dtype)
+        out[self.keep] = x
+        return out
+
+    @cached_property
+    def _block_arrays(self) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+        """Each block's CSR arrays as the compiled kernels read them: ``indptr`` unsigned
+        64-bit (a copy where it is 32-bit), ``indices`` seen as unsigned, ``data`` itself."""
+        return tuple(_kernel_arrays(B) for B in self.blocks)
+
+    @cached_property
+    def P1(self) -> tuple[sp.csr_matrix, ...]:
+        """The M ``(n, n)`` matrices ``P^1_a``: row views of :attr:`stacked`."""
+        S, n = self.stacked, self.n
+        return tuple(_row_view(S, a * n, (a + 1) * n, n) for a in range(self.M))
+
+    @cached_property
+    def stacked(self) -> sp.csr_matrix:
+        """``(M n, n)`` CSR, row ``a n + j`` = row j of ``P^1_a`` (made here, on first use, where
+        the chain reads a model's matrices: the LP backends want it)."""
+        M, n = self.M, self.n
+        a = np.repeat(np.arange(M, dtype=np.int64), n)
+        j = np.tile(np.arange(n, dtype=np.int64), M)
+        out = _Nonnegative.adopt(self._gather(a, j))
+        for arr in (out.data, out.indices, out.indptr):
+            arr.setflags(write=False)
+        return out
+
+    def _gather(self, a: np.ndarray, j: np.ndarray) -> sp.csr_matrix:
+        """``(len(a), n)`` CSR whose row i is row ``j[i]`` of ``P^1_{a[i]}`` (entries in their
+        stored order, target entries left out): the one place rows are read from the blocks.
+        32-bit indices where they fit."""
+        counts = self.row_nnz[a, j]
+        total = int(counts.sum())
+        idx = index_dtype(self.n, total, a.size)
+        indptr: np.ndarray = np.zeros(a.size + 1, dtype=idx)
+        np.cumsum(counts, out=indptr[1:])
+        indices: np.ndarray = np.empty(total, dtype=idx)
+        data = np.empty(total)
+        colmap = self.colmap
+        for c in range(self.M):
+            sel = np.flatnonzero(a == c)
+            if not sel.size:
+                continue
+            B = self.blocks[c]
+            rows = self.keep[j[sel]]
+            sub = B[rows]
+            col = colmap[sub.indices]
+            live = col >= 0
+            rowid = np.repeat(np.arange(sel.size), np.diff(sub.indptr))[live]
+            first = np.cumsum(counts[sel]) - counts[sel]
+            pos = indptr[sel][rowid] + (np.arange(rowid.size) - first[rowid])
+            indices[pos] = col[live]
+            data[pos] = sub.data[live]
+        out = sp.csr_matrix((a.size, self.n), dtype=float)
+        out.indptr, out.indices, out.data = indptr, indices, data
+        out.has_canonical_format = True
+        return out
+
+    # ---------------------------------------------------------------- the chain
     def rows(self, u: np.ndarray) -> np.ndarray:
         """Row indices of :attr:`stacked` that make up the closed loop of ``u``."""
         return np.asarray(u, dtype=np.int64) * self.n + np.arange(self.n)
 
     def closed_loop(self, u: np.ndarray) -> sp.csr_matrix:
         """``P_u``: row j of ``P1[u[j]]`` for every box j (the one place a closed loop is built)."""
-        return self.stacked[self.rows(u)]
+        if not self._in_place:
+            return self.stacked[self.rows(u)]
+        return self._gather(np.asarray(u, dtype=np.int64), np.arange(self.n, dtype=np.int64))
+
+    def stacked_rows(self, r: np.ndarray) -> sp.csr_matrix:
+        """``(len(r), n)`` CSR of the rows ``r`` of :attr:`stacked` (row ``a n + j``: row j of
+        ``P^1_a``), read without making the stacked matrix."""
+        r = np.asarray(r, dtype=np.int64)
+        if not self._in_place:
+            return self.stacked[r]
+        return self._gather(r // self.n, r % self.n)
+
+    def box_chunks(self, size: int | None = None) -> list[tuple[int, int]]:
+        """Consecutive box ranges ``[j0, j1)`` whose rows (every control's) hold about
+        ``size`` (default :data:`RESTRICT_CHUNK`) stored entries together (at least one box
+        each)."""
+        ends = np.concatenate(([0], np.cumsum(self.row_nnz.sum(axis=0))))
+        return _row_chunks(ends, RESTRICT_CHUNK if size is None else size)
+
+    def box_rows(self, j0: int, j1: int) -> sp.csr_matrix:
+        """``(M w, n)`` CSR (``w = j1 - j0``): row ``a w + (j - j0)`` is row j of ``P^1_a``, for
+        the boxes ``j0 <= j < j1`` (a chunk of :meth:`box_chunks`, read without making the
+        stacked matrix)."""
+        w = j1 - j0
+        a = np.repeat(np.arange(self.M, dtype=np.int64), w)
+        return self.stacked_rows(a * self.n + np.tile(np.arange(j0, j1, dtype=np.int64), self.M))
 
     def cost(self, u: np.ndarray) -> np.ndarray:
         """``G_u``: ``G1[u[j], j]``."""
@@ -235,7 +349,23 @@ class RestrictedMDP:
 
     def products(self, x: np.ndarray) -> np.ndarray:
         """``(M, n)`` array of ``P^1_a x`` for every control a."""
-        return (self.stacked @ x).reshape(self.M, self.n)
+        if not self._in_place:
+            return (self.stacked @ x).reshape(self.M, self.n)
+        x = np.asarray(x)
+        xe = self._embed(x)
+        out = np.empty((self.M, self.n), dtype=np.result_type(x.dtype, float))
+        for a, B in enumerate(self.blocks):
+            out[a] = (B @ xe)[self.keep]
+        return out
+
+    def enclosure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(y, err)``, ``(M n,)`` each: ``y`` the stacked product ``P^1 x`` as computed and
+        ``|y - P^1 x| <= err`` exactly (:func:`lmcontrol.mdp.rounding.enclosure`; the entries
+        are nonnegative, so ``|P^1| |x|`` is a product with ``|x|``)."""
+        x = np.asarray(x, dtype=float)
+        y = self.products(x).ravel()
+        mag = self.products(np.abs(x)).ravel()
+        return y, enclosure_error(mag, self.max_row_nnz)
 
     def q_values(self, V: np.ndarray, gamma: float) -> np.ndarray:
         """``(M, n)`` Bellman values ``G^a + gamma P^1_a V``."""
@@ -255,19 +385,30 @@ class RestrictedMDP:
     def _min_q(self, G: np.ndarray | None, V: np.ndarray, gamma: float
                ) -> tuple[np.ndarray, np.ndarray]:
         """``(u, min_a G[a] + gamma P^1_a V)`` (``G`` None: no costs), ties to the smallest
-        index: where numba is, one compiled parallel pass over :attr:`stacked`'s rows (as one
-        "control" of ``M n`` rows: no copy of the nonzeros) gives every Q-value, then the first
-        minimizer per box as the compiled sweep takes it; else numpy on the Q-values."""
+        index: where numba is, one compiled parallel pass over each block's rows (as one
+        "control": no copy of the nonzeros) gives every Q-value, then the first minimizer per
+        box as the compiled sweep takes it; else numpy on the Q-values."""
         from .. import kernels
 
         if not kernels.numba_available():
             Q = gamma * self.products(V) if G is None else G + gamma * self.products(V)
             u = np.argmin(Q, axis=0).astype(np.int64)
             return u, Q[u, np.arange(self.n)]
-        costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
-        fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
-        assert fast is not None
-        Q = fast[0].reshape(self.M, self.n)
+        if not self._in_place:
+            costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
+            fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
+            assert fast is not None
+            Q = fast[0].reshape(self.M, self.n)
+        else:
+            Ve = self._embed(np.asarray(V, dtype=float))
+            Q = np.empty((self.M, self.n))
+            for a, arrays in enumerate(self._block_arrays):
+                costs = np.zeros((1, Ve.size))
+                if G is not None:
+                    costs[0, self.keep] = G[a]
+                fast = kernels.bellman_sweep(arrays, costs, Ve, gamma)
+                assert fast is not None
+                Q[a] = fast[0][self.keep]
         best = np.full(self.n, np.inf)
         u = np.zeros(self.n, dtype=np.int64)
         for a in range(self.M):
@@ -278,15 +419,9 @@ class RestrictedMDP:
 
     @cached_property
     def _sweep_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The CSR arrays ``(indptr, indices, data)`` of :attr:`stacked` as
-        :func:`kernels.bellman_sweep <lmcontrol.kernels.bellman_sweep>` reads them: ``indptr``
-        unsigned 64-bit (8 bytes a row; a copy where it is 32-bit), ``indices`` seen as
-        unsigned (the same bytes), ``data`` itself."""
-        ip = self.stacked.indptr
-        unsigned = np.uint32 if self.stacked.indices.dtype == np.int32 else np.uint64
-        ptr = ip.view(np.uint64) if ip.dtype == np.int64 else ip.astype(np.uint64)
-        ptr.setflags(write=False)
-        return ptr, self.stacked.indices.view(unsigned), self.stacked.data
+        """The CSR arrays of :attr:`stacked` as :func:`kernels.bellman_sweep
+        <lmcontrol.kernels.bellman_sweep>` reads them (:func:`_kernel_arrays`)."""
+        return _kernel_arrays(self.stacked)
 
     def reduced_costs(self, V: np.ndarray, gamma: float) -> np.ndarray:
         """``(M, n)`` slacks ``s^a = G^a + gamma P^1_a V - V`` (``>= 0``: V is dual feasible)."""
@@ -294,13 +429,23 @@ class RestrictedMDP:
 
     def flow(self, theta: np.ndarray, gamma: float) -> np.ndarray:
         """``(n,)`` ``sum_a (theta^a - gamma P^1_a' theta^a)``: equals m at primal feasibility."""
+        from .. import kernels
+
         theta = np.asarray(theta, dtype=float).reshape(self.M, self.n)
+        if self._in_place and kernels.numba_available():
+            out = np.zeros(self.blocks[0].shape[0])
+            for a, arrays in enumerate(self._block_arrays):
+                kernels.add_transposed(arrays, self._embed(theta[a]), out)
+            return theta.sum(axis=0) - gamma * out[self.keep]
         return theta.sum(axis=0) - gamma * (self.stacked.T @ theta.ravel())
 
     @cached_property
     def row_deficit(self) -> np.ndarray:
         """``(M, n)``: ``1 - sum_k P^1_a[j, k]``, the mass leaving the chain in one step."""
-        sums = np.asarray(self.stacked.sum(axis=1)).ravel().reshape(self.M, self.n)
+        if self._in_place:
+            sums = self.products(np.ones(self.n))
+        else:
+            sums = np.asarray(self.stacked.sum(axis=1)).ravel().reshape(self.M, self.n)
         out = 1.0 - sums
         out.setflags(write=False)
         return out
@@ -313,8 +458,7 @@ class RestrictedMDP:
         entry in a target column (known from the model) or when its sum falls short of one by
         more than the rounding of summing its entries (``2 k eps`` for k entries), so a leak of
         1e-10 counts as much as one of 0.5."""
-        nnz = np.diff(self.stacked.indptr).reshape(self.M, self.n)
-        rounding = 2.0 * (nnz + 1) * np.finfo(float).eps
+        rounding = 2.0 * (self.row_nnz + 1) * np.finfo(float).eps
         out = self.row_deficit > rounding
         if self.into_target is not None:
             out = out | self.into_target
@@ -344,10 +488,15 @@ class RestrictedMDP:
             m = self.m1 / cm
             for arr in (G, m):
                 arr.setflags(write=False)
-            out = (RestrictedMDP(self.P1, G, m, self.stacked, self.into_target), cG, cm)
-            # the same structure: its leaks and graph facts shared, not recomputed
-            out[0].__dict__["leaks"] = self.leaks
-            out[0].__dict__["_graph_facts"] = self.__dict__.setdefault("_graph_facts", {})
+            twin = RestrictedMDP(G, m, self.blocks, self.keep, self.into_target)
+            # the same structure: its layout, leaks and graph facts shared, not recomputed
+            for name in ("colmap", "row_nnz", "stacked", "P1", "leaks", "_block_arrays",
+                         "_sweep_arrays"):
+                if name in self.__dict__:
+                    twin.__dict__[name] = self.__dict__[name]
+            twin.__dict__["leaks"] = self.leaks
+            twin.__dict__["_graph_facts"] = self.__dict__.setdefault("_graph_facts", {})
+            out = (twin, cG, cm)
         self.__dict__["_normalized"] = out
         return out
 
@@ -380,7 +529,7 @@ class RestrictedMDP:
         return theta
 
     def __repr__(self) -> str:
-        nnz = self.stacked.nnz
+        nnz = self.nnz
         return f"RestrictedMDP(n={self.n} boxes, M={self.M} controls, nnz={nnz})"
 
 
@@ -404,3 +553,26 @@ class _Nonnegative(sp.csr_matrix):
                                               or float(self.data.min()) >= 0.0):
             return self
         return super().__abs__()
+
+
+def _row_view(S: sp.csr_matrix, r0: int, r1: int, n: int) -> sp.csr_matrix:
+    """Rows ``r0..r1-1`` of the CSR ``S`` as an ``(r1 - r0, n)`` CSR sharing its arrays (set
+    after construction: scipy's constructor copies a view of a much larger array)."""
+    lo, hi = int(S.indptr[r0]), int(S.indptr[r1])
+    indptr = S.indptr[r0:r1 + 1] - S.indptr.dtype.type(lo)
+    indptr.setflags(write=False)
+    view = sp.csr_matrix((r1 - r0, n), dtype=float)
+    view.indptr, view.indices, view.data = indptr, S.indices[lo:hi], S.data[lo:hi]
+    view.has_sorted_indices = True
+    return view
+
+
+def _kernel_arrays(A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR arrays ``(indptr, indices, data)`` of ``A`` as the compiled kernels read them:
+    ``indptr`` unsigned 64-bit (8 bytes a row; a copy where it is 32-bit), ``indices`` seen as
+    unsigned (the same bytes), ``data`` itself."""
+    ip = A.indptr
+    unsigned = np.uint32 if A.indices.dtype == np.int32 else np.uint64
+    ptr = ip.view(np.uint64) if ip.dtype == np.int64 else ip.astype(np.uint64)
+    ptr.setflags(write=False)
+    return ptr, A.indices.view(unsigned), A.data

@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 __all__ = ["UNIT_ROUNDOFF", "ETA", "gamma_k", "down", "up", "matvec_enclosure",
-           "dot_enclosure", "max_row_nnz", "collatz_wielandt_upper"]
+           "enclosure_error", "dot_enclosure", "max_row_nnz", "collatz_wielandt_upper"]
 
 UNIT_ROUNDOFF = 2.0**-53
 ETA = 2.0**-1074
@@ -69,13 +69,18 @@ def matvec_enclosure(A: sp.csr_matrix, x: np.ndarray) -> tuple[np.ndarray, np.nd
     """
     x = np.asarray(x, dtype=float)
     y = A @ x
-    k = max(max_row_nnz(A), 1)
-    g = gamma_k(k + 2)  # the bound for |A||x| itself needs the same k, plus safety
     absA = abs(A)
-    mag = absA @ np.abs(x)
+    return y, enclosure_error(absA @ np.abs(x), max_row_nnz(A))
+
+
+def enclosure_error(mag: np.ndarray, k: int) -> np.ndarray:
+    """The ``err`` of :func:`matvec_enclosure` from ``mag = |A| |x|`` as computed, for rows of
+    at most ``k`` stored entries: ``|y - A x| <= err`` exactly for ``y = A @ x`` as computed
+    (the one place this bound is written)."""
+    k = max(int(k), 1)
+    g = gamma_k(k + 2)  # the bound for |A||x| itself needs the same k, plus safety
     # exact |A||x| <= mag (1 + g) + k eta; then the error of y is at most g times that
-    err = up(up(g * up(mag * (1.0 + g) + k * ETA)) + k * ETA)
-    return y, err
+    return up(up(g * up(mag * (1.0 + g) + k * ETA)) + k * ETA)
 
 
 def collatz_wielandt_upper(A: sp.csr_matrix, x: np.ndarray) -> float:

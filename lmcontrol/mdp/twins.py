@@ -55,30 +55,29 @@ _KEPT: WeakKeyDictionary[RestrictedMDP, np.ndarray] = WeakKeyDictionary()
 
 
 def _twins(mdp: RestrictedMDP) -> np.ndarray:
-    """Control by control, against every smaller control: boxes whose rows have equal length
-    and hash are compared entry by entry; the first (smallest) match is the twin. Memory: the
-    ``(M, n)`` hashes and the result, and vectors of n."""
+    """Box chunk by box chunk (:meth:`RestrictedMDP.box_rows`), control by control, against
+    every smaller control: boxes whose rows have equal length and hash are compared entry by
+    entry; the first (smallest) match is the twin. Memory: the ``(M, n)`` result and one
+    chunk's rows and hashes."""
     M, n = mdp.M, mdp.n
-    S = mdp.stacked
     twin = np.tile(np.arange(M, dtype=np.int64)[:, None], (1, n))
     if M * n == 0 or M == 1:
         return twin
-    indptr = S.indptr
-    h = _row_hash(S, indptr).reshape(M, n)
-    boxes = np.arange(n)
-
-    def length(a: int) -> np.ndarray:
-        return np.diff(indptr[a * n:(a + 1) * n + 1])
-
-    for a in range(1, M):
-        open_ = np.ones(n, dtype=bool)
-        la = length(a)
-        for b in range(a):
-            j = boxes[open_ & (h[a] == h[b]) & (la == length(b))]
-            if j.size:
-                j = j[_rows_equal(S, indptr, a * n + j, b * n + j)]
-                twin[a, j] = b
-                open_[j] = False
+    for j0, j1 in mdp.box_chunks():
+        w = j1 - j0
+        S = mdp.box_rows(j0, j1)
+        indptr = S.indptr
+        h = _row_hash(S, indptr).reshape(M, w)
+        length = np.diff(indptr).reshape(M, w)
+        boxes = np.arange(w)
+        for a in range(1, M):
+            open_ = np.ones(w, dtype=bool)
+            for b in range(a):
+                j = boxes[open_ & (h[a] == h[b]) & (length[a] == length[b])]
+                if j.size:
+                    j = j[_rows_equal(S, indptr, a * w + j, b * w + j)]
+                    twin[a, j0 + j] = b
+                    open_[j] = False
     return twin
 
 

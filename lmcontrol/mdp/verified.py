@@ -331,7 +331,7 @@ def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
     """Step 3: the lambda of the module docstring, from proved lower bounds of the reduced
     costs at V_u (``L <= V_u <= U``): ``lambda V_u`` is dual feasible."""
     n = mdp.n
-    yL, errL = matvec_enclosure(mdp.stacked, L)
+    yL, errL = mdp.enclosure(L)
     s_low = down(down(mdp.G1.ravel() + down(gamma * down(yL - errL)))
                  - np.tile(U, mdp.M)).reshape(mdp.M, n)
     # a twin of the policy's control (the same row, bit for bit) has the reduced cost
