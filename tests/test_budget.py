@@ -110,7 +110,8 @@ def test_the_solve_is_refused_before_restrict_allocates(monkeypatch):
     nnz = sum(P.nnz for P in model.P)
     need = budget.estimate_solve(nnz, model.n_controls * model.nontarget.size,
                                  model.nontarget.size, model.n_controls)
-    assert need >= (budget.ENTRY_BYTES + budget.SOLVE_WORKING_BYTES) * nnz * 0.99
+    assert need >= budget.SOLVE_WORKING_BYTES * nnz + 8 * model.nontarget.size * (
+        6 * model.n_controls + 40)
     monkeypatch.setenv(budget.ENV_VAR, str(need // 2))
     with pytest.raises(MemoryBudgetError, match="the solve"):
         lmc.solve(model, gamma=1.05, solver="pi")

@@ -22,11 +22,11 @@ row seen so far to the whole grid, and :func:`check_projection` stops the build 
 :class:`~lmcontrol.errors.MemoryBudgetError` as soon as the projection passes the limit, before
 the memory is used.
 
-A solve (:func:`~lmcontrol.mdp.restrict`, then policy iteration and the certificate) holds the
-restricted stacked matrix (:data:`ENTRY_BYTES` an entry) and, at its peak, a working set of
-about :data:`SOLVE_WORKING_BYTES` an entry (the union graph of the reachability search, the
-closed loops ``P_u`` and ``I - gamma P_u`` of the kept evaluations, the Krylov vectors):
-:func:`estimate_solve`, checked by :func:`lmcontrol.mdp.restrict` before it allocates.
+A solve (:func:`~lmcontrol.mdp.restrict`, then policy iteration and the certificate) reads the
+model's matrices in place and needs, at its peak, a working set of about
+:data:`SOLVE_WORKING_BYTES` an entry (the closed loops ``P_u`` and ``I - gamma P_u`` of the kept
+evaluations, the chunked passes' temporaries) and its vectors: :func:`estimate_solve`, checked
+by :func:`lmcontrol.mdp.restrict` before the solve starts.
 
 The limit is :data:`MEMORY_FRACTION` of the memory available now, or the environment variable
 ``LMCONTROL_MAX_MEMORY`` (bytes, or with a suffix ``K``, ``M``, ``G``, ``T``).
@@ -59,13 +59,14 @@ INDEX_ARRAYS = 8
 ENTRY_BYTES = 12
 #: Share of the model's entries the build's arrays may hold beyond them while they grow.
 GROWTH = 0.05
-#: Bytes per restricted entry that a solve's working set takes at its peak, beyond the stacked
-#: matrix. Not a constant: the reachability search's union graph (:mod:`lmcontrol.mdp.graph`)
-#: grows faster than the entries (measured: 12 at 300 x 300, more than 20 at 1000 x 1000, where
-#: the run was stopped still rising; ``benchmarks/bench_scale.py`` prints the figure of every
-#: grid), so the guard takes the large grids' figure with a margin: it refuses rather than
-#: lets a solve pass the limit, and over-predicts small grids' solves.
-SOLVE_WORKING_BYTES = 24
+#: Bytes per restricted entry that a solve's working set takes at its peak, beside its vectors
+#: (:func:`estimate_solve`): the closed loops ``P_u`` and ``I - gamma P_u`` of the kept
+#: evaluations (each about 12 / M bytes an entry) and what the allocator keeps of the chunked
+#: passes' temporaries. The chain itself reads the model's matrices (no copy). Fitted to the
+#: peaks ``benchmarks/bench_scale.py`` measured at 300 x 300 and 500 x 500 (1.2 and 2.9 bytes an
+#: entry beyond the vectors); the benchmark prints the guard's prediction against every grid's
+#: measured peak.
+SOLVE_WORKING_BYTES = 2
 #: Environment variable overriding :func:`memory_limit`.
 ENV_VAR = "LMCONTROL_MAX_MEMORY"
 _SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -185,13 +186,13 @@ def check_projection(projected: BuildEstimate, rows_done: int, limit: int | None
 
 
 def estimate_solve(entries: int, rows: int, n: int, controls: int) -> int:
-    """Bytes a solve needs beyond the model: the restricted stacked matrix of ``entries``
-    entries and ``rows`` (= M n) rows, its per-control row views, the working set of
-    :data:`SOLVE_WORKING_BYTES` an entry, and about ``6 M + 40`` vectors of n floats (costs,
-    the sweep's rows, reduced costs, the evaluations' vectors)."""
+    """Bytes a solve needs beyond the model, whose matrices it reads in place (``entries``
+    restricted entries in ``rows`` = M n rows of n boxes): the working set of
+    :data:`SOLVE_WORKING_BYTES` an entry, the row counts and kernel row pointers (16 bytes a
+    row) and about ``6 M + 40`` vectors of n floats (costs, the sweep's Q-values, reduced
+    costs and their enclosures, the evaluations' vectors)."""
     entries, rows, n, M = int(entries), int(rows), int(n), int(controls)
-    matrix = ENTRY_BYTES * entries + 4 * (rows + 1) + 8 * (rows + M)
-    return matrix + SOLVE_WORKING_BYTES * entries + 8 * n * (6 * M + 40)
+    return SOLVE_WORKING_BYTES * entries + 16 * rows + 8 * n * (6 * M + 40)
 
 
 def available_memory() -> int | None:
