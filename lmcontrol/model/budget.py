@@ -63,10 +63,11 @@ GROWTH = 0.05
 #: (:func:`estimate_solve`): the closed loops ``P_u`` and ``I - gamma P_u`` of the kept
 #: evaluations (each about 12 / M bytes an entry) and what the allocator keeps of the chunked
 #: passes' temporaries. The chain itself reads the model's matrices (no copy). Fitted to the
-#: peaks ``benchmarks/bench_scale.py`` measured at 300 x 300 and 500 x 500 (1.2 and 2.9 bytes an
-#: entry beyond the vectors); the benchmark prints the guard's prediction against every grid's
-#: measured peak.
-SOLVE_WORKING_BYTES = 2
+#: peaks ``benchmarks/bench_scale.py`` measured at 300 x 300, 500 x 500 and 1000 x 1000 (1.6,
+#: 3.5 and 4.1 bytes an entry beyond the vectors and row arrays: the share the allocator keeps
+#: grows with the size), so that all three lie within 25 % (+16, -14 and -22 %); the benchmark
+#: prints the guard's prediction against every grid's measured peak.
+SOLVE_WORKING_BYTES = 2.5
 #: Environment variable overriding :func:`memory_limit`.
 ENV_VAR = "LMCONTROL_MAX_MEMORY"
 _SUFFIX = {"": 1, "B": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -192,7 +193,7 @@ def estimate_solve(entries: int, rows: int, n: int, controls: int) -> int:
     row) and about ``6 M + 40`` vectors of n floats (costs, the sweep's Q-values, reduced
     costs and their enclosures, the evaluations' vectors)."""
     entries, rows, n, M = int(entries), int(rows), int(n), int(controls)
-    return SOLVE_WORKING_BYTES * entries + 16 * rows + 8 * n * (6 * M + 40)
+    return int(SOLVE_WORKING_BYTES * entries) + 16 * rows + 8 * n * (6 * M + 40)
 
 
 def available_memory() -> int | None:
