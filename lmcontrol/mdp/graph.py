@@ -44,7 +44,7 @@ def _once(mdp: RestrictedMDP, name: str, compute: Callable[[], _T]) -> _T:
 
 #: Stored entries of the stacked matrix read at a time by :func:`_reversed_union`: its
 #: temporaries are a few arrays of this length, whatever the chain's size.
-CHUNK = 2**19
+CHUNK = 2**20
 
 
 def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -55,16 +55,21 @@ def _reverse_bfs(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return _once(mdp, "reverse_bfs", lambda: _bfs(mdp))
 
 
-def _union_edges(S: sp.csr_matrix, M: int, j0: int, j1: int, n: int
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _union_edges(mdp: RestrictedMDP, j0: int, j1: int) -> tuple[np.ndarray, np.ndarray]:
     """``(j, k)``: the edges ``j -> k`` of the union of the supports (some control's row j
     has a positive entry in column k) for the boxes ``j0 <= j < j1``, each once, sorted by
-    ``(j, k)``, from those boxes' rows ``S`` (:meth:`RestrictedMDP.box_rows`)."""
-    w = j1 - j0
-    rows = np.repeat(np.arange(M * w, dtype=np.int64) % w, np.diff(S.indptr))
-    live = S.data > 0
-    key = rows[live] * n + S.indices[live]
-    key.sort()
+    ``(j, k)``, read from each block's rows of those boxes (target columns left out)."""
+    n, colmap = mdp.n, mdp.colmap
+    rows = mdp.keep[j0:j1]
+    keys = []
+    for B in mdp.blocks:
+        sub = B[rows]
+        col = colmap[sub.indices]
+        live = (col >= 0) & (sub.data > 0)
+        local = np.repeat(np.arange(j1 - j0, dtype=np.int64), np.diff(sub.indptr))
+        keys.append(local[live] * n + col[live])
+    key = np.concatenate(keys)
+    key.sort(kind="stable")  # M sorted runs (each block's rows are): merged, not re-sorted
     key = key[np.concatenate(([True], key[1:] != key[:-1]))] if key.size else key
     return key // n + j0, key % n
 
@@ -74,12 +79,11 @@ def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
     once each, the boxes j with an edge ``j -> k``. Two passes over the stacked rows in box
     chunks (count, then fill): memory the result and one chunk's arrays, no float data and
     no COO copy."""
-    n, M = mdp.n, mdp.M
+    n = mdp.n
     chunks = mdp.box_chunks(CHUNK)
     counts = np.zeros(n, dtype=np.int64)
     for j0, j1 in chunks:
-        counts += np.bincount(_union_edges(mdp.box_rows(j0, j1), M, j0, j1, n)[1],
-                              minlength=n)
+        counts += np.bincount(_union_edges(mdp, j0, j1)[1], minlength=n)
     total = int(counts.sum())
     idx = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
     indptr = np.zeros(n + 1, dtype=np.int64)
@@ -87,7 +91,7 @@ def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
     indices = np.empty(total, dtype=idx)
     nxt = indptr[:-1].copy()
     for j0, j1 in chunks:  # ascending j: each row k fills in ascending j
-        j, k = _union_edges(mdp.box_rows(j0, j1), M, j0, j1, n)
+        j, k = _union_edges(mdp, j0, j1)
         by_k = np.argsort(k, kind="stable")
         k, j = k[by_k], j[by_k]
         start = np.flatnonzero(np.concatenate(([True], k[1:] != k[:-1])))

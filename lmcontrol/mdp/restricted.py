@@ -401,14 +401,16 @@ class RestrictedMDP:
             Q = fast[0].reshape(self.M, self.n)
         else:
             Ve = self._embed(np.asarray(V, dtype=float))
+            zero = np.zeros((1, Ve.size))
             Q = np.empty((self.M, self.n))
             for a, arrays in enumerate(self._block_arrays):
-                costs = np.zeros((1, Ve.size))
-                if G is not None:
-                    costs[0, self.keep] = G[a]
-                fast = kernels.bellman_sweep(arrays, costs, Ve, gamma)
+                # gamma (P_a V)_j as the sweep computes it (0 + gamma acc is gamma acc,
+                # exactly); the cost added after it is the sweep's G + gamma acc, bit for bit
+                fast = kernels.bellman_sweep(arrays, zero, Ve, gamma)
                 assert fast is not None
-                Q[a] = fast[0][self.keep]
+                np.take(fast[0], self.keep, out=Q[a])
+                if G is not None:
+                    Q[a] += G[a]
         best = np.full(self.n, np.inf)
         u = np.zeros(self.n, dtype=np.int64)
         for a in range(self.M):
