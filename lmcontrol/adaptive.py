@@ -2,7 +2,8 @@
 rebuild only the rows that changed, and solve again.
 
 :func:`adapt` starts from a uniform tree (:class:`~lmcontrol.model.partition.TreePartition`)
-and repeats, until ``max_boxes``:
+and repeats, until ``max_boxes`` (or, with :attr:`AdaptOptions.tol`, until two consecutive
+certified rounds' objectives agree to that relative tolerance):
 
 1. solve at ``gamma`` (certified policy iteration by default);
 2. estimate a nonnegative indicator per box from the certified solution (:data:`INDICATORS`),
@@ -112,6 +113,11 @@ class AdaptOptions:
         ``"value"`` the side along which the pointwise Bellman value varies most.
     split_points
         Fresh points per box of ``split="value"`` (at least the state dimension plus two).
+    tol
+        Stop before ``max_boxes`` once two consecutive rounds are certified ``optimal`` and
+        their objectives ``m' V`` differ by at most ``tol`` times the larger one (relative:
+        scaling the costs or the measure changes nothing); None (default): refine until
+        ``max_boxes``.
     """
 
     solver: str = "pi"
@@ -124,6 +130,7 @@ class AdaptOptions:
     engine: str = "auto"
     split: str = "longest"
     split_points: int = 12
+    tol: float | None = None
 
 
 @dataclass(frozen=True)
@@ -188,6 +195,9 @@ class AdaptResult:
         One :class:`AdaptRound` per solve.
     seconds
         Wall seconds of the whole run.
+    stop
+        Why the loop ended: ``"max_boxes"`` (the partition reached it), ``"tolerance"``
+        (:attr:`AdaptOptions.tol` met) or ``"nothing to refine"``.
     """
 
     model: TransferModel
@@ -197,6 +207,7 @@ class AdaptResult:
     seconds: float
     chosen: int = -1
     final_partition: TreePartition | None = None
+    stop: str = ""
 
     @property
     def ok(self) -> bool:
@@ -207,7 +218,7 @@ class AdaptResult:
         """A line per round."""
         lines = [f"adaptive partition: {self.partition!r}, {len(self.history)} rounds, "
                  f"{self.seconds:.3f} s; status {self.solution.status} (round "
-                 f"{self.chosen % max(len(self.history), 1)})"]
+                 f"{self.chosen % max(len(self.history), 1)}); stopped: {self.stop}"]
         for r in self.history:
             lines.append(f"  round {r.round:2d}: {r.boxes:6d} boxes, {r.status:<12s} "
                          f"objective {r.objective:.6g}, refine {r.refined:5d} by "
@@ -230,7 +241,8 @@ def adapt(
     options: AdaptOptions | None = None,
     client: Any = None,
 ) -> AdaptResult:
-    """Refine a tree of boxes where the control problem needs them, until ``max_boxes``.
+    """Refine a tree of boxes where the control problem needs them, until ``max_boxes`` (or
+    until the objective settles: :attr:`AdaptOptions.tol`).
 
     Parameters
     ----------
@@ -286,6 +298,7 @@ def adapt(
     bar = progress(total=limit, desc="adaptive partition", unit="box", disable=check_bool(
         "quiet", quiet))
     bar.update(min(tree.n_boxes, limit))
+    stop = ""
     try:
         while True:
             sol, step = _round(run, model, tree, limit, frac, built, len(history))
@@ -293,6 +306,10 @@ def adapt(
             if sol.ok or best is None or not best[2].ok:
                 best = (len(history) - 1, model, sol, tree)
             if step.leaves.size == 0:
+                stop = "max_boxes" if tree.n_boxes >= limit else "nothing to refine"
+                break
+            if o.tol is not None and _settled(history, o.tol):
+                stop = "tolerance"
                 break
             t0 = time.perf_counter()
             ref = tree.refine(step.leaves, step.dims)
@@ -307,7 +324,21 @@ def adapt(
     last = tree
     k, model, sol, tree = best
     return AdaptResult(model, sol, tree, tuple(history), time.perf_counter() - t_start, k,
-                       last)
+                       last, stop)
+
+
+def _settled(history: Sequence[AdaptRound], tol: float) -> bool:
+    """Whether the last two rounds are certified optimal with objectives within ``tol`` of
+    each other, relative to the larger (:attr:`AdaptOptions.tol`)."""
+    if len(history) < 2:
+        return False
+    a, b = history[-2], history[-1]
+    if a.status != "optimal" or b.status != "optimal":
+        return False
+    x, y = abs(a.objective), abs(b.objective)
+    if not (np.isfinite(x) and np.isfinite(y)):
+        return False
+    return bool(abs(a.objective - b.objective) <= tol * max(x, y))
 
 
 @dataclass(frozen=True)
@@ -332,6 +363,7 @@ def _checked(o: AdaptOptions, system: ControlledSystem) -> AdaptOptions:
         raise InputError("options", o, "Pass an lmcontrol.adaptive.AdaptOptions.")
     check_choice("options.split", o.split, SPLITS)
     check_int("options.split_points", o.split_points, minimum=system.state_dim + 2)
+    check_float("options.tol", o.tol, nonnegative=True, allow_none=True)
     return o
 
 
