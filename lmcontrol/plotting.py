@@ -663,8 +663,10 @@ def _model_key(ax: Axes, model: TransferModel, dims: Sequence[int] | None,
     return ax
 
 
-def _slice_key(ax: Axes, model: TransferModel, boxes: Partition, cut: Slice) -> Axes:
-    """Outline the target boxes of a drawn slice (each its rectangle) and draw the legend."""
+def _slice_key(ax: Axes, model: TransferModel, boxes: Partition, cut: Slice,
+               extra: Sequence[Any] = ()) -> Axes:
+    """Outline the target boxes of a drawn slice (each its rectangle) and draw the legend
+    (with the ``extra`` handles: keys of marks not on the axes)."""
     from matplotlib.collections import PolyCollection
 
     target = np.intersect1d(cut.boxes, model.target)
@@ -672,7 +674,7 @@ def _slice_key(ax: Axes, model: TransferModel, boxes: Partition, cut: Slice) -> 
         ax.add_collection(PolyCollection(list(_rectangles(boxes, cut, target)),
                                          facecolors="none", edgecolors="k", linewidths=1.2,
                                          label="target set"), autolim=False)
-    _key(ax, ax.get_legend_handles_labels()[0])
+    _key(ax, [*ax.get_legend_handles_labels()[0], *extra])
     return ax
 
 
@@ -834,9 +836,18 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
     so only the failing regions are coloured; the target set is outlined. With
     ``final_states`` (and a result that records which states were attracted) the final states
     of the states not attracted are drawn as dots: where the failing states end up.
+
+    On a tree of boxes (:func:`lmcontrol.adapt`) the boxes differ in size and do not pool into
+    regions: each box is drawn as its rectangle with the percentage of its own initial states
+    not attracted (``block`` must be ``"auto"``, None or 1), on the same scale; with more than
+    two dimensions, the slice through the model's equilibrium (:func:`slice_boxes`), without
+    the final states.
     """
-    grid = getattr(model, "grid", None)
     by_box = np.asarray(sim_result.attracted_by_box, dtype=float)
+    if isinstance(_partition_of(model), TreePartition):
+        return _tree_attraction(sim_result, model, by_box, ax, title,
+                                {"block": block, "vmax": vmax, "final_states": final_states})
+    grid = getattr(model, "grid", None)
     if grid is None or by_box.shape != (grid.n_boxes,):
         raise InputError("model", getattr(model, "n_boxes", None),
                          "Pass the model (with its grid) the simulation ran on.")
@@ -866,6 +877,41 @@ def plot_attraction_map(sim_result: SimulationResult, model: TransferModel,
         extra.append(Patch(facecolor=ax.get_facecolor(), edgecolor="0.6",
                            label="all attracted"))
     return _model_key(ax, model, None, extra)
+
+
+def _tree_attraction(sim_result: SimulationResult, model: TransferModel, by_box: np.ndarray,
+                     ax: Axes | None, title: str, opts: dict[str, Any]) -> Axes:
+    """:func:`plot_attraction_map` on a tree of boxes: box by box (see there)."""
+    boxes = _partition_of(model)
+    if by_box.shape != (boxes.n_boxes,):
+        raise InputError("model", getattr(model, "n_boxes", None),
+                         "Pass the model the simulation ran on.")
+    if opts["block"] not in ("auto", None, 1):
+        raise InputError("block", opts["block"], "A tree's boxes are drawn one by one: use "
+                         "'auto', None or 1.")
+    S = int(sim_result.samples_per_box)
+    lost = 100.0 * (1.0 - by_box)
+    pct = np.where(lost > 0, lost, np.nan)  # all attracted: blank
+    cut = slice_boxes(boxes, None, _slice_point(model, None))
+    ax = _draw_boxes(boxes, pct, cut, ax, {
+        "scale": "sqrt", "cmap": "plasma_r", "vmin": 0.0, "vmax": float(opts["vmax"]),
+        "label": "initial states not attracted [%] (square-root scale)", "xlabel": None,
+        "ylabel": None, "title": f"{title}\n(box by box, {S} initial states each)"})
+    ticks = [t for t in (0, 1, 5, 10, 20, 40, 60, 80, 100) if t <= opts["vmax"]]
+    ax.collections[-1].colorbar.set_ticks(ticks)  # type: ignore[union-attr]
+    failed = ~np.asarray(sim_result.attracted, dtype=bool)
+    ends = np.asarray(sim_result.final_states, dtype=float)
+    if (opts["final_states"] and boxes.dim == 2 and failed.shape == (ends.shape[0],)
+            and failed.any()):
+        ax.scatter(ends[failed, 0], ends[failed, 1], s=3.0, c="k", marker=".", linewidths=0,
+                   alpha=0.5, rasterized=True, label="final state of a state not attracted")
+    extra = []
+    if np.any(lost[cut.boxes] == 0):
+        from matplotlib.patches import Patch
+
+        extra.append(Patch(facecolor=ax.get_facecolor(), edgecolor="0.6",
+                           label="all attracted"))
+    return _slice_key(ax, model, boxes, cut, extra)
 
 
 def _blocks(block: int | Sequence[int] | str | None, grid: BoxGrid, S: int) -> tuple[int, int]:

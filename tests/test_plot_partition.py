@@ -224,3 +224,30 @@ def test_a_grid_model_with_at_is_drawn_as_rectangles_too(uniform_pair):
     assert isinstance(coll, PolyCollection)
     assert box_colours(coll, g) == mesh_colours(
         plotting.plot_value_function(grid_model, sol).collections[0], g)
+
+
+def test_the_attraction_map_of_a_tree_is_drawn_box_by_box():
+    """Each box coloured by the share of its own initial states not attracted, counted here
+    from the per-state flags (state k starts in box k // S); fully attracted boxes blank and
+    keyed; pooled blocks refused on a tree."""
+    s = lmc.systems.cart_pendulum(noise="damping", sigma=0.1, substeps=2)
+    t = random_tree(s.domain, (8, 8), rounds=3, seed=4)
+    model = discretize_partition(s, t, 3, 1, quiet=True)
+    sol = lmc.solve(model, 1.02)
+    assert sol.ok
+    S = 3
+    sim = lmc.simulate(s, model, sol, samples_per_box=S, steps=40, seed=2)
+    pct = 100.0 * (1.0 - sim.attracted.reshape(model.n_boxes, S).mean(axis=1))
+    ax = plotting.plot_attraction_map(sim, model)
+    coll = ax.collections[0]
+    got = box_colours(coll, t)
+    failing = np.flatnonzero(pct > 0)
+    assert failing.size and sorted(got) == failing.tolist()
+    colours = coll.to_rgba(pct[failing])
+    for k, b in enumerate(failing):
+        assert got[int(b)] == tuple(colours[k])
+    assert (coll.norm.vmin, coll.norm.vmax) == (0.0, 100.0) and coll.norm.gamma == 0.5
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "all attracted" in labels and "target set" in labels
+    with pytest.raises(InputError, match="block"):
+        plotting.plot_attraction_map(sim, model, block=2)
