@@ -64,16 +64,26 @@ def test_reverse_search_matches_scipy(monkeypatch, seed, chunk):
         assert order.size <= mdp.n - 4 and unreachable_boxes(mdp)[-5:].all()
 
 
-def test_pendulum_reach_policy_and_reachability_are_unchanged(monkeypatch):
+@pytest.mark.parametrize("in_place", [False, True])
+def test_pendulum_reach_policy_and_reachability_are_unchanged(monkeypatch, in_place):
+    """On the chain's stacked copy and on the model's matrices read in place (small chunks:
+    many of them)."""
+    from lmcontrol.mdp import restricted
+
+    if in_place:
+        monkeypatch.setattr(restricted, "IN_PLACE_MIN", 0)
+        monkeypatch.setattr(graph, "CHUNK", 5000)
     model = lmc.discretize(lmc.systems.cart_pendulum(noise="damping", sigma=0.1),
                            boxes=(30, 30), samples_per_box=4, seed=0, quiet=True, substeps=3)
     mdp = restrict(model)
-    order, pred = _scipy_bfs(mdp)
+    assert mdp._in_place == in_place
     mine, mine_pred, _, _ = graph._bfs(mdp)
+    u = reach_policy(mdp)
+    assert mdp._in_place == in_place  # the search and the reach policy made no copy
+    order, pred = _scipy_bfs(mdp)
     np.testing.assert_array_equal(mine, order)
     np.testing.assert_array_equal(mine_pred, pred)
     assert not unreachable_boxes(mdp).any()
-    u = reach_policy(mdp)
     assert u is not None
     # every box's control moves it one BFS level closer with positive probability
     Pu = mdp.closed_loop(u)

@@ -1,7 +1,8 @@
 """One copy of the nonzeros from the build to the certificate (issue 21): 32-bit and 64-bit
-index paths give the same model and the same answers, and no stage after the build copies the
-restricted stacked matrix (tracemalloc's peak of each stage against bounds computed from its
-size)."""
+index paths give the same model and the same answers; the chain reads the model's matrices in
+place (restrict, solve and certificate allocate no copy of them: tracemalloc's peak of each
+stage against bounds computed from the model's size), and gives the answers of the stacked copy
+that small chains get, bit for bit."""
 
 from __future__ import annotations
 
@@ -112,7 +113,9 @@ def test_no_stage_copies_the_nonzeros(mid, monkeypatch):
     from lmcontrol.mdp import graph, restricted
 
     # the pieces read at a time, small against this grid's 2.7 M entries (their temporaries
-    # are fixed: a few MiB at the defaults, whatever the model's size)
+    # are fixed: a few MiB at the defaults, whatever the model's size); the chain in place
+    # from its first entry (by default a chain this small also gets a stacked copy)
+    monkeypatch.setattr(restricted, "IN_PLACE_MIN", 0)
     monkeypatch.setattr(restricted, "RESTRICT_CHUNK", 2**17)
     monkeypatch.setattr(graph, "CHUNK", 2**17)
     holder = {}
@@ -155,3 +158,40 @@ def test_the_build_holds_one_copy_of_the_nonzeros():
     block = 2**16 * 8 * 20  # one block's images, points and index arrays (generous)
     print(f"build: traced peak {peak / 2**20:.1f} MiB, model {size / 2**20:.1f} MiB")
     assert peak <= 1.3 * size + block + 8 * (m.G.size + 20 * m.n_boxes), (peak, size)
+
+
+def test_the_in_place_chain_and_its_stacked_copy_give_the_same_answers_bit_for_bit(
+        monkeypatch):
+    """A small chain gets a stacked copy (one pass per product), a large one is read in place
+    from the model's matrices (a pass per control): every answer the same, bit for bit."""
+    from lmcontrol.mdp import gamma_max, restricted
+
+    small = _build((24, 24), 4)
+    copied = restrict(small)
+    assert not copied._in_place
+    monkeypatch.setattr(restricted, "IN_PLACE_MIN", 0)
+    twin = _build((24, 24), 4)
+    shared = restrict(twin)
+    assert shared._in_place
+    for gamma in (1.05, 1.2):
+        a = lmc.solve(small, gamma=gamma, solver="pi")
+        b = lmc.solve(twin, gamma=gamma, solver="pi")
+        assert a.status == b.status
+        for name in ("V", "mu", "policy", "theta"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        np.testing.assert_equal(a.certificate.to_dict(), b.certificate.to_dict())  # NaN = NaN
+        ca = certify_policy(small, a.policy, gamma, bound=True)
+        cb = certify_policy(twin, b.policy, gamma, bound=True)
+        np.testing.assert_equal(ca.to_dict(), cb.to_dict())
+    ga, gb = gamma_max(small, tol=1e-6), gamma_max(twin, tol=1e-6)
+    assert (ga.lower, ga.upper) == (gb.lower, gb.upper)
+    V = np.linspace(0.0, 1.0, copied.n)
+    theta = np.abs(np.sin(np.arange(copied.M * copied.n))).reshape(copied.M, copied.n)
+    np.testing.assert_array_equal(copied.flow(theta, 1.1), shared.flow(theta, 1.1))
+    np.testing.assert_array_equal(copied.products(V), shared.products(V))
+    np.testing.assert_array_equal(copied.leaks, shared.leaks)
+    for r in (np.arange(copied.M * copied.n)[::7], np.array([0, copied.n, 5])):
+        x, y = copied.stacked_rows(r), shared.stacked_rows(r)
+        for f in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(x, f), getattr(y, f))
+    assert shared._in_place  # none of it made the stacked copy

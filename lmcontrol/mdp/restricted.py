@@ -47,14 +47,27 @@ def restrict(model: TransferModel) -> RestrictedMDP:
     if mdp is None:
         keep = model.nontarget
         n, M = keep.size, model.n_controls
-        check_memory(estimate_solve(sum(int(Pa.nnz) for Pa in model.P), M * n, n, M),
+        entries = sum(int(Pa.nnz) for Pa in model.P)
+        copy = entries < IN_PLACE_MIN
+        check_memory(estimate_solve(entries, M * n, n, M, stacked=copy),
                      "the solve", "model", repr(model),
-                     "the solve's working set on the model's matrices",
+                     "the solve's working set" + (" and the stacked matrix" if copy else
+                                                  " on the model's matrices"),
                      "Use a model with fewer boxes or samples_per_box")
         mdp = RestrictedMDP._on_blocks(tuple(model.P), keep, np.asarray(model.G)[:, keep],
                                        np.asarray(model.m)[keep])
+        if copy:
+            mdp.stacked  # noqa: B018 - made now: the products then read it in one pass
         _CACHE[model] = mdp
     return mdp
+
+
+#: Model entries from which :func:`restrict` leaves the chain on the model's matrices alone;
+#: below, it also makes the stacked matrix (at most about 200 MB), whose single-pass products
+#: and sweeps cost a fraction of the M per-block passes' overhead on small chains (2.6 times
+#: faster policy iteration at 70 x 70, 1.2 times at 300 x 300 in ``benchmarks/README.md``).
+#: The answers are the same bit for bit either way.
+IN_PLACE_MIN = 2**24
 
 
 #: Entries of a chain read at once where it is read in pieces (the target entries counted at

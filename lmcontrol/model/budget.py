@@ -186,14 +186,18 @@ def check_projection(projected: BuildEstimate, rows_done: int, limit: int | None
                  "per dimension fit) or fewer samples_per_box", limit)
 
 
-def estimate_solve(entries: int, rows: int, n: int, controls: int) -> int:
+def estimate_solve(entries: int, rows: int, n: int, controls: int, stacked: bool = False
+                   ) -> int:
     """Bytes a solve needs beyond the model, whose matrices it reads in place (``entries``
     restricted entries in ``rows`` = M n rows of n boxes): the working set of
     :data:`SOLVE_WORKING_BYTES` an entry, the row counts and kernel row pointers (16 bytes a
     row) and about ``6 M + 40`` vectors of n floats (costs, the sweep's Q-values, reduced
-    costs and their enclosures, the evaluations' vectors)."""
+    costs and their enclosures, the evaluations' vectors); with ``stacked``, also the stacked
+    copy that :func:`~lmcontrol.mdp.restrict` makes of a small chain (:data:`ENTRY_BYTES` an
+    entry)."""
     entries, rows, n, M = int(entries), int(rows), int(n), int(controls)
-    return int(SOLVE_WORKING_BYTES * entries) + 16 * rows + 8 * n * (6 * M + 40)
+    copy = ENTRY_BYTES * entries + 4 * (rows + 1) if stacked else 0
+    return copy + int(SOLVE_WORKING_BYTES * entries) + 16 * rows + 8 * n * (6 * M + 40)
 
 
 def available_memory() -> int | None:
