@@ -293,8 +293,9 @@ class RestrictedMDP:
 
     def _gather(self, a: np.ndarray, j: np.ndarray) -> sp.csr_matrix:
         """``(len(a), n)`` CSR whose row i is row ``j[i]`` of ``P^1_{a[i]}`` (entries in their
-        stored order, target entries left out): the one place rows are read from the blocks.
-        32-bit indices where they fit."""
+        stored order, target entries left out): the one place the chain's rows are assembled
+        from the blocks (the reverse search of :mod:`lmcontrol.mdp.graph` reads only their
+        pattern, itself). 32-bit indices where they fit."""
         counts = self.row_nnz[a, j]
         total = int(counts.sum())
         idx = index_dtype(self.n, total, a.size)
