@@ -59,7 +59,7 @@ import pickle
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib.util import find_spec
 from typing import Any
 
@@ -80,6 +80,7 @@ __all__ = [
     "settle",
     "bellman_sweep",
     "add_transposed",
+    "products_sweep",
     "numba_available",
     "COMPILED_INDEX_MIN",
     "warmup",
@@ -490,6 +491,58 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     _rows_in_threads(_numba().bellman_sweep, lambda j0, j1: (*args, j0, j1, TV, u), n,
                      _SPAN_BOXES)
     return TV, u
+
+
+def products_sweep(blocks: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], V: np.ndarray,
+                   gamma: float, costs: np.ndarray | None = None) -> list[np.ndarray] | None:
+    """``costs[a] + gamma (B_a V)`` for each of several square CSR matrices ``B_a`` (their
+    arrays as :func:`bellman_sweep` takes them; ``costs`` ``(M, N)``, None for zeros), the
+    floats of the sweep of each block alone, all blocks' rows in one dispatch to the threads
+    (one call per block would wait for the threads once per block). None without numba."""
+    if not numba_available():
+        return None
+    if not blocks:
+        return []
+    kernel = _numba().bellman_sweep
+    N = blocks[0][0].size - 1
+    zero = _ro(np.zeros((1, N)))
+    Vr = _ro(V)
+    outs, parts = [], []
+    for a, (indptr, indices, data) in enumerate(blocks):
+        TV = np.empty(N)
+        u = np.empty(N, dtype=np.int64)
+        row = zero if costs is None else _ro(costs[a:a + 1])
+        args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), row, Vr,
+                float(gamma))
+        parts.append(lambda j0, j1, args=args, TV=TV, u=u: (*args, j0, j1, TV, u))
+        outs.append(TV)
+    _parts_in_threads(kernel, parts, N, _SPAN_BOXES)
+    return outs
+
+
+def _parts_in_threads(kernel: Any, parts: Sequence[Callable[[int, int], tuple[Any, ...]]],
+                      n: int, step: int) -> None:
+    """``kernel(*part(r0, r1))`` over ``0..n-1`` of every part, the spans of all parts run by
+    one pool of threads (as :func:`_rows_in_threads` runs one part's); each part's calls are
+    on disjoint rows, so each part's result is that of one call on all its rows, bit for bit.
+    """
+    if n <= 0 or not parts:
+        return
+    _numba().ensure_compiled(kernel, parts[0](0, n))
+    threads = _threads()
+    share = -((n * len(parts)) // -(threads * _SPANS_PER_THREAD))
+    per = max(step, -(share // -step) * step)
+    tasks = [(part, r, min(r + per, n)) for part in parts for r in range(0, n, per)]
+    if threads == 1 or len(tasks) <= 1:
+        for part in parts:
+            kernel(*part(0, n))
+        return
+    with _LOCK:
+        if _POOL[0] is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="lmcontrol-kernels")
+    list(_POOL[0].map(lambda t: kernel(*t[0](t[1], t[2])), tasks))
 
 
 def add_transposed(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray,

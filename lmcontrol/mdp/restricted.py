@@ -408,30 +408,27 @@ class RestrictedMDP:
             Q = gamma * self.products(V) if G is None else G + gamma * self.products(V)
             u = np.argmin(Q, axis=0).astype(np.int64)
             return u, Q[u, np.arange(self.n)]
-        if not self._in_place:
-            costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
-            fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
-            assert fast is not None
-            Q = fast[0].reshape(self.M, self.n)
-        else:
-            Ve = self._embed(np.asarray(V, dtype=float))
-            zero = np.zeros((1, Ve.size))
-            Q = np.empty((self.M, self.n))
-            for a, arrays in enumerate(self._block_arrays):
-                # gamma (P_a V)_j as the sweep computes it (0 + gamma acc is gamma acc,
-                # exactly); the cost added after it is the sweep's G + gamma acc, bit for bit
-                fast = kernels.bellman_sweep(arrays, zero, Ve, gamma)
-                assert fast is not None
-                np.take(fast[0], self.keep, out=Q[a])
-                if G is not None:
-                    Q[a] += G[a]
-        best = np.full(self.n, np.inf)
-        u = np.zeros(self.n, dtype=np.int64)
-        for a in range(self.M):
-            better = Q[a] < best  # strict: the first minimizer, as the compiled sweep
-            np.copyto(best, Q[a], where=better)
-            np.copyto(u, a, where=better)
-        return u, best
+        if self._in_place:
+            # each block's rows in the model's numbering: the same Q-values as the stacked
+            # sweep's on the chain's rows, minimized there, read at the chain's boxes at the end
+            costs = None if G is None else self._embedded_costs if G is self.G1 else \
+                np.stack([self._embed(g) for g in G])
+            rows = kernels.products_sweep(self._block_arrays,
+                                          self._embed(np.asarray(V, dtype=float)), gamma, costs)
+            assert rows is not None
+            return _first_minimum(rows, self.keep)
+        costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
+        fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
+        assert fast is not None
+        Q = fast[0].reshape(self.M, self.n)
+        return _first_minimum(list(Q), None)
+
+    @cached_property
+    def _embedded_costs(self) -> np.ndarray:
+        """``(M, N)``: :attr:`G1` on the blocks' rows (zero on the target), for the sweep."""
+        out = np.stack([self._embed(g) for g in self.G1])
+        out.setflags(write=False)
+        return out
 
     @cached_property
     def _sweep_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -592,3 +589,16 @@ def _kernel_arrays(A: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray
     ptr = ip.view(np.uint64) if ip.dtype == np.int64 else ip.astype(np.uint64)
     ptr.setflags(write=False)
     return ptr, A.indices.view(unsigned), A.data
+
+
+def _first_minimum(Q: Sequence[np.ndarray], at: np.ndarray | None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``(u, min_a Q[a])`` elementwise with the first minimizer (strict ``<``, as the compiled
+    sweep takes it), read at the entries ``at`` (all where None)."""
+    best = np.full(Q[0].shape, np.inf)
+    u = np.zeros(Q[0].shape, dtype=np.int64)
+    for a, q in enumerate(Q):
+        better = q < best  # strict: the first minimizer, as the compiled sweep
+        np.copyto(best, q, where=better)
+        np.copyto(u, a, where=better)
+    return (u, best) if at is None else (u[at], best[at])
