@@ -64,9 +64,9 @@ def restrict(model: TransferModel) -> RestrictedMDP:
 
 #: Model entries from which :func:`restrict` leaves the chain on the model's matrices alone;
 #: below, it also makes the stacked matrix (at most about 200 MB), whose single-pass products
-#: and sweeps cost a fraction of the M per-block passes' overhead on small chains (2.6 times
-#: faster policy iteration at 70 x 70, 1.2 times at 300 x 300 in ``benchmarks/README.md``).
-#: The answers are the same bit for bit either way.
+#: and sweeps avoid the M per-block passes' overhead, which dominates on small chains (the
+#: side-by-side timings are in ``benchmarks/README.md``, *Speed and scale*). The answers are the
+#: same bit for bit either way.
 IN_PLACE_MIN = 2**24
 
 
