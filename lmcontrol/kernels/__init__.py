@@ -297,12 +297,17 @@ def _rows_in_threads(kernel: Any, rows: Callable[[int, int], tuple[Any, ...]], n
     spans = [(r, min(r + per, n)) for r in range(0, n, per)]
     if len(spans) <= 1 or threads == 1:
         return [kernel(*rows(0, n))]
+    return list(_pool(threads).map(lambda span: kernel(*rows(*span)), spans))
+
+
+def _pool(threads: int) -> Any:
+    """The kernels' thread pool (made on first use, again after a fork)."""
     with _LOCK:
         if _POOL[0] is None:
             from concurrent.futures import ThreadPoolExecutor
 
             _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="lmcontrol-kernels")
-    return list(_POOL[0].map(lambda span: kernel(*rows(*span)), spans))
+        return _POOL[0]
 
 
 def _run(field: Callable[..., Any], dims: tuple[int, int, int],
@@ -537,12 +542,7 @@ def _parts_in_threads(kernel: Any, parts: Sequence[Callable[[int, int], tuple[An
         for part in parts:
             kernel(*part(0, n))
         return
-    with _LOCK:
-        if _POOL[0] is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _POOL[0] = ThreadPoolExecutor(threads, thread_name_prefix="lmcontrol-kernels")
-    list(_POOL[0].map(lambda t: kernel(*t[0](t[1], t[2])), tasks))
+    list(_pool(threads).map(lambda t: kernel(*t[0](t[1], t[2])), tasks))
 
 
 def add_transposed(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray,

@@ -21,6 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ..model.transfer import index_dtype
 from .restricted import RestrictedMDP
 
 _T = TypeVar("_T")
@@ -85,10 +86,10 @@ def _reversed_union(mdp: RestrictedMDP) -> tuple[np.ndarray, np.ndarray]:
     for j0, j1 in chunks:
         counts += np.bincount(_union_edges(mdp, j0, j1)[1], minlength=n)
     total = int(counts.sum())
-    idx = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
+    idx = index_dtype(n, total)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    indices = np.empty(total, dtype=idx)
+    indices: np.ndarray = np.empty(total, dtype=idx)
     nxt = indptr[:-1].copy()
     for j0, j1 in chunks:  # ascending j: each row k fills in ascending j
         j, k = _union_edges(mdp, j0, j1)

@@ -147,15 +147,13 @@ class RestrictedMDP:
         m1 = np.array(m1, dtype=float, order="C")
         for arr in (G1, m1, keep):
             arr.setflags(write=False)
-        colmap = np.full(blocks[0].shape[0], -1, dtype=np.int64)
-        colmap[keep] = np.arange(n)
+        colmap = _box_of(blocks[0].shape[0], keep)
         outside = np.stack([_outside_counts(B, colmap)[keep] for B in blocks]) if M else \
             np.zeros((0, n), dtype=np.int64)
         into = outside > 0
         into.setflags(write=False)
         mdp = cls(G1, m1, tuple(_Nonnegative.adopt(B) for B in blocks), keep, into)
         nnz = np.stack([np.diff(B.indptr)[keep] for B in blocks]) - outside if M else outside
-        colmap.setflags(write=False)
         nnz.setflags(write=False)
         mdp.__dict__["colmap"] = colmap
         mdp.__dict__["row_nnz"] = nnz
@@ -237,10 +235,7 @@ class RestrictedMDP:
     @cached_property
     def colmap(self) -> np.ndarray:
         """``(N,)`` the box of each row and column of :attr:`blocks`, -1 outside the chain."""
-        out = np.full(self.blocks[0].shape[0] if self.blocks else 0, -1, dtype=np.int64)
-        out[self.keep] = np.arange(self.n)
-        out.setflags(write=False)
-        return out
+        return _box_of(self.blocks[0].shape[0] if self.blocks else 0, self.keep)
 
     @cached_property
     def row_nnz(self) -> np.ndarray:
@@ -330,9 +325,7 @@ class RestrictedMDP:
 
     def closed_loop(self, u: np.ndarray) -> sp.csr_matrix:
         """``P_u``: row j of ``P1[u[j]]`` for every box j (the one place a closed loop is built)."""
-        if not self._in_place:
-            return self.stacked[self.rows(u)]
-        return self._gather(np.asarray(u, dtype=np.int64), np.arange(self.n, dtype=np.int64))
+        return self.stacked_rows(self.rows(u))
 
     def stacked_rows(self, r: np.ndarray) -> sp.csr_matrix:
         """``(len(r), n)`` CSR of the rows ``r`` of :attr:`stacked` (row ``a n + j``: row j of
@@ -389,39 +382,39 @@ class RestrictedMDP:
         """``(u, TV)``: the greedy policy (ties to the smallest index) and ``TV = min_a (G^a +
         gamma P^1_a V)``, one value-iteration sweep. Compiled and parallel over boxes when numba
         is installed (the same floats as :meth:`q_values`, without the ``(M, n)`` array)."""
-        return self._min_q(self.G1, V, gamma)
+        return self._min_q(True, V, gamma)
 
     def min_products(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(u, Tx)``: ``Tx = min_a P^1_a x`` and its first argmin u, the min-operator of the
         spectral iterations (:meth:`bellman` without costs, gamma 1: compiled where it is)."""
-        return self._min_q(None, x, 1.0)
+        return self._min_q(False, x, 1.0)
 
-    def _min_q(self, G: np.ndarray | None, V: np.ndarray, gamma: float
-               ) -> tuple[np.ndarray, np.ndarray]:
-        """``(u, min_a G[a] + gamma P^1_a V)`` (``G`` None: no costs), ties to the smallest
-        index: where numba is, one compiled parallel pass over each block's rows (as one
-        "control": no copy of the nonzeros) gives every Q-value, then the first minimizer per
-        box as the compiled sweep takes it; else numpy on the Q-values."""
+    def _min_q(self, costs: bool, V: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(u, min_a G1[a] + gamma P^1_a V)`` (``costs`` False: without ``G1``), ties to the
+        smallest index: where numba is, one compiled parallel pass over the rows (of the
+        stacked matrix, or of every block in one dispatch: no copy of the nonzeros) gives every
+        Q-value, then the first minimizer per box as the compiled sweep takes it; else numpy on
+        the Q-values."""
         from .. import kernels
 
         if not kernels.numba_available():
-            Q = gamma * self.products(V) if G is None else G + gamma * self.products(V)
+            Q = gamma * self.products(V)
+            if costs:
+                Q = self.G1 + Q
             u = np.argmin(Q, axis=0).astype(np.int64)
             return u, Q[u, np.arange(self.n)]
         if self._in_place:
             # each block's rows in the model's numbering: the same Q-values as the stacked
             # sweep's on the chain's rows, minimized there, read at the chain's boxes at the end
-            costs = None if G is None else self._embedded_costs if G is self.G1 else \
-                np.stack([self._embed(g) for g in G])
             rows = kernels.products_sweep(self._block_arrays,
-                                          self._embed(np.asarray(V, dtype=float)), gamma, costs)
+                                          self._embed(np.asarray(V, dtype=float)), gamma,
+                                          self._embedded_costs if costs else None)
             assert rows is not None
             return _first_minimum(rows, self.keep)
-        costs = np.zeros((1, self.M * self.n)) if G is None else G.reshape(1, -1)
-        fast = kernels.bellman_sweep(self._sweep_arrays, costs, V, gamma)
+        G = self.G1.reshape(1, -1) if costs else np.zeros((1, self.M * self.n))
+        fast = kernels.bellman_sweep(self._sweep_arrays, G, V, gamma)
         assert fast is not None
-        Q = fast[0].reshape(self.M, self.n)
-        return _first_minimum(list(Q), None)
+        return _first_minimum(list(fast[0].reshape(self.M, self.n)), None)
 
     @cached_property
     def _embedded_costs(self) -> np.ndarray:
@@ -503,7 +496,7 @@ class RestrictedMDP:
                 arr.setflags(write=False)
             twin = RestrictedMDP(G, m, self.blocks, self.keep, self.into_target)
             # the same structure: its layout, leaks and graph facts shared, not recomputed
-            for name in ("colmap", "row_nnz", "stacked", "P1", "leaks", "_block_arrays",
+            for name in ("colmap", "row_nnz", "stacked", "P1", "_block_arrays",
                          "_sweep_arrays"):
                 if name in self.__dict__:
                     twin.__dict__[name] = self.__dict__[name]
@@ -602,3 +595,11 @@ def _first_minimum(Q: Sequence[np.ndarray], at: np.ndarray | None
         np.copyto(best, q, where=better)
         np.copyto(u, a, where=better)
     return (u, best) if at is None else (u[at], best[at])
+
+
+def _box_of(N: int, keep: np.ndarray) -> np.ndarray:
+    """``(N,)`` read-only: the position of each of ``0..N-1`` in ``keep``, -1 where absent."""
+    out = np.full(N, -1, dtype=np.int64)
+    out[keep] = np.arange(keep.size)
+    out.setflags(write=False)
+    return out

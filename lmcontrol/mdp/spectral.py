@@ -90,13 +90,13 @@ POWER_WIDTH = 1e-12
 
 @dataclass(frozen=True)
 class _PowerBracket:
-    """The power phase's bracket: ``P_u x <= upper x`` (x > 0), ``T w >= lower w`` (w >= 0)."""
+    """The power phase's bracket on one iterate y: ``P_u y <= upper y`` (where y > 0) and
+    ``T y >= lower y``."""
 
     upper: float
     u: np.ndarray
-    x: np.ndarray
     lower: float
-    w: np.ndarray
+    y: np.ndarray
     sweeps: int
 
 
@@ -125,7 +125,7 @@ def _power_phase(mdp: RestrictedMDP, y: np.ndarray, tol: float, deadline: float 
             with np.errstate(all="ignore"):
                 upper = float(np.max(Ty / y)) if y.min() > 0 else np.inf
             lower = farkas_lower_bound(mdp, y, Ty)
-            got = _PowerBracket(upper, u, y, lower, y, k)
+            got = _PowerBracket(upper, u, lower, y, k)
             width = upper / lower - 1.0 if lower > 0 and np.isfinite(upper) else np.inf
             if (width <= tol or not width < POWER_SHRINK * width_prev
                     or (deadline is not None and time.perf_counter() > deadline)):
@@ -509,7 +509,7 @@ def _greedy(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
     if y is not None and mdp.n >= POWER_MIN and lim.decide_gamma is None:
         pb = _power_phase(mdp, y, min(POWER_WIDTH, 0.1 * lim.tol), deadline)
         if pb is not None and pb.upper <= (1.0 + lim.tol) * pb.lower:
-            return SpectralResult(pb.lower, pb.upper, pb.u, pb.x, pb.w, 0, 0, True,
+            return SpectralResult(pb.lower, pb.upper, pb.u, pb.y, pb.y, 0, 0, True,
                                   message=f"closed by {pb.sweeps} min-power sweeps after the "
                                           "search (no factorization)")
     fine = min(1e-9, 0.1 * lim.tol)
