@@ -10,6 +10,7 @@ every mutant and in CI.
 
 from __future__ import annotations
 
+import dataclasses
 from fractions import Fraction
 
 import numpy as np
@@ -349,6 +350,67 @@ def test_a_gamma_max_prints_its_bracket_not_its_certificate():
     text = repr(gm)
     assert "certificate=" not in text and f"lower={gm.lower!r}" in text
     assert "gamma_max = " in str(gm)
+
+
+@pytest.mark.parametrize("refused", [0, 3, 8])
+def test_the_upper_end_tries_the_documented_bumps_in_order(monkeypatch, refused):
+    """gamma_max's upper end (spectral method) is the first of ``(1 / rho_lower)(1 + k eps)``
+    for k = 64 (``UPPER_ULPS``), 128, 256, ... at which the Farkas vector verifies, eight
+    tries (``_verified_upper``'s docstring). The check is spied on and its first ``refused``
+    verdicts turned down: the tries are exactly that ladder, the upper end is the first
+    accepted bump and is a Farkas vector in exact rationals, and after eight refusals the end
+    is the eighth bump, reported unverified."""
+    import importlib
+
+    from lmcontrol.mdp import gamma_max
+
+    gmod = importlib.import_module("lmcontrol.mdp.gamma")
+    real, tried = gmod.check_farkas, []
+
+    def spy(mdp, g, w):
+        tried.append(g)
+        res = real(mdp, g, w)
+        return res if len(tried) > refused else dataclasses.replace(res, verified=False)
+
+    monkeypatch.setattr(gmod, "check_farkas", spy)
+    from problems import restricted_dense
+
+    model, mdp, _, _ = _small(*SMALL[0])
+    gm = gamma_max(model, tol=1e-9)
+    assert gm.method == "spectral policy iteration"
+    eps = np.finfo(float).eps
+    ladder = [(1.0 / gm.rho_lower) * (1.0 + k * eps) for k in (64 * 2 ** i for i in range(8))]
+    assert tried == ladder[:min(refused + 1, 8)]
+    assert gm.upper == ladder[min(refused, 7)] and gm.upper_verified == (refused < 8)
+    if refused < 8:
+        dense, _, _ = restricted_dense(model)
+        assert exact_farkas(list(dense), mdp.m1, gm.upper, gm.certificate[model.nontarget])
+
+
+def test_the_reachability_bumps_start_at_the_bound_itself(monkeypatch):
+    """Where some box cannot reach the target the upper end's tries are ``1 / lam``, then
+    ``(1 / lam)(1 + k eps)`` for k = 8, 16, 32, ...: the spy refuses the first three."""
+    import importlib
+
+    from lmcontrol.mdp import gamma_max
+
+    gmod = importlib.import_module("lmcontrol.mdp.gamma")
+    real, tried = gmod.check_farkas, []
+
+    def spy(mdp, g, w):
+        tried.append(g)
+        res = real(mdp, g, w)
+        return res if len(tried) > 3 else dataclasses.replace(res, verified=False)
+
+    monkeypatch.setattr(gmod, "check_farkas", spy)
+    P = np.zeros((4, 4))
+    P[0, 0] = 1.0
+    P[1:, 1:] = 1 / 3
+    gm = gamma_max(lmc.TransferModel.from_matrices([P], np.ones((1, 4)), [0]))
+    assert gm.method == "reachability" and gm.upper_verified
+    eps = np.finfo(float).eps
+    start = tried[0]
+    assert tried == [start * (1.0 + k * eps) for k in (0, 8, 16, 32)] and gm.upper == tried[3]
 
 
 @pytest.mark.parametrize("row", [(0.33, 0.56, 0.11), (1 / 3, 1 / 3, 1 / 3)])

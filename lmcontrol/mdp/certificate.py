@@ -320,8 +320,8 @@ def extract_policy(theta: np.ndarray, support: float = STRICT.support,
 def _support(theta: np.ndarray, support: float) -> np.ndarray:
     """``(M, n)``: theta^a_j counts as positive, ``theta^a_j > support * sum_a (theta^a_j)^+``
     on a box with mass (the one support rule of :func:`extract_policy` and :func:`certify`)."""
-    total = np.clip(theta, 0, None).sum(axis=0)
-    return (theta > support * total) & (total > 0)
+    # where a box has no mass (total 0) no theta^a_j exceeds 0: support >= 0
+    return theta > support * np.clip(theta, 0, None).sum(axis=0)
 
 
 def _spectral_radius(B) -> float:
@@ -445,9 +445,8 @@ def _pair_checks(mdp: RestrictedMDP, gamma: float, V: np.ndarray, theta: np.ndar
     d = float(m1 @ V)
     return {
         "primal_residual": _ratio(_vmax(flow - m1), _vmax(m1) + colsum),
-        "primal_negativity": _ratio(max(0.0, -float(theta.min(initial=0.0))), _vmax(theta)),
-        "dual_infeasibility": _ratio(max(0.0, -float(slack.min(initial=0.0))),
-                                     _vmax(V) + _vmax(mdp.G1)),
+        "primal_negativity": _ratio(_vmax(np.minimum(theta, 0.0)), _vmax(theta)),
+        "dual_infeasibility": _ratio(_vmax(np.minimum(slack, 0.0)), _vmax(V) + _vmax(mdp.G1)),
         "primal_objective": p, "dual_objective": d,
         "duality_gap": _ratio(abs(p - d), max(abs(p), abs(d))),
         "complementarity": _ratio(float(np.sum(np.abs(np.clip(theta, 0, None) * slack))),
@@ -462,10 +461,9 @@ def _checked_policy(theta: np.ndarray, slack: np.ndarray, V: np.ndarray,
     n = theta.shape[1]
     if policy is None:
         policy = extract_policy(theta, support, slack, V)
-        if np.any(policy < 0):
-            # a box without mass cannot be given a control from theta; fall back to the
-            # control attaining the Bellman minimum so the closed loop is still defined
-            policy = np.where(policy < 0, np.argmin(slack, axis=0), policy)
+        # a box without mass (-1) cannot be given a control from theta; fall back to the
+        # control attaining the Bellman minimum so the closed loop is still defined
+        policy = np.where(policy < 0, np.argmin(slack, axis=0), policy)
     policy = np.asarray(policy)
     if (policy.shape != (n,) or not (np.issubdtype(policy.dtype, np.integer) or n == 0)
             or (n and (policy.min() < 0 or policy.max() >= M))):
@@ -473,24 +471,20 @@ def _checked_policy(theta: np.ndarray, slack: np.ndarray, V: np.ndarray,
     policy = policy.astype(np.int64)
     pos = np.clip(theta, 0, None)
     total = pos.sum(axis=0)
-    share = pos[policy, np.arange(n)] / np.where(total > 0, total, 1.0)
+    share = np.divide(pos[policy, np.arange(n)], total, out=np.zeros(n), where=total > 0)
     return policy, {"multi_control_boxes": int(np.sum(_support(theta, support).sum(axis=0) > 1)),
-                    "max_split": float(np.max(1.0 - share)) if n else 0.0}
+                    "max_split": float(np.max(1.0 - share))}  # n >= 1
 
 
 def _policy_checks(mdp: RestrictedMDP, gamma: float, policy: np.ndarray, V: np.ndarray,
                    d: float, spectral: bool, bound: bool) -> dict[str, Any]:
     """The policy's closed loop, evaluated here on ``mdp``: its Lyapunov measure, spectral
     bound, cost against the optimum and (with ``bound``) the verified bound."""
-    n = mdp.n
     evaluation = evaluate(mdp, policy, gamma)
     mu, Vu = evaluation.mu, evaluation.V
-    finite = bool(np.all(np.isfinite(mu)))
-    mu_scale = _vmax(mu) if finite else 0.0
-    if not n:
-        mu_min = 0.0
-    else:
-        mu_min = float(mu.min() / mu_scale) if finite and mu_scale > 0 else float("nan")
+    # relative to mu's own scale; mu = 0 cannot solve (I - gamma P_u') mu = m > 0 (n >= 1)
+    with np.errstate(invalid="ignore"):
+        mu_min = float(mu.min() / _vmax(mu)) if np.all(np.isfinite(mu)) else float("nan")
     pol_obj = float(mdp.m1 @ Vu) if np.all(np.isfinite(Vu)) else float("inf")
     vb = verify_bound(mdp, gamma, policy, Vu, V) if bound else None
     distance = float("nan")
@@ -498,7 +492,7 @@ def _policy_checks(mdp: RestrictedMDP, gamma: float, policy: np.ndarray, V: np.n
         distance = _outside(vb.objective_bounds, (d, pol_obj)) if vb.verified else float("inf")
     return {
         "mu": mu, "mu_min": mu_min, "spectral_radius_bound": evaluation.rho_bound,
-        "spectral_radius": (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral and n
+        "spectral_radius": (_spectral_radius(gamma * mdp.closed_loop(policy)) if spectral
                             else float("nan")),
         "policy_objective": pol_obj,
         "policy_gap": float(_ratio(abs(pol_obj - d), abs(d)) if np.isfinite(pol_obj)
@@ -588,10 +582,11 @@ def certify_policy(
     u = full_policy(model, policy)[model.nontarget]
     mdp = restrict(model)
     ev = evaluate(mdp, u, gamma)
-    V = ev.V if np.all(np.isfinite(ev.V)) else np.zeros(mdp.n)
-    # a singular closed loop: certify a zero V so that every field is defined; the
+    # a singular closed loop: certify a zero V and theta so that every field is defined; the
     # Lyapunov-measure check fails, as it must
-    theta = mdp.theta_from_policy(u, np.nan_to_num(ev.mu, nan=0.0, posinf=0.0, neginf=0.0))
+    V = ev.V if np.all(np.isfinite(ev.V)) else np.zeros(mdp.n)
+    mu = ev.mu if np.all(np.isfinite(ev.mu)) else np.zeros(mdp.n)
+    theta = mdp.theta_from_policy(u, mu)
     return certify(mdp, gamma, V, theta, tolerances, policy=u, spectral=spectral, bound=bound,
                    not_applicable=BY_CONSTRUCTION)
 

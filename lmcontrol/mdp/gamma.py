@@ -96,9 +96,9 @@ class GammaMax:
     lower_verified: bool
     upper_verified: bool
     converged: bool
-    certificate: np.ndarray | None = field(default=None, repr=False)
-    iterations: int = 0
-    time: float = 0.0
+    certificate: np.ndarray | None = field(repr=False)
+    iterations: int
+    time: float
     message: str = ""
 
     def summary(self) -> str:
@@ -161,8 +161,8 @@ def gamma_max(
     t0 = time.perf_counter()
     if not isinstance(model, TransferModel):
         raise InputError("model", type(model).__name__, "Pass an lmcontrol.TransferModel.")
-    tol = check_float("tol", tol, positive=True, example="1e-6")
-    if not 1e-13 <= tol < 1:
+    tol = check_float("tol", tol, example="1e-6")
+    if not 1e-13 <= tol < 1:  # (nonpositive, NaN and too tight alike)
         raise InputError("tol", tol, "Give a relative tolerance in [1e-13, 1), e.g. 1e-6.")
     max_iter = check_max_iter(max_iter)
     time_limit = check_time_limit(time_limit)
@@ -183,8 +183,9 @@ def _by_reachability(model: TransferModel, mdp: Any, tol: float, t0: float) -> G
     if not unreach.any():
         return None
     w = unreach.astype(float)
-    lam = farkas_lower_bound(mdp, w)  # 1 up to rounding of the row sums
-    upper = max(1.0, 1.0 / lam if lam > 0 else float("inf"))
+    # 1 up to rounding of the row sums: an unreachable box keeps all its mass among them
+    lam = farkas_lower_bound(mdp, w)
+    upper = max(1.0, 1.0 / lam)
     upper, upper_ok = _verified_upper(mdp, w, upper)
     return GammaMax(
         value=1.0, lower=1.0, upper=upper, accuracy=max(0.0, upper - 1.0), tol=tol,
@@ -204,7 +205,7 @@ def _by_nilpotent_policy(model: TransferModel, mdp: Any, tol: float,
         return None
     return GammaMax(
         value=float("inf"), lower=float("inf"), upper=float("inf"), accuracy=0.0, tol=tol,
-        method="nilpotent policy", rho_lower=0.0,
+        method="nilpotent policy", rho_lower=0.0, certificate=None,
         policy=model.expand(np.asarray(nil, dtype=np.int64), fill=-1),
         rho_upper=0.0, lower_verified=True, upper_verified=True, converged=True,
         iterations=0, time=time.perf_counter() - t0,
@@ -221,7 +222,7 @@ def _by_spectral_iteration(model: TransferModel, mdp: Any, tol: float, max_iter:
     lower_ok = False
     if verify:  # proved again from the policy's vector, with rounding-error bounds
         proved = collatz_wielandt_upper(mdp.closed_loop(sr.policy), sr.x)
-        if np.isfinite(proved) and proved > 0:
+        if np.isfinite(proved):  # (> 0: a Collatz-Wielandt bound of a positive x)
             rho_hi = max(rho_hi, proved)
             lower = float(down(down(1.0 / rho_hi) / (1.0 + 0.1 * tol)))
             lower_ok = True

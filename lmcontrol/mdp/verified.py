@@ -249,17 +249,14 @@ def prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float) -> Transien
 
 
 def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
-                     ) -> tuple[TransienceProof, _Resolvent | None]:
-    n = mdp.n
-    if n == 0:
-        return TransienceProof(u, gamma, True, 1.0, np.zeros(0),
-                               "no boxes outside the target"), None
+                     ) -> tuple[TransienceProof, _Resolvent]:
+    n = mdp.n  # >= 1: a model's target never covers its domain
     res = _Resolvent(mdp, u, gamma)
     try:
         x = res.solve(np.ones(n))
     except RuntimeError as e:  # exactly singular
         return TransienceProof(u, gamma, False, -np.inf, np.full(n, np.nan),
-                               f"I - gamma P_u is singular ({e})"), None
+                               f"I - gamma P_u is singular ({e})"), res
     if not np.all(np.isfinite(x)) or x.min() < 0:
         return TransienceProof(u, gamma, False, -np.inf, x,
                                "the solution of (I - gamma P_u) x = 1 is not finite and "
@@ -275,8 +272,8 @@ def _prove_transient(mdp: RestrictedMDP, u: np.ndarray, gamma: float
     for k in range(2, PROOF_STEPS + 1):
         with np.errstate(all="ignore"):
             x = res.solve(x / np.max(x))
-        if not (np.all(np.isfinite(x)) and x.min() >= 0 and x.max() > 0):
-            break
+        if not (np.all(np.isfinite(x)) and x.min() >= 0):
+            break  # (a zero x cannot pass below: (I - B) 0 >= d > 0 fails)
         d = res.lower(x)
         if d.min() > 0:
             dmin = float(d.min())
@@ -315,15 +312,15 @@ def _policy_error(mdp: RestrictedMDP, gamma: float, u: np.ndarray, Vp: np.ndarra
 
 def _scaled(res: _Resolvent, z0: np.ndarray, Rv: np.ndarray) -> np.ndarray:
     """``c z0`` with ``(I - B)(c z0) >= Rv`` proved, so ``(I - B)^-1 Rv <= c z0`` (B is
-    transient: its resolvent is nonnegative); inf where no such c >= 0 is proved. Where the
+    transient: its resolvent is nonnegative, so ``c z0`` is too), ``c = max_j Rv_j / low_j``
+    for a proved lower bound ``low > 0`` of ``(I - B) z0``; inf where low is not positive in
+    every box (where ``Rv_j = 0`` the float ``low_j`` is at rounding level). Where the
     entries span many orders (a hair below gamma_max) this keeps each box's bound the size of
     its own ``z0_j``, which no single vector x does."""
     low = res.lower(z0)
-    pos = Rv > 0
-    if not (np.all(low[pos] > 0) and np.all(low[~pos] >= 0) and np.all(z0 >= 0)):
+    if not np.all(low > 0):
         return np.full(z0.shape, np.inf)
-    c = float(np.max(up(Rv[pos] / low[pos]))) if pos.any() else 0.0
-    return up(c * z0)
+    return up(float(np.max(up(Rv / low))) * z0)
 
 
 def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
@@ -389,9 +386,6 @@ def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
         return failed(transience.message)
     if not (np.all(np.isfinite(Vp)) and np.all(np.isfinite(Vc))):
         return failed("the values are not finite")
-    if n == 0 or res is None:
-        return VerifiedBound(gamma, True, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0), 1.0, 0.0,
-                             transience.delta, np.zeros(0), np.zeros(0), "nothing to bound")
     if not mdp.G1.any():
         # no costs at all: V* = 0 exactly (V = 0 is dual feasible, and every dual-feasible V
         # is <= V_u = 0 for the transient u), so the policy is exactly optimal; outward
