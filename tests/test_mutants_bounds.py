@@ -516,8 +516,6 @@ def test_where_pruning_falls_short_the_polish_gives_the_lower_bound(monkeypatch)
 
 
 def test_spectral_results_and_options_are_frozen():
-    import dataclasses
-
     from lmcontrol.mdp.spectral import SpectralOptions, min_spectral_radius
 
     _, mdp, _, _ = _small(*SMALL[2])

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -88,8 +89,7 @@ POWER_SHRINK = 0.5
 POWER_WIDTH = 1e-12
 
 
-@dataclass(frozen=True)
-class _PowerBracket:
+class _PowerBracket(NamedTuple):
     """The power phase's bracket on one iterate y: ``P_u y <= upper y`` (where y > 0) and
     ``T y >= lower y``."""
 
@@ -209,9 +209,9 @@ class SpectralResult:
     iterations: int
     policy_changes: int
     converged: bool
-    decided: Decision = Decision.UNKNOWN  # in decision mode (``decide_gamma``)
-    message: str = ""
-    hit_time_limit: bool = False
+    decided: Decision  # UNKNOWN outside decision mode (``decide_gamma``)
+    message: str
+    hit_time_limit: bool
 
 
 @dataclass(frozen=True)
@@ -299,8 +299,7 @@ def min_spectral_radius(
     return _greedy(mdp, _Limits(tol, max_iter, decide_gamma, time_limit, t0), start, opts)
 
 
-@dataclass(frozen=True)
-class _Limits:
+class _Limits(NamedTuple):
     """What one run of :func:`min_spectral_radius` is asked for."""
 
     tol: float
@@ -339,7 +338,7 @@ def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
         system = ShiftedSystem(Pu, sigma, 0.0)  # rel_shift 0: the LU, exact solves for ARPACK
         op = spla.LinearOperator((n, n), matvec=lambda b: -system.solve(b), dtype=float)
         vals = spla.eigs(Pu, k=2, sigma=sigma, OPinv=op, v0=v0, tol=max(rel, 1e-14),
-                         ncv=min(n - 1, 20), maxiter=ARNOLDI_RESTARTS,
+                         ncv=20, maxiter=ARNOLDI_RESTARTS,  # n > DENSE_MAX
                          return_eigenvectors=False)
     except spla.ArpackNoConvergence as e:
         vals = e.eigenvalues
@@ -367,7 +366,7 @@ def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
     Returns ``(U, x, system)`` or None.
     """
     est = _perron_estimate(Pu, sigma, y0, 0.1 * rel)
-    est = sigma if est is None or not est <= sigma else est
+    est = sigma if est is None else min(est, sigma)  # (finite: a dense or real ARPACK value)
     lo, hi, down = 0.0, float("inf"), 0
     s = est * (1.0 + rel)
     best: tuple[float, np.ndarray, ShiftedSystem] | None = None
@@ -430,7 +429,7 @@ def pruned_lower_bound(mdp: RestrictedMDP, v: np.ndarray, target: float,
     w = np.where(v > 0, v, 0.0)
     for _ in range(rounds):
         _, Tw = mdp.min_products(w)
-        low = (w > 0) & (Tw < target * w)
+        low = Tw < target * w  # (none where w_j = 0: Tw >= 0)
         if not low.any():
             break
         w = np.where(low, 0.0, w)
@@ -510,8 +509,8 @@ def _greedy(mdp: RestrictedMDP, lim: _Limits, start: np.ndarray | None,
         pb = _power_phase(mdp, y, min(POWER_WIDTH, 0.1 * lim.tol), deadline)
         if pb is not None and pb.upper <= (1.0 + lim.tol) * pb.lower:
             return SpectralResult(pb.lower, pb.upper, pb.u, pb.y, pb.y, 0, 0, True,
-                                  message=f"closed by {pb.sweeps} min-power sweeps after the "
-                                          "search (no factorization)")
+                                  Decision.UNKNOWN, f"closed by {pb.sweeps} min-power sweeps "
+                                  "after the search (no factorization)", False)
     fine = min(1e-9, 0.1 * lim.tol)
     rel, message, hit_limit, stable = opts.coarse, "", False, False
     decided = Decision.UNKNOWN
