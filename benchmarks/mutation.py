@@ -63,10 +63,11 @@ RESULTS = ROOT / "benchmarks" / "results"
 #: of earlier runs (fast, each checked against an independent computation): the full runs of
 #: the merged kernel's (``test_mutants_kernel.py``) and of the gamma_max bounds'
 #: (``test_mutants_bounds.py``: farkas, gamma, spectral), spectral's and the verified bound's
-#: against a lying float solver (``test_mutants_verified.py``) first, then the earlier ones.
+#: against a lying float solver (``test_mutants_verified.py``), evaluate's transience proof
+#: against lying solves (``test_mutants_evaluate.py``) first, then the earlier ones.
 KILLERS = ("tests/test_mutants_kernel.py", "tests/test_mutants_bounds.py",
            "tests/test_mutants_spectral.py", "tests/test_mutants_verified.py",
-           "tests/test_mutants.py")
+           "tests/test_mutants_evaluate.py", "tests/test_mutants.py")
 _SF = "tests/test_scale_free.py::"
 #: The scale-free tests (issue 19), trimmed: the reproducers for policy iteration and HiGHS at
 #: the two smallest scales, the property test for pi only (the other backends repeat the same

@@ -135,9 +135,8 @@ def evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int = 1, *
 def _checked_policy(mdp: RestrictedMDP, u: np.ndarray) -> np.ndarray:
     """``u`` as ``(n,)`` int64 control indices in ``0..M-1`` (InputError otherwise)."""
     arr = np.asarray(u)
-    if (arr.shape != (mdp.n,) or not (np.issubdtype(arr.dtype, np.integer)
-                                      or arr.dtype == bool and arr.size == 0)
-            or (mdp.n and (arr.min() < 0 or arr.max() >= mdp.M))):
+    if (arr.shape != (mdp.n,) or not np.issubdtype(arr.dtype, np.integer)
+            or arr.min() < 0 or arr.max() >= mdp.M):  # (n >= 1: a target never covers all)
         raise InputError("policy", arr if arr.size <= 8 else f"shape {arr.shape}",
                          f"Give {mdp.n} control indices in 0..{mdp.M - 1}.")
     return arr.astype(np.int64)
@@ -149,29 +148,19 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
     system = ClosedLoopSystem(mdp, u, gamma, method)
     nan = np.full(n, np.nan)
     g = mdp.cost(u)
-    V = mu = None
-    solver = "mlu" if method == "mlu" else "lu"
-    if system.iterative:
-        start = guess if guess is not None and guess.V.shape == (n,) else None
-        V = system.krylov(g, start.V if start is not None and np.all(np.isfinite(start.V))
-                          else V0)
-        if V is not None:
-            mu = system.krylov(mdp.m1, start.mu if start is not None else None, trans=True)
-        if V is not None and mu is not None:
-            solver = "krylov"
-        else:
-            V = mu = None
+    pair = _by_krylov(system, g, mdp.m1, guess, V0) if system.iterative else None
+    solver = "krylov" if pair is not None else "mlu" if method == "mlu" else "lu"
     iterations = system.iterations
-    if V is None or mu is None:
+    if pair is None:  # both by the LU (where BiCGSTAB failed on either, or was not asked)
         try:
-            V = system.lu(g, refine)
-            mu = system.lu(mdp.m1, refine, trans=True)
+            pair = system.lu(g, refine), system.lu(mdp.m1, refine, trans=True)
         except RuntimeError as e:  # exactly singular: gamma P_u has eigenvalue one
             if is_nilpotent(system.Pu):  # never singular (det = 1): the factorization overflowed
                 return Evaluation(u, gamma, nan, nan.copy(), True, 0.0, _overflow(gamma), solver,
                                   iterations, system)
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
                               f"I - gamma P_u is singular ({e})", solver, iterations, system)
+    V, mu = pair
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
         if is_nilpotent(system.Pu):
             return Evaluation(u, gamma, V, mu, True, 0.0, _overflow(gamma), solver, iterations,
@@ -181,12 +170,27 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
                           solver, iterations, system)
     bound = _transience_bound(system, mu, refine)
     if not bound < 1.0:
-        why = (f"the closed-loop Lyapunov measure has a nonpositive entry (min mu = "
-               f"{mu.min():.3g}): gamma P_u is not transient" if n and mu.min() <= 0
-               else f"Collatz-Wielandt bound {bound:.6g} >= 1")
-        return Evaluation(u, gamma, V, mu, False, float("inf") if n and mu.min() <= 0
-                          else bound, why, solver, system.iterations, system)
+        if mu.min() <= 0:  # (n >= 1)
+            bound, why = float("inf"), (f"the closed-loop Lyapunov measure has a nonpositive "
+                                        f"entry (min mu = {mu.min():.3g}): gamma P_u is not "
+                                        "transient")
+        else:
+            why = f"Collatz-Wielandt bound {bound:.6g} >= 1"
+        return Evaluation(u, gamma, V, mu, False, bound, why, solver, system.iterations, system)
     return Evaluation(u, gamma, V, mu, True, bound, "", solver, system.iterations, system)
+
+
+def _by_krylov(system: ClosedLoopSystem, g: np.ndarray, m1: np.ndarray,
+               guess: Evaluation | None, V0: np.ndarray | None
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """V and mu by BiCGSTAB (from ``guess``'s where it has the right shape, else V from
+    ``V0``); None where either solve fails its residual check."""
+    start = guess if guess is not None and guess.V.shape == g.shape else None
+    V = system.krylov(g, start.V if start is not None and np.all(np.isfinite(start.V)) else V0)
+    if V is None:
+        return None
+    mu = system.krylov(m1, start.mu if start is not None else None, trans=True)
+    return None if mu is None else (V, mu)
 
 
 def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> float:
@@ -195,38 +199,37 @@ def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> 
 
     Transience is a fact of P_u alone, and mu's bound ``max_j 1 - m_j / mu_j`` rounds to one
     wherever mu_j exceeds m_j by sixteen orders of magnitude (a hair below gamma_max mu spans
-    twenty), or where m's entries span many orders (one subnormal). The vectors x_k tend to the
-    left Perron vector of ``P_u`` (``(I - gamma P_u')^{-1}`` has the dominant eigenvalue
-    ``1 / (1 - gamma rho)``, its others are smaller in modulus by the factor
-    ``|1 - gamma rho| / |1 - gamma lambda_2|``), whose bound is ``gamma rho`` itself. Each
-    vector is checked as it stands: any positive x with a bound below one is a proof, whatever
-    solver made it. A closed loop without cycles has ``rho = 0`` exactly (bound 0), even where
-    the ratios round to one: that structural check comes after ``x_1``, before the further
-    steps."""
+    twenty), or where m's entries span many orders (one subnormal). A closed loop without
+    cycles has ``rho = 0`` exactly (bound 0), even where the ratios round to one: that
+    structural check comes next. The vectors x_k tend to the left Perron vector of ``P_u``
+    (``(I - gamma P_u')^{-1}`` has the dominant eigenvalue ``1 / (1 - gamma rho)``, its others
+    are smaller in modulus by the factor ``|1 - gamma rho| / |1 - gamma lambda_2|``), whose
+    bound is ``gamma rho`` itself: one step by BiCGSTAB (each costs hundreds of products), up
+    to ``PROOF_STEPS`` by the LU (a triangular solve each, once factored). Each vector is
+    checked as it stands: any positive x with a bound below one is a proof, whatever solver
+    made it and however it is scaled; the steps stop at the first x that is not positive."""
     B = system.B
     bound = _collatz_wielandt(B, mu)
-    b = np.ones(system.n)
+    if bound < 1.0:
+        return bound
+    if is_nilpotent(system.Pu):
+        return 0.0
     krylov = system.iterative and not system.factored
-    # one step by BiCGSTAB (each costs hundreds of products), up to PROOF_STEPS by the LU
-    # (a triangular solve each, once factored)
-    nilpotent: bool | None = None  # decided once, where needed
-    for k in range((1 if krylov else PROOF_STEPS) if system.n else 0):
-        if bound < 1.0:
-            break
-        if k == 1:
-            nilpotent = is_nilpotent(system.Pu)
-            if nilpotent:
-                return 0.0
+    b = np.ones(system.n)
+    for _ in range(1 if krylov else PROOF_STEPS):
         try:
             x = system.krylov(b, trans=True) if krylov else system.lu(b, refine, trans=True)
         except RuntimeError:
             break
-        if x is None or not (np.all(np.isfinite(x)) and x.min() > 0):
+        if x is None:
             break
-        bound = min(bound, _collatz_wielandt(B, x))
+        step = _collatz_wielandt(B, x)
+        if step < 1.0:
+            return step
+        if step == float("inf"):  # x is not positive: no further step from it
+            break
+        bound = min(bound, step)
         b = x / x.max()
-    if not bound < 1.0 and (is_nilpotent(system.Pu) if nilpotent is None else nilpotent):
-        bound = 0.0
     return bound
 
 
@@ -237,9 +240,8 @@ def _overflow(gamma: float) -> str:
 
 
 def _collatz_wielandt(B: sp.csr_matrix, x: np.ndarray) -> float:
-    """``max_j (B' x)_j / x_j`` where ``x > 0`` (then ``rho(B) <=`` it); inf otherwise."""
-    if x.size == 0:
-        return 0.0
+    """``max_j (B' x)_j / x_j`` where ``x > 0`` and finite (then ``rho(B) <=`` it); inf
+    otherwise (n >= 1)."""
     if not (np.all(np.isfinite(x)) and x.min() > 0):
         return float("inf")
     with np.errstate(all="ignore"):
@@ -305,8 +307,8 @@ def evaluate_policy(model: TransferModel, policy: np.ndarray, gamma: float) -> P
     mdp = restrict(model)
     u = full[model.nontarget]
     ev = evaluate(mdp, u, gamma)
-    theta = mdp.theta_from_policy(u, np.nan_to_num(ev.mu, nan=0.0))
-    objective = float(mdp.m1 @ ev.V) if np.all(np.isfinite(ev.V)) else float("nan")
+    theta = mdp.theta_from_policy(u, ev.mu)  # NaN where the solve failed, as V and mu
+    objective = float(mdp.m1 @ ev.V)
     return PolicyEvaluation(full, gamma, model.expand(ev.V), model.expand(ev.mu),
                             model.expand(theta), objective, ev.transient, ev.rho_bound,
                             ev.message, ev)
