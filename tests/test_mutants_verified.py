@@ -419,3 +419,52 @@ def test_the_box_by_box_scaling_is_proved_or_refused():
                 # accurate: c is about 1 (the scaling keeps each box's size)
                 assert np.all(out <= z0 * (1.0 + 1e-9))
     assert finite >= 30 and refused >= 30
+
+
+def _feeding_pair() -> RestrictedMDP:
+    """Box 1 goes to the target; box 2 stays with 1/2 and feeds box 1 with 1/4, cost 1 each:
+    at gamma 1, ``V_u = (1, 2.5)`` exactly (dyadic data), and box 1's value does not depend
+    on box 2's."""
+    P = [np.array([[0.0, 0.0], [0.25, 0.5]])]
+    return RestrictedMDP.from_arrays(P, np.ones((1, 2)), np.ones(2))
+
+
+def _step_plan() -> list[Distortion]:
+    """The first solve's box 2 far too small (its slack negative: no proof with one delta),
+    the inverse-iteration step accurate (a box-by-box slack d), the residual's solve z0 with
+    box 2 halved (its enclosure then needs a large correction tau)."""
+    def low_second(x, rng, Pu):
+        return x * np.array([1.0, 0.16])
+
+    def half_second(x, rng, Pu):
+        return x * np.array([1.0, 0.5])
+
+    return [low_second, accurate, half_second]
+
+
+def test_a_proof_with_a_box_by_box_slack_prints_without_its_arrays(monkeypatch):
+    """The proof made by the inverse-iteration step carries d; like x and the policy, d stays
+    out of its repr."""
+    Adversary(_step_plan(), 0).install(monkeypatch)
+    proof = ver.prove_transient(_feeding_pair(), np.zeros(2, dtype=int), 1.0)
+    assert proof.verified and proof.d is not None
+    text = repr(proof)
+    assert not any(f"{c}{name}=" in text for c in "( " for name in ("policy", "x", "d")), text
+
+
+def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeypatch):
+    """Vp is V_u with box 1 off by 1e-12 and box 2 by 1e-6 (relative). The solve of the
+    residual system is bad in box 2 only, so the single correction ``tau x`` is ~1e-6 in
+    every box; box 1's enclosure must still be of its own size (``(I - B)^-1 |r|`` there is
+    its own residual, ~1e-12: box 1 does not reach box 2), as the box-by-box scaling of z0
+    proves. Every bound holds in exact rationals."""
+    mdp = _feeding_pair()
+    u = np.zeros(2, dtype=int)
+    Vp = np.array([1.0 * (1 + 1e-12), 2.5 * (1 + 1e-6)])
+    Adversary(_step_plan(), 0).install(monkeypatch)
+    vb = ver.verify_bound(mdp, 1.0, u, Vp)
+    assert vb.verified and vb.lam == 1.0
+    exact = [Fraction(1), Fraction(5, 2)]
+    for j in range(2):
+        assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
+    assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7

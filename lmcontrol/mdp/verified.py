@@ -343,9 +343,8 @@ def _dual_scale(mdp: RestrictedMDP, gamma: float, u: np.ndarray, L: np.ndarray,
     pos = eta > 0
     if not pos.any():
         return 1.0
-    G = mdp.G1[pos]
-    ratio = np.where(G > 0, down(G / up(G + eta[pos])), 0.0)
-    return float(max(np.min(ratio), 0.0))
+    G = mdp.G1[pos]  # >= 0 (a model's costs are), and eta > 0 here: each ratio in [0, 1)
+    return float(max(np.min(down(G / up(G + eta[pos]))), 0.0))
 
 
 def verify_bound(mdp: RestrictedMDP, gamma: float, policy: np.ndarray,
