@@ -37,6 +37,13 @@ from .graph import reach_policy
 from .linsolve import ShiftedSystem
 from .restricted import RestrictedMDP
 
+
+def _late(deadline: float | None) -> bool:
+    """Whether the clock is past ``deadline`` (never, for None): the one clock test of the
+    module's searches and limits."""
+    return deadline is not None and time.perf_counter() > deadline
+
+
 #: Sweeps of the policy search at most, and how many consecutive sweeps its greedy policy must
 #: stay unchanged before the greedy method takes it over.
 SEARCH_SWEEPS = 400
@@ -65,7 +72,7 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
         y = Tx / top
         same = same + 1 if last is not None and np.array_equal(u, last) else 0
         last = u
-        if same >= SEARCH_STABLE or (deadline is not None and time.perf_counter() > deadline):
+        if same >= SEARCH_STABLE or _late(deadline):
             break
     return u, x, y, float(np.max(Tx / x))
 
@@ -128,7 +135,7 @@ def _power_phase(mdp: RestrictedMDP, y: np.ndarray, tol: float, deadline: float 
             got = _PowerBracket(upper, u, lower, y, k)
             width = upper / lower - 1.0 if lower > 0 and np.isfinite(upper) else np.inf
             if (width <= tol or not width < POWER_SHRINK * width_prev
-                    or (deadline is not None and time.perf_counter() > deadline)):
+                    or _late(deadline)):
                 break
             width_prev = width
         y = Ty / top
@@ -309,8 +316,7 @@ class _Limits(NamedTuple):
     t0: float
 
     def out_of_time(self) -> bool:
-        return (self.time_limit is not None
-                and time.perf_counter() - self.t0 > self.time_limit)
+        return _late(None if self.time_limit is None else self.t0 + self.time_limit)
 
 
 #: Policies the greedy method evaluates at most (it converges in a handful: each step is a
@@ -426,7 +432,7 @@ def pruned_lower_bound(mdp: RestrictedMDP, v: np.ndarray, target: float,
     vector of T, accurate in its small entries, loses nothing else. Returns
     ``(farkas_lower_bound(w), w)``; ``(0, v)`` where nothing is left.
     """
-    w = np.where(v > 0, v, 0.0)
+    w = np.maximum(v, 0.0)
     for _ in range(rounds):
         _, Tw = mdp.min_products(w)
         low = Tw < target * w  # (none where w_j = 0: Tw >= 0)
