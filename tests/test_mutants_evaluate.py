@@ -148,3 +148,34 @@ def test_an_evaluation_is_its_numbers_not_the_system_it_solved_with():
     ev = evaluate(lopsided(), np.zeros(2, dtype=int), 1.0)
     assert ev.system is not None
     assert ev == dataclasses.replace(ev, system=None)
+
+
+def test_a_transient_loop_whose_value_overflows_is_transient_and_says_why():
+    """Box 1 goes to the target at cost 1; box 2 stays with probability 1/2 at cost 1e308. At
+    gamma 1.5, rho(gamma P_u) = 0.75 (mu = (1, 4) exactly, its ratio 0.75 exactly) while V_2 =
+    1e308 / 0.25 overflows: the loop is transient (a fact of P_u), with that bound, and the
+    message names the overflow; policy iteration then ends ``error`` with that reason, not
+    with "not transient"."""
+    P = np.array([[1.0, 0, 0], [1, 0, 0], [0.5, 0, 0.5]])
+    model = lmc.TransferModel.from_matrices([P], np.array([[0.0, 1.0, 1e308]]), [0])
+    ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.5)
+    assert ev.V[0] == 1.0 and not np.isfinite(ev.V[1])  # (inf, or NaN after refinement)
+    np.testing.assert_array_equal(ev.mu, [1.0, 4.0])
+    assert ev.transient and ev.rho_bound == 0.75
+    assert "transient (rho <= 0.75)" in ev.message and "overflow" in ev.message
+    sol = lmc.solve(model, gamma=1.5, solver="pi")
+    assert sol.status == "error" and "overflow" in sol.message
+
+
+def test_a_step_whose_ratio_is_exactly_one_is_no_proof_and_the_next_step_is_made(monkeypatch):
+    """The first step answers x_1 = (1, 0.99): box 2's ratio is 0.99 * 1 / 0.99 = 1.0 exactly
+    (no rounding), a bound rho <= 1 that proves nothing; the next step, from x_1, is exact
+    and proves transience. Three transposed solves."""
+    x1 = np.array([1.0, 0.99])
+    B = LOPSIDED[1:, 1:]
+    assert cw(B, x1) == 1.0
+    asked = lying(monkeypatch, lambda k, exact: x1.copy() if k == 1 else exact)
+    ev = evaluate(lopsided(), np.zeros(2, dtype=int), 1.0)
+    x2 = np.linalg.solve(np.eye(2) - B.T, x1)
+    assert asked == [0, 1, 2] and ev.transient
+    assert ev.rho_bound == pytest.approx(cw(B, x2), rel=1e-12)

@@ -479,8 +479,10 @@ def test_a_nilpotent_loop_whose_values_overflow_says_so(gamma, what):
     V_3 = 1 + 2e308 overflows while V_1 = 1 and mu = (1, 1 + gamma, 1) stay finite; with
     measure 1e308 on box 3, mu_2 = 1 + 2e308 overflows while V = (1, 1, 3) stays finite; at
     gamma 1e78 the deep chain of overflowing_chain overflows in both. Each evaluation is
-    transient with bound 0 and its message names the overflow (an evaluation with a
-    non-finite part never passes as a plain one)."""
+    transient and its message names the overflow (an evaluation with a non-finite part never
+    passes as a plain one). Where mu is finite its own Collatz-Wielandt ratio is the bound
+    (computed here: mu = (1, 3, 1), inflow (0, 2, 0), ratio 2/3), as for a finite value; where
+    it is not, nilpotency gives 0."""
     P = np.array([[1.0, 0, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0]])
     if what == "cost":
         model = lmc.TransferModel.from_matrices([P], np.array([[0.0, 1.0, 1e308, 1.0]]), [0])
@@ -497,7 +499,7 @@ def test_a_nilpotent_loop_whose_values_overflow_says_so(gamma, what):
     elif what == "measure":
         np.testing.assert_array_equal(ev.V, [1.0, 1.0, 3.0])
         assert ev.mu[0] == 1.0 and not np.all(np.isfinite(ev.mu))
-    assert ev.transient and ev.rho_bound == 0.0
+    assert ev.transient and ev.rho_bound == (2.0 / 3.0 if what == "cost" else 0.0)
     assert "overflow double precision" in ev.message
 
 

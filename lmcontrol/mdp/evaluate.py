@@ -161,23 +161,23 @@ def _evaluate(mdp: RestrictedMDP, u: np.ndarray, gamma: float, refine: int,
             return Evaluation(u, gamma, nan, nan.copy(), False, float("inf"),
                               f"I - gamma P_u is singular ({e})", solver, iterations, system)
     V, mu = pair
-    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(V))):
-        if is_nilpotent(system.Pu):
-            return Evaluation(u, gamma, V, mu, True, 0.0, _overflow(gamma), solver, iterations,
-                              system)
-        return Evaluation(u, gamma, V, mu, False, float("inf"),
-                          "the closed-loop solve is not finite (gamma P_u is not transient)",
-                          solver, iterations, system)
+    # transience is decided from P_u alone (mu, or the inverse-iteration vectors where mu is
+    # not finite or its ratio rounds to one), whether or not V and mu overflowed
     bound = _transience_bound(system, mu, refine)
     if not bound < 1.0:
-        if mu.min() <= 0:  # (n >= 1)
+        if not np.all(np.isfinite(mu)):
+            bound, why = float("inf"), ("the closed-loop solve is not finite (gamma P_u is not "
+                                        "transient)")
+        elif mu.min() <= 0:  # (n >= 1)
             bound, why = float("inf"), (f"the closed-loop Lyapunov measure has a nonpositive "
                                         f"entry (min mu = {mu.min():.3g}): gamma P_u is not "
                                         "transient")
         else:
             why = f"Collatz-Wielandt bound {bound:.6g} >= 1"
         return Evaluation(u, gamma, V, mu, False, bound, why, solver, system.iterations, system)
-    return Evaluation(u, gamma, V, mu, True, bound, "", solver, system.iterations, system)
+    finite = np.all(np.isfinite(V)) and np.all(np.isfinite(mu))
+    return Evaluation(u, gamma, V, mu, True, bound, "" if finite else _overflow(gamma, bound),
+                      solver, system.iterations, system)
 
 
 def _by_krylov(system: ClosedLoopSystem, g: np.ndarray, m1: np.ndarray,
@@ -233,10 +233,14 @@ def _transience_bound(system: ClosedLoopSystem, mu: np.ndarray, refine: int) -> 
     return bound
 
 
-def _overflow(gamma: float) -> str:
-    return ("the closed loop is nilpotent (rho(gamma P_u) = 0, transient at every gamma), but "
-            f"its value and measure overflow double precision at gamma={gamma:g} (they grow "
-            "like gamma^depth): solve at a smaller gamma")
+def _overflow(gamma: float, bound: float = 0.0) -> str:
+    """Why a transient closed loop's value or measure is not finite (bound: its proved bound
+    on ``rho(gamma P_u)``, 0 for a nilpotent one)."""
+    what = ("the closed loop is nilpotent (rho(gamma P_u) = 0, transient at every gamma)"
+            if bound == 0.0 else f"gamma P_u is transient (rho <= {bound:.6g})")
+    return (f"{what}, but its values overflow double precision at gamma={gamma:g} (V_u and mu "
+            "grow like 1 / (1 - rho), or like gamma^depth): solve at a smaller gamma or with "
+            "smaller costs")
 
 
 def _collatz_wielandt(B: sp.csr_matrix, x: np.ndarray) -> float:
