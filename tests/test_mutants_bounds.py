@@ -387,6 +387,35 @@ def test_the_upper_end_tries_the_documented_bumps_in_order(monkeypatch, refused)
         assert exact_farkas(list(dense), mdp.m1, gm.upper, gm.certificate[model.nontarget])
 
 
+@pytest.mark.parametrize("verify", [True, False])
+def test_the_tolerance_is_split_as_documented(monkeypatch, verify):
+    """gamma_max's Notes: the spectral method is asked for tol / 2, and the lower end is 1 /
+    rho_upper divided by 1 + tol / 10 (exactly so without verification, rounded down twice
+    with it); the bracket still contains 1 / rho* (brute force) and is within tol."""
+    import importlib
+
+    from lmcontrol.mdp import gamma_max
+
+    gmod = importlib.import_module("lmcontrol.mdp.gamma")
+    real, asked = gmod.min_spectral_radius, []
+
+    def spy(mdp, **kw):
+        asked.append(kw["tol"])
+        return real(mdp, **kw)
+
+    monkeypatch.setattr(gmod, "min_spectral_radius", spy)
+    model, _, rho, _ = _small(*SMALL[1])
+    tol = 1e-6
+    gm = gamma_max(model, tol=tol, verify=verify)
+    assert asked == [0.5 * tol]
+    inside = (1.0 / gm.rho_upper) / (1.0 + 0.1 * tol)
+    if verify:
+        assert inside * (1 - 4 * np.finfo(float).eps) <= gm.lower <= inside
+    else:
+        assert gm.lower == inside
+    assert gm.lower <= 1.0 / rho <= gm.upper and gm.converged and gm.accuracy <= tol
+
+
 def test_the_reachability_bumps_start_at_the_bound_itself(monkeypatch):
     """Where some box cannot reach the target the upper end's tries are ``1 / lam``, then
     ``(1 / lam)(1 + k eps)`` for k = 8, 16, 32, ...: the spy refuses the first three."""

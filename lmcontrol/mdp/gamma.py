@@ -153,6 +153,14 @@ def gamma_max(
     GammaMax
         ``value``, the certified ``[lower, upper]``, the minimizing policy and the proofs.
 
+    Notes
+    -----
+    Where neither reachability nor a nilpotent policy decides it, the tolerance is split: the
+    spectral method (:func:`~lmcontrol.mdp.spectral.min_spectral_radius`) is asked for a
+    bracket on ``rho*`` of relative width ``tol / 2``, and the lower end is ``1 /
+    rho_upper`` divided by ``1 + tol / 10``, a margin inside the proved region (rounded down
+    where it is verified).
+
     Examples
     --------
     >>> gm = gamma_max(model)                      # doctest: +SKIP
