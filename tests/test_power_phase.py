@@ -187,3 +187,22 @@ def test_a_power_phase_whose_products_vanish_returns_nothing_without_a_warning()
 
 def test_power_min_is_10000_boxes():
     assert POWER_MIN_AT_IMPORT == 10_000  # (the fixture lowers it for the other tests)
+
+
+def test_a_power_phase_makes_exactly_its_budget_of_sweeps(monkeypatch):
+    """POWER_SWEEPS caps the sweeps (each one ``min_products``), and the bracket returned is of
+    the last check: on the lazy chain, whose bracket still shrinks by more than half from check
+    to check, a budget of 120 sweeps makes 120 and returns the check at sweep 100, wide."""
+    mdp = _lazy(N, seed=1)
+    monkeypatch.setattr(spectral, "POWER_SWEEPS", 120)
+    calls = []
+    real = type(mdp).min_products
+
+    def counted(self, y):
+        calls.append(1)
+        return real(self, y)
+
+    monkeypatch.setattr(type(mdp), "min_products", counted)
+    pb = spectral._power_phase(mdp, np.ones(N), 1e-300, None)
+    assert len(calls) == 120 and pb is not None and pb.sweeps == 100
+    assert pb.upper > (1 + 1e-6) * pb.lower
