@@ -206,3 +206,28 @@ def test_a_power_phase_makes_exactly_its_budget_of_sweeps(monkeypatch):
     pb = spectral._power_phase(mdp, np.ones(N), 1e-300, None)
     assert len(calls) == 120 and pb is not None and pb.sweeps == 100
     assert pb.upper > (1 + 1e-6) * pb.lower
+
+
+@pytest.mark.parametrize("tol", [1e-7, 1e-13])
+def test_the_power_phase_aims_at_a_tenth_of_the_tolerance_and_the_search_at_half_the_time(
+        monkeypatch, tol):
+    """POWER_WIDTH's comment: the power phase aims at a relative width of at most a tenth of
+    the tolerance (POWER_WIDTH = 1e-12 unless tol / 10 is smaller); ``_greedy``: the search
+    and the power phase share half of the time limit (their deadline is t0 + limit / 2)."""
+    import time
+
+    mdp = _expander(N, seed=4)
+    seen: list[tuple[float, float | None]] = []
+    real = spectral._power_phase
+
+    def spy(mdp_, y, width, deadline):
+        seen.append((width, deadline))
+        return real(mdp_, y, width, deadline)
+
+    monkeypatch.setattr(spectral, "_power_phase", spy)
+    before = time.perf_counter()
+    spectral.min_spectral_radius(mdp, tol=tol, time_limit=1000.0)
+    after = time.perf_counter()
+    (width, deadline), = seen
+    assert width == min(spectral.POWER_WIDTH, 0.1 * tol)
+    assert deadline is not None and before + 500.0 <= deadline <= after + 500.0
