@@ -206,6 +206,10 @@ def test_a_power_phase_makes_exactly_its_budget_of_sweeps(monkeypatch):
     pb = spectral._power_phase(mdp, np.ones(N), 1e-300, None)
     assert len(calls) == 120 and pb is not None and pb.sweeps == 100
     assert pb.upper > (1 + 1e-6) * pb.lower
+    # the wide bracket is what it claims: P_u y <= upper y (y > 0) and T y >= lower y
+    Pu = mdp.closed_loop(pb.u)
+    assert np.all(pb.y > 0) and np.all(Pu @ pb.y <= pb.upper * pb.y * (1 + 1e-12))
+    assert np.all(mdp.products(pb.y).min(axis=0) >= pb.lower * pb.y * (1 - 1e-12))
 
 
 @pytest.mark.parametrize("tol", [1e-7, 1e-13])
