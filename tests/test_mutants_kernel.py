@@ -379,6 +379,29 @@ def test_lambda_is_the_smallest_ratio_through_a_transition():
     assert best.lam == 1.0 and _exact(best.objective_bounds[0]) <= Fraction(7, 2)
 
 
+def test_the_policy_gap_uses_the_exact_one_minus_lambda():
+    """As in the test above with box 1's direct cost 2.75: eta = 0.25 and lambda = 1 / 1.25 =
+    0.8 (rounded down). For lambda in [1/2, 1], 1 - lambda is exact in floating point
+    (Sterbenz; checked in rationals), so the policy gap is ``(1 - lambda) max V_upper``
+    rounded up once, and the objective gap likewise from the upper end of the objective's
+    interval: no second rounding of 1 - lambda. Both are checked against exact rationals."""
+    from lmcontrol.mdp.rounding import up
+
+    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [1, 0, 0]])
+    P1 = np.array([[1.0, 0, 0], [0, 0, 1], [1, 0, 0]])
+    G = np.array([[0.0, 2.75, 1], [0, 1, 2]])
+    mdp = restrict(lmc.TransferModel.from_matrices([P0, P1], G, [0]))
+    u = np.array([0, 0])
+    b = verify_bound(mdp, 1.5, u, evaluate(mdp, u, 1.5).V)
+    assert b.verified and 0.8 * (1 - 1e-12) <= b.lam < 0.8
+    one_minus = 1.0 - b.lam
+    assert Fraction(one_minus) == 1 - Fraction(b.lam)  # exact
+    assert b.policy_gap == float(up(one_minus * float(np.max(b.V_upper))))
+    assert b.objective_gap == float(up(one_minus * b.objective_bounds[1]))
+    # the true gap of u: m'(V_u - V*) = 2.75 - 2.5 = 0.25, inside the proved one
+    assert Fraction(1, 4) <= _exact(b.objective_gap)
+
+
 @pytest.mark.parametrize("gamma", [2.0 * (1 - 1e-12), 2.0 * (1 - 1e-9)])
 def test_delta_is_the_smallest_row_near_the_singular_gamma(gamma):
     """Box 1 stays with probability 1/2, box 2 moves to box 1; gamma a hair below the singular
