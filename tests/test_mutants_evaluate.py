@@ -150,19 +150,30 @@ def test_an_evaluation_is_its_numbers_not_the_system_it_solved_with():
     assert ev == dataclasses.replace(ev, system=None)
 
 
-def test_a_transient_loop_whose_value_overflows_is_transient_and_says_why():
-    """Box 1 goes to the target at cost 1; box 2 stays with probability 1/2 at cost 1e308. At
-    gamma 1.5, rho(gamma P_u) = 0.75 (mu = (1, 4) exactly, its ratio 0.75 exactly) while V_2 =
-    1e308 / 0.25 overflows: the loop is transient (a fact of P_u), with that bound, and the
-    message names the overflow; policy iteration then ends ``error`` with that reason, not
-    with "not transient"."""
+@pytest.mark.parametrize("what", ["cost", "measure"])
+def test_a_transient_loop_whose_value_overflows_is_transient_and_says_why(what):
+    """Box 1 goes to the target at cost 1; box 2 stays with probability 1/2 at cost 1e308 (or
+    with measure 1e308). At gamma 1.5, rho(gamma P_u) = 0.75 (mu = (1, 4) exactly, its ratio
+    0.75 exactly) while V_2 = 1e308 / 0.25 (or mu_2) overflows: the loop is transient (a fact
+    of P_u), with that bound, and the message names the overflow; policy iteration then ends
+    ``error`` with that reason, not with "not transient"."""
     P = np.array([[1.0, 0, 0], [1, 0, 0], [0.5, 0, 0.5]])
-    model = lmc.TransferModel.from_matrices([P], np.array([[0.0, 1.0, 1e308]]), [0])
+    if what == "cost":
+        model = lmc.TransferModel.from_matrices([P], np.array([[0.0, 1.0, 1e308]]), [0])
+    else:  # the measure of box 2 is 1e308: mu_2 = 4e308 overflows, V = (1, 4) does not
+        model = lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0],
+                                                m=[1.0, 1.0, 1e308])
     ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.5)
-    assert ev.V[0] == 1.0 and not np.isfinite(ev.V[1])  # (inf, or NaN after refinement)
-    np.testing.assert_array_equal(ev.mu, [1.0, 4.0])
-    assert ev.transient and ev.rho_bound == 0.75
-    assert "transient (rho <= 0.75)" in ev.message and "overflow" in ev.message
+    if what == "cost":
+        assert ev.V[0] == 1.0 and not np.isfinite(ev.V[1])  # (inf, or NaN after refinement)
+        np.testing.assert_array_equal(ev.mu, [1.0, 4.0])
+        assert ev.rho_bound == 0.75
+    else:
+        np.testing.assert_array_equal(ev.V, [1.0, 4.0])
+        assert ev.mu[0] == 1.0 and not np.isfinite(ev.mu[1])
+        # proved by the inverse-iteration vector x = (I - 1.5 P_u')^-1 1 = (1, 4): ratio 0.75
+        assert ev.rho_bound == pytest.approx(0.75, rel=1e-15)
+    assert ev.transient and "transient (rho <= 0.75)" in ev.message and "overflow" in ev.message
     sol = lmc.solve(model, gamma=1.5, solver="pi")
     assert sol.status == "error" and "overflow" in sol.message
 

@@ -524,6 +524,7 @@ def test_a_nilpotent_loop_whose_values_overflow_says_so(gamma, what):
         assert ev.mu[0] == 1.0 and not np.all(np.isfinite(ev.mu))
     assert ev.transient and ev.rho_bound == (2.0 / 3.0 if what == "cost" else 0.0)
     assert "overflow double precision" in ev.message
+    assert ("nilpotent" in ev.message) == (ev.rho_bound == 0.0)
 
 
 def test_a_guess_from_another_chain_is_ignored():
