@@ -190,3 +190,15 @@ def test_a_step_whose_ratio_is_exactly_one_is_no_proof_and_the_next_step_is_made
     x2 = np.linalg.solve(np.eye(2) - B.T, x1)
     assert asked == [0, 1, 2] and ev.transient
     assert ev.rho_bound == pytest.approx(cw(B, x2), rel=1e-12)
+
+
+def test_a_loop_that_is_not_transient_with_a_measure_that_overflows_says_so():
+    """Box 1 keeps its mass (rho = 1.5 at gamma 1.5), box 2 stays with 1/2 and has measure
+    1e308: mu_2 = 1e308 / 0.25 overflows while mu_1 = -2 is finite. Not transient, bound inf,
+    and the reason is the solve that is not finite (not only its negative entry)."""
+    P = np.array([[1.0, 0, 0], [0, 1, 0], [0.5, 0, 0.5]])
+    model = lmc.TransferModel.from_matrices([P], np.ones((1, 3)), [0], m=[1.0, 1.0, 1e308])
+    ev = evaluate(restrict(model), np.zeros(2, dtype=int), 1.5)
+    assert ev.mu[0] == -2.0 and not np.isfinite(ev.mu[1])
+    assert not ev.transient and ev.rho_bound == float("inf")
+    assert "not finite" in ev.message
