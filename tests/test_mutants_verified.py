@@ -452,16 +452,19 @@ def test_a_proof_with_a_box_by_box_slack_prints_without_its_arrays(monkeypatch):
     assert not any(f"{c}{name}=" in text for c in "( " for name in ("policy", "x", "d")), text
 
 
-def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeypatch):
-    """Vp is V_u with box 1 off by 1e-12 and box 2 by 1e-6 (relative). The solve of the
-    residual system is bad in box 2 only, so the single correction ``tau x`` is ~1e-6 in
-    every box; box 1's enclosure must still be of its own size (``(I - B)^-1 |r|`` there is
-    its own residual, ~1e-12: box 1 does not reach box 2), as the box-by-box scaling of z0
-    proves. Every bound holds in exact rationals."""
+@pytest.mark.parametrize("bad", [True, False])
+def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeypatch, bad):
+    """Vp is V_u with box 1 off by 1e-12 and box 2 by 1e-6 (relative). With ``bad`` the
+    solve of the residual system is bad in box 2 only (after a proof by inverse iteration), so
+    the single correction ``tau x`` is ~1e-6 in every box; box 1's enclosure must still be of
+    its own size (``(I - B)^-1 |r|`` there is its own residual, ~1e-12: box 1 does not reach
+    box 2), as the box-by-box scaling of z0 proves. With accurate solves (a proof with one
+    delta) tau is at rounding level and ``z0 + tau x`` is that small itself, while the crude
+    ``R x / delta`` is ~1e-6. Every bound holds in exact rationals."""
     mdp = _feeding_pair()
     u = np.zeros(2, dtype=int)
     Vp = np.array([1.0 * (1 + 1e-12), 2.5 * (1 + 1e-6)])
-    Adversary(_step_plan(), 0).install(monkeypatch)
+    Adversary(_step_plan() if bad else [accurate], 0).install(monkeypatch)
     vb = ver.verify_bound(mdp, 1.0, u, Vp)
     assert vb.verified and vb.lam == 1.0
     exact = [Fraction(1), Fraction(5, 2)]
