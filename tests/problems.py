@@ -182,3 +182,19 @@ def solved_pendulum(boxes: int, samples: int = 3) -> tuple:
     sol = lmc.solve(model, gamma=1.05, solver="pi")
     assert sol.ok, sol.summary()
     return system, model, sol
+
+
+def count_sweeps(monkeypatch, mdp, script=None) -> list[int]:
+    """Count ``mdp.min_products`` calls (one Bellman sweep each) for the rest of a test; with
+    ``script`` (sweep number -> policy), return that policy instead of the computed one (the
+    products are the real ones)."""
+    calls: list[int] = []
+    real = type(mdp).min_products
+
+    def counted(self, x):
+        u, Tx = real(self, x)
+        calls.append(1)
+        return (u if script is None else script(len(calls))), Tx
+
+    monkeypatch.setattr(type(mdp), "min_products", counted)
+    return calls

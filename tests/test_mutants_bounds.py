@@ -502,14 +502,9 @@ def test_the_polish_is_scale_free_and_stops_at_its_goal(monkeypatch, k):
     po_c, w_c = polished_lower_bound(mdp, 2.0**k * v, goal=goal)
     assert goal <= po <= rho * (1 + 1e-12) and po_c == po and w.max() == 1.0
     np.testing.assert_array_equal(w_c, w)
-    sweeps = []
-    real = type(mdp).min_products
+    from problems import count_sweeps
 
-    def counted(self, x):
-        sweeps.append(1)
-        return real(self, x)
-
-    monkeypatch.setattr(type(mdp), "min_products", counted)
+    sweeps = count_sweeps(monkeypatch, mdp)
     got, got_w = polished_lower_bound(mdp, v, goal=plain)
     assert got == plain and sweeps == []
     np.testing.assert_array_equal(got_w, plain_w)

@@ -361,15 +361,21 @@ def test_a_sum_over_many_boxes_keeps_the_optimum_inside_its_interval():
     assert hi - lo <= 1e-11 * 50
 
 
-def test_lambda_is_the_smallest_ratio_through_a_transition():
+def _through_a_transition(direct: float):
     """Box 2 goes to the target at cost 1 (control 0) or 2 (control 1). Box 1: control 0 to
-    the target at cost 4, control 1 to box 2 at cost 1. For u = (0, 0) at gamma 1.5, exactly:
-    V_u = (4, 1), the reduced cost of control 1 on box 1 is s = 1 + 1.5 V_2 - 4 = -1.5, so
-    eta = 1.5 and lambda = G / (G + eta) = 1 / 2.5 = 0.4 (rounded down); V* = (2.5, 1)."""
+    the target at cost ``direct``, control 1 to box 2 at cost 1. The restricted chain."""
     P0 = np.array([[1.0, 0, 0], [1, 0, 0], [1, 0, 0]])
     P1 = np.array([[1.0, 0, 0], [0, 0, 1], [1, 0, 0]])
-    G = np.array([[0.0, 4, 1], [0, 1, 2]])
-    mdp = restrict(lmc.TransferModel.from_matrices([P0, P1], G, [0]))
+    G = np.array([[0.0, direct, 1], [0, 1, 2]])
+    return restrict(lmc.TransferModel.from_matrices([P0, P1], G, [0]))
+
+
+def test_lambda_is_the_smallest_ratio_through_a_transition():
+    """:func:`_through_a_transition` with direct cost 4. For u = (0, 0) at gamma 1.5,
+    exactly: V_u = (4, 1), the reduced cost of control 1 on box 1 is s = 1 + 1.5 V_2 - 4 =
+    -1.5, so eta = 1.5 and lambda = G / (G + eta) = 1 / 2.5 = 0.4 (rounded down); V* = (2.5,
+    1)."""
+    mdp = _through_a_transition(4.0)
     u = np.array([0, 0])
     b = verify_bound(mdp, 1.5, u, evaluate(mdp, u, 1.5).V)
     assert b.verified and 0.4 * (1 - 1e-12) <= b.lam <= 0.4
@@ -387,10 +393,7 @@ def test_the_policy_gap_uses_the_exact_one_minus_lambda():
     interval: no second rounding of 1 - lambda. Both are checked against exact rationals."""
     from lmcontrol.mdp.rounding import up
 
-    P0 = np.array([[1.0, 0, 0], [1, 0, 0], [1, 0, 0]])
-    P1 = np.array([[1.0, 0, 0], [0, 0, 1], [1, 0, 0]])
-    G = np.array([[0.0, 2.75, 1], [0, 1, 2]])
-    mdp = restrict(lmc.TransferModel.from_matrices([P0, P1], G, [0]))
+    mdp = _through_a_transition(2.75)
     u = np.array([0, 0])
     b = verify_bound(mdp, 1.5, u, evaluate(mdp, u, 1.5).V)
     assert b.verified and 0.8 * (1 - 1e-12) <= b.lam < 0.8

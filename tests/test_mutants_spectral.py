@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from problems import count_sweeps
 
 import lmcontrol as lmc
 from lmcontrol.mdp import restrict, spectral
@@ -38,21 +39,6 @@ def _model(rows: list[list[list[float]]]):
     return restrict(lmc.TransferModel.from_matrices(mats, G, [0]))
 
 
-def _counting(monkeypatch, mdp, script=None) -> list[int]:
-    """Count ``mdp.min_products`` calls; with ``script`` (sweep -> policy), return that policy
-    instead of the computed one (the products are the real ones)."""
-    calls: list[int] = []
-    real = type(mdp).min_products
-
-    def counted(self, x):
-        u, Tx = real(self, x)
-        calls.append(1)
-        return (u if script is None else script(len(calls))), Tx
-
-    monkeypatch.setattr(type(mdp), "min_products", counted)
-    return calls
-
-
 #: A two-box closed loop with the spectrum {1/4, 1/2}: every product below is exact.
 DIAG = [[[0.25, 0.0], [0.0, 0.5]]]
 
@@ -62,7 +48,7 @@ def test_the_search_stops_after_forty_unchanged_sweeps(monkeypatch):
     """One control: the greedy policy never changes, so the search stops once it has stayed
     the same for SEARCH_STABLE = 40 sweeps after the first: 41 sweeps."""
     mdp = _model(DIAG)
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     u, x, y, upper = spectral._search(mdp, 1e-10, None)
     assert len(calls) == 41 and not u.any()
     assert upper >= 0.5  # Collatz-Wielandt: rho(P_u) = 1/2 <= upper
@@ -73,7 +59,7 @@ def test_the_search_counts_unchanged_sweeps_from_the_last_change(monkeypatch, ch
     """A policy that alternates until sweep ``change_at`` and then stays: the count restarts
     at every change, so the search stops 40 sweeps after the last one."""
     mdp = _model(DIAG)
-    calls = _counting(monkeypatch, mdp, lambda t: np.full(2, min(t, change_at) % 2))
+    calls = count_sweeps(monkeypatch, mdp, lambda t: np.full(2, min(t, change_at) % 2))
     spectral._search(mdp, 1e-10, None)
     assert len(calls) == change_at + 40
 
@@ -81,7 +67,7 @@ def test_the_search_counts_unchanged_sweeps_from_the_last_change(monkeypatch, ch
 def test_a_search_whose_policy_never_settles_stops_at_400_sweeps(monkeypatch):
     """SEARCH_SWEEPS = 400 sweeps at most; what it returns is still a Collatz-Wielandt bound."""
     mdp = _model(DIAG)
-    calls = _counting(monkeypatch, mdp, lambda t: np.full(2, t % 2))
+    calls = count_sweeps(monkeypatch, mdp, lambda t: np.full(2, t % 2))
     u, x, y, upper = spectral._search(mdp, 1e-10, None)
     assert len(calls) == 400 and upper >= 0.5 and np.all(x > 0)
 
@@ -90,7 +76,7 @@ def test_a_search_whose_products_vanish_gives_up_at_once(monkeypatch):
     """Every box goes straight to the target: the first products are 0 and the search returns
     None after one sweep, without a 0 / 0 (a warning here is an error)."""
     mdp = _model([[[0.0, 0.0], [0.0, 0.0]]])
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert spectral._search(mdp, 1e-10, None) is None
@@ -112,7 +98,7 @@ def test_the_polish_keeps_the_first_of_equal_bounds_and_sweeps_300_times(monkeyp
     """From (1, 1) every iterate proves exactly 1/4, so the polish never improves: it makes
     its POLISH_SWEEPS = 300 sweeps (the products never vanish) and returns v itself."""
     mdp = _model(DIAG)
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     v = np.ones(2)
     lb, w = spectral.polished_lower_bound(mdp, v)
     assert lb == 0.25 and len(calls) == 300
@@ -127,14 +113,14 @@ def test_the_polish_stops_at_the_sweep_that_reaches_its_goal_exactly(monkeypatch
     mdp, _, v = tb._spoiled_perron_vector(0)
     bests = [spectral.polished_lower_bound(mdp, v, sweeps=k)[0] for k in range(8)]
     k = next(k for k in range(1, 8) if bests[k] > bests[k - 1])
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     lb, _ = spectral.polished_lower_bound(mdp, v, goal=bests[k])
     assert lb == bests[k] and len(calls) == k
 
 
 def test_a_polish_whose_products_vanish_stops_without_a_division_by_zero(monkeypatch):
     mdp = _model([[[0.0, 0.0], [0.0, 0.0]]])
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         lb, w = spectral.polished_lower_bound(mdp, np.ones(2))
@@ -394,7 +380,7 @@ def test_a_distant_deadline_does_not_cut_the_search_short(monkeypatch):
     import time
 
     mdp = _model(DIAG)
-    calls = _counting(monkeypatch, mdp)
+    calls = count_sweeps(monkeypatch, mdp)
     spectral._search(mdp, 1e-10, time.perf_counter() + 1000.0)
     assert len(calls) == 41
     searched: list[int] = []

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from problems import count_sweeps
 
 from lmcontrol.mdp import spectral
 from lmcontrol.mdp.restricted import RestrictedMDP
@@ -110,13 +111,6 @@ def test_zeros_in_the_iterate_hand_over_to_the_greedy_method(monkeypatch):
     so the power phase stops at its first check (POWER_CHECK sweeps) and the greedy method
     (with its floor) brackets rho*."""
     mdp = _expander(N, seed=2, dead=20)
-    sweeps: list[int] = []
-    real = type(mdp).min_products
-
-    def counted(self, x):
-        sweeps.append(1)
-        return real(self, x)
-
     searched: list[int] = []
     search = spectral._search
 
@@ -126,7 +120,7 @@ def test_zeros_in_the_iterate_hand_over_to_the_greedy_method(monkeypatch):
         return got
 
     monkeypatch.setattr(spectral, "_search", spy)
-    monkeypatch.setattr(type(mdp), "min_products", counted)
+    sweeps = count_sweeps(monkeypatch, mdp)
     made = _count_factorizations(monkeypatch)
     power = spectral._power_phase
     ran: list[object] = []
@@ -195,14 +189,7 @@ def test_a_power_phase_makes_exactly_its_budget_of_sweeps(monkeypatch):
     to check, a budget of 120 sweeps makes 120 and returns the check at sweep 100, wide."""
     mdp = _lazy(N, seed=1)
     monkeypatch.setattr(spectral, "POWER_SWEEPS", 120)
-    calls = []
-    real = type(mdp).min_products
-
-    def counted(self, y):
-        calls.append(1)
-        return real(self, y)
-
-    monkeypatch.setattr(type(mdp), "min_products", counted)
+    calls = count_sweeps(monkeypatch, mdp)
     pb = spectral._power_phase(mdp, np.ones(N), 1e-300, None)
     assert len(calls) == 120 and pb is not None and pb.sweeps == 100
     assert pb.upper > (1 + 1e-6) * pb.lower
