@@ -49,9 +49,9 @@ def test_the_search_stops_after_forty_unchanged_sweeps(monkeypatch):
     the same for SEARCH_STABLE = 40 sweeps after the first: 41 sweeps."""
     mdp = _model(DIAG)
     calls = count_sweeps(monkeypatch, mdp)
-    u, x, y, upper = spectral._search(mdp, 1e-10, None)
+    u, x, y = spectral._search(mdp, 1e-10, None)
     assert len(calls) == 41 and not u.any()
-    assert upper >= 0.5  # Collatz-Wielandt: rho(P_u) = 1/2 <= upper
+    np.testing.assert_array_equal(mdp.closed_loop(u) @ x, mdp.products(x).min(axis=0))
 
 
 @pytest.mark.parametrize("change_at", [2, 5, 17])
@@ -65,11 +65,11 @@ def test_the_search_counts_unchanged_sweeps_from_the_last_change(monkeypatch, ch
 
 
 def test_a_search_whose_policy_never_settles_stops_at_400_sweeps(monkeypatch):
-    """SEARCH_SWEEPS = 400 sweeps at most; what it returns is still a Collatz-Wielandt bound."""
+    """SEARCH_SWEEPS = 400 sweeps at most; what it returns is still a positive vector."""
     mdp = _model(DIAG)
     calls = count_sweeps(monkeypatch, mdp, lambda t: np.full(2, t % 2))
-    u, x, y, upper = spectral._search(mdp, 1e-10, None)
-    assert len(calls) == 400 and upper >= 0.5 and np.all(x > 0)
+    u, x, y = spectral._search(mdp, 1e-10, None)
+    assert len(calls) == 400 and np.all(x > 0)
 
 
 def test_a_search_whose_products_vanish_gives_up_at_once(monkeypatch):
@@ -150,7 +150,7 @@ def test_the_documented_defaults_of_the_greedy_method():
     """The defaults benchmarks/README's gamma_max figures were measured with (a change must be
     deliberate and change this test)."""
     assert spectral.SpectralOptions() == spectral.SpectralOptions(
-        floor=1e-10, switch_tol=1e-12, coarse=1e-6, shift=1e-3)
+        floor=1e-10, switch_tol=1e-12, coarse=1e-6)
 
 
 @pytest.mark.parametrize("max_iter, limit", [(2000, 100), (7, 7)])
@@ -398,9 +398,10 @@ def test_a_distant_deadline_does_not_cut_the_search_short(monkeypatch):
 
 
 def test_where_the_search_is_exact_its_bound_starts_the_greedy_method_above_rho(monkeypatch):
-    """On {1/4, 1/2} the search's Collatz-Wielandt bound is exactly rho = 1/2; the greedy
-    method starts a hair above it (1 + 1e-6), so its first shift is above rho and the run has
-    the documented cost (factorizations = iterations + 1 = 3), not one more."""
+    """On {1/4, 1/2} the search's Collatz-Wielandt bound is exactly rho = 1/2 and is the
+    greedy method's first sigma; its first shift is ``min(estimate, sigma) (1 + rel)``, above
+    rho, so the run has the documented cost (factorizations = iterations + 1 = 3), not one
+    more."""
     import test_mutants_bounds as tb
 
     mdp = _model(DIAG)
@@ -427,3 +428,104 @@ def test_where_pruning_reaches_its_target_no_polish_is_needed(monkeypatch, case)
     assert polished == [] and sr.converged
     assert sr.lower >= sr.upper / (1 + 0.5 * tol)
     assert sr.lower <= rho * (1 + 1e-12) <= sr.upper * (1 + 2e-12)
+
+
+# ------------------------------------------------- the bisection's steps and its stop rule
+def _recorded_tries(monkeypatch, Pu) -> list[tuple[float, float | None]]:
+    """Record every shift the Perron bound tries, with the Collatz-Wielandt bound U of its
+    positive x (None where the try failed), computed here from the returned x."""
+    tries: list[tuple[float, float | None]] = []
+    real = spectral._inverse_steps
+
+    def spy(P, s, x):
+        got = real(P, s, x)
+        tries.append((s, None if got is None else float(np.max((Pu @ got[1]) / got[1]))))
+        return got
+
+    monkeypatch.setattr(spectral, "_inverse_steps", spy)
+    return tries
+
+
+def test_a_high_estimate_is_left_in_steps_of_ten_percent(monkeypatch):
+    """An estimate 50 % above rho(P_u), under a loose sigma: while no shift has failed, the
+    next shift is ``hi (1 - 2 rel)`` after the first, then ``hi (1 - 0.1)``, where hi is
+    ``min(s, U)`` of the last positive try; once one fails the shifts bisect, and the result
+    is a proved bound within 4 rel of rho (dense numpy)."""
+    Pu = _banded(450, seed=5)
+    rho = float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))
+    monkeypatch.setattr(spectral, "_perron_estimate", lambda *a: 1.5 * rho)
+    tries = _recorded_tries(monkeypatch, Pu)
+    rel = 1e-8
+    U, x, _ = spectral.perron_bound(Pu, 2.0, np.ones(450), rel)  # a loose sigma
+    assert rho * (1 - 1e-13) <= U <= rho * (1 + 4 * rel) and np.all(Pu @ x <= U * x)
+    first_fail = next(k for k, (_, u) in enumerate(tries) if u is None)
+    assert first_fail >= 2  # the first step down (2 rel) is still above rho
+    for k in range(1, first_fail + 1):
+        s_prev, U_prev = tries[k - 1]
+        factor = 1 - 2 * rel if k == 1 else 0.9
+        assert tries[k][0] == pytest.approx(min(s_prev, U_prev) * factor, rel=1e-15, abs=0)
+
+
+def test_the_bisection_stops_once_the_bracket_is_within_three_rel(monkeypatch):
+    """A low estimate (0.1 % below rho): the shifts bisect ``[lo, hi]`` (lo the last failed
+    shift, hi ``min(s, U)`` of the last positive try) and stop at the first try after which
+    ``hi <= lo (1 + 3 rel)``, not before and not later (the width halves each try, so a stop at
+    6 rel would come one try early)."""
+    Pu = _banded(450, seed=3)
+    rho = float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))
+    monkeypatch.setattr(spectral, "_perron_estimate", lambda *a: rho * (1 - 1e-3))
+    tries = _recorded_tries(monkeypatch, Pu)
+    rel = 1e-8
+    assert spectral.perron_bound(Pu, 1.0, np.ones(450), rel) is not None
+    lo, hi, closed = 0.0, np.inf, []
+    for s, U in tries:
+        lo, hi = (lo, min(s, U)) if U is not None else (s, hi)
+        closed.append(hi <= lo * (1 + 3 * rel))
+    assert closed[-1] and not any(closed[:-1]) and len(tries) > 5
+
+
+@pytest.mark.parametrize("below, first_positive", [(1.5e-15, 3), (0.5e-15, 2)])
+def test_below_rounding_the_shift_rises_by_1e_15_per_failed_try(monkeypatch, below,
+                                                              first_positive):
+    """With ``rel = 0`` and a bound sigma a few ulps below rho (a Collatz-Wielandt bound
+    rounded down), each shift after a failed one is ``max(sigma, lo) (1 + rel) (1 + 1e-15)``:
+    on the 1 x 1 loop ``[1/2]`` the first try is sigma itself and fails, and a shift passes rho
+    once the factors ``1 + 1e-15`` have made up the gap."""
+    Pu = sp.csr_matrix(np.array([[0.5]]))
+    tries = _recorded_tries(monkeypatch, Pu)
+    sigma = 0.5 * (1 - below)
+    got = spectral.perron_bound(Pu, sigma, np.ones(1), 0.0, confirm=False)
+    assert got is not None and got[0] == 0.5
+    ok = [U is not None for _, U in tries]
+    assert ok == [False] * (first_positive - 1) + [True]
+    assert all(s < 0.5 for s, _ in tries[:-1]) and tries[-1][0] > 0.5
+
+
+# ------------------------------------------------------------ the lower end and its target
+def test_a_slower_class_within_tol_but_outside_half_of_it_is_pruned():
+    """Two boxes that do not communicate, with rates 1/2 and r just below ``1/2 / (1 + tol/2)``
+    (inside tol of rho* = 1/2, outside half of it): pruning to ``upper / (1 + tol / 2)`` drops
+    the slower box, so the lower end is rho* exactly, proved by the first box alone."""
+    tol = 1e-7
+    r = 0.5 / (1 + 0.75 * tol)
+    mdp = _model([[[0.5, 0.0], [0.0, r]]])
+    sr = spectral.min_spectral_radius(mdp, tol=tol)
+    assert sr.converged and sr.upper == 0.5 and sr.lower == 0.5
+    assert sr.w[1] == 0.0 and sr.w[0] > 0.0
+
+
+def test_a_policy_limit_claims_no_lower_end(monkeypatch):
+    """From the worst policy, one evaluated policy (``max_iter=1``) is an improvement step, not
+    a fixed point: the run stops at the policy limit with a proved upper end (rho of the
+    policy it evaluated, by dense numpy, is at most it) and no lower end (0, w = 0), as
+    documented; with the limit lifted the same start converges."""
+    import test_mutants_bounds as tb
+
+    _, mdp, rho, worst = tb._small(*tb.SMALL[0])
+    sr = spectral.min_spectral_radius(mdp, tol=1e-9, start=worst, max_iter=1)
+    assert sr.message == "policy limit (1) reached" and sr.iterations == 1
+    assert sr.lower == 0.0 and not sr.w.any() and not sr.converged
+    radius = float(np.max(np.abs(np.linalg.eigvals(mdp.closed_loop(sr.policy).toarray()))))
+    assert radius <= sr.upper * (1 + 1e-12) and rho <= sr.upper * (1 + 1e-12)
+    full = spectral.min_spectral_radius(mdp, tol=1e-9, start=worst)
+    assert full.converged and full.lower > 0.0

@@ -51,12 +51,11 @@ SEARCH_STABLE = 40
 
 
 def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The policy search: ``y <- min_a P^1_a (y + floor)``, normalized to ``max y = 1``.
 
-    Returns ``(u, x, y, upper)``: the greedy policy u of the last sweep, the positive vector
-    ``x = y_prev + floor`` it is greedy for, the next iterate y, and ``upper = max_j (P_u x)_j /
-    x_j``, a Collatz-Wielandt bound ``rho(P_u) <= upper`` (since ``P_u x = min_a P^1_a x``);
+    Returns ``(u, x, y)``: the greedy policy u of the last sweep, the positive vector ``x =
+    y_prev + floor`` it is greedy for (``P_u x = min_a P^1_a x``), and the next iterate y;
     None when the products vanish (a nilpotent start exists; the caller falls back).
     """
     n = mdp.n
@@ -74,7 +73,7 @@ def _search(mdp: RestrictedMDP, floor: float, deadline: float | None
         last = u
         if same >= SEARCH_STABLE or _late(deadline):
             break
-    return u, x, y, float(np.max(Tx / x))
+    return u, x, y
 
 
 #: Restricted boxes from which the min-power iteration goes on after the policy search, before
@@ -205,7 +204,9 @@ class SpectralResult:
     """Bracket on ``rho* = min_u rho(P^1_u)`` from spectral policy iteration.
 
     ``upper`` is proved by ``policy`` and ``x`` (a positive vector with ``P_u x <= upper x``),
-    ``lower`` by the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a).
+    ``lower`` by the Farkas vector ``w`` (``P^1_a w >= lower w`` for every a). The greedy
+    method computes a lower end only at a fixed point of its policy: after a policy or time
+    limit ``lower`` is 0 and ``w`` is zero.
     """
 
     lower: float
@@ -239,14 +240,11 @@ class SpectralOptions:
         (an improvement step needs only a positive x with a good bound, not the Perron vector
         to the last digit); once the policy is stable at it, the accuracy is ``min(1e-9, tol
         / 10)``.
-    shift
-        Relative gap above one of the first shift where the search's products vanish.
     """
 
     floor: float = 1e-10
     switch_tol: float = 1e-12
     coarse: float = 1e-6
-    shift: float = 1e-3
 
 
 def min_spectral_radius(
@@ -334,9 +332,13 @@ GREEDY_FLOOR = 1e-12
 
 def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
                      ) -> float | None:
-    """An estimate of ``rho(P_u)`` from shift-invert Arnoldi at ``sigma > rho(P_u)`` (dense
-    eigenvalues for small n); None where it fails. Only an estimate: ARPACK's residuals say
-    little for these non-normal matrices, so :func:`perron_bound` proves what it uses."""
+    """An estimate of ``rho(P_u)`` from shift-invert Arnoldi at ``sigma``, a bound on
+    ``rho(P_u)`` (dense eigenvalues for small n); None where it fails.
+
+    The estimate is the largest modulus among the eigenvalues returned: every eigenvalue has
+    modulus at most ``rho(P_u)``, and ``rho(P_u)`` is one of them (Perron-Frobenius), the one
+    nearest to ``sigma``. Only an estimate: ARPACK's residuals say little for these non-normal
+    matrices, so :func:`perron_bound` proves what it uses."""
     n = Pu.shape[0]
     if n <= DENSE_MAX:
         return float(np.max(np.abs(np.linalg.eigvals(Pu.toarray()))))  # n >= 1
@@ -350,8 +352,7 @@ def _perron_estimate(Pu: sp.csr_matrix, sigma: float, v0: np.ndarray, rel: float
         vals = e.eigenvalues
     except (RuntimeError, ValueError):  # sigma hit an eigenvalue; a failed factorization
         return None
-    real = np.real(vals[np.abs(np.imag(vals)) <= 1e-9 * np.abs(vals)])
-    return float(real.max()) if real.size and real.max() > 0 else None
+    return float(np.max(np.abs(vals))) if vals.size else None
 
 
 def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
@@ -373,7 +374,7 @@ def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
     """
     est = _perron_estimate(Pu, sigma, y0, 0.1 * rel)
     est = sigma if est is None else min(est, sigma)  # (finite: a dense or real ARPACK value)
-    lo, hi, down = 0.0, float("inf"), 0
+    lo, hi, step = 0.0, float("inf"), 2.0 * rel
     s = est * (1.0 + rel)
     best: tuple[float, np.ndarray, ShiftedSystem] | None = None
     for _ in range(PERRON_TRIES):
@@ -391,8 +392,8 @@ def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
             break
         if hi == float("inf"):  # not above rho yet: sigma (1 + rel) is, up to rounding
             s = max(sigma, lo) * (1.0 + rel) * (1.0 + 1e-15)
-        elif lo == 0.0:  # just below the estimate first, then in growing steps
-            s, down = hi * (1.0 - (2.0 * rel if down == 0 else 0.1)), down + 1
+        elif lo == 0.0:  # just below the estimate first, then in steps of 10 %
+            s, step = hi * (1.0 - step), 0.1
         else:
             s = float(np.sqrt(lo * hi))
     return best
@@ -451,11 +452,11 @@ class _Greedy:
     u: np.ndarray
     x: np.ndarray
     sigma: float  # a Collatz-Wielandt upper bound on rho(P_u) of the current u
+    Pu: sp.csr_matrix  # the closed loop of u, built once per policy
     best_upper: float = float("inf")
     best_u: np.ndarray | None = None
     best_x: np.ndarray | None = None
     system: ShiftedSystem | None = None
-    Pu: sp.csr_matrix | None = None  # the closed loop of u, built once per policy
     solves: int = 0
     changes: int = 0
 
@@ -470,18 +471,25 @@ def _greedy_start(mdp: RestrictedMDP, start: np.ndarray | None, opts: SpectralOp
                          "minimal spectral radius is one (see unreachable_boxes).")
     found = _search(mdp, opts.floor, deadline) if start is None else None
     if found is not None:
-        u, x, y, upper = found
-        return _Greedy(u=u, x=x / x.max(), sigma=min(upper, 1.0) * (1.0 + 1e-6)), y
-    u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
-    return _Greedy(u=u, x=np.ones(mdp.n), sigma=1.0 + opts.shift), None
+        u, x, y = found
+    else:
+        u = reach if start is None else np.asarray(start, dtype=np.int64).copy()
+        x, y = np.ones(mdp.n), None
+    Pu = mdp.closed_loop(u)
+    return _Greedy(u=u, x=x, sigma=_upper_bound(Pu, x), Pu=Pu), y
+
+
+def _upper_bound(Pu: sp.csr_matrix, x: np.ndarray) -> float:
+    """A Collatz-Wielandt bound on ``rho(P_u)``: the smaller of ``max_j (P_u x)_j / x_j`` (x
+    positive) and the largest row sum (the bound of the ones vector; at most one)."""
+    with np.errstate(all="ignore"):
+        return min(float(np.max((Pu @ x) / x)), float(Pu.sum(axis=1).max()))
 
 
 def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptions
                  ) -> bool | None:
     """Bound the current policy (:func:`perron_bound`) and switch where it pays; True when
     the policy changed, False at a fixed point, None when no bound could be computed."""
-    if g.Pu is None:
-        g.Pu = mdp.closed_loop(g.u)
     got = perron_bound(g.Pu, g.sigma, g.x, rel, confirm=rel < opts.coarse)
     if got is None:
         return None
@@ -500,8 +508,7 @@ def _greedy_step(mdp: RestrictedMDP, g: _Greedy, rel: float, opts: SpectralOptio
     g.changes += 1
     g.u = np.where(switch, best, g.u).astype(np.int64)
     g.Pu = mdp.closed_loop(g.u)
-    with np.errstate(all="ignore"):  # P_u' x <= P_u x <= U x: a bound for the new policy
-        g.sigma = min(U, float(np.max((g.Pu @ x) / x))) * (1.0 + 1e-12)
+    g.sigma = _upper_bound(g.Pu, x)  # P_u' x <= P_u x <= U x: at most U, up to rounding
     return True
 
 
@@ -557,11 +564,7 @@ def _greedy_lower(mdp: RestrictedMDP, system: ShiftedSystem, g: _Greedy, tol: fl
     """The lower bound at the greedy fixed point: one pure inverse-iteration step on x (no
     floor: the floor's bias leaves the boxes outside the Perron support), then pruning to
     ``upper / (1 + tol / 2)``; the polished bound where pruning falls short."""
-    with np.errstate(all="ignore"):
-        v = np.clip(system.solve(g.x), 0.0, None)
-    if not (np.all(np.isfinite(v)) and v.max() > 0):
-        v = g.x
-    v = v / v.max()
+    v = system.solve(g.x)  # > 0: the LU of an M-matrix, b = x > 0 (see ShiftedSystem)
     target = g.best_upper / (1.0 + 0.5 * tol)
     lower, w = pruned_lower_bound(mdp, v, target)
     if lower < target:
