@@ -6,11 +6,12 @@ nothing is imported: an optional package that is absent is listed as not install
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import platform
 import sys
 
-__all__ = ["DISTRIBUTIONS", "versions", "show_versions"]
+__all__ = ["DISTRIBUTIONS", "versions", "show_versions", "distribution_version"]
 
 #: The distributions lmcontrol runs on (core first, then the optional extras).
 DISTRIBUTIONS = ("lmcontrol", "numpy", "scipy", "numba", "llvmlite", "cvxpy", "highspy",
@@ -18,16 +19,24 @@ DISTRIBUTIONS = ("lmcontrol", "numpy", "scipy", "numba", "llvmlite", "cvxpy", "h
                  "distributed", "control", "mdpsolver")
 
 
+@functools.cache
+def distribution_version(name: str) -> str | None:
+    """The installed version of distribution ``name`` (None where it is not installed), read
+    from its metadata once per process: every solution records its backend's version, and the
+    lookup would otherwise be repeated on every solve."""
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
 def versions() -> dict[str, str | None]:
     """``{name: version}`` for Python, the platform and every distribution of
     :data:`DISTRIBUTIONS` (None where it is not installed)."""
     out: dict[str, str | None] = {"python": sys.version.split()[0],
                                   "platform": platform.platform()}
-    for name in DISTRIBUTIONS:
-        try:
-            out[name] = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            out[name] = None
+    for name in DISTRIBUTIONS:  # read afresh: a bug report shows what is installed now
+        out[name] = distribution_version.__wrapped__(name)
     return out
 
 

@@ -49,3 +49,34 @@ def test_lmcontrol_systems_imports_by_its_documented_path():
                           "from lmcontrol.systems import cart_pendulum; print(cart_pendulum)"],
                          capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
+
+
+def test_a_solve_reads_its_backend_version_from_the_metadata_once(monkeypatch):
+    """Every solution records its backend's version; the lookup is cached per process
+    (``distribution_version``), while ``versions()`` reads the metadata afresh each time."""
+    import importlib.metadata
+
+    import numpy as np
+
+    from lmcontrol import versions as v
+
+    calls: list[str] = []
+    real = importlib.metadata.version
+
+    def counted(name):
+        calls.append(name)
+        return real(name)
+
+    monkeypatch.setattr(importlib.metadata, "version", counted)
+    v.distribution_version.cache_clear()
+    P = np.array([[1.0, 0.0], [0.5, 0.5]])
+    model = lmc.TransferModel.from_matrices([P], np.ones((1, 2)), [0])
+    first = lmc.solve(model, 1.0, "pi")
+    after_first = len(calls)
+    second = lmc.solve(model, 1.0, "pi")
+    assert after_first >= 1 and len(calls) == after_first  # cached: no second lookup
+    assert first.version == second.version
+    assert first.version.startswith(f"lmcontrol {real('lmcontrol')} (scipy {real('scipy')})")
+    v.versions()
+    v.versions()
+    assert calls.count("numpy") == 2  # versions() is not cached

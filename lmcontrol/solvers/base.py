@@ -11,7 +11,6 @@ listing backends, or running lmcontrol without an optional package, never import
 
 from __future__ import annotations
 
-import importlib.metadata
 import importlib.util
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from ..mdp.farkas import FarkasCertificate
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
 from ..validation import check_count, check_float
+from ..versions import distribution_version
 
 __all__ = ["FORMS", "Backend", "BackendResult", "check_options", "positive_option"]
 
@@ -128,12 +128,7 @@ class Backend(ABC):
     def version(self) -> str:
         """Version of the underlying solver (its distribution's metadata)."""
         dist = self.distribution or (self.requires[-1] if self.requires else "")
-        if not dist:
-            return "unknown"
-        try:
-            return importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            return "unknown"
+        return (distribution_version(dist) or "unknown") if dist else "unknown"
 
     @abstractmethod
     def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],

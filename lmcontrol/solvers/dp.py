@@ -19,7 +19,6 @@ sweeps), ``check_every`` (50).
 
 from __future__ import annotations
 
-import importlib.metadata
 import time
 from typing import Any
 
@@ -29,6 +28,7 @@ from ..errors import InputError
 from ..mdp.iteration import STARTS, DPResult, policy_iteration, value_iteration
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
+from ..versions import distribution_version
 from .base import FORMS, Backend, BackendResult, check_options, positive_option
 
 __all__ = ["PolicyIterationBackend", "ValueIterationBackend"]
@@ -37,10 +37,7 @@ __all__ = ["PolicyIterationBackend", "ValueIterationBackend"]
 def _lmcontrol_version() -> str:
     """lmcontrol's installed version, from its distribution's metadata (as the package top
     reads it, without importing the package top from inside it)."""
-    try:
-        return importlib.metadata.version("lmcontrol")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
+    return distribution_version("lmcontrol") or "0+unknown"
 
 
 def _result(mdp: RestrictedMDP, dp: DPResult, compile_time: float, options: dict[str, Any],

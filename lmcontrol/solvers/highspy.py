@@ -51,6 +51,7 @@ import scipy.sparse as sp
 from ..errors import InputError, SolverError
 from ..mdp.restricted import RestrictedMDP
 from ..status import Status
+from ..versions import distribution_version
 from .base import FORMS, Backend, BackendResult
 from .status_table import (
     Verdict,
@@ -215,12 +216,7 @@ class _HighspyBackend(Backend):
 
     def version(self) -> str:
         hs = _highspy()
-        try:
-            from importlib.metadata import version
-
-            py = version("highspy")
-        except Exception:  # pragma: no cover
-            py = "unknown"
+        py = distribution_version("highspy") or "unknown"
         return (f"HiGHS {hs.HIGHS_VERSION_MAJOR}.{hs.HIGHS_VERSION_MINOR}."
                 f"{hs.HIGHS_VERSION_PATCH} (highspy {py})")
 
