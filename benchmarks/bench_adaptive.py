@@ -3,7 +3,8 @@ and Case 1).
 
 For each case the script builds and solves uniform grids (70 x 70, 40 x 40 and the square grid
 with about as many boxes as the adaptive run ends with) and one :func:`lmcontrol.adaptive.adapt`
-run per indicator from a 20 x 20 base (``--base``) to at most a third of 70 x 70's boxes, its
+run per indicator from a 30 x 30 base (``--base``; ``--fraction`` 0.1 of the boxes bisected per
+round) to at most a third of 70 x 70's boxes, its
 target refined down to the 70 x 70 target's size (``--no-shrink-target``: the base's target).
 Every policy is simulated on the true system from one FIXED set of random initial states
 (uniform on the domain, ``--states`` of them, seeded by ``--state-seed``) for 100 steps; a
@@ -24,7 +25,8 @@ most twice the uniform build and solve of its final number of boxes.
 
 ``cartpole4d`` is the 4-d cart-pole (Case 1, damping sigma = 0.1; issue 23's target: >= 99.5 %
 attracted with at most 80,000 boxes, found without being told which dimensions matter): one
-adaptive run per indicator and split rule from a 6^4 base to 80,000 boxes (4 samples a box,
+adaptive run per indicator and split rule from a 6^4 base (``--base-4d``, ``--fraction-4d``
+0.25) to 80,000 boxes (4 samples a box,
 the target refined to the boxes within (1 m, 1 m/s, 0.3 rad, 1 rad/s), where the LQR law acts),
 against uniform 17^4 (83,521 boxes, the square grid closest to 80,000) and the hand-tuned
 10 x 10 x 40 x 40 (160,000); attracted = within that neighbourhood after 300 steps (30 s) and
@@ -147,8 +149,9 @@ def run_cartpole(args, x0_seed):
     equal = rows[0]
     for ind, split in [(i, sp) for i in args.indicators for sp in args.splits]:
         t0 = time.perf_counter()
-        r = adapt(s, boxes=6, max_boxes=CP_BOXES, samples_per_box=4, gamma=args.gamma,
-                  seed=args.seed, fraction=args.fraction, indicator=ind, quiet=True,
+        r = adapt(s, boxes=args.base_4d, max_boxes=CP_BOXES, samples_per_box=4,
+                  gamma=args.gamma, seed=args.seed, fraction=args.fraction_4d, indicator=ind,
+                  quiet=True,
                   options=AdaptOptions(target_radius=CP_RADIUS, split=split))
         sec = time.perf_counter() - t0
         frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, 300)
@@ -220,14 +223,21 @@ def main(argv: list[str] | None = None) -> int:
                     help="how refined boxes choose their dimension (AdaptOptions.split)")
     ap.add_argument("--reference", type=int, default=REFERENCE)
     ap.add_argument("--small", type=int, default=40)
-    ap.add_argument("--base", type=int, default=20)
-    ap.add_argument("--fraction", type=float, default=0.25)
+    ap.add_argument("--base", type=int, default=30,
+                    help="base cells per side of the 2-d cases (benchmarks/README: 30 x 30, "
+                    "55 %% of the box budget, against 20 x 20 and others)")
+    ap.add_argument("--fraction", type=float, default=0.1,
+                    help="share of the boxes bisected per round, 2-d cases")
+    ap.add_argument("--base-4d", type=int, default=6, help="base cells per side, 4-d case")
+    ap.add_argument("--fraction-4d", type=float, default=0.25,
+                    help="share of the boxes bisected per round, 4-d case")
     ap.add_argument("--samples", type=int, default=10)
     ap.add_argument("--gamma", type=float, default=1.05)
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--states-4d", type=int, default=2000)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0],
+                    help="build seeds (sample points); each repeats every case")
     ap.add_argument("--state-seed", type=int, default=2026)
     ap.add_argument("--shrink-target", action=argparse.BooleanOptionalAction, default=True,
                     help="refine the target down to one 70 x 70 box width "
@@ -238,10 +248,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.cases, args.indicators, args.reference, args.small = ["case2"], ["residual"], 18, 10
         args.base, args.samples, args.states, args.steps = 6, 4, 300, 40
+        args.fraction = 0.25
     print(machine())
-    rows = [r for name in args.cases for r in (
-        run_cartpole(args, args.state_seed) if name == "cartpole4d"
-        else run_case(name, args, args.state_seed))]
+    rows = []
+    for seed in args.seeds:
+        args.seed = seed
+        print(f"\nbuild seed {seed}")
+        rows += [{"seed": seed, **r} for name in args.cases for r in (
+            run_cartpole(args, args.state_seed) if name == "cartpole4d"
+            else run_case(name, args, args.state_seed))]
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     print(f"wrote {write_csv(rows, args.out / 'bench_adaptive.csv', list(_fields(rows)))}")
     return 0

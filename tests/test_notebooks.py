@@ -25,7 +25,8 @@ import pytest
 NOTEBOOKS = {p.stem: p for p in sorted((Path(__file__).parent.parent / "notebooks")
                                         .glob("*.ipynb"))}
 CI_PARAMETERS = {
-    "adaptive_study": {"REFERENCE": 12, "BASE": 5, "MAX_BOXES": 48, "SAMPLES": 4, "STATES": 200,
+    "adaptive_study": {"REFERENCE": 12, "BASE": 5, "MAX_BOXES": 48, "FRACTION": 0.25,
+                       "SAMPLES": 4, "STATES": 200,
                        "STEPS": 40, "CARTPOLE_BASE": 3, "CARTPOLE_MAX_BOXES": 700,
                        "CARTPOLE_REFERENCE": [4, 4, 8, 8], "CARTPOLE_SAMPLES": 2,
                        "CARTPOLE_STATES": 150, "CARTPOLE_STEPS": 80},
@@ -39,8 +40,8 @@ CI_PARAMETERS = {
 #: one paper case by another indicator and no cart-pole (adaptive study).
 SECOND_PARAMETERS = {
     "adaptive_study": {"CASES": ["case1_damping_sigma0.1"], "REFERENCE": 14, "BASE": 5,
-                       "MAX_BOXES": 70, "INDICATOR": "residual", "SAMPLES": 3, "STATES": 150,
-                       "STEPS": 30, "CARTPOLE_BASE": 0},
+                       "MAX_BOXES": 70, "FRACTION": 0.25, "INDICATOR": "residual", "SAMPLES": 3,
+                       "STATES": 150, "STEPS": 30, "CARTPOLE_BASE": 0},
     "gamma_study": {"BOXES": 10, "SAMPLES": 2, "SIM_SAMPLES": 2, "STEPS": 30, "FINE": 4,
                     "COARSE": 1},
     "grid_study": {"GRIDS": [9, 12, 16], "SAMPLES": 2, "SIM_SAMPLES": 2, "STEPS": 30,
