@@ -19,9 +19,11 @@ certified rounds' objectives agree to that relative tolerance):
    boxes and of boxes with an image in a split box are built from their (unchanged) sample
    points, every other row is the old one renumbered; the result equals a fresh build of the
    new partition bit for bit;
-5. solve the next round afresh: the solver's own start (for ``"pi"`` value sweeps to a
-   proved transient policy) was measured faster than the last round's policy carried over
-   to the halves of each split box (benchmarks/README.md, "Adaptive partitions").
+5. solve the next round, with ``"pi"`` its value sweeps to a proved transient first policy
+   starting from the last round's values carried over to the halves of each split box
+   (:attr:`AdaptOptions.warm_start`; measured to halve the solves, where the last round's
+   *policy* as the start was slower than a cold start: benchmarks/README.md, "Adaptive
+   partitions").
 
 The indicators, all computed from a certified solution (V, policy, mu) and the true map at
 sample points; on target boxes every indicator is 0 (the local law acts there):
@@ -118,6 +120,10 @@ class AdaptOptions:
         their objectives ``m' V`` differ by at most ``tol`` times the larger one (relative:
         scaling the costs or the measure changes nothing); None (default): refine until
         ``max_boxes``.
+    warm_start
+        With the ``"pi"`` solver, start each round's value sweeps (the search for a transient
+        first policy) from the last round's certified values, each box taking the value of the
+        box it was cut from (default True); False: from 0. The answer is certified either way.
     """
 
     solver: str = "pi"
@@ -131,6 +137,7 @@ class AdaptOptions:
     split: str = "longest"
     split_points: int = 12
     tol: float | None = None
+    warm_start: bool = True
 
 
 @dataclass(frozen=True)
@@ -299,9 +306,10 @@ def adapt(
         "quiet", quiet))
     bar.update(min(tree.n_boxes, limit))
     stop = ""
+    start: np.ndarray | None = None  # the value sweeps' start of the next solve
     try:
         while True:
-            sol, step = _round(run, model, tree, limit, frac, built, len(history))
+            sol, step = _round(run, model, tree, limit, frac, built, len(history), start)
             history.append(step.record)
             if sol.ok or best is None or not best[2].ok:
                 best = (len(history) - 1, model, sol, tree)
@@ -318,6 +326,7 @@ def adapt(
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)
+            start = _carried_values(sol, ref.parent) if o.warm_start else None
     finally:
         bar.close()
     assert best is not None  # the loop ran at least one round
@@ -364,6 +373,7 @@ def _checked(o: AdaptOptions, system: ControlledSystem) -> AdaptOptions:
     check_choice("options.split", o.split, SPLITS)
     check_int("options.split_points", o.split_points, minimum=system.state_dim + 2)
     check_float("options.tol", o.tol, nonnegative=True, allow_none=True)
+    check_bool("options.warm_start", o.warm_start)
     return o
 
 
@@ -374,11 +384,24 @@ def _seed(seed: object) -> int:
     return s
 
 
+def _carried_values(sol: Solution, parent: np.ndarray) -> np.ndarray | None:
+    """The last round's certified values on the new partition: each box takes the value of the
+    box it lies in (``parent``), a former target box 0; None where nothing was certified."""
+    if not sol.ok or sol.V is None:
+        return None
+    V = np.asarray(sol.V, dtype=float)[parent]
+    return np.where(np.isfinite(V), V, 0.0)
+
+
 def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
-           built: tuple[float, int, int], k: int) -> tuple[Solution, _Step]:
-    """Solve ``model``, estimate, and choose the leaves to bisect (none at ``limit``)."""
+           built: tuple[float, int, int], k: int, start: np.ndarray | None = None
+           ) -> tuple[Solution, _Step]:
+    """Solve ``model`` (the value sweeps of ``"pi"``'s transient start from ``start``, where
+    given), estimate, and choose the leaves to bisect (none at ``limit``)."""
     t0 = time.perf_counter()
-    sol = solve(model, run.gamma, run.options.solver)
+    warm: dict[str, Any] = ({} if start is None or run.options.solver != "pi"
+                            else {"start_values": start})
+    sol = solve(model, run.gamma, run.options.solver, **warm)
     t1 = time.perf_counter()
     eta, name = None, ""
     if tree.n_boxes < limit:

@@ -233,11 +233,13 @@ def find_transient_policy(
     vi_iters: int = 500,
     time_limit: float | None = None,
     spectral_iters: int = 500,
+    V0: np.ndarray | None = None,
 ) -> Feasibility:
     """Find a policy with ``rho(gamma P^1_u) < 1`` or prove that none exists.
 
-    ``start``: ``"auto"`` (value iteration from 0, stopped at the first greedy policy proved
-    transient), ``"vi"`` (the same), ``"reach"`` (graph search,
+    ``start``: ``"auto"`` (value iteration from ``V0``, default 0, stopped at the first greedy
+    policy proved transient: a V0 near the optimal values, such as a coarser model's carried
+    over, stops it within a few dozen sweeps), ``"vi"`` (the same), ``"reach"`` (graph search,
     :func:`~lmcontrol.mdp.graph.reach_policy`), ``"spectral"``
     (:func:`~lmcontrol.mdp.spectral.min_spectral_radius` in decision mode) or a restricted
     policy array. At gamma <= 1 the reach policy is tried first (it is transient there).
@@ -254,7 +256,7 @@ def find_transient_policy(
 
     decided = _by_reachability(mdp, gamma)
     if decided is None:
-        decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left)
+        decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left, V0)
     if decided is None:
         decided = _by_spectral_decision(mdp, gamma, spectral_iters, left(), vi_iterations)
     return decided
@@ -275,7 +277,8 @@ def _by_reachability(mdp: RestrictedMDP, gamma: float) -> Feasibility | None:
 
 
 def _by_cheap_starts(mdp: RestrictedMDP, gamma: float, start: str | np.ndarray, vi_iters: int,
-                     left: Callable[[], float | None]) -> tuple[Feasibility | None, int]:
+                     left: Callable[[], float | None], V0: np.ndarray | None = None
+                     ) -> tuple[Feasibility | None, int]:
     """The starts that cost at most a few evaluations, in order: any policy (gamma < 1), the
     given one, the reach policy (gamma <= 1 or asked for), value iteration stopped at a proved
     transient greedy policy (``"auto"``/``"vi"``), a nilpotent policy. Returns the decision
@@ -297,7 +300,7 @@ def _by_cheap_starts(mdp: RestrictedMDP, gamma: float, start: str | np.ndarray, 
     vi_iterations = 0
     if named and start in ("auto", "vi"):
         vi = value_sweeps(mdp, gamma, max_iter=vi_iters, time_limit=left(),
-                          stop_when_transient=True)
+                          stop_when_transient=True, V0=V0)
         vi_iterations = vi.iterations
         if vi.stop is VIStop.INFEASIBLE:
             return Feasibility(Decision.INFEASIBLE, "vi", farkas=vi.farkas,
@@ -432,6 +435,7 @@ def policy_iteration(
     start: str | np.ndarray = "auto",
     vi_iters: int = 500,
     time_limit: float | None = None,
+    V0: np.ndarray | None = None,
 ) -> DPResult:
     """Howard's policy iteration from a transient start (see :func:`find_transient_policy`).
 
@@ -452,12 +456,15 @@ def policy_iteration(
         Value-iteration sweeps allowed to find a transient start.
     time_limit
         Seconds.
+    V0
+        Restricted ``(n,)`` values the transient start's value sweeps begin from (default 0;
+        see :func:`find_transient_policy`).
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
     max_iter = check_max_iter(max_iter)
     feas = find_transient_policy(mdp, gamma, start=start, vi_iters=vi_iters,
-                                 time_limit=time_limit)
+                                 time_limit=time_limit, V0=V0)
     if feas.decision is not Decision.FEASIBLE or feas.evaluation is None:
         return _not_feasible(feas, t0)
     ev = feas.evaluation

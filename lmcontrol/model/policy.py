@@ -1,4 +1,5 @@
-"""The one validator of policies: one control index per box.
+"""The one validator of policies (one control index per box) and of value functions given
+as a start (one real number per box).
 
 A policy is an integer array of control indices into ``model.controls``. On all N boxes it has
 ``-1`` on target boxes (where the LP policy is undefined and a local controller acts); on the n
@@ -14,9 +15,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..validation import as_real_vector
 from .transfer import TransferModel
 
-__all__ = ["full_policy", "restricted_policy"]
+__all__ = ["full_policy", "restricted_policy", "restricted_values"]
 
 
 def full_policy(model: TransferModel, policy: Any, argument: str = "policy", *,
@@ -92,3 +94,18 @@ def restricted_policy(model: TransferModel, policy: Any, argument: str = "policy
     """``policy`` on the non-target boxes: ``(n,)`` int64 in ``0..M-1`` (see
     :func:`full_policy`)."""
     return full_policy(model, policy, argument)[model.nontarget]
+
+
+def restricted_values(model: TransferModel, values: Any, argument: str = "values"
+                      ) -> np.ndarray:
+    """``values``, one real number per box of ``model`` (``(N,)``; entries on target boxes are
+    ignored), on the non-target boxes: ``(n,)`` float, every entry finite."""
+    v = as_real_vector(argument, values)
+    if v.size != model.n_boxes:
+        raise InputError(argument, f"{v.size} values", f"Give one value per box of the model "
+                         f"({model.n_boxes}, target boxes included).", problem="wrong length")
+    out = v[model.nontarget]
+    if not np.all(np.isfinite(out)):
+        raise InputError(argument, "non-finite values", "Give finite values on every "
+                         "non-target box.", problem="not finite")
+    return out

@@ -101,6 +101,9 @@ class Backend(ABC):
     #: options whose value is a policy: :func:`lmcontrol.solve` validates them against the
     #: model and passes the restricted ``(n,)`` policy
     policy_options: tuple[str, ...] = ()
+    #: options whose value is a value function: :func:`lmcontrol.solve` validates them against
+    #: the model (one finite number per box) and passes the restricted ``(n,)`` values
+    value_options: tuple[str, ...] = ()
     #: whether :func:`lmcontrol.solve` hands the backend the normalized chain
     #: (:meth:`~lmcontrol.mdp.RestrictedMDP.normalized`: max G = max m = 1) and scales its
     #: answer back. True for the LP solvers, whose tolerances are absolute; the DP backends,

@@ -13,8 +13,10 @@ normalized copy, :meth:`~lmcontrol.mdp.RestrictedMDP.normalized`).
 Options: ``pi`` -- ``tol`` (1e-11: a box switches only when another control is better by more
 than ``tol |Q|``, relative to the box's own value), ``max_iter`` (1000 improvements),
 ``start`` (``"auto"``, ``"vi"``, ``"reach"``, ``"spectral"`` or a policy array), ``vi_iters``
-(500 sweeps to find a transient start); ``vi`` -- ``tol`` (1e-10), ``max_iter`` (200000
-sweeps), ``check_every`` (50).
+(500 sweeps to find a transient start), ``start_values`` (None: the values, one per box of the
+model, the transient start's value sweeps begin from instead of 0, e.g. a coarser model's
+carried over; only where they start, the answer is certified as any other); ``vi`` -- ``tol``
+(1e-10), ``max_iter`` (200000 sweeps), ``check_every`` (50).
 """
 
 from __future__ import annotations
@@ -97,8 +99,9 @@ class PolicyIterationBackend(_DPBackend):
     description = ("Howard's policy iteration (sparse LU; transient start from value iteration "
                    "or spectral policy iteration); certified optimal without an LP solver")
     policy_options = ("start",)
+    value_options = ("start_values",)
     defaults: dict[str, Any] = {"tol": 1e-11, "max_iter": 1000, "start": "auto",
-                                "vi_iters": 500}
+                                "vi_iters": 500, "start_values": None}
 
     def run(self, mdp: RestrictedMDP, gamma: float, form: str, options: dict[str, Any],
             time_limit: float | None) -> BackendResult:
@@ -110,12 +113,22 @@ class PolicyIterationBackend(_DPBackend):
         elif not (isinstance(start, np.ndarray) and start.shape == (mdp.n,)):
             raise InputError("start", start, "Give a policy array (validated by lmc.solve).")
         t0 = time.perf_counter()
+        values = opts["start_values"]
+        if values is not None and not (isinstance(values, np.ndarray)
+                                       and values.shape == (mdp.n,)):
+            raise InputError("start_values", values, "Give one value per box (validated by "
+                             "lmc.solve).")
         dp = policy_iteration(mdp, gamma, tol=float(opts["tol"]),
                               max_iter=int(opts["max_iter"]), start=start,
-                              vi_iters=int(opts["vi_iters"]), time_limit=time_limit)
+                              vi_iters=int(opts["vi_iters"]), time_limit=time_limit,
+                              V0=values)
         shown = {**opts, "form": form}
         if not isinstance(start, str):
             shown["start"] = "policy array"
+        if values is None:  # the default: recorded as before there was this option
+            del shown["start_values"]
+        else:
+            shown["start_values"] = "value array"
         native = {Status.OPTIMAL: "policy stable",
                   Status.INFEASIBLE: "no transient policy"}.get(dp.status, dp.status.value)
         return _result(mdp, dp, time.perf_counter() - t0 - dp.seconds, shown, native)

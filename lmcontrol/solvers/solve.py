@@ -41,7 +41,7 @@ from ..mdp.iteration import find_transient_policy
 from ..mdp.restricted import RestrictedMDP, restrict
 from ..mdp.spectral import Decision
 from ..mdp.verified import prove_transient
-from ..model.policy import restricted_policy
+from ..model.policy import restricted_policy, restricted_values
 from ..model.transfer import TransferModel
 from ..progress import Heartbeat
 from ..solution import Solution, certificate_status
@@ -174,6 +174,9 @@ def _request(model: Any, gamma: Any, solver: Any, form: Any, options: dict[str, 
     for key in backend.policy_options:
         if opts.get(key) is not None and not isinstance(opts[key], str):
             opts[key] = restricted_policy(model, opts[key], key)
+    for key in backend.value_options:
+        if opts.get(key) is not None:
+            opts[key] = restricted_values(model, opts[key], key)
     return _Request(model, restrict(model), gamma, backend, form, opts, time_limit, tolerances,
                     **flags)
 
@@ -237,7 +240,8 @@ def _version(backend: Backend) -> str:
 
 
 def _recordable(options: dict[str, Any]) -> dict[str, Any]:
-    return {k: ("policy array" if isinstance(v, np.ndarray) else v) for k, v in options.items()}
+    return {k: (("policy array" if np.issubdtype(v.dtype, np.integer) else "value array")
+                if isinstance(v, np.ndarray) else v) for k, v in options.items()}
 
 
 def _join(*parts: str) -> str:
