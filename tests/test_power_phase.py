@@ -88,6 +88,7 @@ def test_a_gapped_chain_is_bracketed_by_the_power_phase_alone(monkeypatch, tol):
     sr = spectral.min_spectral_radius(mdp, tol=tol)
     assert made == [] and sr.iterations == 0 and sr.policy_changes == 0
     assert sr.converged and sr.upper <= (1 + tol) * sr.lower and "min-power" in sr.message
+    assert not sr.hit_time_limit and sr.decided is spectral.Decision.UNKNOWN  # no limit set
     _check_ends(mdp, sr)
     monkeypatch.setattr(spectral, "POWER_MIN", N + 1)
     ref = spectral.min_spectral_radius(mdp, tol=tol)
