@@ -26,7 +26,7 @@ most twice the uniform build and solve of its final number of boxes.
 ``cartpole4d`` is the 4-d cart-pole (Case 1, damping sigma = 0.1; issue 23's target: >= 99.5 %
 attracted with at most 80,000 boxes, found without being told which dimensions matter): one
 adaptive run per indicator and split rule from a 6^4 base (``--base-4d``, ``--fraction-4d``
-0.25) to 80,000 boxes (4 samples a box,
+0.25) to 80,000 boxes (``--samples-4d`` 8 samples a box, for every 4-d partition alike;
 the target refined to the boxes within (1 m, 1 m/s, 0.3 rad, 1 rad/s), where the LQR law acts),
 against uniform 17^4 (83,521 boxes, the square grid closest to 80,000) and the hand-tuned
 10 x 10 x 40 x 40 (160,000); attracted = within that neighbourhood after 300 steps (30 s) and
@@ -139,8 +139,8 @@ def run_cartpole(args, x0_seed):
     rows, usec = [], {}
     for shape in ((17, 17, 17, 17), (10, 10, 40, 40)):
         t0 = time.perf_counter()
-        m = lmc.discretize(s, boxes=shape, samples_per_box=4, seed=args.seed, quiet=True,
-                           target_radius=CP_RADIUS)
+        m = lmc.discretize(s, boxes=shape, samples_per_box=args.samples_4d, seed=args.seed,
+                           quiet=True, target_radius=CP_RADIUS)
         sol = lmc.solve(m, args.gamma, "pi")
         usec[shape] = time.perf_counter() - t0
         frac, cost = attracted_and_cost(s, m, sol, x0, radius, 300)
@@ -149,7 +149,7 @@ def run_cartpole(args, x0_seed):
     equal = rows[0]
     for ind, split in [(i, sp) for i in args.indicators for sp in args.splits]:
         t0 = time.perf_counter()
-        r = adapt(s, boxes=args.base_4d, max_boxes=CP_BOXES, samples_per_box=4,
+        r = adapt(s, boxes=args.base_4d, max_boxes=CP_BOXES, samples_per_box=args.samples_4d,
                   gamma=args.gamma, seed=args.seed, fraction=args.fraction_4d, indicator=ind,
                   quiet=True,
                   options=AdaptOptions(target_radius=CP_RADIUS, split=split))
@@ -229,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fraction", type=float, default=0.1,
                     help="share of the boxes bisected per round, 2-d cases")
     ap.add_argument("--base-4d", type=int, default=6, help="base cells per side, 4-d case")
+    ap.add_argument("--samples-4d", type=int, default=8,
+                    help="sample points per box of every 4-d partition (benchmarks/README: 8 "
+                    "against 4)")
     ap.add_argument("--fraction-4d", type=float, default=0.25,
                     help="share of the boxes bisected per round, 4-d case")
     ap.add_argument("--samples", type=int, default=10)
