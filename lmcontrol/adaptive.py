@@ -256,7 +256,10 @@ def adapt(
     system
         The :class:`~lmcontrol.model.systems.ControlledSystem`.
     boxes
-        Base cells per dimension (an int for all, or one per dimension).
+        Base cells per dimension (an int for all, or one per dimension). The base matters
+        (benchmarks/README.md, "Adaptive partitions"): in 2-d a base fine enough to resolve
+        the swing-up, about half of ``max_boxes``, refined in small steps (``fraction`` 0.1)
+        did best; in 4-d a coarse base, which leaves the indicator room to concentrate.
     max_boxes
         Stop once the partition has this many boxes (the last refinement is cut to fit).
     samples_per_box
