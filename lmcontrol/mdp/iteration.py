@@ -239,7 +239,7 @@ def find_transient_policy(
 
     ``start``: ``"auto"`` (value iteration from ``V0``, default 0, stopped at the first greedy
     policy proved transient: a V0 near the optimal values, such as a coarser model's carried
-    over, stops it within a few dozen sweeps), ``"vi"`` (the same), ``"reach"`` (graph search,
+    over, stops it much sooner), ``"vi"`` (the same), ``"reach"`` (graph search,
     :func:`~lmcontrol.mdp.graph.reach_policy`), ``"spectral"``
     (:func:`~lmcontrol.mdp.spectral.min_spectral_radius` in decision mode) or a restricted
     policy array. At gamma <= 1 the reach policy is tried first (it is transient there).
