@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from problems import dense_dual, pick_gamma, random_model
 
@@ -25,7 +25,11 @@ feasible_gamma = pick_gamma
 # --------------------------------------------------------------------------- agreement
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1), N=st.integers(2, 10), M=st.integers(1, 3))
+@example(seed=90594, N=9, M=2)  # HiGHS's IPM calls this primal infeasible (found by CI)
 def test_direct_highspy_agrees_with_pi_and_dense_lp(seed: int, N: int, M: int) -> None:
+    """Every answer is the dense LP's optimum (scipy's linprog), or, for the interior-point
+    method, a wrong infeasibility claim that lmcontrol refused with its proof of feasibility
+    (the LP is feasible: linprog solved it)."""
     model = random_model(seed, N, M)
     gamma = feasible_gamma(model)
     V_ref, obj_ref = dense_dual(model, gamma)
@@ -36,6 +40,10 @@ def test_direct_highspy_agrees_with_pi_and_dense_lp(seed: int, N: int, M: int) -
     for solver in BACKENDS:
         for form in FORMS:
             sol = lmc.solve(model, gamma, solver, form)
+            if solver == "highspy-ipm" and sol.status == "error":
+                assert "PROVED the LP feasible" in sol.message, sol.message
+                assert "the backend's claim is wrong" in sol.message, sol.message
+                continue
             assert sol.status == "optimal", (solver, form, sol.message)
             assert sol.form == form and sol.options["form"] == form
             assert abs(sol.objective - obj_ref) <= 1e-7 * max(1, abs(obj_ref))
