@@ -389,11 +389,11 @@ def _seed(seed: object) -> int:
 
 def _carried_values(sol: Solution, parent: np.ndarray) -> np.ndarray | None:
     """The last round's certified values on the new partition: each box takes the value of the
-    box it lies in (``parent``), a former target box 0; None where nothing was certified."""
+    box it lies in (``parent``), a former target box 0; None where nothing was certified (a
+    certified V is finite, 0 on the target)."""
     if not sol.ok or sol.V is None:
         return None
-    V = np.asarray(sol.V, dtype=float)[parent]
-    return np.where(np.isfinite(V), V, 0.0)
+    return np.asarray(sol.V, dtype=float)[parent]
 
 
 def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
