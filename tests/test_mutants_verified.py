@@ -471,3 +471,104 @@ def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeyp
     for j in range(2):
         assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
     assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7
+
+
+def _recorded_error(monkeypatch: pytest.MonkeyPatch) -> list:
+    """Records what the honest ``_policy_error`` returns, ``(e, R)``, call by call."""
+    honest = ver._policy_error
+    seen: list = []
+
+    def record(*args):
+        seen.append(honest(*args))
+        return seen[-1]
+
+    monkeypatch.setattr(ver, "_policy_error", record)
+    return seen
+
+
+def test_an_exactly_optimal_policy_keeps_its_own_lower_bound(monkeypatch):
+    """At ``lambda = 1`` the lower end is the proved lower bound of ``V_u`` itself,
+    ``L = max(down(Vp - e), 0)``: ``1 * L`` is exact, so nothing is rounded down once more
+    (``V_upper = up(Vp + e)`` from the same e)."""
+    mdp = _feeding_pair()
+    u = np.zeros(2, dtype=int)
+    for Vp in (np.array([1.0, 2.5]), np.array([1.0 * (1 + 1e-9), 2.5 * (1 - 1e-7)])):
+        seen = _recorded_error(monkeypatch)
+        vb = ver.verify_bound(mdp, 1.0, u, Vp)
+        monkeypatch.undo()
+        assert vb.verified and vb.lam == 1.0 and len(seen) == 1
+        e = seen[0][0]
+        assert np.array_equal(vb.V_lower, np.maximum(np.nextafter(Vp - e, -np.inf), 0.0))
+        assert np.array_equal(vb.V_upper, np.nextafter(Vp + e, np.inf))
+
+
+def test_a_dual_scale_of_one_half_gives_gaps_of_exactly_half_the_upper_ends(monkeypatch):
+    """Any lambda in ``[0, lambda*]`` is a valid dual scale (the reduced costs of
+    ``lambda V_u`` only grow as lambda falls, the costs being >= 0). At ``lambda = 1/2``,
+    ``1 - lambda = 1/2`` is exact, so each gap is ``1/2`` times its upper end rounded up once
+    (no rounding of ``1 - lambda`` itself), and every bound still holds in exact rationals."""
+    monkeypatch.setattr(ver, "_dual_scale", lambda *args: 0.5)
+    for seed in range(3):
+        mdp, B, G, m, Vstar = _problem(seed)
+        u = np.argmin(mdp.G1, axis=0)
+        Vp = _float_value(mdp, u)
+        vb = ver.verify_bound(mdp, GAMMA, u, Vp)
+        assert vb.verified and vb.lam == 0.5
+        assert vb.policy_gap == float(np.nextafter(0.5 * float(np.max(vb.V_upper)), np.inf))
+        high = vb.objective_bounds[1]
+        assert vb.objective_gap == float(np.nextafter(0.5 * high, np.inf))
+        _check_bound(vb, B, G, m, u, Vp, Vstar)
+
+
+def test_a_box_by_box_slack_alone_keeps_each_box_its_own_small_error(monkeypatch):
+    """The box-by-box branch's ``z0 + tau x``, ``tau = max_j short_j / d_j``, with accurate
+    solves: tau is at rounding level, so box 1 keeps its own ~1e-12 error with the scaling of
+    z0 refused (it is where a box's residual is 0; here ``_scaled`` is made to refuse) and
+    ``max_j (R_j / d_j) x`` ~1e-6. Every bound holds in exact rationals."""
+    def low_second(x, rng, Pu):
+        return x * np.array([1.0, 0.16])
+
+    mdp = _feeding_pair()
+    u = np.zeros(2, dtype=int)
+    Vp = np.array([1.0 * (1 + 1e-12), 2.5 * (1 + 1e-6)])
+    adv = Adversary([low_second, accurate], 0).install(monkeypatch)
+    monkeypatch.setattr(ver, "_scaled", lambda res, z0, Rv: np.full(z0.shape, np.inf))
+    vb = ver.verify_bound(mdp, 1.0, u, Vp)
+    # x, one inverse-iteration step (its proof carries d: the box-by-box branch), z0
+    assert vb.verified and adv.calls == 3
+    exact = [Fraction(1), Fraction(5, 2)]
+    for j in range(2):
+        assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
+    assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7
+
+
+def test_a_policy_worse_by_less_than_a_rounding_term_is_not_called_optimal():
+    """Box 0 stops at cost c0 under control 0 (the policy) or spreads over 64 boxes under
+    control 1 at cost c1; the 64 boxes stop (control 1 costs 1 more there). c0 is the float
+    just above ``c1 + mean(g)``: the policy is worse by ``delta``, a fraction of an ulp, far
+    below the enclosure error of a product over 64 entries (~1e-14). The proof must keep that
+    error on the side of the reduced cost's lower bound: ``lambda < 1`` and a policy gap of at
+    least ``delta``, checked in exact rationals."""
+    k = 64
+    rng = np.random.default_rng(3)
+    g = rng.uniform(1.0, 2.0, k)
+    c1 = 0.75
+    t = Fraction(c1) + sum(Fraction(float(v)) for v in g) / k
+    c0 = float(t)
+    if Fraction(c0) <= t:
+        c0 = float(np.nextafter(c0, np.inf))
+    delta = Fraction(c0) - t
+    assert 0 < delta < Fraction(1e-15)
+    n = k + 1
+    P0 = np.zeros((n, n))
+    P1 = np.zeros((n, n))
+    P1[0, 1:] = 1.0 / k  # exact: 2^-6
+    G = np.vstack([np.r_[c0, g], np.r_[c1, g + 1.0]])
+    mdp = RestrictedMDP.from_arrays([P0, P1], G, np.ones(n))
+    u = np.zeros(n, dtype=int)
+    Vp = G[0].copy()  # V_u exactly: every box of the policy stops
+    vb = ver.verify_bound(mdp, 1.0, u, Vp)
+    assert vb.verified
+    assert vb.lam < 1.0
+    assert Fraction(vb.policy_gap) >= delta and Fraction(vb.objective_gap) >= delta
+    assert Fraction(float(vb.V_lower[0])) <= t  # V*_0 = c1 + mean(g)
