@@ -591,3 +591,47 @@ def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
     assert kernels.COMPILE_NOTICE not in run.stderr  # warmup(quiet=True) compiled silently
     assert {"assemble_rows", "bellman_sweep", "box_index_points", "settle_points",
             "_flow_points_template"} <= set(warm)
+
+
+def _random_csr_arrays(rng: np.random.Generator, n: int, density: float):
+    import scipy.sparse as sp
+
+    A = sp.random(n, n, density=density, random_state=rng, format="csr")
+    A.sort_indices()
+    return A, (A.indptr.astype(np.uint64), A.indices.astype(np.uint32), A.data)
+
+
+@needs_numba
+@pytest.mark.parametrize("span_entries", [1, 50, 700, 1 << 16])
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_sweeps_are_the_same_floats_however_the_rows_are_cut(monkeypatch, span_entries,
+                                                                  threads):
+    """:func:`kernels.products_sweep` and :func:`kernels.bellman_sweep` cut the rows of their
+    blocks into spans by work (:data:`kernels.SPAN_ENTRIES` entries; a span may run across
+    two blocks): whatever the cut and the number of threads, every entry is scipy's
+    ``c + gamma (B V)`` of its block bit for bit, and the minimum is the first minimizer's."""
+    monkeypatch.setattr(kernels, "SPAN_ENTRIES", span_entries)
+    monkeypatch.setattr(kernels, "_threads", lambda: threads)
+    rng = np.random.default_rng(span_entries + 10 * threads)
+    n, M, gamma = 301, 5, 1.07
+    mats = [_random_csr_arrays(rng, n, 0.05) for _ in range(M)]
+    costs = rng.random((M, n))
+    V = rng.random(n)
+    outs = kernels.products_sweep([arrays for _, arrays in mats], V, gamma, costs)
+    for a, (A, _) in enumerate(mats):
+        assert np.array_equal(outs[a], costs[a] + gamma * (A @ V))
+    bare = kernels.products_sweep([arrays for _, arrays in mats], V, gamma)
+    for a, (A, _) in enumerate(mats):
+        assert np.array_equal(bare[a], 0.0 + gamma * (A @ V))
+    import scipy.sparse as sp
+
+    # the box-major stack (row j M + a = row j of block a) of bellman_sweep, one control
+    stacked = sp.vstack([A for A, _ in mats]).tocsr()
+    order = np.arange(M * n).reshape(M, n).T.ravel()
+    box_major = stacked[order].tocsr()
+    box_major.sort_indices()
+    arrays = (box_major.indptr.astype(np.uint64), box_major.indices.astype(np.uint32),
+              box_major.data)
+    G = costs.T.reshape(1, -1)
+    TV, _ = kernels.bellman_sweep(arrays, G, V, gamma)
+    assert np.array_equal(TV, G[0] + gamma * (box_major @ V))

@@ -268,6 +268,10 @@ os.register_at_fork(after_in_child=lambda: _POOL.__setitem__(0, None))
 #: and the Bellman sweep (fewer are not worth a thread).
 _SPAN_POINTS = 4096
 _SPAN_BOXES = 64
+#: The least stored entries a thread's span of a sweep reads (:func:`bellman_sweep`,
+#: :func:`products_sweep`): a span is a few microseconds of work per thousand entries, and a
+#: hand-off to the pool costs tens of microseconds (benchmarks/bench_sweeps.py).
+SPAN_ENTRIES = 1 << 16
 #: Spans of rows per thread of the pool (a few: a thread slowed down by other work hands the
 #: rest to the others).
 _SPANS_PER_THREAD = 4
@@ -494,8 +498,17 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), _ro(G1), _ro(V),
             float(gamma))
     _rows_in_threads(_numba().bellman_sweep, lambda j0, j1: (*args, j0, j1, TV, u), n,
-                     _SPAN_BOXES)
+                     _sweep_span(n, int(indptr[-1]) if indptr.size else 0))
     return TV, u
+
+
+def _sweep_span(rows: int, entries: int) -> int:
+    """The least rows of a thread's span of a sweep over ``rows`` rows that store ``entries``
+    in all: the rows cut into ``entries // SPAN_ENTRIES`` equal spans (at least one: a sweep
+    of fewer entries runs on the calling thread alone), of at least :data:`_SPAN_BOXES`
+    rows."""
+    spans = max(1, entries // SPAN_ENTRIES)
+    return max(_SPAN_BOXES, -(-rows // spans))
 
 
 def products_sweep(blocks: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], V: np.ndarray,
@@ -521,28 +534,38 @@ def products_sweep(blocks: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], 
                 float(gamma))
         parts.append(lambda j0, j1, args=args, TV=TV, u=u: (*args, j0, j1, TV, u))
         outs.append(TV)
-    _parts_in_threads(kernel, parts, N, _SPAN_BOXES)
+    entries = sum(int(indptr[-1]) for indptr, _, _ in blocks if indptr.size)
+    _parts_in_threads(kernel, parts, N, _sweep_span(N * len(blocks), entries))
     return outs
 
 
 def _parts_in_threads(kernel: Any, parts: Sequence[Callable[[int, int], tuple[Any, ...]]],
                       n: int, step: int) -> None:
-    """``kernel(*part(r0, r1))`` over ``0..n-1`` of every part, the spans of all parts run by
-    one pool of threads (as :func:`_rows_in_threads` runs one part's); each part's calls are
-    on disjoint rows, so each part's result is that of one call on all its rows, bit for bit.
+    """``kernel(*part(r0, r1))`` over ``0..n-1`` of every part, the rows of all parts one
+    after the other cut into spans of at least ``step`` rows (as :func:`_rows_in_threads`
+    cuts one part's; a span may cover the end of one part and the start of the next) and run
+    by one pool of threads, or here where one span holds them all; each part's calls are on
+    disjoint rows, so each part's result is that of one call on all its rows, bit for bit.
     """
     if n <= 0 or not parts:
         return
     _numba().ensure_compiled(kernel, parts[0](0, n))
     threads = _threads()
-    share = -((n * len(parts)) // -(threads * _SPANS_PER_THREAD))
+    total = n * len(parts)
+    share = -(total // -(threads * _SPANS_PER_THREAD))
     per = max(step, -(share // -step) * step)
-    tasks = [(part, r, min(r + per, n)) for part in parts for r in range(0, n, per)]
-    if threads == 1 or len(tasks) <= 1:
+
+    def span(lo: int) -> None:
+        hi = min(lo + per, total)
+        for k in range(lo // n, (hi - 1) // n + 1):
+            kernel(*parts[k](max(lo, k * n) - k * n, min(hi, (k + 1) * n) - k * n))
+
+    starts = range(0, total, per)
+    if threads == 1 or len(starts) <= 1:
         for part in parts:
             kernel(*part(0, n))
         return
-    list(_pool(threads).map(lambda t: kernel(*t[0](t[1], t[2])), tasks))
+    list(_pool(threads).map(span, starts))
 
 
 def add_transposed(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray,
