@@ -25,6 +25,7 @@ SCRIPTS = {
     "cartpole4d.py": ("cartpole4d_damping.csv",),
     "bench_dask.py": ("bench_dask.csv",),
     "bench_gamma.py": ("bench_gamma.csv",),
+    "bench_sweeps.py": ("bench_sweeps.csv",),
 }
 
 

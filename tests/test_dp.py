@@ -341,3 +341,41 @@ def test_a_rough_krylov_evaluation_of_a_transient_policy_is_redone_by_the_m_matr
     ev = it._evaluate_transient(mdp, sr.policy, gamma)
     assert ev.transient and calls == ["auto", "mlu"]
     assert ev.solver == "mlu"
+
+
+# ------------------------------------------------------------ the transient start's probes
+def test_value_sweeps_stop_at_the_first_probe_whose_greedy_policy_is_transient(monkeypatch):
+    """``stop_when_transient`` evaluates the greedy policy at the sweeps of ``probe_sweeps``
+    (25, 50, ..., 125, then a quarter more each time): on the pendulum (Case 2, 12 x 12) the
+    stop is at such a sweep, its policy is transient (``rho(gamma P^1_u) < 1`` by numpy's
+    dense eigenvalues), every earlier probe's greedy policy (value iteration redone densely
+    here) is not, and the test on V_k alone would have stopped later."""
+    import itertools
+
+    from lmcontrol.mdp import iteration
+
+    system = lmc.systems.cart_pendulum(noise="erasure", p=0.85)
+    model = lmc.discretize(system, boxes=(12, 12), samples_per_box=4, seed=0, quiet=True)
+    mdp = restrict(model)
+    gamma = 1.05
+    probes = list(itertools.islice(iteration.probe_sweeps(), 30))
+    assert probes[:7] == [25, 50, 75, 100, 125, 156, 195]
+    vi = iteration.value_sweeps(mdp, gamma, max_iter=2000, stop_when_transient=True)
+    assert vi.stop is iteration.VIStop.TRANSIENT and vi.iterations in probes
+    assert "evaluation" in vi.message
+    P1, G1, _ = restricted_dense(model)
+
+    def rho(u):
+        B = gamma * np.stack([P1[a][j] for j, a in enumerate(u)])
+        return float(np.max(np.abs(np.linalg.eigvals(B))))
+
+    assert rho(vi.policy) < 1.0
+    V = np.zeros(G1.shape[1])
+    for k in range(1, vi.iterations):
+        Q = G1 + gamma * np.stack([Pa @ V for Pa in P1])
+        if k in probes:
+            assert rho(np.argmin(Q, axis=0)) >= 1.0, k
+        V = Q.min(axis=0)
+    monkeypatch.setattr(iteration, "probe_sweeps", lambda: itertools.count(10**9))
+    alone = iteration.value_sweeps(mdp, gamma, max_iter=2000, stop_when_transient=True)
+    assert alone.iterations > vi.iterations and "evaluation" not in alone.message

@@ -5,6 +5,11 @@ The golden digests (tests/data/identity_golden.json) were recorded from the code
 (issue 19 landed, before the house refactors), on this project's machine kind; any refactor
 that changes one of them changed behaviour. Regenerate them only for an intended change of
 output, and say why in the commit.
+
+Re-recorded since: the two solution digests in the tenth session, when the search for a
+transient first policy began to evaluate value iteration's greedy policy (issue 23): every
+array of the file (V, mu, theta, policy, the certificate's) is the same, only the solve's
+record of its work (``vi_iterations``, ``policy_changes``, ``iterations``) changed.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ is checked by :func:`lmcontrol.mdp.farkas.check_farkas`.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any, TypedDict
@@ -31,6 +31,7 @@ from ..validation import check_count, check_gamma, check_max_iter
 from .evaluate import Evaluation, evaluate
 from .farkas import FarkasCertificate, check_farkas, repair_farkas
 from .graph import nilpotent_policy, reach_policy, unreachable_boxes, unreachable_message
+from .linsolve import use_krylov
 from .restricted import RestrictedMDP
 from .spectral import Decision, best_lower_bound, min_spectral_radius
 from .twins import dominated
@@ -123,8 +124,13 @@ def value_sweeps(
     as ``DIVERGING``.
 
     With ``stop_when_transient``, stop at the first k where the greedy policy u of ``V_k``
-    satisfies ``V_{k+1} - V_k < G_u`` with ``V_k > 0`` (then ``gamma P_u V_k < V_k``, which
-    proves ``rho(gamma P_u) < 1``).
+    is proved transient: ``V_{k+1} - V_k < G_u`` with ``V_k > 0`` (then ``gamma P_u V_k <
+    V_k``, which proves ``rho(gamma P_u) < 1``), tested at every sweep, or, on a chain whose
+    evaluation is one sparse LU (below :data:`~lmcontrol.mdp.linsolve.ITERATIVE_MIN` boxes),
+    its evaluation (:func:`~lmcontrol.mdp.evaluate.evaluate`, kept by the chain for its
+    caller) at the sweeps of :func:`probe_sweeps`: the greedy policy is often transient long
+    before ``V_k`` proves it. (Above that size a policy that is not transient costs BiCGSTAB
+    its whole budget before the LU: benchmarks/bench_sweeps.py.)
     """
     t0 = time.perf_counter()
     gamma = check_gamma(gamma)
@@ -136,6 +142,8 @@ def value_sweeps(
     last_check = float("inf")
     growing = 0
     k = 0
+    probes = probe_sweeps()
+    probe = next(probes) if stop_when_transient and not use_krylov(n) else -1
     while k < max_iter:
         u, TV = mdp.bellman(V, gamma)
         d = TV - V
@@ -147,6 +155,11 @@ def value_sweeps(
         scale = float(np.max(np.abs(TV))) if n else 0.0
         if stop_when_transient and k > 1 and np.all(d < mdp.cost(u)) and V.min() > 0:
             return VIResult(VIStop.TRANSIENT, V, u, k, delta)
+        if k == probe:
+            probe = next(probes)
+            if evaluate(mdp, u, gamma, V0=V).transient:
+                return VIResult(VIStop.TRANSIENT, V, u, k, delta,
+                                message="the greedy policy's evaluation proves it transient")
         V = TV
         if delta <= tol * scale:
             return VIResult(VIStop.CONVERGED, V, u, k, delta)
@@ -223,6 +236,22 @@ class _SpectralFields(TypedDict):
     vi_iterations: int
     spectral_iterations: int
     rho_bracket: tuple[float, float]
+
+
+#: The first sweeps at which :func:`value_sweeps` evaluates its greedy policy
+#: (``stop_when_transient``), then a quarter more sweeps each time.
+PROBE_FIRST = 25
+
+
+def probe_sweeps() -> Iterator[int]:
+    """The sweeps k at which :func:`value_sweeps` evaluates its greedy policy: every
+    :data:`PROBE_FIRST` sweeps up to ``5 PROBE_FIRST``, then a quarter more each time (25, 50,
+    ..., 125, 156, 195, ...): the evaluations cost a bounded share of the sweeps, and a
+    transient greedy policy is found at most a quarter of the sweeps late."""
+    k = 0
+    while True:
+        k = k + PROBE_FIRST if k < 5 * PROBE_FIRST else k + k // 4
+        yield k
 
 
 def find_transient_policy(
