@@ -530,3 +530,46 @@ def test_a_refined_model_equals_a_fresh_build_of_its_partition(exit):
         t, model = r.partition, got.model
     with pytest.raises(InputError, match="another partition"):
         refine_model(lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True), s, r)
+
+
+@pytest.mark.skipif(not lmc.kernels.NUMBA_AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit):
+    """:func:`lmcontrol.lmc.kernels.tree_leaf` (the descent of :meth:`TreePartition.index`,
+    compiled, from 4,096 points on) against the numpy descent it replaces, on 2-d and 3-d
+    trees with periodic seams: points inside, beyond every bound, on the split faces, on the
+    wrap seam (just below the lower bound of a periodic coordinate), and not finite."""
+    lmc.kernels._numba()  # the compiled path runs once numba is imported
+    calls = []
+    real = lmc.kernels.tree_leaf
+
+    def counted(*args):
+        out = real(*args)
+        calls.append(out is not None)
+        return out
+
+    for t in (random_tree(1), random_tree(9, rounds=6, base=(3, 4, 2),
+                                         periodic=(False, True, False))):
+        rng = np.random.default_rng(3)
+        dom = t.domain
+        pts = dom.lower - 0.6 * dom.span + rng.random((20_000, t.dim)) * 2.2 * dom.span
+        lo, hi = t.bounds()
+        faces = np.vstack([lo, hi, t.centers()])
+        seam = t.centers()
+        per = np.flatnonzero(dom.periodic)
+        seam[:, per] = np.nextafter(dom.lower[per], -np.inf)
+        bad = np.full((4, t.dim), 0.0)
+        bad[0, 0], bad[1, -1], bad[2, 0], bad[3] = np.nan, np.inf, -np.inf, np.nan
+        pts = np.vstack([pts, faces, seam, bad])
+        monkeypatch.setattr(lmc.kernels, "tree_leaf", counted)
+        got = t.index(pts, exit=exit)
+        monkeypatch.setattr(lmc.kernels, "tree_leaf", lambda *args: None)
+        want = t.index(pts, exit=exit)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(got, want)
+        assert np.all(got[-4:] == -1)
+        if exit == "saturate":
+            assert np.all(got[:-4] >= 0)
+        else:
+            assert np.sum(got[:-4] == -1) > 1000  # the points beyond the non-periodic bounds
+    assert calls == [True, True]

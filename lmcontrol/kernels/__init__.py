@@ -463,6 +463,27 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
     return code
 
 
+def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,
+              split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray
+              ) -> np.ndarray | None:
+    """The box of each row of ``points`` in a
+    :class:`~lmcontrol.model.partition.TreePartition` from its base cell ``start`` (-1 where
+    none: -1): the tree's descent, its coordinates settled as it settles them, compiled and bit
+    for bit; None when the compiled path is not worth it or not available (the caller
+    descends in numpy)."""
+    if not _pays(points.shape[0]):
+        return None
+    pts = _ro(points)
+    first = _ro(start, np.int64)
+    box = (_ro(domain.lower), _ro(domain.upper), _ro(domain.span), _ro(domain.periodic, bool))
+    tree = (_ro(split_dim, np.int64), _ro(split_value), _ro(child, np.int64),
+            _ro(node_leaf, np.int64))
+    out = np.empty(pts.shape[0], dtype=np.int64)
+    _rows_in_threads(_numba().tree_leaf_points, lambda r0, r1: (
+        pts[r0:r1], first[r0:r1], *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
+    return out
+
+
 def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:
     """:meth:`BoxGrid.index` of ``(n, q)`` finite-or-not points, compiled and bit for bit; None
     when the compiled path is not worth it or not available (the caller uses numpy)."""

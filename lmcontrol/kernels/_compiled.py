@@ -355,6 +355,33 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
 
 
 @nb.njit(**_KERNEL)
+def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
+                     upper: np.ndarray, span: np.ndarray, periodic: np.ndarray,
+                     split_dim: np.ndarray, split_value: np.ndarray, child: np.ndarray,
+                     node_leaf: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """:meth:`TreePartition.index` of the rows of ``points`` (n, q) from their base cells
+    ``start`` (-1: none) into ``out``: the descent of ``TreePartition._descend``, each
+    coordinate settled as ``TreePartition._settled`` settles it (numpy's wrap,
+    :func:`_pymod`, and a periodic coordinate that rounds to the upper bound taken as the
+    lower one), one comparison ``>= split_value`` per level, then the leaf's box."""
+    n = points.shape[0]
+    for k in range(n):
+        node = start[k]
+        if node < 0:
+            out[k] = -1
+            continue
+        while split_dim[node] >= 0:
+            d = split_dim[node]
+            v = points[k, d]
+            if periodic[d]:
+                v = lower[d] + _pymod(v - lower[d], span[d])
+                if v >= upper[d]:
+                    v = lower[d]
+            node = child[node] + (1 if v >= split_value[node] else 0)
+        out[k] = node_leaf[node]
+
+
+@nb.njit(**_KERNEL)
 def settle_points(points: np.ndarray, lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
                   periodic: np.ndarray, saturate: bool,
                   code: np.ndarray) -> None:  # pragma: no cover - compiled

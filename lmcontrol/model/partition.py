@@ -398,6 +398,12 @@ class TreePartition:
         node = self.base.index(pts, exit=exit)  # checks the shape; the cells are nodes 0..
         if self.is_uniform:
             return node
+        from .. import kernels
+
+        fast = kernels.tree_leaf(pts, node, self.domain, self.split_dim, self.split_value,
+                                 self.child, self._node_leaf)  # the same descent, compiled
+        if fast is not None:
+            return fast
         inside = node >= 0
         act = np.flatnonzero(inside)
         act = act[self.split_dim[node[act]] >= 0]

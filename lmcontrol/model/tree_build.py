@@ -443,9 +443,8 @@ def _compiled_images(system: ControlledSystem, partition: Any, points: np.ndarra
         if isinstance(e, NumbaError):
             raise _not_compilable(system, e) from e
         raise
-    ok = np.all(np.isfinite(y), axis=1)
-    if not ok.all():
-        k = int(np.argmin(ok))
+    if not np.isfinite(y).all():  # (one pass over the flat array; rows only to report)
+        k = int(np.argmin(np.all(np.isfinite(y), axis=1)))
         l, box = divmod(k, n * S)
         raise _nonfinite("image", y[k], a, int(noise_idx[l]), first + lo + box // S, xis[l],
                          partition)
