@@ -16,9 +16,11 @@ certified rounds' objectives agree to that relative tolerance):
    the dimension in which the pointwise Bellman value varies most (:func:`split_dims`), and the
    target boxes that are wider than the target neighbourhood where one is given;
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
-   boxes and of boxes with an image in a split box are built from their (unchanged) sample
-   points, every other row is the old one renumbered; the result equals a fresh build of the
-   new partition bit for bit;
+   boxes are built from their sample points; with the images tracked
+   (:attr:`AdaptOptions.track_images`) only the images that landed in a split box are mapped
+   and located again and the rows they change assembled, else every row with mass in a split
+   box is built again from its (unchanged) sample points; every other row is the old one
+   renumbered, and the result equals a fresh build of the new partition bit for bit;
 5. solve the next round, with ``"pi"`` its value sweeps to a proved transient first policy
    starting from the last round's values carried over to the halves of each split box
    (:attr:`AdaptOptions.warm_start`; measured to halve the solves, where the last round's
@@ -61,7 +63,12 @@ from .errors import InputError
 from .model.partition import MAX_DEPTH, TreePartition
 from .model.systems.base import ControlledSystem
 from .model.transfer import TransferModel
-from .model.tree_build import discretize_partition, point_boxes, refine_model
+from .model.tree_build import (
+    discretize_partition,
+    discretize_tracked,
+    point_boxes,
+    refine_model,
+)
 from .progress import progress
 from .simulate import simulate
 from .solution import Solution
@@ -77,7 +84,7 @@ from .validation import (
 )
 
 __all__ = ["adapt", "AdaptOptions", "AdaptRound", "AdaptResult", "INDICATORS",
-           "DEFAULT_INDICATOR", "indicator", "SPLITS", "split_dims"]
+           "DEFAULT_INDICATOR", "indicator", "SPLITS", "split_dims", "TRACK_IMAGES_BYTES"]
 
 #: The a-posteriori indicators :func:`adapt` can refine by.
 INDICATORS = ("residual", "spread", "measure", "failures")
@@ -88,6 +95,9 @@ DEFAULT_INDICATOR = "measure"
 SPLITS = ("longest", "value")
 #: Points x (times noise values) evaluated at once by the point-wise indicators.
 _CHUNK_POINTS = 1 << 18
+#: The most memory :attr:`AdaptOptions.track_images` keeps for the images of ``max_boxes``
+#: boxes (beyond it the rows with mass in a split box are rebuilt whole).
+TRACK_IMAGES_BYTES = 1 << 30
 
 
 @dataclass(frozen=True)
@@ -124,6 +134,13 @@ class AdaptOptions:
         With the ``"pi"`` solver, start each round's value sweeps (the search for a transient
         first policy) from the last round's certified values, each box taking the value of the
         box it was cut from (default True); False: from 0. The answer is certified either way.
+    track_images
+        Keep the box of every sample's image (4 bytes each: ``M L S`` per box) so that a
+        refinement maps and locates again only the images that landed in a split box, not
+        every row with mass there (:func:`~lmcontrol.model.tree_build.refine_model`; the same
+        model either way). Default True; it is off with a Dask client (whose workers build
+        the rows) and where the images of ``max_boxes`` boxes would take more than
+        :data:`TRACK_IMAGES_BYTES`.
     """
 
     solver: str = "pi"
@@ -138,6 +155,7 @@ class AdaptOptions:
     split_points: int = 12
     tol: float | None = None
     warm_start: bool = True
+    track_images: bool = True
 
 
 @dataclass(frozen=True)
@@ -160,8 +178,10 @@ class AdaptRound:
     refined
         Boxes bisected after this round.
     rebuilt, reused
-        Rows of this round's model built from sample points and rows reused from the previous
-        model (all rows are built in round 0).
+        Boxes of this round's model whose rows were built from sample points or, with the
+        images tracked, assembled again from re-located images (the halves of split boxes and
+        the boxes with an image in a split box), and boxes whose rows were reused from the
+        previous model (all rows are built in round 0).
     seconds
         ``build``, ``solve``, ``indicator`` and ``total`` wall seconds of the round.
     """
@@ -299,9 +319,18 @@ def adapt(
     t0 = time.perf_counter()
     tree = TreePartition.uniform(system.domain, boxes)
     limit = check_int("max_boxes", max_boxes, minimum=2)
-    model = discretize_partition(system, tree, run.samples, run.seed, sampling=o.sampling,
-                                 exit=o.exit, target_radius=o.target_radius, engine=o.engine,
-                                 quiet=True, client=client)
+    images: np.ndarray | None = None
+    if o.track_images and client is None and (
+            4 * limit * system.n_controls * system.noise.n_values * run.samples
+            <= TRACK_IMAGES_BYTES):
+        model, images = discretize_tracked(system, tree, run.samples, run.seed,
+                                           sampling=o.sampling, exit=o.exit,
+                                           target_radius=o.target_radius, engine=o.engine,
+                                           quiet=True)
+    else:
+        model = discretize_partition(system, tree, run.samples, run.seed, sampling=o.sampling,
+                                     exit=o.exit, target_radius=o.target_radius,
+                                     engine=o.engine, quiet=True, client=client)
     built = (time.perf_counter() - t0, tree.n_boxes, 0)
     history: list[AdaptRound] = []
     best: tuple[int, TransferModel, Solution, TreePartition] | None = None
@@ -325,7 +354,8 @@ def adapt(
             t0 = time.perf_counter()
             ref = tree.refine(step.leaves, step.dims)
             rb = refine_model(model, system, ref, target_radius=o.target_radius,
-                              engine=o.engine, quiet=True, client=client)
+                              engine=o.engine, quiet=True, client=client, images=images)
+            images = rb.images
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)
@@ -377,6 +407,7 @@ def _checked(o: AdaptOptions, system: ControlledSystem) -> AdaptOptions:
     check_int("options.split_points", o.split_points, minimum=system.state_dim + 2)
     check_float("options.tol", o.tol, nonnegative=True, allow_none=True)
     check_bool("options.warm_start", o.warm_start)
+    check_bool("options.track_images", o.track_images)
     return o
 
 

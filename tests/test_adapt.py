@@ -53,6 +53,23 @@ def test_the_rebuilt_model_equals_a_fresh_build_of_its_partition(run):
     assert sum(h.reused for h in run.history) > 0  # rows were reused, not all rebuilt
 
 
+def test_tracked_images_change_the_work_and_not_the_answer(run, monkeypatch):
+    """The default run tracks its images (:attr:`AdaptOptions.track_images`); without them,
+    or above the memory budget (:data:`lmcontrol.adaptive.TRACK_IMAGES_BYTES`), every row with
+    mass in a split box is built again: the same partitions, models, solutions and history."""
+    from lmcontrol import adaptive
+
+    plain = adapt(case2(), seed=4, **KW, options=AdaptOptions(track_images=False))
+    monkeypatch.setattr(adaptive, "TRACK_IMAGES_BYTES", 0)
+    over = adapt(case2(), seed=4, **KW)
+    for other in (plain, over):
+        assert other.partition == run.partition and other.model.digest == run.model.digest
+        np.testing.assert_equal(no_time(other), no_time(run))
+        np.testing.assert_array_equal(other.solution.V, run.solution.V)
+    with pytest.raises(InputError, match="track_images"):
+        adapt(case2(), seed=4, **KW, options=AdaptOptions(track_images=1))
+
+
 def test_every_round_is_certified_and_the_history_says_what_happened(run):
     h = run.history
     assert h[0].boxes == 100 and h[0].rebuilt == 100 and h[0].reused == 0

@@ -635,3 +635,27 @@ def test_the_sweeps_are_the_same_floats_however_the_rows_are_cut(monkeypatch, sp
     G = costs.T.reshape(1, -1)
     TV, _ = kernels.bellman_sweep(arrays, G, V, gamma)
     assert np.array_equal(TV, G[0] + gamma * (box_major @ V))
+
+
+@pytest.mark.parametrize("compiled", [True, False] if kernels.NUMBA_AVAILABLE else [False])
+def test_renumbered_images_mark_the_split_boxes(monkeypatch, compiled):
+    """:func:`kernels.renumber_rows` (the tracked images of a refinement): each entry of the
+    chosen rows is ``o2n`` of it, -1 stays -1, and an entry in a split box (``o2n < 0``)
+    becomes -2; compiled (in spans of rows) and numpy alike, against a loop written here."""
+    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", compiled)
+    monkeypatch.setattr(kernels, "SPAN_ENTRIES", 64)  # several spans
+    rng = np.random.default_rng(4)
+    N, K = 300, 40
+    images = rng.integers(-1, N, (N, K)).astype(np.int32)
+    split = rng.random(N) < 0.2
+    o2n = np.where(split, -1, np.cumsum(~split) - 1)
+    rows = np.sort(rng.choice(np.flatnonzero(~split), 150, replace=False))
+    got = kernels.renumber_rows(images, rows, o2n)
+    want = np.empty((rows.size, K), dtype=np.int32)
+    for r, src in enumerate(rows):
+        for c in range(K):
+            v = images[src, c]
+            want[r, c] = -1 if v < 0 else (o2n[v] if o2n[v] >= 0 else -2)
+    assert got.dtype == np.int32
+    np.testing.assert_array_equal(got, want)
+    assert (got == -2).any() and (got == -1).any()

@@ -532,6 +532,39 @@ def test_a_refined_model_equals_a_fresh_build_of_its_partition(exit):
         refine_model(lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True), s, r)
 
 
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("system, exit", [(case2, "saturate"), (case2, "exit"),
+                                          (case1, "saturate")])
+def test_a_rebuild_from_tracked_images_equals_a_fresh_build(engine, system, exit):
+    """With the images tracked (:func:`discretize_tracked`), :func:`refine_model` maps again
+    only the images that landed in a split box (Case 2's erased input once for every control,
+    Case 1's every noise value under its own control): over three refinements the model is a
+    fresh build of the new partition bit for bit, its tracked images those of a fresh tracked
+    build, and it is the model of the rebuild without them."""
+    from lmcontrol.model.tree_build import discretize_tracked
+
+    s = system()
+    t = refined_case2_tree(s)
+    kw = {"exit": exit, "engine": engine, "quiet": True}
+    tracked = discretize_tracked(s, t, 4, 2, **kw)
+    assert_same_model(tracked.model, discretize_partition(s, t, 4, 2, **kw))
+    model, images = tracked
+    assert images.shape == (t.n_boxes, s.n_controls, s.noise.n_values, 4)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        r = t.refine(np.sort(rng.choice(t.n_boxes, 25, replace=False)), rng.integers(0, 2, 25))
+        got = refine_model(model, s, r, quiet=True, images=images)
+        fresh = discretize_tracked(s, r.partition, 4, 2, **kw)
+        assert_same_model(got.model, fresh.model)
+        assert got.model.digest == fresh.model.digest
+        np.testing.assert_array_equal(got.images, fresh.images)
+        assert_same_model(got.model, refine_model(model, s, r, quiet=True).model)
+        assert 0 < got.reused and got.reused + got.rebuilt.size == r.partition.n_boxes
+        t, model, images = r.partition, got.model, got.images
+    with pytest.raises(InputError, match="another model's images"):
+        refine_model(model, s, t.refine([0], 0), images=images[1:])
+
+
 @pytest.mark.skipif(not lmc.kernels.NUMBA_AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("exit", ["saturate", "exit"])
 def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit):

@@ -64,7 +64,8 @@ from .ulam_block import (
     resolve_engine,
 )
 
-__all__ = ["discretize_partition", "partition_block", "refine_model", "Rebuild", "point_boxes"]
+__all__ = ["discretize_partition", "discretize_tracked", "Tracked", "partition_block",
+           "refine_model", "Rebuild", "point_boxes"]
 
 Rows = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -110,18 +111,49 @@ def discretize_partition(
     """
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              chunk_samples, check_bool("quiet", quiet)), engine)
-    first = partition.sample_points(plan.options.samples, sampling, plan.options.seed,
+    return _discretize(plan, target, target_radius, measure, client, False)[0]
+
+
+class Tracked(NamedTuple):
+    """What :func:`discretize_tracked` returns: the model and the box of every sample's
+    image, ``(N, M, L, S)`` int32 (-1 where ``exit="exit"`` loses it)."""
+
+    model: TransferModel
+    images: np.ndarray
+
+
+def discretize_tracked(system: ControlledSystem, partition: TreePartition,
+                       samples_per_box: int = 10, seed: int | None = 0, *,
+                       sampling: str = "random", exit: str = "saturate",
+                       target_radius: float | Sequence[float] | np.ndarray | None = None,
+                       engine: str = "auto", quiet: bool = False) -> Tracked:
+    """:func:`discretize_partition` (here, without a client) that also keeps where every
+    sample's image landed, so that :func:`refine_model` locates again only the images in
+    boxes it splits. Memory: 4 bytes per image, ``N M L S`` in all."""
+    plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
+                                             CHUNK_SAMPLES, check_bool("quiet", quiet)), engine)
+    model, images = _discretize(plan, None, target_radius, "lebesgue", None, True)
+    assert images is not None
+    return Tracked(model, images)
+
+
+def _discretize(plan: _Plan, target: np.ndarray | None, target_radius: Any,
+                measure: str | np.ndarray, client: Any, keep_images: bool
+                ) -> tuple[TransferModel, np.ndarray | None]:
+    """The build of :func:`discretize_partition`, and the images where kept."""
+    system, partition, o = plan.system, plan.partition, plan.options
+    first = partition.sample_points(o.samples, o.sampling, o.seed,
                                     boxes=(0, min(partition.n_boxes, 64)))
-    _check_control_free(plan.system, _as_grid(partition), first, exit)
+    _check_control_free(system, _as_grid(partition), first, o.exit)
     target_idx = _target(plan, target, target_radius)
     m = _measure(partition, measure)
     t0 = time.perf_counter()
-    rows, G, used = _run(plan, None, client)
+    rows, G, used, images = _run(plan, None, client, keep_images)
     N = partition.n_boxes
     P = tuple(_concat(r, N) for r in rows)
     elapsed = time.perf_counter() - t0
     return TransferModel(P, G, target_idx, m, system.controls, None, _params(plan, used),
-                         build_seconds=elapsed, system=system, partition=partition)
+                         build_seconds=elapsed, system=system, partition=partition), images
 
 
 @dataclass(frozen=True)
@@ -184,24 +216,30 @@ def _target(plan: _Plan, target: object, radius: object) -> np.ndarray:
     return plan.partition.target_boxes(plan.system.equilibrium, r)
 
 
-def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None
-         ) -> tuple[list[list[Rows]], np.ndarray, str]:
+def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None,
+         keep_images: bool = False
+         ) -> tuple[list[list[Rows]], np.ndarray, str, np.ndarray | None]:
     """Every block, in order, behind one progress bar, here or on ``client``; the engine the
     blocks ran on (``"auto"`` falls back to numpy where the field does not compile, with a
-    warning). With ``boxes`` (a tree's box indices) only their rows, in that order (``G`` then
-    has one column each)."""
+    warning), and with ``keep_images`` the ``(N, M, L, S)`` boxes of the samples' images
+    (else None). With ``boxes`` (a tree's box indices) only their rows, in that order (``G``
+    then has one column each)."""
     system, o = plan.system, plan.options
     N = plan.partition.n_boxes if boxes is None else boxes.size
     per_block = max(1, o.chunk_samples // (system.noise.n_values * o.samples))
     ranges = [(lo, min(lo + per_block, N)) for lo in range(0, N, per_block)]
-    spec = _BlockSpec(system, plan.partition, o, plan.engine, boxes)
+    spec = _BlockSpec(system, plan.partition, o, plan.engine, boxes, keep_images)
     done: dict[int, UlamBlock] = {}
     G = np.empty((system.n_controls, N))
+    images = (np.empty((N, system.n_controls, system.noise.n_values, o.samples),
+                       dtype=np.int32) if keep_images else None)
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
 
     def collect(blk: UlamBlock) -> None:
         done[blk.lo] = blk
         G[:, blk.lo:blk.hi] = blk.G
+        if images is not None and blk.images is not None:
+            images[blk.lo:blk.hi] = blk.images
         bar.update(blk.hi - blk.lo)
 
     try:
@@ -216,7 +254,7 @@ def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None
     finally:
         bar.close()
     rows = [[done[lo].rows[a] for lo, _ in ranges] for a in range(system.n_controls)]
-    return rows, G, spec.engine
+    return rows, G, spec.engine, images
 
 
 @dataclass(frozen=True)
@@ -228,6 +266,7 @@ class _BlockSpec:
     options: _Options
     engine: str
     boxes: np.ndarray | None
+    keep_images: bool = False
 
 
 def _block_task(spec: _BlockSpec, lo: int, hi: int) -> UlamBlock:
@@ -240,7 +279,7 @@ def _block_task(spec: _BlockSpec, lo: int, hi: int) -> UlamBlock:
         assert isinstance(spec.partition, TreePartition)
         pts = spec.partition.points_of(boxes[lo:hi], o.samples, o.sampling, o.seed)
     return partition_block(spec.system, spec.partition, pts, lo, engine=spec.engine,
-                           exit=o.exit)
+                           exit=o.exit, keep_images=spec.keep_images)
 
 
 def _farm(spec: _BlockSpec, ranges: Sequence[tuple[int, int]],
@@ -258,17 +297,20 @@ def _farm(spec: _BlockSpec, ranges: Sequence[tuple[int, int]],
 
 class Rebuild(NamedTuple):
     """What :func:`refine_model` returns: the model of the refined partition, the boxes whose
-    rows were computed from their sample points, and the number of rows reused."""
+    rows were computed from their sample points (with tracked images: the halves of split
+    boxes and the boxes with an image located again), the number of rows reused, and the
+    images of the new partition where they were tracked (else None)."""
 
     model: TransferModel
     rebuilt: np.ndarray
     reused: int
+    images: np.ndarray | None = None
 
 
 def refine_model(model: TransferModel, system: ControlledSystem, refinement: Refinement, *,
                  target_radius: float | Sequence[float] | np.ndarray | None = None,
-                 engine: str | None = None, quiet: bool = False, client: Any = None
-                 ) -> Rebuild:
+                 engine: str | None = None, quiet: bool = False, client: Any = None,
+                 images: np.ndarray | None = None) -> Rebuild:
     """The model of ``refinement.partition`` from the model of the partition it refined,
     equal to ``discretize_partition`` of the new partition with the model's own options (its
     ``params``: samples, seed, sampling, exit; the Lebesgue measure), bit for bit.
@@ -297,6 +339,13 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
     client
         A ``dask.distributed.Client``: the rebuilt rows' blocks are built on its workers, as
         by :func:`discretize_partition`; None: here.
+    images
+        The model's tracked images (:func:`discretize_tracked`, or the ``images`` of the
+        :class:`Rebuild` that made the model; not with a client): then only the images that
+        landed in a split box are mapped and located again, each under its own control and
+        noise value (:func:`_relocated`), the rows they change assembled from the images,
+        the halves of split boxes built from their sample points; the result is the same
+        model, and :attr:`Rebuild.images` the new partition's.
     """
     new = refinement.partition
     prm = model.params
@@ -309,13 +358,19 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
                  engine or str(prm["engine"]))
     o2n = refinement.old_to_new
     split = o2n < 0
+    if images is not None:
+        if client is not None:
+            raise InputError("images", "tracked images", "Rebuild without the tracked images "
+                             "on a Dask client (their rows are built on the workers).",
+                             problem="images with a client")
+        return _refine_tracked(model, plan, refinement, images, target_radius)
     keep = ~split
     for A in model.P:  # unsplit rows with an image in a split box
         keep[np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))[split[A.indices]]] = False
     reuse_old = np.flatnonzero(keep)
     fresh = np.setdiff1d(np.arange(new.n_boxes), o2n[reuse_old])
     t0 = time.perf_counter()
-    rows, G_new, used = _run(plan, fresh, client)
+    rows, G_new, used, _ = _run(plan, fresh, client)
     G = np.empty((system.n_controls, new.n_boxes))
     G[:, o2n[reuse_old]] = model.G[:, reuse_old]
     G[:, fresh] = G_new
@@ -325,6 +380,98 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
     out = TransferModel(P, G, target, new.volumes(), system.controls, None, _params(plan, used),
                         build_seconds=time.perf_counter() - t0, system=system, partition=new)
     return Rebuild(out, fresh, int(reuse_old.size))
+
+
+def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
+                    images: np.ndarray, target_radius: Any) -> Rebuild:
+    """:func:`refine_model` with the old partition's images ``(N_old, M, L, S)``: the halves
+    of split boxes built (their images kept), every other image renumbered, those that landed
+    in a split box located again (:func:`_relocated`), and per control the rows of the boxes
+    with such an image assembled from their images; every other row is the old one
+    renumbered."""
+    system, new, o = plan.system, plan.partition, plan.options
+    M, L, S = system.n_controls, system.noise.n_values, o.samples
+    o2n = refinement.old_to_new
+    split = o2n < 0
+    if images.shape != (model.n_boxes, M, L, S):
+        raise InputError("images", images.shape, f"Pass the ({model.n_boxes}, {M}, {L}, {S}) "
+                         "images tracked for this model.", problem="another model's images")
+    t0 = time.perf_counter()
+    unsplit = np.flatnonzero(~split)
+    dest = o2n[unsplit]
+    halves = np.setdiff1d(np.arange(new.n_boxes), dest)
+    rows_h, G_h, used, img_h = _run(plan, halves, None, True)
+    assert img_h is not None
+    # the images renumbered, -2 where one landed in a split box: to be located again
+    now = kernels.renumber_rows(images.reshape(model.n_boxes, -1), unsplit, o2n).reshape(
+        unsplit.size, M, L, S)
+    hits = np.unravel_index(np.flatnonzero(now == -2), now.shape)
+    _relocated(plan, now, hits, dest)
+    pairs = np.unique(hits[1] * unsplit.size + hits[0])  # (control, box) with a new image
+    G = np.empty((M, new.n_boxes))
+    G[:, dest] = model.G[:, unsplit]
+    G[:, halves] = G_h
+    eng = plan.engine
+    P = []
+    for a in range(M):
+        lo, hi = np.searchsorted(pairs, [a * unsplit.size, (a + 1) * unsplit.size])
+        again = pairs[lo:hi] - a * unsplit.size
+        parts = list(rows_h[a])
+        if again.size:
+            parts.append(_assemble(now[again, a].astype(np.int64), system.noise.probs,
+                                   new.n_boxes, eng))
+        fresh = np.concatenate([halves, dest[again]])
+        keep = np.ones(unsplit.size, dtype=bool)
+        keep[again] = False
+        P.append(_merge(model.P[a], o2n, unsplit[keep], fresh,
+                        _concat(parts, fresh.size, new.n_boxes)))
+    tracked = np.empty((new.n_boxes, M, L, S), dtype=np.int32)
+    tracked[dest] = now
+    tracked[halves] = img_h
+    target = _target(plan, None, target_radius)
+    out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
+                        _params(plan, used), build_seconds=time.perf_counter() - t0,
+                        system=system, partition=new)
+    changed = np.unique(hits[0])
+    rebuilt = np.union1d(halves, dest[changed])
+    return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked)
+
+
+def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...],
+               dest: np.ndarray) -> None:
+    """Map again, in place in ``now`` ``(n, M, L, S)``, the images at ``hits`` (the index
+    arrays ``(box, control, noise value, sample)``) of the boxes ``dest`` (of the new
+    partition): each such sample from its sample point (unchanged by a refinement), all in one
+    flow of the points under their own controls and noise values (the build's flow, point by
+    point the same floats) located by the new partition's index. Under a noise value that
+    erases the control (``system.control_free_noise``) every control's image is the same (the
+    build maps it once, under control 0): it is mapped once, under control 0."""
+    system, new, o = plan.system, plan.partition, plan.options
+    assert isinstance(new, TreePartition)
+    k, a, l, j = hits
+    if k.size == 0:
+        return
+    L = system.noise.n_values
+    free = np.zeros(L, dtype=bool)
+    free[[v for v in system.control_free_noise if v < L]] = True
+    once = ~free[l] | (a == 0)
+    k, a, l, j = k[once], a[once], l[once], j[once]
+    boxes, at = np.unique(k, return_inverse=True)
+    pts = new.points_of(dest[boxes], o.samples, o.sampling, o.seed)  # (nb, S, q)
+    x = pts[at, j]
+    u = np.asarray(system.controls, dtype=float)[np.where(free[l], 0, a)]
+    xi = np.asarray(system.noise.values, dtype=float)[l]
+    if plan.engine == "compiled":
+        flow = system.flow
+        assert flow is not None
+        y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
+    else:
+        y = np.asarray(system.step(x, u, xi), dtype=float)
+    got = new.index(y, exit=o.exit).astype(np.int32)
+    shared = free[l]
+    now[k[shared], :, l[shared], j[shared]] = got[shared][:, None]
+    own = ~shared
+    now[k[own], a[own], l[own], j[own]] = got[own]
 
 
 def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
@@ -361,7 +508,8 @@ def point_boxes(system: ControlledSystem, partition: Partition, points: np.ndarr
 
 
 def partition_block(system: ControlledSystem, partition: Partition, points: np.ndarray,
-                    first: int, *, engine: str = "auto", exit: str = "saturate") -> UlamBlock:
+                    first: int, *, engine: str = "auto", exit: str = "saturate",
+                    keep_images: bool = False) -> UlamBlock:
     """The Ulam rows and costs of boxes ``first .. first + len(points) - 1`` of ``partition``
     for every control (the unit of :func:`discretize_partition`).
 
@@ -378,6 +526,8 @@ def partition_block(system: ControlledSystem, partition: Partition, points: np.n
         The first box.
     engine, exit
         As for :func:`lmcontrol.discretize`.
+    keep_images
+        Also return the box of every sample's image (:attr:`UlamBlock.images`).
 
     Returns
     -------
@@ -403,12 +553,15 @@ def partition_block(system: ControlledSystem, partition: Partition, points: np.n
     ctrl = tuple(range(system.n_controls))
     shared = images_of(0, free) if free.size and ctrl else None
     rows = []
+    kept = np.empty((n, len(ctrl), L, points.shape[1]), dtype=np.int32) if keep_images else None
     for a in ctrl:
         idx = _merged(shared, free, images_of(a, dep) if dep.size else None, dep,
                       (n, L, points.shape[1]))
         rows.append(_assemble(idx, noise.probs, N, eng))
+        if kept is not None:
+            kept[:, a] = idx
     G = _costs(system, grid, points, 0, n, ctrl, first)
-    return UlamBlock(first, first + n, ctrl, tuple(rows), G)
+    return UlamBlock(first, first + n, ctrl, tuple(rows), G, images=kept)
 
 
 def _as_grid(partition: Partition) -> Any:

@@ -63,6 +63,10 @@ class UlamBlock:
     noise_rows
         Per control, one ``(indptr, indices, data)`` per noise value (``P_{a,l}[lo:hi]``), or
         None when not asked for.
+    images
+        ``(hi - lo, len(controls), L, S)`` int32: the box of every sample's image under every
+        control and noise value (-1 where lost), or None when not asked for (the tree build's
+        tracked images, :func:`lmcontrol.model.tree_build.discretize_tracked`).
     """
 
     lo: int
@@ -71,6 +75,7 @@ class UlamBlock:
     rows: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
     G: np.ndarray
     noise_rows: tuple[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...], ...] | None = None
+    images: np.ndarray | None = None
 
 
 def _nonfinite(what: str, values: np.ndarray, a: int, l: int, box: int, xi: np.ndarray,
