@@ -452,6 +452,15 @@ def test_a_proof_with_a_box_by_box_slack_prints_without_its_arrays(monkeypatch):
     assert not any(f"{c}{name}=" in text for c in "( " for name in ("policy", "x", "d")), text
 
 
+def _box_1_keeps_its_own_error(vb: ver.VerifiedBound, Vp: np.ndarray) -> None:
+    """The feeding pair's bound holds in exact rationals (``V_u = (1, 5/2)``), box 1's
+    enclosure is of its own ~1e-12 error, box 2's of its ~1e-6."""
+    exact = [Fraction(1), Fraction(5, 2)]
+    for j in range(2):
+        assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
+    assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7
+
+
 @pytest.mark.parametrize("bad", [True, False])
 def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeypatch, bad):
     """Vp is V_u with box 1 off by 1e-12 and box 2 by 1e-6 (relative). With ``bad`` the
@@ -467,10 +476,7 @@ def test_a_box_that_does_not_see_the_bad_solve_keeps_its_own_small_error(monkeyp
     Adversary(_step_plan() if bad else [accurate], 0).install(monkeypatch)
     vb = ver.verify_bound(mdp, 1.0, u, Vp)
     assert vb.verified and vb.lam == 1.0
-    exact = [Fraction(1), Fraction(5, 2)]
-    for j in range(2):
-        assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
-    assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7
+    _box_1_keeps_its_own_error(vb, Vp)
 
 
 def _recorded_error(monkeypatch: pytest.MonkeyPatch) -> list:
@@ -536,10 +542,7 @@ def test_a_box_by_box_slack_alone_keeps_each_box_its_own_small_error(monkeypatch
     vb = ver.verify_bound(mdp, 1.0, u, Vp)
     # x, one inverse-iteration step (its proof carries d: the box-by-box branch), z0
     assert vb.verified and adv.calls == 3
-    exact = [Fraction(1), Fraction(5, 2)]
-    for j in range(2):
-        assert Fraction(float(vb.V_lower[j])) <= exact[j] <= Fraction(float(vb.V_upper[j]))
-    assert vb.V_upper[0] - Vp[0] <= 1e-11 and vb.V_upper[1] - Vp[1] >= 1e-7
+    _box_1_keeps_its_own_error(vb, Vp)
 
 
 def test_a_policy_worse_by_less_than_a_rounding_term_is_not_called_optimal():
