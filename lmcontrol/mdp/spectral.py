@@ -366,10 +366,10 @@ def perron_bound(Pu: sp.csr_matrix, sigma: float, y0: np.ndarray, rel: float,
     nonpositive one ``s <= rho(P_u)`` (for ``b > 0``, ``(s I - P) z = b`` has a positive
     solution exactly when ``s > rho(P)``), so the shifts bisect a bracket on ``rho(P_u)``; the
     first shift is just above the Arnoldi estimate (:func:`_perron_estimate`), the second just
-    below it, and two tries suffice where the estimate is good. The bound returned is
-    ``U = max_j (P_u x)_j / x_j`` of the positive x of the lowest shift, a Collatz-Wielandt
-    bound whatever the tries decided. ``confirm=False`` stops at the first positive x (its
-    U is as tight as the estimate; the greedy method's improvement steps need no more).
+    below it, and two tries suffice where the estimate is good. The bound returned is the
+    least ``U = max_j (P_u x)_j / x_j`` of the positive x found, with that x: a Collatz-
+    Wielandt bound whatever the tries decided. ``confirm=False`` stops at the first positive
+    x (its U is as tight as the estimate; the greedy method's improvement steps need no more).
     Returns ``(U, x, system)`` or None.
     """
     est = _perron_estimate(Pu, sigma, y0, 0.1 * rel)
