@@ -320,9 +320,9 @@ def adapt(
     tree = TreePartition.uniform(system.domain, boxes)
     limit = check_int("max_boxes", max_boxes, minimum=2)
     images: np.ndarray | None = None
+    S = tree.points_of([0], run.samples, o.sampling, run.seed).shape[1]  # ("grid": k^q >= S)
     if o.track_images and client is None and (
-            4 * limit * system.n_controls * system.noise.n_values * run.samples
-            <= TRACK_IMAGES_BYTES):
+            4 * limit * system.n_controls * system.noise.n_values * S <= TRACK_IMAGES_BYTES):
         model, images = discretize_tracked(system, tree, run.samples, run.seed,
                                            sampling=o.sampling, exit=o.exit,
                                            target_radius=o.target_radius, engine=o.engine,

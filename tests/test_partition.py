@@ -533,9 +533,10 @@ def test_a_refined_model_equals_a_fresh_build_of_its_partition(exit):
 
 
 @pytest.mark.parametrize("engine", ENGINES)
-@pytest.mark.parametrize("system, exit", [(case2, "saturate"), (case2, "exit"),
-                                          (case1, "saturate")])
-def test_a_rebuild_from_tracked_images_equals_a_fresh_build(engine, system, exit):
+@pytest.mark.parametrize("system, exit, sampling", [
+    (case2, "saturate", "random"), (case2, "exit", "random"), (case1, "saturate", "random"),
+    (case2, "saturate", "grid")])
+def test_a_rebuild_from_tracked_images_equals_a_fresh_build(engine, system, exit, sampling):
     """With the images tracked (:func:`discretize_tracked`), :func:`refine_model` maps again
     only the images that landed in a split box (Case 2's erased input once for every control,
     Case 1's every noise value under its own control): over three refinements the model is a
@@ -545,7 +546,7 @@ def test_a_rebuild_from_tracked_images_equals_a_fresh_build(engine, system, exit
 
     s = system()
     t = refined_case2_tree(s)
-    kw = {"exit": exit, "engine": engine, "quiet": True}
+    kw = {"exit": exit, "engine": engine, "quiet": True, "sampling": sampling}
     tracked = discretize_tracked(s, t, 4, 2, **kw)
     assert_same_model(tracked.model, discretize_partition(s, t, 4, 2, **kw))
     model, images = tracked
