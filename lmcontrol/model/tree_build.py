@@ -127,9 +127,23 @@ def discretize_tracked(system: ControlledSystem, partition: TreePartition,
                        sampling: str = "random", exit: str = "saturate",
                        target_radius: float | Sequence[float] | np.ndarray | None = None,
                        engine: str = "auto", quiet: bool = False) -> Tracked:
-    """:func:`discretize_partition` (here, without a client) that also keeps where every
-    sample's image landed, so that :func:`refine_model` locates again only the images in
-    boxes it splits. Memory: 4 bytes per image, ``N M L S`` in all."""
+    """:func:`discretize_partition` that also keeps where every sample's image landed, so
+    that :func:`refine_model` maps and locates again only the images in the boxes it splits
+    (what :func:`lmcontrol.adapt` does with :attr:`AdaptOptions.track_images
+    <lmcontrol.adaptive.AdaptOptions.track_images>`).
+
+    Parameters
+    ----------
+    system, partition, samples_per_box, seed, sampling, exit, target_radius, engine, quiet
+        As for :func:`discretize_partition` (the measure is the boxes' volumes; the build
+        runs here: the rows of a client's workers are not tracked).
+
+    Returns
+    -------
+    Tracked
+        The model, and its ``(N, M, L, S)`` int32 images: 4 bytes an image, ``N M L S`` in
+        all.
+    """
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              CHUNK_SAMPLES, check_bool("quiet", quiet)), engine)
     model, images = _discretize(plan, None, target_radius, "lebesgue", None, True)
