@@ -135,7 +135,8 @@ class AdaptOptions:
         first policy) from the last round's certified values, each box taking the value of the
         box it was cut from (default True); False: from 0. The answer is certified either way.
     track_images
-        Keep the box of every sample's image (4 bytes each: ``M L S`` per box) so that a
+        Keep the box of every sample's image (4 bytes each: ``M L S`` per box; during a
+        refinement the old partition's and the new one's) so that a
         refinement maps and locates again only the images that landed in a split box, not
         every row with mass there (:func:`~lmcontrol.model.tree_build.refine_model`; the same
         model either way). Default True; it is off with a Dask client (whose workers build

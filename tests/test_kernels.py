@@ -650,12 +650,13 @@ def test_renumbered_images_mark_the_split_boxes(monkeypatch, compiled):
     split = rng.random(N) < 0.2
     o2n = np.where(split, -1, np.cumsum(~split) - 1)
     rows = np.sort(rng.choice(np.flatnonzero(~split), 150, replace=False))
-    got = kernels.renumber_rows(images, rows, o2n)
-    want = np.empty((rows.size, K), dtype=np.int32)
+    dest = rng.permutation(200)[:150]  # rows of a larger output, any order
+    got = np.full((200, K), 7, dtype=np.int32)
+    kernels.renumber_rows(images, rows, o2n, got, dest)
+    want = np.full((200, K), 7, dtype=np.int32)
     for r, src in enumerate(rows):
         for c in range(K):
             v = images[src, c]
-            want[r, c] = -1 if v < 0 else (o2n[v] if o2n[v] >= 0 else -2)
-    assert got.dtype == np.int32
-    np.testing.assert_array_equal(got, want)
+            want[dest[r], c] = -1 if v < 0 else (o2n[v] if o2n[v] >= 0 else -2)
+    np.testing.assert_array_equal(got, want)  # the other rows untouched
     assert (got == -2).any() and (got == -1).any()

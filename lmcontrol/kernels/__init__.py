@@ -463,23 +463,24 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
     return code
 
 
-def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray) -> np.ndarray:
-    """``(rows.size, K)`` int32: ``o2n`` of the entries of ``images[rows]`` (``(N, K)`` box
-    indices), -1 kept for -1, and -2 where ``o2n`` is negative (a box that was split):
-    compiled and parallel over rows where numba is, else numpy, the same integers."""
+def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray, out: np.ndarray,
+                  out_rows: np.ndarray) -> None:
+    """``out[out_rows[r]] = o2n`` of the entries of ``images[rows[r]]`` (``(N, K)`` int32 box
+    indices, ``out`` ``(N', K)`` int32), -1 kept for -1, and -2 where ``o2n`` is negative (a
+    box that was split): compiled and parallel over rows where numba is, else numpy, the same
+    integers."""
     if not numba_available():
         old = images[rows]
         at = np.where(old < 0, 0, old)
         now = np.where(old < 0, -1, o2n[at])
-        return np.where((old >= 0) & (now < 0), -2, now).astype(np.int32)
+        out[out_rows] = np.where((old >= 0) & (now < 0), -2, now)
+        return
     src = _ro(images, np.int32)
-    first = _ro(rows, np.int64)
+    first, dest = _ro(rows, np.int64), _ro(out_rows, np.int64)
     table = _ro(o2n, np.int64)
-    out = np.empty((rows.size, images.shape[1]), dtype=np.int32)
     step = max(1, SPAN_ENTRIES // max(1, images.shape[1]))
     _rows_in_threads(_numba().renumber_rows, lambda r0, r1: (
-        src, first[r0:r1], table, out[r0:r1]), rows.size, step)
-    return out
+        src, first[r0:r1], table, out, dest[r0:r1]), rows.size, step)
 
 
 def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,

@@ -355,19 +355,20 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
 
 
 @nb.njit(**_KERNEL)
-def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray,
-                  out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[r] = o2n[images[rows[r]]]`` entry by entry (``images`` (N, K) box indices), -1
-    kept for -1 and -2 where ``o2n`` is negative (an image in a box that was split)."""
+def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray, out: np.ndarray,
+                  out_rows: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[out_rows[r]] = o2n[images[rows[r]]]`` entry by entry (``images`` (N, K) box
+    indices), -1 kept for -1 and -2 where ``o2n`` is negative (an image in a box that was
+    split)."""
     for r in range(rows.size):
-        src = rows[r]
+        src, dst = rows[r], out_rows[r]
         for c in range(images.shape[1]):
             v = images[src, c]
             if v < 0:
-                out[r, c] = -1
+                out[dst, c] = -1
             else:
                 w = o2n[v]
-                out[r, c] = w if w >= 0 else -2
+                out[dst, c] = w if w >= 0 else -2
 
 
 @nb.njit(**_KERNEL)

@@ -416,46 +416,45 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     halves = np.setdiff1d(np.arange(new.n_boxes), dest)
     rows_h, G_h, used, img_h = _run(plan, halves, None, True)
     assert img_h is not None
-    # the images renumbered, -2 where one landed in a split box: to be located again
-    now = kernels.renumber_rows(images.reshape(model.n_boxes, -1), unsplit, o2n).reshape(
-        unsplit.size, M, L, S)
-    hits = np.unravel_index(np.flatnonzero(now == -2), now.shape)
-    _relocated(plan, now, hits, dest)
-    pairs = np.unique(hits[1] * unsplit.size + hits[0])  # (control, box) with a new image
+    tracked = np.empty((new.n_boxes, M, L, S), dtype=np.int32)  # the new partition's images
+    tracked[halves] = img_h
+    del img_h
+    # the old images renumbered into their new rows, -2 where one landed in a split box
+    kernels.renumber_rows(images.reshape(model.n_boxes, -1), unsplit, o2n,
+                          tracked.reshape(new.n_boxes, -1), dest)
+    hits = np.unravel_index(np.flatnonzero(tracked.reshape(-1) == -2), tracked.shape)
+    _relocated(plan, tracked, hits)
+    pairs = np.unique(hits[1] * new.n_boxes + hits[0])  # (control, box) with a new image
     G = np.empty((M, new.n_boxes))
     G[:, dest] = model.G[:, unsplit]
     G[:, halves] = G_h
     eng = plan.engine
     P = []
     for a in range(M):
-        lo, hi = np.searchsorted(pairs, [a * unsplit.size, (a + 1) * unsplit.size])
-        again = pairs[lo:hi] - a * unsplit.size
+        lo, hi = np.searchsorted(pairs, [a * new.n_boxes, (a + 1) * new.n_boxes])
+        again = pairs[lo:hi] - a * new.n_boxes
         parts = list(rows_h[a])
         if again.size:
-            parts.append(_assemble(now[again, a].astype(np.int64), system.noise.probs,
+            parts.append(_assemble(tracked[again, a].astype(np.int64), system.noise.probs,
                                    new.n_boxes, eng))
-        fresh = np.concatenate([halves, dest[again]])
-        keep = np.ones(unsplit.size, dtype=bool)
-        keep[again] = False
-        P.append(_merge(model.P[a], o2n, unsplit[keep], fresh,
+        fresh = np.concatenate([halves, again])
+        redo = np.zeros(new.n_boxes, dtype=bool)
+        redo[again] = True
+        P.append(_merge(model.P[a], o2n, unsplit[~redo[dest]], fresh,
                         _concat(parts, fresh.size, new.n_boxes)))
-    tracked = np.empty((new.n_boxes, M, L, S), dtype=np.int32)
-    tracked[dest] = now
-    tracked[halves] = img_h
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
                         system=system, partition=new)
     changed = np.unique(hits[0])
-    rebuilt = np.union1d(halves, dest[changed])
+    rebuilt = np.union1d(halves, changed)
     return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked)
 
 
-def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...],
-               dest: np.ndarray) -> None:
-    """Map again, in place in ``now`` ``(n, M, L, S)``, the images at ``hits`` (the index
-    arrays ``(box, control, noise value, sample)``) of the boxes ``dest`` (of the new
-    partition): each such sample from its sample point (unchanged by a refinement), all in one
+def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...]) -> None:
+    """Map again, in place in the new partition's images ``now`` ``(N, M, L, S)``, those at
+    ``hits`` (the index arrays ``(box, control, noise value, sample)``): each such sample
+    from its sample point (unchanged by a refinement), all in one
     flow of the points under their own controls and noise values (the build's flow, point by
     point the same floats) located by the new partition's index. Under a noise value that
     erases the control (``system.control_free_noise``) every control's image is the same (the
@@ -471,7 +470,7 @@ def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...],
     once = ~free[l] | (a == 0)
     k, a, l, j = k[once], a[once], l[once], j[once]
     boxes, at = np.unique(k, return_inverse=True)
-    pts = new.points_of(dest[boxes], o.samples, o.sampling, o.seed)  # (nb, S, q)
+    pts = new.points_of(boxes, o.samples, o.sampling, o.seed)  # (nb, S, q)
     x = pts[at, j]
     u = np.asarray(system.controls, dtype=float)[np.where(free[l], 0, a)]
     xi = np.asarray(system.noise.values, dtype=float)[l]
