@@ -379,3 +379,8 @@ def test_value_sweeps_stop_at_the_first_probe_whose_greedy_policy_is_transient(m
     monkeypatch.setattr(iteration, "probe_sweeps", lambda: itertools.count(10**9))
     alone = iteration.value_sweeps(mdp, gamma, max_iter=2000, stop_when_transient=True)
     assert alone.iterations > vi.iterations and "evaluation" not in alone.message
+    # a chain solved by BiCGSTAB first (from ITERATIVE_MIN boxes) is not probed: the same stop
+    monkeypatch.undo()
+    monkeypatch.setattr(iteration, "use_krylov", lambda n: True)
+    big = iteration.value_sweeps(mdp, gamma, max_iter=2000, stop_when_transient=True)
+    assert big.iterations == alone.iterations and "evaluation" not in big.message
