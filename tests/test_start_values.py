@@ -99,3 +99,24 @@ def test_adapt_starts_each_round_from_the_last_rounds_values(monkeypatch):
     off = lmc.adapt(system, boxes=8, max_boxes=110, samples_per_box=4, gamma=1.05, seed=0,
                     fraction=0.25, quiet=True, options=AdaptOptions(warm_start=False))
     assert off.partition.n_boxes == r.partition.n_boxes
+
+
+@pytest.mark.parametrize("start", ["zeros", "random"])
+def test_a_start_does_not_hide_boxes_that_cannot_reach_the_target(start):
+    """With start values the graph search for boxes that cannot reach the target waits until
+    the starts have failed (a transient policy proves there is none); where there are such
+    boxes the model is still proved infeasible at gamma >= 1 (by the graph search without a
+    start; with one, by value iteration's own Farkas vector or the graph search after it):
+    box 3 only stays where it is, and the verified Farkas vector lies on it (checked here:
+    ``P_a w >= w`` for both controls)."""
+    P = np.array([[1.0, 0, 0, 0], [0.5, 0.5, 0, 0], [0, 0.3, 0.7, 0], [0, 0, 0, 1.0]])
+    model = lmc.TransferModel.from_matrices([P, P.copy()], np.ones((2, 4)), [0])
+    V0 = (np.zeros(4) if start == "zeros"
+          else np.random.default_rng(0).uniform(0, 10, 4))
+    for values in (None, V0):
+        sol = lmc.solve(model, 1.05, "pi", **({} if values is None else
+                                               {"start_values": values}))
+        assert str(sol.status) == "infeasible" and sol.farkas.verified
+        w = np.asarray(sol.farkas_vector, dtype=float)
+        assert w[3] > 0 and np.all(w[:3] == 0)
+        assert np.all(P @ w >= w)  # no policy leaves box 3: P_a w >= w for both controls

@@ -268,7 +268,9 @@ def find_transient_policy(
 
     ``start``: ``"auto"`` (value iteration from ``V0``, default 0, stopped at the first greedy
     policy proved transient: a V0 near the optimal values, such as a coarser model's carried
-    over, stops it much sooner), ``"vi"`` (the same), ``"reach"`` (graph search,
+    over, stops it much sooner; with a V0 the search for boxes that cannot reach the target
+    waits until the starts have failed, since a transient policy proves there is none),
+    ``"vi"`` (the same), ``"reach"`` (graph search,
     :func:`~lmcontrol.mdp.graph.reach_policy`), ``"spectral"``
     (:func:`~lmcontrol.mdp.spectral.min_spectral_radius` in decision mode) or a restricted
     policy array. At gamma <= 1 the reach policy is tried first (it is transient there).
@@ -283,9 +285,16 @@ def find_transient_policy(
     def left() -> float | None:
         return None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
 
-    decided = _by_reachability(mdp, gamma)
-    if decided is None:
+    vi_iterations = 0
+    if V0 is None:
+        decided = _by_reachability(mdp, gamma)
+        if decided is None:
+            decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left, V0)
+    else:  # a start near the values (a coarser model's) finds a transient policy at once, and
+        # a transient policy proves that every box reaches the target: the graph search waits
         decided, vi_iterations = _by_cheap_starts(mdp, gamma, start, vi_iters, left, V0)
+        if decided is None:
+            decided = _by_reachability(mdp, gamma)
     if decided is None:
         decided = _by_spectral_decision(mdp, gamma, spectral_iters, left(), vi_iterations)
     return decided
