@@ -55,10 +55,11 @@ _KEPT: WeakKeyDictionary[RestrictedMDP, np.ndarray] = WeakKeyDictionary()
 
 
 def _twins(mdp: RestrictedMDP) -> np.ndarray:
-    """Box chunk by box chunk (:meth:`RestrictedMDP.box_rows`), control by control, against
-    every smaller control: boxes whose rows have equal length and hash are compared entry by
-    entry; the first (smallest) match is the twin. Memory: the ``(M, n)`` result and one
-    chunk's rows and hashes."""
+    """Box chunk by box chunk (:meth:`RestrictedMDP.box_rows`): the rows of a box are grouped
+    by hash and length, and each row is compared entry by entry with its group's first
+    (smallest) control, all of a chunk's pairs at once; a row that differs from it (a hash
+    collision) is compared with every smaller control in turn. The smallest match is the
+    twin. Memory: the ``(M, n)`` result and one chunk's rows and hashes."""
     M, n = mdp.M, mdp.n
     twin = np.tile(np.arange(M, dtype=np.int64)[:, None], (1, n))
     if M * n == 0 or M == 1:
@@ -69,15 +70,26 @@ def _twins(mdp: RestrictedMDP) -> np.ndarray:
         indptr = S.indptr
         h = _row_hash(S, indptr).reshape(M, w)
         length = np.diff(indptr).reshape(M, w)
-        boxes = np.arange(w)
-        for a in range(1, M):
-            open_ = np.ones(w, dtype=bool)
-            for b in range(a):
-                j = boxes[open_ & (h[a] == h[b]) & (length[a] == length[b])]
-                if j.size:
-                    j = j[_rows_equal(S, indptr, a * w + j, b * w + j)]
-                    twin[a, j0 + j] = b
-                    open_[j] = False
+        out = twin[:, j0:j1]
+        ctl = np.repeat(np.arange(M, dtype=np.int64), w)
+        box = np.tile(np.arange(w, dtype=np.int64), M)
+        hf, lf = h.ravel(), length.ravel()
+        order = np.lexsort((ctl, lf, hf, box))  # by box, hash, length, then control
+        b, c = box[order], ctl[order]
+        hs, ls = hf[order], lf[order]
+        start = np.concatenate(([True], (b[1:] != b[:-1]) | (hs[1:] != hs[:-1])
+                                | (ls[1:] != ls[:-1])))
+        first = c[np.flatnonzero(start)][np.cumsum(start) - 1]
+        a, j, f = c[~start], b[~start], first[~start]
+        same = _rows_equal(S, indptr, a * w + j, f * w + j)
+        out[a[same], j[same]] = f[same]
+        for ai, ji in zip(a[~same].tolist(), j[~same].tolist(), strict=True):
+            for bi in range(ai):  # a collision with the group's first: every smaller control
+                if (h[bi, ji] == h[ai, ji] and length[bi, ji] == length[ai, ji]
+                        and _rows_equal(S, indptr, np.array([ai * w + ji]),
+                                        np.array([bi * w + ji]))[0]):
+                    out[ai, ji] = bi
+                    break
     return twin
 
 
