@@ -423,12 +423,11 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     kernels.renumber_rows(images.reshape(model.n_boxes, -1), unsplit, o2n,
                           tracked.reshape(new.n_boxes, -1), dest)
     hits = np.unravel_index(np.flatnonzero(tracked.reshape(-1) == -2), tracked.shape)
-    _relocated(plan, tracked, hits)
+    _relocated(plan, tracked, hits, used)
     pairs = np.unique(hits[1] * new.n_boxes + hits[0])  # (control, box) with a new image
     G = np.empty((M, new.n_boxes))
     G[:, dest] = model.G[:, unsplit]
     G[:, halves] = G_h
-    eng = plan.engine
     P = []
     for a in range(M):
         lo, hi = np.searchsorted(pairs, [a * new.n_boxes, (a + 1) * new.n_boxes])
@@ -436,7 +435,7 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
         parts = list(rows_h[a])
         if again.size:
             parts.append(_assemble(tracked[again, a].astype(np.int64), system.noise.probs,
-                                   new.n_boxes, eng))
+                                   new.n_boxes, used))
         fresh = np.concatenate([halves, again])
         redo = np.zeros(new.n_boxes, dtype=bool)
         redo[again] = True
@@ -451,12 +450,13 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked)
 
 
-def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...]) -> None:
+def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...], engine: str
+               ) -> None:
     """Map again, in place in the new partition's images ``now`` ``(N, M, L, S)``, those at
     ``hits`` (the index arrays ``(box, control, noise value, sample)``): each such sample
-    from its sample point (unchanged by a refinement), all in one
-    flow of the points under their own controls and noise values (the build's flow, point by
-    point the same floats) located by the new partition's index. Under a noise value that
+    from its sample point (unchanged by a refinement), all in one flow of the points under
+    their own controls and noise values, on the ``engine`` the build ran on (point by point
+    the build's floats), located by the new partition's index. Under a noise value that
     erases the control (``system.control_free_noise``) every control's image is the same (the
     build maps it once, under control 0): it is mapped once, under control 0."""
     system, new, o = plan.system, plan.partition, plan.options
@@ -474,7 +474,7 @@ def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...]) -> No
     x = pts[at, j]
     u = np.asarray(system.controls, dtype=float)[np.where(free[l], 0, a)]
     xi = np.asarray(system.noise.values, dtype=float)[l]
-    if plan.engine == "compiled":
+    if engine == "compiled":
         flow = system.flow
         assert flow is not None
         y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
