@@ -195,3 +195,26 @@ def test_the_in_place_chain_and_its_stacked_copy_give_the_same_answers_bit_for_b
         for f in ("indptr", "indices", "data"):
             np.testing.assert_array_equal(getattr(x, f), getattr(y, f))
     assert shared._in_place  # none of it made the stacked copy
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_stacked_copy_is_every_blocks_rows_and_columns_off_the_target(seed):
+    """:attr:`RestrictedMDP.stacked` (read from slices of the blocks) against scipy's
+    slicing of each P[a] to the non-target rows and columns, stacked: random models whose
+    targets include the first and the last box (seeds 0 and 1) or lie anywhere."""
+    rng = np.random.default_rng(seed)
+    N, M = int(rng.integers(5, 40)), int(rng.integers(1, 5))
+    P = []
+    for _ in range(M):
+        A = rng.random((N, N)) * (rng.random((N, N)) < 0.3) + 0.1 * np.eye(N)
+        P.append(sp.csr_matrix(A / A.sum(axis=1, keepdims=True)))
+    target = {0: [0, N - 1], 1: [0, 1, N - 1]}.get(
+        seed, np.sort(rng.choice(N, size=int(rng.integers(1, N // 3 + 1)), replace=False)))
+    model = lmc.TransferModel.from_matrices(P, rng.random((M, N)), target)
+    keep = model.nontarget
+    ref = sp.vstack([Pa[keep][:, keep] for Pa in model.P]).tocsr()
+    ref.sort_indices()
+    got = restrict(model).stacked
+    np.testing.assert_array_equal(got.indptr, ref.indptr)
+    np.testing.assert_array_equal(got.indices, ref.indices)
+    np.testing.assert_array_equal(got.data, ref.data)

@@ -278,12 +278,35 @@ class RestrictedMDP:
     def stacked(self) -> sp.csr_matrix:
         """``(M n, n)`` CSR, row ``a n + j`` = row j of ``P^1_a`` (made here, on first use, where
         the chain reads a model's matrices: the LP backends want it)."""
-        M, n = self.M, self.n
-        a = np.repeat(np.arange(M, dtype=np.int64), n)
-        j = np.tile(np.arange(n, dtype=np.int64), M)
-        out = _Nonnegative.adopt(self._gather(a, j))
+        out = _Nonnegative.adopt(self._every_row())
         for arr in (out.data, out.indices, out.indptr):
             arr.setflags(write=False)
+        return out
+
+    def _every_row(self) -> sp.csr_matrix:
+        """:meth:`_gather` of every row in order (``a`` major, then ``j``), read from slices of
+        the blocks' arrays: the chain's boxes are the rows ``keep`` (ascending), so a block's
+        rows from ``keep[0]`` to ``keep[-1]`` are one run of entries, of which the target's
+        rows and columns are dropped by the box map."""
+        n, colmap, keep = self.n, self.colmap, self.keep
+        counts = self.row_nnz.ravel()
+        total = int(counts.sum())
+        idx = index_dtype(n, total, self.M * n)
+        indptr: np.ndarray = np.zeros(self.M * n + 1, dtype=idx)
+        np.cumsum(counts, out=indptr[1:])
+        r0, r1 = int(keep[0]), int(keep[-1]) + 1
+        indices, data = [], []
+        for B in self.blocks:
+            lo, hi = int(B.indptr[r0]), int(B.indptr[r1])
+            col = colmap[B.indices[lo:hi]]
+            live = (col >= 0) & (np.repeat(colmap[r0:r1], np.diff(B.indptr[r0:r1 + 1])) >= 0)
+            indices.append(col[live].astype(idx))
+            data.append(B.data[lo:hi][live])
+        out = sp.csr_matrix((self.M * n, n), dtype=float)
+        out.indptr = indptr
+        out.indices = np.concatenate(indices) if indices else np.zeros(0, dtype=idx)
+        out.data = np.concatenate(data) if data else np.zeros(0)
+        out.has_canonical_format = True
         return out
 
     def _gather(self, a: np.ndarray, j: np.ndarray) -> sp.csr_matrix:
