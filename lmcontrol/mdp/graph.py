@@ -60,15 +60,12 @@ def _union_edges(mdp: RestrictedMDP, j0: int, j1: int) -> tuple[np.ndarray, np.n
     """``(j, k)``: the edges ``j -> k`` of the union of the supports (some control's row j
     has a positive entry in column k) for the boxes ``j0 <= j < j1``, each once, sorted by
     ``(j, k)``, read from each block's rows of those boxes (target columns left out)."""
-    n, colmap = mdp.n, mdp.colmap  # (square blocks: colmap numbers their rows too)
-    r0, r1 = int(mdp.keep[j0]), int(mdp.keep[j1 - 1]) + 1  # the blocks' rows of these boxes
+    n = mdp.n
     keys = []
-    for B in mdp.blocks:  # read in place: the rows' entries are one slice of each block
-        lo, hi = int(B.indptr[r0]), int(B.indptr[r1])
-        col = colmap[B.indices[lo:hi]]
-        local = np.repeat(colmap[r0:r1] - j0, np.diff(B.indptr[r0:r1 + 1]))
-        live = (col >= 0) & (local >= 0) & (B.data[lo:hi] > 0)  # (a target row: -1 - j0)
-        keys.append(local[live] * n + col[live])
+    for c in range(mdp.M):  # read in place (RestrictedMDP.block_entries)
+        box, col, data = mdp.block_entries(c, j0, j1)
+        live = data > 0
+        keys.append((box[live] - j0) * n + col[live])
     key = np.concatenate(keys)
     key.sort(kind="stable")  # M sorted runs (each block's rows are): merged, not re-sorted
     key = key[np.concatenate(([True], key[1:] != key[:-1]))] if key.size else key

@@ -288,26 +288,34 @@ class RestrictedMDP:
         the blocks' arrays: the chain's boxes are the rows ``keep`` (ascending), so a block's
         rows from ``keep[0]`` to ``keep[-1]`` are one run of entries, of which the target's
         rows and columns are dropped by the box map."""
-        n, colmap, keep = self.n, self.colmap, self.keep
+        n = self.n
         counts = self.row_nnz.ravel()
         total = int(counts.sum())
         idx = index_dtype(n, total, self.M * n)
         indptr: np.ndarray = np.zeros(self.M * n + 1, dtype=idx)
         np.cumsum(counts, out=indptr[1:])
-        r0, r1 = int(keep[0]), int(keep[-1]) + 1
-        indices, data = [], []
-        for B in self.blocks:
-            lo, hi = int(B.indptr[r0]), int(B.indptr[r1])
-            col = colmap[B.indices[lo:hi]]
-            live = (col >= 0) & (np.repeat(colmap[r0:r1], np.diff(B.indptr[r0:r1 + 1])) >= 0)
-            indices.append(col[live].astype(idx))
-            data.append(B.data[lo:hi][live])
+        runs = [self.block_entries(c, 0, n) for c in range(self.M)]
         out = sp.csr_matrix((self.M * n, n), dtype=float)
         out.indptr = indptr
-        out.indices = np.concatenate(indices) if indices else np.zeros(0, dtype=idx)
-        out.data = np.concatenate(data) if data else np.zeros(0)
+        out.indices = np.concatenate([col.astype(idx) for _, col, _ in runs])
+        out.data = np.concatenate([data for _, _, data in runs])
         out.has_canonical_format = True
         return out
+
+    def block_entries(self, c: int, j0: int, j1: int
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(box, col, data)``: the stored entries of rows ``j0 <= j < j1`` of ``P^1_c`` in
+        their stored order (box by box), each with its box, its chain column and its value,
+        read from one slice of the block's arrays: the boxes' rows are the run from
+        ``keep[j0]`` to ``keep[j1 - 1]`` of the block, of which the target's rows and columns
+        are dropped by the box map (square blocks: :attr:`colmap` numbers rows too)."""
+        B, colmap = self.blocks[c], self.colmap
+        r0, r1 = int(self.keep[j0]), int(self.keep[j1 - 1]) + 1
+        lo, hi = int(B.indptr[r0]), int(B.indptr[r1])
+        col = colmap[B.indices[lo:hi]]
+        box = np.repeat(colmap[r0:r1], np.diff(B.indptr[r0:r1 + 1]))
+        live = (col >= 0) & (box >= 0)
+        return box[live], col[live], B.data[lo:hi][live]
 
     def _gather(self, a: np.ndarray, j: np.ndarray) -> sp.csr_matrix:
         """``(len(a), n)`` CSR whose row i is row ``j[i]`` of ``P^1_{a[i]}`` (entries in their

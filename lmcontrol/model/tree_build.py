@@ -56,6 +56,7 @@ from .ulam_block import (
     UlamBlock,
     _assemble,
     _check_control_free,
+    _control_free_values,
     _costs,
     _merged,
     _nonfinite,
@@ -464,9 +465,8 @@ def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...], engin
     k, a, l, j = hits
     if k.size == 0:
         return
-    L = system.noise.n_values
-    free = np.zeros(L, dtype=bool)
-    free[[v for v in system.control_free_noise if v < L]] = True
+    free = np.zeros(system.noise.n_values, dtype=bool)
+    free[_control_free_values(system)] = True
     once = ~free[l] | (a == 0)
     k, a, l, j = k[once], a[once], l[once], j[once]
     boxes, at = np.unique(k, return_inverse=True)
@@ -557,7 +557,7 @@ def partition_block(system: ControlledSystem, partition: Partition, points: np.n
     images = _compiled_images if eng == "compiled" else _numpy_images
     noise = system.noise
     L = noise.n_values
-    free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
+    free = _control_free_values(system)
     dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
 
     def images_of(a: int, which: np.ndarray) -> np.ndarray:

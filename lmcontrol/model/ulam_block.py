@@ -303,7 +303,7 @@ def ulam_block(
     def images_of(a: int, which: np.ndarray) -> np.ndarray:
         return images(system, grid, points, (lo, hi, first), a, which, exit)
 
-    free = np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
+    free = _control_free_values(system)
     dep = np.array([l for l in range(L) if l not in set(free.tolist())], dtype=np.int64)
     shared = images_of(ctrl[0], free) if free.size and ctrl else None
     rows, noise_rows = [], []
@@ -341,6 +341,14 @@ def _block_controls(controls: Sequence[int] | None, M: int) -> tuple[int, ...]:
     if any(a < 0 or a >= M for a in ctrl):
         raise InputError("controls", ctrl, f"Give control indices in 0..{M - 1}.")
     return ctrl
+
+
+def _control_free_values(system: ControlledSystem) -> np.ndarray:
+    """The noise values (indices, ascending as declared) that erase the control
+    (``system.control_free_noise``): their images are the same under every control, so the
+    build maps them once, under control 0."""
+    L = system.noise.n_values
+    return np.array([l for l in system.control_free_noise if l < L], dtype=np.int64)
 
 
 def _merged(shared: np.ndarray | None, free: np.ndarray, part: np.ndarray | None,
