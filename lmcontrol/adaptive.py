@@ -17,10 +17,10 @@ certified rounds' objectives agree to that relative tolerance):
    target boxes that are wider than the target neighbourhood where one is given;
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
    boxes are built from their sample points; with the images tracked
-   (:attr:`AdaptOptions.track_images`) only the images that landed in a split box are mapped
-   and located again and the rows they change assembled, else every row with mass in a split
-   box is built again from its (unchanged) sample points; every other row is the old one
-   renumbered, and the result equals a fresh build of the new partition bit for bit;
+   (:attr:`AdaptOptions.track_images`) an image that landed in a split box is sent to the
+   half its recorded sides name and the rows they change assembled, else every row with mass
+   in a split box is built again from its (unchanged) sample points; every other row is the
+   old one renumbered, and the result equals a fresh build of the new partition bit for bit;
 5. solve the next round, with ``"pi"`` its value sweeps to a proved transient first policy
    starting from the last round's values carried over to the halves of each split box
    (:attr:`AdaptOptions.warm_start`; measured to halve the solves, where the last round's
@@ -96,7 +96,7 @@ SPLITS = ("longest", "value")
 #: Points x (times noise values) evaluated at once by the point-wise indicators.
 _CHUNK_POINTS = 1 << 18
 #: The most memory :attr:`AdaptOptions.track_images` keeps for the images of ``max_boxes``
-#: boxes (beyond it the rows with mass in a split box are rebuilt whole).
+#: boxes and their codes (beyond it the rows with mass in a split box are rebuilt whole).
 TRACK_IMAGES_BYTES = 1 << 30
 
 
@@ -135,10 +135,12 @@ class AdaptOptions:
         first policy) from the last round's certified values, each box taking the value of the
         box it was cut from (default True); False: from 0. The answer is certified either way.
     track_images
-        Keep the box of every sample's image (4 bytes each: ``M L S`` per box; during a
-        refinement the old partition's and the new one's) so that a
-        refinement maps and locates again only the images that landed in a split box, not
-        every row with mass there (:func:`~lmcontrol.model.tree_build.refine_model`; the same
+        Keep the box of every sample's image and its sides in the next bisections of that box
+        (:meth:`~lmcontrol.model.partition.TreePartition.locate`; ``4 + q`` bytes each, ``M L
+        S`` per box; during a refinement the old partition's and the new one's), so that a
+        refinement sends an image that landed in a split box to its half without mapping it
+        again (mapping and locating again only those whose sides have run out), not every row
+        with mass there rebuilt (:func:`~lmcontrol.model.tree_build.refine_model`; the same
         model either way). Default True; it is off with a Dask client (whose workers build
         the rows) and where the images of ``max_boxes`` boxes would take more than
         :data:`TRACK_IMAGES_BYTES`.
@@ -321,10 +323,11 @@ def adapt(
     tree = TreePartition.uniform(system.domain, boxes)
     limit = check_int("max_boxes", max_boxes, minimum=2)
     images: np.ndarray | None = None
+    codes: np.ndarray | None = None
     S = tree.points_of([0], run.samples, o.sampling, run.seed).shape[1]  # ("grid": k^q >= S)
-    if o.track_images and client is None and (
-            4 * limit * system.n_controls * system.noise.n_values * S <= TRACK_IMAGES_BYTES):
-        model, images = discretize_tracked(system, tree, run.samples, run.seed,
+    if o.track_images and client is None and (4 + tree.dim) * (
+            limit * system.n_controls * system.noise.n_values * S) <= TRACK_IMAGES_BYTES:
+        model, images, codes = discretize_tracked(system, tree, run.samples, run.seed,
                                            sampling=o.sampling, exit=o.exit,
                                            target_radius=o.target_radius, engine=o.engine,
                                            quiet=True)
@@ -355,8 +358,9 @@ def adapt(
             t0 = time.perf_counter()
             ref = tree.refine(step.leaves, step.dims)
             rb = refine_model(model, system, ref, target_radius=o.target_radius,
-                              engine=o.engine, quiet=True, client=client, images=images)
-            images = rb.images
+                              engine=o.engine, quiet=True, client=client, images=images,
+                              codes=codes)
+            images, codes = rb.images, rb.codes
             bar.update(min(ref.partition.n_boxes, limit) - min(tree.n_boxes, limit))
             tree, model = ref.partition, rb.model
             built = (time.perf_counter() - t0, int(rb.rebuilt.size), rb.reused)

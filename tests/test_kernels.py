@@ -637,26 +637,76 @@ def test_the_sweeps_are_the_same_floats_however_the_rows_are_cut(monkeypatch, sp
     assert np.array_equal(TV, G[0] + gamma * (box_major @ V))
 
 
-@pytest.mark.parametrize("compiled", [True, False] if kernels.NUMBA_AVAILABLE else [False])
-def test_renumbered_images_mark_the_split_boxes(monkeypatch, compiled):
-    """:func:`kernels.renumber_rows` (the tracked images of a refinement): each entry of the
-    chosen rows is ``o2n`` of it, -1 stays -1, and an entry in a split box (``o2n < 0``)
-    becomes -2; compiled (in spans of rows) and numpy alike, against a loop written here."""
-    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", compiled)
+@pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba is not installed")
+def test_refined_images_follow_their_codes(monkeypatch):
+    """:func:`kernels.refine_images` (the tracked images of a refinement, compiled, in spans
+    of rows) against a loop written here with :func:`next_side`: each entry of the chosen
+    rows is ``o2n`` of it, -1 stays -1, and an entry in a split box goes to the lower or upper
+    half its code's next side along the split dimension names, that side dropped, or is -2
+    where the code has none left; ``moved`` marks the (row, group) with an entry in a split
+    box, ``stale`` the rows with a -2, and the rows not chosen are untouched."""
+    from lmcontrol.model.partition import CODE_SIDES, next_side
+
     monkeypatch.setattr(kernels, "SPAN_ENTRIES", 64)  # several spans
     rng = np.random.default_rng(4)
-    N, K = 300, 40
+    N, K, q, group = 300, 40, 3, 8
     images = rng.integers(-1, N, (N, K)).astype(np.int32)
+    left = rng.integers(0, CODE_SIDES + 1, (N, K, q))  # sides left: 0 (none) .. all
+    codes = ((1 << left) | (rng.integers(0, 1 << CODE_SIDES, (N, K, q)) & ((1 << left) - 1))
+             ).astype(np.uint8)
     split = rng.random(N) < 0.2
     o2n = np.where(split, -1, np.cumsum(~split) - 1)
+    dims = np.where(split, rng.integers(0, q, N), -1)
+    low = np.where(split, rng.integers(0, 199, N), -1)
+    high = np.where(split, low + 1, -1)
     rows = np.sort(rng.choice(np.flatnonzero(~split), 150, replace=False))
     dest = rng.permutation(200)[:150]  # rows of a larger output, any order
     got = np.full((200, K), 7, dtype=np.int32)
-    kernels.renumber_rows(images, rows, o2n, got, dest)
+    got_codes = np.full((200, K, q), 9, dtype=np.uint8)
+    moved, stale = kernels.refine_images(images, codes, rows, o2n, (dims, low, high), group,
+                                         got, got_codes, dest)
     want = np.full((200, K), 7, dtype=np.int32)
+    want_codes = np.full((200, K, q), 9, dtype=np.uint8)
+    want_moved = np.zeros((200, K // group), dtype=bool)
+    want_stale = np.zeros(200, dtype=bool)
     for r, src in enumerate(rows):
         for c in range(K):
-            v = images[src, c]
-            want[dest[r], c] = -1 if v < 0 else (o2n[v] if o2n[v] >= 0 else -2)
-    np.testing.assert_array_equal(got, want)  # the other rows untouched
-    assert (got == -2).any() and (got == -1).any()
+            v, d = images[src, c], dims[images[src, c]]
+            want_codes[dest[r], c] = codes[src, c]
+            if v < 0 or o2n[v] >= 0:
+                want[dest[r], c] = -1 if v < 0 else o2n[v]
+                continue
+            side, rest = next_side(codes[src, c, d:d + 1])
+            want_moved[dest[r], c // group] = True
+            if side[0] < 0:
+                want[dest[r], c], want_stale[dest[r]] = -2, True
+            else:
+                want[dest[r], c] = high[v] if side[0] else low[v]
+                want_codes[dest[r], c, d] = rest[0]
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_codes, want_codes)
+    np.testing.assert_array_equal(moved, want_moved)
+    np.testing.assert_array_equal(stale, want_stale)
+    assert (got == -2).any() and (got == -1).any() and want_moved.any() and not moved.all()
+    monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", False)
+    assert kernels.refine_images(images, codes, rows, o2n, (dims, low, high), group, got,
+                                 got_codes, dest) is None
+
+
+def test_next_side_reads_the_codes_locate_writes():
+    """:func:`next_side` against the codes' layout (marker 1 above the sides, first side
+    highest): drop sides one by one from codes written here, -1 once none is left."""
+    from lmcontrol.model.partition import CODE_SIDES, next_side
+
+    rng = np.random.default_rng(0)
+    sides = rng.integers(0, 2, (500, CODE_SIDES))
+    code = np.ones(500, dtype=np.int64)
+    for k in range(CODE_SIDES):
+        code = 2 * code + sides[:, k]
+    code = code.astype(np.uint8)
+    for k in range(CODE_SIDES):
+        side, code = next_side(code)
+        np.testing.assert_array_equal(side, sides[:, k])
+    assert np.all(code == 1)
+    side, again = next_side(code)
+    assert np.all(side == -1) and np.all(again == 1)

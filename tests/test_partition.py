@@ -89,7 +89,13 @@ def test_grid_validation():
 
 
 # ---------------------------------------------------------------------- tree partitions
-from lmcontrol.model.partition import MAX_DEPTH, Partition, TreePartition  # noqa: E402
+from lmcontrol.model.partition import (  # noqa: E402
+    CODE_SIDES,
+    MAX_DEPTH,
+    Partition,
+    TreePartition,
+    next_side,
+)
 
 
 def random_tree(seed=0, rounds=5, base=(6, 5), periodic=(True, False)):
@@ -532,38 +538,120 @@ def test_a_refined_model_equals_a_fresh_build_of_its_partition(exit):
         refine_model(lmc.discretize(s, boxes=(6, 6), samples_per_box=2, quiet=True), s, r)
 
 
+def carried_sides(code):
+    """The sides left in each of :meth:`TreePartition.locate`'s codes."""
+    left = np.zeros(code.shape, dtype=int)
+    for k in range(1, CODE_SIDES + 1):
+        left[code >= 1 << k] = k
+    return left
+
+
 @pytest.mark.parametrize("engine", ENGINES)
-@pytest.mark.parametrize("system, exit, sampling", [
-    (case2, "saturate", "random"), (case2, "exit", "random"), (case1, "saturate", "random"),
-    (case2, "saturate", "grid")])
-def test_a_rebuild_from_tracked_images_equals_a_fresh_build(engine, system, exit, sampling):
-    """With the images tracked (:func:`discretize_tracked`), :func:`refine_model` maps again
-    only the images that landed in a split box (Case 2's erased input once for every control,
-    Case 1's every noise value under its own control): over three refinements the model is a
-    fresh build of the new partition bit for bit, its tracked images those of a fresh tracked
-    build, and it is the model of the rebuild without them."""
+@pytest.mark.parametrize("system, exit, sampling, sides", [
+    (case2, "saturate", "random", CODE_SIDES), (case2, "exit", "random", CODE_SIDES),
+    (case1, "saturate", "random", CODE_SIDES), (case2, "saturate", "grid", CODE_SIDES),
+    (case2, "exit", "random", 1), (case1, "saturate", "random", 0)])
+def test_a_rebuild_from_tracked_images_equals_a_fresh_build(monkeypatch, engine, system, exit,
+                                                            sampling, sides):
+    """With the images tracked (:func:`discretize_tracked`), :func:`refine_model` sends an
+    image in a split box to the half its code names and maps again only those whose codes
+    have no side left (Case 2's erased input once for every control, Case 1's every noise
+    value under its own control; with one side recorded, or none, most of them): over three
+    refinements the model is a fresh build of the new partition bit for bit, its tracked
+    images those of a fresh tracked build and their codes the first sides of the fresh ones,
+    and it is the model of the rebuild without them and of the rebuild without codes. On
+    the numpy engine numba is switched off, so the sides are recorded and followed by the
+    numpy code."""
+    from lmcontrol.model import partition as partition_module
     from lmcontrol.model.tree_build import discretize_tracked
 
+    monkeypatch.setattr(partition_module, "CODE_SIDES", sides)
+    if engine == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
     s = system()
     t = refined_case2_tree(s)
     kw = {"exit": exit, "engine": engine, "quiet": True, "sampling": sampling}
     tracked = discretize_tracked(s, t, 4, 2, **kw)
     assert_same_model(tracked.model, discretize_partition(s, t, 4, 2, **kw))
-    model, images = tracked
+    model, images, codes = tracked
     assert images.shape == (t.n_boxes, s.n_controls, s.noise.n_values, 4)
+    assert codes.shape == (*images.shape, 2) and codes.dtype == np.uint8
     rng = np.random.default_rng(11)
     for _ in range(3):
         r = t.refine(np.sort(rng.choice(t.n_boxes, 25, replace=False)), rng.integers(0, 2, 25))
-        got = refine_model(model, s, r, quiet=True, images=images)
+        got = refine_model(model, s, r, quiet=True, images=images, codes=codes)
         fresh = discretize_tracked(s, r.partition, 4, 2, **kw)
         assert_same_model(got.model, fresh.model)
         assert got.model.digest == fresh.model.digest
         np.testing.assert_array_equal(got.images, fresh.images)
+        left = carried_sides(got.codes)
+        on = got.images >= 0
+        np.testing.assert_array_equal(
+            (fresh.codes.astype(int) >> (sides - left))[on], got.codes[on])
         assert_same_model(got.model, refine_model(model, s, r, quiet=True).model)
+        blind = refine_model(model, s, r, quiet=True, images=images)  # codes unknown
+        assert_same_model(got.model, blind.model)
+        np.testing.assert_array_equal(blind.images, got.images)
         assert 0 < got.reused and got.reused + got.rebuilt.size == r.partition.n_boxes
-        t, model, images = r.partition, got.model, got.images
+        t, model, images, codes = r.partition, got.model, got.images, got.codes
     with pytest.raises(InputError, match="another model's images"):
         refine_model(model, s, t.refine([0], 0), images=images[1:])
+    with pytest.raises(InputError, match="another model's codes"):
+        refine_model(model, s, t.refine([0], 0), images=images, codes=codes[..., :1])
+    with pytest.raises(InputError, match="TreePartition"):
+        discretize_tracked(s, lmc.BoxGrid.from_domain(s.domain, (4, 4)), 4, 2, **kw)
+
+
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_the_sides_of_a_point_are_where_later_bisections_put_it(exit):
+    """:meth:`TreePartition.locate`'s codes name the half that holds each point when its box
+    is bisected later: bisect every box holding a point, over and over (CODE_SIDES + 2
+    rounds, along one dimension or cycling through them), and after each round the box of
+    every point (:meth:`TreePartition.index` of the refined tree) is the half the next side
+    of its code names, until the code has none left; points inside, beyond the bounds and on
+    the split faces."""
+    for seed, cycle in ((2, False), (5, True)):
+        t = random_tree(seed, rounds=3)
+        rng = np.random.default_rng(seed)
+        dom = t.domain
+        pts = dom.lower - 0.3 * dom.span + rng.random((3000, t.dim)) * 1.6 * dom.span
+        box, code = t.locate(pts, exit=exit)
+        pts = np.vstack([pts, t.centers(np.unique(box[box >= 0]))])  # a midpoint: a face
+        box, code = t.locate(pts, exit=exit)
+        if exit == "exit":
+            assert (box == -1).sum() > 100 and np.all(code[box == -1] == 1)
+        used = np.zeros(t.dim, dtype=int)
+        for k in range(CODE_SIDES + 2):
+            d = k % t.dim if cycle else 0
+            leaves = np.unique(box[box >= 0])
+            r = t.refine(leaves, d)
+            now = r.partition.index(pts, exit=exit)
+            side, rest = next_side(code[:, d])
+            inside = box >= 0
+            assert np.array_equal(now[~inside], box[~inside])
+            # the two halves of a split box are consecutive leaves, the lower one first
+            first_half = np.empty(r.partition.n_boxes, dtype=np.int64)
+            born = np.flatnonzero(r.old_to_new[r.parent] < 0)
+            first_half[born[0::2]] = born[0::2]
+            first_half[born[1::2]] = born[0::2]
+            got = now[inside] - first_half[now[inside]]
+            known = side[inside] >= 0
+            assert np.array_equal(got[known], side[inside][known])
+            used[d] += 1
+            if used[d] <= CODE_SIDES:
+                assert known.all()
+            else:
+                assert not known.any()
+            code[:, d] = rest
+            t, box = r.partition, now
+        # a fresh locate on the refined tree agrees with the codes carried down
+        fresh_box, fresh = t.locate(pts, exit=exit)
+        assert np.array_equal(fresh_box, box)
+        left = np.zeros(code.shape, dtype=int)  # sides left in each carried code
+        for k in range(1, CODE_SIDES + 1):
+            left[code >= 1 << k] = k
+        on = box >= 0
+        assert np.array_equal((fresh >> (CODE_SIDES - left))[on], code[on])
 
 
 @pytest.mark.skipif(not lmc.kernels.NUMBA_AVAILABLE, reason="numba is not installed")
@@ -597,13 +685,20 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
         pts = np.vstack([pts, faces, seam, bad])
         monkeypatch.setattr(lmc.kernels, "tree_leaf", counted)
         got = t.index(pts, exit=exit)
+        located, codes = t.locate(pts, exit=exit)
         monkeypatch.setattr(lmc.kernels, "tree_leaf", lambda *args: None)
         want = t.index(pts, exit=exit)
+        want_located, want_codes = t.locate(pts, exit=exit)
         monkeypatch.undo()
         np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(located, want)
+        np.testing.assert_array_equal(want_located, want)
+        np.testing.assert_array_equal(codes, want_codes)
+        assert codes.dtype == np.uint8 and np.all(codes[got < 0] == 1)
+        assert np.all(codes[got >= 0] >= 1 << CODE_SIDES)
         assert np.all(got[-4:] == -1)
         if exit == "saturate":
             assert np.all(got[:-4] >= 0)
         else:
             assert np.sum(got[:-4] == -1) > 1000  # the points beyond the non-periodic bounds
-    assert calls == [True, True]
+    assert calls == [True, True] * 2

@@ -463,34 +463,44 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
     return code
 
 
-def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray, out: np.ndarray,
-                  out_rows: np.ndarray) -> None:
-    """``out[out_rows[r]] = o2n`` of the entries of ``images[rows[r]]`` (``(N, K)`` int32 box
-    indices, ``out`` ``(N', K)`` int32), -1 kept for -1, and -2 where ``o2n`` is negative (a
-    box that was split): compiled and parallel over rows where numba is, else numpy, the same
-    integers."""
+def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, o2n: np.ndarray,
+                  halves: tuple[np.ndarray, np.ndarray, np.ndarray], group: int,
+                  out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The tracked images of a refinement, compiled and parallel over rows: row ``rows[r]`` of
+    ``images`` ``(N, K)`` int32 and of their sides ``codes`` ``(N, K, q)`` uint8
+    (``TreePartition.locate``) into row ``out_rows[r]`` of ``out`` and ``out_codes``; a box
+    renumbered by ``o2n``, -1 kept; an image in a split box (``o2n`` negative) goes to the
+    half its code's next side names (``halves = (split_dim, lower half, upper half)`` of
+    every old box), the side dropped, or is -2 where its code has none left. Returns
+    ``moved`` ``(N', K // group)`` (an image of the row's group was in a split box) and
+    ``stale`` ``(N',)`` (the row has a -2); None without numba (the caller does it in
+    numpy)."""
     if not numba_available():
-        old = images[rows]
-        at = np.where(old < 0, 0, old)
-        now = np.where(old < 0, -1, o2n[at])
-        out[out_rows] = np.where((old >= 0) & (now < 0), -2, now)
-        return
-    src = _ro(images, np.int32)
+        return None
+    src, sides = _ro(images, np.int32), _ro(codes, np.uint8)
     first, dest = _ro(rows, np.int64), _ro(out_rows, np.int64)
     table = _ro(o2n, np.int64)
+    dims, low, high = (_ro(h, np.int64) for h in halves)
+    moved = np.zeros((out.shape[0], out.shape[1] // group), dtype=bool)
+    stale = np.zeros(out.shape[0], dtype=bool)
     step = max(1, SPAN_ENTRIES // max(1, images.shape[1]))
-    _rows_in_threads(_numba().renumber_rows, lambda r0, r1: (
-        src, first[r0:r1], table, out, dest[r0:r1]), rows.size, step)
+    _rows_in_threads(_numba().refine_images, lambda r0, r1: (
+        src, sides, first[r0:r1], table, dims, low, high, int(group), out, out_codes,
+        dest[r0:r1], moved, stale), rows.size, step)
+    return moved, stale
 
 
 def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,
-              split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray
-              ) -> np.ndarray | None:
+              split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray,
+              sides: tuple[np.ndarray, np.ndarray, int] | None = None
+              ) -> tuple[np.ndarray, np.ndarray | None] | None:
     """The box of each row of ``points`` in a
     :class:`~lmcontrol.model.partition.TreePartition` from its base cell ``start`` (-1 where
     none: -1): the tree's descent, its coordinates settled as it settles them, compiled and bit
-    for bit; None when the compiled path is not worth it or not available (the caller
-    descends in numpy)."""
+    for bit, and with ``sides = (node_lower, node_upper, count)`` the codes of
+    ``TreePartition.locate`` (else None); None when the compiled path is not worth it or not
+    available (the caller descends in numpy)."""
     if not _pays(points.shape[0]):
         return None
     pts = _ro(points)
@@ -499,9 +509,16 @@ def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.
     tree = (_ro(split_dim, np.int64), _ro(split_value), _ro(child, np.int64),
             _ro(node_leaf, np.int64))
     out = np.empty(pts.shape[0], dtype=np.int64)
-    _rows_in_threads(_numba().tree_leaf_points, lambda r0, r1: (
-        pts[r0:r1], first[r0:r1], *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
-    return out
+    if sides is None:
+        _rows_in_threads(_numba().tree_leaf_points, lambda r0, r1: (
+            pts[r0:r1], first[r0:r1], *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
+        return out, None
+    lo, hi, count = _ro(sides[0]), _ro(sides[1]), int(sides[2])
+    codes = np.empty(pts.shape, dtype=np.uint8)
+    _rows_in_threads(_numba().tree_leaf_sides, lambda r0, r1: (
+        pts[r0:r1], first[r0:r1], *box, *tree, lo, hi, count, out[r0:r1], codes[r0:r1]),
+        pts.shape[0], _SPAN_POINTS)
+    return out, codes
 
 
 def box_index(points: np.ndarray, grid: Any, exit: str) -> np.ndarray | None:

@@ -355,23 +355,6 @@ def box_index_points(points: np.ndarray, lower: np.ndarray, widths: np.ndarray,
 
 
 @nb.njit(**_KERNEL)
-def renumber_rows(images: np.ndarray, rows: np.ndarray, o2n: np.ndarray, out: np.ndarray,
-                  out_rows: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[out_rows[r]] = o2n[images[rows[r]]]`` entry by entry (``images`` (N, K) box
-    indices), -1 kept for -1 and -2 where ``o2n`` is negative (an image in a box that was
-    split)."""
-    for r in range(rows.size):
-        src, dst = rows[r], out_rows[r]
-        for c in range(images.shape[1]):
-            v = images[src, c]
-            if v < 0:
-                out[dst, c] = -1
-            else:
-                w = o2n[v]
-                out[dst, c] = w if w >= 0 else -2
-
-
-@nb.njit(**_KERNEL)
 def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                      upper: np.ndarray, span: np.ndarray, periodic: np.ndarray,
                      split_dim: np.ndarray, split_value: np.ndarray, child: np.ndarray,
@@ -396,6 +379,111 @@ def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                     v = lower[d]
             node = child[node] + (1 if v >= split_value[node] else 0)
         out[k] = node_leaf[node]
+
+
+#: The side count compiled with a constant trip count (unrolled, branch-free: about ten
+#: times the speed of the loop with a run-time count); ``partition.CODE_SIDES``.
+UNROLLED_SIDES = 7
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _sides_code(v: float, a: float, b: float, sides: int) -> int:  # pragma: no cover
+    """The marker 1 followed by the ``sides`` sides (``>=``: 1) of ``v`` at the nested
+    midpoints ``a + 0.5 * (b - a)`` of ``[a, b]``."""
+    c = 1
+    for _ in range(sides):  # selects, not branches: the sides are coin flips
+        mid = a + 0.5 * (b - a)
+        up = v >= mid
+        c = 2 * c + (1 if up else 0)
+        a = mid if up else a
+        b = b if up else mid
+    return c
+
+
+@nb.njit(**_KERNEL)
+def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
+                    upper: np.ndarray, span: np.ndarray, periodic: np.ndarray,
+                    split_dim: np.ndarray, split_value: np.ndarray, child: np.ndarray,
+                    node_leaf: np.ndarray, node_lower: np.ndarray, node_upper: np.ndarray,
+                    sides: int, out: np.ndarray, codes: np.ndarray) -> None:  # pragma: no cover
+    """:func:`tree_leaf_points` and, per coordinate of each point, the marker 1 followed by
+    the ``sides`` sides (``>=``: 1) of the nested midpoints ``a + 0.5 * (b - a)`` of its
+    leaf's bounds (``TreePartition.locate``); code 1 where the point has no box."""
+    n, q = points.shape
+    leaf = np.empty(n, dtype=np.int64)
+    settled = np.empty((n, q))
+    for k in range(n):  # the descent, and the coordinates it compares
+        node = start[k]
+        for j in range(q):
+            v = points[k, j]
+            if periodic[j]:
+                v = lower[j] + _pymod(v - lower[j], span[j])
+                if v >= upper[j]:
+                    v = lower[j]
+            settled[k, j] = v
+        if node >= 0:
+            while split_dim[node] >= 0:
+                d = split_dim[node]
+                node = child[node] + (1 if settled[k, d] >= split_value[node] else 0)
+        leaf[k] = node
+        out[k] = node_leaf[node] if node >= 0 else -1
+    if sides == UNROLLED_SIDES:  # then a tight loop, unrolled: no branch on the data
+        for k in range(n):
+            node = leaf[k]
+            if node < 0:
+                node = 0  # (any box: the code is set to 1 below)
+            for j in range(q):
+                codes[k, j] = _sides_code(settled[k, j], node_lower[node, j],
+                                          node_upper[node, j], UNROLLED_SIDES)
+    else:
+        for k in range(n):
+            node = max(leaf[k], 0)
+            for j in range(q):
+                codes[k, j] = _sides_code(settled[k, j], node_lower[node, j],
+                                          node_upper[node, j], sides)
+    for k in range(n):
+        if leaf[k] < 0:
+            for j in range(q):
+                codes[k, j] = 1
+
+
+@nb.njit(**_KERNEL)
+def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, o2n: np.ndarray,
+                  split_dim: np.ndarray, low: np.ndarray, high: np.ndarray, group: int,
+                  out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray,
+                  moved: np.ndarray, stale: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The tracked images of a refinement (``kernels.refine_images``): row ``rows[r]`` of
+    ``images`` ``(N, K)`` and ``codes`` ``(N, K, q)`` into row ``out_rows[r]`` of ``out`` and
+    ``out_codes``, each box renumbered by ``o2n``; one in a box that was split (o2n < 0)
+    goes to its half ``low`` or ``high`` by the code's next side along ``split_dim``, which
+    is dropped, or is -2 where the code has no side left. ``moved[out_row, c // group]`` is
+    set where an image was in a split box, ``stale[out_row]`` where one is -2."""
+    q = codes.shape[2]
+    for r in range(rows.size):
+        src, dst = rows[r], out_rows[r]
+        for c in range(images.shape[1]):
+            for j in range(q):
+                out_codes[dst, c, j] = codes[src, c, j]
+            v = images[src, c]
+            if v < 0:
+                out[dst, c] = -1
+                continue
+            w = o2n[v]
+            if w >= 0:
+                out[dst, c] = w
+                continue
+            moved[dst, c // group] = True
+            d = split_dim[v]
+            code = np.int64(codes[src, c, d])
+            if code < 2:
+                out[dst, c] = -2
+                stale[dst] = True
+                continue
+            top = 1
+            while (code >> (top + 1)) != 0:
+                top += 1
+            out[dst, c] = high[v] if (code >> (top - 1)) & 1 else low[v]
+            out_codes[dst, c, d] = (code & ((1 << (top - 1)) - 1)) | (1 << (top - 1))
 
 
 @nb.njit(**_KERNEL)

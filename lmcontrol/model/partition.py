@@ -37,7 +37,8 @@ from ..validation import check_int, check_seed
 from .grid import BoxGrid, Domain, check_exit, neighbourhood
 
 __all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "TREE_PREFIX",
-           "MAX_DEPTH", "model_partition", "tree_to_json", "tree_from_json"]
+           "MAX_DEPTH", "CODE_SIDES", "next_side", "model_partition", "tree_to_json",
+           "tree_from_json"]
 
 #: Version of the tree's entries in a file (their keys start ``tree1_``); a later layout gets
 #: new keys, so a reader never mistakes one for the other.
@@ -47,6 +48,8 @@ TREE_PREFIX = f"tree{TREE_FORMAT}_"
 _P = TREE_PREFIX
 #: Most bisections below a base cell (a leaf's path is kept in the bits of one uint64).
 MAX_DEPTH = 62
+#: The bisections ahead :meth:`TreePartition.locate` records per dimension (one uint8 each).
+CODE_SIDES = 7
 
 
 @runtime_checkable
@@ -393,16 +396,41 @@ class TreePartition:
         numpy.ndarray
             ``(n,)`` int64 box indices.
         """
+        return self._locate(points, exit, False)[0]
+
+    def locate(self, points: np.ndarray, exit: str = "saturate"
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`index`, and where each point goes in the next bisections of its box: per
+        dimension, the sides (``>=`` the midpoint: 1) it takes in the next :data:`CODE_SIDES`
+        bisections of its box along that dimension, each half bisected again, with the
+        arithmetic of :meth:`refine` and of the descent (so :func:`next_side` tells which half
+        of a box bisected later holds the point, as :meth:`index` of the refined tree would).
+
+        Returns
+        -------
+        (numpy.ndarray, numpy.ndarray)
+            The ``(n,)`` boxes and ``(n, q)`` uint8 codes: a marker bit above the sides, the
+            first side highest (:func:`next_side` reads and drops it; a code of 1 has none
+            left). A point with no box (-1) gets code 1.
+        """
+        boxes, codes = self._locate(points, exit, True)
+        assert codes is not None
+        return boxes, codes
+
+    def _locate(self, points: np.ndarray, exit: str, codes: bool
+                ) -> tuple[np.ndarray, np.ndarray | None]:
         check_exit(exit)
         pts = np.asarray(points, dtype=float)
         node = self.base.index(pts, exit=exit)  # checks the shape; the cells are nodes 0..
-        if self.is_uniform:
-            return node
+        if self.is_uniform and not codes:
+            return node, None
         from .. import kernels
 
         fast = kernels.tree_leaf(pts, node, self.domain, self.split_dim, self.split_value,
-                                 self.child, self._node_leaf)  # the same descent, compiled
-        if fast is not None:
+                                 self.child, self._node_leaf,
+                                 (self.node_lower, self.node_upper, CODE_SIDES) if codes
+                                 else None)
+        if fast is not None:  # the same descent and sides, compiled
             return fast
         inside = node >= 0
         act = np.flatnonzero(inside)
@@ -411,7 +439,14 @@ class TreePartition:
             node[act] = self._descend(self._settled(pts[act]), node[act])
         out = np.full(node.shape, -1, dtype=np.int64)
         out[inside] = self._node_leaf[node[inside]]
-        return out
+        if not codes:
+            return out, None
+        code = np.ones(pts.shape, dtype=np.uint8)
+        at = np.flatnonzero(inside)
+        if at.size:
+            code[at] = _sides(self._settled(pts[at]), self.node_lower[node[at]],
+                              self.node_upper[node[at]])
+        return out, code
 
     def _settled(self, pts: np.ndarray) -> np.ndarray:
         """The coordinates the descent compares: wrapped, and a periodic coordinate that rounds
@@ -741,6 +776,35 @@ def _mix(z: np.ndarray) -> np.ndarray:
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return z ^ (z >> np.uint64(31))
+
+
+def _sides(v: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """:meth:`TreePartition.locate`'s codes of the settled points ``v`` ``(n, q)`` in boxes
+    ``[lower, upper]``: per dimension, the marker 1 followed by :data:`CODE_SIDES` sides of
+    the nested midpoints ``a + 0.5 * (b - a)``."""
+    code = np.ones(v.shape, dtype=np.int64)
+    a, b = lower.copy(), upper.copy()
+    for _ in range(CODE_SIDES):
+        mid = a + 0.5 * (b - a)
+        up = v >= mid
+        code = 2 * code + up
+        a = np.where(up, mid, a)
+        b = np.where(up, b, mid)
+    return code.astype(np.uint8)
+
+
+def next_side(code: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The side of the next bisection in :meth:`TreePartition.locate`'s codes (0: lower half,
+    1: upper, -1: none left) and the codes with it dropped (unchanged where none is left)."""
+    c = np.asarray(code).astype(np.int64)
+    top = np.zeros(c.shape, dtype=np.int64)  # the marker's bit
+    for k in range(1, CODE_SIDES + 1):
+        top[c >= (1 << k)] = k
+    has = top >= 1
+    shift = np.maximum(top - 1, 0)
+    side = np.where(has, (c >> shift) & 1, -1)
+    rest = np.where(has, (c & ((1 << shift) - 1)) | (1 << shift), c)
+    return side, rest.astype(np.uint8)
 
 
 def _count(samples_per_box: int | Sequence[int], method: str, q: int) -> int:

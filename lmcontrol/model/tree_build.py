@@ -47,7 +47,7 @@ from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from .grid import check_exit
-from .partition import Partition, Refinement, TreePartition
+from .partition import Partition, Refinement, TreePartition, next_side
 from .systems.base import ControlledSystem
 from .transfer import TransferModel
 from .ulam_block import (
@@ -61,7 +61,7 @@ from .ulam_block import (
     _merged,
     _nonfinite,
     _not_compilable,
-    _numpy_images,
+    _numpy_flow,
     resolve_engine,
 )
 
@@ -116,11 +116,13 @@ def discretize_partition(
 
 
 class Tracked(NamedTuple):
-    """What :func:`discretize_tracked` returns: the model and the box of every sample's
-    image, ``(N, M, L, S)`` int32 (-1 where ``exit="exit"`` loses it)."""
+    """What :func:`discretize_tracked` returns: the model, the box of every sample's image,
+    ``(N, M, L, S)`` int32 (-1 where ``exit="exit"`` loses it), and the image's sides in the
+    next bisections of its box, ``(N, M, L, S, q)`` uint8 (:meth:`TreePartition.locate`)."""
 
     model: TransferModel
     images: np.ndarray
+    codes: np.ndarray
 
 
 def discretize_tracked(system: ControlledSystem, partition: TreePartition,
@@ -142,20 +144,24 @@ def discretize_tracked(system: ControlledSystem, partition: TreePartition,
     Returns
     -------
     Tracked
-        The model, and its ``(N, M, L, S)`` int32 images: 4 bytes an image, ``N M L S`` in
-        all.
+        The model, its ``(N, M, L, S)`` int32 images and their ``(N, M, L, S, q)`` uint8
+        codes: ``4 + q`` bytes an image, ``N M L S`` images in all.
     """
+    if not isinstance(partition, TreePartition):
+        raise InputError("partition", type(partition).__name__, "Pass a TreePartition "
+                         "(TreePartition.uniform(system.domain, shape)): images are tracked "
+                         "for refinements.")
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              CHUNK_SAMPLES, check_bool("quiet", quiet)), engine)
-    model, images = _discretize(plan, None, target_radius, "lebesgue", None, True)
-    assert images is not None
-    return Tracked(model, images)
+    model, tracked = _discretize(plan, None, target_radius, "lebesgue", None, True)
+    assert tracked is not None
+    return Tracked(model, *tracked)
 
 
 def _discretize(plan: _Plan, target: np.ndarray | None, target_radius: Any,
                 measure: str | np.ndarray, client: Any, keep_images: bool
-                ) -> tuple[TransferModel, np.ndarray | None]:
-    """The build of :func:`discretize_partition`, and the images where kept."""
+                ) -> tuple[TransferModel, tuple[np.ndarray, np.ndarray] | None]:
+    """The build of :func:`discretize_partition`, and the images and codes where kept."""
     system, partition, o = plan.system, plan.partition, plan.options
     first = partition.sample_points(o.samples, o.sampling, o.seed,
                                     boxes=(0, min(partition.n_boxes, 64)))
@@ -233,12 +239,13 @@ def _target(plan: _Plan, target: object, radius: object) -> np.ndarray:
 
 def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None,
          keep_images: bool = False
-         ) -> tuple[list[list[Rows]], np.ndarray, str, np.ndarray | None]:
+         ) -> tuple[list[list[Rows]], np.ndarray, str, tuple[np.ndarray, np.ndarray] | None]:
     """Every block, in order, behind one progress bar, here or on ``client``; the engine the
     blocks ran on (``"auto"`` falls back to numpy where the field does not compile, with a
-    warning), and with ``keep_images`` the ``(N, M, L, S)`` boxes of the samples' images
-    (else None). With ``boxes`` (a tree's box indices) only their rows, in that order (``G``
-    then has one column each)."""
+    warning), and with ``keep_images`` (on a tree) the ``(N, M, L, S)`` boxes of the samples'
+    images and their ``(N, M, L, S, q)`` codes (:meth:`TreePartition.locate`; else None).
+    With ``boxes`` (a tree's box indices) only their rows, in that order (``G`` then has one
+    column each)."""
     system, o = plan.system, plan.options
     N = plan.partition.n_boxes if boxes is None else boxes.size
     per_block = max(1, o.chunk_samples // (system.noise.n_values * o.samples))
@@ -246,8 +253,10 @@ def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None,
     spec = _BlockSpec(system, plan.partition, o, plan.engine, boxes, keep_images)
     done: dict[int, UlamBlock] = {}
     G = np.empty((system.n_controls, N))
-    images = (np.empty((N, system.n_controls, system.noise.n_values, o.samples),
-                       dtype=np.int32) if keep_images else None)
+    shape = (N, system.n_controls, system.noise.n_values, o.samples)
+    images = np.empty(shape, dtype=np.int32) if keep_images else None
+    codes = (np.empty((*shape, plan.partition.dim), dtype=np.uint8) if keep_images
+             else None)
     bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
 
     def collect(blk: UlamBlock) -> None:
@@ -255,6 +264,8 @@ def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None,
         G[:, blk.lo:blk.hi] = blk.G
         if images is not None and blk.images is not None:
             images[blk.lo:blk.hi] = blk.images
+        if codes is not None and blk.codes is not None:
+            codes[blk.lo:blk.hi] = blk.codes
         bar.update(blk.hi - blk.lo)
 
     try:
@@ -269,7 +280,8 @@ def _run(plan: _Plan, boxes: np.ndarray | None = None, client: Any = None,
     finally:
         bar.close()
     rows = [[done[lo].rows[a] for lo, _ in ranges] for a in range(system.n_controls)]
-    return rows, G, spec.engine, images
+    tracked = None if images is None or codes is None else (images, codes)
+    return rows, G, spec.engine, tracked
 
 
 @dataclass(frozen=True)
@@ -313,19 +325,21 @@ def _farm(spec: _BlockSpec, ranges: Sequence[tuple[int, int]],
 class Rebuild(NamedTuple):
     """What :func:`refine_model` returns: the model of the refined partition, the boxes whose
     rows were computed from their sample points (with tracked images: the halves of split
-    boxes and the boxes with an image located again), the number of rows reused, and the
-    images of the new partition where they were tracked (else None)."""
+    boxes and the boxes with an image in a split box), the number of rows reused, and the
+    images of the new partition and their codes where they were tracked (else None)."""
 
     model: TransferModel
     rebuilt: np.ndarray
     reused: int
     images: np.ndarray | None = None
+    codes: np.ndarray | None = None
 
 
 def refine_model(model: TransferModel, system: ControlledSystem, refinement: Refinement, *,
                  target_radius: float | Sequence[float] | np.ndarray | None = None,
                  engine: str | None = None, quiet: bool = False, client: Any = None,
-                 images: np.ndarray | None = None) -> Rebuild:
+                 images: np.ndarray | None = None, codes: np.ndarray | None = None
+                 ) -> Rebuild:
     """The model of ``refinement.partition`` from the model of the partition it refined,
     equal to ``discretize_partition`` of the new partition with the model's own options (its
     ``params``: samples, seed, sampling, exit; the Lebesgue measure), bit for bit.
@@ -356,11 +370,15 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
         by :func:`discretize_partition`; None: here.
     images
         The model's tracked images (:func:`discretize_tracked`, or the ``images`` of the
-        :class:`Rebuild` that made the model; not with a client): then only the images that
-        landed in a split box are mapped and located again, each under its own control and
-        noise value (:func:`_relocated`), the rows they change assembled from the images,
-        the halves of split boxes built from their sample points; the result is the same
-        model, and :attr:`Rebuild.images` the new partition's.
+        :class:`Rebuild` that made the model; not with a client): then an image that landed
+        in a split box goes to the half its code names, and is mapped and located again
+        (:func:`_relocated`) only where its code has no side left; the rows with such an
+        image are assembled from the images, the halves of split boxes built from their
+        sample points; the result is the same model, and :attr:`Rebuild.images` and
+        :attr:`Rebuild.codes` the new partition's.
+    codes
+        The images' codes (:attr:`Tracked.codes`, :attr:`Rebuild.codes`); None: every image
+        in a split box is mapped and located again.
     """
     new = refinement.partition
     prm = model.params
@@ -378,7 +396,7 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
             raise InputError("images", "tracked images", "Rebuild without the tracked images "
                              "on a Dask client (their rows are built on the workers).",
                              problem="images with a client")
-        return _refine_tracked(model, plan, refinement, images, target_radius)
+        return _refine_tracked(model, plan, refinement, images, codes, target_radius)
     keep = ~split
     for A in model.P:  # unsplit rows with an image in a split box
         keep[np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))[split[A.indices]]] = False
@@ -398,68 +416,116 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
 
 
 def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
-                    images: np.ndarray, target_radius: Any) -> Rebuild:
-    """:func:`refine_model` with the old partition's images ``(N_old, M, L, S)``: the halves
-    of split boxes built (their images kept), every other image renumbered, those that landed
-    in a split box located again (:func:`_relocated`), and per control the rows of the boxes
-    with such an image assembled from their images; every other row is the old one
-    renumbered."""
+                    images: np.ndarray, codes: np.ndarray | None, target_radius: Any
+                    ) -> Rebuild:
+    """:func:`refine_model` with the old partition's images ``(N_old, M, L, S)`` and codes
+    ``(N_old, M, L, S, q)``: the halves of split boxes built (their images kept), every
+    other image renumbered or sent to the half its code names (:func:`_sent_to_halves`),
+    those whose code has no side left located again (:func:`_relocated`), and per control
+    the rows of the boxes with an image in a split box assembled from their images; every
+    other row is the old one renumbered."""
     system, new, o = plan.system, plan.partition, plan.options
-    M, L, S = system.n_controls, system.noise.n_values, o.samples
+    assert isinstance(new, TreePartition)
+    M, L, S, q = system.n_controls, system.noise.n_values, o.samples, new.dim
     o2n = refinement.old_to_new
     split = o2n < 0
     if images.shape != (model.n_boxes, M, L, S):
         raise InputError("images", images.shape, f"Pass the ({model.n_boxes}, {M}, {L}, {S}) "
                          "images tracked for this model.", problem="another model's images")
+    if codes is None:
+        codes = np.ones((*images.shape, q), dtype=np.uint8)  # no side known: locate again
+    elif codes.shape != (*images.shape, q):
+        raise InputError("codes", codes.shape, f"Pass the {(*images.shape, q)} codes tracked "
+                         "with the images.", problem="another model's codes")
     t0 = time.perf_counter()
     unsplit = np.flatnonzero(~split)
     dest = o2n[unsplit]
     halves = np.setdiff1d(np.arange(new.n_boxes), dest)
-    rows_h, G_h, used, img_h = _run(plan, halves, None, True)
-    assert img_h is not None
+    rows_h, G_h, used, got = _run(plan, halves, None, True)
+    assert got is not None
     tracked = np.empty((new.n_boxes, M, L, S), dtype=np.int32)  # the new partition's images
-    tracked[halves] = img_h
-    del img_h
-    # the old images renumbered into their new rows, -2 where one landed in a split box
-    kernels.renumber_rows(images.reshape(model.n_boxes, -1), unsplit, o2n,
-                          tracked.reshape(new.n_boxes, -1), dest)
-    hits = np.unravel_index(np.flatnonzero(tracked.reshape(-1) == -2), tracked.shape)
-    _relocated(plan, tracked, hits, used)
-    pairs = np.unique(hits[1] * new.n_boxes + hits[0])  # (control, box) with a new image
+    sides = np.empty((new.n_boxes, M, L, S, q), dtype=np.uint8)
+    tracked[halves], sides[halves] = got
+    del got
+    assert isinstance(model.partition, TreePartition)
+    moved, stale = _sent_to_halves(refinement, model.partition.leaf_node, images, codes,
+                                   unsplit, tracked, sides, L * S)
+    rows = np.flatnonzero(stale)
+    at = np.flatnonzero(tracked[rows].reshape(-1) == -2)
+    hits = np.unravel_index(at, (rows.size, M, L, S))
+    _relocated(plan, tracked, sides, (rows[hits[0]], *hits[1:]), used)
     G = np.empty((M, new.n_boxes))
     G[:, dest] = model.G[:, unsplit]
     G[:, halves] = G_h
     P = []
     for a in range(M):
-        lo, hi = np.searchsorted(pairs, [a * new.n_boxes, (a + 1) * new.n_boxes])
-        again = pairs[lo:hi] - a * new.n_boxes
+        again = np.flatnonzero(moved[:, a])
         parts = list(rows_h[a])
         if again.size:
             parts.append(_assemble(tracked[again, a].astype(np.int64), system.noise.probs,
                                    new.n_boxes, used))
         fresh = np.concatenate([halves, again])
-        redo = np.zeros(new.n_boxes, dtype=bool)
-        redo[again] = True
-        P.append(_merge(model.P[a], o2n, unsplit[~redo[dest]], fresh,
+        P.append(_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh,
                         _concat(parts, fresh.size, new.n_boxes)))
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
                         system=system, partition=new)
-    changed = np.unique(hits[0])
+    changed = np.flatnonzero(moved.any(axis=1))
     rebuilt = np.union1d(halves, changed)
-    return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked)
+    return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked, sides)
 
 
-def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...], engine: str
-               ) -> None:
-    """Map again, in place in the new partition's images ``now`` ``(N, M, L, S)``, those at
-    ``hits`` (the index arrays ``(box, control, noise value, sample)``): each such sample
-    from its sample point (unchanged by a refinement), all in one flow of the points under
-    their own controls and noise values, on the ``engine`` the build ran on (point by point
-    the build's floats), located by the new partition's index. Under a noise value that
-    erases the control (``system.control_free_noise``) every control's image is the same (the
-    build maps it once, under control 0): it is mapped once, under control 0."""
+def _sent_to_halves(refinement: Refinement, old_nodes: np.ndarray, images: np.ndarray,
+                    codes: np.ndarray, unsplit: np.ndarray, out: np.ndarray,
+                    out_codes: np.ndarray, group: int) -> tuple[np.ndarray, np.ndarray]:
+    """The images (and codes) of the unsplit old boxes ``unsplit`` (of the refined tree whose
+    leaves' nodes are ``old_nodes``) in the new partition,
+    written into their rows of ``out`` (and ``out_codes``): a box renumbered, -1 kept, an
+    image in a split box sent to the half the next side of its code names
+    (:func:`~lmcontrol.model.partition.next_side`, the side dropped), -2 where its code has
+    none left. Returns ``moved`` ``(N_new, M)`` (the row of that control had an image in a
+    split box) and ``stale`` ``(N_new,)`` (the box has a -2); compiled where numba is."""
+    new, o2n = refinement.partition, refinement.old_to_new
+    n_old = o2n.size
+    born = np.flatnonzero(o2n[refinement.parent] < 0)  # the halves, lower before upper
+    low = np.full(n_old, -1, dtype=np.int64)
+    low[refinement.parent[born[0::2]]] = born[0::2]
+    high = np.where(low >= 0, low + 1, -1)
+    dims = new.split_dim[old_nodes]  # -1 for an unsplit box
+    dest = o2n[unsplit]
+    K = out.shape[1] * group
+    src, src_codes = images.reshape(n_old, K), codes.reshape(n_old, K, -1)
+    dst, dst_codes = out.reshape(out.shape[0], K), out_codes.reshape(out.shape[0], K, -1)
+    fast = kernels.refine_images(src, src_codes, unsplit, o2n, (dims, low, high), group, dst,
+                                 dst_codes, dest)
+    if fast is not None:
+        return fast
+    old, oc = src[unsplit].astype(np.int64), src_codes[unsplit].copy()
+    now = np.where(old < 0, -1, o2n[np.maximum(old, 0)])
+    r, c = np.nonzero((old >= 0) & (now < 0))
+    v = old[r, c]
+    side, rest = next_side(oc[r, c, dims[v]])
+    now[r, c] = np.where(side < 0, -2, np.where(side == 1, high[v], low[v]))
+    oc[r, c, dims[v]] = rest
+    dst[dest], dst_codes[dest] = now, oc
+    moved = np.zeros((out.shape[0], out.shape[1]), dtype=bool)
+    moved[dest[r], c // group] = True
+    stale = np.zeros(out.shape[0], dtype=bool)
+    stale[dest[r[side < 0]]] = True
+    return moved, stale
+
+
+def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.ndarray, ...],
+               engine: str) -> None:
+    """Map again, in place in the new partition's images ``now`` ``(N, M, L, S)`` and their
+    codes ``sides``, those at ``hits`` (the index arrays ``(box, control, noise value,
+    sample)``): each such sample from its sample point (unchanged by a refinement), all in one
+    flow of the points under their own controls and noise values, on the ``engine`` the build
+    ran on (point by point the build's floats), located by the new partition's
+    :meth:`~TreePartition.locate`. Under a noise value that erases the control
+    (``system.control_free_noise``) every control's image is the same (the build maps it
+    once, under control 0): it is mapped once, under control 0."""
     system, new, o = plan.system, plan.partition, plan.options
     assert isinstance(new, TreePartition)
     k, a, l, j = hits
@@ -480,11 +546,14 @@ def _relocated(plan: _Plan, now: np.ndarray, hits: tuple[np.ndarray, ...], engin
         y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
     else:
         y = np.asarray(system.step(x, u, xi), dtype=float)
-    got = new.index(y, exit=o.exit).astype(np.int32)
+    got, code = new.locate(y, exit=o.exit)
+    got = got.astype(np.int32)
     shared = free[l]
     now[k[shared], :, l[shared], j[shared]] = got[shared][:, None]
+    sides[k[shared], :, l[shared], j[shared]] = code[shared][:, None]
     own = ~shared
     now[k[own], a[own], l[own], j[own]] = got[own]
+    sides[k[own], a[own], l[own], j[own]] = code[own]
 
 
 def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
@@ -514,10 +583,10 @@ def point_boxes(system: ControlledSystem, partition: Partition, points: np.ndarr
     control ``a`` and every noise value (the build's own images, on either engine; -1 where
     ``exit="exit"`` loses it). What the adaptive indicators read point by point."""
     eng = resolve_engine(engine, system)
-    images = _compiled_images if eng == "compiled" else _numpy_images
     n = points.shape[0]
     every = np.arange(system.noise.n_values, dtype=np.int64)
-    return np.asarray(images(system, _as_grid(partition), points, (0, n, 0), a, every, exit))
+    return np.asarray(_images(system, partition, points, (0, n, 0), a, every, exit, eng,
+                              False)[0])
 
 
 def partition_block(system: ControlledSystem, partition: Partition, points: np.ndarray,
@@ -554,27 +623,34 @@ def partition_block(system: ControlledSystem, partition: Partition, points: np.n
         raise InputError("points", points.shape, f"Give the (n, S, {partition.dim}) sample "
                          f"points of boxes first..first+n-1 of the {N} boxes.")
     grid = _as_grid(partition)
-    images = _compiled_images if eng == "compiled" else _numpy_images
+    sides = keep_images and isinstance(partition, TreePartition)
     noise = system.noise
-    L = noise.n_values
+    L, S = noise.n_values, points.shape[1]
     free = _control_free_values(system)
     dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
 
-    def images_of(a: int, which: np.ndarray) -> np.ndarray:
-        return images(system, grid, points, (0, n, first), a, which, exit)
+    def images_of(a: int, which: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        return _images(system, partition, points, (0, n, first), a, which, exit, eng, sides)
 
     ctrl = tuple(range(system.n_controls))
     shared = images_of(0, free) if free.size and ctrl else None
     rows = []
-    kept = np.empty((n, len(ctrl), L, points.shape[1]), dtype=np.int32) if keep_images else None
+    kept = np.empty((n, len(ctrl), L, S), dtype=np.int32) if keep_images else None
+    codes = (np.empty((n, len(ctrl), L, S, partition.dim), dtype=np.uint8) if sides
+             else None)
     for a in ctrl:
-        idx = _merged(shared, free, images_of(a, dep) if dep.size else None, dep,
-                      (n, L, points.shape[1]))
+        own = images_of(a, dep) if dep.size else None
+        idx = _merged(None if shared is None else shared[0], free,
+                      None if own is None else own[0], dep, (n, L, S))
         rows.append(_assemble(idx, noise.probs, N, eng))
         if kept is not None:
             kept[:, a] = idx
+        if codes is not None:
+            for got, which in ((shared, free), (own, dep)):
+                if got is not None and got[1] is not None:
+                    codes[:, a, which] = got[1]
     G = _costs(system, grid, points, 0, n, ctrl, first)
-    return UlamBlock(first, first + n, ctrl, tuple(rows), G, images=kept)
+    return UlamBlock(first, first + n, ctrl, tuple(rows), G, images=kept, codes=codes)
 
 
 def _as_grid(partition: Partition) -> Any:
@@ -584,13 +660,32 @@ def _as_grid(partition: Partition) -> Any:
     return partition
 
 
-def _compiled_images(system: ControlledSystem, partition: Any, points: np.ndarray,
-                     rows: tuple[int, int, int], a: int, noise_idx: np.ndarray, exit: str
-                     ) -> np.ndarray:
-    """The ``(hi - lo, L', S)`` boxes of the images of ``points[lo:hi]``: the flow of
+def _images(system: ControlledSystem, partition: Partition, points: np.ndarray,
+            rows: tuple[int, int, int], a: int, noise_idx: np.ndarray, exit: str, engine: str,
+            sides: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """The ``(hi - lo, L', S)`` boxes of the images of ``points[lo:hi]`` under control ``a``
+    and the noise values ``noise_idx``, and with ``sides`` their ``(hi - lo, L', S, q)`` codes
+    (:meth:`TreePartition.locate`; else None): on the compiled engine the flow of
     :func:`lmcontrol.kernels.flow_points` on the points laid out as
-    :func:`lmcontrol.kernels.image_boxes` lays them out (noise value, box, sample), located
-    by :meth:`Partition.index`."""
+    :func:`lmcontrol.kernels.image_boxes` lays them out (noise value, box, sample), on numpy
+    the reference step (``ulam_block``'s), located by :meth:`Partition.index`."""
+    lo, hi, first = rows
+    n, S, q = hi - lo, points.shape[1], points.shape[2]
+    y = (_compiled_flow(system, partition, points, rows, a, noise_idx) if engine == "compiled"
+         else _numpy_flow(system, _as_grid(partition), points, rows, a, noise_idx))
+    Lc = noise_idx.size
+    if sides:
+        assert isinstance(partition, TreePartition)
+        idx, codes = partition.locate(y, exit=exit)
+        return (np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2)),
+                np.ascontiguousarray(codes.reshape(Lc, n, S, q).transpose(1, 0, 2, 3)))
+    idx = partition.index(y, exit=exit)
+    return np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2)), None
+
+
+def _compiled_flow(system: ControlledSystem, partition: Partition, points: np.ndarray,
+                   rows: tuple[int, int, int], a: int, noise_idx: np.ndarray) -> np.ndarray:
+    """The compiled images of :func:`_images`, ``(L' * (hi - lo) * S, q)``, checked finite."""
     lo, hi, first = rows
     flow = system.flow
     assert flow is not None
@@ -613,9 +708,8 @@ def _compiled_images(system: ControlledSystem, partition: Any, points: np.ndarra
         k = int(np.argmin(np.all(np.isfinite(y), axis=1)))
         l, box = divmod(k, n * S)
         raise _nonfinite("image", y[k], a, int(noise_idx[l]), first + lo + box // S, xis[l],
-                         partition)
-    idx = partition.index(y, exit=exit)
-    return np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2))
+                         _as_grid(partition))
+    return y
 
 
 def _concat(parts: list[Rows], N: int, n_cols: int | None = None) -> sp.csr_matrix:

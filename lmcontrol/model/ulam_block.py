@@ -67,6 +67,10 @@ class UlamBlock:
         ``(hi - lo, len(controls), L, S)`` int32: the box of every sample's image under every
         control and noise value (-1 where lost), or None when not asked for (the tree build's
         tracked images, :func:`lmcontrol.model.tree_build.discretize_tracked`).
+    codes
+        ``(hi - lo, len(controls), L, S, q)`` uint8: the sides of every image in the next
+        bisections of its box (:meth:`~lmcontrol.model.partition.TreePartition.locate`),
+        kept with the images of a tree, else None.
     """
 
     lo: int
@@ -76,6 +80,7 @@ class UlamBlock:
     G: np.ndarray
     noise_rows: tuple[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...], ...] | None = None
     images: np.ndarray | None = None
+    codes: np.ndarray | None = None
 
 
 def _nonfinite(what: str, values: np.ndarray, a: int, l: int, box: int, xi: np.ndarray,
@@ -97,6 +102,15 @@ def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
     """The numpy engine's ``(hi - lo, L', S)`` box indices (the reference) for
     ``rows = (lo, hi, first)``: ``points[k]`` are the samples of box ``first + k``, and rows
     ``lo..hi`` of them are mapped."""
+    lo, hi, _ = rows
+    cols = grid.index(_numpy_flow(system, grid, points, rows, a, noise_idx), exit=exit)
+    return cols.reshape(noise_idx.size, hi - lo, points.shape[1]).transpose(1, 0, 2)
+
+
+def _numpy_flow(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
+                rows: tuple[int, int, int], a: int, noise_idx: np.ndarray) -> np.ndarray:
+    """The numpy engine's images of :func:`_numpy_images`, ``(L' * (hi - lo) * S, q)`` in
+    (noise value, box, sample) order, checked finite."""
     lo, hi, first = rows
     nb, S, q = hi - lo, points.shape[1], points.shape[2]
     X = points[lo:hi].reshape(nb * S, q)
@@ -115,8 +129,7 @@ def _numpy_images(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
         l = int(noise_idx[k // (nb * S)])
         raise _nonfinite("image", Y[k], a, l, first + lo + (k % (nb * S)) // S,
                          system.noise.values[l], grid)
-    cols = grid.index(Y, exit=exit)
-    return cols.reshape(Lc, nb, S).transpose(1, 0, 2)
+    return Y
 
 
 class NotCompilable(InputError):
