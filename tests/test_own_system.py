@@ -150,6 +150,39 @@ def test_quadratic_cost_is_the_quadratic_form_and_pickles():
         QuadraticCost(Q=np.ones((2, 3)))
 
 
+@pytest.mark.parametrize("cost", [QuadraticCost(), QuadraticCost(Q=[2.0, 0.5, 1.0, 3.0], R=0.1,
+                                                     x0=[0.5, 0.0, 0.0, 1.0]),
+                                  QuadraticCost(Q=np.diag([1.0, 2.0, 3.0, 4.0]))])
+def test_the_build_evaluates_a_quadratic_cost_once_per_point_with_the_same_floats(cost):
+    """``ulam_block._costs`` evaluates a :class:`QuadraticCost` with scalar or diagonal
+    weights by its state part once per block and its control part once per control, not
+    on every (sample, noise value, control): G is the general path's bit for bit (the
+    noise does not enter the cost, and each row's floats are its own); a matrix weight
+    takes the general path."""
+    from lmcontrol.model import ulam_block
+
+    base = lmc.systems.cart_pole_4d(noise="damping", sigma=0.1)
+    s = ControlledSystem(base.step, base.domain, base.controls, base.noise, cost,
+                         base.equilibrium)
+    grid = lmc.BoxGrid.from_domain(s.domain, (3, 4, 3, 2))
+    pts = grid.sample_points(5, "random", 7)
+    fast = ulam_block._costs(s, grid, pts, 0, grid.n_boxes, range(s.n_controls))
+    calls = []
+    real = type(cost).__call__
+
+    def counted(self, x, u, xi):
+        calls.append(x.shape[0])
+        return real(self, x, u, xi)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ulam_block, "_rowwise_quadratic", lambda c: None)
+        mp.setattr(QuadraticCost, "__call__", counted)
+        slow = ulam_block._costs(s, grid, pts, 0, grid.n_boxes, range(s.n_controls))
+    np.testing.assert_array_equal(fast, slow)
+    assert len(calls) == s.n_controls  # the general path: every control on every point
+    assert (ulam_block._rowwise_quadratic(cost) is cost) == (np.ndim(cost.Q) < 2)
+
+
 # ----------------------------------------------------------------------------- mistakes
 def _field_system(field):
     kw = {k: v for k, v in INTEGRATOR.items() if k != "dt"}

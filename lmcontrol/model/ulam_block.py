@@ -17,7 +17,7 @@ from .. import kernels
 from ..errors import InputError
 from ..validation import check_choice
 from .grid import BoxGrid, check_exit
-from .systems.base import ControlledSystem
+from .systems.base import ControlledSystem, QuadraticCost
 
 __all__ = ["ulam_block", "UlamBlock", "ENGINES", "resolve_engine", "CHUNK_SAMPLES",
            "NotCompilable"]
@@ -244,9 +244,15 @@ def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
     rows = np.tile(np.repeat(np.arange(nb), S), L)
     weights = np.repeat(noise.probs, nb * S)
     G = np.empty((len(controls), nb))
+    quad = _rowwise_quadratic(system.cost)
+    state = None if quad is None else np.tile(quad.state_part(X), L)
     for k, a in enumerate(controls):
-        u = np.broadcast_to(system.controls[a], (XL.shape[0], system.control_dim))
-        cost = np.asarray(system.cost(XL, u, XiL), dtype=float).reshape(-1)
+        if quad is not None and state is not None:  # the same floats, the state part once
+            u1 = np.asarray(system.controls[a], dtype=float).reshape(1, -1)
+            cost = state + quad.control_part(u1)[0]
+        else:
+            u = np.broadcast_to(system.controls[a], (XL.shape[0], system.control_dim))
+            cost = np.asarray(system.cost(XL, u, XiL), dtype=float).reshape(-1)
         if cost.shape != (XL.shape[0],):
             raise InputError("system.cost", cost.shape, "cost must return one value per point.")
         ok = np.isfinite(cost)
@@ -257,6 +263,16 @@ def _costs(system: ControlledSystem, grid: BoxGrid, points: np.ndarray, lo: int,
                              noise.values[l], grid)
         G[k] = np.bincount(rows, weights=weights * cost, minlength=nb) / S
     return G
+
+
+def _rowwise_quadratic(cost: object) -> QuadraticCost | None:
+    """``cost`` where it is a :class:`QuadraticCost` with scalar or diagonal weights (each
+    row's value is then its own elementwise products summed along the row, the same floats on
+    any number of rows, and the noise does not enter: :func:`_costs` evaluates the state part
+    once per block and the control part once per control); else None."""
+    if isinstance(cost, QuadraticCost) and np.ndim(cost.Q) < 2 and np.ndim(cost.R) < 2:
+        return cost
+    return None
 
 
 def ulam_block(

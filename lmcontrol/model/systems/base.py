@@ -594,6 +594,15 @@ class QuadraticCost:
             return np.einsum("ni,ij,nj->n", z, W, z)
         return np.sum(W * z * z, axis=1)
 
+    def state_part(self, x: np.ndarray) -> np.ndarray:
+        """``(x - x0)' Q (x - x0)`` of every row of ``x``, ``(n,)``."""
+        return self._form(self.Q, x if self.x0 is None else x - self.x0)
+
+    def control_part(self, u: np.ndarray) -> np.ndarray:
+        """``u' R u`` of every row of ``u``, ``(n,)``."""
+        return self._form(self.R, u)
+
     def __call__(self, x: np.ndarray, u: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        e = x if self.x0 is None else x - self.x0
-        return self._form(self.Q, e) + self._form(self.R, u)
+        """The cost of every row: :meth:`state_part` plus :meth:`control_part` (the noise
+        does not enter), each row's floats independent of the others'."""
+        return self.state_part(x) + self.control_part(u)
