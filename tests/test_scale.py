@@ -107,3 +107,41 @@ def test_warm_start_along_a_gamma_sweep(pendulum_model):
                     start=pendulum_model.expand(first.evaluation.policy, fill=-1))
     assert sol.status == "optimal"
     assert sol.objective == pytest.approx(float(mdp.m1 @ cold.evaluation.V), rel=1e-9)
+
+
+@pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba is not installed")
+def test_compiled_products_are_scipys_bit_for_bit(monkeypatch):
+    """:func:`kernels.csr_product` (BiCGSTAB's products from :data:`linsolve.PRODUCT_MIN`
+    entries on, on the kernels' threads) is scipy's ``A @ x`` bit for bit, and its product
+    with the CSR copy of ``A'`` is scipy's CSC product ``A.T @ x``: on a random matrix with
+    empty rows, in several spans; and a closed loop's value and measure by BiCGSTAB are the
+    same floats with the compiled products as with scipy's."""
+    monkeypatch.setattr(kernels, "SPAN_ENTRIES", 1 << 10)  # many spans
+    rng = np.random.default_rng(5)
+    A = (rng.random((3000, 3000)) < 0.01) * rng.normal(size=(3000, 3000))
+    A[rng.random(3000) < 0.05] = 0.0
+    A = sp_csr(A)
+    x = rng.normal(size=3000) * 10.0 ** rng.integers(-8, 8, 3000)
+    arrays = lmc.mdp.restricted._kernel_arrays(A)
+    assert np.array_equal(kernels.csr_product(arrays, x), A @ x)
+    AT = A.T.tocsr()
+    assert np.array_equal(kernels.csr_product(lmc.mdp.restricted._kernel_arrays(AT), x),
+                          A.T @ x)
+    model = random_model(3, 400, 3)
+    mdp = restrict(model)
+    gamma = pick_gamma(model)
+    u = lmc.solve(model, gamma, "pi").policy[model.nontarget]
+    monkeypatch.setattr(linsolve, "PRODUCT_MIN", 0)
+    fast = evaluate(mdp, u, gamma, method="krylov")
+    mdp.forget_evaluations()
+    monkeypatch.setattr(linsolve, "PRODUCT_MIN", 1 << 62)
+    plain = evaluate(mdp, u, gamma, method="krylov")
+    assert fast.solver == plain.solver == "krylov" and fast.transient
+    assert np.array_equal(fast.V, plain.V) and np.array_equal(fast.mu, plain.mu)
+    assert fast.iterations == plain.iterations
+
+
+def sp_csr(A):
+    import scipy.sparse as sp
+
+    return sp.csr_matrix(A)
