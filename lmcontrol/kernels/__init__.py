@@ -80,7 +80,6 @@ __all__ = [
     "settle",
     "bellman_sweep",
     "add_transposed",
-    "csr_product",
     "products_sweep",
     "numba_available",
     "COMPILED_INDEX_MIN",
@@ -625,23 +624,6 @@ def _parts_in_threads(kernel: Any, parts: Sequence[Callable[[int, int], tuple[An
             kernel(*part(0, n))
         return
     list(_pool(threads).map(span, starts))
-
-
-def csr_product(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray
-                ) -> np.ndarray | None:
-    """``A x`` for the CSR arrays ``(indptr, indices, data)`` of ``A`` (unsigned indices, as
-    :func:`bellman_sweep` takes them), compiled and parallel over rows cut by their stored
-    entries (:data:`SPAN_ENTRIES`): each row summed in its stored order from 0, the floats of
-    scipy's ``A @ x``. None without numba (the caller uses scipy)."""
-    if not numba_available():
-        return None
-    indptr, indices, data = csr
-    n = indptr.size - 1
-    out = np.empty(n)
-    args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), _ro(x))
-    _rows_in_threads(_numba().csr_product, lambda r0, r1: (*args, r0, r1, out), n,
-                     _sweep_span(n, int(indptr[-1]) if indptr.size else 0))
-    return out
 
 
 def add_transposed(csr: tuple[np.ndarray, np.ndarray, np.ndarray], x: np.ndarray,

@@ -809,18 +809,6 @@ def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1:
         u[j] = arg
 
 
-@nb.njit(**_KERNEL)
-def csr_product(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,
-                r0: int, r1: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[r] = (A x)_r`` for the rows ``r0 <= r < r1`` of the CSR ``A``: each row summed
-    in its stored order from 0, as scipy's CSR product does."""
-    for r in range(r0, r1):
-        acc = 0.0
-        for k in range(indptr[r], indptr[r + 1]):
-            acc += data[k] * x[indices[k]]
-        out[r] = acc
-
-
 # ------------------------------------------------------------------- transposed product
 @nb.njit(**_KERNEL)
 def add_transposed(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray,

@@ -18,20 +18,16 @@ out. ``benchmarks/bench_scale.py`` measures where each method pays.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from functools import cached_property
-
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .. import kernels
 from ..errors import InputError
-from .restricted import RestrictedMDP, _kernel_arrays
+from .restricted import RestrictedMDP
 
 __all__ = ["ClosedLoopSystem", "ShiftedSystem", "use_krylov", "near_singular_method",
            "bicgstab", "ITERATIVE_MIN", "SHIFTED_ITERATIVE_MIN", "KRYLOV_SHIFT", "RESIDUAL_TOL",
-           "KRYLOV_MAXITER", "PRODUCT_MIN", "METHODS", "PROOF_STEPS"]
+           "KRYLOV_MAXITER", "METHODS", "PROOF_STEPS"]
 
 #: Restricted boxes from which the resolvent ``I - gamma P_u`` is solved with BiCGSTAB first.
 ITERATIVE_MIN = 2500
@@ -48,10 +44,6 @@ KRYLOV_SHIFT = 1e-5
 RESIDUAL_TOL = 1e-14
 #: BiCGSTAB iterations per solve, at most.
 KRYLOV_MAXITER = 3000
-#: Stored entries from which BiCGSTAB's products run compiled on the kernels' threads
-#: (:func:`lmcontrol.kernels.csr_product`: the floats of scipy's product, rows cut by their
-#: entries); below, scipy's product (one thread would not be faster).
-PRODUCT_MIN = 1 << 17
 #: Ways to solve the resolvent: ``"auto"`` (:func:`use_krylov`), ``"lu"``, ``"krylov"``
 #: (BiCGSTAB, LU only on failure) or ``"mlu"``: the LU of the M-matrix ``I - gamma P_u``
 #: without pivoting, in a symmetric fill-reducing ordering. For a transient closed loop its
@@ -85,26 +77,10 @@ def near_singular_method(n: int) -> str:
     return "auto" if use_krylov(n, shifted=True) else "lu"
 
 
-def _product(A: sp.spmatrix) -> Callable[[np.ndarray], np.ndarray]:
-    """``x -> A x``: compiled on the kernels' threads for a CSR matrix of
-    :data:`PRODUCT_MIN` entries or more (each row summed in its stored order from 0, the
-    floats of scipy's product), else scipy's product."""
-    if isinstance(A, sp.csr_matrix) and A.nnz >= PRODUCT_MIN and kernels.numba_available():
-        arrays = _kernel_arrays(A)
-
-        def compiled(x: np.ndarray) -> np.ndarray:
-            y = kernels.csr_product(arrays, x)
-            return A @ x if y is None else y
-
-        return compiled
-    return A.__matmul__
-
-
-def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray,
-              product: Callable[[np.ndarray], np.ndarray] | None = None) -> bool:
+def _accepted(A: sp.csr_matrix, b: np.ndarray, x: np.ndarray) -> bool:
     if not np.all(np.isfinite(x)):
         return False
-    r = b - (A @ x if product is None else product(x))
+    r = b - A @ x
     return bool(np.max(np.abs(r), initial=0.0)
                 <= RESIDUAL_TOL * (np.max(np.abs(b), initial=0.0) + np.max(np.abs(x), initial=0.0)))
 
@@ -123,9 +99,8 @@ def bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float
     bnorm = np.sqrt(_dot(b, b))
     if bnorm == 0.0:
         return np.zeros_like(b), 0
-    mv = _product(A)
     target = rtol * bnorm
-    r = b - mv(x)
+    r = b - A @ x
     it = 0
     while it < maxiter:
         rhat = r.copy()
@@ -139,7 +114,7 @@ def bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float
                 break  # breakdown: restart
             beta = (rho / rho_old) * (alpha / omega)
             p = r + beta * (p - omega * v)
-            v = mv(p)
+            v = A @ p
             den = _dot(rhat, v)
             if den == 0.0 or not np.isfinite(den):
                 break
@@ -148,7 +123,7 @@ def bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float
             if np.sqrt(_dot(s_, s_)) <= target:
                 x += alpha * p
                 return x, it
-            t = mv(s_)
+            t = A @ s_
             tt = _dot(t, t)
             omega = _dot(t, s_) / tt if tt > 0 else 0.0
             x += alpha * p + omega * s_
@@ -159,7 +134,7 @@ def bicgstab(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None, rtol: float
             if rn <= target:
                 return x, it
             rho_old = rho
-        r = b - mv(x)
+        r = b - A @ x
         if np.sqrt(_dot(r, r)) <= target or not np.all(np.isfinite(x)):
             return x, it
     return x, it
@@ -169,18 +144,17 @@ def _krylov(A: sp.csr_matrix, b: np.ndarray, x0: np.ndarray | None) -> tuple[np.
                                                                              int]:
     """BiCGSTAB for ``A x = b`` plus up to three refinement solves on the residual; None when
     the result does not pass :func:`_accepted`."""
-    mv = _product(A)
     with np.errstate(all="ignore"):
         x, count = bicgstab(A, b, x0, 1e-13, KRYLOV_MAXITER)
         for _ in range(3):
             if not np.all(np.isfinite(x)):
                 return None, count
-            if _accepted(A, b, x, mv):
+            if _accepted(A, b, x):
                 return x, count
-            d, k = bicgstab(A, b - mv(x), None, 1e-9, KRYLOV_MAXITER)
+            d, k = bicgstab(A, b - A @ x, None, 1e-9, KRYLOV_MAXITER)
             count += k
             x = x + d
-    return (x, count) if _accepted(A, b, x, mv) else (None, count)
+    return (x, count) if _accepted(A, b, x) else (None, count)
 
 
 class ClosedLoopSystem:
@@ -201,10 +175,9 @@ class ClosedLoopSystem:
         ``I - gamma P^1_u`` (CSR).
 
     Memory: the system holds the closed loop's rows twice (``Pu`` and ``A``, 12 bytes an entry
-    each), three times once a large system has had a transposed BiCGSTAB solve (:attr:`AT`);
-    ``B = gamma P_u`` is made on demand (sharing ``Pu``'s index arrays). A CSC product with
-    the transpose view and a CSR product with the copy of ``A'`` give the same floats: each
-    entry summed in the same order from zero.
+    each); ``B = gamma P_u`` is made on demand (sharing ``Pu``'s index arrays) and the
+    transposed solves read ``A`` through its transpose view (a CSC product, the same floats
+    as a CSR copy of ``A'``: each entry summed in the same order from zero).
     """
 
     def __init__(self, mdp: RestrictedMDP, u: np.ndarray, gamma: float, method: str = "auto"):
@@ -228,16 +201,6 @@ class ClosedLoopSystem:
         Pu = self.Pu
         return sp.csr_matrix((self.gamma * Pu.data, Pu.indices, Pu.indptr), shape=Pu.shape)
 
-    @cached_property
-    def AT(self) -> sp.spmatrix:
-        """``A'`` for the transposed BiCGSTAB solves: from :data:`PRODUCT_MIN` entries on a
-        CSR copy (made on first use and kept; each row's entries in ascending column order,
-        so its products are the floats of the CSC product ``A.T @ x``), below that the
-        transpose view."""
-        if self.A.nnz >= PRODUCT_MIN and kernels.numba_available():
-            return self.A.T.tocsr()
-        return self.A.T
-
     @property
     def factored(self) -> bool:
         """Whether the sparse LU has been computed (and is kept)."""
@@ -252,7 +215,7 @@ class ClosedLoopSystem:
                ) -> np.ndarray | None:
         """BiCGSTAB for ``A x = b`` (``A' x = b`` with ``trans``) from ``x0`` (ignored unless
         finite); None when the answer does not pass the residual check."""
-        A = self.AT if trans else self.A
+        A = self.A.T if trans else self.A
         start = x0 if x0 is not None and np.all(np.isfinite(x0)) else None
         x, it = _krylov(A, b, start)
         self.iterations += it
