@@ -643,8 +643,10 @@ def test_refined_images_follow_their_codes(monkeypatch):
     of rows) against a loop written here with :func:`next_side`: each entry of the chosen
     rows is ``o2n`` of it, -1 stays -1, and an entry in a split box goes to the lower or upper
     half its code's next side along the split dimension names, that side dropped, or is -2
-    where the code has none left; ``moved`` marks the (row, group) with an entry in a split
-    box, ``stale`` the rows with a -2, and the rows not chosen are untouched."""
+    where the code has none left, each sample read from the slot ``slots`` gives (-2 and code
+    1 for a negative slot: a point with no image yet); ``moved`` marks the (row, group) with
+    an entry in a split box, ``stale`` the rows with a -2, and the rows not chosen are
+    untouched."""
     from lmcontrol.model.partition import CODE_SIDES, next_side
 
     monkeypatch.setattr(kernels, "SPAN_ENTRIES", 64)  # several spans
@@ -663,20 +665,27 @@ def test_refined_images_follow_their_codes(monkeypatch):
     dest = rng.permutation(200)[:150]  # rows of a larger output, any order
     got = np.full((200, K), 7, dtype=np.int32)
     got_codes = np.full((200, K, q), 9, dtype=np.uint8)
-    moved, stale = kernels.refine_images(images, codes, rows, o2n, (dims, low, high), group,
-                                         got, got_codes, dest)
+    S = 4  # K = 40: ten (control, noise value) groups of four samples
+    slots = rng.integers(-1, S, (rows.size, S))  # a sample from any sample, or none (-1)
+    moved, stale = kernels.refine_images(images, codes, rows, slots, o2n, (dims, low, high),
+                                         group, got, got_codes, dest)
     want = np.full((200, K), 7, dtype=np.int32)
     want_codes = np.full((200, K, q), 9, dtype=np.uint8)
     want_moved = np.zeros((200, K // group), dtype=bool)
     want_stale = np.zeros(200, dtype=bool)
     for r, src in enumerate(rows):
         for c in range(K):
-            v, d = images[src, c], dims[images[src, c]]
-            want_codes[dest[r], c] = codes[src, c]
+            t = c % S
+            if slots[r, t] < 0:
+                want[dest[r], c], want_codes[dest[r], c], want_stale[dest[r]] = -2, 1, True
+                continue
+            e = c - t + slots[r, t]
+            v, d = images[src, e], dims[images[src, e]]
+            want_codes[dest[r], c] = codes[src, e]
             if v < 0 or o2n[v] >= 0:
                 want[dest[r], c] = -1 if v < 0 else o2n[v]
                 continue
-            side, rest = next_side(codes[src, c, d:d + 1])
+            side, rest = next_side(codes[src, e, d:d + 1])
             want_moved[dest[r], c // group] = True
             if side[0] < 0:
                 want[dest[r], c], want_stale[dest[r]] = -2, True
@@ -689,8 +698,8 @@ def test_refined_images_follow_their_codes(monkeypatch):
     np.testing.assert_array_equal(stale, want_stale)
     assert (got == -2).any() and (got == -1).any() and want_moved.any() and not moved.all()
     monkeypatch.setattr(kernels, "NUMBA_AVAILABLE", False)
-    assert kernels.refine_images(images, codes, rows, o2n, (dims, low, high), group, got,
-                                 got_codes, dest) is None
+    assert kernels.refine_images(images, codes, rows, slots, o2n, (dims, low, high), group,
+                                 got, got_codes, dest) is None
 
 
 def test_next_side_reads_the_codes_locate_writes():

@@ -337,6 +337,54 @@ def test_sample_points_lie_in_their_boxes_and_follow_the_seed():
                                                                [0.75, 0.25], [0.75, 0.75]])
 
 
+def test_a_half_keeps_the_points_of_its_parent_on_its_side():
+    """``"random"`` points down the tree (:meth:`TreePartition.points_and_origins`): a half's
+    points are those of its parent (the box it was cut from, before the cut) on its side of
+    the cut, in their order, then points drawn for itself, S in all; the two halves draw S
+    between them; every point lies in its box; and the points stay uniform in a deep box
+    (the mean and the spread of many points, per dimension, those of the uniform law)."""
+    t = random_tree(7, rounds=3)
+    S = 9
+    before = t.sample_points(S, seed=4)
+    r = t.refine(np.arange(0, t.n_boxes, 3), np.arange(0, t.n_boxes, 3) % 2)
+    new = r.partition
+    pts, origin = new.points_and_origins(np.arange(new.n_boxes), S, seed=4)
+    np.testing.assert_array_equal(pts, new.sample_points(S, seed=4))
+    born = np.flatnonzero(r.old_to_new[r.parent] < 0)
+    kept_any = 0
+    for lower, upper in zip(born[0::2], born[1::2], strict=True):
+        p = r.parent[lower]
+        total = 0
+        for half in (lower, upper):
+            lo, hi = new.box_bounds(half)
+            assert np.all((pts[half] >= lo) & (pts[half] <= hi))
+            mine = new.index(before[p]) == half  # the parent's points on this side
+            k = int(mine.sum())
+            assert np.all(origin[half, :k] >= 0) and np.all(origin[half, k:] == -1)
+            np.testing.assert_array_equal(origin[half, :k], np.flatnonzero(mine))
+            np.testing.assert_array_equal(pts[half, :k], before[p][mine])
+            total += S - k
+            kept_any += k
+        assert total == S
+    assert kept_any > 0
+    unsplit = np.flatnonzero(r.old_to_new >= 0)
+    np.testing.assert_array_equal(pts[r.old_to_new[unsplit]], before[unsplit])
+    assert np.all(origin[r.old_to_new[unsplit]][new.leaf_depth[r.old_to_new[unsplit]] == 0]
+                  == -1)
+    # many points in a box five bisections deep: uniform (mean 1/2, variance 1/12 in units)
+    deep = TreePartition.uniform(lmc.Domain([0.0, -1.0], [1.0, 1.0]), 2)
+    for d in (0, 1, 0, 1, 1):
+        deep = deep.refine([0], d).partition
+    many, orig = deep.points_and_origins([0], 20_000, seed=1)
+    lo, hi = deep.box_bounds(0)
+    unit = (many[0] - lo) / (hi - lo)
+    assert (orig >= 0).sum() > 400  # inherited from its ancestors' points
+    np.testing.assert_allclose(unit.mean(axis=0), 0.5, atol=0.01)
+    np.testing.assert_allclose(unit.var(axis=0), 1 / 12, atol=0.005)
+    grid_pts, grid_orig = deep.points_and_origins([0], 4, "grid")
+    assert np.all(grid_orig == -1)
+
+
 def test_arrays_round_trip_and_equal_trees_give_equal_arrays():
     t = random_tree(6, rounds=5)
     d = t.to_arrays()

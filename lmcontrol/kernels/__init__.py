@@ -463,31 +463,35 @@ def settle(points: np.ndarray, domain: Any, saturate: bool) -> np.ndarray | None
     return code
 
 
-def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, o2n: np.ndarray,
-                  halves: tuple[np.ndarray, np.ndarray, np.ndarray], group: int,
-                  out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray
+def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots: np.ndarray,
+                  o2n: np.ndarray, halves: tuple[np.ndarray, np.ndarray, np.ndarray],
+                  group: int, out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray] | None:
     """The tracked images of a refinement, compiled and parallel over rows: row ``rows[r]`` of
     ``images`` ``(N, K)`` int32 and of their sides ``codes`` ``(N, K, q)`` uint8
-    (``TreePartition.locate``) into row ``out_rows[r]`` of ``out`` and ``out_codes``; a box
-    renumbered by ``o2n``, -1 kept; an image in a split box (``o2n`` negative) goes to the
-    half its code's next side names (``halves = (split_dim, lower half, upper half)`` of
-    every old box), the side dropped, or is -2 where its code has none left. Returns
-    ``moved`` ``(N', K // group)`` (an image of the row's group was in a split box) and
-    ``stale`` ``(N',)`` (the row has a -2); None without numba (the caller does it in
-    numpy)."""
+    (``TreePartition.locate``) into row ``out_rows[r]`` of ``out`` and ``out_codes``, sample
+    ``t`` of every (control, noise value) of output row r (``K`` runs over (control, noise
+    value, sample)) read from sample ``slots[r, t]`` of its input row (``slots``
+    ``(len(rows), S)``), -2 and code 1 where that is negative (a point with no image yet). A
+    box is renumbered by ``o2n``, -1 kept; an image in
+    a split box (``o2n`` negative) goes to the half its code's next side names
+    (``halves = (split_dim, lower half, upper half)`` of every old box), the side dropped, or
+    is -2 where its code has none left. Returns ``moved`` ``(N', K // group)`` (an image of
+    the row's group was in a split box) and ``stale`` ``(N',)`` (the row has a -2); None
+    without numba (the caller does it in numpy)."""
     if not numba_available():
         return None
     src, sides = _ro(images, np.int32), _ro(codes, np.uint8)
     first, dest = _ro(rows, np.int64), _ro(out_rows, np.int64)
+    take = _ro(slots, np.int64)
     table = _ro(o2n, np.int64)
     dims, low, high = (_ro(h, np.int64) for h in halves)
     moved = np.zeros((out.shape[0], out.shape[1] // group), dtype=bool)
     stale = np.zeros(out.shape[0], dtype=bool)
     step = max(1, SPAN_ENTRIES // max(1, images.shape[1]))
     _rows_in_threads(_numba().refine_images, lambda r0, r1: (
-        src, sides, first[r0:r1], table, dims, low, high, int(group), out, out_codes,
-        dest[r0:r1], moved, stale), rows.size, step)
+        src, sides, first[r0:r1], take[r0:r1], table, dims, low, high, int(group), out,
+        out_codes, dest[r0:r1], moved, stale), rows.size, step)
     return moved, stale
 
 

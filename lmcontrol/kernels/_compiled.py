@@ -448,23 +448,35 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
 
 
 @nb.njit(**_KERNEL)
-def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, o2n: np.ndarray,
-                  split_dim: np.ndarray, low: np.ndarray, high: np.ndarray, group: int,
-                  out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray,
+def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots: np.ndarray,
+                  o2n: np.ndarray, split_dim: np.ndarray, low: np.ndarray, high: np.ndarray,
+                  group: int, out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray,
                   moved: np.ndarray, stale: np.ndarray) -> None:  # pragma: no cover - compiled
     """The tracked images of a refinement (``kernels.refine_images``): row ``rows[r]`` of
     ``images`` ``(N, K)`` and ``codes`` ``(N, K, q)`` into row ``out_rows[r]`` of ``out`` and
-    ``out_codes``, each box renumbered by ``o2n``; one in a box that was split (o2n < 0)
-    goes to its half ``low`` or ``high`` by the code's next side along ``split_dim``, which
-    is dropped, or is -2 where the code has no side left. ``moved[out_row, c // group]`` is
-    set where an image was in a split box, ``stale[out_row]`` where one is -2."""
+    ``out_codes``, sample ``t`` of each (control, noise value) read from sample
+    ``slots[r, t]`` (``K`` runs over (control, noise value, sample); a negative slot: -2, a
+    point with no image yet), each box renumbered by ``o2n``; one in a box that was split
+    (o2n < 0) goes to its half ``low`` or ``high`` by the code's next side along
+    ``split_dim``, which is dropped, or is -2 where the code has no side left.
+    ``moved[out_row, c // group]`` is set where an image was in a split box,
+    ``stale[out_row]`` where one is -2."""
     q = codes.shape[2]
+    S = slots.shape[1]
     for r in range(rows.size):
         src, dst = rows[r], out_rows[r]
         for c in range(images.shape[1]):
+            t = c % S
+            if slots[r, t] < 0:
+                out[dst, c] = -2
+                stale[dst] = True
+                for j in range(q):
+                    out_codes[dst, c, j] = 1
+                continue
+            e = c - t + slots[r, t]
             for j in range(q):
-                out_codes[dst, c, j] = codes[src, c, j]
-            v = images[src, c]
+                out_codes[dst, c, j] = codes[src, e, j]
+            v = images[src, e]
             if v < 0:
                 out[dst, c] = -1
                 continue
@@ -474,7 +486,7 @@ def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, o2n: 
                 continue
             moved[dst, c // group] = True
             d = split_dim[v]
-            code = np.int64(codes[src, c, d])
+            code = np.int64(codes[src, e, d])
             if code < 2:
                 out[dst, c] = -2
                 stale[dst] = True

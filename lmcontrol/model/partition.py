@@ -17,9 +17,11 @@ bounds, target boxes and sample points of unsplit cells are the grid's own.
 
 Sample points (:meth:`TreePartition.sample_points`): a leaf that is a whole base cell gets the
 grid's points (:meth:`BoxGrid.sample_points`, one seeded stream in cell order); a leaf below
-that gets points from a counter-based stream keyed by ``(seed, cell, depth, path)``
-(splitmix64), so a leaf's points depend on the leaf alone, never on the numbering of the
-others: refining some leaves leaves every other leaf's points, and so its Ulam row, unchanged.
+that keeps (``"random"``) the points of its parent that lie in it and draws the rest from a
+counter-based stream keyed by ``(seed, cell, depth, path)`` (splitmix64), so a leaf's points
+depend on the leaf and its ancestors alone, never on the numbering of the others: refining
+some leaves leaves every other leaf's points, and so its Ulam row, unchanged, and the two
+halves of a split box share its images (:func:`lmcontrol.model.tree_build.refine_model`).
 """
 
 from __future__ import annotations
@@ -552,10 +554,14 @@ class TreePartition:
 
         A box that is a whole base cell gets the base grid's points
         (:meth:`BoxGrid.sample_points` with the same arguments: a uniform tree's points are the
-        grid's, bit for bit); a box below gets ``lower + unit * (upper - lower)``, where
-        ``unit`` is the regular sub-grid (``"grid"``) or, for ``"random"``, a splitmix64 stream
-        keyed by the seed, the cell, the depth and the path of the box (independent of the
-        numbering of the other boxes).
+        grid's, bit for bit). A box below gets, for ``"grid"``, the regular sub-grid
+        ``lower + unit * (upper - lower)``; for ``"random"``, the points of its parent that
+        lie in it (in their order), then the first ``S - k`` points
+        ``lower + unit * (upper - lower)`` of a splitmix64 stream keyed by the seed, the cell,
+        the depth and the path of the box: ``S`` independent uniform points of the box,
+        whose refinement maps only ``S`` new points for its two halves
+        (:meth:`points_and_origins`). Either way a box's points depend on the box and its
+        ancestors alone, never on the numbering or the refinement of the other boxes.
 
         Parameters
         ----------
@@ -582,6 +588,16 @@ class TreePartition:
         samples_per_box, method, seed
             As for :meth:`sample_points`.
         """
+        return self.points_and_origins(boxes, samples_per_box, method, seed)[0]
+
+    def points_and_origins(self, boxes: np.ndarray | Sequence[int],
+                           samples_per_box: int | Sequence[int], method: str = "random",
+                           seed: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`points_of`, and where each point came from: ``(len(boxes), S)`` int64, the
+        index among the points of the box's parent node of a point the box inherited from it
+        (``"random"``: a half keeps its parent's points that lie in it, in their order, and
+        draws the rest), -1 for a point drawn for the box itself (every point of a whole base
+        cell, and every ``"grid"`` point)."""
         if method not in ("random", "grid"):
             raise InputError("sampling", method, "Use 'random' or 'grid'.")
         idx = _int_array("boxes", boxes).ravel()
@@ -591,7 +607,10 @@ class TreePartition:
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
         nodes = self.leaf_node[idx]
-        out = np.empty((nodes.size, _count(samples_per_box, method, self.dim), self.dim))
+        S = _count(samples_per_box, method, self.dim)
+        if method == "random":
+            return self._random_points(nodes, S, seed)
+        out = np.empty((nodes.size, S, self.dim))
         deep = np.flatnonzero(self.depth[nodes] > 0)
         if deep.size:
             dn = nodes[deep]
@@ -601,11 +620,76 @@ class TreePartition:
             out[deep] = a[:, None, :] + unit * (b - a)[:, None, :]
         whole = np.flatnonzero(self.depth[nodes] == 0)
         if whole.size:
-            cells = self.cell[nodes[whole]]
-            c0, c1 = int(cells.min()), int(cells.max()) + 1
-            pts = self.base.sample_points(samples_per_box, method, seed, boxes=(c0, c1))
-            out[whole] = pts[cells - c0]
-        return out
+            out[whole] = self._cell_points(self.cell[nodes[whole]], samples_per_box, method,
+                                           seed)
+        return out, np.full((nodes.size, S), -1, dtype=np.int64)
+
+    def _cell_points(self, cells: np.ndarray, samples_per_box: int | Sequence[int],
+                     method: str, seed: int) -> np.ndarray:
+        """The base grid's points of ``cells`` (:meth:`BoxGrid.sample_points`)."""
+        c0, c1 = int(cells.min()), int(cells.max()) + 1
+        return self.base.sample_points(samples_per_box, method, seed, boxes=(c0, c1))[cells - c0]
+
+    def _random_points(self, nodes: np.ndarray, S: int, seed: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """The ``"random"`` points of ``nodes`` and their origins (:meth:`points_and_origins`),
+        made down the tree from the base cells, one depth at a time: a half takes the points
+        of its parent on its side of the split (``>=`` the split value: the upper half, as
+        :meth:`index` has it), in their order, then the first ``S - k`` points of its own
+        stream (``lower + unit * (upper - lower)``, keyed by the seed, the cell, the depth and
+        the path)."""
+        q = self.dim
+        parent = self._parent
+        need, cur = [nodes], nodes
+        while cur.size:
+            cur = np.unique(parent[cur])
+            cur = cur[cur >= 0]
+            need.append(cur)
+        every = np.unique(np.concatenate(need))
+        row = np.full(self.cell.size, -1, dtype=np.int64)
+        row[every] = np.arange(every.size)
+        pts = np.empty((every.size, S, q))
+        origin = np.full((every.size, S), -1, dtype=np.int64)
+        depth = self.depth[every]
+        roots = every[depth == 0]
+        if roots.size:
+            pts[row[roots]] = self._cell_points(self.cell[roots], S, "random", seed)
+        slot = np.arange(S)
+        for d in range(1, int(depth.max(initial=0)) + 1):
+            lv = every[depth == d]
+            if lv.size == 0:
+                continue
+            par = parent[lv]
+            P = pts[row[par]]
+            n = lv.size
+            side = P[np.arange(n)[:, None], slot[None, :], self.split_dim[par][:, None]]
+            keep = (side >= self.split_value[par][:, None]) == (lv == self.child[par] + 1)[:, None]
+            k = keep.sum(axis=1)[:, None]
+            order = np.argsort(~keep, axis=1, kind="stable")  # the kept ones first, in order
+            unit = _unit_points(q, S, "random", seed, (self.cell[lv], self.depth[lv],
+                                                       self.key[lv]))
+            a, b = self.node_lower[lv], self.node_upper[lv]
+            drawn = a[:, None, :] + unit * (b - a)[:, None, :]
+            kept = slot[None, :] < k
+            mine = np.take_along_axis(drawn, np.where(kept, 0, slot[None, :] - k)[:, :, None],
+                                      axis=1)
+            pts[row[lv]] = np.where(kept[:, :, None],
+                                    np.take_along_axis(P, order[:, :, None], axis=1), mine)
+            origin[row[lv]] = np.where(kept, order, -1)
+        return pts[row[nodes]], origin[row[nodes]]
+
+    @property
+    def _parent(self) -> np.ndarray:
+        """``(n_nodes,)`` parent of every node, -1 for a base cell."""
+        cached = self.__dict__.get("_parent_cache")
+        if cached is None:
+            cached = np.full(self.cell.size, -1, dtype=np.int64)
+            split = np.flatnonzero(self.child >= 0)
+            cached[self.child[split]] = split
+            cached[self.child[split] + 1] = split
+            cached.setflags(write=False)
+            object.__setattr__(self, "_parent_cache", cached)
+        return cached
 
     # ------------------------------------------------------------------ files and equality
     def to_arrays(self) -> dict[str, np.ndarray]:

@@ -438,35 +438,44 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
         raise InputError("codes", codes.shape, f"Pass the {(*images.shape, q)} codes tracked "
                          "with the images.", problem="another model's codes")
     t0 = time.perf_counter()
+    assert isinstance(model.partition, TreePartition)
+    old_nodes = model.partition.leaf_node
+    K = M * L * S
     unsplit = np.flatnonzero(~split)
     dest = o2n[unsplit]
     halves = np.setdiff1d(np.arange(new.n_boxes), dest)
-    rows_h, G_h, used, got = _run(plan, halves, None, True)
-    assert got is not None
     tracked = np.empty((new.n_boxes, M, L, S), dtype=np.int32)  # the new partition's images
     sides = np.empty((new.n_boxes, M, L, S, q), dtype=np.uint8)
-    tracked[halves], sides[halves] = got
-    del got
-    assert isinstance(model.partition, TreePartition)
-    moved, stale = _sent_to_halves(refinement, model.partition.leaf_node, images, codes,
-                                   unsplit, tracked, sides, L * S)
-    rows = np.flatnonzero(stale)
+    flat, flat_sides = tracked.reshape(new.n_boxes, K), sides.reshape(new.n_boxes, K, q)
+    old, old_sides = images.reshape(model.n_boxes, K), codes.reshape(model.n_boxes, K, q)
+    same = np.broadcast_to(np.arange(S), (unsplit.size, S))
+    moved, stale = _sent_to_halves(refinement, old_nodes, old, old_sides, unsplit, same, dest,
+                                   flat, flat_sides, L * S)
+    # a half's points: those of its parent on its side (their images sent on as any other),
+    # then its own (-2 here: mapped below, with the images whose codes ran out)
+    pts_h, origin = new.points_and_origins(halves, S, o.sampling, o.seed)
+    _, stale_h = _sent_to_halves(refinement, old_nodes, old, old_sides,
+                                 refinement.parent[halves], origin, halves, flat, flat_sides,
+                                 L * S)
+    used = plan.engine
+    _drawn_images(plan, flat, flat_sides, halves, pts_h, origin, used)
+    rows = np.flatnonzero(stale | stale_h)  # (codes run out)
     at = np.flatnonzero(tracked[rows].reshape(-1) == -2)
     hits = np.unravel_index(at, (rows.size, M, L, S))
-    _relocated(plan, tracked, sides, (rows[hits[0]], *hits[1:]), used)
+    _relocated(plan, tracked, sides, (rows[hits[0]], *hits[1:]), used, (halves, pts_h))
     G = np.empty((M, new.n_boxes))
     G[:, dest] = model.G[:, unsplit]
-    G[:, halves] = G_h
+    per = max(1, CHUNK_SAMPLES // (L * S))
+    for c0 in range(0, halves.size, per):
+        G[:, halves[c0:c0 + per]] = _costs(system, _as_grid(new), pts_h, c0,
+                                           min(c0 + per, halves.size), tuple(range(M)))
     P = []
     for a in range(M):
-        again = np.flatnonzero(moved[:, a])
-        parts = list(rows_h[a])
-        if again.size:
-            parts.append(_assemble(tracked[again, a].astype(np.int64), system.noise.probs,
-                                   new.n_boxes, used))
-        fresh = np.concatenate([halves, again])
+        fresh = np.concatenate([halves, np.flatnonzero(moved[:, a])])
+        part = _assemble(tracked[fresh, a].astype(np.int64), system.noise.probs, new.n_boxes,
+                         used)
         P.append(_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh,
-                        _concat(parts, fresh.size, new.n_boxes)))
+                        _concat([part], fresh.size, new.n_boxes)))
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
@@ -477,15 +486,19 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
 
 
 def _sent_to_halves(refinement: Refinement, old_nodes: np.ndarray, images: np.ndarray,
-                    codes: np.ndarray, unsplit: np.ndarray, out: np.ndarray,
-                    out_codes: np.ndarray, group: int) -> tuple[np.ndarray, np.ndarray]:
-    """The images (and codes) of the unsplit old boxes ``unsplit`` (of the refined tree whose
-    leaves' nodes are ``old_nodes``) in the new partition,
-    written into their rows of ``out`` (and ``out_codes``): a box renumbered, -1 kept, an
-    image in a split box sent to the half the next side of its code names
+                    codes: np.ndarray, rows: np.ndarray, slots: np.ndarray, dest: np.ndarray,
+                    out: np.ndarray, out_codes: np.ndarray, group: int
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``rows`` of old-partition images ``(n, K)`` and their codes ``(n, K, q)`` (of the
+    refined tree whose leaves' nodes are ``old_nodes``) as images of the new partition,
+    written into rows ``dest`` of ``out`` ``(N_new, K)`` and ``out_codes``, sample t of each
+    (control, noise value) from sample ``slots[r, t]`` (-2 and code 1 where that is
+    negative: a point with no image yet): a box renumbered,
+    -1 kept, an image in a split box sent to the half the next side of its code names
     (:func:`~lmcontrol.model.partition.next_side`, the side dropped), -2 where its code has
-    none left. Returns ``moved`` ``(N_new, M)`` (the row of that control had an image in a
-    split box) and ``stale`` ``(N_new,)`` (the box has a -2); compiled where numba is."""
+    none left. Returns ``moved`` ``(N_new, K // group)`` (the row of that control had an
+    image in a split box) and ``stale`` ``(N_new,)`` (the box has a -2); compiled where numba
+    is."""
     new, o2n = refinement.partition, refinement.old_to_new
     n_old = o2n.size
     born = np.flatnonzero(o2n[refinement.parent] < 0)  # the halves, lower before upper
@@ -493,36 +506,79 @@ def _sent_to_halves(refinement: Refinement, old_nodes: np.ndarray, images: np.nd
     low[refinement.parent[born[0::2]]] = born[0::2]
     high = np.where(low >= 0, low + 1, -1)
     dims = new.split_dim[old_nodes]  # -1 for an unsplit box
-    dest = o2n[unsplit]
-    K = out.shape[1] * group
-    src, src_codes = images.reshape(n_old, K), codes.reshape(n_old, K, -1)
-    dst, dst_codes = out.reshape(out.shape[0], K), out_codes.reshape(out.shape[0], K, -1)
-    fast = kernels.refine_images(src, src_codes, unsplit, o2n, (dims, low, high), group, dst,
-                                 dst_codes, dest)
+    fast = kernels.refine_images(images, codes, rows, slots, o2n, (dims, low, high), group,
+                                 out, out_codes, dest)
     if fast is not None:
         return fast
-    old, oc = src[unsplit].astype(np.int64), src_codes[unsplit].copy()
+    n, S = slots.shape
+    take = np.maximum(slots, 0)[:, None, :]
+    old = np.take_along_axis(images[rows].reshape(n, -1, S), take, axis=2).reshape(n, -1)
+    oc = np.take_along_axis(codes[rows].reshape(n, -1, S, codes.shape[2]), take[..., None],
+                            axis=2).reshape(n, -1, codes.shape[2])
+    none = np.broadcast_to((slots < 0)[:, None, :], (n, old.shape[1] // S, S)).reshape(n, -1)
+    old = old.astype(np.int64)
     now = np.where(old < 0, -1, o2n[np.maximum(old, 0)])
-    r, c = np.nonzero((old >= 0) & (now < 0))
+    now[none] = -2
+    oc[none] = 1
+    r, c = np.nonzero((old >= 0) & (now < 0) & ~none)
     v = old[r, c]
     side, rest = next_side(oc[r, c, dims[v]])
     now[r, c] = np.where(side < 0, -2, np.where(side == 1, high[v], low[v]))
     oc[r, c, dims[v]] = rest
-    dst[dest], dst_codes[dest] = now, oc
-    moved = np.zeros((out.shape[0], out.shape[1]), dtype=bool)
+    out[dest], out_codes[dest] = now, oc
+    moved = np.zeros((out.shape[0], out.shape[1] // group), dtype=bool)
     moved[dest[r], c // group] = True
     stale = np.zeros(out.shape[0], dtype=bool)
     stale[dest[r[side < 0]]] = True
+    stale[dest[none.any(axis=1)]] = True
     return moved, stale
 
 
+def _drawn_images(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, halves: np.ndarray,
+                  points: np.ndarray, origin: np.ndarray, engine: str) -> None:
+    """The images and codes of the points the halves of split boxes drew for themselves
+    (``origin < 0`` in :meth:`TreePartition.points_and_origins`), written into the new
+    partition's flat images ``flat`` ``(N, K)`` and codes ``flat_sides`` ``(N, K, q)``: each
+    point mapped as the build maps a box's points (:func:`_images`, in chunks of
+    ``CHUNK_SAMPLES`` images), a noise value that erases the control once, under control
+    0."""
+    system, new = plan.system, plan.partition
+    hr, hs = np.nonzero(origin < 0)
+    if hr.size == 0:
+        return
+    M, L, S = system.n_controls, system.noise.n_values, points.shape[1]
+    free = _control_free_values(system)
+    dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
+    x = points[hr, hs][:, None, :]  # each drawn point as a box of one sample
+    base = halves[hr] * (M * L * S) + hs
+    per = max(1, CHUNK_SAMPLES // max(1, L))
+    for c0 in range(0, hr.size, per):
+        n = min(per, hr.size - c0)
+        rows = (c0, c0 + n, 0)
+        shared = (_images(system, new, x, rows, 0, free, plan.options.exit, engine, True)
+                  if free.size else None)
+        for a in range(M):
+            for which, got in ((free, shared), (dep, None)):
+                if which.size == 0:
+                    continue
+                if got is None:
+                    got = _images(system, new, x, rows, a, which, plan.options.exit, engine,
+                                  True)
+                at = (base[c0:c0 + n, None] + (a * L + which[None, :]) * S).ravel()
+                flat.reshape(-1)[at] = got[0][:, :, 0].ravel()
+                assert got[1] is not None
+                flat_sides.reshape(-1, flat_sides.shape[2])[at] = got[1][:, :, 0].reshape(
+                    -1, flat_sides.shape[2])
+
+
 def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.ndarray, ...],
-               engine: str) -> None:
+               engine: str, known: tuple[np.ndarray, np.ndarray] | None = None) -> None:
     """Map again, in place in the new partition's images ``now`` ``(N, M, L, S)`` and their
     codes ``sides``, those at ``hits`` (the index arrays ``(box, control, noise value,
-    sample)``): each such sample from its sample point (unchanged by a refinement), all in one
-    flow of the points under their own controls and noise values, on the ``engine`` the build
-    ran on (point by point the build's floats), located by the new partition's
+    sample)``): each such sample from its sample point (unchanged by a refinement; ``known``
+    = ``(boxes, points)`` gives those of sorted boxes already drawn), in flows of up to
+    ``CHUNK_SAMPLES`` points under their own controls and noise values, on the ``engine`` the
+    build ran on (point by point the build's floats), located by the new partition's
     :meth:`~TreePartition.locate`. Under a noise value that erases the control
     (``system.control_free_noise``) every control's image is the same (the build maps it
     once, under control 0): it is mapped once, under control 0."""
@@ -535,25 +591,45 @@ def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.n
     free[_control_free_values(system)] = True
     once = ~free[l] | (a == 0)
     k, a, l, j = k[once], a[once], l[once], j[once]
-    boxes, at = np.unique(k, return_inverse=True)
-    pts = new.points_of(boxes, o.samples, o.sampling, o.seed)  # (nb, S, q)
-    x = pts[at, j]
-    u = np.asarray(system.controls, dtype=float)[np.where(free[l], 0, a)]
-    xi = np.asarray(system.noise.values, dtype=float)[l]
-    if engine == "compiled":
-        flow = system.flow
-        assert flow is not None
-        y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
-    else:
-        y = np.asarray(system.step(x, u, xi), dtype=float)
-    got, code = new.locate(y, exit=o.exit)
-    got = got.astype(np.int32)
-    shared = free[l]
-    now[k[shared], :, l[shared], j[shared]] = got[shared][:, None]
-    sides[k[shared], :, l[shared], j[shared]] = code[shared][:, None]
-    own = ~shared
-    now[k[own], a[own], l[own], j[own]] = got[own]
-    sides[k[own], a[own], l[own], j[own]] = code[own]
+    mark = np.zeros(now.shape[0], dtype=bool)
+    mark[k] = True
+    boxes = np.flatnonzero(mark)  # (sorted, without a sort of the hits)
+    row = np.empty(now.shape[0], dtype=np.int64)
+    row[boxes] = np.arange(boxes.size)
+    at = row[k]
+    pts = np.empty((boxes.size, o.samples, new.dim))
+    have = np.zeros(boxes.size, dtype=bool)
+    if known is not None and known[0].size:
+        pos = np.minimum(np.searchsorted(known[0], boxes), known[0].size - 1)
+        have = known[0][pos] == boxes
+        pts[have] = known[1][pos[have]]
+    if not have.all():
+        pts[~have] = new.points_of(boxes[~have], o.samples, o.sampling, o.seed)
+    controls = np.asarray(system.controls, dtype=float)
+    values = np.asarray(system.noise.values, dtype=float)
+    N, M, L, S = now.shape
+    flat, flat_sides = now.reshape(-1), sides.reshape(-1, new.dim)
+    for c0 in range(0, k.size, CHUNK_SAMPLES):
+        c = slice(c0, c0 + CHUNK_SAMPLES)
+        kc, ac, lc, jc = k[c], a[c], l[c], j[c]
+        x = pts[at[c], jc]
+        u = controls[np.where(free[lc], 0, ac)]
+        xi = values[lc]
+        if engine == "compiled":
+            flow = system.flow
+            assert flow is not None
+            y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
+        else:
+            y = np.asarray(system.step(x, u, xi), dtype=float)
+        got, code = new.locate(y, exit=o.exit)
+        # flat entries (box, control, noise value, sample); an erased input's for every control
+        shared = free[lc]
+        every = np.broadcast_to(np.arange(M), (int(shared.sum()), M))
+        ctrl = np.concatenate([ac[~shared], every.ravel()])
+        pick = np.concatenate([np.flatnonzero(~shared), np.repeat(np.flatnonzero(shared), M)])
+        at_flat = ((kc[pick] * M + ctrl) * L + lc[pick]) * S + jc[pick]
+        flat[at_flat] = got[pick]
+        flat_sides[at_flat] = code[pick]
 
 
 def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
