@@ -106,7 +106,7 @@ def run_case(name, args, x0_seed):
                   gamma=args.gamma, seed=args.seed, fraction=args.fraction, indicator=ind,
                   quiet=True, options=AdaptOptions(
                       target_radius=0.999 * radius if args.shrink_target else None,
-                      split=split))
+                      split=split, sampling=args.sampling))
         sec = time.perf_counter() - t0
         frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, args.steps)
         side = max(2, round(math.sqrt(r.partition.n_boxes)))
@@ -152,7 +152,8 @@ def run_cartpole(args, x0_seed):
         r = adapt(s, boxes=args.base_4d, max_boxes=CP_BOXES, samples_per_box=args.samples_4d,
                   gamma=args.gamma, seed=args.seed, fraction=args.fraction_4d, indicator=ind,
                   quiet=True,
-                  options=AdaptOptions(target_radius=CP_RADIUS, split=split))
+                  options=AdaptOptions(target_radius=CP_RADIUS, split=split,
+                                       sampling=args.sampling))
         sec = time.perf_counter() - t0
         frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, 300)
         lo, hi = r.partition.bounds()
@@ -235,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fraction-4d", type=float, default=0.25,
                     help="share of the boxes bisected per round, 4-d case")
     ap.add_argument("--samples", type=int, default=10)
+    ap.add_argument("--sampling", choices=["random", "nested"], default="random",
+                    help="the adaptive runs' sample points (AdaptOptions.sampling)")
     ap.add_argument("--gamma", type=float, default=1.05)
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--steps", type=int, default=100)

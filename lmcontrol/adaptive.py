@@ -16,7 +16,8 @@ certified rounds' objectives agree to that relative tolerance):
    the dimension in which the pointwise Bellman value varies most (:func:`split_dims`), and the
    target boxes that are wider than the target neighbourhood where one is given;
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
-   boxes are built from their sample points; with the images tracked
+   boxes are built from their sample points (with ``sampling="nested"`` a half keeps its
+   parent's points on its side and draws the rest); with the images tracked
    (:attr:`AdaptOptions.track_images`) an image that landed in a split box is sent to the
    half its recorded sides name and the rows they change assembled, else every row with mass
    in a split box is built again from its (unchanged) sample points; every other row is the
@@ -118,7 +119,11 @@ class AdaptOptions:
     sim_samples, sim_steps
         States per box and steps of the ``"failures"`` indicator.
     sampling, exit, engine
-        As for :func:`lmcontrol.discretize`.
+        As for :func:`lmcontrol.discretize`; ``sampling="nested"`` too
+        (:meth:`~lmcontrol.model.partition.TreePartition.sample_points`: a half of a split
+        box keeps its parent's random points on its side and draws the rest, so a tracked
+        refinement maps half as many new points; measured faster and, on the 4-d cart-pole,
+        a little less accurate than ``"random"``: benchmarks/README.md).
     split
         How a box chosen for refinement picks the dimension it is bisected along (see
         :data:`SPLITS`): ``"longest"`` its longest side relative to the domain's span;

@@ -70,6 +70,30 @@ def test_tracked_images_change_the_work_and_not_the_answer(run, monkeypatch):
         adapt(case2(), seed=4, **KW, options=AdaptOptions(track_images=1))
 
 
+def test_nested_points_change_the_partition_not_the_rules():
+    """``AdaptOptions(sampling="nested")``: the halves keep their parent's points, so the
+    models (and so the run) are others than ``"random"``'s, every round still certified, the
+    final model a fresh ``"nested"`` build of its partition, and the run the same with the
+    images tracked and without."""
+    from lmcontrol.model.tree_build import discretize_partition
+
+    nested = AdaptOptions(sampling="nested")
+    a = adapt(case2(), seed=4, **KW, options=nested)
+    b = adapt(case2(), seed=4, **KW, options=AdaptOptions(sampling="nested",
+                                                            track_images=False))
+    plain = adapt(case2(), seed=4, **KW)
+    assert all(h.status == "optimal" for h in a.history)
+    assert a.partition == b.partition and a.model.digest == b.model.digest
+    np.testing.assert_equal(no_time(a), no_time(b))
+    assert a.model.digest != plain.model.digest and a.model.params["sampling"] == "nested"
+    fresh = discretize_partition(case2(), a.partition, KW["samples_per_box"], 4,
+                                 sampling="nested", quiet=True,
+                                 target_radius=nested.target_radius)
+    np.testing.assert_array_equal(fresh.G, a.model.G)
+    for x, y in zip(fresh.P, a.model.P, strict=True):
+        assert (x != y).nnz == 0
+
+
 def test_every_round_is_certified_and_the_history_says_what_happened(run):
     h = run.history
     assert h[0].boxes == 100 and h[0].rebuilt == 100 and h[0].reused == 0

@@ -338,18 +338,22 @@ def test_sample_points_lie_in_their_boxes_and_follow_the_seed():
 
 
 def test_a_half_keeps_the_points_of_its_parent_on_its_side():
-    """``"random"`` points down the tree (:meth:`TreePartition.points_and_origins`): a half's
+    """``"nested"`` points (:meth:`TreePartition.points_and_origins`): a half's
     points are those of its parent (the box it was cut from, before the cut) on its side of
     the cut, in their order, then points drawn for itself, S in all; the two halves draw S
     between them; every point lies in its box; and the points stay uniform in a deep box
     (the mean and the spread of many points, per dimension, those of the uniform law)."""
     t = random_tree(7, rounds=3)
     S = 9
-    before = t.sample_points(S, seed=4)
+    before = t.sample_points(S, "nested", seed=4)
     r = t.refine(np.arange(0, t.n_boxes, 3), np.arange(0, t.n_boxes, 3) % 2)
     new = r.partition
-    pts, origin = new.points_and_origins(np.arange(new.n_boxes), S, seed=4)
-    np.testing.assert_array_equal(pts, new.sample_points(S, seed=4))
+    pts, origin = new.points_and_origins(np.arange(new.n_boxes), S, "nested", seed=4)
+    np.testing.assert_array_equal(pts, new.sample_points(S, "nested", seed=4))
+    np.testing.assert_array_equal(t.sample_points(S, "nested", 4)[t.leaf_depth == 0],
+                                  t.sample_points(S, "random", 4)[t.leaf_depth == 0])
+    plain, none = new.points_and_origins(np.arange(new.n_boxes), S, "random", seed=4)
+    assert np.all(none == -1) and not np.array_equal(plain, pts)
     born = np.flatnonzero(r.old_to_new[r.parent] < 0)
     kept_any = 0
     for lower, upper in zip(born[0::2], born[1::2], strict=True):
@@ -375,7 +379,7 @@ def test_a_half_keeps_the_points_of_its_parent_on_its_side():
     deep = TreePartition.uniform(lmc.Domain([0.0, -1.0], [1.0, 1.0]), 2)
     for d in (0, 1, 0, 1, 1):
         deep = deep.refine([0], d).partition
-    many, orig = deep.points_and_origins([0], 20_000, seed=1)
+    many, orig = deep.points_and_origins([0], 20_000, "nested", seed=1)
     lo, hi = deep.box_bounds(0)
     unit = (many[0] - lo) / (hi - lo)
     assert (orig >= 0).sum() > 400  # inherited from its ancestors' points
@@ -598,7 +602,8 @@ def carried_sides(code):
 @pytest.mark.parametrize("system, exit, sampling, sides", [
     (case2, "saturate", "random", CODE_SIDES), (case2, "exit", "random", CODE_SIDES),
     (case1, "saturate", "random", CODE_SIDES), (case2, "saturate", "grid", CODE_SIDES),
-    (case2, "exit", "random", 1), (case1, "saturate", "random", 0)])
+    (case2, "exit", "nested", CODE_SIDES), (case1, "saturate", "nested", CODE_SIDES),
+    (case2, "exit", "random", 1), (case1, "saturate", "nested", 0)])
 def test_a_rebuild_from_tracked_images_equals_a_fresh_build(monkeypatch, engine, system, exit,
                                                             sampling, sides):
     """With the images tracked (:func:`discretize_tracked`), :func:`refine_model` sends an

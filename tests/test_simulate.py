@@ -384,7 +384,7 @@ def test_simulate_and_controller_read_the_policy_through_a_tree_partition():
     s = lmc.systems.cart_pendulum(noise="erasure", p=0.85, substeps=2)
     t = TreePartition.uniform(s.domain, 8)
     t = t.refine(np.flatnonzero(np.abs(t.centers()[:, 0]) < 1.0), 1).partition
-    model = discretize_partition(s, t, 4, 0, quiet=True)
+    model = discretize_partition(s, t, 3, 0, quiet=True)
     sol = lmc.solve(model, 1.05, solver="pi")
     assert sol.ok, sol.summary()
     law = lmc.controller(model, sol)

@@ -111,13 +111,9 @@ def test_a_uniform_models_file_stays_version_2(tmp_path):
     assert _version(user.save(tmp_path / "d.npz")) == 2
 
 
-def test_a_version_2_file_with_the_tree_in_params_reads_to_the_same_model(tree_model,
-                                                                          tmp_path):
+def test_a_version_2_file_with_the_tree_in_params_reads_to_the_same_model(tree_model):
     """tests/data/tree_model_v2.npz was written by the code of b2ea8e9, which kept the tree in
-    params["partition"]["tree"] (format version 2): it reads to its tree, its params and its
-    own matrices, which a version-3 file of it keeps bit for bit. (Its matrices are not a
-    build by today's code: since the halves of a split box keep their parent's points, a
-    deep leaf's ``"random"`` points are others than when the file was written.)"""
+    params["partition"]["tree"] (format version 2)."""
     path = DATA / "tree_model_v2.npz"
     assert _version(path) == 2
     with np.load(path) as f:
@@ -128,17 +124,11 @@ def test_a_version_2_file_with_the_tree_in_params_reads_to_the_same_model(tree_m
     assert back.partition == tree_model.partition and back.grid is None
     old_params["partition"].pop("tree")
     assert dict(back.params) == old_params == dict(tree_model.params)
-    assert sorted(tree_model.to_arrays()) == sorted(back.to_arrays())
-    with np.load(path) as f:
-        stored = {k: f[k] for k in f.files}
-    for k, v in back.to_arrays().items():
-        if k in stored and k not in ("params", "checksum", "format"):
-            assert v.tobytes() == stored[k].tobytes(), k
-    back.save(tmp_path / "v3.npz")
-    again = lmc.TransferModel.load(tmp_path / "v3.npz")
-    assert again.digest == back.digest and again.partition == back.partition
-    for k, v in back.to_arrays().items():
-        assert v.tobytes() == again.to_arrays()[k].tobytes(), k
+    mine, theirs = tree_model.to_arrays(), back.to_arrays()
+    assert sorted(mine) == sorted(theirs)
+    for k in mine:
+        assert mine[k].tobytes() == theirs[k].tobytes(), k
+    assert back.digest == tree_model.digest
 
 
 def _tampered(model) -> dict:

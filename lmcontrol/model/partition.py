@@ -17,11 +17,12 @@ bounds, target boxes and sample points of unsplit cells are the grid's own.
 
 Sample points (:meth:`TreePartition.sample_points`): a leaf that is a whole base cell gets the
 grid's points (:meth:`BoxGrid.sample_points`, one seeded stream in cell order); a leaf below
-that keeps (``"random"``) the points of its parent that lie in it and draws the rest from a
-counter-based stream keyed by ``(seed, cell, depth, path)`` (splitmix64), so a leaf's points
-depend on the leaf and its ancestors alone, never on the numbering of the others: refining
-some leaves leaves every other leaf's points, and so its Ulam row, unchanged, and the two
-halves of a split box share its images (:func:`lmcontrol.model.tree_build.refine_model`).
+that gets points from a counter-based stream keyed by ``(seed, cell, depth, path)``
+(splitmix64), or (``"nested"``) keeps the points of its parent that lie in it and draws only
+the rest from that stream, so a leaf's points depend on the leaf and its ancestors alone,
+never on the numbering of the others: refining some leaves leaves every other leaf's points,
+and so its Ulam row, unchanged (and with ``"nested"`` the two halves of a split box share its
+images, :func:`lmcontrol.model.tree_build.refine_model`).
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from ..validation import check_int, check_seed
 from .grid import BoxGrid, Domain, check_exit, neighbourhood
 
 __all__ = ["Partition", "TreePartition", "Refinement", "TREE_FORMAT", "TREE_PREFIX",
-           "MAX_DEPTH", "CODE_SIDES", "next_side", "model_partition", "tree_to_json",
-           "tree_from_json"]
+           "MAX_DEPTH", "CODE_SIDES", "TREE_SAMPLINGS", "next_side", "model_partition",
+           "tree_to_json", "tree_from_json"]
 
 #: Version of the tree's entries in a file (their keys start ``tree1_``); a later layout gets
 #: new keys, so a reader never mistakes one for the other.
@@ -50,6 +51,8 @@ TREE_PREFIX = f"tree{TREE_FORMAT}_"
 _P = TREE_PREFIX
 #: Most bisections below a base cell (a leaf's path is kept in the bits of one uint64).
 MAX_DEPTH = 62
+#: The sample point rules of a tree (:meth:`TreePartition.sample_points`).
+TREE_SAMPLINGS = ("random", "grid", "nested")
 #: The bisections ahead :meth:`TreePartition.locate` records per dimension (one uint8 each).
 CODE_SIDES = 7
 
@@ -553,21 +556,24 @@ class TreePartition:
         """Sample points in every box, ``(N, S, q)`` (box-major).
 
         A box that is a whole base cell gets the base grid's points
-        (:meth:`BoxGrid.sample_points` with the same arguments: a uniform tree's points are the
-        grid's, bit for bit). A box below gets, for ``"grid"``, the regular sub-grid
-        ``lower + unit * (upper - lower)``; for ``"random"``, the points of its parent that
-        lie in it (in their order), then the first ``S - k`` points
-        ``lower + unit * (upper - lower)`` of a splitmix64 stream keyed by the seed, the cell,
-        the depth and the path of the box: ``S`` independent uniform points of the box,
-        whose refinement maps only ``S`` new points for its two halves
-        (:meth:`points_and_origins`). Either way a box's points depend on the box and its
-        ancestors alone, never on the numbering or the refinement of the other boxes.
+        (:meth:`BoxGrid.sample_points` with the same arguments, ``"random"`` for
+        ``"nested"``: a uniform tree's points are the grid's, bit for bit). A box below gets
+        ``lower + unit * (upper - lower)``, where ``unit`` is the regular sub-grid
+        (``"grid"``) or, for ``"random"``, a splitmix64 stream keyed by the seed, the cell,
+        the depth and the path of the box; for ``"nested"``, the points of its parent that lie
+        in it (in their order), then the first ``S - k`` points of that stream: ``S``
+        independent uniform points of the box as well, of which a refinement maps only ``S``
+        new ones for the two halves of a split box (:meth:`points_and_origins`; their
+        estimates share the parent's sampling noise, which chose the box for refinement:
+        benchmarks/README.md measures what that does). Either way a box's points depend on
+        the box and its ancestors alone, never on the numbering or the refinement of the
+        other boxes.
 
         Parameters
         ----------
         samples_per_box, method, seed
-            As for :meth:`BoxGrid.sample_points`; with ``seed=None`` one seed is drawn for both
-            kinds of box.
+            As for :meth:`BoxGrid.sample_points`, and ``method="nested"`` (above); with
+            ``seed=None`` one seed is drawn for both kinds of box.
         boxes
             ``(lo, hi)``: only the points of boxes ``lo..hi-1``, equal to those rows of the full
             array.
@@ -595,11 +601,11 @@ class TreePartition:
                            seed: int | None = 0) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`points_of`, and where each point came from: ``(len(boxes), S)`` int64, the
         index among the points of the box's parent node of a point the box inherited from it
-        (``"random"``: a half keeps its parent's points that lie in it, in their order, and
+        (``"nested"``: a half keeps its parent's points that lie in it, in their order, and
         draws the rest), -1 for a point drawn for the box itself (every point of a whole base
-        cell, and every ``"grid"`` point)."""
-        if method not in ("random", "grid"):
-            raise InputError("sampling", method, "Use 'random' or 'grid'.")
+        cell, and every ``"random"`` and ``"grid"`` point)."""
+        if method not in TREE_SAMPLINGS:
+            raise InputError("sampling", method, "Use 'random', 'grid' or 'nested'.")
         idx = _int_array("boxes", boxes).ravel()
         if idx.size and (idx.min() < 0 or idx.max() >= self.n_boxes):
             raise InputError("boxes", idx, f"Give box indices in 0..{self.n_boxes - 1}.")
@@ -607,9 +613,10 @@ class TreePartition:
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
         nodes = self.leaf_node[idx]
+        if method == "nested":
+            return self._nested_points(nodes, check_int("samples_per_box", samples_per_box,
+                                                        minimum=1), seed)
         S = _count(samples_per_box, method, self.dim)
-        if method == "random":
-            return self._random_points(nodes, S, seed)
         out = np.empty((nodes.size, S, self.dim))
         deep = np.flatnonzero(self.depth[nodes] > 0)
         if deep.size:
@@ -630,9 +637,9 @@ class TreePartition:
         c0, c1 = int(cells.min()), int(cells.max()) + 1
         return self.base.sample_points(samples_per_box, method, seed, boxes=(c0, c1))[cells - c0]
 
-    def _random_points(self, nodes: np.ndarray, S: int, seed: int
+    def _nested_points(self, nodes: np.ndarray, S: int, seed: int
                        ) -> tuple[np.ndarray, np.ndarray]:
-        """The ``"random"`` points of ``nodes`` and their origins (:meth:`points_and_origins`),
+        """The ``"nested"`` points of ``nodes`` and their origins (:meth:`points_and_origins`),
         made down the tree from the base cells, one depth at a time: a half takes the points
         of its parent on its side of the split (``>=`` the split value: the upper half, as
         :meth:`index` has it), in their order, then the first ``S - k`` points of its own

@@ -47,7 +47,7 @@ from ..errors import InputError
 from ..progress import progress
 from ..validation import check_bool, check_choice, check_int, check_radius, check_seed
 from .grid import check_exit
-from .partition import Partition, Refinement, TreePartition, next_side
+from .partition import TREE_SAMPLINGS, Partition, Refinement, TreePartition, next_side
 from .systems.base import ControlledSystem
 from .transfer import TransferModel
 from .ulam_block import (
@@ -209,7 +209,8 @@ def _plan(system: ControlledSystem, partition: Partition, o: _Options, engine: s
                          .tolist(), "Partition the system's own domain (TreePartition.uniform("
                          "system.domain, shape)).", problem="another domain")
     check_exit(o.exit)
-    check_choice("sampling", o.sampling, ("random", "grid"))
+    check_choice("sampling", o.sampling, TREE_SAMPLINGS if isinstance(partition, TreePartition)
+                 else ("random", "grid"))
     seed = check_seed(o.seed)
     if seed is None:
         seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> 1)
@@ -372,10 +373,12 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
         The model's tracked images (:func:`discretize_tracked`, or the ``images`` of the
         :class:`Rebuild` that made the model; not with a client): then an image that landed
         in a split box goes to the half its code names, and is mapped and located again
-        (:func:`_relocated`) only where its code has no side left; the rows with such an
-        image are assembled from the images, the halves of split boxes built from their
-        sample points; the result is the same model, and :attr:`Rebuild.images` and
-        :attr:`Rebuild.codes` the new partition's.
+        (:func:`_relocated`) only where its code has no side left; a half of a split box
+        takes the images of the points it keeps from its parent (``sampling="nested"``,
+        :meth:`TreePartition.points_and_origins`) the same way and maps only the points it
+        draws (:func:`_drawn_images`); the rows of the halves and of the boxes with an
+        image in a split box are assembled from the images; the result is the same model,
+        and :attr:`Rebuild.images` and :attr:`Rebuild.codes` the new partition's.
     codes
         The images' codes (:attr:`Tracked.codes`, :attr:`Rebuild.codes`); None: every image
         in a split box is mapped and located again.
@@ -419,11 +422,12 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
                     images: np.ndarray, codes: np.ndarray | None, target_radius: Any
                     ) -> Rebuild:
     """:func:`refine_model` with the old partition's images ``(N_old, M, L, S)`` and codes
-    ``(N_old, M, L, S, q)``: the halves of split boxes built (their images kept), every
-    other image renumbered or sent to the half its code names (:func:`_sent_to_halves`),
-    those whose code has no side left located again (:func:`_relocated`), and per control
-    the rows of the boxes with an image in a split box assembled from their images; every
-    other row is the old one renumbered."""
+    ``(N_old, M, L, S, q)``: every image of an unsplit box, and of a point a half keeps
+    from its parent, renumbered or sent to the half its code names (:func:`_sent_to_halves`),
+    the points the halves draw mapped (:func:`_drawn_images`), the images whose code has no
+    side left located again (:func:`_relocated`), and per control the rows of the halves and
+    of the boxes with an image in a split box assembled from their images; every other row
+    is the old one renumbered."""
     system, new, o = plan.system, plan.partition, plan.options
     assert isinstance(new, TreePartition)
     M, L, S, q = system.n_controls, system.noise.n_values, o.samples, new.dim
