@@ -702,6 +702,15 @@ def test_refined_images_follow_their_codes(monkeypatch):
                                  got, got_codes, dest) is None
 
 
+@pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba is not installed")
+def test_the_compiled_sides_are_unrolled_for_the_partitions_count():
+    """The compiled sides kernel runs its unrolled, branch-free loop for exactly the count
+    :meth:`TreePartition.locate` asks for (any other count takes the general loop)."""
+    from lmcontrol.model.partition import CODE_SIDES
+
+    assert kernels._numba().UNROLLED_SIDES == CODE_SIDES
+
+
 def test_next_side_reads_the_codes_locate_writes():
     """:func:`next_side` against the codes' layout (marker 1 above the sides, first side
     highest): drop sides one by one from codes written here, -1 once none is left."""
