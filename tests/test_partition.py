@@ -700,9 +700,7 @@ def test_the_sides_of_a_point_are_where_later_bisections_put_it(exit):
         # a fresh locate on the refined tree agrees with the codes carried down
         fresh_box, fresh = t.locate(pts, exit=exit)
         assert np.array_equal(fresh_box, box)
-        left = np.zeros(code.shape, dtype=int)  # sides left in each carried code
-        for k in range(1, CODE_SIDES + 1):
-            left[code >= 1 << k] = k
+        left = carried_sides(code)
         on = box >= 0
         assert np.array_equal((fresh >> (CODE_SIDES - left))[on], code[on])
 

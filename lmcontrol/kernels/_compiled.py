@@ -372,13 +372,22 @@ def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
             continue
         while split_dim[node] >= 0:
             d = split_dim[node]
-            v = points[k, d]
-            if periodic[d]:
-                v = lower[d] + _pymod(v - lower[d], span[d])
-                if v >= upper[d]:
-                    v = lower[d]
+            v = _descent_coordinate(points[k, d], lower[d], upper[d], span[d], periodic[d])
             node = child[node] + (1 if v >= split_value[node] else 0)
         out[k] = node_leaf[node]
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _descent_coordinate(v: float, lower: float, upper: float, span: float,
+                        periodic: bool) -> float:  # pragma: no cover - compiled
+    """The coordinate the tree's descent compares (``TreePartition._settled``): a periodic
+    one wrapped as numpy wraps it (:func:`_pymod`), and taken as the lower bound where it
+    rounds to the upper one; any other as it is."""
+    if periodic:
+        v = lower + _pymod(v - lower, span)
+        if v >= upper:
+            v = lower
+    return v
 
 
 #: The side count compiled with a constant trip count (unrolled, branch-free: about ten
@@ -415,23 +424,19 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
     for k in range(n):  # the descent, and the coordinates it compares
         node = start[k]
         for j in range(q):
-            v = points[k, j]
-            if periodic[j]:
-                v = lower[j] + _pymod(v - lower[j], span[j])
-                if v >= upper[j]:
-                    v = lower[j]
-            settled[k, j] = v
+            settled[k, j] = _descent_coordinate(points[k, j], lower[j], upper[j], span[j],
+                                                periodic[j])
         if node >= 0:
             while split_dim[node] >= 0:
                 d = split_dim[node]
                 node = child[node] + (1 if settled[k, d] >= split_value[node] else 0)
         leaf[k] = node
         out[k] = node_leaf[node] if node >= 0 else -1
-    if sides == UNROLLED_SIDES:  # then a tight loop, unrolled: no branch on the data
+    # a point with no box reads node 0's bounds (its code is set to 1 below); the count of
+    # the partitions in a loop of its own, unrolled and without a branch on the data
+    if sides == UNROLLED_SIDES:
         for k in range(n):
-            node = leaf[k]
-            if node < 0:
-                node = 0  # (any box: the code is set to 1 below)
+            node = max(leaf[k], 0)
             for j in range(q):
                 codes[k, j] = _sides_code(settled[k, j], node_lower[node, j],
                                           node_upper[node, j], UNROLLED_SIDES)

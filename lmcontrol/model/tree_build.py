@@ -452,15 +452,15 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     sides = np.empty((new.n_boxes, M, L, S, q), dtype=np.uint8)
     flat, flat_sides = tracked.reshape(new.n_boxes, K), sides.reshape(new.n_boxes, K, q)
     old, old_sides = images.reshape(model.n_boxes, K), codes.reshape(model.n_boxes, K, q)
+    table = _halves_table(refinement, old_nodes)
     same = np.broadcast_to(np.arange(S), (unsplit.size, S))
-    moved, stale = _sent_to_halves(refinement, old_nodes, old, old_sides, unsplit, same, dest,
+    moved, stale = _sent_to_halves(refinement, table, old, old_sides, unsplit, same, dest,
                                    flat, flat_sides, L * S)
     # a half's points: those of its parent on its side (their images sent on as any other),
     # then its own (-2 here: mapped below, with the images whose codes ran out)
     pts_h, origin = new.points_and_origins(halves, S, o.sampling, o.seed)
-    _, stale_h = _sent_to_halves(refinement, old_nodes, old, old_sides,
-                                 refinement.parent[halves], origin, halves, flat, flat_sides,
-                                 L * S)
+    _, stale_h = _sent_to_halves(refinement, table, old, old_sides, refinement.parent[halves],
+                                 origin, halves, flat, flat_sides, L * S)
     used = plan.engine
     _drawn_images(plan, flat, flat_sides, halves, pts_h, origin, used)
     rows = np.flatnonzero(stale | stale_h)  # (codes run out)
@@ -489,12 +489,26 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked, sides)
 
 
-def _sent_to_halves(refinement: Refinement, old_nodes: np.ndarray, images: np.ndarray,
-                    codes: np.ndarray, rows: np.ndarray, slots: np.ndarray, dest: np.ndarray,
-                    out: np.ndarray, out_codes: np.ndarray, group: int
+def _halves_table(refinement: Refinement, old_nodes: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per old box (of the refined tree whose leaves' nodes are ``old_nodes``): the dimension
+    it was split along, its lower half and its upper half in the new partition (-1 for an
+    unsplit box)."""
+    o2n = refinement.old_to_new
+    born = np.flatnonzero(o2n[refinement.parent] < 0)  # the halves, lower before upper
+    low = np.full(o2n.size, -1, dtype=np.int64)
+    low[refinement.parent[born[0::2]]] = born[0::2]
+    high = np.where(low >= 0, low + 1, -1)
+    return refinement.partition.split_dim[old_nodes], low, high
+
+
+def _sent_to_halves(refinement: Refinement, table: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots: np.ndarray,
+                    dest: np.ndarray, out: np.ndarray, out_codes: np.ndarray, group: int
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Rows ``rows`` of old-partition images ``(n, K)`` and their codes ``(n, K, q)`` (of the
-    refined tree whose leaves' nodes are ``old_nodes``) as images of the new partition,
+    """Rows ``rows`` of old-partition images ``(n, K)`` and their codes ``(n, K, q)`` (the
+    old boxes' split dimensions and halves in ``table``, :func:`_halves_table`) as images of
+    the new partition,
     written into rows ``dest`` of ``out`` ``(N_new, K)`` and ``out_codes``, sample t of each
     (control, noise value) from sample ``slots[r, t]`` (-2 and code 1 where that is
     negative: a point with no image yet): a box renumbered,
@@ -503,15 +517,10 @@ def _sent_to_halves(refinement: Refinement, old_nodes: np.ndarray, images: np.nd
     none left. Returns ``moved`` ``(N_new, K // group)`` (the row of that control had an
     image in a split box) and ``stale`` ``(N_new,)`` (the box has a -2); compiled where numba
     is."""
-    new, o2n = refinement.partition, refinement.old_to_new
-    n_old = o2n.size
-    born = np.flatnonzero(o2n[refinement.parent] < 0)  # the halves, lower before upper
-    low = np.full(n_old, -1, dtype=np.int64)
-    low[refinement.parent[born[0::2]]] = born[0::2]
-    high = np.where(low >= 0, low + 1, -1)
-    dims = new.split_dim[old_nodes]  # -1 for an unsplit box
-    fast = kernels.refine_images(images, codes, rows, slots, o2n, (dims, low, high), group,
-                                 out, out_codes, dest)
+    o2n = refinement.old_to_new
+    dims, low, high = table
+    fast = kernels.refine_images(images, codes, rows, slots, o2n, table, group, out,
+                                 out_codes, dest)
     if fast is not None:
         return fast
     n, S = slots.shape
