@@ -551,23 +551,40 @@ def _drawn_images(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, halves:
                   points: np.ndarray, origin: np.ndarray, engine: str) -> None:
     """The images and codes of the points the halves of split boxes drew for themselves
     (``origin < 0`` in :meth:`TreePartition.points_and_origins`), written into the new
-    partition's flat images ``flat`` ``(N, K)`` and codes ``flat_sides`` ``(N, K, q)``: each
-    point mapped as the build maps a box's points (:func:`_images`, in chunks of
-    ``CHUNK_SAMPLES`` images), a noise value that erases the control once, under control
-    0."""
+    partition's flat images ``flat`` ``(N, K)`` and codes ``flat_sides`` ``(N, K, q)``: a half
+    that drew all its points (``sampling="random"``) mapped as the build maps a box
+    (:func:`_images` on its ``(S, q)`` points, its images written as one block per control),
+    the points of the others one by one (each as a box of one sample), in chunks of
+    ``CHUNK_SAMPLES`` images; a noise value that erases the control once, under control 0."""
+    drawn = origin < 0
+    whole: np.ndarray = np.all(drawn, axis=1)
+    if whole.any():
+        rows = np.flatnonzero(whole)
+        _mapped(plan, flat, flat_sides, halves[rows], points[rows], None, engine)
+    hr, hs = np.nonzero(drawn & ~whole[:, None])
+    if hr.size:
+        _mapped(plan, flat, flat_sides, halves[hr], points[hr, hs][:, None, :], hs, engine)
+
+
+def _mapped(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, boxes: np.ndarray,
+            x: np.ndarray, slot: np.ndarray | None, engine: str) -> None:
+    """Map the points ``x`` ``(n, s, q)`` of boxes ``boxes`` (``(n,)``) and write their
+    images and codes into the new partition's ``flat`` ``(N, K)`` and ``flat_sides``: with
+    ``slot`` None, ``x[k]`` are all S samples of box ``boxes[k]``; else ``x[k]`` is the one
+    sample ``slot[k]`` of it (``s = 1``)."""
     system, new = plan.system, plan.partition
-    hr, hs = np.nonzero(origin < 0)
-    if hr.size == 0:
-        return
-    M, L, S = system.n_controls, system.noise.n_values, points.shape[1]
+    M, L = system.n_controls, system.noise.n_values
+    S = flat.shape[1] // (M * L)
     free = _control_free_values(system)
     dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
-    x = points[hr, hs][:, None, :]  # each drawn point as a box of one sample
-    base = halves[hr] * (M * L * S) + hs
-    per = max(1, CHUNK_SAMPLES // max(1, L))
-    for c0 in range(0, hr.size, per):
-        n = min(per, hr.size - c0)
+    images = flat.reshape(-1, M, L, S)
+    codes = flat_sides.reshape(-1, M, L, S, flat_sides.shape[2])
+    per = max(1, CHUNK_SAMPLES // max(1, L * x.shape[1]))
+    for c0 in range(0, boxes.size, per):
+        n = min(per, boxes.size - c0)
         rows = (c0, c0 + n, 0)
+        b = boxes[c0:c0 + n, None]
+        j = slice(None) if slot is None else slot[c0:c0 + n, None]
         shared = (_images(system, new, x, rows, 0, free, plan.options.exit, engine, True)
                   if free.size else None)
         for a in range(M):
@@ -577,11 +594,13 @@ def _drawn_images(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, halves:
                 if got is None:
                     got = _images(system, new, x, rows, a, which, plan.options.exit, engine,
                                   True)
-                at = (base[c0:c0 + n, None] + (a * L + which[None, :]) * S).ravel()
-                flat.reshape(-1)[at] = got[0][:, :, 0].ravel()
                 assert got[1] is not None
-                flat_sides.reshape(-1, flat_sides.shape[2])[at] = got[1][:, :, 0].reshape(
-                    -1, flat_sides.shape[2])
+                if slot is None:  # (n, L', S) blocks
+                    images[b, a, which[None, :]] = got[0]
+                    codes[b, a, which[None, :]] = got[1]
+                else:  # (n, L', 1): sample slot[k] of box boxes[k]
+                    images[b, a, which[None, :], j] = got[0][:, :, 0]
+                    codes[b, a, which[None, :], j] = got[1][:, :, 0]
 
 
 def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.ndarray, ...],
