@@ -470,37 +470,38 @@ def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots
     S = slots.shape[1]
     for r in range(rows.size):
         src, dst = rows[r], out_rows[r]
-        for c in range(images.shape[1]):
-            t = c % S
-            if slots[r, t] < 0:
-                out[dst, c] = -2
-                stale[dst] = True
+        for g in range(images.shape[1] // S):  # (control, noise value), then its samples:
+            for t in range(S):  # no division per entry
+                c = g * S + t
+                if slots[r, t] < 0:
+                    out[dst, c] = -2
+                    stale[dst] = True
+                    for j in range(q):
+                        out_codes[dst, c, j] = 1
+                    continue
+                e = g * S + slots[r, t]
                 for j in range(q):
-                    out_codes[dst, c, j] = 1
-                continue
-            e = c - t + slots[r, t]
-            for j in range(q):
-                out_codes[dst, c, j] = codes[src, e, j]
-            v = images[src, e]
-            if v < 0:
-                out[dst, c] = -1
-                continue
-            w = o2n[v]
-            if w >= 0:
-                out[dst, c] = w
-                continue
-            moved[dst, c // group] = True
-            d = split_dim[v]
-            code = np.int64(codes[src, e, d])
-            if code < 2:
-                out[dst, c] = -2
-                stale[dst] = True
-                continue
-            top = 1
-            while (code >> (top + 1)) != 0:
-                top += 1
-            out[dst, c] = high[v] if (code >> (top - 1)) & 1 else low[v]
-            out_codes[dst, c, d] = (code & ((1 << (top - 1)) - 1)) | (1 << (top - 1))
+                    out_codes[dst, c, j] = codes[src, e, j]
+                v = images[src, e]
+                if v < 0:
+                    out[dst, c] = -1
+                    continue
+                w = o2n[v]
+                if w >= 0:
+                    out[dst, c] = w
+                    continue
+                moved[dst, c // group] = True
+                d = split_dim[v]
+                code = np.int64(codes[src, e, d])
+                if code < 2:
+                    out[dst, c] = -2
+                    stale[dst] = True
+                    continue
+                top = 1
+                while (code >> (top + 1)) != 0:
+                    top += 1
+                out[dst, c] = high[v] if (code >> (top - 1)) & 1 else low[v]
+                out_codes[dst, c, d] = (code & ((1 << (top - 1)) - 1)) | (1 << (top - 1))
 
 
 @nb.njit(**_KERNEL)
