@@ -554,8 +554,9 @@ def test_default_substeps_reproduce_the_system():
 
 
 #: In a fresh numba cache: warmup, then the paper's main job at a small size with a
-#: simulation large enough for the compiled box index and wrap; prints what warmup compiled
-#: and what the job compiled after it.
+#: simulation large enough for the compiled box index and wrap, and an adaptive run from a
+#: base large enough for the compiled tree descent; prints what warmup compiled and what the
+#: job compiled after it.
 AFTER_WARMUP = """
 import json
 import lmcontrol as lmc
@@ -570,6 +571,7 @@ for noise in ("damping", "erasure"):
     lmc.simulate(system, model, sol.policy, samples_per_box=8, steps=3, seed=1, exit="both",
                  quiet=True)
     lmc.trajectory(system, [2.0, 0.0], steps=3, policy=sol.policy, model=model, seed=1)
+lmc.adapt(system, boxes=24, max_boxes=700, samples_per_box=4, seed=0, quiet=True)
 print(json.dumps([warm, [c[:2] for c in k.COMPILATIONS[n:]]]))
 """
 
@@ -577,7 +579,8 @@ print(json.dumps([warm, [c[:2] for c in k.COMPILATIONS[n:]]]))
 @needs_numba
 def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
     """After :func:`warmup`, the paper's steps (build, solve, simulate, trajectory, for both
-    of its fields) compile nothing: one specialization per kernel, all made ahead."""
+    of its fields) and an adaptive run on one of them compile nothing: one specialization per
+    kernel, all made ahead."""
     import json
     import os
     import subprocess
@@ -590,7 +593,8 @@ def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
     assert after == []
     assert kernels.COMPILE_NOTICE not in run.stderr  # warmup(quiet=True) compiled silently
     assert {"assemble_rows", "bellman_sweep", "box_index_points", "settle_points",
-            "_flow_points_template"} <= set(warm)
+            "_flow_points_template", "tree_leaf_points", "tree_leaf_sides",
+            "refine_images"} <= set(warm)
 
 
 def _random_csr_arrays(rng: np.random.Generator, n: int, density: float):

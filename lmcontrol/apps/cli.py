@@ -323,8 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _warmup_parser(sub: Any) -> None:
-    p = _command(sub, "warmup", "compile the numerical kernels of `lmcontrol paper` now and "
-                 "cache them on disk (for cluster and CI images)")
+    p = _command(sub, "warmup", "compile the numerical kernels of `lmcontrol paper` (and of "
+                 "lmc.adapt's tree) now and cache them on disk (for cluster and CI images)")
     p.add_argument("--quiet", action="store_true", help="print nothing")
     p.set_defaults(func=_cmd_warmup)
 

@@ -681,8 +681,10 @@ def warmup(*, quiet: bool = False) -> float:
     """Compile every kernel of the default job (``lmcontrol paper``) now, or load it from
     numba's disk cache: the Ulam build and the flow of every field of :data:`WARMUP_FIELDS`,
     the box index, the domain's wrap and clip, the assembly of Ulam rows and the Bellman
-    sweep. ``lmcontrol warmup`` runs it (for cluster and CI images: the cache is written next
-    to this module, or under ``NUMBA_CACHE_DIR``).
+    sweep; and those of :func:`lmcontrol.adapt`'s tree (the descent, with and without the
+    sides of :meth:`~lmcontrol.model.partition.TreePartition.locate`, and the refinement of
+    tracked images). ``lmcontrol warmup`` runs it (for cluster and CI images: the cache is
+    written next to this module, or under ``NUMBA_CACHE_DIR``).
 
     Parameters
     ----------
@@ -707,6 +709,7 @@ def warmup(*, quiet: bool = False) -> float:
         for field, (q, d, p) in list(WARMUP_FIELDS.values()):
             _warm_field(field, q, d, p)
         _warm_shared(2)
+        _warm_tree()
     return time.perf_counter() - t0
 
 
@@ -731,3 +734,21 @@ def _warm_shared(q: int) -> None:
     vals = np.full(n * M, 0.5)
     bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)
     add_transposed((ptr, cols, vals), np.ones(n * M), np.zeros(n))
+
+
+def _warm_tree() -> None:
+    """Compile the tree kernels (:func:`tree_leaf` with and without sides,
+    :func:`refine_images`) on a tree of one cell split in two (their types do not depend on
+    the dimension)."""
+    grid = _Grid(2)
+    pts = np.full((COMPILED_INDEX_MIN, 2), 0.25)
+    start = np.zeros(COMPILED_INDEX_MIN, dtype=np.int64)
+    tree = (np.array([0, -1, -1]), np.array([0.5, 0.0, 0.0]), np.array([1, -1, -1]),
+            np.array([-1, 0, 1]))
+    tree_leaf(pts, start, grid, *tree)
+    tree_leaf(pts, start, grid, *tree, (np.zeros((3, 2)), np.ones((3, 2)), 7))
+    one = np.zeros(1, dtype=np.int64)
+    refine_images(np.zeros((1, 2), dtype=np.int32), np.ones((1, 2, 2), dtype=np.uint8), one,
+                  np.zeros((1, 2), dtype=np.int64), np.array([-1]),
+                  (one, np.array([0]), np.array([0])), 2, np.empty((1, 2), dtype=np.int32),
+                  np.empty((1, 2, 2), dtype=np.uint8), one)
