@@ -360,21 +360,50 @@ def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                      split_dim: np.ndarray, split_value: np.ndarray, child: np.ndarray,
                      node_leaf: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     """:meth:`TreePartition.index` of the rows of ``points`` (n, q) from their base cells
-    ``start`` (-1: none) into ``out``: the descent of ``TreePartition._descend``, each
-    coordinate settled as ``TreePartition._settled`` settles it (numpy's wrap,
-    :func:`_pymod`, and a periodic coordinate that rounds to the upper bound taken as the
-    lower one), one comparison ``>= split_value`` per level, then the leaf's box."""
+    ``start`` (-1: none) into ``out``: the descent of ``TreePartition._descend``
+    (:func:`_descend_group`), then the leaf's box."""
     n = points.shape[0]
-    for k in range(n):
-        node = start[k]
-        if node < 0:
-            out[k] = -1
-            continue
-        while split_dim[node] >= 0:
-            d = split_dim[node]
-            v = _descent_coordinate(points[k, d], lower[d], upper[d], span[d], periodic[d])
-            node = child[node] + (1 if v >= split_value[node] else 0)
-        out[k] = node_leaf[node]
+    node = np.empty(DESCENT_GROUP, dtype=np.int64)
+    for k0 in range(0, n, DESCENT_GROUP):
+        m = min(DESCENT_GROUP, n - k0)
+        _descend_group(points, start, k0, m, node, lower, upper, span, periodic, split_dim,
+                       split_value, child)
+        for g in range(m):
+            out[k0 + g] = node_leaf[node[g]] if node[g] >= 0 else -1
+
+
+#: Points whose descents :func:`_descend_group` interleaves: a level is a chain of dependent
+#: loads (split dimension, coordinate, split value, child), so one descent waits on memory
+#: at every level; eight at once overlap those waits (twice the speed of one at a time on a
+#: 60,000-box tree, measured; 4, 16 and 32 were slower).
+DESCENT_GROUP = 8
+
+
+@nb.njit(inline="always", **_KERNEL)
+def _descend_group(points: np.ndarray, start: np.ndarray, k0: int, m: int, node: np.ndarray,
+                   lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
+                   periodic: np.ndarray, split_dim: np.ndarray, split_value: np.ndarray,
+                   child: np.ndarray) -> None:  # pragma: no cover - compiled
+    """The leaf nodes ``node[:m]`` of rows ``k0 .. k0 + m - 1`` of ``points`` from their
+    base cells ``start`` (-1: none, kept), all m descents a level at a time: each
+    coordinate settled as ``TreePartition._settled`` settles it (:func:`_descent_coordinate`),
+    one comparison ``>= split_value`` per level."""
+    for g in range(m):
+        node[g] = start[k0 + g]
+    active = True
+    while active:
+        active = False
+        for g in range(m):
+            nd = node[g]
+            if nd < 0:
+                continue
+            d = split_dim[nd]
+            if d < 0:
+                continue
+            active = True
+            v = _descent_coordinate(points[k0 + g, d], lower[d], upper[d], span[d],
+                                    periodic[d])
+            node[g] = child[nd] + (1 if v >= split_value[nd] else 0)
 
 
 @nb.njit(inline="always", **_KERNEL)
@@ -421,17 +450,18 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
     n, q = points.shape
     leaf = np.empty(n, dtype=np.int64)
     settled = np.empty((n, q))
-    for k in range(n):  # the descent, and the coordinates it compares
-        node = start[k]
-        for j in range(q):
-            settled[k, j] = _descent_coordinate(points[k, j], lower[j], upper[j], span[j],
-                                                periodic[j])
-        if node >= 0:
-            while split_dim[node] >= 0:
-                d = split_dim[node]
-                node = child[node] + (1 if settled[k, d] >= split_value[node] else 0)
-        leaf[k] = node
-        out[k] = node_leaf[node] if node >= 0 else -1
+    group = np.empty(DESCENT_GROUP, dtype=np.int64)
+    for k0 in range(0, n, DESCENT_GROUP):  # the descents, and the coordinates they compare
+        m = min(DESCENT_GROUP, n - k0)
+        _descend_group(points, start, k0, m, group, lower, upper, span, periodic, split_dim,
+                       split_value, child)
+        for g in range(m):
+            k = k0 + g
+            for j in range(q):
+                settled[k, j] = _descent_coordinate(points[k, j], lower[j], upper[j],
+                                                    span[j], periodic[j])
+            leaf[k] = group[g]
+            out[k] = node_leaf[group[g]] if group[g] >= 0 else -1
     # a point with no box reads node 0's bounds (its code is set to 1 below); the count of
     # the partitions in a loop of its own, unrolled and without a branch on the data
     if sides == UNROLLED_SIDES:

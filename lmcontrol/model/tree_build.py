@@ -776,7 +776,8 @@ def _images(system: ControlledSystem, partition: Partition, points: np.ndarray,
     (:meth:`TreePartition.locate`; else None): on the compiled engine the flow of
     :func:`lmcontrol.kernels.flow_points` on the points laid out as
     :func:`lmcontrol.kernels.image_boxes` lays them out (noise value, box, sample), on numpy
-    the reference step (``ulam_block``'s), located by :meth:`Partition.index`."""
+    the reference step (``ulam_block``'s), located by :meth:`Partition.index`; both as views
+    of the flat located arrays (their readers copy them where they write them)."""
     lo, hi, first = rows
     n, S, q = hi - lo, points.shape[1], points.shape[2]
     y = (_compiled_flow(system, partition, points, rows, a, noise_idx) if engine == "compiled"
@@ -785,10 +786,10 @@ def _images(system: ControlledSystem, partition: Partition, points: np.ndarray,
     if sides:
         assert isinstance(partition, TreePartition)
         idx, codes = partition.locate(y, exit=exit)
-        return (np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2)),
-                np.ascontiguousarray(codes.reshape(Lc, n, S, q).transpose(1, 0, 2, 3)))
+        return (idx.reshape(Lc, n, S).transpose(1, 0, 2),
+                codes.reshape(Lc, n, S, q).transpose(1, 0, 2, 3))
     idx = partition.index(y, exit=exit)
-    return np.ascontiguousarray(idx.reshape(Lc, n, S).transpose(1, 0, 2)), None
+    return idx.reshape(Lc, n, S).transpose(1, 0, 2), None
 
 
 def _compiled_flow(system: ControlledSystem, partition: Partition, points: np.ndarray,
