@@ -374,8 +374,8 @@ def tree_leaf_points(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
 
 #: Points whose descents :func:`_descend_group` interleaves: a level is a chain of dependent
 #: loads (split dimension, coordinate, split value, child), so one descent waits on memory
-#: at every level; eight at once overlap those waits (twice the speed of one at a time on a
-#: 60,000-box tree, measured; 4, 16 and 32 were slower).
+#: at every level, and several at once overlap those waits (eight measured best against 1,
+#: 4, 16 and 32: benchmarks/README.md, "The adaptive run's time, a third time").
 DESCENT_GROUP = 8
 
 

@@ -584,7 +584,6 @@ def _mapped(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, boxes: np.nda
         n = min(per, boxes.size - c0)
         rows = (c0, c0 + n, 0)
         b = boxes[c0:c0 + n, None]
-        j = slice(None) if slot is None else slot[c0:c0 + n, None]
         shared = (_images(system, new, x, rows, 0, free, plan.options.exit, engine, True)
                   if free.size else None)
         for a in range(M):
@@ -599,6 +598,7 @@ def _mapped(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, boxes: np.nda
                     images[b, a, which[None, :]] = got[0]
                     codes[b, a, which[None, :]] = got[1]
                 else:  # (n, L', 1): sample slot[k] of box boxes[k]
+                    j = slot[c0:c0 + n, None]
                     images[b, a, which[None, :], j] = got[0][:, :, 0]
                     codes[b, a, which[None, :], j] = got[1][:, :, 0]
 
