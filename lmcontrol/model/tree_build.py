@@ -457,10 +457,13 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     moved, stale = _sent_to_halves(refinement, table, old, old_sides, unsplit, same, dest,
                                    flat, flat_sides, L * S)
     # a half's points: those of its parent on its side (their images sent on as any other),
-    # then its own (-2 here: mapped below, with the images whose codes ran out)
+    # then its own (-2 here: mapped below, with the images whose codes ran out); a half that
+    # inherits none (every "random" one) is left to _drawn_images whole
     pts_h, origin = new.points_and_origins(halves, S, o.sampling, o.seed)
-    _, stale_h = _sent_to_halves(refinement, table, old, old_sides, refinement.parent[halves],
-                                 origin, halves, flat, flat_sides, L * S)
+    heirs = np.flatnonzero((origin >= 0).any(axis=1))
+    _, stale_h = _sent_to_halves(refinement, table, old, old_sides,
+                                 refinement.parent[halves[heirs]], origin[heirs], halves[heirs],
+                                 flat, flat_sides, L * S)
     used = plan.engine
     _drawn_images(plan, flat, flat_sides, halves, pts_h, origin, used)
     rows = np.flatnonzero(stale | stale_h)  # (codes run out)
@@ -524,6 +527,9 @@ def _sent_to_halves(refinement: Refinement, table: tuple[np.ndarray, np.ndarray,
     if fast is not None:
         return fast
     n, S = slots.shape
+    if n == 0:
+        return (np.zeros((out.shape[0], out.shape[1] // group), dtype=bool),
+                np.zeros(out.shape[0], dtype=bool))
     take = np.maximum(slots, 0)[:, None, :]
     old = np.take_along_axis(images[rows].reshape(n, -1, S), take, axis=2).reshape(n, -1)
     oc = np.take_along_axis(codes[rows].reshape(n, -1, S, codes.shape[2]), take[..., None],
