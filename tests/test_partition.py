@@ -655,6 +655,40 @@ def test_a_rebuild_from_tracked_images_equals_a_fresh_build(monkeypatch, engine,
         discretize_tracked(s, lmc.BoxGrid.from_domain(s.domain, (4, 4)), 4, 2, **kw)
 
 
+@pytest.mark.parametrize("sampling", ["random", "nested"])
+def test_a_rebuild_says_which_half_has_an_image_that_is_not_finite(sampling):
+    """The halves' own points are mapped for every control and noise value at once
+    (``tree_build._mapped``); an image that is not finite is reported with its control,
+    noise value and box, a half of a split box (the boxes kept are not mapped again)."""
+    from lmcontrol.model.systems import ControlledSystem, QuadraticCost
+    from lmcontrol.model.tree_build import discretize_tracked
+
+    def system(step):
+        return ControlledSystem.from_map(
+            step, domain=lmc.Domain([-1.0, -1.0], [1.0, 1.0]), controls=[-1.0, 0.0, 1.0],
+            noise=lmc.systems.uniform_noise(-0.1, 0.1, 2), cost=QuadraticCost(Q=[1.0, 1.0]),
+            equilibrium=[0.0, 0.0], dt=0.1)
+
+    def fine(x, u, xi):
+        return np.column_stack([x[:, 0] + 0.1 * x[:, 1], x[:, 1] + 0.1 * (u[:, 0] + xi[:, 0])])
+
+    def bad(x, u, xi):  # finite unless control 2 (u = 1) meets noise value 1 (xi > 0)
+        y = fine(x, u, xi)
+        y[(u[:, 0] > 0.5) & (xi[:, 0] > 0), 1] = np.nan
+        return y
+
+    t = TreePartition.uniform(lmc.Domain([-1.0, -1.0], [1.0, 1.0]), (4, 4))
+    model, images, codes = discretize_tracked(system(fine), t, 3, 1, sampling=sampling,
+                                              engine="numpy", quiet=True)
+    r = t.refine([5, 9], [0, 1])
+    halves = np.flatnonzero(r.old_to_new[r.parent] < 0)
+    with np.errstate(invalid="ignore"), pytest.raises(InputError) as err:
+        refine_model(model, system(bad), r, images=images, codes=codes, quiet=True)
+    text = str(err.value)
+    assert "image is not finite for control 2, noise value 1" in text, text
+    assert int(text.split(", box ")[1].split(" ")[0]) in halves, text
+
+
 @pytest.mark.parametrize("exit", ["saturate", "exit"])
 def test_the_sides_of_a_point_are_where_later_bisections_put_it(exit):
     """:meth:`TreePartition.locate`'s codes name the half that holds each point when its box

@@ -577,36 +577,85 @@ def _mapped(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, boxes: np.nda
     """Map the points ``x`` ``(n, s, q)`` of boxes ``boxes`` (``(n,)``) and write their
     images and codes into the new partition's ``flat`` ``(N, K)`` and ``flat_sides``: with
     ``slot`` None, ``x[k]`` are all S samples of box ``boxes[k]``; else ``x[k]`` is the one
-    sample ``slot[k]`` of it (``s = 1``)."""
+    sample ``slot[k]`` of it (``s = 1``). Every (control, noise value) of a chunk of boxes
+    is one flow and one location (:func:`_image_jobs`), so that a refinement of a few boxes
+    pays the kernels' fixed costs once, not once per control."""
     system, new = plan.system, plan.partition
+    assert isinstance(new, TreePartition)
     M, L = system.n_controls, system.noise.n_values
-    S = flat.shape[1] // (M * L)
-    free = _control_free_values(system)
-    dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
+    S, q, s = flat.shape[1] // (M * L), new.dim, x.shape[1]
+    ctrl, noise, job = _image_jobs(system)
+    J = ctrl.size
     images = flat.reshape(-1, M, L, S)
-    codes = flat_sides.reshape(-1, M, L, S, flat_sides.shape[2])
-    per = max(1, CHUNK_SAMPLES // max(1, L * x.shape[1]))
+    codes = flat_sides.reshape(-1, M, L, S, q)
+    controls = np.asarray(system.controls, dtype=float)
+    values = np.asarray(system.noise.values, dtype=float)
+    per = max(1, CHUNK_SAMPLES // (J * s))
     for c0 in range(0, boxes.size, per):
         n = min(per, boxes.size - c0)
-        rows = (c0, c0 + n, 0)
-        b = boxes[c0:c0 + n, None]
-        shared = (_images(system, new, x, rows, 0, free, plan.options.exit, engine, True)
-                  if free.size else None)
-        for a in range(M):
-            for which, got in ((free, shared), (dep, None)):
-                if which.size == 0:
-                    continue
-                if got is None:
-                    got = _images(system, new, x, rows, a, which, plan.options.exit, engine,
-                                  True)
-                assert got[1] is not None
-                if slot is None:  # (n, L', S) blocks
-                    images[b, a, which[None, :]] = got[0]
-                    codes[b, a, which[None, :]] = got[1]
-                else:  # (n, L', 1): sample slot[k] of box boxes[k]
-                    j = slot[c0:c0 + n, None]
-                    images[b, a, which[None, :], j] = got[0][:, :, 0]
-                    codes[b, a, which[None, :], j] = got[1][:, :, 0]
+        b = boxes[c0:c0 + n]
+        # laid out (box, job, sample), so that a box's images are one block of its row
+        pts = np.broadcast_to(x[c0:c0 + n][:, None], (n, J, s, q)).reshape(n * J * s, q)
+        u = np.broadcast_to(controls[ctrl][None, :, None], (n, J, s, controls.shape[1]))
+        xi = np.broadcast_to(values[noise][None, :, None], (n, J, s, values.shape[1]))
+        y = _flow_points(system, pts, u.reshape(n * J * s, -1), xi.reshape(n * J * s, -1),
+                         engine)
+        if not np.isfinite(y).all():  # (one pass over the flat array; rows only to report)
+            bad = int(np.argmin(np.all(np.isfinite(y), axis=1)))
+            k, j = divmod(bad // s, J)
+            raise _nonfinite("image", y[bad], int(ctrl[j]), int(noise[j]), int(b[k]),
+                             values[noise[j]], _as_grid(new))
+        got, code = new.locate(y, exit=plan.options.exit)
+        # (n, J, s) per job -> (n, M, L, s) per (control, noise value), an erased input's
+        # image under every control
+        every = (slice(None),) if J == M * L else (slice(None), job)  # (no control erased)
+        got_all = got.reshape(n, J, s)[every].reshape(n, M, L, s)
+        code_all = code.reshape(n, J, s, q)[every].reshape(n, M, L, s, q)
+        if slot is None:
+            images[b] = got_all
+            codes[b] = code_all
+        else:
+            j = slot[c0:c0 + n]
+            images[b, :, :, j] = got_all[..., 0]
+            codes[b, :, :, j] = code_all[..., 0, :]
+
+
+def _image_jobs(system: ControlledSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The distinct flows of a sample point: ``(J,)`` controls and ``(J,)`` noise values (a
+    noise value that erases the control once, under control 0, first; then every other
+    under every control), and the ``(M, L)`` job of every (control, noise value)."""
+    M, L = system.n_controls, system.noise.n_values
+    free = _control_free_values(system)
+    dep = np.setdiff1d(np.arange(L), free).astype(np.int64)
+    ctrl = np.concatenate([np.zeros(free.size, np.int64), np.repeat(np.arange(M), dep.size)])
+    noise = np.concatenate([free, np.tile(dep, M)])
+    job = np.empty((M, L), dtype=np.int64)
+    job[:, free] = np.arange(free.size)
+    job[:, dep] = free.size + np.arange(M * dep.size).reshape(M, dep.size)
+    return ctrl, noise, job
+
+
+def _flow_points(system: ControlledSystem, x: np.ndarray, u: np.ndarray, xi: np.ndarray,
+                 engine: str) -> np.ndarray:
+    """The images of the points ``x`` ``(n, q)`` under their own controls ``u`` and noise
+    values ``xi``: the compiled flow (:func:`lmcontrol.kernels.flow_points`) or the system's
+    ``step`` (numpy), point by point the build's floats."""
+    if engine == "compiled":
+        flow = system.flow
+        assert flow is not None
+        try:
+            return kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
+        except Exception as e:
+            from numba.core.errors import NumbaError
+
+            if isinstance(e, NumbaError):
+                raise _not_compilable(system, e) from e
+            raise
+    y = np.asarray(system.step(x, u, xi), dtype=float)
+    if y.shape != x.shape:
+        raise InputError("system.step", y.shape,
+                         f"step must return an array of shape (n, {x.shape[1]}).")
+    return y
 
 
 def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.ndarray, ...],
@@ -653,13 +702,7 @@ def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.n
         x = pts[at[c], jc]
         u = controls[np.where(free[lc], 0, ac)]
         xi = values[lc]
-        if engine == "compiled":
-            flow = system.flow
-            assert flow is not None
-            y = kernels.flow_points(flow.vector_field, x, u, xi, flow.dt, flow.substeps)
-        else:
-            y = np.asarray(system.step(x, u, xi), dtype=float)
-        got, code = new.locate(y, exit=o.exit)
+        got, code = new.locate(_flow_points(system, x, u, xi, engine), exit=o.exit)
         # flat entries (box, control, noise value, sample); an erased input's for every control
         shared = free[lc]
         every = np.broadcast_to(np.arange(M), (int(shared.sum()), M))
