@@ -5,7 +5,10 @@ rebuild only the rows that changed, and solve again.
 and repeats, until ``max_boxes`` (or, with :attr:`AdaptOptions.tol`, until two consecutive
 certified rounds' objectives agree to that relative tolerance):
 
-1. solve at ``gamma`` (certified policy iteration by default);
+1. solve at ``gamma`` (certified policy iteration by default; lmcontrol's certificate on
+   every round, the verified bound, ``lmc.solve(bound=True)``, on the round the run returns:
+   on the last round, or proved afterwards with :meth:`lmcontrol.Solution.certified_on`
+   where another one is returned; the bound took about a fifth of each solve);
 2. estimate a nonnegative indicator per box from the certified solution (:data:`INDICATORS`),
    or, where the partition is infeasible at ``gamma``, the verified Farkas vector times the
    box measure, ``w_i m_i`` (:attr:`lmcontrol.Solution.farkas_vector`: its weight lies on the
@@ -177,7 +180,9 @@ class AdaptRound:
     boxes
         Boxes N of the model solved.
     status, objective
-        The solution's status and ``m' V`` (NaN when not solved).
+        The solution's status and ``m' V`` (NaN when not solved); the status by lmcontrol's
+        certificate, without the verified bound except on the last round (the solution the
+        run returns has it: :attr:`AdaptResult.solution`).
     indicator
         The indicator this round refined by (``"farkas"`` where the model was infeasible,
         ``""`` in the last round).
@@ -218,7 +223,8 @@ class AdaptResult:
         The model of the last round whose solution is certified (the last round where none
         is).
     solution
-        Its solution at ``gamma`` (certified where :attr:`ok`).
+        Its solution at ``gamma`` (certified where :attr:`ok`, with the verified bound:
+        :attr:`lmcontrol.mdp.certificate.Certificate.bound`).
     partition
         Its :class:`~lmcontrol.model.partition.TreePartition`.
     chosen
@@ -350,7 +356,8 @@ def adapt(
     start: np.ndarray | None = None  # the value sweeps' start of the next solve
     try:
         while True:
-            sol, step = _round(run, model, tree, limit, frac, built, len(history), start)
+            sol, step = _round(run, model, tree, limit, frac, built, len(history), start,
+                               bound=tree.n_boxes >= limit)
             history.append(step.record)
             if sol.ok or best is None or not best[2].ok:
                 best = (len(history) - 1, model, sol, tree)
@@ -375,6 +382,8 @@ def adapt(
     assert best is not None  # the loop ran at least one round
     last = tree
     k, model, sol, tree = best
+    if sol.ok and sol.certificate is not None and sol.certificate.bound is None:
+        sol = sol.certified_on(model)  # a round that stopped the run before max_boxes
     return AdaptResult(model, sol, tree, tuple(history), time.perf_counter() - t_start, k,
                        last, stop)
 
@@ -438,14 +447,15 @@ def _carried_values(sol: Solution, parent: np.ndarray) -> np.ndarray | None:
 
 
 def _round(run: _Run, model: TransferModel, tree: TreePartition, limit: int, fraction: float,
-           built: tuple[float, int, int], k: int, start: np.ndarray | None = None
-           ) -> tuple[Solution, _Step]:
+           built: tuple[float, int, int], k: int, start: np.ndarray | None = None,
+           bound: bool = True) -> tuple[Solution, _Step]:
     """Solve ``model`` (the value sweeps of ``"pi"``'s transient start from ``start``, where
-    given), estimate, and choose the leaves to bisect (none at ``limit``)."""
+    given; the verified bound proved where ``bound``), estimate, and choose the leaves to
+    bisect (none at ``limit``)."""
     t0 = time.perf_counter()
     warm: dict[str, Any] = ({} if start is None or run.options.solver != "pi"
                             else {"start_values": start})
-    sol = solve(model, run.gamma, run.options.solver, **warm)
+    sol = solve(model, run.gamma, run.options.solver, bound=bound, **warm)
     t1 = time.perf_counter()
     eta, name = None, ""
     if tree.n_boxes < limit:

@@ -414,7 +414,30 @@ class Solution:
         if model is None:
             return solution
         check_same_model(model, solution, "model")
-        return _recertify(stored, solution, model, tolerances, bound)
+        return _recertify(stored, solution, model, tolerances, bound,
+                          "re-certified against the model on load", "model")
+
+    def certified_on(self, model: TransferModel, tolerances: Tolerances = STRICT,
+                     bound: bool = True) -> Solution:
+        """This solution's V, theta and policy certified again on ``model``, the model it
+        was computed on, with the verified bound where ``bound`` (as ``lmc.solve(bound=True)``
+        proves it): the same numbers, a new :attr:`certificate` and the status it decides,
+        as :func:`lmcontrol.solve` decides it. For a solution solved with ``bound=False``
+        whose rigorous bound is wanted after all (:func:`lmcontrol.adaptive.adapt` proves
+        it on the round it returns).
+
+        Raises
+        ------
+        InputError
+            ``model`` is not the model the solution was computed on, or bad
+            ``tolerances``/``bound``.
+        """
+        if not isinstance(tolerances, Tolerances):
+            raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances "
+                             "(e.g. lmcontrol.mdp.STRICT).")
+        check_same_model(model, self, "model")
+        return _recertify(self, self, model, tolerances, check_bool("bound", bound),
+                          "certified again on the model", self.load_check)
 
     def summary(self) -> str:
         """A readable account: status, objective, times and every check."""
@@ -586,7 +609,7 @@ def _message(stored: Solution, status: Status, why: str, how: str) -> str:
     if status is stored.status:
         return stored.message
     text = why or status.meaning
-    return f"{text} ({how}; the file said {str(stored.status)!r})"
+    return f"{text} ({how}; {str(stored.status)!r} before)"
 
 
 def _certified_arrays(sol: Solution) -> tuple[np.ndarray, ...]:
@@ -688,15 +711,16 @@ def _rederive(sol: Solution, tolerances: Tolerances) -> Solution:
 
 
 def _recertify(stored: Solution, sol: Solution, model: TransferModel, tolerances: Tolerances,
-               bound: bool) -> Solution:
-    """``sol`` (:func:`_rederive` of the file's ``stored`` solution, already checked to be
-    ``model``'s) certified again on the model's data; ``stored.status`` is what the file
-    claims, and the new certificate decides it as :func:`lmcontrol.solve` would."""
+               bound: bool, how: str, load_check: str) -> Solution:
+    """``sol`` (:func:`_rederive` of the file's ``stored`` solution, or a solution in memory
+    itself, already checked to be ``model``'s) certified again on the model's data;
+    ``stored.status`` is what was claimed, and the new certificate decides it as
+    :func:`lmcontrol.solve` would (``how`` says in a changed status's message how it was
+    checked; ``load_check`` is the result's :attr:`Solution.load_check`)."""
     mdp = restrict(model)
     keep = model.nontarget
     status, message = stored.status, stored.message
     cert, mu, objective = sol.certificate, sol.mu, sol.objective
-    how = "re-certified against the model on load"
     if cert is not None:
         V, theta, policy, _ = _certified_arrays(sol)
         cert = certify(mdp, sol.gamma, V[keep], theta[:, keep], tolerances,
@@ -715,7 +739,7 @@ def _recertify(stored: Solution, sol: Solution, model: TransferModel, tolerances
             message = _message(stored, status, "the stored Farkas vector does not verify on this "
                                f"model ({farkas.message})", how)
     return replace(sol, status=status, certificate=cert, mu=mu, objective=objective,
-                   message=message, farkas=farkas, load_check="model")
+                   message=message, farkas=farkas, load_check=load_check)
 
 
 # ====================================================================== validation

@@ -50,6 +50,10 @@ def test_a_tolerance_stops_at_the_first_settled_pair_of_rounds(full):
     assert len(r.history) == first + 2 < len(full.history)
     np.testing.assert_equal(rows(r), rows(full)[:first + 2])
     assert r.partition.n_boxes < KW["max_boxes"] and r.ok
+    # the round that stopped it was solved without the verified bound (only the last round
+    # by max_boxes is); the solution returned has it, proved on the same numbers
+    assert r.solution.certificate.bound is not None and r.solution.certificate.bound.verified
+    assert r.solution.objective == pytest.approx(r.history[-1].objective, rel=1e-13)
     shown = ", ".join(f"{c:.3g}" for c in change)
     print(f"changes {shown}, tol {tol:.3g}: stopped after round "
           f"{first + 1} at {r.partition.n_boxes} boxes")

@@ -143,6 +143,33 @@ def test_load_with_its_model_recertifies_and_gives_the_solve_status(case1, saved
     lmc.controller(model, back, local="zero")
 
 
+def test_a_solution_solved_without_the_bound_gets_it_on_its_model(case1, erasure_model):
+    """``Solution.certified_on(model)``: the same numbers, certified again with the verified
+    bound, which is the bound a solve with it proves (the same floats: PI is deterministic);
+    another model is refused, and a V changed on one box fails there."""
+    gamma, model, sol = case1
+    plain = lmc.solve(model, sol.gamma, "pi", bound=False)
+    assert plain.ok and plain.certificate.bound is None
+    back = plain.certified_on(model)
+    assert back.status is lmc.Status.OPTIMAL and back.certificate.ok
+    assert back.certificate.bound is not None and back.certificate.bound.verified
+    assert "verified_bound" in back.certificate.checks(lmc.mdp.STRICT)
+    for name in ("V", "theta", "policy"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(plain, name))
+    assert back.objective == pytest.approx(plain.objective, rel=1e-13)
+    full = lmc.solve(model, sol.gamma, "pi")
+    np.testing.assert_array_equal(back.certificate.bound.V_lower, full.certificate.bound.V_lower)
+    np.testing.assert_array_equal(back.certificate.bound.V_upper, full.certificate.bound.V_upper)
+    assert back.load_check == plain.load_check == ""
+    with pytest.raises(InputError, match="another model") as e:
+        plain.certified_on(erasure_model[1])
+    assert e.value.argument == "model"
+    V = plain.V.copy()
+    V[model.nontarget[0]] *= 1.5
+    bad = dataclasses.replace(plain, V=V).certified_on(model)
+    assert bad.status is lmc.Status.ERROR and "certified again on the model" in bad.message
+
+
 def test_load_with_another_model_is_refused(saved, erasure_model):
     _, other = erasure_model
     with pytest.raises(InputError, match="another model") as e:
@@ -249,7 +276,7 @@ def test_a_stored_ok_that_its_numbers_contradict_is_recomputed(case1, tmp_path):
     back = lmc.Solution.load(path)
     assert back.status is lmc.Status.ERROR
     assert not back.certificate.ok and "primal_residual" in back.certificate.failures
-    assert "the file said 'optimal'" in back.message
+    assert "'optimal' before" in back.message
     with pytest.raises(InputError, match="no certified policy"):
         lmc.controller(model, back, local="zero")
 
