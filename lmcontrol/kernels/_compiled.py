@@ -438,6 +438,10 @@ def _sides_code(v: float, a: float, b: float, sides: int) -> int:  # pragma: no 
     return c
 
 
+#: Points per block of :func:`tree_leaf_sides`'s flat loop over their coordinates.
+SIDES_BLOCK = 256
+
+
 @nb.njit(**_KERNEL)
 def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                     upper: np.ndarray, span: np.ndarray, periodic: np.ndarray,
@@ -446,40 +450,45 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                     sides: int, out: np.ndarray, codes: np.ndarray) -> None:  # pragma: no cover
     """:func:`tree_leaf_points` and, per coordinate of each point, the marker 1 followed by
     the ``sides`` sides (``>=``: 1) of the nested midpoints ``a + 0.5 * (b - a)`` of its
-    leaf's bounds (``TreePartition.locate``); code 1 where the point has no box."""
+    leaf's bounds (``TreePartition.locate``); code 1 where the point has no box. The codes
+    run over the coordinates of a block of :data:`SIDES_BLOCK` points as one flat sequence
+    (each its own chain of midpoints), so that the loop vectorizes whatever the dimension;
+    a loop over one point's q coordinates does only where q fills the machine's vectors,
+    and is branches elsewhere (the sides are coin flips: several times slower in 2-d)."""
     n, q = points.shape
-    leaf = np.empty(n, dtype=np.int64)
-    settled = np.empty((n, q))
     group = np.empty(DESCENT_GROUP, dtype=np.int64)
-    for k0 in range(0, n, DESCENT_GROUP):  # the descents, and the coordinates they compare
-        m = min(DESCENT_GROUP, n - k0)
-        _descend_group(points, start, k0, m, group, lower, upper, span, periodic, split_dim,
-                       split_value, child)
-        for g in range(m):
-            k = k0 + g
-            for j in range(q):
-                settled[k, j] = _descent_coordinate(points[k, j], lower[j], upper[j],
-                                                    span[j], periodic[j])
-            leaf[k] = group[g]
-            out[k] = node_leaf[group[g]] if group[g] >= 0 else -1
-    # a point with no box reads node 0's bounds (its code is set to 1 below); the count of
-    # the partitions in a loop of its own, unrolled and without a branch on the data
-    if sides == UNROLLED_SIDES:
-        for k in range(n):
-            node = max(leaf[k], 0)
-            for j in range(q):
-                codes[k, j] = _sides_code(settled[k, j], node_lower[node, j],
-                                          node_upper[node, j], UNROLLED_SIDES)
-    else:
-        for k in range(n):
-            node = max(leaf[k], 0)
-            for j in range(q):
-                codes[k, j] = _sides_code(settled[k, j], node_lower[node, j],
-                                          node_upper[node, j], sides)
-    for k in range(n):
-        if leaf[k] < 0:
-            for j in range(q):
-                codes[k, j] = 1
+    x = np.empty(SIDES_BLOCK * q)
+    a = np.empty(SIDES_BLOCK * q)
+    b = np.empty(SIDES_BLOCK * q)
+    flat = codes.reshape(-1)
+    for b0 in range(0, n, SIDES_BLOCK):
+        nb_ = min(SIDES_BLOCK, n - b0)
+        for k0 in range(b0, b0 + nb_, DESCENT_GROUP):  # the descents, their coordinates
+            m = min(DESCENT_GROUP, b0 + nb_ - k0)
+            _descend_group(points, start, k0, m, group, lower, upper, span, periodic,
+                           split_dim, split_value, child)
+            for g in range(m):
+                k = k0 + g
+                leaf = group[g]
+                out[k] = node_leaf[leaf] if leaf >= 0 else -1
+                node = max(leaf, 0)  # a point with no box reads node 0 (code 1 below)
+                for j in range(q):
+                    i = (k - b0) * q + j
+                    x[i] = _descent_coordinate(points[k, j], lower[j], upper[j], span[j],
+                                               periodic[j])
+                    a[i] = node_lower[node, j]
+                    b[i] = node_upper[node, j]
+        first = b0 * q
+        if sides == UNROLLED_SIDES:  # a constant trip count: unrolled, branch-free
+            for i in range(nb_ * q):
+                flat[first + i] = _sides_code(x[i], a[i], b[i], UNROLLED_SIDES)
+        else:
+            for i in range(nb_ * q):
+                flat[first + i] = _sides_code(x[i], a[i], b[i], sides)
+        for k in range(b0, b0 + nb_):
+            if out[k] < 0:
+                for j in range(q):
+                    codes[k, j] = 1
 
 
 @nb.njit(**_KERNEL)
