@@ -118,6 +118,11 @@ def test_no_stage_copies_the_nonzeros(mid, monkeypatch):
     monkeypatch.setattr(restricted, "IN_PLACE_MIN", 0)
     monkeypatch.setattr(restricted, "RESTRICT_CHUNK", 2**17)
     monkeypatch.setattr(graph, "CHUNK", 2**17)
+    # the same stages once on a small model first, so that numba compiles its kernels (with a
+    # cold cache, on a fresh machine) outside the traced regions
+    small = _build((8, 8), 2)
+    restrict(small)
+    certify_policy(small, lmc.solve(small, gamma=1.05, solver="pi").policy, 1.05, bound=True)
     holder = {}
     peak = _traced_peak(lambda: holder.setdefault("mdp", restrict(model)))
     mdp = holder["mdp"]
