@@ -153,13 +153,20 @@ def dominated(mdp: RestrictedMDP, twin: np.ndarray | None = None) -> np.ndarray:
     difference, for every V. ``twin`` is :func:`twin_of` of ``mdp`` where already made."""
     twin = twin_of(mdp) if twin is None else twin
     M, n = mdp.M, mdp.n
-    G = mdp.G1
     out = np.zeros((M, n), dtype=bool)
+    # only the boxes where some control has a twin (a smaller control with its row)
+    cols = np.flatnonzero((twin != np.arange(M, dtype=np.int64)[:, None]).any(axis=0))
+    if cols.size == 0:
+        return out
+    tw = np.ascontiguousarray(twin[:, cols])  # (a column gather is laid out by columns)
+    G = np.ascontiguousarray(mdp.G1[:, cols])
+    there = np.zeros((M, cols.size), dtype=bool)
     for a in range(M):
         for b in range(M):
             if a == b:
                 continue
-            pair = twin[a] == twin[b]
+            pair = tw[a] == tw[b]
             better = (G[b] < G[a]) | ((G[b] == G[a]) & (b < a))
-            out[a] |= pair & better
+            there[a] |= pair & better
+    out[:, cols] = there
     return out
