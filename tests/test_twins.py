@@ -40,8 +40,16 @@ def _brute(mdp) -> np.ndarray:
     return twin
 
 
+PATHS = ["numpy"] + (["compiled"] if lmc.kernels.numba_available() else [])
+
+
+@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("seed", range(8))
-def test_twins_are_exactly_the_identical_rows(seed):
+def test_twins_are_exactly_the_identical_rows(seed, path, monkeypatch):
+    """Both ways of finding them (``kernels.box_twins`` compiled, the numpy grouping without
+    numba) against every pair compared."""
+    if path == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
     mdp = restrict(_model_with_twins(seed))
     twin = twin_of(mdp)
     np.testing.assert_array_equal(twin, _brute(mdp))
@@ -86,12 +94,21 @@ def test_a_twin_that_costs_more_is_proved_suboptimal_by_its_exact_cost_differenc
     assert str(sol.status) == "optimal" and set(sol.policy[1:]) == {0}
 
 
+@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("seed", range(4))
-def test_hash_collisions_never_make_or_lose_a_twin(seed, monkeypatch):
-    """With every row hashing alike, the exact comparisons alone decide (grouping again the
-    rows that differ from their group's first)."""
+def test_hash_collisions_never_make_or_lose_a_twin(seed, path, monkeypatch):
+    """With every row hashing alike, the exact comparisons alone decide (numpy: grouping
+    again the rows that differ from their group's first; compiled: every pair of rows of
+    equal length compared)."""
     import lmcontrol.mdp.twins as tw
 
     mdp = restrict(_model_with_twins(seed))
-    monkeypatch.setattr(tw, "_row_hash", lambda S, indptr: np.zeros(indptr.size - 1, np.uint64))
+    if path == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
+        monkeypatch.setattr(tw, "_row_hash",
+                            lambda S, indptr: np.zeros(indptr.size - 1, np.uint64))
+    else:
+        box_twins = lmc.kernels.box_twins
+        monkeypatch.setattr(lmc.kernels, "box_twins",
+                            lambda S, M, w, hashed=True: box_twins(S, M, w, hashed=False))
     np.testing.assert_array_equal(tw.twin_of(mdp), _brute(mdp))

@@ -61,6 +61,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from importlib.util import find_spec
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -495,6 +496,23 @@ def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots
     return moved, stale
 
 
+def box_twins(rows: Any, M: int, w: int, hashed: bool = True) -> np.ndarray | None:
+    """:func:`lmcontrol.mdp.twins.twin_of` of a chunk of ``w`` boxes, ``(M, w)`` int64, from
+    the CSR ``rows`` whose row ``a w + jj`` is control a's at box jj (compiled, one pass over
+    the entries; ``hashed=False`` compares every pair of rows of equal length, for the
+    tests); None without numba (the caller does it in numpy)."""
+    if not numba_available():
+        return None
+    data = _ro(rows.data)
+    out = np.empty((M, w), dtype=np.int64)
+    args = (_ro(rows.indptr, np.int64), _ro(rows.indices, np.int64), data,
+            data.view(np.uint64), int(M), int(w), bool(hashed), out)
+    nk = _numba()
+    nk.ensure_compiled(nk.box_twins, args)
+    nk.box_twins(*args)
+    return out
+
+
 def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,
               split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray,
               sides: tuple[np.ndarray, np.ndarray, int] | None = None
@@ -722,7 +740,8 @@ def _warm_field(field: Callable[..., Any], q: int, d: int, p: int) -> None:
 
 
 def _warm_shared(q: int) -> None:
-    """Compile the field-free kernels (box index, settle, assembly, Bellman sweep)."""
+    """Compile the field-free kernels (box index, settle, assembly, Bellman sweep, the
+    twins of a chunk of boxes)."""
     grid = _Grid(q)
     pts = np.full((COMPILED_INDEX_MIN, q), 0.25)
     box_index(pts, grid, "saturate")
@@ -734,6 +753,7 @@ def _warm_shared(q: int) -> None:
     vals = np.full(n * M, 0.5)
     bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)
     add_transposed((ptr, cols, vals), np.ones(n * M), np.zeros(n))
+    box_twins(SimpleNamespace(indptr=np.arange(3), indices=np.arange(2), data=np.ones(2)), 2, 1)
 
 
 def _warm_tree() -> None:

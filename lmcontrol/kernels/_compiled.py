@@ -492,6 +492,47 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
 
 
 @nb.njit(**_KERNEL)
+def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: np.ndarray,
+              M: int, w: int, hashed: bool, out: np.ndarray) -> None:  # pragma: no cover
+    """``twin_of`` of a chunk of ``w`` boxes (:func:`lmcontrol.mdp.twins.twin_of`): row
+    ``a w + jj`` of the CSR ``(indptr, indices, data)`` is the row of control a at box jj,
+    ``bits`` its data's bits. ``out[a, jj]`` is the smallest control whose row stores the
+    same entries (a itself where none does): each row is compared entry by entry with every
+    smaller control that is its own twin, of equal length and, with ``hashed``, of equal
+    64-bit hash (so a collision costs a comparison, never a wrong twin)."""
+    h = np.empty(M, dtype=np.uint64)
+    length = np.empty(M, dtype=np.int64)
+    mix0 = np.uint64(0x9E3779B97F4A7C15)
+    mix1 = np.uint64(0xC2B2AE3D27D4EB4F)
+    one = np.uint64(1)
+    for jj in range(w):
+        for a in range(M):
+            r = a * w + jj
+            length[a] = indptr[r + 1] - indptr[r]
+            x = np.uint64(0)
+            if hashed:
+                for e in range(indptr[r], indptr[r + 1]):
+                    t = bits[e] * mix0 + (np.uint64(indices[e]) + one) * mix1
+                    x += t ^ (t >> np.uint64(29))
+            h[a] = x
+        for a in range(M):
+            out[a, jj] = a
+            ra = indptr[a * w + jj]
+            for b in range(a):
+                if out[b, jj] != b or h[b] != h[a] or length[b] != length[a]:
+                    continue
+                rb = indptr[b * w + jj]
+                same = True
+                for e in range(length[a]):
+                    if indices[ra + e] != indices[rb + e] or data[ra + e] != data[rb + e]:
+                        same = False
+                        break
+                if same:
+                    out[a, jj] = b
+                    break
+
+
+@nb.njit(**_KERNEL)
 def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots: np.ndarray,
                   o2n: np.ndarray, split_dim: np.ndarray, low: np.ndarray, high: np.ndarray,
                   group: int, out: np.ndarray, out_codes: np.ndarray, out_rows: np.ndarray,

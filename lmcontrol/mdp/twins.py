@@ -24,6 +24,7 @@ from weakref import WeakKeyDictionary
 import numpy as np
 import scipy.sparse as sp
 
+from .. import kernels
 from .restricted import RestrictedMDP
 
 __all__ = ["twin_of", "dominated"]
@@ -67,6 +68,10 @@ def _twins(mdp: RestrictedMDP) -> np.ndarray:
     for j0, j1 in mdp.box_chunks():
         w = j1 - j0
         S = mdp.box_rows(j0, j1)
+        fast = kernels.box_twins(S, M, w)
+        if fast is not None:  # the same twins, compiled in one pass over the entries
+            twin[:, j0:j1] = fast
+            continue
         indptr = S.indptr
         h = _row_hash(S, indptr).reshape(M, w)
         length = np.diff(indptr).reshape(M, w)

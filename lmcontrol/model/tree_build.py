@@ -845,23 +845,13 @@ def _compiled_flow(system: ControlledSystem, partition: Partition, points: np.nd
                    rows: tuple[int, int, int], a: int, noise_idx: np.ndarray) -> np.ndarray:
     """The compiled images of :func:`_images`, ``(L' * (hi - lo) * S, q)``, checked finite."""
     lo, hi, first = rows
-    flow = system.flow
-    assert flow is not None
     n, S, q = hi - lo, points.shape[1], points.shape[2]
     xis = np.asarray(system.noise.values[noise_idx], dtype=float)
     Lc = xis.shape[0]
     x = np.broadcast_to(points[lo:hi][None], (Lc, n, S, q)).reshape(Lc * n * S, q)
     xi = np.broadcast_to(xis[:, None, :], (Lc, n * S, xis.shape[1])).reshape(Lc * n * S, -1)
-    try:
-        y = kernels.flow_points(flow.vector_field, x, np.asarray(system.controls[a],
-                                                                 dtype=float)[None, :],
-                                xi, flow.dt, flow.substeps)
-    except Exception as e:
-        from numba.core.errors import NumbaError
-
-        if isinstance(e, NumbaError):
-            raise _not_compilable(system, e) from e
-        raise
+    y = _flow_points(system, x, np.asarray(system.controls[a], dtype=float)[None, :], xi,
+                     "compiled")
     if not np.isfinite(y).all():  # (one pass over the flat array; rows only to report)
         k = int(np.argmin(np.all(np.isfinite(y), axis=1)))
         l, box = divmod(k, n * S)
