@@ -8,7 +8,8 @@ certified rounds' objectives agree to that relative tolerance):
 1. solve at ``gamma`` (certified policy iteration by default; lmcontrol's certificate on
    every round, the verified bound, ``lmc.solve(bound=True)``, on the round the run returns:
    on the last round, or proved afterwards with :meth:`lmcontrol.Solution.certified_on`
-   where another one is returned; the bound took about a fifth of each solve);
+   where another one is returned; measured in benchmarks/README.md, "The adaptive run's
+   time, a fourth time");
 2. estimate a nonnegative indicator per box from the certified solution (:data:`INDICATORS`),
    or, where the partition is infeasible at ``gamma``, the verified Farkas vector times the
    box measure, ``w_i m_i`` (:attr:`lmcontrol.Solution.farkas_vector`: its weight lies on the
