@@ -401,9 +401,7 @@ class Solution:
         if model is not None and not isinstance(model, TransferModel):
             raise InputError("model", type(model).__name__, "Pass the lmcontrol.TransferModel "
                              "the solution was computed on, or None.")
-        if not isinstance(tolerances, Tolerances):
-            raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances "
-                             "(e.g. lmcontrol.mdp.STRICT).")
+        _check_tolerances(tolerances)
         bound = check_bool("bound", bound)
 
         def decode(d: dict[str, np.ndarray]) -> tuple[Solution, Solution]:
@@ -432,9 +430,7 @@ class Solution:
             ``model`` is not the model the solution was computed on, or bad
             ``tolerances``/``bound``.
         """
-        if not isinstance(tolerances, Tolerances):
-            raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances "
-                             "(e.g. lmcontrol.mdp.STRICT).")
+        _check_tolerances(tolerances)
         check_same_model(model, self, "model")
         return _recertify(self, self, model, tolerances, check_bool("bound", bound),
                           "certified again on the model", self.load_check)
@@ -610,6 +606,13 @@ def _message(stored: Solution, status: Status, why: str, how: str) -> str:
         return stored.message
     text = why or status.meaning
     return f"{text} ({how}; {str(stored.status)!r} before)"
+
+
+def _check_tolerances(tolerances: Any) -> None:
+    """Refuse anything but a :class:`~lmcontrol.mdp.Tolerances` (InputError naming it)."""
+    if not isinstance(tolerances, Tolerances):
+        raise InputError("tolerances", tolerances, "Pass an lmcontrol.mdp.Tolerances "
+                         "(e.g. lmcontrol.mdp.STRICT).")
 
 
 def _certified_arrays(sol: Solution) -> tuple[np.ndarray, ...]:

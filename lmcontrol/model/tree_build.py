@@ -557,11 +557,10 @@ def _drawn_images(plan: _Plan, flat: np.ndarray, flat_sides: np.ndarray, halves:
                   points: np.ndarray, origin: np.ndarray, engine: str) -> None:
     """The images and codes of the points the halves of split boxes drew for themselves
     (``origin < 0`` in :meth:`TreePartition.points_and_origins`), written into the new
-    partition's flat images ``flat`` ``(N, K)`` and codes ``flat_sides`` ``(N, K, q)``: a half
-    that drew all its points (``sampling="random"``) mapped as the build maps a box
-    (:func:`_images` on its ``(S, q)`` points, its images written as one block per control),
-    the points of the others one by one (each as a box of one sample), in chunks of
-    ``CHUNK_SAMPLES`` images; a noise value that erases the control once, under control 0."""
+    partition's flat images ``flat`` ``(N, K)`` and codes ``flat_sides`` ``(N, K, q)`` by
+    :func:`_mapped`: a half that drew all its points (``sampling="random"``) as a box of S
+    samples, its images written as one block of its row; the points of the others one by one
+    (each as a box of one sample)."""
     drawn = origin < 0
     whole: np.ndarray = np.all(drawn, axis=1)
     if whole.any():
