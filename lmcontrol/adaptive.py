@@ -18,7 +18,9 @@ certified rounds' objectives agree to that relative tolerance):
 3. bisect the worst ``fraction`` of the boxes, each along its longest dimension relative to the
    domain's span (ties to the lower dimension) or, with ``AdaptOptions(split="value")``, along
    the dimension in which the pointwise Bellman value varies most (:func:`split_dims`), and the
-   target boxes that are wider than the target neighbourhood where one is given;
+   target boxes that are wider than the target neighbourhood where one is given (a round
+   that would leave the next one less than half of its share of ``max_boxes`` takes that
+   rest at once, so that no certified solve follows a sliver of a refinement);
 4. rebuild the model with :func:`lmcontrol.model.tree_build.refine_model`: the rows of split
    boxes are built from their sample points (with ``sampling="nested"`` a half keeps its
    parent's points on its side and draws the rest); with the images tracked
@@ -296,7 +298,8 @@ def adapt(
         the swing-up, about half of ``max_boxes``, refined in small steps (``fraction`` 0.1)
         did best; in 4-d a coarse base, which leaves the indicator room to concentrate.
     max_boxes
-        Stop once the partition has this many boxes (the last refinement is cut to fit).
+        Stop once the partition has this many boxes (the last refinement is cut to fit; a
+        round that would leave less than half a round's share takes the rest at once).
     samples_per_box
         Ulam sample points S per box (every box, however small).
     gamma
@@ -611,7 +614,9 @@ def _choose(run: _Run, model: TransferModel, tree: TreePartition, eta: np.ndarra
     """The leaves to bisect and their dimensions: the target boxes wider than the
     neighbourhood (along the dimension they exceed it most), then the worst ``fraction`` of
     the others by ``eta`` (ties: the larger box, then the lower index; along the longest
-    dimension), at most ``limit - N`` in all (each bisection adds one box)."""
+    dimension), at most ``limit - N`` in all (each bisection adds one box). A round that
+    would leave the next one less than half of its share (``fraction`` of its boxes) takes
+    that rest of the budget now: no round, a whole certified solve, refines only a sliver."""
     N = tree.n_boxes
     budget = limit - N
     can = tree.leaf_depth < MAX_DEPTH
@@ -622,6 +627,9 @@ def _choose(run: _Run, model: TransferModel, tree: TreePartition, eta: np.ndarra
     score[model.target] = 0.0
     cand = np.flatnonzero(score > 0)
     k = max(0, min(math.ceil(fraction * N), budget - forced.size, cand.size))
+    rest = budget - forced.size - k
+    if 0 < rest < math.ceil(fraction * (N + forced.size + k)) / 2:
+        k = min(k + rest, cand.size)
     vol = tree.volumes()
     order = np.lexsort((cand, -vol[cand], -score[cand]))
     picked = cand[order[:k]]

@@ -32,6 +32,17 @@ def no_time(r):
     return [dataclasses.asdict(dataclasses.replace(h, seconds={})) for h in r.history]
 
 
+
+def test_a_round_that_would_leave_a_sliver_takes_the_rest_of_the_budget():
+    # 100 boxes, a share of 0.3: 30 splits would leave 10 of the 140 for a round whose share
+    # is 39, less than half of it, so the first round takes all 40 and the run ends
+    r = adapt(case2(), seed=4, **{**KW, "max_boxes": 140})
+    assert [(h.boxes, h.refined) for h in r.history] == [(100, 40), (140, 0)]
+    assert r.ok and r.stop == "max_boxes" and r.solution.certificate.bound.verified
+    # at 20 left over (more than half of 39) the next round refines them
+    r = adapt(case2(), seed=4, **{**KW, "max_boxes": 150})
+    assert [(h.boxes, h.refined) for h in r.history] == [(100, 30), (130, 20), (150, 0)]
+
 def test_a_run_is_a_function_of_its_arguments(run):
     again = adapt(case2(), seed=4, **KW)
     assert again.partition == run.partition and again.model.digest == run.model.digest
