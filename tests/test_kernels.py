@@ -639,6 +639,20 @@ def test_the_sweeps_are_the_same_floats_however_the_rows_are_cut(monkeypatch, sp
     G = costs.T.reshape(1, -1)
     TV, _ = kernels.bellman_sweep(arrays, G, V, gamma)
     assert np.array_equal(TV, G[0] + gamma * (box_major @ V))
+    # the control-major stack (row a n + j) with control 3 a copy of control 2 (a tie at every
+    # box): each box's minimum of scipy's Q-values and its first minimizer
+    blocks = [A for A, _ in mats]
+    blocks[3] = blocks[2]
+    tied = costs.copy()
+    tied[3] = tied[2]
+    stacked = sp.vstack(blocks).tocsr()
+    stacked.sort_indices()
+    Q = tied + gamma * (stacked @ V).reshape(M, n)
+    TV, u = kernels.bellman_sweep((stacked.indptr.astype(np.uint64),
+                                   stacked.indices.astype(np.uint32), stacked.data), tied, V,
+                                  gamma, control_major=True)
+    assert np.array_equal(TV, Q.min(axis=0)) and np.array_equal(u, np.argmin(Q, axis=0))
+    assert (u != 3).all() and (u == 2).any()
 
 
 @pytest.mark.skipif(not kernels.NUMBA_AVAILABLE, reason="numba is not installed")

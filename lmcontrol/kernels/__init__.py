@@ -562,13 +562,14 @@ def _index_points(points: np.ndarray, grid: Any, exit: str, nonfinite: int) -> n
 
 
 def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.ndarray,
-                  V: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray] | None:
+                  V: np.ndarray, gamma: float, *, control_major: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
     """``(min_a Q_a, argmin)`` of ``Q_a = G1[a] + gamma P_a V`` over the box-major CSR arrays
     ``(indptr, indices, data)`` (row ``j M + a`` = row j of P_a; unsigned indices, so the
-    compiled loop needs no negative-index test), compiled and parallel over boxes, the same
-    floats as
-    ``G1 + gamma * (stacked @ V).reshape(M, n)`` with ties to the smallest index; None without
-    numba (the caller uses numpy)."""
+    compiled loop needs no negative-index test), or with ``control_major`` over the stack of
+    ``P_0, P_1, ...`` (row ``a n + j``), compiled and parallel over boxes, the same floats as
+    ``G1 + gamma * (stacked @ V).reshape(M, n)`` with the first minimizer (ties to the
+    smallest index); None without numba (the caller uses numpy)."""
     if not numba_available():
         return None
     M, n = G1.shape
@@ -576,7 +577,7 @@ def bellman_sweep(box_major: tuple[np.ndarray, np.ndarray, np.ndarray], G1: np.n
     u = np.empty(n, dtype=np.int64)
     indptr, indices, data = box_major
     args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), _ro(G1), _ro(V),
-            float(gamma))
+            float(gamma), *((1, n) if control_major else (M, 1)))
     _rows_in_threads(_numba().bellman_sweep, lambda j0, j1: (*args, j0, j1, TV, u), n,
                      _sweep_span(n, int(indptr[-1]) if indptr.size else 0))
     return TV, u
@@ -611,7 +612,7 @@ def products_sweep(blocks: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]], 
         u = np.empty(N, dtype=np.int64)
         row = zero if costs is None else _ro(costs[a:a + 1])
         args = (_ro(indptr, np.uint64), _ro(indices, indices.dtype), _ro(data), row, Vr,
-                float(gamma))
+                float(gamma), 1, 0)
         parts.append(lambda j0, j1, args=args, TV=TV, u=u: (*args, j0, j1, TV, u))
         outs.append(TV)
     entries = sum(int(indptr[-1]) for indptr, _, _ in blocks if indptr.size)

@@ -884,18 +884,19 @@ def assemble_rows(idx: np.ndarray, probs: np.ndarray, counts: np.ndarray, cols: 
 # ---------------------------------------------------------------------------- Bellman sweep
 @nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,
-                  V: np.ndarray, gamma: float, j0: int, j1: int, TV: np.ndarray,
-                  u: np.ndarray) -> None:  # pragma: no cover - compiled
+                  V: np.ndarray, gamma: float, box_step: int, control_step: int, j0: int,
+                  j1: int, TV: np.ndarray, u: np.ndarray) -> None:  # pragma: no cover
     """``TV[j] = min_a G1[a, j] + gamma (P_a V)_j`` and ``u[j]`` its first argmin for the
-    boxes ``j0 <= j < j1``, for the box-major CSR (row ``j M + a`` is row j of ``P_a``: a box's
-    rows are adjacent in memory); each product is summed in the row's stored order from 0, as
-    scipy's CSR product does."""
+    boxes ``j0 <= j < j1``, where row j of ``P_a`` is the CSR's row ``j box_step + a
+    control_step``: ``(M, 1)`` for the box-major stack (a box's rows adjacent in memory),
+    ``(1, n)`` for the control-major one (``P_0`` over ``P_1`` ...); each product is summed in
+    the row's stored order from 0, as scipy's CSR product does."""
     M = G1.shape[0]
     for j in range(j0, j1):
         best = np.inf
         arg = 0
         for a in range(M):
-            r = j * M + a
+            r = j * box_step + a * control_step
             acc = 0.0
             for k in range(indptr[r], indptr[r + 1]):
                 acc += data[k] * V[indices[k]]

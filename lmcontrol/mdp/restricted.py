@@ -422,10 +422,10 @@ class RestrictedMDP:
 
     def _min_q(self, costs: bool, V: np.ndarray, gamma: float) -> tuple[np.ndarray, np.ndarray]:
         """``(u, min_a G1[a] + gamma P^1_a V)`` (``costs`` False: without ``G1``), ties to the
-        smallest index: where numba is, one compiled parallel pass over the rows (of the
-        stacked matrix, or of every block in one dispatch: no copy of the nonzeros) gives every
-        Q-value, then the first minimizer per box as the compiled sweep takes it; else numpy on
-        the Q-values."""
+        smallest index: where numba is, one compiled parallel pass over the boxes of the
+        stacked matrix gives each box's minimum and first minimizer, or one pass over the rows
+        of every block (one dispatch, no copy of the nonzeros) every Q-value, then the first
+        minimizer per box as the compiled sweep takes it; else numpy on the Q-values."""
         from .. import kernels
 
         if not kernels.numba_available():
@@ -442,10 +442,10 @@ class RestrictedMDP:
                                           self._embedded_costs if costs else None)
             assert rows is not None
             return _first_minimum(rows, self.keep)
-        G = self.G1.reshape(1, -1) if costs else np.zeros((1, self.M * self.n))
-        fast = kernels.bellman_sweep(self._sweep_arrays, G, V, gamma)
+        G = self.G1 if costs else np.zeros((self.M, self.n))
+        fast = kernels.bellman_sweep(self._sweep_arrays, G, V, gamma, control_major=True)
         assert fast is not None
-        return _first_minimum(list(fast[0].reshape(self.M, self.n)), None)
+        return fast[1], fast[0]
 
     @cached_property
     def _embedded_costs(self) -> np.ndarray:
