@@ -166,12 +166,9 @@ def dominated(mdp: RestrictedMDP, twin: np.ndarray | None = None) -> np.ndarray:
     tw = np.ascontiguousarray(twin[:, cols])  # (a column gather is laid out by columns)
     G = np.ascontiguousarray(mdp.G1[:, cols])
     there = np.zeros((M, cols.size), dtype=bool)
-    for a in range(M):
-        for b in range(M):
-            if a == b:
-                continue
-            pair = tw[a] == tw[b]
-            better = (G[b] < G[a]) | ((G[b] == G[a]) & (b < a))
-            there[a] |= pair & better
+    smaller = np.arange(M)[:, None]
+    for a in range(M):  # against every b at once (b = a is never better than itself)
+        better = (G < G[a]) | ((G == G[a]) & (smaller < a))
+        there[a] = ((tw == tw[a]) & better).any(axis=0)
     out[:, cols] = there
     return out
