@@ -49,7 +49,7 @@ from ..validation import check_bool, check_choice, check_int, check_radius, chec
 from .grid import check_exit
 from .partition import TREE_SAMPLINGS, Partition, Refinement, TreePartition, next_side
 from .systems.base import ControlledSystem
-from .transfer import TransferModel
+from .transfer import FrozenCSR, TransferModel, index_dtype
 from .ulam_block import (
     CHUNK_SAMPLES,
     NotCompilable,
@@ -58,6 +58,7 @@ from .ulam_block import (
     _check_control_free,
     _control_free_values,
     _costs,
+    _drop_zeros,
     _merged,
     _nonfinite,
     _not_compilable,
@@ -476,13 +477,19 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     for c0 in range(0, halves.size, per):
         G[:, halves[c0:c0 + per]] = _costs(system, _as_grid(new), pts_h, c0,
                                            min(c0 + per, halves.size), tuple(range(M)))
+    # the rows to assemble, of every control in one call: the halves, then the boxes whose
+    # images under that control landed in a split box
+    fresh = [np.concatenate([halves, np.flatnonzero(moved[:, a])]) for a in range(M)]
+    at = np.concatenate([[0], np.cumsum([f.size for f in fresh])])
+    ctrl = np.repeat(np.arange(M), np.diff(at))
+    indptr, cols, vals = _assemble(tracked[np.concatenate(fresh), ctrl].astype(np.int64),
+                                   system.noise.probs, new.n_boxes, used)
     P = []
     for a in range(M):
-        fresh = np.concatenate([halves, np.flatnonzero(moved[:, a])])
-        part = _assemble(tracked[fresh, a].astype(np.int64), system.noise.probs, new.n_boxes,
-                         used)
-        P.append(_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh,
-                        _concat([part], fresh.size, new.n_boxes)))
+        lo, hi = indptr[at[a]], indptr[at[a + 1]]
+        part = (indptr[at[a]:at[a + 1] + 1] - lo, cols[lo:hi], vals[lo:hi])
+        P.append(_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh[a],
+                        _concat([part], fresh[a].size, new.n_boxes)))
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
@@ -713,9 +720,11 @@ def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.n
 
 
 def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
-           B: sp.csr_matrix) -> sp.csr_matrix:
-    """The new ``N x N`` matrix: the old rows ``reuse_old`` of ``A`` at rows
-    ``o2n[reuse_old]`` with their columns renumbered, the rows of ``B`` at rows ``fresh``."""
+           B: sp.csr_matrix) -> FrozenCSR:
+    """The new ``N x N`` matrix, frozen on its arrays: the old rows ``reuse_old`` of ``A`` at
+    rows ``o2n[reuse_old]`` with their columns renumbered (none of them has an entry in a
+    split box, and ``o2n`` keeps the order of the others, so they stay sorted), the rows of
+    ``B`` (:func:`_concat`'s: sorted, without zeros) at rows ``fresh``."""
     N = B.shape[1]
     dest = np.concatenate([o2n[reuse_old], fresh])
     src_ptr = np.concatenate([A.indptr[reuse_old], B.indptr[:-1] + A.nnz])
@@ -728,9 +737,9 @@ def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.n
     order = np.argsort(dest, kind="stable")
     starts, lens = src_ptr[order], counts[order]
     take = np.repeat(starts - np.cumsum(lens) + lens, lens) + np.arange(int(lens.sum()))
-    M = sp.csr_matrix((data[take], cols[take].astype(np.int64), indptr), shape=(N, N))
-    M.has_canonical_format = True
-    return M
+    idx = index_dtype(N, take.size)
+    return FrozenCSR.adopt(data[take], cols[take].astype(idx, copy=False),
+                           indptr.astype(idx, copy=False), (N, N))
 
 
 def point_boxes(system: ControlledSystem, partition: Partition, points: np.ndarray, a: int, *,
@@ -859,17 +868,20 @@ def _compiled_flow(system: ControlledSystem, partition: Partition, points: np.nd
     return y
 
 
-def _concat(parts: list[Rows], N: int, n_cols: int | None = None) -> sp.csr_matrix:
-    """One ``N x N`` (or ``N x n_cols``) CSR matrix from the blocks' rows, in order (the
-    model's constructor checks and freezes it, dropping explicit zeros)."""
+def _concat(parts: list[Rows], N: int, n_cols: int | None = None) -> FrozenCSR:
+    """One ``N x N`` (or ``N x n_cols``) CSR matrix from the blocks' rows (sorted by the
+    assembly), in order, explicit zeros dropped (a noise value of probability 0), frozen on
+    its arrays (the model's constructor checks its entries)."""
+    parts = [_drop_zeros(p) for p in parts]
     indptr = np.zeros(N + 1, dtype=np.int64)
     counts = np.concatenate([np.diff(p[0]) for p in parts]) if parts else np.zeros(0)
     np.cumsum(counts, out=indptr[1:])
     indices = np.concatenate([p[1] for p in parts]) if parts else np.zeros(0, np.int64)
     data = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
-    A = sp.csr_matrix((data, indices.astype(np.int64), indptr), shape=(N, n_cols or N))
-    A.has_canonical_format = True
-    return A
+    idx = index_dtype(max(N, n_cols or N), indices.size)
+    return FrozenCSR.adopt(data.astype(float, copy=False), indices.astype(idx, copy=False),
+                           indptr.astype(idx, copy=False),
+                           (N, n_cols or N))
 
 
 def _params(plan: _Plan, engine: str) -> dict[str, Any]:

@@ -57,6 +57,7 @@ from .ulam_block import (
     NotCompilable,
     UlamBlock,
     _check_control_free,
+    _drop_zeros,
     resolve_engine,
     ulam_block,
 )
@@ -493,18 +494,3 @@ def _params(plan: _BuildPlan, S: int, engine: str) -> dict[str, Any]:
         params["substep_choice"] = {"tol": c.tol, "errors": c.errors, "met": c.met}
     params["engine"] = engine
     return params
-
-
-def _drop_zeros(rows: tuple[np.ndarray, np.ndarray, np.ndarray]
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    indptr, indices, data = rows
-    zero = data == 0
-    if not zero.any():
-        return rows
-    keep = ~zero
-    counts = np.add.reduceat(keep.astype(np.int64), indptr[:-1]) if data.size else \
-        np.zeros(indptr.size - 1, dtype=np.int64)
-    counts[np.diff(indptr) == 0] = 0
-    out = np.zeros_like(indptr)
-    np.cumsum(counts, out=out[1:])
-    return out, indices[keep], data[keep]

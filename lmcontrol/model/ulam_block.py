@@ -419,3 +419,20 @@ def _check_control_free(system: ControlledSystem, grid: BoxGrid, points: np.ndar
                              f"Under noise value {l} (xi = {system.noise.values[l].tolist()}) "
                              "the map's images depend on the control; list only noise values "
                              "that erase the input.", problem="the control matters")
+
+
+def _drop_zeros(rows: tuple[np.ndarray, np.ndarray, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CSR rows ``(indptr, indices, data)`` without their explicit zeros (a noise value of
+    probability 0); the rows themselves where they have none."""
+    indptr, indices, data = rows
+    zero = data == 0
+    if not zero.any():
+        return rows
+    keep = ~zero
+    counts = np.add.reduceat(keep.astype(np.int64), indptr[:-1]) if data.size else \
+        np.zeros(indptr.size - 1, dtype=np.int64)
+    counts[np.diff(indptr) == 0] = 0
+    out = np.zeros_like(indptr)
+    np.cumsum(counts, out=out[1:])
+    return out, indices[keep], data[keep]
