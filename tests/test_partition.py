@@ -787,3 +787,27 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
         else:
             assert np.sum(got[:-4] == -1) > 1000  # the points beyond the non-periodic bounds
     assert calls == [True, True] * 2
+
+
+def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build():
+    """A noise value of probability 0 gives its images entries of 0: the uniform build drops
+    them, and so must the tree build, its tracked rebuild and the rebuild without images
+    (the same matrices bit for bit, no explicit zero stored)."""
+    import dataclasses
+
+    from lmcontrol.model.systems.base import NoiseModel
+    from lmcontrol.model.tree_build import discretize_tracked
+
+    s = case1()
+    s = dataclasses.replace(s, noise=NoiseModel(s.noise.values, [0.5, 0.5, 0.0], None, "two"))
+    ref = lmc.discretize(s, boxes=(12, 12), samples_per_box=4, seed=2, quiet=True)
+    t = TreePartition.uniform(s.domain, (12, 12))
+    tracked = discretize_tracked(s, t, 4, 2, quiet=True)
+    assert_same_model(tracked.model, ref)
+    r = t.refine(np.arange(0, t.n_boxes, 5), 1)
+    fresh = discretize_partition(s, r.partition, 4, 2, quiet=True)
+    for got in (refine_model(tracked.model, s, r, quiet=True, images=tracked.images,
+                             codes=tracked.codes).model,
+                refine_model(tracked.model, s, r, quiet=True).model, fresh):
+        assert_same_model(got, fresh)
+        assert all(A.nnz and (A.data > 0).all() for A in got.P)
