@@ -811,3 +811,29 @@ def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build():
                 refine_model(tracked.model, s, r, quiet=True).model, fresh):
         assert_same_model(got, fresh)
         assert all(A.nnz and (A.data > 0).all() for A in got.P)
+
+
+@pytest.mark.parametrize("chunk, calls", [(1, 17), (9_000, 6), (60_000, 1)])
+def test_a_tracked_rebuild_is_the_same_however_its_controls_are_batched(monkeypatch, chunk,
+                                                                       calls):
+    """The rows of the 17 controls of a tracked rebuild (about 240 boxes each, 12 images a
+    box) are assembled in calls of at most ``CHUNK_SAMPLES`` images, or one control a call:
+    each control alone, three together, all at once; the model is a fresh build's bit for bit
+    whatever the batches."""
+    from lmcontrol.model import tree_build
+    from lmcontrol.model.tree_build import discretize_tracked
+
+    s = case1()
+    t = refined_case2_tree(s)
+    tracked = discretize_tracked(s, t, 4, 2, quiet=True)
+    r = t.refine(np.arange(0, t.n_boxes, 7), 0)
+    seen = []
+    assemble = tree_build._assemble
+    monkeypatch.setattr(tree_build, "_assemble", lambda idx, *a: seen.append(idx.shape[0])
+                        or assemble(idx, *a))
+    monkeypatch.setattr(tree_build, "CHUNK_SAMPLES", chunk)
+    got = refine_model(tracked.model, s, r, quiet=True, images=tracked.images,
+                       codes=tracked.codes)
+    monkeypatch.undo()
+    assert len(seen) == calls
+    assert_same_model(got.model, discretize_partition(s, r.partition, 4, 2, quiet=True))

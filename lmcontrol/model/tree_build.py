@@ -477,19 +477,12 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     for c0 in range(0, halves.size, per):
         G[:, halves[c0:c0 + per]] = _costs(system, _as_grid(new), pts_h, c0,
                                            min(c0 + per, halves.size), tuple(range(M)))
-    # the rows to assemble, of every control in one call: the halves, then the boxes whose
-    # images under that control landed in a split box
+    # per control the rows to assemble: the halves, then the boxes whose images under that
+    # control landed in a split box
     fresh = [np.concatenate([halves, np.flatnonzero(moved[:, a])]) for a in range(M)]
-    at = np.concatenate([[0], np.cumsum([f.size for f in fresh])])
-    ctrl = np.repeat(np.arange(M), np.diff(at))
-    indptr, cols, vals = _assemble(tracked[np.concatenate(fresh), ctrl].astype(np.int64),
-                                   system.noise.probs, new.n_boxes, used)
-    P = []
-    for a in range(M):
-        lo, hi = indptr[at[a]], indptr[at[a + 1]]
-        part = (indptr[at[a]:at[a + 1] + 1] - lo, cols[lo:hi], vals[lo:hi])
-        P.append(_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh[a],
-                        _concat([part], fresh[a].size, new.n_boxes)))
+    parts = _assembled(tracked, fresh, system.noise.probs, new.n_boxes, used)
+    P = [_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh[a],
+                _concat([parts[a]], fresh[a].size, new.n_boxes)) for a in range(M)]
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
@@ -497,6 +490,31 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     changed = np.flatnonzero(moved.any(axis=1))
     rebuilt = np.union1d(halves, changed)
     return Rebuild(out, rebuilt, int(unsplit.size - changed.size), tracked, sides)
+
+
+def _assembled(tracked: np.ndarray, fresh: list[np.ndarray], probs: np.ndarray, N: int,
+               engine: str) -> list[Rows]:
+    """Per control a, the CSR rows of the boxes ``fresh[a]`` from their images under it
+    (``tracked`` ``(N, M, L, S)``), the controls taken together in calls of about
+    :data:`CHUNK_SAMPLES` images (so that a refinement of a few boxes pays the assembly's
+    fixed cost once, not once per control, and a large one holds one control's at a time)."""
+    L, S = tracked.shape[2:]
+    out: list[Rows] = []
+    a0 = 0
+    while a0 < len(fresh):
+        a1, rows = a0 + 1, fresh[a0].size
+        while a1 < len(fresh) and (rows + fresh[a1].size) * L * S <= CHUNK_SAMPLES:
+            rows += fresh[a1].size
+            a1 += 1
+        at = np.concatenate([[0], np.cumsum([f.size for f in fresh[a0:a1]])])
+        ctrl = np.repeat(np.arange(a0, a1), np.diff(at))
+        indptr, cols, vals = _assemble(
+            tracked[np.concatenate(fresh[a0:a1]), ctrl].astype(np.int64), probs, N, engine)
+        for k in range(a1 - a0):
+            lo, hi = indptr[at[k]], indptr[at[k + 1]]
+            out.append((indptr[at[k]:at[k + 1] + 1] - lo, cols[lo:hi], vals[lo:hi]))
+        a0 = a1
+    return out
 
 
 def _halves_table(refinement: Refinement, old_nodes: np.ndarray
