@@ -594,7 +594,7 @@ def test_warmup_compiles_every_kernel_of_the_paper_job(tmp_path):
     assert kernels.COMPILE_NOTICE not in run.stderr  # warmup(quiet=True) compiled silently
     assert {"assemble_rows", "bellman_sweep", "box_index_points", "settle_points",
             "_flow_points_template", "tree_leaf_points", "tree_leaf_sides",
-            "refine_images"} <= set(warm)
+            "tree_locate_points", "tree_locate_sides", "refine_images"} <= set(warm)
 
 
 def _random_csr_arrays(rng: np.random.Generator, n: int, density: float):

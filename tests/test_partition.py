@@ -742,18 +742,23 @@ def test_the_sides_of_a_point_are_where_later_bisections_put_it(exit):
 @pytest.mark.skipif(not lmc.kernels.NUMBA_AVAILABLE, reason="numba is not installed")
 @pytest.mark.parametrize("exit", ["saturate", "exit"])
 def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit):
-    """:func:`lmcontrol.lmc.kernels.tree_leaf` (the descent of :meth:`TreePartition.index`,
-    compiled, from 4,096 points on) against the numpy descent it replaces, on 2-d and 3-d
-    trees with periodic seams: points inside, beyond every bound, on the split faces, on the
-    wrap seam (just below the lower bound of a periodic coordinate), and not finite."""
+    """:func:`lmcontrol.kernels.tree_locate` (the base cells and the descent of
+    :meth:`TreePartition.index` in one compiled pass, from 4,096 points on) and
+    :func:`lmcontrol.kernels.tree_leaf` (the descent alone, from the base grid's cells)
+    against the numpy descent they replace, on 2-d and 3-d trees with periodic seams: points
+    inside, beyond every bound, on the split faces, on the wrap seam (just below the lower
+    bound of a periodic coordinate), and not finite."""
     lmc.kernels._numba()  # the compiled path runs once numba is imported
     calls = []
-    real = lmc.kernels.tree_leaf
 
-    def counted(*args):
-        out = real(*args)
-        calls.append(out is not None)
-        return out
+    def counted(name):
+        real = getattr(lmc.kernels, name)
+
+        def call(*args):
+            out = real(*args)
+            calls.append((name, out is not None))
+            return out
+        return call
 
     for t in (random_tree(1), random_tree(9, rounds=6, base=(3, 4, 2),
                                          periodic=(False, True, False))):
@@ -768,17 +773,20 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
         bad = np.full((4, t.dim), 0.0)
         bad[0, 0], bad[1, -1], bad[2, 0], bad[3] = np.nan, np.inf, -np.inf, np.nan
         pts = np.vstack([pts, faces, seam, bad])
-        monkeypatch.setattr(lmc.kernels, "tree_leaf", counted)
+        monkeypatch.setattr(lmc.kernels, "tree_locate", counted("tree_locate"))
         got = t.index(pts, exit=exit)
         located, codes = t.locate(pts, exit=exit)
+        monkeypatch.setattr(lmc.kernels, "tree_locate", lambda *args: None)
+        monkeypatch.setattr(lmc.kernels, "tree_leaf", counted("tree_leaf"))
+        leaf = t.index(pts, exit=exit)
+        leaf_located, leaf_codes = t.locate(pts, exit=exit)
         monkeypatch.setattr(lmc.kernels, "tree_leaf", lambda *args: None)
         want = t.index(pts, exit=exit)
         want_located, want_codes = t.locate(pts, exit=exit)
         monkeypatch.undo()
-        np.testing.assert_array_equal(got, want)
-        np.testing.assert_array_equal(located, want)
-        np.testing.assert_array_equal(want_located, want)
-        np.testing.assert_array_equal(codes, want_codes)
+        for a, b in ((got, want), (located, want), (want_located, want), (leaf, want),
+                     (leaf_located, want), (codes, want_codes), (leaf_codes, want_codes)):
+            np.testing.assert_array_equal(a, b)
         assert codes.dtype == np.uint8 and np.all(codes[got < 0] == 1)
         assert np.all(codes[got >= 0] >= 1 << CODE_SIDES)
         assert np.all(got[-4:] == -1)
@@ -786,7 +794,8 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
             assert np.all(got[:-4] >= 0)
         else:
             assert np.sum(got[:-4] == -1) > 1000  # the points beyond the non-periodic bounds
-    assert calls == [True, True] * 2
+    assert calls == [("tree_locate", True)] * 2 + [("tree_leaf", True)] * 2 + (
+        [("tree_locate", True)] * 2 + [("tree_leaf", True)] * 2)
 
 
 def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build():

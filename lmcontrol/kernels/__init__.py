@@ -513,6 +513,35 @@ def box_twins(rows: Any, M: int, w: int, hashed: bool = True) -> np.ndarray | No
     return out
 
 
+def tree_locate(points: np.ndarray, grid: Any, exit: str, split_dim: np.ndarray,
+                split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray,
+                sides: tuple[np.ndarray, np.ndarray, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """:func:`tree_leaf` from each point's cell of the tree's base grid ``grid`` (its
+    :meth:`~lmcontrol.model.grid.BoxGrid.index` under ``exit``, the arithmetic of
+    :func:`box_index`), found in the same compiled pass as the descent; None when the
+    compiled path is not worth it or not available."""
+    if not _pays(points.shape[0]):
+        return None
+    pts = _ro(points)
+    base = (*_geometry(grid), exit == "saturate")
+    dom = grid.domain
+    box = (_ro(dom.lower), _ro(dom.upper), _ro(dom.span), _ro(dom.periodic, bool))
+    tree = (_ro(split_dim, np.int64), _ro(split_value), _ro(child, np.int64),
+            _ro(node_leaf, np.int64))
+    out = np.empty(pts.shape[0], dtype=np.int64)
+    if sides is None:
+        _rows_in_threads(_numba().tree_locate_points, lambda r0, r1: (
+            pts[r0:r1], *base, *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
+        return out, None
+    lo, hi, count = _ro(sides[0]), _ro(sides[1]), int(sides[2])
+    codes = np.empty(pts.shape, dtype=np.uint8)
+    _rows_in_threads(_numba().tree_locate_sides, lambda r0, r1: (
+        pts[r0:r1], *base, *box, *tree, lo, hi, count, out[r0:r1], codes[r0:r1]),
+        pts.shape[0], _SPAN_POINTS)
+    return out, codes
+
+
 def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,
               split_value: np.ndarray, child: np.ndarray, node_leaf: np.ndarray,
               sides: tuple[np.ndarray, np.ndarray, int] | None = None
@@ -694,6 +723,7 @@ class _Grid:
         self.widths = np.full(q, 0.5)
         self.shape = (2,) * q
         self.periodic = np.arange(q) == 0
+        self.domain = self  # (the attributes of its domain are its own)
 
 
 def warmup(*, quiet: bool = False) -> float:
@@ -758,9 +788,9 @@ def _warm_shared(q: int) -> None:
 
 
 def _warm_tree() -> None:
-    """Compile the tree kernels (:func:`tree_leaf` with and without sides,
-    :func:`refine_images`) on a tree of one cell split in two (their types do not depend on
-    the dimension)."""
+    """Compile the tree kernels (:func:`tree_leaf` and :func:`tree_locate` with and without
+    sides, :func:`refine_images`) on a tree of one cell split in two (their types do not
+    depend on the dimension)."""
     grid = _Grid(2)
     pts = np.full((COMPILED_INDEX_MIN, 2), 0.25)
     start = np.zeros(COMPILED_INDEX_MIN, dtype=np.int64)
@@ -768,6 +798,9 @@ def _warm_tree() -> None:
             np.array([-1, 0, 1]))
     tree_leaf(pts, start, grid, *tree)
     tree_leaf(pts, start, grid, *tree, (np.zeros((3, 2)), np.ones((3, 2)), 7))
+    for exit in ("saturate", "exit"):
+        tree_locate(pts, grid, exit, *tree)
+        tree_locate(pts, grid, exit, *tree, (np.zeros((3, 2)), np.ones((3, 2)), 7))
     one = np.zeros(1, dtype=np.int64)
     refine_images(np.zeros((1, 2), dtype=np.int32), np.ones((1, 2, 2), dtype=np.uint8), one,
                   np.zeros((1, 2), dtype=np.int64), np.array([-1]),

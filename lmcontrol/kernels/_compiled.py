@@ -491,6 +491,53 @@ def tree_leaf_sides(points: np.ndarray, start: np.ndarray, lower: np.ndarray,
                     codes[k, j] = 1
 
 
+@nb.njit(inline="always", **_KERNEL)
+def _base_cells(points: np.ndarray, lower: np.ndarray, widths: np.ndarray, span: np.ndarray,
+                shape: np.ndarray, periodic: np.ndarray,
+                saturate: bool) -> np.ndarray:  # pragma: no cover - compiled
+    """The base-grid cell of every row of ``points`` (:func:`box_index_points`, -1 where it
+    has none: non-finite, or outside under ``exit="exit"``)."""
+    n, q = points.shape
+    first = np.empty(n, dtype=np.int64)
+    col = np.empty((q, 1))
+    for k in range(n):
+        for j in range(q):
+            col[j, 0] = points[k, j]
+        r = _box_index(col, 0, lower, widths, span, shape, periodic, saturate)
+        first[k] = r if r >= 0 else -1
+    return first
+
+
+@nb.njit(**_KERNEL)
+def tree_locate_points(points: np.ndarray, glower: np.ndarray, gwidths: np.ndarray,
+                       gspan: np.ndarray, gshape: np.ndarray, gperiodic: np.ndarray,
+                       saturate: bool, lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
+                       periodic: np.ndarray, split_dim: np.ndarray, split_value: np.ndarray,
+                       child: np.ndarray, node_leaf: np.ndarray,
+                       out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:func:`tree_leaf_points` from the base cells this call finds itself
+    (:func:`_base_cells`): the base grid's index and the descent in one pass of the threads,
+    the points read while they are in cache."""
+    first = _base_cells(points, glower, gwidths, gspan, gshape, gperiodic, saturate)
+    tree_leaf_points(points, first, lower, upper, span, periodic, split_dim, split_value,
+                     child, node_leaf, out)
+
+
+@nb.njit(**_KERNEL)
+def tree_locate_sides(points: np.ndarray, glower: np.ndarray, gwidths: np.ndarray,
+                      gspan: np.ndarray, gshape: np.ndarray, gperiodic: np.ndarray,
+                      saturate: bool, lower: np.ndarray, upper: np.ndarray, span: np.ndarray,
+                      periodic: np.ndarray, split_dim: np.ndarray, split_value: np.ndarray,
+                      child: np.ndarray, node_leaf: np.ndarray, node_lower: np.ndarray,
+                      node_upper: np.ndarray, sides: int, out: np.ndarray,
+                      codes: np.ndarray) -> None:  # pragma: no cover - compiled
+    """:func:`tree_leaf_sides` from the base cells this call finds itself
+    (:func:`_base_cells`), in one pass of the threads."""
+    first = _base_cells(points, glower, gwidths, gspan, gshape, gperiodic, saturate)
+    tree_leaf_sides(points, first, lower, upper, span, periodic, split_dim, split_value,
+                    child, node_leaf, node_lower, node_upper, sides, out, codes)
+
+
 @nb.njit(**_KERNEL)
 def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: np.ndarray,
               M: int, w: int, hashed: bool, out: np.ndarray) -> None:  # pragma: no cover

@@ -426,15 +426,19 @@ class TreePartition:
                 ) -> tuple[np.ndarray, np.ndarray | None]:
         check_exit(exit)
         pts = np.asarray(points, dtype=float)
-        node = self.base.index(pts, exit=exit)  # checks the shape; the cells are nodes 0..
         if self.is_uniform and not codes:
-            return node, None
+            return self.base.index(pts, exit=exit), None
         from .. import kernels
 
+        sides = (self.node_lower, self.node_upper, CODE_SIDES) if codes else None
+        if pts.ndim == 2 and pts.shape[1] == self.dim:  # (else base.index says what is wrong)
+            fast = kernels.tree_locate(pts, self.base, exit, self.split_dim,
+                                       self.split_value, self.child, self._node_leaf, sides)
+            if fast is not None:  # the base cells, the descent and the sides, compiled
+                return fast
+        node = self.base.index(pts, exit=exit)  # checks the shape; the cells are nodes 0..
         fast = kernels.tree_leaf(pts, node, self.domain, self.split_dim, self.split_value,
-                                 self.child, self._node_leaf,
-                                 (self.node_lower, self.node_upper, CODE_SIDES) if codes
-                                 else None)
+                                 self.child, self._node_leaf, sides)
         if fast is not None:  # the same descent and sides, compiled
             return fast
         inside = node >= 0
