@@ -746,3 +746,27 @@ def test_next_side_reads_the_codes_locate_writes():
     assert np.all(code == 1)
     side, again = next_side(code)
     assert np.all(side == -1) and np.all(again == 1)
+
+
+@needs_numba
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_compiled_assembly_is_the_reference_assembly_bit_for_bit(monkeypatch, threads):
+    """:func:`kernels.assemble` (the rows in parallel, then packed into CSR arrays by a
+    second pass) on int64 images and on int32 ones (a tree's tracked images) against the
+    numpy reference assembly: the same indptr, columns and values bit for bit, with images
+    lost (-1), rows with no image left and unequal noise probabilities."""
+    from lmcontrol.model.ulam_block import _numpy_rows
+
+    monkeypatch.setattr(kernels, "_threads", lambda: threads)
+    rng = np.random.default_rng(7)
+    n, L, S, N = 700, 3, 5, 40
+    idx = rng.integers(-1, N, (n, L, S))
+    idx[::17] = -1  # rows whose images are all lost
+    probs = np.array([0.2, 0.7, 0.1])
+    want = _numpy_rows(idx, probs, N)
+    for images in (idx, idx.astype(np.int32)):
+        got = kernels.assemble(images, probs)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+            assert a.dtype == b.dtype
+    assert np.all(np.diff(want[0])[::17] == 0) and want[0][-1] > 0

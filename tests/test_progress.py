@@ -146,7 +146,7 @@ def test_a_quiet_bar_silences_notices_until_closed(capsys):
 
 
 #: A kernel compiled (or loaded) in a fresh process: the cheapest one, the Bellman sweep, then
-#: a second one; prints the notice count and whether compiled seconds were counted.
+#: the assembly (two more); prints the notice count and whether compiled seconds were counted.
 COMPILE = textwrap.dedent("""
     import sys, numpy as np
     import lmcontrol.kernels as k
@@ -172,17 +172,17 @@ def _compile_in(cache, mode: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.skipif(find_spec("numba") is None, reason="numba not installed")
 def test_the_compile_notice_appears_once_and_only_when_compiling(tmp_path):
-    """A fresh cache: the notice once (two kernels compile), the compilations listed and
+    """A fresh cache: the notice once (three kernels compile), the compilations listed and
     counted for the bars. The same cache again: loaded, not compiled, so no notice. A fresh
     cache under quiet: compiled, but silently."""
     from lmcontrol.kernels import COMPILE_NOTICE
 
     cold = _compile_in(tmp_path / "a", "loud")
     assert cold.stderr.count(COMPILE_NOTICE) == 1, cold.stderr
-    assert "compiled ['assemble_rows', 'bellman_sweep'] True" in cold.stdout
+    assert "compiled ['assemble_rows', 'bellman_sweep', 'pack_rows'] True" in cold.stdout
     warm = _compile_in(tmp_path / "a", "loud")
     assert COMPILE_NOTICE not in warm.stderr
     assert "compiled [] False" in warm.stdout
     hushed = _compile_in(tmp_path / "b", "quiet")
     assert COMPILE_NOTICE not in hushed.stderr
-    assert "compiled ['assemble_rows', 'bellman_sweep'] True" in hushed.stdout
+    assert "compiled ['assemble_rows', 'bellman_sweep', 'pack_rows'] True" in hushed.stdout

@@ -421,9 +421,12 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
     ``idx[i, l, s]`` is the box of sample s of row i under noise value l (negative: dropped);
     entry ``(i, j)`` is the sum of ``probs[l]`` over the images in box j, added in ``(l, s)``
-    order, divided by S (compiled, rows in parallel).
+    order, divided by S (compiled, rows in parallel; ``idx`` int32, as a tree's tracked images
+    are, or int64, read as it is). Each row's entries are then packed into the CSR arrays by
+    a second parallel pass.
     """
-    idx, probs = _ro(idx, np.int64), _ro(probs)
+    idx = _ro(idx, np.int32 if np.asarray(idx).dtype == np.int32 else np.int64)
+    probs = _ro(probs)
     n, L, S = idx.shape
     counts = np.zeros(n, dtype=np.int64)
     cols = np.empty((n, L * S), dtype=np.int64)
@@ -432,8 +435,12 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
         idx[r0:r1], probs, counts[r0:r1], cols[r0:r1], vals[r0:r1]), n, _SPAN_BOXES)
     indptr = np.zeros(counts.size + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    keep = np.arange(cols.shape[1])[None, :] < counts[:, None]
-    return indptr, cols[keep], vals[keep]
+    out_cols = np.empty(int(indptr[-1]), dtype=np.int64)
+    out_vals = np.empty(int(indptr[-1]))
+    _rows_in_threads(_numba().pack_rows, lambda r0, r1: (
+        counts[r0:r1], cols[r0:r1], vals[r0:r1], indptr[r0:r1], out_cols, out_vals), n,
+        _SPAN_BOXES)
+    return indptr, out_cols, out_vals
 
 
 def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
@@ -778,6 +785,7 @@ def _warm_shared(q: int) -> None:
     box_index(pts, grid, "saturate")
     settle(pts, grid, True)
     indptr, _, _ = assemble(np.zeros((2, 2, 3), dtype=np.int64), np.array([0.5, 0.5]))
+    assemble(np.zeros((2, 2, 3), dtype=np.int32), np.array([0.5, 0.5]))  # (tracked images)
     n, M = 2, 2
     ptr = np.arange(n * M + 1, dtype=np.uint64)
     cols = np.zeros(n * M, dtype=np.uint32)

@@ -928,6 +928,18 @@ def assemble_rows(idx: np.ndarray, probs: np.ndarray, counts: np.ndarray, cols: 
         counts[i] = k
 
 
+@nb.njit(**_KERNEL)
+def pack_rows(counts: np.ndarray, cols: np.ndarray, vals: np.ndarray, starts: np.ndarray,
+              out_cols: np.ndarray, out_vals: np.ndarray) -> None:  # pragma: no cover
+    """Row i's entries ``cols[i, :counts[i]]``, ``vals[i, :counts[i]]`` (:func:`assemble_rows`)
+    into ``out_cols`` and ``out_vals`` from position ``starts[i]`` on (the CSR arrays)."""
+    for i in range(counts.size):
+        p = starts[i]
+        for t in range(counts[i]):
+            out_cols[p + t] = cols[i, t]
+            out_vals[p + t] = vals[i, t]
+
+
 # ---------------------------------------------------------------------------- Bellman sweep
 @nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,

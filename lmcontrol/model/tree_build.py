@@ -508,8 +508,8 @@ def _assembled(tracked: np.ndarray, fresh: list[np.ndarray], probs: np.ndarray, 
             a1 += 1
         at = np.concatenate([[0], np.cumsum([f.size for f in fresh[a0:a1]])])
         ctrl = np.repeat(np.arange(a0, a1), np.diff(at))
-        indptr, cols, vals = _assemble(
-            tracked[np.concatenate(fresh[a0:a1]), ctrl].astype(np.int64), probs, N, engine)
+        indptr, cols, vals = _assemble(tracked[np.concatenate(fresh[a0:a1]), ctrl], probs, N,
+                                       engine)
         for k in range(a1 - a0):
             lo, hi = indptr[at[k]], indptr[at[k + 1]]
             out.append((indptr[at[k]:at[k + 1] + 1] - lo, cols[lo:hi], vals[lo:hi]))

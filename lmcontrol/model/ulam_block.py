@@ -397,7 +397,9 @@ def _merged(shared: np.ndarray | None, free: np.ndarray, part: np.ndarray | None
 def _assemble(idx: np.ndarray, probs: np.ndarray, N: int, engine: str
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The CSR rows of images ``idx`` weighted by ``probs`` (the engine's assembly)."""
-    return kernels.assemble(idx, probs) if engine == "compiled" else _numpy_rows(idx, probs, N)
+    if engine == "compiled":
+        return kernels.assemble(idx, probs)
+    return _numpy_rows(np.asarray(idx, dtype=np.int64), probs, N)
 
 
 def _check_control_free(system: ControlledSystem, grid: BoxGrid, points: np.ndarray,
