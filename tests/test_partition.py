@@ -798,7 +798,32 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
         [("tree_locate", True)] * 2 + [("tree_leaf", True)] * 2)
 
 
-def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build():
+def test_dropping_zeros_keeps_every_row_even_empty_ones_at_the_end():
+    """``_drop_zeros`` (the builds' rows without their explicit zeros) against a row-by-row
+    filter, on rows that are empty (first, inside and last: a box whose images all left the
+    domain), all zeros, and mixed; a last empty row once made ``np.add.reduceat`` fail."""
+    from lmcontrol.model.ulam_block import _drop_zeros
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        lens = rng.integers(0, 4, 12)
+        lens[[0, -1]] = rng.integers(0, 2, 2) * lens[[0, -1]]
+        indptr = np.concatenate([[0], np.cumsum(lens)])
+        indices = rng.integers(0, 9, indptr[-1])
+        data = np.where(rng.random(indptr[-1]) < 0.4, 0.0, rng.random(indptr[-1]))
+        got = _drop_zeros((indptr, indices, data))
+        rows = [(indices[a:b][data[a:b] != 0], data[a:b][data[a:b] != 0])
+                for a, b in zip(indptr[:-1], indptr[1:], strict=True)]
+        np.testing.assert_array_equal(got[0], np.concatenate([[0], np.cumsum(
+            [r[0].size for r in rows])]))
+        np.testing.assert_array_equal(got[1], np.concatenate([r[0] for r in rows]))
+        np.testing.assert_array_equal(got[2], np.concatenate([r[1] for r in rows]))
+    empty_last = (np.array([0, 2, 2]), np.array([1, 3]), np.array([0.0, 0.5]))
+    np.testing.assert_array_equal(_drop_zeros(empty_last)[0], [0, 1, 1])
+
+
+@pytest.mark.parametrize("exit", ["saturate", "exit"])
+def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build(exit):
     """A noise value of probability 0 gives its images entries of 0: the uniform build drops
     them, and so must the tree build, its tracked rebuild and the rebuild without images
     (the same matrices bit for bit, no explicit zero stored)."""
@@ -809,12 +834,12 @@ def test_a_noise_value_of_probability_zero_stores_no_zeros_in_a_tree_build():
 
     s = case1()
     s = dataclasses.replace(s, noise=NoiseModel(s.noise.values, [0.5, 0.5, 0.0], None, "two"))
-    ref = lmc.discretize(s, boxes=(12, 12), samples_per_box=4, seed=2, quiet=True)
+    ref = lmc.discretize(s, boxes=(12, 12), samples_per_box=4, seed=2, quiet=True, exit=exit)
     t = TreePartition.uniform(s.domain, (12, 12))
-    tracked = discretize_tracked(s, t, 4, 2, quiet=True)
+    tracked = discretize_tracked(s, t, 4, 2, quiet=True, exit=exit)
     assert_same_model(tracked.model, ref)
     r = t.refine(np.arange(0, t.n_boxes, 5), 1)
-    fresh = discretize_partition(s, r.partition, 4, 2, quiet=True)
+    fresh = discretize_partition(s, r.partition, 4, 2, quiet=True, exit=exit)
     for got in (refine_model(tracked.model, s, r, quiet=True, images=tracked.images,
                              codes=tracked.codes).model,
                 refine_model(tracked.model, s, r, quiet=True).model, fresh):

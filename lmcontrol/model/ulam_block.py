@@ -432,9 +432,6 @@ def _drop_zeros(rows: tuple[np.ndarray, np.ndarray, np.ndarray]
     if not zero.any():
         return rows
     keep = ~zero
-    counts = np.add.reduceat(keep.astype(np.int64), indptr[:-1]) if data.size else \
-        np.zeros(indptr.size - 1, dtype=np.int64)
-    counts[np.diff(indptr) == 0] = 0
-    out = np.zeros_like(indptr)
-    np.cumsum(counts, out=out[1:])
-    return out, indices[keep], data[keep]
+    kept = np.zeros(data.size + 1, dtype=np.int64)  # entries kept before each position
+    np.cumsum(keep, out=kept[1:])
+    return kept[indptr].astype(indptr.dtype, copy=False), indices[keep], data[keep]
