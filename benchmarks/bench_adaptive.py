@@ -16,7 +16,8 @@ states of ``sum_t c(x_t, u(x_t))`` along the simulated trajectories (the command
 Targets (printed as met or missed): the adaptive partition with at most a third of 70 x 70's
 boxes attracts at least as many states as 70 x 70 (within 0.5 points) at no higher closed-loop
 cost; at equal boxes it attracts more than the uniform grid; the whole adaptive run takes at
-most twice the uniform build and solve of its final number of boxes.
+most twice the uniform build and solve of its final number of boxes (in 2-d the medians of
+``--repeats`` runs of each, alternating, since this machine's speed drifts within minutes).
 
     python benchmarks/bench_adaptive.py                      # both cases, every indicator
     python benchmarks/bench_adaptive.py --cases case2 --indicators residual
@@ -101,22 +102,35 @@ def run_case(name, args, x0_seed):
         ref[side] = rows_append(rows, row(name, f"uniform {side}x{side}", m.n_boxes, sol, sec,
                                           frac, cost))
     for ind, split in [(i, sp) for i in args.indicators for sp in args.splits]:
-        t0 = time.perf_counter()
-        r = adapt(s, boxes=args.base, max_boxes=cap, samples_per_box=args.samples,
-                  gamma=args.gamma, seed=args.seed, fraction=args.fraction, indicator=ind,
-                  quiet=True, options=AdaptOptions(
-                      target_radius=0.999 * radius if args.shrink_target else None,
-                      split=split, sampling=args.sampling))
-        sec = time.perf_counter() - t0
+        def run_adaptive(ind=ind, split=split):
+            t0 = time.perf_counter()
+            r = adapt(s, boxes=args.base, max_boxes=cap, samples_per_box=args.samples,
+                      gamma=args.gamma, seed=args.seed, fraction=args.fraction, indicator=ind,
+                      quiet=True, options=AdaptOptions(
+                          target_radius=0.999 * radius if args.shrink_target else None,
+                          split=split, sampling=args.sampling))
+            return r, time.perf_counter() - t0
+
+        r, sec = run_adaptive()
         frac, cost = attracted_and_cost(s, r.model, r.solution, x0, radius, args.steps)
         side = max(2, round(math.sqrt(r.partition.n_boxes)))
         um, usol, usec = uniform(s, side, args.samples, args.gamma, args.seed)
         ufrac, ucost = attracted_and_cost(s, um, usol, x0, radius, args.steps)
+        # the time target from --repeats more runs of each, alternating (this machine's speed
+        # drifts within minutes): the medians, each run the same partition and answer
+        times, utimes = [sec], [usec]
+        for _ in range(args.repeats - 1):
+            again, t = run_adaptive()
+            assert again.model.digest == r.model.digest
+            times.append(t)
+            utimes.append(uniform(s, side, args.samples, args.gamma, args.seed)[2])
+        sec, usec = float(np.median(times)), float(np.median(utimes))
         rows_append(rows, row(name, f"uniform {side}x{side}", um.n_boxes, usol, usec, ufrac,
                               ucost))
         a = rows_append(rows, row(name, f"adaptive {ind}, {split}", r.partition.n_boxes,
                                   r.solution, sec,
                                   frac, cost, rounds=len(r.history),
+                                  runs=len(times),
                                   rebuilt=sum(h.rebuilt for h in r.history[1:]),
                                   reused=sum(h.reused for h in r.history),
                                   **{f"{k}_s": sum(h.seconds[k] for h in r.history)
@@ -211,7 +225,8 @@ def targets(a, ref, ufrac, usec, side, cap):
         f"more attracted than uniform {side}x{side} ({a['attracted_pct']:.2f} % vs "
         f"{100 * ufrac:.2f} %)")
     say(a["seconds"] <= 2 * usec, f"whole run {a['seconds']:.2f} s <= 2 x uniform build and "
-        f"solve {usec:.2f} s")
+        f"solve {usec:.2f} s (medians of {a['runs']} alternating runs; ratio "
+        f"{a['seconds'] / usec:.2f})")
     a["targets"] = " ".join(a["targets"])
 
 
@@ -236,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fraction-4d", type=float, default=0.25,
                     help="share of the boxes bisected per round, 4-d case")
     ap.add_argument("--samples", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="alternating runs of each 2-d adaptive run and its uniform build and "
+                    "solve for the time target (the medians)")
     ap.add_argument("--sampling", choices=["random", "nested"], default="random",
                     help="the adaptive runs' sample points (AdaptOptions.sampling)")
     ap.add_argument("--gamma", type=float, default=1.05)
@@ -254,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.cases, args.indicators, args.reference, args.small = ["case2"], ["residual"], 18, 10
         args.base, args.samples, args.states, args.steps = 6, 4, 300, 40
-        args.fraction = 0.25
+        args.fraction, args.repeats = 0.25, 1
     print(machine())
     rows = []
     for seed in args.seeds:
