@@ -530,23 +530,11 @@ def tree_locate(points: np.ndarray, grid: Any, exit: str, split_dim: np.ndarray,
     compiled path is not worth it or not available."""
     if not _pays(points.shape[0]):
         return None
-    pts = _ro(points)
     base = (*_geometry(grid), exit == "saturate")
-    dom = grid.domain
-    box = (_ro(dom.lower), _ro(dom.upper), _ro(dom.span), _ro(dom.periodic, bool))
-    tree = (_ro(split_dim, np.int64), _ro(split_value), _ro(child, np.int64),
-            _ro(node_leaf, np.int64))
-    out = np.empty(pts.shape[0], dtype=np.int64)
-    if sides is None:
-        _rows_in_threads(_numba().tree_locate_points, lambda r0, r1: (
-            pts[r0:r1], *base, *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
-        return out, None
-    lo, hi, count = _ro(sides[0]), _ro(sides[1]), int(sides[2])
-    codes = np.empty(pts.shape, dtype=np.uint8)
-    _rows_in_threads(_numba().tree_locate_sides, lambda r0, r1: (
-        pts[r0:r1], *base, *box, *tree, lo, hi, count, out[r0:r1], codes[r0:r1]),
-        pts.shape[0], _SPAN_POINTS)
-    return out, codes
+    nk = _numba()
+    return _descents((nk.tree_locate_points, nk.tree_locate_sides), _ro(points),
+                     lambda r0, r1: base, grid.domain, (split_dim, split_value, child,
+                                                       node_leaf), sides)
 
 
 def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.ndarray,
@@ -561,20 +549,34 @@ def tree_leaf(points: np.ndarray, start: np.ndarray, domain: Any, split_dim: np.
     available (the caller descends in numpy)."""
     if not _pays(points.shape[0]):
         return None
-    pts = _ro(points)
     first = _ro(start, np.int64)
+    nk = _numba()
+    return _descents((nk.tree_leaf_points, nk.tree_leaf_sides), _ro(points),
+                     lambda r0, r1: (first[r0:r1],), domain,
+                     (split_dim, split_value, child, node_leaf), sides)
+
+
+def _descents(kernels: tuple[Any, Any], pts: np.ndarray,
+              lead: Callable[[int, int], tuple[Any, ...]], domain: Any,
+              tree_arrays: tuple[np.ndarray, ...],
+              sides: tuple[np.ndarray, np.ndarray, int] | None
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Run the tree kernel pair ``kernels`` (without sides, with them) over the rows of
+    ``pts`` in threads: each span's arguments are its points, ``lead(r0, r1)`` (its base
+    cells, or the base grid), the domain, the tree and its outputs."""
     box = (_ro(domain.lower), _ro(domain.upper), _ro(domain.span), _ro(domain.periodic, bool))
+    split_dim, split_value, child, node_leaf = tree_arrays
     tree = (_ro(split_dim, np.int64), _ro(split_value), _ro(child, np.int64),
             _ro(node_leaf, np.int64))
     out = np.empty(pts.shape[0], dtype=np.int64)
     if sides is None:
-        _rows_in_threads(_numba().tree_leaf_points, lambda r0, r1: (
-            pts[r0:r1], first[r0:r1], *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
+        _rows_in_threads(kernels[0], lambda r0, r1: (
+            pts[r0:r1], *lead(r0, r1), *box, *tree, out[r0:r1]), pts.shape[0], _SPAN_POINTS)
         return out, None
     lo, hi, count = _ro(sides[0]), _ro(sides[1]), int(sides[2])
     codes = np.empty(pts.shape, dtype=np.uint8)
-    _rows_in_threads(_numba().tree_leaf_sides, lambda r0, r1: (
-        pts[r0:r1], first[r0:r1], *box, *tree, lo, hi, count, out[r0:r1], codes[r0:r1]),
+    _rows_in_threads(kernels[1], lambda r0, r1: (
+        pts[r0:r1], *lead(r0, r1), *box, *tree, lo, hi, count, out[r0:r1], codes[r0:r1]),
         pts.shape[0], _SPAN_POINTS)
     return out, codes
 
