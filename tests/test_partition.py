@@ -871,3 +871,31 @@ def test_a_tracked_rebuild_is_the_same_however_its_controls_are_batched(monkeypa
     monkeypatch.undo()
     assert len(seen) == calls
     assert_same_model(got.model, discretize_partition(s, r.partition, 4, 2, quiet=True))
+
+
+@pytest.mark.parametrize("system, exit, sampling", [
+    (case2, "saturate", "random"), (case2, "exit", "nested"), (case1, "exit", "grid")])
+def test_a_tracked_build_is_the_block_by_block_build_bit_for_bit(monkeypatch, system, exit,
+                                                                 sampling):
+    """:func:`discretize_tracked` on the compiled engine maps each chunk of boxes under every
+    (control, noise value) at once and assembles the controls together; the block-by-block
+    build (:func:`partition_block`, one flow and one location per control) gives the same
+    model, images and codes bit for bit (Case 2's erased input, Case 1's noise; a refined
+    tree)."""
+    from lmcontrol.model import tree_build
+
+    s = system()
+    t = refined_case2_tree(s)
+    kw = {"exit": exit, "sampling": sampling, "quiet": True, "engine": "compiled"}
+    new = tree_build.discretize_tracked(s, t, 4, 2, **kw)
+
+    def blocks(plan, radius):
+        model, tracked = tree_build._discretize(plan, None, radius, "lebesgue", None, True)
+        return tree_build.Tracked(model, *tracked)
+
+    monkeypatch.setattr(tree_build, "_tracked_build", blocks)
+    old = tree_build.discretize_tracked(s, t, 4, 2, **kw)
+    assert_same_model(new.model, old.model)
+    assert new.model.digest == old.model.digest
+    np.testing.assert_array_equal(new.images, old.images)
+    np.testing.assert_array_equal(new.codes, old.codes)

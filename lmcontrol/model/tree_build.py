@@ -154,9 +154,57 @@ def discretize_tracked(system: ControlledSystem, partition: TreePartition,
                          "for refinements.")
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              CHUNK_SAMPLES, check_bool("quiet", quiet)), engine)
+    if plan.engine == "compiled":
+        try:
+            return _tracked_build(plan, target_radius)
+        except NotCompilable as e:
+            if not plan.auto:
+                raise
+            warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
+            plan = replace(plan, engine="numpy")
     model, tracked = _discretize(plan, None, target_radius, "lebesgue", None, True)
     assert tracked is not None
     return Tracked(model, *tracked)
+
+
+def _tracked_build(plan: _Plan, target_radius: Any) -> Tracked:
+    """:func:`discretize_tracked` on the compiled engine with the pieces of a tracked
+    rebuild, every box taken as a half that drew all its points: each chunk of boxes mapped
+    under every (control, noise value) in one flow and one location (:func:`_mapped`), the
+    rows of the controls assembled together (:func:`_assembled`); the model, images and
+    codes of the block-by-block build (:func:`partition_block`) bit for bit, without its
+    flow and location per control."""
+    system, tree, o = plan.system, plan.partition, plan.options
+    assert isinstance(tree, TreePartition)
+    M, L, S, q, N = (system.n_controls, system.noise.n_values, o.samples, tree.dim,
+                     tree.n_boxes)
+    _check_control_free(system, _as_grid(tree), tree.sample_points(
+        S, o.sampling, o.seed, boxes=(0, min(N, 64))), o.exit)
+    target = _target(plan, None, target_radius)
+    t0 = time.perf_counter()
+    images = np.empty((N, M, L, S), dtype=np.int32)
+    codes = np.empty((N, M, L, S, q), dtype=np.uint8)
+    G = np.empty((M, N))
+    per = max(1, CHUNK_SAMPLES // (M * L * S))
+    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
+    try:
+        for lo in range(0, N, per):
+            hi = min(lo + per, N)
+            pts = tree.sample_points(S, o.sampling, o.seed, boxes=(lo, hi))
+            _mapped(plan, images.reshape(N, -1), codes.reshape(N, -1, q),
+                    np.arange(lo, hi), pts, None, plan.engine)
+            G[:, lo:hi] = _costs(system, _as_grid(tree), pts, 0, hi - lo, tuple(range(M)), lo)
+            bar.update(hi - lo)
+    finally:
+        bar.close()
+    every = np.arange(N)
+    parts = _assembled(images, [every] * M, system.noise.probs, N, plan.engine)
+    P = tuple(_concat([part], N) for part in parts)
+    model = TransferModel(P, G, target, _measure(tree, "lebesgue"), system.controls, None,
+                          _params(plan, plan.engine),
+                          build_seconds=time.perf_counter() - t0, system=system,
+                          partition=tree)
+    return Tracked(model, images, codes)
 
 
 def _discretize(plan: _Plan, target: np.ndarray | None, target_radius: Any,
