@@ -889,11 +889,8 @@ def test_a_tracked_build_is_the_block_by_block_build_bit_for_bit(monkeypatch, sy
     kw = {"exit": exit, "sampling": sampling, "quiet": True, "engine": "compiled"}
     new = tree_build.discretize_tracked(s, t, 4, 2, **kw)
 
-    def blocks(plan, radius):
-        model, tracked = tree_build._discretize(plan, None, radius, "lebesgue", None, True)
-        return tree_build.Tracked(model, *tracked)
-
-    monkeypatch.setattr(tree_build, "_tracked_build", blocks)
+    monkeypatch.setattr(tree_build, "_tracked_rows",
+                        lambda plan: tree_build._run(plan, None, None, True))
     old = tree_build.discretize_tracked(s, t, 4, 2, **kw)
     assert_same_model(new.model, old.model)
     assert new.model.digest == old.model.digest

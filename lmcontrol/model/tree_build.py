@@ -154,57 +154,9 @@ def discretize_tracked(system: ControlledSystem, partition: TreePartition,
                          "for refinements.")
     plan = _plan(system, partition, _Options(samples_per_box, seed, sampling, exit,
                                              CHUNK_SAMPLES, check_bool("quiet", quiet)), engine)
-    if plan.engine == "compiled":
-        try:
-            return _tracked_build(plan, target_radius)
-        except NotCompilable as e:
-            if not plan.auto:
-                raise
-            warnings.warn(f"{e} The build runs on the numpy engine.", stacklevel=2)
-            plan = replace(plan, engine="numpy")
     model, tracked = _discretize(plan, None, target_radius, "lebesgue", None, True)
     assert tracked is not None
     return Tracked(model, *tracked)
-
-
-def _tracked_build(plan: _Plan, target_radius: Any) -> Tracked:
-    """:func:`discretize_tracked` on the compiled engine with the pieces of a tracked
-    rebuild, every box taken as a half that drew all its points: each chunk of boxes mapped
-    under every (control, noise value) in one flow and one location (:func:`_mapped`), the
-    rows of the controls assembled together (:func:`_assembled`); the model, images and
-    codes of the block-by-block build (:func:`partition_block`) bit for bit, without its
-    flow and location per control."""
-    system, tree, o = plan.system, plan.partition, plan.options
-    assert isinstance(tree, TreePartition)
-    M, L, S, q, N = (system.n_controls, system.noise.n_values, o.samples, tree.dim,
-                     tree.n_boxes)
-    _check_control_free(system, _as_grid(tree), tree.sample_points(
-        S, o.sampling, o.seed, boxes=(0, min(N, 64))), o.exit)
-    target = _target(plan, None, target_radius)
-    t0 = time.perf_counter()
-    images = np.empty((N, M, L, S), dtype=np.int32)
-    codes = np.empty((N, M, L, S, q), dtype=np.uint8)
-    G = np.empty((M, N))
-    per = max(1, CHUNK_SAMPLES // (M * L * S))
-    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
-    try:
-        for lo in range(0, N, per):
-            hi = min(lo + per, N)
-            pts = tree.sample_points(S, o.sampling, o.seed, boxes=(lo, hi))
-            _mapped(plan, images.reshape(N, -1), codes.reshape(N, -1, q),
-                    np.arange(lo, hi), pts, None, plan.engine)
-            G[:, lo:hi] = _costs(system, _as_grid(tree), pts, 0, hi - lo, tuple(range(M)), lo)
-            bar.update(hi - lo)
-    finally:
-        bar.close()
-    every = np.arange(N)
-    parts = _assembled(images, [every] * M, system.noise.probs, N, plan.engine)
-    P = tuple(_concat([part], N) for part in parts)
-    model = TransferModel(P, G, target, _measure(tree, "lebesgue"), system.controls, None,
-                          _params(plan, plan.engine),
-                          build_seconds=time.perf_counter() - t0, system=system,
-                          partition=tree)
-    return Tracked(model, images, codes)
 
 
 def _discretize(plan: _Plan, target: np.ndarray | None, target_radius: Any,
@@ -218,12 +170,48 @@ def _discretize(plan: _Plan, target: np.ndarray | None, target_radius: Any,
     target_idx = _target(plan, target, target_radius)
     m = _measure(partition, measure)
     t0 = time.perf_counter()
-    rows, G, used, images = _run(plan, None, client, keep_images)
+    rows, G, used, images = (_tracked_rows(plan) if keep_images and client is None
+                             else _run(plan, None, client, keep_images))
     N = partition.n_boxes
     P = tuple(_concat(r, N) for r in rows)
     elapsed = time.perf_counter() - t0
     return TransferModel(P, G, target_idx, m, system.controls, None, _params(plan, used),
                          build_seconds=elapsed, system=system, partition=partition), images
+
+
+def _tracked_rows(plan: _Plan) -> tuple[list[list[Rows]], np.ndarray, str,
+                                        tuple[np.ndarray, np.ndarray] | None]:
+    """:func:`_run` with the images kept, on the compiled engine with the pieces of a tracked
+    rebuild (every box taken as a half that drew all its points): each chunk of boxes mapped
+    under every (control, noise value) in one flow and one location (:func:`_mapped`), the
+    rows of the controls assembled together (:func:`_assembled`); the rows, costs, images
+    and codes of :func:`_run`'s blocks bit for bit, without their flow and location per
+    control. On the numpy engine, or where the field does not compile, :func:`_run` itself
+    (which falls back or raises as it does)."""
+    system, tree, o = plan.system, plan.partition, plan.options
+    if plan.engine != "compiled" or not isinstance(tree, TreePartition):
+        return _run(plan, None, None, True)
+    M, L, S, q, N = (system.n_controls, system.noise.n_values, o.samples, tree.dim,
+                     tree.n_boxes)
+    images = np.empty((N, M, L, S), dtype=np.int32)
+    codes = np.empty((N, M, L, S, q), dtype=np.uint8)
+    G = np.empty((M, N))
+    per = max(1, CHUNK_SAMPLES // (M * L * S))
+    bar = progress(total=N, desc="Ulam matrices", unit="box", disable=o.quiet)
+    try:
+        for lo in range(0, N, per):
+            hi = min(lo + per, N)
+            pts = tree.sample_points(S, o.sampling, o.seed, boxes=(lo, hi))
+            _mapped(plan, images.reshape(N, -1), codes.reshape(N, -1, q),
+                    np.arange(lo, hi), pts, None, plan.engine)
+            G[:, lo:hi] = _costs(system, _as_grid(tree), pts, 0, hi - lo, tuple(range(M)), lo)
+            bar.update(hi - lo)
+    except NotCompilable:
+        return _run(plan, None, None, True)
+    finally:
+        bar.close()
+    parts = _assembled(images, [np.arange(N)] * M, system.noise.probs, N, plan.engine)
+    return [[part] for part in parts], G, plan.engine, (images, codes)
 
 
 @dataclass(frozen=True)
