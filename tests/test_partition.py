@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
@@ -820,6 +821,60 @@ def test_dropping_zeros_keeps_every_row_even_empty_ones_at_the_end():
         np.testing.assert_array_equal(got[2], np.concatenate([r[1] for r in rows]))
     empty_last = (np.array([0, 2, 2]), np.array([1, 3]), np.array([0.0, 0.5]))
     np.testing.assert_array_equal(_drop_zeros(empty_last)[0], [0, 1, 1])
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_rebuilds_merged_matrix_is_its_rows_put_together_row_by_row(monkeypatch, engine):
+    """``tree_build._merge`` (compiled, :func:`lmcontrol.kernels.merge_rows`, and in numpy)
+    against the matrix written row by row: the reused old rows at their new places with
+    their columns renumbered, the new rows (given in any order of boxes, in one block or
+    several, with explicit zeros, empty ones first and last) at theirs without their zeros,
+    the same dtypes and a frozen canonical result."""
+    from lmcontrol.model.transfer import FrozenCSR
+    from lmcontrol.model.tree_build import _merge
+
+    if engine == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
+    elif not lmc.kernels.NUMBA_AVAILABLE:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        n_old = int(rng.integers(3, 12))
+        split = rng.random(n_old) < 0.3
+        split[rng.integers(n_old)] = True
+        N = n_old + int(split.sum())  # each split box leaves two halves
+        o2n = np.full(n_old, -1, dtype=np.int64)
+        keep_cols = np.sort(rng.choice(N, n_old - int(split.sum()), replace=False))
+        o2n[~split] = keep_cols  # increasing: the order of the unsplit boxes is kept
+        dense_old = np.where(rng.random((n_old, n_old)) < 0.4, rng.random((n_old, n_old)), 0)
+        dense_old[:, split] = 0.0  # the reused rows have no entry in a split box
+        A = FrozenCSR.freeze(sp.csr_matrix(dense_old))
+        unsplit = np.flatnonzero(~split)
+        reuse = unsplit[rng.random(unsplit.size) < 0.6]
+        fresh = rng.permutation(np.setdiff1d(np.arange(N), o2n[reuse]))
+        lens = rng.integers(0, 4, fresh.size)
+        lens[[0, -1]] = rng.integers(0, 2, 2) * lens[[0, -1]]
+        cols = [np.sort(rng.choice(N, int(k), replace=False)) for k in lens]
+        vals = [np.where(rng.random(c.size) < 0.3, 0.0, rng.random(c.size)) for c in cols]
+        cut = int(rng.integers(0, fresh.size + 1)) if trial % 2 else fresh.size
+        parts = []
+        for lo, hi in ((0, cut), (cut, fresh.size)):
+            if hi > lo or not parts:
+                ptr = np.concatenate([[0], np.cumsum(lens[lo:hi])]).astype(np.int64)
+                parts.append((ptr, np.concatenate([np.zeros(0, np.int64), *cols[lo:hi]]),
+                              np.concatenate([np.zeros(0), *vals[lo:hi]])))
+        want = np.zeros((N, N))
+        for r in reuse:
+            row = dense_old[r]
+            want[o2n[r], o2n[np.flatnonzero(row)]] = row[row != 0]
+        for k, f in enumerate(fresh):
+            want[f, cols[k]] = vals[k]
+        got = _merge(A, o2n, reuse, fresh, parts, N)
+        assert isinstance(got, FrozenCSR) and got.shape == (N, N)
+        assert got.indices.dtype == got.indptr.dtype == np.int32
+        assert not np.any(got.data == 0) and got.has_sorted_indices
+        np.testing.assert_array_equal(got.toarray(), want)
+        np.testing.assert_array_equal(np.diff(got.indptr), np.count_nonzero(want, axis=1))
 
 
 @pytest.mark.parametrize("exit", ["saturate", "exit"])

@@ -77,6 +77,7 @@ __all__ = [
     "image_boxes",
     "flow_points",
     "assemble",
+    "merge_rows",
     "box_index",
     "settle",
     "bellman_sweep",
@@ -443,6 +444,37 @@ def assemble(idx: np.ndarray, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return indptr, out_cols, out_vals
 
 
+def merge_rows(old: tuple[np.ndarray, np.ndarray, np.ndarray], o2n: np.ndarray,
+               reuse: np.ndarray, new: tuple[np.ndarray, np.ndarray, np.ndarray],
+               fresh: np.ndarray, N: int, dtype_for: Callable[[int], Any]
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The CSR arrays ``(indptr, indices, data)`` of a refined model's ``N x N`` matrix, in
+    one compiled pass: row ``o2n[r]`` is row r of the old CSR arrays ``old`` (r in
+    ``reuse``) with its columns renumbered by ``o2n``, row ``fresh[k]`` is row k of the CSR
+    arrays ``new`` without its explicit zeros, each in its stored order; every other row is
+    empty. ``indptr`` and ``indices`` have the dtype ``dtype_for(nnz)``. None without numba
+    (the caller merges in numpy)."""
+    if not numba_available():
+        return None
+    a_ptr, a_idx, a_val = old
+    b_ptr, b_idx, b_val = new
+    reuse, fresh, o2n = _ro(reuse, np.int64), _ro(fresh, np.int64), _ro(o2n, np.int64)
+    a_ptr, b_ptr, b_val = _ro(a_ptr, np.int64), _ro(b_ptr, np.int64), _ro(b_val)
+    a_idx, b_idx = (_ro(i, np.int32 if i.dtype == np.int32 else np.int64)
+                    for i in (a_idx, b_idx))
+    total = int((a_ptr[reuse + 1] - a_ptr[reuse]).sum()) + int(np.count_nonzero(b_val))
+    idx = dtype_for(total)
+    out_ptr = np.zeros(N + 1, dtype=np.int64)
+    out_idx = np.empty(total, dtype=idx)
+    out_val = np.empty(total)
+    args = (a_ptr, a_idx, _ro(a_val), o2n, reuse, b_ptr, b_idx, b_val, fresh, out_ptr,
+            out_idx, out_val)
+    nk = _numba()
+    nk.ensure_compiled(nk.merge_rows, args)
+    nk.merge_rows(*args)
+    return out_ptr.astype(idx, copy=False), out_idx, out_val
+
+
 def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
     """``(lower, widths, span, shape, periodic)`` of a box grid as the kernels take them."""
     return (_ro(grid.lower), _ro(grid.widths), _ro(grid.upper - grid.lower),
@@ -799,8 +831,8 @@ def _warm_shared(q: int) -> None:
 
 def _warm_tree() -> None:
     """Compile the tree kernels (:func:`tree_leaf` and :func:`tree_locate` with and without
-    sides, :func:`refine_images`) on a tree of one cell split in two (their types do not
-    depend on the dimension)."""
+    sides, :func:`refine_images`, :func:`merge_rows`) on a tree of one cell split in two
+    (their types do not depend on the dimension)."""
     grid = _Grid(2)
     pts = np.full((COMPILED_INDEX_MIN, 2), 0.25)
     start = np.zeros(COMPILED_INDEX_MIN, dtype=np.int64)
@@ -816,3 +848,7 @@ def _warm_tree() -> None:
                   np.zeros((1, 2), dtype=np.int64), np.array([-1]),
                   (one, np.array([0]), np.array([0])), 2, np.empty((1, 2), dtype=np.int32),
                   np.empty((1, 2, 2), dtype=np.uint8), one)
+    # a rebuilt matrix (32-bit, as a model's are): box 0 kept, box 1 split into 1 and 2
+    merge_rows((np.array([0, 1, 1], dtype=np.int32), np.zeros(1, dtype=np.int32), np.ones(1)),
+               np.array([0, -1]), one, (np.array([0, 1, 2]), np.array([0, 2]), np.ones(2)),
+               np.array([1, 2]), 3, lambda nnz: np.int32)

@@ -940,6 +940,43 @@ def pack_rows(counts: np.ndarray, cols: np.ndarray, vals: np.ndarray, starts: np
             out_vals[p + t] = vals[i, t]
 
 
+@nb.njit(**_KERNEL)
+def merge_rows(a_ptr: np.ndarray, a_idx: np.ndarray, a_val: np.ndarray, o2n: np.ndarray,
+               reuse: np.ndarray, b_ptr: np.ndarray, b_idx: np.ndarray, b_val: np.ndarray,
+               fresh: np.ndarray, out_ptr: np.ndarray, out_idx: np.ndarray,
+               out_val: np.ndarray) -> None:  # pragma: no cover
+    """The CSR arrays of a refined model's matrix (:func:`lmcontrol.kernels.merge_rows`): row
+    ``o2n[r]`` is the old row r (``r`` in ``reuse``) with its columns renumbered by ``o2n``,
+    row ``fresh[k]`` the new row k without its explicit zeros, in their stored order;
+    ``out_ptr`` (zeros, ``N + 1``) becomes the row pointer."""
+    N = out_ptr.size - 1
+    for t in range(reuse.size):
+        r = reuse[t]
+        out_ptr[o2n[r] + 1] = a_ptr[r + 1] - a_ptr[r]
+    for k in range(fresh.size):
+        c = 0
+        for s in range(b_ptr[k], b_ptr[k + 1]):
+            if b_val[s] != 0.0:
+                c += 1
+        out_ptr[fresh[k] + 1] = c
+    for i in range(N):
+        out_ptr[i + 1] += out_ptr[i]
+    for t in range(reuse.size):
+        r = reuse[t]
+        p = out_ptr[o2n[r]]
+        for s in range(a_ptr[r], a_ptr[r + 1]):
+            out_idx[p] = o2n[a_idx[s]]
+            out_val[p] = a_val[s]
+            p += 1
+    for k in range(fresh.size):
+        p = out_ptr[fresh[k]]
+        for s in range(b_ptr[k], b_ptr[k + 1]):
+            if b_val[s] != 0.0:
+                out_idx[p] = b_idx[s]
+                out_val[p] = b_val[s]
+                p += 1
+
+
 # ---------------------------------------------------------------------------- Bellman sweep
 @nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,

@@ -447,7 +447,7 @@ def refine_model(model: TransferModel, system: ControlledSystem, refinement: Ref
     G = np.empty((system.n_controls, new.n_boxes))
     G[:, o2n[reuse_old]] = model.G[:, reuse_old]
     G[:, fresh] = G_new
-    P = tuple(_merge(A, o2n, reuse_old, fresh, _concat(r, fresh.size, new.n_boxes))
+    P = tuple(_merge(A, o2n, reuse_old, fresh, r, new.n_boxes)
               for A, r in zip(model.P, rows, strict=True))
     target = _target(plan, None, target_radius)
     out = TransferModel(P, G, target, new.volumes(), system.controls, None, _params(plan, used),
@@ -517,8 +517,8 @@ def _refine_tracked(model: TransferModel, plan: _Plan, refinement: Refinement,
     # control landed in a split box
     fresh = [np.concatenate([halves, np.flatnonzero(moved[:, a])]) for a in range(M)]
     parts = _assembled(tracked, fresh, system.noise.probs, new.n_boxes, used)
-    P = [_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh[a],
-                _concat([parts[a]], fresh[a].size, new.n_boxes)) for a in range(M)]
+    P = [_merge(model.P[a], o2n, unsplit[~moved[dest, a]], fresh[a], [parts[a]], new.n_boxes)
+         for a in range(M)]
     target = _target(plan, None, target_radius)
     out = TransferModel(tuple(P), G, target, new.volumes(), system.controls, None,
                         _params(plan, used), build_seconds=time.perf_counter() - t0,
@@ -774,11 +774,30 @@ def _relocated(plan: _Plan, now: np.ndarray, sides: np.ndarray, hits: tuple[np.n
 
 
 def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
-           B: sp.csr_matrix) -> FrozenCSR:
+           parts: list[Rows], N: int) -> FrozenCSR:
     """The new ``N x N`` matrix, frozen on its arrays: the old rows ``reuse_old`` of ``A`` at
     rows ``o2n[reuse_old]`` with their columns renumbered (none of them has an entry in a
     split box, and ``o2n`` keeps the order of the others, so they stay sorted), the rows of
-    ``B`` (:func:`_concat`'s: sorted, without zeros) at rows ``fresh``."""
+    the blocks ``parts`` (the assembly's: sorted), in order, at rows ``fresh``, without their
+    explicit zeros; in one compiled pass where numba is (:func:`kernels.merge_rows`), else
+    in numpy (:func:`_merge_numpy`), the same arrays."""
+    rows = parts[0] if len(parts) == 1 else _arrays(_concat(parts, fresh.size, N))
+    fast = kernels.merge_rows((A.indptr, A.indices, A.data), o2n, reuse_old, rows, fresh, N,
+                              lambda nnz: index_dtype(N, nnz))
+    if fast is not None:
+        indptr, indices, data = fast
+        return FrozenCSR.adopt(data, indices, indptr, (N, N))
+    return _merge_numpy(A, o2n, reuse_old, fresh, _concat(parts, fresh.size, N))
+
+
+def _arrays(B: sp.csr_matrix) -> Rows:
+    return B.indptr, B.indices, B.data
+
+
+def _merge_numpy(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
+                 B: sp.csr_matrix) -> FrozenCSR:
+    """:func:`_merge` in numpy, from the new rows as one matrix ``B`` (:func:`_concat`'s:
+    sorted, without zeros)."""
     N = B.shape[1]
     dest = np.concatenate([o2n[reuse_old], fresh])
     src_ptr = np.concatenate([A.indptr[reuse_old], B.indptr[:-1] + A.nnz])
