@@ -59,11 +59,32 @@ def test_32_and_64_bit_indices_give_the_same_model_and_answers(monkeypatch, tmp_
             np.testing.assert_array_equal(x, y)
 
 
-def test_restrict_matches_slicing_the_model_and_shares_its_views():
-    """The one-pass restriction against scipy's row and column slicing of each P[a]; P1[a]
-    are views of the stacked arrays, the model's P[a] own exactly their entries."""
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_restrict_matches_slicing_the_model_and_shares_its_views(monkeypatch, engine):
+    """The one-pass restriction (compiled, :func:`lmcontrol.kernels.chain_counts` and
+    :func:`~lmcontrol.kernels.chain_rows`, and in numpy) against scipy's row and column
+    slicing of each P[a]; P1[a] are views of the stacked arrays, the model's P[a] own exactly
+    their entries."""
     model = _build((30, 30), 6)
+    used = []
+
+    def spied(name):
+        kernel = getattr(lmc.kernels, name)
+
+        def spy(*args):
+            got = kernel(*args)
+            used.append((name, got is not None))
+            return got
+        return spy
+
+    for name in ("chain_counts", "chain_rows"):
+        monkeypatch.setattr(lmc.kernels, name, spied(name))
+    if engine == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
+    elif not lmc.kernels.NUMBA_AVAILABLE:
+        pytest.skip("numba is not installed")
     mdp = restrict(model)
+    assert used == [("chain_counts", engine == "compiled"), ("chain_rows", engine == "compiled")]
     keep = model.nontarget
     for a, Pa in enumerate(model.P):
         assert Pa.data.size == Pa.nnz  # no spare capacity left in the model

@@ -78,6 +78,8 @@ __all__ = [
     "flow_points",
     "assemble",
     "merge_rows",
+    "chain_counts",
+    "chain_rows",
     "box_index",
     "settle",
     "bellman_sweep",
@@ -475,6 +477,58 @@ def merge_rows(old: tuple[np.ndarray, np.ndarray, np.ndarray], o2n: np.ndarray,
     return out_ptr.astype(idx, copy=False), out_idx, out_val
 
 
+def _csr(block: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A CSR matrix's arrays as the chain kernels read them (``indptr`` 64-bit, ``indices``
+    as stored where it is 32-bit)."""
+    idx = block.indices
+    return (_ro(block.indptr, np.int64), _ro(idx, np.int32 if idx.dtype == np.int32
+                                               else np.int64), _ro(block.data))
+
+
+def chain_counts(blocks: Sequence[Any], keep: np.ndarray, colmap: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(outside, live)``, ``(M, n)`` int64: of row ``keep[j]`` of each square CSR block
+    (the chain's boxes, :class:`~lmcontrol.mdp.restricted.RestrictedMDP`), the stored entries
+    in the columns ``colmap`` marks -1 (the target) and in the others, compiled; None where
+    that is not worth it (numba not imported yet, or a small chain) or not available (the
+    caller counts in numpy)."""
+    if not _pays(sum(int(B.nnz) for B in blocks)):
+        return None
+    keep, colmap = _ro(keep, np.int64), _ro(colmap, np.int64)
+    outside = np.empty((len(blocks), keep.size), dtype=np.int64)
+    live = np.empty_like(outside)
+    nk = _numba()
+    for a, B in enumerate(blocks):
+        ptr, idx, _ = _csr(B)
+        args = (ptr, idx, keep, colmap, outside[a], live[a])
+        nk.ensure_compiled(nk.chain_counts, args)
+        nk.chain_counts(*args)
+    return outside, live
+
+
+def chain_rows(blocks: Sequence[Any], keep: np.ndarray, colmap: np.ndarray,
+               indptr: np.ndarray, dtype: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(indices, data)`` of the stacked chain whose row ``a n + j`` is row ``keep[j]`` of
+    ``blocks[a]`` without its entries in the columns ``colmap`` marks -1, the others'
+    columns numbered by ``colmap``, in their stored order (``indptr`` its row pointer, from
+    :func:`chain_counts`; ``indices`` of ``dtype``), compiled; None as for
+    :func:`chain_counts`."""
+    total = int(indptr[-1])
+    if not _pays(sum(int(B.nnz) for B in blocks)):
+        return None
+    keep, colmap = _ro(keep, np.int64), _ro(colmap, np.int64)
+    starts = _ro(indptr, np.int64)
+    out_idx = np.empty(total, dtype=dtype)
+    out_val = np.empty(total)
+    n = keep.size
+    nk = _numba()
+    for a, B in enumerate(blocks):
+        args = (*_csr(B), keep, colmap, starts[a * n:(a + 1) * n], out_idx, out_val)
+        nk.ensure_compiled(nk.chain_rows, args)
+        nk.chain_rows(*args)
+    return out_idx, out_val
+
+
 def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
     """``(lower, widths, span, shape, periodic)`` of a box grid as the kernels take them."""
     return (_ro(grid.lower), _ro(grid.widths), _ro(grid.upper - grid.lower),
@@ -482,8 +536,9 @@ def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
 
 
 def _pays(n: int) -> bool:
-    """Whether a per-point kernel (box index, settle) should run compiled on n points: numba
-    installed and already imported (a small query never pays its import), n large enough."""
+    """Whether a per-point kernel (box index, settle) or a pass over a chain's entries should
+    run compiled on n points or entries: numba installed and already imported (a small query
+    never pays its import), n large enough."""
     import sys
 
     return numba_available() and n >= COMPILED_INDEX_MIN and "numba" in sys.modules
@@ -813,7 +868,7 @@ def _warm_field(field: Callable[..., Any], q: int, d: int, p: int) -> None:
 
 def _warm_shared(q: int) -> None:
     """Compile the field-free kernels (box index, settle, assembly, Bellman sweep, the
-    twins of a chunk of boxes)."""
+    twins of a chunk of boxes, the restricted chain's rows)."""
     grid = _Grid(q)
     pts = np.full((COMPILED_INDEX_MIN, q), 0.25)
     box_index(pts, grid, "saturate")
@@ -827,6 +882,14 @@ def _warm_shared(q: int) -> None:
     bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)
     add_transposed((ptr, cols, vals), np.ones(n * M), np.zeros(n))
     box_twins(SimpleNamespace(indptr=np.arange(3), indices=np.arange(2), data=np.ones(2)), 2, 1)
+    # a chain of 63 boxes (32-bit indices, as a model's are) on a 64-box block, box 0 the target
+    dense = SimpleNamespace(indptr=np.arange(0, 4097, 64, dtype=np.int32), nnz=4096,
+                            indices=np.tile(np.arange(64, dtype=np.int32), 64),
+                            data=np.full(4096, 1 / 64))
+    keep, colmap = np.arange(1, 64), np.arange(-1, 63)
+    counted = chain_counts([dense], keep, colmap)
+    if counted is not None:
+        chain_rows([dense], keep, colmap, np.concatenate([[0], np.cumsum(counted[1])]), np.int32)
 
 
 def _warm_tree() -> None:

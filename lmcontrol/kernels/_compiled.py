@@ -977,6 +977,39 @@ def merge_rows(a_ptr: np.ndarray, a_idx: np.ndarray, a_val: np.ndarray, o2n: np.
                 p += 1
 
 
+@nb.njit(**_KERNEL)
+def chain_counts(indptr: np.ndarray, indices: np.ndarray, keep: np.ndarray, colmap: np.ndarray,
+                 outside: np.ndarray, live: np.ndarray) -> None:  # pragma: no cover
+    """Of each row ``keep[j]`` of one CSR block, the stored entries in the columns ``colmap``
+    marks -1 (``outside[j]``) and in the others (``live[j]``)."""
+    for j in range(keep.size):
+        r = keep[j]
+        c = 0
+        for s in range(indptr[r], indptr[r + 1]):
+            if colmap[indices[s]] >= 0:
+                c += 1
+        live[j] = c
+        outside[j] = indptr[r + 1] - indptr[r] - c
+
+
+@nb.njit(**_KERNEL)
+def chain_rows(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, keep: np.ndarray,
+               colmap: np.ndarray, starts: np.ndarray, out_idx: np.ndarray,
+               out_val: np.ndarray) -> None:  # pragma: no cover
+    """Row ``keep[j]`` of one CSR block without its entries in the columns ``colmap`` marks
+    -1, the others' columns numbered by ``colmap``, in their stored order, from position
+    ``starts[j]`` of ``out_idx`` and ``out_val``."""
+    for j in range(keep.size):
+        r = keep[j]
+        p = starts[j]
+        for s in range(indptr[r], indptr[r + 1]):
+            c = colmap[indices[s]]
+            if c >= 0:
+                out_idx[p] = c
+                out_val[p] = data[s]
+                p += 1
+
+
 # ---------------------------------------------------------------------------- Bellman sweep
 @nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,

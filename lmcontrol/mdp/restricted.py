@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.sparse as sp
 
+from .. import kernels
 from ..errors import InputError
 from ..model.budget import check_memory, estimate_solve
 from ..model.transfer import ROW_SUM_TOL, TransferModel, csr_from_arrays, index_dtype
@@ -148,12 +149,17 @@ class RestrictedMDP:
         for arr in (G1, m1, keep):
             arr.setflags(write=False)
         colmap = _box_of(blocks[0].shape[0], keep)
-        outside = np.stack([_outside_counts(B, colmap)[keep] for B in blocks]) if M else \
-            np.zeros((0, n), dtype=np.int64)
+        counted = kernels.chain_counts(blocks, keep, colmap) if M else None
+        if counted is not None:
+            outside, nnz = counted
+        else:
+            outside = np.stack([_outside_counts(B, colmap)[keep] for B in blocks]) if M else \
+                np.zeros((0, n), dtype=np.int64)
+            nnz = np.stack([np.diff(B.indptr)[keep] for B in blocks]) - outside if M else \
+                outside
         into = outside > 0
         into.setflags(write=False)
         mdp = cls(G1, m1, tuple(_Nonnegative.adopt(B) for B in blocks), keep, into)
-        nnz = np.stack([np.diff(B.indptr)[keep] for B in blocks]) - outside if M else outside
         nnz.setflags(write=False)
         mdp.__dict__["colmap"] = colmap
         mdp.__dict__["row_nnz"] = nnz
@@ -294,11 +300,15 @@ class RestrictedMDP:
         idx = index_dtype(n, total, self.M * n)
         indptr: np.ndarray = np.zeros(self.M * n + 1, dtype=idx)
         np.cumsum(counts, out=indptr[1:])
-        runs = [self.block_entries(c, 0, n) for c in range(self.M)]
         out = sp.csr_matrix((self.M * n, n), dtype=float)
         out.indptr = indptr
-        out.indices = np.concatenate([col.astype(idx) for _, col, _ in runs])
-        out.data = np.concatenate([data for _, _, data in runs])
+        fast = kernels.chain_rows(self.blocks, self.keep, self.colmap, indptr, idx)
+        if fast is not None:  # (the same entries in the same order, in one compiled pass)
+            out.indices, out.data = fast
+        else:
+            runs = [self.block_entries(c, 0, n) for c in range(self.M)]
+            out.indices = np.concatenate([col.astype(idx) for _, col, _ in runs])
+            out.data = np.concatenate([data for _, _, data in runs])
         out.has_canonical_format = True
         return out
 
@@ -426,8 +436,6 @@ class RestrictedMDP:
         stacked matrix gives each box's minimum and first minimizer, or one pass over the rows
         of every block (one dispatch, no copy of the nonzeros) every Q-value, then the first
         minimizer per box as the compiled sweep takes it; else numpy on the Q-values."""
-        from .. import kernels
-
         if not kernels.numba_available():
             Q = gamma * self.products(V)
             if costs:
