@@ -120,6 +120,44 @@ def test_from_matrices_validation(P, G, target, m, match):
         lmc.TransferModel.from_matrices(P, G, target, m=m)
 
 
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+def test_a_large_matrix_is_checked_entry_by_entry_on_both_paths(monkeypatch, engine):
+    """The checks of P[a] on a matrix large enough for the compiled pass
+    (:func:`lmcontrol.kernels.transition_checks`) and in numpy: the first non-finite entry,
+    the first negative one (its row and column named), the row whose sum exceeds one (the
+    first of equal ones), each against a dense reference; a valid matrix passes."""
+    pytest.importorskip("numba")  # (the compiled pass runs once numba is imported)
+    if engine == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
+    rng = np.random.default_rng(3)
+    n = 120
+    dense = np.where(rng.random((n, n)) < 0.4, rng.random((n, n)), 0.0)
+    dense /= dense.sum(axis=1, keepdims=True) * (1 + rng.random((n, 1)))
+    assert np.count_nonzero(dense) >= lmc.kernels.COMPILED_INDEX_MIN
+    G = np.zeros((1, n))
+    lmc.TransferModel.from_matrices([dense], G, [0])  # valid: no error
+    for value, match in ((np.nan, "non-finite entry"), (-0.25, "negative entry"),
+                         (2.0, "row sum above one")):
+        bad = dense.copy()
+        rows, cols = np.nonzero(bad)
+        at = rng.choice(rows.size, 3, replace=False)
+        bad[rows[at], cols[at]] = value
+        with pytest.raises(InputError, match=match) as err:
+            lmc.TransferModel.from_matrices([bad], G, [0])
+        if value == -0.25:
+            first = np.argmax((bad < 0).ravel())  # (row-major: the CSR's stored order)
+            i, j = divmod(int(first), n)
+            assert f"(row {i}, column {j})" in str(err.value)
+        if value == 2.0:
+            i = int(np.argmax(bad.sum(axis=1)))
+            assert f"Row {i} sums above one" in str(err.value)
+    tie = dense.copy()
+    tie[[5, 9]] = 0.0
+    tie[[5, 9], [3, 7]] = 3.0  # two rows of the same largest sum: the first is named
+    with pytest.raises(InputError, match="Row 5 sums above one"):
+        lmc.TransferModel.from_matrices([tie], G, [0])
+
+
 def test_non_finite_image_names_control_and_box():
     def step(x, u, xi):
         y = x.copy()

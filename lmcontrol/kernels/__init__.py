@@ -80,6 +80,7 @@ __all__ = [
     "merge_rows",
     "chain_counts",
     "chain_rows",
+    "transition_checks",
     "box_index",
     "settle",
     "bellman_sweep",
@@ -529,6 +530,20 @@ def chain_rows(blocks: Sequence[Any], keep: np.ndarray, colmap: np.ndarray,
     return out_idx, out_val
 
 
+def transition_checks(A: Any) -> tuple[int, int, int, float] | None:
+    """Of a CSR matrix with at least one row and one entry, in one compiled pass: the first
+    entry that is not finite (-1 where none is), the first smallest entry, the first row of
+    the largest sum and that sum (each row summed in its stored order from 0, as scipy's
+    product with a vector of ones sums it); None as for :func:`chain_counts`."""
+    if not _pays(int(A.nnz)):
+        return None
+    args = (_ro(A.indptr, np.int64), _ro(A.data))
+    nk = _numba()
+    nk.ensure_compiled(nk.transition_checks, args)
+    bad, low, top, best = nk.transition_checks(*args)
+    return int(bad), int(low), int(top), float(best)
+
+
 def _geometry(grid: Any) -> tuple[np.ndarray, ...]:
     """``(lower, widths, span, shape, periodic)`` of a box grid as the kernels take them."""
     return (_ro(grid.lower), _ro(grid.widths), _ro(grid.upper - grid.lower),
@@ -868,7 +883,7 @@ def _warm_field(field: Callable[..., Any], q: int, d: int, p: int) -> None:
 
 def _warm_shared(q: int) -> None:
     """Compile the field-free kernels (box index, settle, assembly, Bellman sweep, the
-    twins of a chunk of boxes, the restricted chain's rows)."""
+    twins of a chunk of boxes, the restricted chain's rows, a model's checks)."""
     grid = _Grid(q)
     pts = np.full((COMPILED_INDEX_MIN, q), 0.25)
     box_index(pts, grid, "saturate")
@@ -890,6 +905,7 @@ def _warm_shared(q: int) -> None:
     counted = chain_counts([dense], keep, colmap)
     if counted is not None:
         chain_rows([dense], keep, colmap, np.concatenate([[0], np.cumsum(counted[1])]), np.int32)
+    transition_checks(dense)
 
 
 def _warm_tree() -> None:

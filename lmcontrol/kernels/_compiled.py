@@ -1010,6 +1010,31 @@ def chain_rows(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, keep: 
                 p += 1
 
 
+@nb.njit(**_KERNEL)
+def transition_checks(indptr: np.ndarray, data: np.ndarray
+                      ) -> tuple[int, int, int, float]:  # pragma: no cover
+    """:func:`lmcontrol.kernels.transition_checks` in one pass: the first entry that is not
+    finite (-1 where none is), the first smallest entry, the first row of the largest sum and
+    that sum, each row summed in its stored order from 0."""
+    bad = -1
+    low = 0
+    top = 0
+    best = -np.inf
+    for i in range(indptr.size - 1):
+        acc = 0.0
+        for s in range(indptr[i], indptr[i + 1]):
+            x = data[s]
+            if bad < 0 and not np.isfinite(x):
+                bad = s
+            if x < data[low]:
+                low = s
+            acc += x
+        if acc > best:
+            best = acc
+            top = i
+    return bad, low, top, best
+
+
 # ---------------------------------------------------------------------------- Bellman sweep
 @nb.njit(**_KERNEL)
 def bellman_sweep(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, G1: np.ndarray,

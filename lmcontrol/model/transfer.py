@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any, overload
 import numpy as np
 import scipy.sparse as sp
 
+from .. import kernels
 from ..errors import InputError
 from ..io import model_file
 from ..io.container import int_scalar, text_array, to_jsonable
@@ -225,18 +226,29 @@ def _as_csr(Pa: Any, name: str) -> sp.csr_matrix:
 
 
 def _check_transition(A: sp.csr_matrix, name: str) -> None:
-    if not np.all(np.isfinite(A.data)):
+    """Finite, nonnegative entries and row sums at most ``1 + ROW_SUM_TOL``: in one compiled
+    pass where that pays (:func:`lmcontrol.kernels.transition_checks`), else in numpy; the
+    same checks and the same errors either way."""
+    fast = kernels.transition_checks(A) if A.data.size and A.shape[0] else None
+    if fast is not None:
+        bad, k, i, top = fast
+        finite, low = bad < 0, float(A.data[k])
+    else:
+        finite = bool(np.all(np.isfinite(A.data)))
+        k = int(np.argmin(A.data)) if A.data.size else 0
+        low = float(A.data[k]) if A.data.size else 0.0
+        rows = np.asarray(A.sum(axis=1)).ravel()
+        i = int(np.argmax(rows)) if rows.size else 0
+        top = float(rows[i]) if rows.size else 0.0
+    if not finite:
         raise InputError(name, "non-finite entries", "Entries must be finite.",
                          problem="non-finite entry")
-    if A.data.size and A.data.min() < 0:
-        k = int(np.argmin(A.data))
+    if low < 0:
         i = int(np.searchsorted(A.indptr, k, side="right") - 1)
-        raise InputError(name, float(A.data[k]), f"Transition probabilities must be nonnegative "
+        raise InputError(name, low, f"Transition probabilities must be nonnegative "
                          f"(row {i}, column {int(A.indices[k])}).", problem="negative entry")
-    rows = np.asarray(A.sum(axis=1)).ravel()
-    if rows.size and rows.max() > 1 + ROW_SUM_TOL:
-        i = int(np.argmax(rows))
-        raise InputError(name, float(rows[i]),
+    if top > 1 + ROW_SUM_TOL:
+        raise InputError(name, top,
                          f"Row {i} sums above one; rows are probabilities from box i "
                          "(row-stochastic, row i = from box i). Transpose a column-stochastic "
                          "matrix, or normalise the rows.", problem="row sum above one")
