@@ -41,23 +41,36 @@ def _brute(mdp) -> np.ndarray:
 
 
 PATHS = ["numpy"] + (["compiled"] if lmc.kernels.numba_available() else [])
+#: compiled on the stacked matrix, or chunk by chunk on a chain read in place
+CHAIN_PATHS = PATHS + (["compiled in place"] if lmc.kernels.numba_available() else [])
 
 
-@pytest.mark.parametrize("path", PATHS)
+@pytest.mark.parametrize("path", CHAIN_PATHS)
 @pytest.mark.parametrize("seed", range(8))
 def test_twins_are_exactly_the_identical_rows(seed, path, monkeypatch):
-    """Both ways of finding them (``kernels.box_twins`` compiled, the numpy grouping without
-    numba) against every pair compared."""
+    """Every way of finding them (``kernels.box_twins`` compiled on the stacked matrix or on
+    chunks of a chain read in place, the numpy grouping without numba) against every pair
+    compared."""
+    from lmcontrol.mdp import restricted
+
     if path == "numpy":
         monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
+    if path == "compiled in place":
+        monkeypatch.setattr(restricted, "IN_PLACE_MIN", 0)
     mdp = restrict(_model_with_twins(seed))
+    assert mdp._in_place == (path == "compiled in place")
     twin = twin_of(mdp)
     np.testing.assert_array_equal(twin, _brute(mdp))
     assert (twin != np.arange(mdp.M)[:, None]).any()  # the planted copies are found
 
 
+@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("seed", range(8))
-def test_dominated_controls_against_brute_force(seed):
+def test_dominated_controls_against_brute_force(seed, path, monkeypatch):
+    """:func:`dominated` (compiled, ``kernels.dominated_twins``, and in numpy) against every
+    pair of controls compared."""
+    if path == "numpy":
+        monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
     mdp = restrict(_model_with_twins(seed))
     twin, G = _brute(mdp), mdp.G1
     want = np.zeros((mdp.M, mdp.n), dtype=bool)
@@ -110,5 +123,6 @@ def test_hash_collisions_never_make_or_lose_a_twin(seed, path, monkeypatch):
     else:
         box_twins = lmc.kernels.box_twins
         monkeypatch.setattr(lmc.kernels, "box_twins",
-                            lambda S, M, w, hashed=True: box_twins(S, M, w, hashed=False))
+                            lambda S, M, w, hashed=True, steps=None: box_twins(
+                                S, M, w, hashed=False, steps=steps))
     np.testing.assert_array_equal(tw.twin_of(mdp), _brute(mdp))

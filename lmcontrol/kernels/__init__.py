@@ -81,6 +81,8 @@ __all__ = [
     "chain_counts",
     "chain_rows",
     "transition_checks",
+    "box_twins",
+    "dominated_twins",
     "box_index",
     "settle",
     "bellman_sweep",
@@ -605,20 +607,41 @@ def refine_images(images: np.ndarray, codes: np.ndarray, rows: np.ndarray, slots
     return moved, stale
 
 
-def box_twins(rows: Any, M: int, w: int, hashed: bool = True) -> np.ndarray | None:
+def box_twins(rows: Any, M: int, w: int, hashed: bool = True,
+              steps: tuple[int, int] | None = None) -> np.ndarray | None:
     """:func:`lmcontrol.mdp.twins.twin_of` of a chunk of ``w`` boxes, ``(M, w)`` int64, from
-    the CSR ``rows`` whose row ``a w + jj`` is control a's at box jj (compiled, one pass over
-    the entries; ``hashed=False`` compares every pair of rows of equal length, for the
-    tests); None without numba (the caller does it in numpy)."""
+    the CSR ``rows`` whose row ``jj box_step + a control_step`` is control a's at box jj
+    (``steps = (box_step, control_step)``, default ``(1, w)``: a chunk gathered control by
+    control; ``(1, n)`` reads a chain's control-major stacked matrix where it lies), compiled,
+    one pass over the entries; ``hashed=False`` compares every pair of rows of equal length,
+    for the tests. None without numba (the caller does it in numpy)."""
     if not numba_available():
         return None
+    box_step, control_step = (1, w) if steps is None else steps
     data = _ro(rows.data)
+    idx = rows.indices
     out = np.empty((M, w), dtype=np.int64)
-    args = (_ro(rows.indptr, np.int64), _ro(rows.indices, np.int64), data,
-            data.view(np.uint64), int(M), int(w), bool(hashed), out)
+    args = (_ro(rows.indptr, np.int64), _ro(idx, np.int32 if idx.dtype == np.int32
+                                            else np.int64), data,
+            data.view(np.uint64), int(M), int(w), int(box_step), int(control_step),
+            bool(hashed), out)
     nk = _numba()
     nk.ensure_compiled(nk.box_twins, args)
     nk.box_twins(*args)
+    return out
+
+
+def dominated_twins(twin: np.ndarray, G: np.ndarray) -> np.ndarray | None:
+    """:func:`lmcontrol.mdp.twins.dominated` of the twins ``twin`` ``(M, n)`` and the costs
+    ``G`` ``(M, n)``, compiled: ``(M, n)`` bool; None without numba (the caller does it in
+    numpy)."""
+    if not numba_available():
+        return None
+    out = np.empty(np.shape(twin), dtype=bool)
+    args = (_ro(twin, np.int64), _ro(G), out)
+    nk = _numba()
+    nk.ensure_compiled(nk.dominated_twins, args)
+    nk.dominated_twins(*args)
     return out
 
 
@@ -897,6 +920,9 @@ def _warm_shared(q: int) -> None:
     bellman_sweep((ptr, cols, vals), np.ones((M, n)), np.zeros(n), 1.5)
     add_transposed((ptr, cols, vals), np.ones(n * M), np.zeros(n))
     box_twins(SimpleNamespace(indptr=np.arange(3), indices=np.arange(2), data=np.ones(2)), 2, 1)
+    box_twins(SimpleNamespace(indptr=np.arange(3), indices=np.arange(2, dtype=np.int32),
+                              data=np.ones(2)), 2, 1, steps=(1, 1))  # (a chain's stacked rows)
+    dominated_twins(np.zeros((2, 1), dtype=np.int64), np.ones((2, 1)))
     # a chain of 63 boxes (32-bit indices, as a model's are) on a 64-box block, box 0 the target
     dense = SimpleNamespace(indptr=np.arange(0, 4097, 64, dtype=np.int32), nnz=4096,
                             indices=np.tile(np.arange(64, dtype=np.int32), 64),

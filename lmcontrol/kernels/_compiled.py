@@ -540,10 +540,12 @@ def tree_locate_sides(points: np.ndarray, glower: np.ndarray, gwidths: np.ndarra
 
 @nb.njit(**_KERNEL)
 def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: np.ndarray,
-              M: int, w: int, hashed: bool, out: np.ndarray) -> None:  # pragma: no cover
+              M: int, w: int, box_step: int, control_step: int, hashed: bool,
+              out: np.ndarray) -> None:  # pragma: no cover
     """``twin_of`` of a chunk of ``w`` boxes (:func:`lmcontrol.mdp.twins.twin_of`): row
-    ``a w + jj`` of the CSR ``(indptr, indices, data)`` is the row of control a at box jj,
-    ``bits`` its data's bits. ``out[a, jj]`` is the smallest control whose row stores the
+    ``jj box_step + a control_step`` of the CSR ``(indptr, indices, data)`` is the row of
+    control a at box jj, ``bits`` its data's bits. ``out[a, jj]`` is the smallest control
+    whose row stores the
     same entries (a itself where none does): each row is compared entry by entry with every
     smaller control that is its own twin, of equal length and, with ``hashed``, of equal
     64-bit hash (so a collision costs a comparison, never a wrong twin)."""
@@ -554,7 +556,7 @@ def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: n
     one = np.uint64(1)
     for jj in range(w):
         for a in range(M):
-            r = a * w + jj
+            r = jj * box_step + a * control_step
             length[a] = indptr[r + 1] - indptr[r]
             x = np.uint64(0)
             if hashed:
@@ -564,11 +566,11 @@ def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: n
             h[a] = x
         for a in range(M):
             out[a, jj] = a
-            ra = indptr[a * w + jj]
+            ra = indptr[jj * box_step + a * control_step]
             for b in range(a):
                 if out[b, jj] != b or h[b] != h[a] or length[b] != length[a]:
                     continue
-                rb = indptr[b * w + jj]
+                rb = indptr[jj * box_step + b * control_step]
                 same = True
                 for e in range(length[a]):
                     if indices[ra + e] != indices[rb + e] or data[ra + e] != data[rb + e]:
@@ -576,6 +578,30 @@ def box_twins(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, bits: n
                         break
                 if same:
                     out[a, jj] = b
+                    break
+
+
+@nb.njit(**_KERNEL)
+def dominated_twins(twin: np.ndarray, G: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """:func:`lmcontrol.mdp.twins.dominated` from the twins ``twin`` ``(M, n)`` and costs
+    ``G``: ``out[a, j]`` where some other control b with ``twin[b, j] == twin[a, j]`` costs
+    less at box j, or the same with a smaller index."""
+    M, n = twin.shape
+    for j in range(n):
+        alone = True
+        for a in range(M):
+            if twin[a, j] != a:
+                alone = False
+                break
+        for a in range(M):
+            out[a, j] = False
+        if alone:
+            continue
+        for a in range(M):
+            for b in range(M):
+                if b != a and twin[b, j] == twin[a, j] and (
+                        G[b, j] < G[a, j] or (G[b, j] == G[a, j] and b < a)):
+                    out[a, j] = True
                     break
 
 

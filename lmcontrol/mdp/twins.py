@@ -56,7 +56,8 @@ _KEPT: WeakKeyDictionary[RestrictedMDP, np.ndarray] = WeakKeyDictionary()
 
 
 def _twins(mdp: RestrictedMDP) -> np.ndarray:
-    """Box chunk by box chunk (:meth:`RestrictedMDP.box_rows`): the rows of a box are grouped
+    """Compiled on the stacked matrix where the chain has made it, else box chunk by box chunk
+    (:meth:`RestrictedMDP.box_rows`): the rows of a box are grouped
     by hash and length, and each row is compared entry by entry with its group's first
     (smallest) control, all of a chunk's pairs at once; a row that differs from it (a hash
     collision) is compared with every smaller control in turn. The smallest match is the
@@ -65,6 +66,10 @@ def _twins(mdp: RestrictedMDP) -> np.ndarray:
     twin = np.tile(np.arange(M, dtype=np.int64)[:, None], (1, n))
     if M * n == 0 or M == 1:
         return twin
+    if not mdp._in_place:  # the stacked matrix is made: every box's rows read where they lie
+        whole = kernels.box_twins(mdp.stacked, M, n, steps=(1, n))
+        if whole is not None:
+            return whole
     for j0, j1 in mdp.box_chunks():
         w = j1 - j0
         S = mdp.box_rows(j0, j1)
@@ -157,6 +162,9 @@ def dominated(mdp: RestrictedMDP, twin: np.ndarray | None = None) -> np.ndarray:
     theta^a_j > 0}`` of an optimal policy: its Q-value exceeds b's by exactly the cost
     difference, for every V. ``twin`` is :func:`twin_of` of ``mdp`` where already made."""
     twin = twin_of(mdp) if twin is None else twin
+    fast = kernels.dominated_twins(twin, mdp.G1)
+    if fast is not None:  # (the same booleans, compiled)
+        return fast
     M, n = mdp.M, mdp.n
     out = np.zeros((M, n), dtype=bool)
     # only the boxes where some control has a twin (a smaller control with its row)
