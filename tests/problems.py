@@ -198,3 +198,16 @@ def count_sweeps(monkeypatch, mdp, script=None) -> list[int]:
 
     monkeypatch.setattr(type(mdp), "min_products", counted)
     return calls
+
+
+def recorded(name: str, calls: list) -> object:
+    """``lmcontrol.kernels.<name>`` wrapped to append ``(name, answered)`` to ``calls`` at each
+    call (``answered``: the compiled path gave a result rather than None, which sends its
+    caller to numpy); monkeypatch it in to see which path ran."""
+    real = getattr(lmc.kernels, name)
+
+    def call(*args):
+        out = real(*args)
+        calls.append((name, out is not None))
+        return out
+    return call

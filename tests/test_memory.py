@@ -11,6 +11,7 @@ import tracemalloc
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from problems import recorded
 
 import lmcontrol as lmc
 from lmcontrol.mdp import certify_policy, restrict
@@ -66,19 +67,9 @@ def test_restrict_matches_slicing_the_model_and_shares_its_views(monkeypatch, en
     slicing of each P[a]; P1[a] are views of the stacked arrays, the model's P[a] own exactly
     their entries."""
     model = _build((30, 30), 6)
-    used = []
-
-    def spied(name):
-        kernel = getattr(lmc.kernels, name)
-
-        def spy(*args):
-            got = kernel(*args)
-            used.append((name, got is not None))
-            return got
-        return spy
-
+    used: list = []
     for name in ("chain_counts", "chain_rows"):
-        monkeypatch.setattr(lmc.kernels, name, spied(name))
+        monkeypatch.setattr(lmc.kernels, name, recorded(name, used))
     if engine == "numpy":
         monkeypatch.setattr(lmc.kernels, "NUMBA_AVAILABLE", False)
     elif not lmc.kernels.NUMBA_AVAILABLE:

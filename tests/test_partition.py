@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from problems import recorded
 
 import lmcontrol as lmc
 from lmcontrol.errors import InputError
@@ -750,17 +753,8 @@ def test_the_compiled_descent_is_the_numpy_descent_bit_for_bit(monkeypatch, exit
     inside, beyond every bound, on the split faces, on the wrap seam (just below the lower
     bound of a periodic coordinate), and not finite."""
     lmc.kernels._numba()  # the compiled path runs once numba is imported
-    calls = []
-
-    def counted(name):
-        real = getattr(lmc.kernels, name)
-
-        def call(*args):
-            out = real(*args)
-            calls.append((name, out is not None))
-            return out
-        return call
-
+    calls: list = []
+    counted = functools.partial(recorded, calls=calls)
     for t in (random_tree(1), random_tree(9, rounds=6, base=(3, 4, 2),
                                          periodic=(False, True, False))):
         rng = np.random.default_rng(3)
