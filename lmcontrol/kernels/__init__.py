@@ -4,9 +4,7 @@ The one leaf of compiled code (numba), shared by :mod:`lmcontrol.model` (the Ula
 box index, the RK4 flow, a tree's descent, a refined model's merged rows, a model's checks),
 :mod:`lmcontrol.mdp` (the restricted chain's rows, its twins, the Bellman sweep and the
 min-operator of the spectral iterations) and :mod:`lmcontrol.simulate` (the closed-loop
-step); it imports nothing of lmcontrol but its own modules. Each kernel has a numpy
-counterpart in its caller, which runs without numba (and for small inputs where a kernel
-would not pay): the same numbers, and the tests run both.
+step); it imports nothing of lmcontrol but its own modules.
 
 A system whose map is the RK4 flow of a vector field (:class:`~lmcontrol.model.systems.RK4Flow`,
 e.g. ``ControlledSystem.from_vector_field``) runs through compiled kernels: one point kernel
