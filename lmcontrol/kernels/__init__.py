@@ -517,9 +517,9 @@ def chain_rows(blocks: Sequence[Any], keep: np.ndarray, colmap: np.ndarray,
     columns numbered by ``colmap``, in their stored order (``indptr`` its row pointer, from
     :func:`chain_counts`; ``indices`` of ``dtype``), compiled; None as for
     :func:`chain_counts`."""
-    total = int(indptr[-1])
     if not _pays(sum(int(B.nnz) for B in blocks)):
         return None
+    total = int(indptr[-1])
     keep, colmap = _ro(keep, np.int64), _ro(colmap, np.int64)
     starts = _ro(indptr, np.int64)
     out_idx = np.empty(total, dtype=dtype)

@@ -781,17 +781,15 @@ def _merge(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.n
     the blocks ``parts`` (the assembly's: sorted), in order, at rows ``fresh``, without their
     explicit zeros; in one compiled pass where numba is (:func:`kernels.merge_rows`), else
     in numpy (:func:`_merge_numpy`), the same arrays."""
-    rows = parts[0] if len(parts) == 1 else _arrays(_concat(parts, fresh.size, N))
+    joined = None if len(parts) == 1 else _concat(parts, fresh.size, N)
+    rows = parts[0] if joined is None else (joined.indptr, joined.indices, joined.data)
     fast = kernels.merge_rows((A.indptr, A.indices, A.data), o2n, reuse_old, rows, fresh, N,
                               lambda nnz: index_dtype(N, nnz))
     if fast is not None:
         indptr, indices, data = fast
         return FrozenCSR.adopt(data, indices, indptr, (N, N))
-    return _merge_numpy(A, o2n, reuse_old, fresh, _concat(parts, fresh.size, N))
-
-
-def _arrays(B: sp.csr_matrix) -> Rows:
-    return B.indptr, B.indices, B.data
+    return _merge_numpy(A, o2n, reuse_old, fresh,
+                        joined if joined is not None else _concat(parts, fresh.size, N))
 
 
 def _merge_numpy(A: sp.csr_matrix, o2n: np.ndarray, reuse_old: np.ndarray, fresh: np.ndarray,
